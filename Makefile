@@ -1,0 +1,104 @@
+# NRV: the two commands are `make run` and `make test`. Each sets up what is missing first
+# (venv + pinned packages, colcon build of ros2_ws) and skips it when nothing changed.
+# `make help` lists the targets.
+
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+PYTHON ?= python3.11
+VENV   := .venv
+VPY    := $(VENV)/bin/python
+WS     := ros2_ws
+ARGS   ?=
+
+# DDS stays on loopback for everything the project starts, unless the user chose otherwise.
+ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export ROS_AUTOMATIC_DISCOVERY_RANGE
+
+VENV_STAMP := $(VENV)/.stamp
+WS_STAMP   := $(WS)/install/.stamp
+
+# Everything whose change needs a new colcon build. Python modules need none: the ament_python
+# packages are symlink installs of the top-level code. (Directories are listed so that a
+# deleted .msg/.srv/data file also triggers a rebuild.)
+PY_PKGS := nrv_sim nrv_timers nrv_design
+WS_INPUTS := $(wildcard \
+  $(WS)/src/*/package.xml $(WS)/src/*/setup.py $(WS)/src/*/setup.cfg \
+  $(WS)/src/*/CMakeLists.txt $(WS)/src/*/resource/* \
+  $(WS)/src/*/msg $(WS)/src/*/msg/*.msg $(WS)/src/*/srv $(WS)/src/*/srv/*.srv \
+  $(WS)/src/*/launch $(WS)/src/*/launch/* \
+  $(addsuffix /__init__.py,$(PY_PKGS)) \
+  nrv_sim/data nrv_sim/data/* nrv_sim/launch nrv_sim/launch/*)
+
+# Run a command in the project environment (venv + sourced workspace overlay).
+IN_ENV := . scripts/env.sh &&
+
+.PHONY: help setup run test bench design clean distclean check-deps
+
+help:  ## list the targets
+	@echo "NRV make targets (each one sets up what is missing first):"
+	@echo "  make run      fly the built-in default NRV (python -m nrv_sim fly) and print the result"
+	@echo "  make test     run the whole test suite (pytest); non-zero exit on any failure"
+	@echo "  make bench    run every bench/*.py"
+	@echo "  make design   run the timer-settings optimiser (python -m nrv_design.optimize)"
+	@echo "  make setup    only set up: venv .venv from requirements.txt + colcon build of ros2_ws"
+	@echo "  make clean    remove ros2_ws build/install/log, caches, egg-info (keeps .venv)"
+	@echo "  make distclean  clean + remove .venv"
+	@echo "  make check-deps check system tools (python3.11, cmake, g++, make)"
+	@echo "Pass arguments with ARGS=..., e.g. make run ARGS=--json"
+	@echo "Environment: ROS_AUTOMATIC_DISCOVERY_RANGE=$(ROS_AUTOMATIC_DISCOVERY_RANGE) (override to leave loopback)"
+	@echo "Interactive shell in the project environment:  . scripts/env.sh"
+
+check-deps:
+	@scripts/check_deps.sh $(PYTHON) && echo "check-deps: ok"
+
+# --- set-up ---------------------------------------------------------------------------------
+# The venv: pinned requirements, then this project (editable, no dependency resolution).
+$(VENV_STAMP): requirements.txt pyproject.toml
+	@scripts/check_deps.sh $(PYTHON)
+	@if [ ! -x $(VPY) ]; then echo "setup: creating venv $(VENV) with $(PYTHON)"; $(PYTHON) -m venv $(VENV); fi
+	@echo "setup: pip install -r requirements.txt"
+	@$(VPY) -m pip install -q --disable-pip-version-check -r requirements.txt
+	@echo "setup: pip install -e . --no-deps"
+	@PYTHONWARNINGS=ignore $(VPY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation --config-settings editable_mode=compat -e .
+	@touch $@
+
+# The colcon workspace (nrv_msgs interfaces + the three ament_python packages).
+$(WS_STAMP): $(VENV_STAMP) $(WS_INPUTS)
+	@scripts/check_deps.sh $(PYTHON)
+	@echo "setup: colcon build in $(WS) (--symlink-install)"
+	@export VIRTUAL_ENV="$(CURDIR)/$(VENV)" PATH="$(CURDIR)/$(VENV)/bin:$$PATH" \
+	        AMENT_PREFIX_PATH="$(CURDIR)/$(VENV)" CMAKE_PREFIX_PATH="$(CURDIR)/$(VENV)" \
+	        COLCON_PREFIX_PATH= PYTHONPATH= && \
+	  cd $(WS) && colcon build --symlink-install \
+	    --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$(CURDIR)/$(VPY)"
+	@touch $@
+
+setup: $(WS_STAMP)  ## venv + colcon build, when needed
+	@echo "setup: up to date ($(VENV), $(WS)/install)"
+
+# --- jobs -----------------------------------------------------------------------------------
+run: $(WS_STAMP)
+	@$(IN_ENV) python -m nrv_sim fly $(ARGS)
+
+test: $(WS_STAMP)
+	@$(IN_ENV) python -m pytest tests -q $(ARGS)
+
+bench: $(WS_STAMP)
+	@$(IN_ENV) shopt -s nullglob; files=(bench/*.py); \
+	  if [ $${#files[@]} -eq 0 ]; then echo "bench: no bench/*.py yet"; exit 0; fi; \
+	  failed=(); for f in "$${files[@]}"; do \
+	    echo "=== $$f"; python "$$f" $(ARGS) || failed+=("$$f"); \
+	  done; \
+	  if [ $${#failed[@]} -gt 0 ]; then echo "bench: FAILED: $${failed[*]}"; exit 1; fi
+
+design: $(WS_STAMP)
+	@$(IN_ENV) python -m nrv_design.optimize $(ARGS)
+
+# --- cleaning -------------------------------------------------------------------------------
+clean:
+	rm -rf $(WS)/build $(WS)/install $(WS)/log .pytest_cache *.egg-info
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf $(VENV)

@@ -1,0 +1,1 @@
+"""NRV re-entry vehicle simulator: numerical core (never imports rclpy)."""

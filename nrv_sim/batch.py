@@ -1,0 +1,512 @@
+"""Vectorised flight integrator with exact events.
+
+Integrates the paper's Eq. (1) (flat Earth, point mass; plus downrange)
+
+    dh/dt = V sin(gamma)
+    dV/dt = -D/m - g sin(gamma)
+    dgamma/dt = -g cos(gamma) / V
+    dx/dt = V cos(gamma)
+
+for N independent trajectories ("lanes") at once, with an embedded
+Dormand-Prince 5(4) method and a per-lane step size. Lanes may differ in every
+parameter (entry angle, entry speed, timer settings, C_A history, density and
+mass scale factors).
+
+Events are exact, never "the first step past it":
+- time events (timer deadlines, accelerometer samples, line stretch and full
+  open of the canopies, C_A history breakpoints, output instants) are reached by
+  truncating the step so that it ends on the event time;
+- state events (the g-switch crossing of the timer's watch level, peak dynamic
+  pressure, touchdown) are located by an Illinois (regula falsi) iteration on the
+  length of the step from its start, to 1e-10 s.
+
+The onboard timer logic is :class:`nrv_timers.core.TimerBank` (or any object with
+its interface: ``next_time_s``, ``watch_level_g``, ``on_crossing``, ``on_time``),
+which only ever sees the true axial acceleration the simulator computes.
+
+Phases: 0 full vehicle, 1 nose section (after the jettison), 2 drogue (from the
+chute command), 3 main canopy (from main line stretch), 4 landed.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import units as u
+from .atmosphere import Atmosphere
+from .config import Mission
+from .history import BoundSelect, History
+
+PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN, PH_LANDED = 0, 1, 2, 3, 4
+PHASE_NAMES = ("full_vehicle", "nose", "drogue", "main", "landed")
+G0 = u.G0_MPS2
+ROOT_TOL_S = 1e-10
+TIME_TOL_S = 1e-12
+
+# Dormand-Prince 5(4) tableau
+_C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
+_A = (
+    (),
+    (1 / 5,),
+    (3 / 40, 9 / 40),
+    (44 / 45, -56 / 15, 32 / 9),
+    (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+    (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
+    (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
+)
+_B = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0)
+_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
+
+EVENT_NAMES = ("start", "armed", "peak_q", "separation", "chute_deploy", "drogue_line_stretch",
+               "drogue_full_open", "main_line_stretch", "main_full_open", "touchdown", "timeout")
+STATE_FIELDS = ("altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m", "mach",
+                "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max", "phase")
+
+
+@dataclass
+class Result:
+    """Per-lane results of a batch (arrays of shape (n,)); see ``Flight``."""
+
+
+class Flight:
+    """N trajectories from the mission's initial state, integrated together.
+
+    Parameters (per-lane arrays or scalars):
+      gamma0_rad, velocity0_mps, altitude0_m: initial state overrides;
+      history: a :mod:`nrv_sim.history` rule (default: nominal everywhere);
+      timer: a TimerBank of n lanes (required to separate / deploy);
+      density_scale, mass_scale: dispersion factors (density multiplies the
+        standard atmosphere; mass multiplies both stages);
+      stop: "touchdown" (default), "chute" (end a lane at the chute command) or
+        "separation";
+      record: keep every accepted step (for plots / CSV; small n only);
+      output_dt_s: add output instants every output_dt_s (time events) and call
+        ``on_output(lanes, t, state)``;
+      rtol: relative tolerance of the error control.
+    """
+
+    def __init__(self, mission: Mission, n: int = 1, *, timer=None, history: History | None = None,
+                 gamma0_rad=None, velocity0_mps=None, altitude0_m=None,
+                 density_scale=1.0, mass_scale=1.0, stop: str = "touchdown",
+                 record: bool = False, output_dt_s: float = 0.0, on_output=None,
+                 rtol: float | None = None, atmosphere: Atmosphere | None = None,
+                 max_step_s: float | None = None, t_max_s: float | None = None):
+        if stop not in ("touchdown", "chute", "separation"):
+            raise ValueError(f"stop={stop!r}")
+        self.mission, self.n, self.stop = mission, int(n), stop
+        self.timer = timer
+        self.history = history if history is not None else BoundSelect("nominal", "nominal")
+        self.atm = atmosphere if atmosphere is not None else Atmosphere()
+        ig = mission.integration
+        self.rtol = float(rtol if rtol is not None else ig.rtol)
+        self.max_step = float(max_step_s if max_step_s is not None else ig.max_step_s)
+        self.t_max = float(t_max_s if t_max_s is not None else ig.t_max_s)
+        self.atol = np.array([ig.atol_altitude_m, ig.atol_altitude_m * 1e-2, 1e-10, 1e-2])[:, None]
+        n = self.n
+        ini = mission.initial
+        full = lambda v, d: np.broadcast_to(np.asarray(d if v is None else v, float), (n,)).copy()  # noqa: E731
+        self.y = np.vstack([full(altitude0_m, ini.altitude_m), full(velocity0_mps, ini.velocity_mps),
+                            full(gamma0_rad, ini.flight_path_angle_rad), np.full(n, ini.downrange_m)])
+        self.t = np.zeros(n)
+        self.phase = np.zeros(n, np.int8)
+        self.done = np.zeros(n, bool)
+        self.h = np.full(n, 1e-3)
+        self.dscale = full(density_scale, 1.0)
+        ms = full(mass_scale, 1.0)
+        v = mission.vehicle
+        self.m_full, self.m_nose = v.full.mass_kg * ms, v.nose.mass_kg * ms
+        self.s_full, self.s_nose = v.full.reference_area_m2, v.nose.reference_area_m2
+        self.mass = self.m_full.copy()
+        self.area = np.full(n, self.s_full)
+        self.ground = mission.criteria.ground_altitude_m
+        ch = mission.chute
+        self.cds_d, self.j_d = ch.drogue.drag_area_m2, ch.drogue.growth_exponent
+        self.cds_m = ch.main.drag_area_m2 if ch.main else 0.0
+        self.j_m = ch.main.growth_exponent if ch.main else 1.0
+        inf = lambda: np.full(n, np.inf)  # noqa: E731
+        self.t_dls, self.t_dfill, self.t_mls, self.t_mfill = inf(), inf(), inf(), inf()
+        self.sched = {"drogue_line_stretch": inf(), "drogue_full_open": inf(),
+                      "main_line_stretch": inf(), "main_full_open": inf()}
+        self.output_dt = float(output_dt_s)
+        self.on_output = on_output
+        self.t_out = np.zeros(n) if self.output_dt > 0 else inf()
+        self.peak_found = np.zeros(n, bool)
+        self.record = record
+        self.rows: list[list] = [[] for _ in range(n)] if record else []
+        # k1 cache (FSAL)
+        self.k1 = np.zeros((4, n))
+        self.k1_ok = np.zeros(n, bool)
+        # events: first occurrence per name (time and state), plus the chronological log
+        self.ev_t = {k: np.full(n, np.nan) for k in EVENT_NAMES}
+        self.ev_state = {k: {f: np.full(n, np.nan) for f in STATE_FIELDS} for k in EVENT_NAMES}
+        self.log: list[tuple] = []   # (lane, t, name, detail)
+        self.timer_events: list = []
+        self.late_commands_s = np.zeros(n)
+        self.max_ax = {PH_FULL: np.zeros(n), PH_NOSE: np.zeros(n), PH_DROGUE: np.zeros(n), PH_MAIN: np.zeros(n)}
+        self.max_q = np.zeros(n)
+        self.n_steps = 0
+        self.n_rhs_lanes = 0
+        self.clipped_s = np.zeros(n)
+        self._event(np.arange(n), "start", self.t.copy())
+        if self.timer is not None and hasattr(self.timer, "sync_level"):
+            aux = self._aux_at(np.arange(n))
+            self._handle_timer_events(self.timer.sync_level(np.arange(n), self.t.copy(), aux["ax_g"]))
+
+    # ----------------------------------------------------------------- physics
+    def _chute_area(self, t, idx):
+        if not np.isfinite(self.t_dls[idx]).any():
+            return 0.0
+        tds, tdf, tms, tmf = self.t_dls[idx], self.t_dfill[idx], self.t_mls[idx], self.t_mfill[idx]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            fd = np.clip(np.where(np.isfinite(tdf), (t - tds) / tdf, 0.0), 0.0, 1.0) ** self.j_d
+            fm = np.clip(np.where(np.isfinite(tmf), (t - tms) / tmf, 0.0), 0.0, 1.0) ** self.j_m
+        drogue = np.where((t >= tds) & (t < tms), self.cds_d * fd, 0.0)
+        main = np.where(t >= tms, self.cds_m * fm, 0.0)
+        return drogue + main
+
+    def rhs(self, t, y, idx, need_qdot=False):
+        """Derivatives (4, m) and the auxiliary quantities at (t, y) for lanes idx."""
+        h, V, gam = y[0], y[1], y[2]
+        rho, a, mu = self.atm.density_sound_viscosity(np.maximum(h, self.atm_floor))
+        rho = rho * self.dscale[idx]
+        q = 0.5 * rho * V * V
+        mach = V / a
+        re_m = rho * V / mu
+        ph = self.phase[idx]
+        sep = ph >= PH_NOSE
+        mt = self.mission
+        if not sep.any():
+            cmin, cnom, cmax = mt.aero_full.bounds(mach / np.sqrt(re_m * u.FT_M))
+        elif sep.all():
+            cmin, cnom, cmax = mt.aero_nose.bounds(mach)
+        else:
+            a1 = mt.aero_full.bounds(mach / np.sqrt(re_m * u.FT_M))
+            a2 = mt.aero_nose.bounds(mach)
+            cmin, cnom, cmax = (np.where(sep, p2, p1) for p1, p2 in zip(a1, a2))
+        ca = self.history.ca(t, idx, sep, cmin, cnom, cmax)
+        cds = self.area[idx] * ca + self._chute_area(t, idx)
+        drag = q * cds
+        m = self.mass[idx]
+        axm = drag / m
+        sg, cg = np.sin(gam), np.cos(gam)
+        dV = -axm - G0 * sg
+        dh = V * sg
+        dy = np.vstack([dh, dV, -G0 * cg / V, V * cg])
+        aux = {"q_pa": q, "mach": mach, "reynolds_per_m": re_m, "ax_g": axm / G0, "ca": ca,
+               "ca_min": cmin, "ca_max": cmax, "ca_nom": cnom}
+        if need_qdot:
+            dl = 0.5
+            r1 = self.atm.density_sound_viscosity(np.maximum(h + dl, self.atm_floor))[0]
+            r0 = self.atm.density_sound_viscosity(np.maximum(h - dl, self.atm_floor))[0]
+            dlnrho = (np.log(r1) - np.log(r0)) / (2 * dl)
+            aux["qdot"] = q * (dlnrho * dh + 2.0 * dV / V)
+        self.n_rhs_lanes += len(idx)
+        return dy, aux
+
+    atm_floor = -4000.0
+
+    def _aux_at(self, idx, need_qdot=False):
+        return self.rhs(self.t[idx], self.y[:, idx], idx, need_qdot)[1]
+
+    def _dp_step(self, t0, y0, hh, idx, k1):
+        ks = [k1]
+        for s in range(1, 7):
+            yi = y0.copy()
+            for j, a in enumerate(_A[s]):
+                if a != 0.0:
+                    yi += (hh * a) * ks[j]
+            if s == 6:
+                y1 = yi
+                k, aux = self.rhs(t0 + hh, y1, idx, need_qdot=self._need_qdot(idx))
+                ks.append(k)
+            else:
+                ks.append(self.rhs(t0 + _C[s] * hh, yi, idx)[0])
+        err = hh * sum(e * k for e, k in zip(_E, ks) if e != 0.0)
+        return y1, err, ks[6], aux
+
+    def _need_qdot(self, idx):
+        return bool(((self.phase[idx] == PH_FULL) & ~self.peak_found[idx]).any())
+
+    # ----------------------------------------------------------------- event functions
+    def _event_funcs(self, idx, y, aux):
+        """[(name, g, direction)] for the lanes idx at state y with aux."""
+        out = []
+        if self.timer is not None:
+            level, direc = self.timer.watch_level_g()
+            d = direc[idx].astype(float)
+            if d.any():
+                out.append(("gswitch", aux["ax_g"] - level[idx], d))
+        out.append(("touchdown", y[0] - self.ground, np.full(len(idx), -1.0)))
+        if "qdot" in aux:
+            act = (self.phase[idx] == PH_FULL) & ~self.peak_found[idx]
+            out.append(("peak_q", aux["qdot"], np.where(act, -1.0, 0.0)))
+        return out
+
+    @staticmethod
+    def _crossed(g0, g1, d):
+        return ((d > 0) & (g0 < 0) & (g1 >= 0)) | ((d < 0) & (g0 > 0) & (g1 <= 0))
+
+    def _locate(self, name, t0, y0, k1, hh, idx, g0, g1, d):
+        """Illinois iteration on the step length s in (0, hh] for event ``name``."""
+        a = np.zeros(len(idx))
+        b = hh.copy()
+        fa, fb = g0.copy(), g1.copy()
+        side = np.zeros(len(idx))
+        for _ in range(60):
+            if np.all(b - a <= ROOT_TOL_S):
+                break
+            with np.errstate(invalid="ignore", divide="ignore"):
+                s = np.where(fb != fa, b - fb * (b - a) / (fb - fa), 0.5 * (a + b))
+            s = np.where((s <= a) | (s >= b) | ~np.isfinite(s), 0.5 * (a + b), s)
+            s = np.where(b - a <= ROOT_TOL_S, b, s)
+            ys, _, _, aux = self._dp_step(t0, y0, s, idx, k1)
+            fs = dict((nm, g) for nm, g, _ in self._event_funcs(idx, ys, aux))[name]
+            left = np.sign(fs) == np.sign(fa)           # root in (s, b]
+            a = np.where(left, s, a)
+            fa = np.where(left, fs, fa)
+            b = np.where(left, b, s)
+            fb = np.where(left, fb, fs)
+            # Illinois modification: halve the retained end's value if kept twice
+            fb = np.where(left & (side == 1), fb * 0.5, fb)
+            fa = np.where(~left & (side == -1), fa * 0.5, fa)
+            side = np.where(left, 1, -1)
+            fs_zero = fs == 0
+            a = np.where(fs_zero, s, a)
+            b = np.where(fs_zero, s, b)
+        return b   # the end on the far side of the crossing: the event has happened at t0 + b
+
+    # ----------------------------------------------------------------- main loop
+    def _next_time(self, idx):
+        tn = np.minimum(self.t_out[idx], self.t_max)
+        for arr in self.sched.values():
+            tn = np.minimum(tn, arr[idx])
+        if self.timer is not None:
+            tn = np.minimum(tn, self.timer.next_time_s()[idx])
+        return np.minimum(tn, self.history.next_breakpoint(self.t[idx], idx))
+
+    def run(self, t_until: float = math.inf):
+        """Advance every lane until it is done (or reaches ``t_until``). Returns self."""
+        while True:
+            idx = np.nonzero(~self.done & (self.t < t_until - TIME_TOL_S))[0]
+            if idx.size == 0:
+                return self
+            t0 = self.t[idx]
+            tn = np.minimum(self._next_time(idx), t_until)
+            due = tn - t0 <= TIME_TOL_S
+            if due.any():
+                self._time_events(idx[due])
+                continue
+            hh = np.minimum(np.minimum(self.h[idx], self.max_step), tn - t0)
+            lands = hh >= tn - t0
+            hh = np.where(lands, tn - t0, hh)
+            y0 = self.y[:, idx]
+            # k1 at the step start (FSAL cache)
+            need = ~self.k1_ok[idx]
+            if need.any():
+                j = idx[need]
+                self.k1[:, j] = self.rhs(self.t[j], self.y[:, j], j)[0]
+                self.k1_ok[j] = True
+            k1 = self.k1[:, idx]
+            y1, err, k7, aux1 = self._dp_step(t0, y0, hh, idx, k1)
+            sc = self.atol + self.rtol * np.maximum(np.abs(y0), np.abs(y1))
+            en = np.sqrt(np.mean((err / sc) ** 2, axis=0))
+            ok = en <= 1.0
+            self.n_steps += 1
+            fac = np.clip(0.9 * np.where(en > 0, en, 1e-10) ** -0.2, 0.2, 5.0)
+            newh = hh * np.where(ok, fac, np.minimum(fac, 0.9))
+            # do not let a truncated (landing) step shrink the natural step size
+            self.h[idx] = np.where(ok & lands, np.maximum(newh, self.h[idx]), newh)
+            if not ok.any():
+                continue
+            a_idx = idx[ok]
+            t0a, y0a, y1a, hha = t0[ok], y0[:, ok], y1[:, ok], hh[ok]
+            aux1a = {k: v[ok] for k, v in aux1.items()}
+            # state events over this step
+            aux0 = self.rhs(t0a, y0a, a_idx, need_qdot="qdot" in aux1a)[1]
+            f0 = self._event_funcs(a_idx, y0a, aux0)
+            f1 = dict((nm, (g, d)) for nm, g, d in self._event_funcs(a_idx, y1a, aux1a))
+            s_ev = np.full(a_idx.size, np.inf)
+            which = np.full(a_idx.size, "", dtype=object)
+            for nm, g0, d in f0:
+                g1, _ = f1[nm]
+                cr = self._crossed(g0, g1, d)
+                if cr.any():
+                    j = np.nonzero(cr)[0]
+                    s = self._locate(nm, t0a[j], y0a[:, j], self.k1[:, a_idx[j]], hha[j], a_idx[j], g0[j], g1[j], d[j])
+                    better = s < s_ev[j]
+                    s_ev[j[better]] = s[better]
+                    which[j[better]] = nm
+            ev = np.isfinite(s_ev)
+            plain = ~ev
+            if plain.any():
+                j = a_idx[plain]
+                self.t[j] = np.where(lands[ok][plain], tn[ok][plain], t0a[plain] + hha[plain])
+                self.y[:, j] = y1a[:, plain]
+                self.k1[:, j] = k7[:, ok][:, plain]
+                self._after_step(j, {k: v[plain] for k, v in aux1a.items()})
+            if ev.any():
+                j = np.nonzero(ev)[0]
+                lanes = a_idx[j]
+                ys, _, _, auxs = self._dp_step(t0a[j], y0a[:, j], s_ev[j], lanes, self.k1[:, lanes])
+                self.t[lanes] = t0a[j] + s_ev[j]
+                self.y[:, lanes] = ys
+                self.k1_ok[lanes] = False
+                self._after_step(lanes, auxs)
+                for nm in set(which[j]):
+                    sel = which[j] == nm
+                    self._state_event(nm, lanes[sel])
+
+    def _after_step(self, idx, aux):
+        for ph, arr in self.max_ax.items():
+            m = self.phase[idx] == ph
+            if m.any():
+                arr[idx[m]] = np.maximum(arr[idx[m]], aux["ax_g"][m])
+        self.max_q[idx] = np.maximum(self.max_q[idx], aux["q_pa"])
+        if self.record:
+            self._record(idx, aux)
+
+    def _record(self, idx, aux):
+        for k, i in enumerate(idx):
+            self.rows[i].append((self.t[i], *self.y[:, i], aux["mach"][k], aux["reynolds_per_m"][k],
+                                 aux["q_pa"][k], aux["ax_g"][k], aux["ca"][k], aux["ca_min"][k],
+                                 aux["ca_nom"][k], aux["ca_max"][k], int(self.phase[i])))
+
+    # ----------------------------------------------------------------- event handling
+    def _event(self, idx, name, t, detail=""):
+        if len(idx) == 0:
+            return
+        aux = self._aux_at(idx)
+        st = {"altitude_m": self.y[0, idx], "velocity_mps": self.y[1, idx], "flight_path_angle_rad": self.y[2, idx],
+              "downrange_m": self.y[3, idx], "phase": self.phase[idx].astype(float)}
+        st.update({k: aux[k] for k in ("mach", "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max")})
+        first = np.isnan(self.ev_t[name][idx])
+        fi = idx[first]
+        self.ev_t[name][fi] = t[first] if np.ndim(t) else t
+        for f in STATE_FIELDS:
+            self.ev_state[name][f][fi] = st[f][first]
+        for k, i in enumerate(idx):
+            self.log.append((int(i), float(t[k] if np.ndim(t) else t), name, detail,
+                             {f: float(st[f][k]) for f in STATE_FIELDS}))
+        if self.record:
+            self._record(idx, aux)
+
+    def _state_event(self, name, idx):
+        t = self.t[idx].copy()
+        if name == "touchdown":
+            self.phase[idx] = PH_LANDED
+            self._event(idx, "touchdown", t)
+            self.done[idx] = True
+        elif name == "peak_q":
+            self.peak_found[idx] = True
+            self._event(idx, "peak_q", t)
+        elif name == "gswitch":
+            level, direc = self.timer.watch_level_g()
+            d = direc[idx].copy()
+            self._handle_timer_events(self.timer.on_crossing(idx, t, d))
+
+    def _time_events(self, idx):
+        t = self.t[idx].copy()
+        self.k1_ok[idx] = False
+        if self.timer is not None:
+            nt = self.timer.next_time_s()[idx]
+            due = nt <= t + TIME_TOL_S
+            if due.any():
+                j = idx[due]
+                ax = self._aux_at(j)["ax_g"]
+                self._handle_timer_events(self.timer.on_time(j, self.t[j].copy(), ax))
+        for name in ("drogue_line_stretch", "drogue_full_open", "main_line_stretch", "main_full_open"):
+            arr = self.sched[name]
+            due = arr[idx] <= t + TIME_TOL_S
+            if due.any():
+                j = idx[due]
+                arr[j] = np.inf
+                self._chute_event(name, j)
+        due = self.t_out[idx] <= t + TIME_TOL_S
+        if due.any():
+            j = idx[due]
+            if self.on_output is not None:
+                self.on_output(j, self.t[j].copy(), self._aux_at(j))
+            self.t_out[j] = self.t_out[j] + self.output_dt
+            self.t_out[j] = np.where(self.t_out[j] <= self.t[j] + TIME_TOL_S, self.t[j] + self.output_dt, self.t_out[j])
+        due = self.t_max <= t + TIME_TOL_S
+        if due.any():
+            j = idx[due]
+            self._event(j, "timeout", self.t[j].copy())
+            self.done[j] = True
+
+    def _handle_timer_events(self, events):
+        for e in events:
+            self.timer_events.append(e)
+            if e.kind == "armed":
+                self._log_simple(e.lane, e.t_s, "armed")
+            elif e.kind == "separation":
+                self.apply_separation(e.lane, e.t_s)
+            elif e.kind == "chute":
+                self.apply_chute(e.lane, e.t_s)
+
+    def _log_simple(self, lane, t_s, name):
+        i = np.array([lane])
+        self._event(i, name, np.array([t_s]))
+
+    def _lateness(self, lane, t_fire):
+        late = self.t[lane] - t_fire
+        if late > 1e-9:
+            self.late_commands_s[lane] = max(self.late_commands_s[lane], late)
+
+    def apply_separation(self, lane, t_fire):
+        """Jettison of the aft section at the current time of ``lane`` (commanded at t_fire)."""
+        if self.phase[lane] != PH_FULL or self.done[lane]:
+            return
+        self._lateness(lane, t_fire)
+        self.phase[lane] = PH_NOSE
+        self.mass[lane] = self.m_nose[lane]
+        self.area[lane] = self.s_nose
+        self.k1_ok[lane] = False
+        self._log_simple(lane, self.t[lane], "separation")
+        if self.stop == "separation":
+            self.done[lane] = True
+
+    def apply_chute(self, lane, t_fire):
+        """Chute command: the drogue's line stretch follows after the deployment lag."""
+        if self.phase[lane] >= PH_DROGUE or self.done[lane]:
+            return
+        self._lateness(lane, t_fire)
+        self._log_simple(lane, self.t[lane], "chute_deploy")
+        self.phase[lane] = PH_DROGUE
+        self.k1_ok[lane] = False
+        self.sched["drogue_line_stretch"][lane] = self.t[lane] + self.mission.chute.drogue.lag_s
+        if self.stop == "chute":
+            self.done[lane] = True
+
+    def _chute_event(self, name, idx):
+        ch = self.mission.chute
+        t = self.t[idx]
+        V = self.y[1, idx]
+        if name == "drogue_line_stretch":
+            self.t_dls[idx] = t
+            self.t_dfill[idx] = ch.drogue.fill_constant * ch.drogue.nominal_diameter_m / V
+            self.sched["drogue_full_open"][idx] = t + self.t_dfill[idx]
+        elif name == "drogue_full_open":
+            if ch.main is not None:
+                self.sched["main_line_stretch"][idx] = t + ch.main.lag_s
+        elif name == "main_line_stretch":
+            self.t_mls[idx] = t
+            self.t_mfill[idx] = ch.main.fill_constant * ch.main.nominal_diameter_m / V
+            self.sched["main_full_open"][idx] = t + self.t_mfill[idx]
+            self.phase[idx] = PH_MAIN
+        self.k1_ok[idx] = False
+        self._event(idx, name, t.copy())
+
+    # ----------------------------------------------------------------- outputs
+    def trajectory(self, lane=0) -> dict:
+        """Recorded trajectory of one lane as a dict of arrays (record=True)."""
+        cols = ("t_s", "altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m", "mach",
+                "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_nom", "ca_max", "phase")
+        rows = sorted(self.rows[lane], key=lambda r: r[0])
+        arr = np.array(rows, float).reshape(-1, len(cols))
+        return {c: arr[:, i] for i, c in enumerate(cols)}
+
+    def events_of(self, lane=0) -> list[dict]:
+        return [{"name": nm, "t_s": t, "detail": det, **st} for (ln, t, nm, det, st) in self.log if ln == lane]

@@ -1,0 +1,23 @@
+"""User-facing input errors: one line naming the file, the field and the value."""
+from __future__ import annotations
+
+
+class InputError(Exception):
+    """Bad user input (data file, configuration, command-line value).
+
+    ``str(err)`` is one line: ``<file>: <field> = <value>: <reason>``. The CLIs
+    print it and exit with status 2, never a traceback.
+    """
+
+    def __init__(self, file: str | None, field: str | None, value, reason: str):
+        self.file = str(file) if file is not None else None
+        self.field = field
+        self.value = value
+        self.reason = reason
+        parts = []
+        if self.file:
+            parts.append(self.file)
+        if field is not None:
+            parts.append(f"{field} = {value!r}" if value is not None else str(field))
+        parts.append(reason)
+        super().__init__(": ".join(parts))

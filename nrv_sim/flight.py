@@ -1,0 +1,193 @@
+"""High-level flights: one trajectory with its event table, criteria and summary.
+
+``fly(...)`` flies one offline trajectory (the timer logic in the loop) and
+returns a :class:`FlightResult` with the recorded trajectory, the event table,
+the deployment state, the touchdown speed and the recovery criteria.
+``fly_cases(...)`` flies many lanes at once (vectorised) and returns the arrays
+the optimiser needs.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import units as u
+from .batch import EVENT_NAMES, PHASE_NAMES, Flight
+from .config import Mission
+from .history import BoundSelect, History
+
+SCHEMA = "nrv-flight-summary/1"
+REPO = Path(__file__).resolve().parent.parent
+
+
+def code_version() -> str:
+    """git describe of the working tree (with -dirty), or 'unknown'."""
+    try:
+        out = subprocess.run(["git", "-C", str(REPO), "describe", "--always", "--dirty", "--abbrev=12"],
+                             capture_output=True, text=True, timeout=5)
+        if out.returncode == 0 and out.stdout.strip():
+            return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    try:
+        from importlib.metadata import version
+        return "nrv " + version("nrv")
+    except Exception:  # noqa: BLE001 - metadata may be missing
+        return "unknown"
+
+
+def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None, design_id=""):
+    from nrv_timers.core import HardwareModel, TimerBank, TimerSettings
+    td = mission.timer
+    th = np.broadcast_to(np.asarray(td.threshold_g if threshold_g is None else threshold_g, float), (n,))
+    ts = np.broadcast_to(np.asarray(td.t_sep_s if t_sep_s is None else t_sep_s, float), (n,))
+    tc = np.broadcast_to(np.asarray(td.t_cd_s if t_cd_s is None else t_cd_s, float), (n,))
+    if th.ptp() == 0 and ts.ptp() == 0 and tc.ptp() == 0 if hasattr(th, "ptp") else False:
+        settings = TimerSettings(float(th[0]), float(ts[0]), float(tc[0]), design_id)
+    else:
+        settings = [TimerSettings(float(a), float(b), float(c), design_id) for a, b, c in zip(th, ts, tc)]
+    return TimerBank(n, settings, hardware if hardware is not None else HardwareModel())
+
+
+def _state_english(st: dict) -> dict:
+    return {
+        "altitude_m": st["altitude_m"], "altitude_ft": u.m_to_ft(st["altitude_m"]),
+        "velocity_mps": st["velocity_mps"], "velocity_fps": u.mps_to_fps(st["velocity_mps"]),
+        "flight_path_angle_deg": u.rad_to_deg(st["flight_path_angle_rad"]),
+        "downrange_m": st["downrange_m"], "mach": st["mach"],
+        "reynolds_per_ft": u.per_m_to_per_ft(st["reynolds_per_m"]),
+        "q_pa": st["q_pa"], "q_psf": u.pa_to_psf(st["q_pa"]), "ax_g": st["ax_g"],
+        "ca": st["ca"], "ca_min": st["ca_min"], "ca_max": st["ca_max"],
+        "phase": PHASE_NAMES[int(st["phase"])],
+    }
+
+
+def _clean(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, (np.floating,)):
+        return _clean(float(v))
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    return v
+
+
+@dataclass
+class FlightResult:
+    flight: Flight
+    mission: Mission
+    settings: dict
+    history: dict
+    summary: dict = field(default_factory=dict)
+
+    def trajectory(self) -> dict:
+        return self.flight.trajectory(0)
+
+
+def criteria_check(mission: Mission, q_deploy_pa, h_deploy_m, v_touchdown_mps, deployed: bool, landed: bool) -> dict:
+    c = mission.criteria
+    g = c.ground_altitude_m
+    q_ok = bool(deployed and c.q_deploy_min_pa <= q_deploy_pa <= c.q_deploy_max_pa)
+    h_ok = bool(deployed and (h_deploy_m - g) >= c.deploy_altitude_min_m)
+    v_ok = bool(landed and deployed and v_touchdown_mps <= c.touchdown_speed_max_mps)
+    return {
+        "q_at_deployment": {"pass": q_ok, "value_psf": u.pa_to_psf(q_deploy_pa) if deployed else None,
+                            "min_psf": u.pa_to_psf(c.q_deploy_min_pa), "max_psf": u.pa_to_psf(c.q_deploy_max_pa)},
+        "deployment_altitude": {"pass": h_ok, "value_ft": u.m_to_ft(h_deploy_m - g) if deployed else None,
+                                "min_ft": u.m_to_ft(c.deploy_altitude_min_m), "above": "ground"},
+        "touchdown_speed": {"pass": v_ok, "value_fps": u.mps_to_fps(v_touchdown_mps) if landed else None,
+                            "max_fps": u.mps_to_fps(c.touchdown_speed_max_mps)},
+        "all_pass": q_ok and h_ok and v_ok,
+    }
+
+
+def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: dict, extra: dict | None = None) -> dict:
+    """The flight summary (schema ``nrv-flight-summary/1``, documented in docs/flight_summary.md)."""
+    evs = []
+    for e in fl.events_of(lane):
+        st = _state_english(e)
+        evs.append({"name": e["name"], "t_s": e["t_s"], **({"detail": e["detail"]} if e["detail"] else {}), "state": st})
+    def first(name):
+        t = fl.ev_t[name][lane]
+        if not np.isfinite(t):
+            return None
+        return {"t_s": float(t), **_state_english({k: float(v[lane]) for k, v in fl.ev_state[name].items()})}
+    dep = first("chute_deploy")
+    td = first("touchdown")
+    arm = first("armed")
+    pk = first("peak_q")
+    sep = first("separation")
+    crit = criteria_check(mission, dep["q_pa"] if dep else math.nan, dep["altitude_m"] if dep else math.nan,
+                          td["velocity_mps"] if td else math.nan, dep is not None, td is not None)
+    ph = fl.max_ax
+    opening = {
+        "drogue_peak_g": float(ph[2][lane]) if dep else None,
+        "main_peak_g": float(ph[3][lane]) if fl.ev_t["main_line_stretch"][lane] == fl.ev_t["main_line_stretch"][lane] else None,
+    }
+    s = {
+        "schema": SCHEMA,
+        "mission": mission.vehicle.name,
+        "settings": settings,
+        "ca_history": history,
+        "events": evs,
+        "deployment": ({"t_s": dep["t_s"], "q_psf": dep["q_psf"], "q_pa": dep["q_pa"], "h_ft": dep["altitude_ft"],
+                        "h_m": dep["altitude_m"], "mach": dep["mach"], "velocity_fps": dep["velocity_fps"],
+                        "velocity_mps": dep["velocity_mps"]} if dep else None),
+        "arming_t_s": arm["t_s"] if arm else None,
+        "separation_t_s": sep["t_s"] if sep else None,
+        "peak_q": ({"t_s": pk["t_s"], "q_psf": pk["q_psf"], "q_pa": pk["q_pa"], "h_ft": pk["altitude_ft"]} if pk else None),
+        "arming_to_peak_q_s": (pk["t_s"] - arm["t_s"]) if (pk and arm) else None,
+        "peak_ax_g": float(ph[0][lane]),
+        "touchdown": ({"t_s": td["t_s"], "speed_fps": td["velocity_fps"], "speed_mps": td["velocity_mps"],
+                       "downrange_ft": u.m_to_ft(td["downrange_m"])} if td else None),
+        "opening_load": opening,
+        "criteria": crit,
+        "late_command_s": float(fl.late_commands_s[lane]),
+        "provenance": {
+            "code_version": code_version(),
+            "hashes": mission.hashes(),
+            "data_hash": mission.data_hash(),
+            "mission_file": mission.path,
+            "atmosphere": fl.atm.parameters["model"] if hasattr(fl.atm, "parameters") else "us1962",
+            "rtol": fl.rtol,
+            "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        },
+    }
+    if extra:
+        s.update(extra)
+    return _clean(s)
+
+
+def fly(mission: Mission, *, ca_before="nominal", ca_after="nominal", history: History | None = None,
+        gamma0_deg=None, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None,
+        density_scale=1.0, mass_scale=1.0, velocity0_fps=None, record=True, stop="touchdown",
+        rtol=None, output_dt_s=0.0) -> FlightResult:
+    """Fly one trajectory (SI inside; English arguments named so)."""
+    timer = make_timer(mission, 1, threshold_g=threshold_g, t_sep_s=t_sep_s, t_cd_s=t_cd_s, hardware=hardware)
+    hist = history if history is not None else BoundSelect(ca_before, ca_after)
+    g0 = None if gamma0_deg is None else u.deg_to_rad(gamma0_deg)
+    v0 = None if velocity0_fps is None else u.fps_to_mps(velocity0_fps)
+    fl = Flight(mission, 1, timer=timer, history=hist, gamma0_rad=g0, velocity0_mps=v0,
+                density_scale=density_scale, mass_scale=mass_scale, record=record, stop=stop, rtol=rtol,
+                output_dt_s=output_dt_s)
+    fl.run()
+    s0 = timer.settings(0)
+    settings = {"threshold_g": s0.threshold_g, "t_sep_s": s0.t_sep_s, "t_cd_s": s0.t_cd_s,
+                "gamma0_deg": u.rad_to_deg(float(fl.ev_state["start"]["flight_path_angle_rad"][0])),
+                "velocity0_fps": u.mps_to_fps(float(fl.ev_state["start"]["velocity_mps"][0])),
+                "altitude0_ft": u.m_to_ft(float(fl.ev_state["start"]["altitude_m"][0])),
+                "density_scale": float(np.asarray(density_scale).ravel()[0]),
+                "mass_scale": float(np.asarray(mass_scale).ravel()[0])}
+    hd = hist.describe()
+    res = FlightResult(fl, mission, settings, hd)
+    res.summary = summarize(fl, mission, 0, settings, hd)
+    return res

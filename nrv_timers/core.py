@@ -1,0 +1,819 @@
+"""Onboard NRV timer logic (g-switch + separation timer + chute timer), vectorised.
+
+This module is the ONLY implementation of the timer logic.  It is used by the
+offline batch integrator (``nrv_sim.batch``, N lanes = N trajectories at once)
+and, with ``n=1``, by the ROS 2 timer node.  It never imports rclpy and never
+looks at altitude or velocity: its only inputs are the *sensed axial
+acceleration* (via the crossing / sample calls below) and the timer's own clock.
+
+Hardware (paper, Table 3): a g-switch closes (state ARMED, latched) when the
+sensed axial acceleration reaches ``threshold_g`` (35 g); the separation command
+fires ``t_sep_s`` (2.5 s) after arming; the chute command fires ``t_cd_s``
+(8.14 s) after the separation command.
+
+States (``TimerState``): SAFE -> ARMED -> SEPARATED -> CHUTE.  Transitions only go
+forward; ARMED is latched (never a second arming).
+
+Time bases
+----------
+* ``t`` = true simulation time [s]; power-on at ``t = 0``.  Every time the bank
+  reports (``t_arm_s``, ``t_sep_fire_s``, ``t_cd_fire_s``, event stamps,
+  ``next_time_s()``) is true time.
+* ``tau`` = the timer's own clock: ``tau = t * (1 + clock_drift_ppm*1e-6)``.
+  Tick edges are at ``k * clock_tick_s`` of ``tau`` (k integer, counted from power-on).
+
+Hardware model (``HardwareModel``, all zero = the paper's ideal model)
+------------------------------------------------------------------------
+* closing level (sensed) ``L = threshold_g + threshold_offset_g``; sensed
+  acceleration = ``ax_true + bias_g (+ noise)``.  In terms of the TRUE axial
+  acceleration the simulator computes, the watch level is ``L - bias_g``.  The
+  switch condition is ``sensed >= L`` (reaching the level counts).
+* Continuous g-switch (``sample_rate_hz == 0``): the simulator locates crossings of
+  ``watch_level_g()`` and reports them with ``on_crossing``.
+    - ``dwell_s == 0``: ARMED exactly at the rising crossing time.
+    - ``dwell_s > 0``: a rising crossing at ``t_c`` starts a dwell
+      (``dwell_start``); if no falling crossing occurs before ``t_c + dwell_s`` the
+      switch latches at exactly ``t_c + dwell_s`` (the simulator gets that time from
+      ``next_time_s()`` and calls ``on_time``).  A falling crossing strictly before
+      the dwell end resets the dwell (``dwell_reset``; watch direction back to +1).
+      TIE RULE: a falling crossing at (within 1e-12 s of) the dwell end ARMS: the
+      signal was ``>= L`` on the whole closed interval ``[t_c, t_c + dwell_s]``
+      (at a crossing instant the signal equals the level).  Same "ties fire" rule
+      as the deadlines.
+    - The bank does not re-check the acceleration at the dwell end: it relies on
+      the simulator reporting falling crossings.
+    - The bank assumes the signal starts below the level.  If it may not (start of
+      a simulation, after ``load``), call ``sync_level(lanes, t, ax_true_g)``,
+      which treats a disagreement as a crossing at ``t``.
+* Sampled accelerometer (``sample_rate_hz > 0``): samples at true times
+  ``t_k = k / sample_rate_hz``, k = 0, 1, 2, ...; the logic acts on samples only
+  (``watch_level_g`` direction 0 for these lanes; ``on_crossing`` ignores them).
+  ``next_time_s()`` gives the next sample time (strictly after the last processed
+  sample) while the lane is SAFE; sampling stops once ARMED (the switch is
+  latched).  Sensed sample = ``ax_true_g + bias_g + noise_sigma_g * z_k`` with
+  ``z_k`` the k-th draw of ``np.random.default_rng([seed, lane]).standard_normal``
+  (deterministic: the k-th sample of a lane always gets the same ``z_k``, however
+  the calls are split).  A *run* is a sequence of consecutive samples with
+  ``sensed >= L``; the first sample of a run counts at its own time.  ARMED at the
+  first sample ``t_k`` with ``t_k - t_run_start >= dwell_s`` (1e-12 s tolerance).
+  Hence ``dwell_s == 0`` arms on the first qualifying sample, and any
+  ``dwell_s > 0`` rejects a one-sample spike (a spike of m samples is rejected when
+  ``dwell_s > (m-1)/rate``).  ``dwell_start``/``dwell_reset`` events are logged for
+  runs only when ``dwell_s > 0``.
+    - ``on_time`` should be called exactly at the sample time with the true
+      acceleration at that time.  If it is called late, the supplied acceleration
+      is used for the LATEST due sample; the earlier due samples are counted as
+      missed (``samples_missed``), still consume their noise draws, and break a
+      run in progress (``dwell_reset`` with detail "missed ...").
+* Deadlines (timer clock, computed once at arming; settings are locked then):
+  ``tau_arm = t_arm * (1 + d)``; ``tau_sep = tick_ceil(tau_arm + t_sep_s)``;
+  ``tau_cd = tick_ceil(tau_sep + t_cd_s)``; true time = ``tau / (1 + d)``.
+  ``tick_ceil`` = first tick edge at or after the value; a value within 1e-12 s
+  (or 4 ulp) of an edge counts as ON the edge (robust to float noise).  With the
+  ideal model the fire times are bit-identical to ``ideal_fire_times``.
+* Dwell and sampling are in true time (the switch and the accelerometer are not
+  driven by the timer clock).
+
+Calling protocol
+----------------
+* ``on_time(lanes, t, ax_true_g)`` must be called at (or after) ``next_time_s()``.
+  Everything due at ``<= t + 1e-12`` is processed, in time order, each event
+  stamped with ITS OWN time (not the call time): e.g. a late call with both
+  deadlines due fires separation then chute, stamped with their deadlines.  A
+  deadline exactly equal to ``t`` fires (ties fire).  ``t_sep_s == 0`` fires the
+  separation in the same call as the arming.
+* ``on_crossing(lanes, t, direction)``: the simulator located a crossing of the
+  watch level exactly at ``t``.  Time events due at ``<= t`` are processed first
+  (so separation/chute events can also come out of ``on_crossing``), then the
+  crossing, then anything the crossing made due (arming with ``t_sep_s == 0``).
+  Crossings that do not match the watch direction are ignored.
+* ``lanes`` = integer index array (unique within a call) or scalar, or a boolean
+  mask of length n; ``t_s``, ``direction``, ``ax_true_g`` are scalars or arrays
+  matching ``lanes`` (each lane may be at its own time).  Calling ``on_time`` for
+  lanes with nothing due is a cheap no-op.
+* Per lane, call times must not go backwards (``ValueError``).
+* Both ``on_*`` return ALL events of the call, sorted by time; the fired commands
+  are the events of kind ``"separation"`` / ``"chute"``.
+* ``load``: refused when invalid (reason = ``"field=value: reason"``), when the lane
+  is not SAFE (``"locked: ARMED at t=... s"``) and also while the g-switch is
+  dwelling (``"busy: dwelling since t=... s"``) because the dwell was started
+  against the old level.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import numbers
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+__all__ = [
+    "TimerState",
+    "TimerSettings",
+    "HardwareModel",
+    "SettingsLimits",
+    "SettingsError",
+    "TimerEvent",
+    "TimerBank",
+    "validate_settings",
+    "validate_hardware",
+    "ideal_fire_times",
+    "tick_ceil",
+    "TIME_TOL_S",
+    "EVENT_KINDS",
+    "COMMAND_KINDS",
+]
+
+#: absolute time tolerance [s] for "due" tests, tick edges and dwell ends
+TIME_TOL_S = 1e-12
+#: maximum |clock drift| [ppm] (exclusive)
+MAX_DRIFT_PPM = 1e5
+
+EVENT_KINDS = (
+    "settings_accepted",
+    "settings_refused",
+    "armed",
+    "dwell_start",
+    "dwell_reset",
+    "separation",
+    "chute",
+)
+COMMAND_KINDS = ("separation", "chute")
+# tie-break order of events with equal time within one lane
+_KIND_ORDER = {
+    "settings_accepted": 0,
+    "settings_refused": 0,
+    "dwell_reset": 1,
+    "dwell_start": 2,
+    "armed": 3,
+    "separation": 4,
+    "chute": 5,
+}
+
+
+class TimerState(enum.IntEnum):
+    SAFE = 0
+    ARMED = 1
+    SEPARATED = 2
+    CHUTE = 3  # both commands fired
+
+
+@dataclass(frozen=True)
+class TimerSettings:
+    threshold_g: float = 35.0
+    t_sep_s: float = 2.5
+    t_cd_s: float = 8.14
+    design_id: str = ""
+
+
+@dataclass(frozen=True)
+class HardwareModel:
+    """Non-ideal hardware; all zero = the paper's ideal model."""
+
+    clock_tick_s: float = 0.0
+    clock_drift_ppm: float = 0.0
+    threshold_offset_g: float = 0.0
+    dwell_s: float = 0.0
+    sample_rate_hz: float = 0.0
+    noise_sigma_g: float = 0.0
+    bias_g: float = 0.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SettingsLimits:
+    """Inclusive (lo, hi) ranges for the loadable settings."""
+
+    threshold_g: tuple[float, float] = (5.0, 100.0)
+    t_sep_s: tuple[float, float] = (0.0, 60.0)
+    t_cd_s: tuple[float, float] = (0.001, 300.0)
+
+
+class SettingsError(ValueError):
+    """A refused setting / hardware parameter.  ``str()`` is one line ``field=value: reason``."""
+
+    def __init__(self, field: str, value, reason: str):
+        self.field = field
+        self.value = value
+        self.reason = reason
+        super().__init__(self.__str__())
+
+    def __str__(self) -> str:
+        v = repr(self.value) if isinstance(self.value, str) else str(self.value)
+        return f"{self.field}={v}: {self.reason}".replace("\n", " ")
+
+    def __reduce__(self):
+        return (SettingsError, (self.field, self.value, self.reason))
+
+
+@dataclass(frozen=True)
+class TimerEvent:
+    lane: int
+    t_s: float
+    kind: str
+    detail: str = ""
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+def _check_real(field: str, value) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise SettingsError(field, value, "not a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise SettingsError(field, value, "not finite")
+    return v
+
+
+def _check_limits(limits: SettingsLimits) -> None:
+    for f in ("threshold_g", "t_sep_s", "t_cd_s"):
+        pair = getattr(limits, f)
+        try:
+            lo, hi = float(pair[0]), float(pair[1])
+        except Exception:
+            raise SettingsError(f"limits.{f}", pair, "not a (lo, hi) pair") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise SettingsError(f"limits.{f}", pair, "need finite lo <= hi")
+
+
+def validate_settings(s: TimerSettings, limits: SettingsLimits = SettingsLimits()) -> None:
+    """Raise ``SettingsError`` naming the offending field, else return None.
+
+    Each value must be a finite real number within the inclusive limits; in any
+    case ``t_sep_s >= 0`` and ``t_cd_s > 0``; ``design_id`` must be a str.
+    """
+    if not isinstance(s, TimerSettings):
+        raise SettingsError("settings", type(s).__name__, "not a TimerSettings")
+    _check_limits(limits)
+    for f in ("threshold_g", "t_sep_s", "t_cd_s"):
+        v = _check_real(f, getattr(s, f))
+        if f == "t_sep_s" and v < 0.0:
+            raise SettingsError(f, getattr(s, f), "must be >= 0")
+        if f == "t_cd_s" and v <= 0.0:
+            raise SettingsError(f, getattr(s, f), "must be > 0")
+        if f == "threshold_g" and v <= 0.0:
+            raise SettingsError(f, getattr(s, f), "must be > 0")
+        lo, hi = getattr(limits, f)
+        if not (lo <= v <= hi):
+            raise SettingsError(f, getattr(s, f), f"out of range [{lo:g}, {hi:g}]")
+    if not isinstance(s.design_id, str):
+        raise SettingsError("design_id", s.design_id, "not a str")
+
+
+def validate_hardware(hw: HardwareModel) -> None:
+    """Raise ``SettingsError`` naming the offending field, else return None."""
+    if not isinstance(hw, HardwareModel):
+        raise SettingsError("hardware", type(hw).__name__, "not a HardwareModel")
+    for f in ("clock_tick_s", "dwell_s", "sample_rate_hz", "noise_sigma_g"):
+        v = _check_real(f, getattr(hw, f))
+        if v < 0.0:
+            raise SettingsError(f, getattr(hw, f), "must be >= 0")
+    d = _check_real("clock_drift_ppm", hw.clock_drift_ppm)
+    if not abs(d) < MAX_DRIFT_PPM:
+        raise SettingsError("clock_drift_ppm", hw.clock_drift_ppm, f"|drift| must be < {MAX_DRIFT_PPM:g} ppm")
+    _check_real("threshold_offset_g", hw.threshold_offset_g)
+    _check_real("bias_g", hw.bias_g)
+    if float(hw.noise_sigma_g) > 0.0 and float(hw.sample_rate_hz) == 0.0:
+        raise SettingsError("noise_sigma_g", hw.noise_sigma_g, "noise needs a sampled accelerometer (sample_rate_hz > 0)")
+    if isinstance(hw.seed, (bool, np.bool_)) or not isinstance(hw.seed, numbers.Integral):
+        raise SettingsError("seed", hw.seed, "not an integer")
+    if int(hw.seed) < 0:
+        raise SettingsError("seed", hw.seed, "must be >= 0")
+
+
+def _check_level(threshold_g: float, hw: HardwareModel) -> None:
+    if not float(threshold_g) + float(hw.threshold_offset_g) > 0.0:
+        raise SettingsError(
+            "threshold_offset_g",
+            hw.threshold_offset_g,
+            f"closing level threshold_g + offset = {float(threshold_g) + float(hw.threshold_offset_g):g} g must be > 0",
+        )
+
+
+# ----------------------------------------------------------------------------- pure helpers
+
+
+def tick_ceil(tau_s, tick_s):
+    """First tick edge ``k*tick`` at or after ``tau`` (elementwise; tick 0 = exact).
+
+    A value within ``max(1e-12 s, 4 ulp)`` of an edge counts as on that edge.
+    """
+    tau = np.asarray(tau_s, dtype=float)
+    tick = np.asarray(tick_s, dtype=float)
+    tau_b, tick_b = np.broadcast_arrays(tau, tick)
+    out = np.array(tau_b, dtype=float, copy=True)
+    m = tick_b > 0.0
+    if np.any(m):
+        x = tau_b[m]
+        tk = tick_b[m]
+        q = x / tk
+        k_near = np.round(q)
+        tol = np.maximum(TIME_TOL_S, 4.0 * np.spacing(np.abs(x)))
+        on_edge = np.abs(x - k_near * tk) <= tol
+        out[m] = np.where(on_edge, k_near, np.ceil(q)) * tk
+    if out.ndim == 0:
+        return float(out)
+    return out
+
+
+def ideal_fire_times(t_arm_s, settings: TimerSettings):
+    """Ideal-model fire times ``(t_sep_fire, t_cd_fire)`` for arming at ``t_arm_s``.
+
+    ``t_sep_fire = t_arm + t_sep_s``; ``t_cd_fire = t_sep_fire + t_cd_s`` (same
+    float operations as the bank, so the ideal bank reproduces these bit for bit).
+    """
+    if isinstance(t_arm_s, numbers.Real):
+        ts = float(t_arm_s) + float(settings.t_sep_s)
+        return ts, ts + float(settings.t_cd_s)
+    t = np.asarray(t_arm_s, dtype=float)
+    ts = t + float(settings.t_sep_s)
+    return ts, ts + float(settings.t_cd_s)
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.12g}"
+
+
+# ----------------------------------------------------------------------------- the bank
+
+
+class TimerBank:
+    """N independent flight timers (lanes), numpy-vectorised.  See the module docstring."""
+
+    def __init__(
+        self,
+        n: int,
+        settings: TimerSettings | Sequence[TimerSettings],
+        hw: HardwareModel | Sequence[HardwareModel] = HardwareModel(),
+        limits: SettingsLimits = SettingsLimits(),
+    ):
+        if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral) or int(n) < 1:
+            raise ValueError(f"n={n!r}: need an integer >= 1")
+        n = int(n)
+        self.n = n
+        _check_limits(limits)
+        self.limits = limits
+
+        s_list = self._per_lane(settings, TimerSettings, "settings")
+        h_list = self._per_lane(hw, HardwareModel, "hw")
+        # validate everything before building anything
+        for i, (s, h) in enumerate(zip(s_list, h_list)):
+            try:
+                validate_settings(s, limits)
+                validate_hardware(h)
+                _check_level(s.threshold_g, h)
+            except SettingsError as e:
+                raise (SettingsError(e.field, e.value, f"{e.reason} (lane {i})") if n > 1 else e) from None
+        self._settings: list[TimerSettings] = list(s_list)
+        self._hw: list[HardwareModel] = list(h_list)
+
+        # settings arrays
+        self._threshold_g = np.array([float(s.threshold_g) for s in s_list])
+        self._t_sep = np.array([float(s.t_sep_s) for s in s_list])
+        self._t_cd = np.array([float(s.t_cd_s) for s in s_list])
+        # hardware arrays
+        if len(set(map(id, h_list))) == 1:
+            h0 = h_list[0]
+            full = lambda v, dt=float: np.full(n, v, dtype=dt)  # noqa: E731
+            self._tick = full(float(h0.clock_tick_s))
+            self._drift = full(float(h0.clock_drift_ppm))
+            self._offset = full(float(h0.threshold_offset_g))
+            self._dwell = full(float(h0.dwell_s))
+            self._rate = full(float(h0.sample_rate_hz))
+            self._sigma = full(float(h0.noise_sigma_g))
+            self._bias = full(float(h0.bias_g))
+            self._seed = full(int(h0.seed), np.int64)
+        else:
+            self._tick = np.array([float(h.clock_tick_s) for h in h_list])
+            self._drift = np.array([float(h.clock_drift_ppm) for h in h_list])
+            self._offset = np.array([float(h.threshold_offset_g) for h in h_list])
+            self._dwell = np.array([float(h.dwell_s) for h in h_list])
+            self._rate = np.array([float(h.sample_rate_hz) for h in h_list])
+            self._sigma = np.array([float(h.noise_sigma_g) for h in h_list])
+            self._bias = np.array([float(h.bias_g) for h in h_list])
+            self._seed = np.array([int(h.seed) for h in h_list], dtype=np.int64)
+        self._clock_f = 1.0 + self._drift * 1e-6
+        self._sampled = self._rate > 0.0
+        self._cont = ~self._sampled
+        self._has_dwell = self._dwell > 0.0
+
+        # dynamic state
+        self._state = np.zeros(n, dtype=np.int8)
+        self._t_arm = np.full(n, np.nan)
+        self._t_sep_fire = np.full(n, np.nan)
+        self._t_cd_fire = np.full(n, np.nan)
+        self._tau_sep = np.full(n, np.nan)
+        self._tau_cd = np.full(n, np.nan)
+        self._sep_due = np.full(n, np.inf)
+        self._cd_due = np.full(n, np.inf)
+        self._dwell_start = np.full(n, np.nan)  # continuous dwell start / sampled run start
+        self._dwell_end = np.full(n, np.inf)  # continuous lanes only
+        self._k_last = np.full(n, -1, dtype=np.int64)  # last processed sample index
+        self._missed = np.zeros(n, dtype=np.int64)
+        self._t_last = np.full(n, -np.inf)
+
+        # caches (updated on change)
+        self._close_level = self._threshold_g + self._offset  # sensed
+        self._level = self._close_level - self._bias  # true
+        self._dir = np.zeros(n, dtype=np.int8)
+        self._next = np.full(n, np.inf)
+        self._refresh(np.arange(n))
+
+        # noise streams (block-buffered; identical to one-at-a-time draws)
+        noisy = np.nonzero(self._sigma > 0.0)[0]
+        self._noise_slot = np.full(n, -1, dtype=np.int64)
+        self._noise_slot[noisy] = np.arange(noisy.size)
+        self._noise_B = int(max(16, min(1024, (1 << 20) // max(1, noisy.size))))
+        self._rngs = [np.random.default_rng([int(self._seed[i]), int(i)]) for i in noisy]
+        self._noise_buf = np.empty((noisy.size, self._noise_B))
+        for j, r in enumerate(self._rngs):
+            self._noise_buf[j] = r.standard_normal(self._noise_B)
+        self._noise_base = np.zeros(noisy.size, dtype=np.int64)
+
+        self.events: list[TimerEvent] = [
+            TimerEvent(i, math.nan, "settings_accepted", self._settings_detail(s)) for i, s in enumerate(s_list)
+        ]
+
+    # ------------------------------------------------------------------ construction helpers
+    def _per_lane(self, obj, cls, name):
+        if isinstance(obj, cls):
+            return [obj] * self.n
+        if isinstance(obj, (str, bytes)) or not isinstance(obj, Sequence):
+            raise TypeError(f"{name}: expected {cls.__name__} or a sequence of {self.n}")
+        lst = list(obj)
+        if len(lst) != self.n:
+            raise ValueError(f"{name}: got {len(lst)} entries for n={self.n} lanes")
+        return lst
+
+    @staticmethod
+    def _settings_detail(s: TimerSettings) -> str:
+        return f"threshold_g={s.threshold_g} t_sep_s={s.t_sep_s} t_cd_s={s.t_cd_s} design_id={s.design_id!r}"
+
+    # ------------------------------------------------------------------ read-only views
+    state = property(lambda self: _ro(self._state), doc="TimerState per lane (int8)")
+    t_arm_s = property(lambda self: _ro(self._t_arm), doc="true arm time, nan until armed")
+    t_sep_fire_s = property(lambda self: _ro(self._t_sep_fire), doc="true separation command time, nan until fired")
+    t_cd_fire_s = property(lambda self: _ro(self._t_cd_fire), doc="true chute command time, nan until fired")
+    tau_sep_s = property(lambda self: _ro(self._tau_sep), doc="separation deadline on the timer clock (nan until armed)")
+    tau_cd_s = property(lambda self: _ro(self._tau_cd), doc="chute deadline on the timer clock (nan until armed)")
+    threshold_g = property(lambda self: _ro(self._threshold_g))
+    t_sep_s = property(lambda self: _ro(self._t_sep))
+    t_cd_s = property(lambda self: _ro(self._t_cd))
+    clock_tick_s = property(lambda self: _ro(self._tick))
+    clock_drift_ppm = property(lambda self: _ro(self._drift))
+    threshold_offset_g = property(lambda self: _ro(self._offset))
+    dwell_s = property(lambda self: _ro(self._dwell))
+    sample_rate_hz = property(lambda self: _ro(self._rate))
+    noise_sigma_g = property(lambda self: _ro(self._sigma))
+    bias_g = property(lambda self: _ro(self._bias))
+    seed = property(lambda self: _ro(self._seed))
+    samples_missed = property(lambda self: _ro(self._missed), doc="due samples skipped by late on_time calls")
+
+    def settings(self, lane: int) -> TimerSettings:
+        return self._settings[self._lane(lane)]
+
+    def hardware(self, lane: int) -> HardwareModel:
+        return self._hw[self._lane(lane)]
+
+    @property
+    def design_id(self) -> list[str]:
+        return [s.design_id for s in self._settings]
+
+    def locked(self) -> np.ndarray:
+        """True where the settings can no longer be changed (lane not SAFE)."""
+        return self._state != TimerState.SAFE
+
+    def dwelling(self) -> np.ndarray:
+        """True where a dwell (continuous) or a qualifying sample run (sampled) is in progress."""
+        return (self._state == TimerState.SAFE) & ~np.isnan(self._dwell_start)
+
+    def watch_level_g(self) -> tuple[np.ndarray, np.ndarray]:
+        """(level_g, direction) per lane in TRUE axial acceleration (read-only, cached).
+
+        Continuous lanes: SAFE & not dwelling -> +1 (report the rising crossing);
+        dwelling -> -1 (report a falling crossing); otherwise 0.  Sampled lanes: 0.
+        """
+        return _ro(self._level), _ro(self._dir)
+
+    def next_time_s(self) -> np.ndarray:
+        """Next true time at which ``on_time`` must be called, per lane (inf if none; read-only, cached)."""
+        return _ro(self._next)
+
+    def commands_since(self, start: int = 0) -> list[TimerEvent]:
+        """Separation/chute events in ``events[start:]``."""
+        return [e for e in self.events[start:] if e.kind in COMMAND_KINDS]
+
+    # ------------------------------------------------------------------ settings
+    def load(self, lane: int, settings: TimerSettings, t_s: float = math.nan) -> tuple[bool, str]:
+        """Load new settings into one lane.  Returns (accepted, reason); logs the decision."""
+        i = self._lane(lane)
+        t = float(t_s) if isinstance(t_s, numbers.Real) else math.nan
+        reason = None
+        st = int(self._state[i])
+        if st != TimerState.SAFE:
+            reason = f"locked: {TimerState(st).name} (armed at t={_fmt(self._t_arm[i])} s)"
+        elif not math.isnan(self._dwell_start[i]):
+            reason = f"busy: g-switch dwelling since t={_fmt(self._dwell_start[i])} s"
+        else:
+            try:
+                validate_settings(settings, self.limits)
+                _check_level(settings.threshold_g, self._hw[i])
+            except SettingsError as e:
+                reason = str(e)
+        if reason is not None:
+            self.events.append(TimerEvent(i, t, "settings_refused", reason))
+            return False, reason
+        self._settings[i] = settings
+        self._threshold_g[i] = float(settings.threshold_g)
+        self._t_sep[i] = float(settings.t_sep_s)
+        self._t_cd[i] = float(settings.t_cd_s)
+        self._close_level[i] = self._threshold_g[i] + self._offset[i]
+        self._level[i] = self._close_level[i] - self._bias[i]
+        self.events.append(TimerEvent(i, t, "settings_accepted", self._settings_detail(settings)))
+        return True, "accepted"
+
+    # ------------------------------------------------------------------ input normalisation
+    def _lane(self, lane) -> int:
+        if isinstance(lane, (bool, np.bool_)) or not isinstance(lane, numbers.Integral):
+            raise TypeError(f"lane={lane!r}: not an integer")
+        i = int(lane)
+        if not 0 <= i < self.n:
+            raise IndexError(f"lane={i}: out of range [0, {self.n})")
+        return i
+
+    def _lanes_t(self, lanes, t_s):
+        idx = np.atleast_1d(np.asarray(lanes))
+        if idx.dtype == bool and idx.shape == (self.n,):
+            idx = np.nonzero(idx)[0]  # a boolean lane mask is accepted too
+        if idx.dtype.kind not in "iu":
+            raise TypeError("lanes must be integer indices")
+        idx = idx.astype(np.intp, copy=False).ravel()
+        if idx.size and (idx.min() < 0 or idx.max() >= self.n):
+            raise IndexError(f"lanes out of range [0, {self.n})")
+        if idx.size > 1 and np.bincount(idx, minlength=self.n).max() > 1:
+            raise ValueError("lanes must be unique within one call")
+        t = np.broadcast_to(np.asarray(t_s, dtype=float), idx.shape).astype(float)
+        if not np.all(np.isfinite(t)):
+            raise ValueError("t_s must be finite")
+        back = t < self._t_last[idx] - TIME_TOL_S
+        if np.any(back):
+            j = int(np.argmax(back))
+            raise ValueError(
+                f"lane {int(idx[j])}: time went backwards (t={_fmt(t[j])} s < last call {_fmt(self._t_last[idx[j]])} s)"
+            )
+        return idx, t
+
+    # ------------------------------------------------------------------ public event calls
+    def on_crossing(self, lanes, t_s, direction) -> list[TimerEvent]:
+        """The simulator located a crossing of ``watch_level_g()`` exactly at ``t_s``.
+
+        ``direction`` +1 = rising (arm, or start a dwell), -1 = falling (resets a dwell
+        in progress unless the dwell already ended, see the tie rule).  Crossings
+        that do not match the lane's watch direction, and crossings on sampled lanes,
+        are ignored.  Returns all events of the call, in time order.
+        """
+        idx, t = self._lanes_t(lanes, t_s)
+        dirn = np.sign(np.broadcast_to(np.asarray(direction, dtype=float), idx.shape))
+        ev: list[tuple] = []
+        self._advance(idx, t, None, ev)  # time events due at <= t happen first
+
+        cont_safe = self._cont[idx] & (self._state[idx] == TimerState.SAFE)
+        dw = ~np.isnan(self._dwell_start[idx])
+        # rising crossings
+        rise = cont_safe & ~dw & (dirn > 0)
+        if np.any(rise):
+            has_dw = self._has_dwell[idx]
+            a = rise & ~has_dw
+            if np.any(a):
+                self._arm(idx[a], t[a], ev, None)
+            b = rise & has_dw
+            if np.any(b):
+                ib, tb = idx[b], t[b]
+                self._dwell_start[ib] = tb
+                self._dwell_end[ib] = tb + self._dwell[ib]
+                for i, ti, te in zip(ib.tolist(), tb.tolist(), self._dwell_end[ib].tolist()):
+                    ev.append((ti, i, "dwell_start", f"rising crossing; latches at t={_fmt(te)} s"))
+        # falling crossings (the dwell end is > t here, else _advance armed already)
+        fall = cont_safe & dw & (dirn < 0)
+        if np.any(fall):
+            ifl, tf = idx[fall], t[fall]
+            for i, ti, ts in zip(ifl.tolist(), tf.tolist(), self._dwell_start[ifl].tolist()):
+                ev.append((ti, i, "dwell_reset", f"falling crossing after {_fmt(ti - ts)} s of dwell"))
+            self._dwell_start[ifl] = np.nan
+            self._dwell_end[ifl] = np.inf
+        self._advance(idx, t, None, ev)  # e.g. t_sep_s == 0 after arming
+        return self._finish(idx, t, ev)
+
+    def on_time(self, lanes, t_s, ax_true_g=None) -> list[TimerEvent]:
+        """Process everything due at ``<= t_s`` (deadlines, dwell end, the latest due sample).
+
+        ``ax_true_g`` = TRUE axial acceleration at ``t_s`` (needed when a sample is due
+        on a sampled lane; may be None otherwise).  Returns all events of the call,
+        in time order, each stamped with its own time.
+        """
+        idx, t = self._lanes_t(lanes, t_s)
+        ax = None if ax_true_g is None else np.broadcast_to(np.asarray(ax_true_g, dtype=float), idx.shape)
+        # only lanes with something due can change (next_time_s covers every time event)
+        due = self._next[idx] <= t + TIME_TOL_S
+        if not due.all():
+            if idx.size:
+                self._t_last[idx] = np.maximum(self._t_last[idx], t)
+            if not due.any():
+                return []
+            idx, t = idx[due], t[due]
+            ax = None if ax is None else ax[due]
+        ev: list[tuple] = []
+        self._advance(idx, t, ax, ev, need_samples=True)
+        return self._finish(idx, t, ev)
+
+    def sync_level(self, lanes, t_s, ax_true_g) -> list[TimerEvent]:
+        """Tell continuous lanes the true acceleration at ``t_s`` without a crossing search
+        (start of a simulation, after ``load``): if the switch condition disagrees with
+        the watch direction, it is treated as a crossing at ``t_s``.  Sampled lanes ignore it."""
+        idx, t = self._lanes_t(lanes, t_s)
+        ax = np.broadcast_to(np.asarray(ax_true_g, dtype=float), idx.shape)
+        above = ax >= self._level[idx]
+        d = self._dir[idx]
+        dirn = np.where((d > 0) & above, 1, np.where((d < 0) & ~above, -1, 0))
+        return self.on_crossing(idx, t, dirn)
+
+    # ------------------------------------------------------------------ internals
+    def _finish(self, idx, t, ev) -> list[TimerEvent]:
+        if idx.size:
+            self._t_last[idx] = np.maximum(self._t_last[idx], t)  # lanes are unique
+        self._refresh(idx)
+        ev.sort(key=lambda e: (e[0], e[1], _KIND_ORDER[e[2]]))
+        out = [TimerEvent(i, ti, k, d) for (ti, i, k, d) in ev]
+        self.events.extend(out)
+        return out
+
+    def _refresh(self, idx: np.ndarray) -> None:
+        st = self._state[idx]
+        safe = st == TimerState.SAFE
+        cont = self._cont[idx]
+        dw = ~np.isnan(self._dwell_start[idx])
+        nxt = np.where(st == TimerState.ARMED, self._sep_due[idx], np.inf)
+        nxt = np.where(st == TimerState.SEPARATED, self._cd_due[idx], nxt)
+        nxt = np.where(safe & cont & dw, self._dwell_end[idx], nxt)
+        samp = safe & ~cont
+        if np.any(samp):
+            j = idx[samp]
+            nxt[samp] = (self._k_last[j] + 1) / self._rate[j]
+        self._next[idx] = nxt
+        self._dir[idx] = np.where(safe & cont, np.where(dw, -1, 1), 0)
+
+    def _noise(self, lanes: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """z_k for the given (noisy) lanes; k non-decreasing per lane across calls."""
+        slot = self._noise_slot[lanes]
+        B = self._noise_B
+        off = k - self._noise_base[slot]
+        need = off >= B
+        if np.any(need):
+            for s, o in zip(slot[need].tolist(), off[need].tolist()):
+                nb = o // B
+                draws = self._rngs[s].standard_normal(nb * B)
+                self._noise_buf[s] = draws[-B:]
+                self._noise_base[s] += nb * B
+            off = k - self._noise_base[slot]
+        return self._noise_buf[slot, off]
+
+    def _arm(self, lanes: np.ndarray, t_arm: np.ndarray, ev: list, details) -> None:
+        f = self._clock_f[lanes]
+        tick = self._tick[lanes]
+        tau_arm = t_arm * f
+        tau_sep = tick_ceil(tau_arm + self._t_sep[lanes], tick)
+        tau_cd = tick_ceil(tau_sep + self._t_cd[lanes], tick)
+        self._state[lanes] = TimerState.ARMED
+        self._t_arm[lanes] = t_arm
+        self._tau_sep[lanes] = tau_sep
+        self._tau_cd[lanes] = tau_cd
+        self._sep_due[lanes] = tau_sep / f
+        self._cd_due[lanes] = tau_cd / f
+        self._dwell_start[lanes] = np.nan
+        self._dwell_end[lanes] = np.inf
+        if details is None:
+            cl = self._close_level[lanes].tolist()
+            dw = self._dwell[lanes].tolist()
+            details = [
+                f"g-switch closed at sensed {_fmt(c)} g" + (f" after dwell {_fmt(d)} s" if d > 0 else "")
+                for c, d in zip(cl, dw)
+            ]
+        for i, ti, d in zip(lanes.tolist(), t_arm.tolist(), details):
+            ev.append((ti, i, "armed", d))
+
+    def _advance(self, idx, t, ax, ev, need_samples=False) -> None:
+        """Process, per lane, everything due at <= t (+tol), in time order."""
+        if idx.size == 0:
+            return
+        tt = t + TIME_TOL_S
+        SAFE, ARMED, SEP = TimerState.SAFE, TimerState.ARMED, TimerState.SEPARATED
+
+        # 1. accelerometer samples (sampled lanes, SAFE only)
+        if need_samples:
+            m = self._sampled[idx] & (self._state[idx] == SAFE)
+            if np.any(m):
+                ii = idx[m]
+                rate = self._rate[ii]
+                k_next = self._k_last[ii] + 1
+                due = k_next / rate <= tt[m]
+                if np.any(due):
+                    if ax is None:
+                        raise ValueError("ax_true_g is required: an accelerometer sample is due")
+                    ii, rate, k_next = ii[due], rate[due], k_next[due]
+                    tl = tt[m][due]
+                    a = ax[m][due]
+                    if not np.all(np.isfinite(a)):
+                        raise ValueError("ax_true_g must be finite for lanes with a due sample")
+                    self._process_samples(ii, rate, k_next, tl, a, ev)
+
+        # 2. end of a continuous dwell -> arm at the dwell end
+        m = self._cont[idx] & (self._state[idx] == SAFE) & (self._dwell_end[idx] <= tt)
+        if np.any(m):
+            ii = idx[m]
+            self._arm(ii, self._dwell_end[ii].copy(), ev, None)
+
+        # 3. separation deadline
+        m = (self._state[idx] == ARMED) & (self._sep_due[idx] <= tt)
+        if np.any(m):
+            ii = idx[m]
+            self._state[ii] = SEP
+            self._t_sep_fire[ii] = self._sep_due[ii]
+            for i, ts, tau in zip(ii.tolist(), self._sep_due[ii].tolist(), self._tau_sep[ii].tolist()):
+                ev.append((ts, i, "separation", f"tau={_fmt(tau)} s"))
+
+        # 4. chute deadline
+        m = (self._state[idx] == SEP) & (self._cd_due[idx] <= tt)
+        if np.any(m):
+            ii = idx[m]
+            self._state[ii] = TimerState.CHUTE
+            self._t_cd_fire[ii] = self._cd_due[ii]
+            for i, ts, tau in zip(ii.tolist(), self._cd_due[ii].tolist(), self._tau_cd[ii].tolist()):
+                ev.append((ts, i, "chute", f"tau={_fmt(tau)} s"))
+
+    def _process_samples(self, ii, rate, k_next, tl, a, ev) -> None:
+        # latest sample index with k/rate <= tl
+        k_new = np.floor(tl * rate).astype(np.int64)
+        k_new = np.where((k_new + 1) / rate <= tl, k_new + 1, k_new)
+        k_new = np.where(k_new / rate > tl, k_new - 1, k_new)
+        k_new = np.maximum(k_new, k_next)
+        t_k = k_new / rate
+
+        skipped = k_new - k_next
+        sk = skipped > 0
+        if np.any(sk):
+            j = ii[sk]
+            self._missed[j] += skipped[sk]
+            run = ~np.isnan(self._dwell_start[j])
+            if np.any(run):
+                jr = j[run]
+                t_miss = (k_next[sk][run] / rate[sk][run]).tolist()
+                for i, tm, ns in zip(jr.tolist(), t_miss, skipped[sk][run].tolist()):
+                    if self._has_dwell[i]:
+                        ev.append((tm, i, "dwell_reset", f"missed {ns} sample(s) (late on_time call)"))
+                self._dwell_start[jr] = np.nan
+
+        sensed = a + self._bias[ii]
+        noisy = self._sigma[ii] > 0.0
+        if np.any(noisy):
+            sensed = sensed.copy()
+            sensed[noisy] += self._sigma[ii[noisy]] * self._noise(ii[noisy], k_new[noisy])
+        cond = sensed >= self._close_level[ii]
+        run = ~np.isnan(self._dwell_start[ii])
+        has_dw = self._has_dwell[ii]
+
+        # run ends
+        end = run & ~cond
+        if np.any(end):
+            j = ii[end]
+            for i, tk, ts, s in zip(j.tolist(), t_k[end].tolist(), self._dwell_start[j].tolist(), sensed[end].tolist()):
+                if self._has_dwell[i]:
+                    ev.append((tk, i, "dwell_reset", f"sample sensed {_fmt(s)} g after {_fmt(tk - ts)} s"))
+            self._dwell_start[j] = np.nan
+        # run starts
+        start = ~run & cond
+        if np.any(start):
+            self._dwell_start[ii[start]] = t_k[start]
+            sd = start & has_dw
+            if np.any(sd):
+                for i, tk, s in zip(ii[sd].tolist(), t_k[sd].tolist(), sensed[sd].tolist()):
+                    ev.append((tk, i, "dwell_start", f"sample sensed {_fmt(s)} g"))
+        self._k_last[ii] = k_new
+        # arming
+        arm = cond & (t_k - self._dwell_start[ii] >= self._dwell[ii] - TIME_TOL_S)
+        if np.any(arm):
+            j = ii[arm]
+            details = [
+                f"sample k={k} sensed {_fmt(s)} g >= {_fmt(c)} g"
+                for k, s, c in zip(k_new[arm].tolist(), sensed[arm].tolist(), self._close_level[j].tolist())
+            ]
+            self._arm(j, t_k[arm], ev, details)

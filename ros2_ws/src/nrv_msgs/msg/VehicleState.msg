@@ -1,0 +1,25 @@
+# Vehicle state published by the simulator (nrv_sim sim node).
+# header.stamp is sim time (the simulator is the only /clock publisher).
+# SI units; every field name carries its unit.
+
+uint8 PHASE_FULL_VEHICLE=0   # nose cone + recovery section, before separation
+uint8 PHASE_NOSE=1           # after separation, before drogue/chute deployment
+uint8 PHASE_DROGUE=2         # chute deployed (drogue stage)
+uint8 PHASE_MAIN=3           # main chute
+uint8 PHASE_LANDED=4         # touchdown
+
+std_msgs/Header header
+float64 t_s                    # sim time since start of the flight [s]
+float64 altitude_m             # geometric altitude [m]
+float64 velocity_mps           # speed relative to the air [m/s]
+float64 flight_path_angle_rad  # flight-path angle gamma, positive up [rad]
+float64 downrange_m            # horizontal distance from start [m]
+float64 mach                   # Mach number [-]
+float64 reynolds_per_m         # unit Reynolds number [1/m]
+float64 q_pa                   # dynamic pressure [Pa]
+float64 ax_g                   # sensed axial acceleration (what the accelerometer reads) [g]
+float64 ca                     # axial-force coefficient in use [-]
+float64 ca_min                 # lower bound of the aero table at this Mach/Re [-]
+float64 ca_max                 # upper bound of the aero table at this Mach/Re [-]
+uint8 phase                    # one of PHASE_*
+bool gswitch_closed            # g-switch comparator output: true when the true ax >= watch level

@@ -1,0 +1,926 @@
+"""Exhaustive tests of the onboard timer logic (nrv_timers.core)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from nrv_timers.core import (
+    COMMAND_KINDS,
+    EVENT_KINDS,
+    HardwareModel,
+    SettingsError,
+    SettingsLimits,
+    TimerBank,
+    TimerEvent,
+    TimerSettings,
+    TimerState,
+    ideal_fire_times,
+    tick_ceil,
+    validate_hardware,
+    validate_settings,
+)
+
+SAFE, ARMED, SEPARATED, CHUTE = (int(s) for s in TimerState)
+PAPER = TimerSettings()  # 35 g, 2.5 s, 8.14 s
+US = 1e-6
+
+
+def kinds(events):
+    return [e.kind for e in events]
+
+
+# =============================================================================== test drivers
+
+
+class PWL:
+    """Piecewise-linear true axial acceleration profile with exact crossings."""
+
+    def __init__(self, t, a):
+        self.t = np.asarray(t, float)
+        self.a = np.asarray(a, float)
+        assert np.all(np.diff(self.t) > 0)
+
+    def __call__(self, t):
+        return np.interp(t, self.t, self.a)
+
+    def crossings(self, level, direction):
+        a0, a1 = self.a[:-1], self.a[1:]
+        t0, t1 = self.t[:-1], self.t[1:]
+        if direction > 0:
+            m = (a0 < level) & (a1 >= level)
+            tc = t0[m] + (level - a0[m]) / (a1[m] - a0[m]) * (t1[m] - t0[m])
+        else:
+            m = (a0 >= level) & (a1 < level)
+            tc = t0[m] + (a0[m] - level) / (a0[m] - a1[m]) * (t1[m] - t0[m])
+        return tc
+
+    def next_crossing(self, level, direction, t_after):
+        tc = self.crossings(level, direction)
+        tc = tc[tc > t_after]
+        return float(tc[0]) if tc.size else math.inf
+
+
+def drive_lane(bank, lane, prof, t_end, max_iter=200000):
+    """Scalar event-driven driver (what the integrator does, for one lane)."""
+    t = 0.0
+    bank.sync_level(lane, 0.0, prof(0.0))
+    for _ in range(max_iter):
+        nt = float(bank.next_time_s()[lane])
+        lvl, d = bank.watch_level_g()
+        lvl, d = float(lvl[lane]), int(d[lane])
+        tc = prof.next_crossing(lvl, d, t) if d != 0 else math.inf
+        tn = min(nt, tc)
+        if tn == math.inf or (bank.state[lane] == SAFE and tn > t_end):
+            return
+        if tc < nt:
+            bank.on_crossing(lane, tc, d)
+            t = tc
+        else:
+            bank.on_time(lane, nt, prof(nt))
+            t = nt
+    raise AssertionError("driver did not finish")
+
+
+def drive_vectorised(bank, profs, t_end, max_iter=200000):
+    """All lanes at once, each lane at its own next event time (per-lane time arrays)."""
+    n = bank.n
+    t = np.zeros(n)
+    lanes = np.arange(n)
+    a0 = np.array([p(0.0) for p in profs])
+    bank.sync_level(lanes, 0.0, a0)
+    for _ in range(max_iter):
+        nt = bank.next_time_s().copy()
+        lvl, d = bank.watch_level_g()
+        tc = np.array(
+            [profs[i].next_crossing(lvl[i], d[i], t[i]) if d[i] != 0 else math.inf for i in range(n)]
+        )
+        tn = np.minimum(nt, tc)
+        active = np.isfinite(tn) & ~((bank.state == SAFE) & (tn > t_end))
+        if not active.any():
+            return
+        cr = active & (tc < nt)
+        ti = active & ~cr
+        if cr.any():
+            bank.on_crossing(lanes[cr], tc[cr], d[cr])
+            t[cr] = tc[cr]
+        if ti.any():
+            ax = np.array([profs[i](nt[i]) for i in lanes[ti]])
+            bank.on_time(lanes[ti], nt[ti], ax)
+            t[ti] = nt[ti]
+    raise AssertionError("driver did not finish")
+
+
+# =============================================================================== brute-force reference
+
+
+def ref_arm_continuous(prof, settings, hw, t_end, dt=US):
+    """Step the true profile at dt; switch closed where sensed >= level held for dwell."""
+    t = np.arange(int(t_end / dt) + 1) * dt
+    cond = prof(t) + hw.bias_g >= settings.threshold_g + hw.threshold_offset_g
+    idx = np.arange(t.size)
+    last_false = np.maximum.accumulate(np.where(~cond, idx, -1))
+    run_start = np.minimum(last_false + 1, t.size - 1)
+    ok = cond & (t - t[run_start] >= hw.dwell_s - 1e-12)
+    return float(t[np.argmax(ok)]) if ok.any() else math.nan
+
+
+def ref_arm_sampled(prof, settings, hw, lane, t_end):
+    """Naive loop over accelerometer samples with the lane's noise stream."""
+    rate = hw.sample_rate_hz
+    K = int(t_end * rate) + 1
+    z = np.random.default_rng([hw.seed, lane]).standard_normal(K)
+    level = settings.threshold_g + hw.threshold_offset_g
+    run_k = None
+    for k in range(K):
+        tk = k / rate
+        if tk > t_end:
+            break
+        sensed = prof(tk) + hw.bias_g + hw.noise_sigma_g * z[k]
+        if sensed >= level:
+            if run_k is None:
+                run_k = k
+            if (k - run_k) / rate >= hw.dwell_s - 1e-12:
+                return tk
+        else:
+            run_k = None
+    return math.nan
+
+
+def ref_timers(t_arm, settings, hw, dt=US):
+    """Step the timer clock at dt from t_arm and count tick edges (independent of tick_ceil)."""
+    f = 1.0 + hw.clock_drift_ppm * 1e-6
+    tau_arm = t_arm * f
+    span = (settings.t_sep_s + settings.t_cd_s + 3 * hw.clock_tick_s) / f
+    t = t_arm + np.arange(int(span / dt) + 20) * dt
+    tau = t * f
+    if hw.clock_tick_s == 0.0:
+        i = np.argmax(tau - tau_arm >= settings.t_sep_s - 1e-12)
+        tau_sep = tau_arm + settings.t_sep_s  # the analog timer expires exactly there
+        j = np.argmax(tau - tau_sep >= settings.t_cd_s - 1e-12)
+    else:
+        last_edge = np.floor(tau / hw.clock_tick_s) * hw.clock_tick_s  # most recent edge seen
+        i = np.argmax(last_edge >= tau_arm + settings.t_sep_s - 1e-12)
+        e_sep = last_edge[i]
+        j = np.argmax(last_edge >= e_sep + settings.t_cd_s - 1e-12)
+    assert i > 0 or settings.t_sep_s == 0 or tau_arm + settings.t_sep_s <= tau[0] + 1e-12
+    return float(t[i]), float(t[j])
+
+
+# =============================================================================== basics
+
+
+def test_enum_and_defaults():
+    assert [int(s) for s in TimerState] == [0, 1, 2, 3]
+    assert [s.name for s in TimerState] == ["SAFE", "ARMED", "SEPARATED", "CHUTE"]
+    assert (PAPER.threshold_g, PAPER.t_sep_s, PAPER.t_cd_s, PAPER.design_id) == (35.0, 2.5, 8.14, "")
+    hw = HardwareModel()
+    assert all(getattr(hw, f) == 0 for f in hw.__dataclass_fields__)
+    lim = SettingsLimits()
+    assert lim.threshold_g == (5.0, 100.0) and lim.t_sep_s == (0.0, 60.0) and lim.t_cd_s == (0.001, 300.0)
+    with pytest.raises(Exception):
+        PAPER.t_sep_s = 3.0  # frozen
+    assert set(COMMAND_KINDS) <= set(EVENT_KINDS)
+
+
+def test_ideal_fire_times_scalar_and_array():
+    assert ideal_fire_times(10.0, PAPER) == (12.5, 12.5 + 8.14)
+    ts, tc = ideal_fire_times(np.array([0.0, 1.0]), PAPER)
+    np.testing.assert_array_equal(ts, [2.5, 3.5])
+    np.testing.assert_array_equal(tc, [2.5 + 8.14, 3.5 + 8.14])
+
+
+def test_tick_ceil():
+    assert tick_ceil(1.2345, 0.0) == 1.2345
+    assert tick_ceil(1.2345, 1e-3) == pytest.approx(1.235, abs=1e-15)
+    assert tick_ceil(1.235, 1e-3) == pytest.approx(1.235, abs=1e-15)
+    # float noise around an edge counts as on the edge
+    for k in (1, 7, 2600, 123456):
+        e = k * 1e-3
+        for x in (e, e + 5e-13, e - 5e-13, np.nextafter(e, 0), np.nextafter(e, 1)):
+            assert tick_ceil(x, 1e-3) == pytest.approx(e, abs=1e-12), (k, x)
+        # but 2e-12 past the edge is past it
+        assert tick_ceil(e + 2e-12, 1e-3) == pytest.approx(e + 1e-3, abs=1e-12)
+    assert tick_ceil(0.1 + 2.5, 1e-3) == pytest.approx(2.6, abs=1e-12)  # 2.6000000000000001 case
+    out = tick_ceil(np.array([0.0, 0.00049, 0.0011]), np.array([1e-3, 1e-3, 0.0]))
+    np.testing.assert_allclose(out, [0.0, 1e-3, 0.0011], atol=1e-15)
+
+
+# =============================================================================== validation
+
+
+BAD_SETTINGS = [
+    ("threshold_g", math.nan, "not finite"),
+    ("threshold_g", math.inf, "not finite"),
+    ("threshold_g", -math.inf, "not finite"),
+    ("threshold_g", -35.0, "must be > 0"),
+    ("threshold_g", 4.999, "out of range"),
+    ("threshold_g", 100.001, "out of range"),
+    ("threshold_g", "35", "not a number"),
+    ("threshold_g", None, "not a number"),
+    ("threshold_g", True, "not a number"),
+    ("t_sep_s", math.nan, "not finite"),
+    ("t_sep_s", math.inf, "not finite"),
+    ("t_sep_s", -0.1, "must be >= 0"),
+    ("t_sep_s", 60.5, "out of range"),
+    ("t_sep_s", "2.5", "not a number"),
+    ("t_cd_s", math.nan, "not finite"),
+    ("t_cd_s", -math.inf, "not finite"),
+    ("t_cd_s", -8.14, "must be > 0"),
+    ("t_cd_s", 0.0, "must be > 0"),
+    ("t_cd_s", 0.0005, "out of range"),
+    ("t_cd_s", 301.0, "out of range"),
+    ("design_id", 7, "not a str"),
+]
+
+
+@pytest.mark.parametrize("field,value,reason", BAD_SETTINGS)
+def test_validate_settings_refuses(field, value, reason):
+    s = TimerSettings(**{field: value})
+    with pytest.raises(SettingsError) as ei:
+        validate_settings(s)
+    e = ei.value
+    assert isinstance(e, ValueError)
+    assert e.field == field
+    assert reason in e.reason
+    msg = str(e)
+    assert msg.startswith(f"{field}=") and "\n" not in msg and reason in msg
+
+
+def test_validate_settings_inclusive_limits_and_custom_limits():
+    for s in (
+        TimerSettings(threshold_g=5.0, t_sep_s=0.0, t_cd_s=0.001),
+        TimerSettings(threshold_g=100.0, t_sep_s=60.0, t_cd_s=300.0),
+        TimerSettings(threshold_g=np.float64(35.0), t_sep_s=np.float32(2.5), t_cd_s=8),
+        PAPER,
+    ):
+        validate_settings(s)
+    lim = SettingsLimits(threshold_g=(30.0, 40.0), t_sep_s=(1.0, 5.0), t_cd_s=(1.0, 10.0))
+    validate_settings(PAPER, lim)
+    with pytest.raises(SettingsError) as ei:
+        validate_settings(TimerSettings(t_sep_s=0.5), lim)
+    assert ei.value.field == "t_sep_s" and "[1, 5]" in str(ei.value)
+    with pytest.raises(SettingsError) as ei:
+        validate_settings(TimerSettings(threshold_g=41.0), lim)
+    assert ei.value.field == "threshold_g"
+    # t_cd_s > 0 and t_sep_s >= 0 even if the limits allow otherwise
+    loose = SettingsLimits(t_sep_s=(-10.0, 10.0), t_cd_s=(-10.0, 10.0))
+    with pytest.raises(SettingsError, match="t_cd_s"):
+        validate_settings(TimerSettings(t_cd_s=0.0), loose)
+    with pytest.raises(SettingsError, match="t_sep_s"):
+        validate_settings(TimerSettings(t_sep_s=-1.0), loose)
+    with pytest.raises(SettingsError, match="limits.t_cd_s"):
+        validate_settings(PAPER, SettingsLimits(t_cd_s=(5.0, 1.0)))
+    with pytest.raises(SettingsError, match="settings"):
+        validate_settings({"threshold_g": 35.0})
+
+
+BAD_HW = [
+    ("clock_tick_s", -1e-3, "must be >= 0"),
+    ("clock_tick_s", math.nan, "not finite"),
+    ("clock_drift_ppm", 1e5, "|drift|"),
+    ("clock_drift_ppm", -2e5, "|drift|"),
+    ("clock_drift_ppm", math.inf, "not finite"),
+    ("threshold_offset_g", math.nan, "not finite"),
+    ("dwell_s", -0.01, "must be >= 0"),
+    ("dwell_s", math.inf, "not finite"),
+    ("sample_rate_hz", -100.0, "must be >= 0"),
+    ("noise_sigma_g", -1.0, "must be >= 0"),
+    ("noise_sigma_g", 1.0, "sampled"),  # noise without sampling
+    ("bias_g", math.inf, "not finite"),
+    ("seed", -1, "must be >= 0"),
+    ("seed", 1.5, "not an integer"),
+]
+
+
+@pytest.mark.parametrize("field,value,reason", BAD_HW)
+def test_validate_hardware_refuses(field, value, reason):
+    with pytest.raises(SettingsError) as ei:
+        validate_hardware(HardwareModel(**{field: value}))
+    assert ei.value.field == field and reason in ei.value.reason
+    assert str(ei.value).startswith(f"{field}=")
+
+
+def test_validate_hardware_accepts():
+    validate_hardware(HardwareModel())
+    validate_hardware(
+        HardwareModel(
+            clock_tick_s=1e-3,
+            clock_drift_ppm=-99999.0,
+            threshold_offset_g=-3.0,
+            dwell_s=0.01,
+            sample_rate_hz=1000.0,
+            noise_sigma_g=0.5,
+            bias_g=-1.0,
+            seed=12345,
+        )
+    )
+
+
+def test_settings_error_format_and_pickle():
+    import pickle
+
+    e = SettingsError("t_cd_s", math.nan, "not finite")
+    assert str(e) == "t_cd_s=nan: not finite"
+    assert str(SettingsError("design_id", "a\nb", "x")) == "design_id='a\\nb': x"
+    e2 = pickle.loads(pickle.dumps(e))
+    assert (e2.field, e2.reason, str(e2)) == ("t_cd_s", "not finite", str(e))
+
+
+# =============================================================================== construction
+
+
+def test_constructor_arrays_and_events():
+    s = [TimerSettings(35.0, 2.5, 8.14, "a"), TimerSettings(40.0, 3.0, 7.0, "b")]
+    hw = [HardwareModel(), HardwareModel(threshold_offset_g=1.0, bias_g=0.5, clock_tick_s=1e-3)]
+    b = TimerBank(2, s, hw)
+    assert b.n == 2
+    np.testing.assert_array_equal(b.threshold_g, [35.0, 40.0])
+    np.testing.assert_array_equal(b.t_sep_s, [2.5, 3.0])
+    np.testing.assert_array_equal(b.t_cd_s, [8.14, 7.0])
+    np.testing.assert_array_equal(b.clock_tick_s, [0.0, 1e-3])
+    assert b.state.dtype == np.int8 and list(b.state) == [SAFE, SAFE]
+    assert np.isnan(b.t_arm_s).all() and np.isnan(b.t_sep_fire_s).all() and np.isnan(b.t_cd_fire_s).all()
+    assert b.design_id == ["a", "b"] and b.settings(1) is s[1] and b.hardware(1) is hw[1]
+    lvl, d = b.watch_level_g()
+    np.testing.assert_array_equal(lvl, [35.0, 40.5])
+    np.testing.assert_array_equal(d, [1, 1])
+    assert np.isinf(b.next_time_s()).all()
+    assert kinds(b.events) == ["settings_accepted"] * 2 and [e.lane for e in b.events] == [0, 1]
+    assert not b.locked().any()
+
+
+def test_constructor_refuses():
+    with pytest.raises(SettingsError) as ei:
+        TimerBank(3, [PAPER, TimerSettings(t_cd_s=math.nan), PAPER])
+    assert ei.value.field == "t_cd_s" and "lane 1" in str(ei.value)
+    with pytest.raises(SettingsError) as ei:
+        TimerBank(1, PAPER, HardwareModel(dwell_s=-1.0))
+    assert ei.value.field == "dwell_s"
+    with pytest.raises(SettingsError) as ei:
+        TimerBank(1, TimerSettings(threshold_g=5.0), HardwareModel(threshold_offset_g=-5.0))
+    assert ei.value.field == "threshold_offset_g"
+    with pytest.raises(SettingsError):
+        TimerBank(1, TimerSettings(threshold_g=30.0), limits=SettingsLimits(threshold_g=(31.0, 40.0)))
+    with pytest.raises(ValueError):
+        TimerBank(2, [PAPER])
+    with pytest.raises(ValueError):
+        TimerBank(0, PAPER)
+    with pytest.raises(TypeError):
+        TimerBank(2, "PAPER")
+
+
+def test_public_arrays_are_read_only():
+    b = TimerBank(2, PAPER)
+    for arr in (b.state, b.t_arm_s, b.next_time_s(), b.watch_level_g()[0], b.threshold_g):
+        with pytest.raises(ValueError):
+            arr[0] = 1
+
+
+# =============================================================================== transitions (ideal model)
+
+
+def test_full_sequence_ideal_model():
+    b = TimerBank(1, PAPER)
+    assert b.next_time_s()[0] == math.inf
+    assert b.on_time(0, 5.0, 10.0) == []  # nothing due, nothing happens
+    ev = b.on_crossing(0, 30.123, +1)
+    assert kinds(ev) == ["armed"] and ev[0].t_s == 30.123 and ev[0].lane == 0
+    assert b.state[0] == ARMED and b.t_arm_s[0] == 30.123 and b.locked()[0]
+    ts, tc = ideal_fire_times(30.123, PAPER)
+    assert b.next_time_s()[0] == ts
+    assert b.watch_level_g()[1][0] == 0
+    assert b.on_time(0, ts - 1e-9, 0.0) == []  # just before: nothing
+    ev = b.on_time(0, ts, 0.0)
+    assert kinds(ev) == ["separation"] and ev[0].t_s == ts
+    assert b.state[0] == SEPARATED and b.t_sep_fire_s[0] == ts
+    assert b.next_time_s()[0] == tc
+    ev = b.on_time(0, tc, 0.0)
+    assert kinds(ev) == ["chute"] and ev[0].t_s == tc
+    assert b.state[0] == CHUTE and b.t_cd_fire_s[0] == tc  # bit-identical to the ideal helper
+    assert b.next_time_s()[0] == math.inf
+    assert b.on_time(0, 1e6, 0.0) == []
+    assert kinds(b.events) == ["settings_accepted", "armed", "separation", "chute"]
+    assert [e.kind for e in b.commands_since(0)] == ["separation", "chute"]
+    assert b.commands_since(3) == [b.events[3]]
+
+
+def test_no_double_arming_and_ignored_crossings():
+    b = TimerBank(1, PAPER)
+    assert b.on_crossing(0, 1.0, -1) == []  # falling while not dwelling: ignored
+    assert b.on_crossing(0, 1.5, 0) == []
+    assert b.state[0] == SAFE
+    b.on_crossing(0, 2.0, +1)
+    for t, d in ((2.1, +1), (2.2, -1), (3.0, +1)):
+        assert b.on_crossing(0, t, d) == []
+    assert b.t_arm_s[0] == 2.0 and kinds(b.events).count("armed") == 1
+    assert np.isnan(b.t_sep_fire_s[0])
+    # a crossing call after a deadline first processes the due deadline (time order)
+    ev = b.on_crossing(0, 5.0, +1)
+    assert kinds(ev) == ["separation"] and ev[0].t_s == 4.5
+
+
+def test_ties_fire_at_exact_deadline_and_tolerance():
+    s = TimerSettings(t_sep_s=1.0, t_cd_s=2.0)
+    b = TimerBank(3, s)
+    b.on_crossing([0, 1, 2], 0.1, +1)
+    ts = 0.1 + 1.0
+    ev = b.on_time([0, 1, 2], [ts, ts - 5e-13, ts - 1e-9], 0.0)
+    # exact tie fires; within 1e-12 counts as the tie; 1 ns early does not
+    assert [(e.lane, e.kind) for e in ev] == [(0, "separation"), (1, "separation")]
+    assert all(e.t_s == ts for e in ev)  # stamped with the deadline, not the call time
+    assert list(b.state) == [SEPARATED, SEPARATED, ARMED]
+
+
+def test_t_sep_zero_fires_with_arming():
+    b = TimerBank(1, TimerSettings(t_sep_s=0.0, t_cd_s=0.5))
+    ev = b.on_crossing(0, 3.0, +1)
+    assert kinds(ev) == ["armed", "separation"] and ev[1].t_s == 3.0
+    assert b.state[0] == SEPARATED and b.next_time_s()[0] == 3.5
+
+
+def test_late_on_time_fires_both_with_own_stamps():
+    b = TimerBank(2, [PAPER, TimerSettings(t_sep_s=1.0, t_cd_s=1.0)])
+    b.on_crossing([0, 1], [10.0, 20.0], +1)
+    ev = b.on_time([0, 1], 100.0, 0.0)
+    assert [(e.lane, e.kind, e.t_s) for e in ev] == [
+        (0, "separation", 12.5),
+        (0, "chute", 12.5 + 8.14),
+        (1, "separation", 21.0),
+        (1, "chute", 22.0),
+    ]
+    assert list(b.state) == [CHUTE, CHUTE]
+    assert np.isinf(b.next_time_s()).all()
+    # the events of one call are in time order, and so is each lane's log
+    assert [e.t_s for e in ev] == sorted(e.t_s for e in ev)
+    for ln in (0, 1):
+        tl = [e.t_s for e in b.events if e.lane == ln and not math.isnan(e.t_s)]
+        assert tl == sorted(tl)
+
+
+def test_time_cannot_go_backwards_and_input_checks():
+    b = TimerBank(2, PAPER)
+    b.on_time(0, 5.0, 0.0)
+    with pytest.raises(ValueError, match="backwards"):
+        b.on_crossing(0, 4.0, +1)
+    b.on_crossing(0, 5.0 - 1e-13, +1)  # within tolerance is not "backwards"
+    with pytest.raises(ValueError, match="unique"):
+        b.on_time([1, 1], 1.0, 0.0)
+    with pytest.raises(IndexError):
+        b.on_time([2], 1.0, 0.0)
+    with pytest.raises(IndexError):
+        b.load(-1, PAPER)
+    with pytest.raises(ValueError, match="finite"):
+        b.on_time(1, math.nan, 0.0)
+    with pytest.raises(TypeError):
+        b.on_time([0.5], 1.0, 0.0)
+    assert b.on_time(np.array([], dtype=int), 1.0, 0.0) == []
+
+
+# =============================================================================== load / refusal
+
+
+def test_load_before_arming_then_locked_in_every_later_state():
+    b = TimerBank(1, PAPER, HardwareModel(threshold_offset_g=1.0, bias_g=-0.5))
+    ok, why = b.load(0, TimerSettings(threshold_g=40.0, t_sep_s=1.0, t_cd_s=1.0, design_id="D7"), t_s=-1.0)
+    assert ok and why == "accepted"
+    assert b.threshold_g[0] == 40.0 and b.design_id == ["D7"]
+    assert b.watch_level_g()[0][0] == 40.0 + 1.0 + 0.5
+    assert b.events[-1] == TimerEvent(0, -1.0, "settings_accepted", b.events[-1].detail)
+    b.on_crossing(0, 1.0, +1)
+    for t_call, st in ((1.5, ARMED), (2.5, SEPARATED), (3.5, CHUTE)):
+        b.on_time(0, t_call, 0.0)
+        assert b.state[0] == st
+        ok, why = b.load(0, PAPER, t_s=t_call)
+        assert not ok and why.startswith("locked:") and "armed at t=1 s" in why
+        assert TimerState(st).name in why
+        assert b.events[-1] == TimerEvent(0, t_call, "settings_refused", why)
+    assert b.t_sep_s[0] == 1.0 and b.t_cd_fire_s[0] == 3.0  # nothing changed
+
+
+@pytest.mark.parametrize("field,value,reason", BAD_SETTINGS)
+def test_load_refuses_invalid_with_field_in_reason(field, value, reason):
+    b = TimerBank(1, PAPER)
+    ok, why = b.load(0, TimerSettings(**{field: value}))
+    assert not ok and why.startswith(f"{field}=") and reason in why
+    assert b.events[-1].kind == "settings_refused"
+    assert b.settings(0) is PAPER and b.threshold_g[0] == 35.0 and b.t_cd_s[0] == 8.14
+
+
+def test_load_refuses_bad_level_custom_limits_and_while_dwelling():
+    b = TimerBank(1, PAPER, HardwareModel(threshold_offset_g=-6.0, dwell_s=0.1),
+                  limits=SettingsLimits(t_sep_s=(1.0, 3.0)))
+    ok, why = b.load(0, TimerSettings(threshold_g=5.5))
+    assert not ok and why.startswith("threshold_offset_g=")
+    ok, why = b.load(0, TimerSettings(t_sep_s=0.5))
+    assert not ok and why.startswith("t_sep_s=")
+    b.on_crossing(0, 1.0, +1)
+    assert b.dwelling()[0] and not b.locked()[0]
+    ok, why = b.load(0, PAPER)
+    assert not ok and why.startswith("busy:")
+    b.on_crossing(0, 1.05, -1)
+    assert b.load(0, TimerSettings(t_sep_s=2.0)) == (True, "accepted")
+    assert not isinstance(b.load(0, "x"), Exception) and b.load(0, "x")[0] is False
+
+
+# =============================================================================== timer clock
+
+
+def test_tick_quantisation_1ms():
+    tick = 1e-3
+    rng = np.random.default_rng(1)
+    t_arm = rng.uniform(0.0, 50.0, 200)
+    s = TimerSettings(t_sep_s=2.5, t_cd_s=8.14)
+    b = TimerBank(t_arm.size, s, HardwareModel(clock_tick_s=tick))
+    lanes = np.arange(t_arm.size)
+    b.on_crossing(lanes, t_arm, +1)
+    b.on_time(lanes, 100.0, 0.0)
+    ts_id, tc_id = ideal_fire_times(t_arm, s)
+    for fire, tau, ideal in ((b.t_sep_fire_s, b.tau_sep_s, ts_id), (b.t_cd_fire_s, b.tau_cd_s, None)):
+        q = tau / tick
+        np.testing.assert_allclose(q, np.round(q), atol=1e-6)  # on the tick grid of the timer clock
+        np.testing.assert_array_equal(fire, tau)  # no drift: timer clock == true time
+    assert np.all(b.t_sep_fire_s >= ts_id - 1e-12) and np.all(b.t_sep_fire_s < ts_id + tick)
+    d = b.t_cd_fire_s - b.t_sep_fire_s
+    assert np.all(d >= 8.14 - 1e-12) and np.all(d < 8.14 + tick)
+    assert np.all(np.abs(b.t_cd_fire_s - tc_id) < tick)  # within 1 ms of ideal
+
+
+def test_tick_robust_to_float_noise_at_an_edge():
+    # arm exactly on a tick edge, t_sep a whole number of ticks: must NOT slip one tick
+    tick = 1e-3
+    t_arm = np.array([0.1, 0.3, 0.7, 1.1, 12.345, 0.123])
+    b = TimerBank(t_arm.size, TimerSettings(t_sep_s=2.5, t_cd_s=0.007), HardwareModel(clock_tick_s=tick))
+    b.on_crossing(np.arange(t_arm.size), t_arm, +1)
+    b.on_time(np.arange(t_arm.size), 50.0, 0.0)
+    np.testing.assert_allclose(b.t_sep_fire_s, t_arm + 2.5, atol=1e-12)
+    np.testing.assert_allclose(b.t_cd_fire_s, t_arm + 2.507, atol=1e-12)
+
+
+@pytest.mark.parametrize("drift", [100.0, -100.0, 5000.0, -99000.0])
+def test_clock_drift(drift):
+    f = 1 + drift * 1e-6
+    b = TimerBank(1, PAPER, HardwareModel(clock_drift_ppm=drift))
+    b.on_crossing(0, 20.0, +1)
+    b.on_time(0, 1e4, 0.0)
+    # a fast clock (drift > 0) fires early in true time, a slow one late
+    assert b.t_sep_fire_s[0] == pytest.approx(20.0 + 2.5 / f, abs=1e-12)
+    assert b.t_cd_fire_s[0] == pytest.approx(20.0 + (2.5 + 8.14) / f, abs=1e-12)
+    assert b.tau_sep_s[0] == pytest.approx(20.0 * f + 2.5, abs=1e-12)
+    assert (b.t_sep_fire_s[0] < 22.5) == (drift > 0)
+
+
+def test_drift_and_tick_together():
+    tick, drift = 1e-3, 250.0
+    f = 1 + drift * 1e-6
+    b = TimerBank(1, PAPER, HardwareModel(clock_tick_s=tick, clock_drift_ppm=drift))
+    b.on_crossing(0, 17.0004, +1)
+    b.on_time(0, 1e4, 0.0)
+    for tau, t in ((b.tau_sep_s[0], b.t_sep_fire_s[0]), (b.tau_cd_s[0], b.t_cd_fire_s[0])):
+        assert abs(tau / tick - round(tau / tick)) < 1e-6
+        assert t == pytest.approx(tau / f, abs=1e-12)
+    assert 17.0004 * f + 2.5 <= b.tau_sep_s[0] < 17.0004 * f + 2.5 + tick
+    assert 8.14 - 1e-12 <= b.tau_cd_s[0] - b.tau_sep_s[0] < 8.14 + tick
+
+
+# =============================================================================== level, offset, bias
+
+
+def test_threshold_offset_and_bias_continuous():
+    hw = [HardwareModel(), HardwareModel(threshold_offset_g=2.0), HardwareModel(bias_g=3.0),
+          HardwareModel(threshold_offset_g=-1.0, bias_g=-2.0)]
+    b = TimerBank(4, PAPER, hw)
+    lvl, _ = b.watch_level_g()
+    np.testing.assert_array_equal(lvl, [35.0, 37.0, 32.0, 36.0])
+    # a ramp of 10 g/s: crossings at level/10
+    prof = PWL([0.0, 10.0], [0.0, 100.0])
+    for lane in range(4):
+        drive_lane(b, lane, prof, 10.0)
+    np.testing.assert_allclose(b.t_arm_s, [3.5, 3.7, 3.2, 3.6], atol=1e-12)
+
+
+def test_threshold_offset_and_bias_sampled():
+    hw = HardwareModel(sample_rate_hz=100.0, bias_g=2.0, threshold_offset_g=0.5)
+    b = TimerBank(2, PAPER, hw)
+    # sensed = true + 2 must reach 35.5: 33.5 arms, 33.49 does not
+    assert b.on_time([0, 1], 0.0, [33.49, 33.5])[0].lane == 1
+    assert list(b.state) == [SAFE, ARMED] and b.t_arm_s[1] == 0.0
+    assert b.watch_level_g()[1].tolist() == [0, 0]  # sampled lanes never ask for crossings
+
+
+# =============================================================================== continuous dwell
+
+
+def test_dwell_reset_by_falling_crossing_then_arm():
+    b = TimerBank(1, PAPER, HardwareModel(dwell_s=0.05))
+    ev = b.on_crossing(0, 1.0, +1)
+    assert kinds(ev) == ["dwell_start"] and b.state[0] == SAFE and b.dwelling()[0]
+    assert b.next_time_s()[0] == 1.05 and b.watch_level_g()[1][0] == -1
+    ev = b.on_crossing(0, 1.049, -1)
+    assert kinds(ev) == ["dwell_reset"] and ev[0].t_s == 1.049
+    assert b.next_time_s()[0] == math.inf and b.watch_level_g()[1][0] == 1 and not b.dwelling()[0]
+    assert b.on_time(0, 1.05, 40.0) == []  # the old dwell end is gone
+    b.on_crossing(0, 2.0, +1)
+    ev = b.on_time(0, 2.05, 40.0)
+    assert kinds(ev) == ["armed"] and ev[0].t_s == 2.05 and b.t_arm_s[0] == 2.05
+    assert b.next_time_s()[0] == 2.05 + 2.5
+    assert kinds(b.events)[1:] == ["dwell_start", "dwell_reset", "dwell_start", "armed"]
+
+
+def test_dwell_falling_crossing_exactly_at_dwell_end_arms():
+    b = TimerBank(2, PAPER, HardwareModel(dwell_s=0.05))
+    b.on_crossing([0, 1], 1.0, +1)
+    end = 1.0 + 0.05
+    ev = b.on_crossing([0, 1], [end, end - 2e-9], -1)
+    assert [(e.lane, e.kind, e.t_s) for e in ev] == [(1, "dwell_reset", end - 2e-9), (0, "armed", end)]
+    assert list(b.state) == [ARMED, SAFE]
+
+
+def test_dwell_end_processed_late_and_with_deadlines():
+    b = TimerBank(2, TimerSettings(t_sep_s=0.01, t_cd_s=0.02), HardwareModel(dwell_s=0.1))
+    b.on_crossing([0, 1], 1.0, +1)
+    # lane 0: the simulator reports the falling crossing after the dwell end: armed at the end
+    ev0 = b.on_crossing(0, 1.2, -1)
+    assert [(e.kind, e.t_s) for e in ev0] == [("armed", 1.1), ("separation", 1.1 + 0.01), ("chute", 1.1 + 0.01 + 0.02)]
+    # lane 1: on_time late
+    ev1 = b.on_time(1, 1.115, 50.0)
+    assert [(e.kind, e.t_s) for e in ev1] == [("armed", 1.1), ("separation", 1.1 + 0.01)]
+
+
+def test_sync_level_at_start():
+    b = TimerBank(3, PAPER, [HardwareModel(), HardwareModel(dwell_s=0.1), HardwareModel(sample_rate_hz=10.0)])
+    ev = b.sync_level([0, 1, 2], 0.0, [36.0, 36.0, 36.0])
+    assert [(e.lane, e.kind) for e in ev] == [(0, "armed"), (1, "dwell_start")]
+    assert b.sync_level(1, 0.05, 36.0) == []  # consistent: nothing
+    assert kinds(b.sync_level(1, 0.06, 1.0)) == ["dwell_reset"]
+    assert b.sync_level(0, 0.1, 1.0) == []  # armed lanes ignore it
+    assert b.state[2] == SAFE  # the sampled lane only acts on samples
+
+
+# =============================================================================== sampled accelerometer
+
+
+def _run_sampled(bank, lanes, ax_fn, t_end):
+    """Call on_time exactly at every requested sample time until t_end."""
+    lanes = np.asarray(lanes)
+    while True:
+        nt = bank.next_time_s()[lanes]
+        m = (nt <= t_end)
+        if not m.any():
+            return
+        t = nt[m].min()
+        sel = lanes[m][nt[m] == t]
+        bank.on_time(sel, t, ax_fn(t) * np.ones(sel.size))
+
+
+def test_sampled_sample_times_and_no_sampling_after_arming():
+    b = TimerBank(1, PAPER, HardwareModel(sample_rate_hz=200.0))
+    seen = []
+    while b.state[0] == SAFE:
+        t = b.next_time_s()[0]
+        if seen:
+            assert t > seen[-1]
+        seen.append(t)
+        b.on_time(0, t, 20.0 + 100.0 * t)  # reaches 35 g at t = 0.15
+    np.testing.assert_array_equal(seen, np.arange(len(seen)) / 200.0)
+    assert b.t_arm_s[0] == 30 / 200.0
+    assert b.next_time_s()[0] == 30 / 200.0 + 2.5  # sampling stopped: next is the deadline
+
+
+def test_sampled_single_spike():
+    spike = lambda t: 50.0 if abs(t - 0.5) < 1e-9 else 0.0  # one sample at 100 Hz  # noqa: E731
+    double = lambda t: 50.0 if 0.5 - 1e-9 < t < 0.51 + 1e-9 else 0.0  # two samples  # noqa: E731
+    hw = [HardwareModel(sample_rate_hz=100.0, dwell_s=d) for d in (0.0, 0.005, 0.01, 0.015, 0.025)]
+    b = TimerBank(5, PAPER, hw)
+    _run_sampled(b, np.arange(5), spike, 2.0)
+    assert list(b.state) == [ARMED, SAFE, SAFE, SAFE, SAFE]  # dwell > 0: a single sample never arms
+    assert b.t_arm_s[0] == 0.5
+    assert kinds(b.events).count("dwell_start") == 4 and kinds(b.events).count("dwell_reset") == 4
+    b2 = TimerBank(5, PAPER, hw)
+    _run_sampled(b2, np.arange(5), double, 2.0)
+    # two consecutive samples span 1/rate = 0.01 s: arms when dwell <= 0.01
+    assert list(b2.state) == [ARMED, ARMED, ARMED, SAFE, SAFE]
+    np.testing.assert_array_equal(b2.t_arm_s[:3], [0.5, 0.51, 0.51])
+
+
+def test_sampled_noisy_oscillation_arms_exactly_once():
+    n = 40
+    hw = [HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=1.5, dwell_s=0.004 * (i % 4), seed=7)
+          for i in range(n)]
+    b = TimerBank(n, PAPER, hw)
+    ax = lambda t: 35.0 + 2.0 * np.sin(2 * np.pi * 15.0 * t)  # oscillates around the threshold  # noqa: E731
+    lanes = np.arange(n)
+    armed_events = []
+    t = 0.0
+    while t < 1.0:
+        # a vectorised driver calling ALL lanes every sample (also armed ones)
+        ev = b.on_time(lanes, t, ax(t))
+        armed_events += [e for e in ev if e.kind == "armed"]
+        t = (round(t * 1000) + 1) / 1000.0
+    for ln in lanes:
+        assert [e.lane for e in armed_events].count(ln) == 1
+    assert (b.state != SAFE).all()
+    assert np.all(np.isclose(b.t_arm_s * 1000, np.round(b.t_arm_s * 1000)))  # at sample times
+    assert kinds(b.events).count("armed") == n
+    # later rising crossings / samples cannot re-arm
+    b.on_crossing(lanes, 1.5, +1)
+    assert kinds(b.events).count("armed") == n
+
+
+def test_sampled_noise_determinism_and_lane_streams():
+    hw = HardwareModel(sample_rate_hz=500.0, noise_sigma_g=3.0, dwell_s=0.01, seed=42)
+    ax = lambda t: 30.0 + 10.0 * t  # noqa: E731
+
+    def run(hwm, n=6):
+        b = TimerBank(n, PAPER, hwm)
+        _run_sampled(b, np.arange(n), ax, 2.0)
+        return b
+
+    b1, b2 = run(hw), run(hw)
+    assert b1.events == b2.events and np.array_equal(b1.t_arm_s, b2.t_arm_s)
+    assert len(set(b1.t_arm_s.tolist())) > 1  # lanes have independent streams
+    b3 = run(HardwareModel(sample_rate_hz=500.0, noise_sigma_g=3.0, dwell_s=0.01, seed=43))
+    assert not np.array_equal(b1.t_arm_s, b3.t_arm_s)
+    b4 = run(hw, n=3)  # lane i uses default_rng([seed, i]) whatever the bank size
+    np.testing.assert_array_equal(b4.t_arm_s, b1.t_arm_s[:3])
+    prof = PWL([0.0, 2.0], [30.0, 50.0])
+    for i in range(6):
+        assert b1.t_arm_s[i] == ref_arm_sampled(prof, PAPER, hw, i, 2.0)
+
+
+def test_sampled_late_call_counts_missed_samples():
+    b = TimerBank(1, PAPER, HardwareModel(sample_rate_hz=100.0, dwell_s=0.02))
+    b.on_time(0, 0.0, 40.0)  # run starts at sample 0
+    assert b.dwelling()[0]
+    ev = b.on_time(0, 0.055, 40.0)  # samples 1..4 missed, sample 5 processed with this value
+    assert [(e.kind, e.t_s) for e in ev] == [("dwell_reset", 0.01), ("dwell_start", 0.05)]
+    assert b.samples_missed[0] == 4 and b.next_time_s()[0] == 0.06
+    b.on_time(0, 0.06, 40.0)
+    ev = b.on_time(0, 0.07, 40.0)
+    assert kinds(ev) == ["armed"] and ev[0].t_s == 0.07
+    with pytest.raises(ValueError, match="ax_true_g"):
+        TimerBank(1, PAPER, HardwareModel(sample_rate_hz=10.0)).on_time(0, 0.0, None)
+    with pytest.raises(ValueError, match="finite"):
+        TimerBank(1, PAPER, HardwareModel(sample_rate_hz=10.0)).on_time(0, 0.0, math.nan)
+
+
+def test_noise_stream_is_the_documented_one_across_block_refills():
+    # sigma large, dwell 0: arms at the first k with ax + sigma*z_k >= 35 -> compare with the raw stream
+    rate, sigma = 1000.0, 1.0
+    b = TimerBank(3, PAPER, HardwareModel(sample_rate_hz=rate, noise_sigma_g=sigma, seed=5))
+    _run_sampled(b, np.arange(3), lambda t: 31.5, 30.0)  # needs a 3.5-sigma draw: block refills
+    for i in range(3):
+        z = np.random.default_rng([5, i]).standard_normal(30001)
+        k = int(np.argmax(31.5 + sigma * z >= 35.0))
+        assert 31.5 + sigma * z[k] >= 35.0
+        assert b.t_arm_s[i] == k / rate
+    assert (b.t_arm_s > 1024 / rate).any()  # really went through a refill
+
+
+# =============================================================================== vectorisation
+
+
+def _random_case(rng, sampled=False, noisy=False):
+    thr = float(rng.uniform(20.0, 50.0))
+    s = TimerSettings(threshold_g=thr, t_sep_s=float(rng.choice([0.0, rng.uniform(0.0, 0.3)])),
+                      t_cd_s=float(rng.uniform(0.001, 0.3)), design_id=f"r{rng.integers(1000)}")
+    hw = HardwareModel(
+        clock_tick_s=float(rng.choice([0.0, 1e-3, 1e-4, 2.5e-3])),
+        clock_drift_ppm=float(rng.choice([0.0, rng.uniform(-500, 500), rng.uniform(-20000, 20000)])),
+        threshold_offset_g=float(rng.choice([0.0, rng.uniform(-3, 3)])),
+        dwell_s=float(rng.choice([0.0, round(float(rng.uniform(0.0, 0.05)), 6)])),
+        sample_rate_hz=float(rng.choice([100.0, 1000.0, 250.0])) if sampled else 0.0,
+        noise_sigma_g=float(rng.uniform(0.0, 2.0)) if (sampled and noisy) else 0.0,
+        bias_g=float(rng.choice([0.0, rng.uniform(-2, 2)])),
+        seed=int(rng.integers(0, 2**31)),
+    )
+    level = thr + hw.threshold_offset_g - hw.bias_g
+    T = 0.5
+    tk = np.concatenate([[0.0], np.sort(rng.uniform(0.0, T, int(rng.integers(5, 60)))), [T]])
+    tk = np.unique(tk)
+    amp = float(rng.uniform(0.0, 6.0))
+    ak = level * (0.5 + 0.8 * tk / T) + amp * rng.uniform(-1, 1, tk.size)
+    ak[0] = 0.0
+    return s, hw, PWL(tk, ak), T
+
+
+def _dwell_ambiguous(prof, s, hw):
+    """True if a falling crossing lies within 3 us of a dwell end (grid reference cannot decide)."""
+    if hw.dwell_s == 0 or hw.sample_rate_hz > 0:
+        return False
+    lvl = s.threshold_g + hw.threshold_offset_g - hw.bias_g
+    r, f = prof.crossings(lvl, +1), prof.crossings(lvl, -1)
+    return any(abs((ff - rr) - hw.dwell_s) < 3e-6 for rr in r for ff in f)
+
+
+def test_vectorised_lanes_match_n1_banks():
+    rng = np.random.default_rng(2024)
+    cases = []
+    while len(cases) < 24:
+        c = _random_case(rng, sampled=len(cases) % 3 == 2)
+        if not _dwell_ambiguous(c[2], c[0], c[1]):
+            cases.append(c)
+    settings = [c[0] for c in cases]
+    hws = [c[1] for c in cases]
+    profs = [c[2] for c in cases]
+    big = TimerBank(len(cases), settings, hws)
+    drive_vectorised(big, profs, 0.5)
+    n_armed = 0
+    for i, (s, hw, prof, T) in enumerate(cases):
+        one = TimerBank(1, s, hw)
+        drive_lane(one, 0, prof, T)
+        for a, b1 in ((big.t_arm_s[i], one.t_arm_s[0]), (big.t_sep_fire_s[i], one.t_sep_fire_s[0]),
+                      (big.t_cd_fire_s[i], one.t_cd_fire_s[0])):
+            assert (math.isnan(a) and math.isnan(b1)) or a == b1, i
+        assert big.state[i] == one.state[0]
+        lane_ev = [(e.t_s, e.kind, e.detail) for e in big.events if e.lane == i]
+        assert lane_ev[1:] == [(e.t_s, e.kind, e.detail) for e in one.events][1:]
+        n_armed += not math.isnan(a)
+    assert n_armed >= len(cases) // 2  # the comparison was not vacuous
+
+
+def test_performance_10000_lanes():
+    n = 10000
+    rng = np.random.default_rng(0)
+    b = TimerBank(n, PAPER, HardwareModel(clock_tick_s=1e-3, dwell_s=0.01))
+    t0 = time.perf_counter()
+    for _ in range(2000):
+        b.next_time_s()
+        b.watch_level_g()
+    assert time.perf_counter() - t0 < 1.0  # ~ microseconds per call, independent of n
+    lanes = np.arange(n)
+    t_c = rng.uniform(0.0, 10.0, n)
+    t0 = time.perf_counter()
+    b.on_crossing(lanes, t_c, +1)
+    b.on_time(lanes, b.next_time_s(), 40.0)
+    ev = b.on_time(lanes, 1e3, 0.0)
+    assert time.perf_counter() - t0 < 3.0
+    assert len(ev) == 2 * n and (b.state == CHUTE).all()
+    np.testing.assert_allclose(b.t_arm_s, t_c + 0.01, atol=1e-12)
+
+
+# =============================================================================== brute-force reference
+
+
+def _check_against_reference(bank, lane, s, hw, prof, T, lane_for_noise=None):
+    if hw.sample_rate_hz > 0:
+        r_arm = ref_arm_sampled(prof, s, hw, lane if lane_for_noise is None else lane_for_noise, T)
+        ok_arm = (math.isnan(r_arm) and math.isnan(bank.t_arm_s[lane])) or r_arm == bank.t_arm_s[lane]
+    else:
+        r_arm = ref_arm_continuous(prof, s, hw, T)
+        b_arm = bank.t_arm_s[lane]
+        ok_arm = (math.isnan(r_arm) and math.isnan(b_arm)) or (-1e-12 <= r_arm - b_arm <= US + 1e-9)
+    if not ok_arm:
+        return f"arm: ref {r_arm!r} bank {bank.t_arm_s[lane]!r}"
+    if math.isnan(r_arm):
+        return None
+    r_sep, r_cd = ref_timers(float(bank.t_arm_s[lane]), s, hw)
+    for name, r, b_ in (("sep", r_sep, bank.t_sep_fire_s[lane]), ("cd", r_cd, bank.t_cd_fire_s[lane])):
+        if not (-1e-12 <= r - b_ <= US + 1e-9):  # the grid point may sit on the edge
+            return f"{name}: ref {r!r} bank {b_!r}"
+    return None
+
+
+@pytest.mark.parametrize("mode", ["continuous", "sampled", "sampled_noisy"])
+def test_randomized_against_brute_force_reference(mode):
+    rng = np.random.default_rng({"continuous": 11, "sampled": 12, "sampled_noisy": 13}[mode])
+    n_cases, n_armed, n_dwell_resets = 40, 0, 0
+    done = 0
+    while done < n_cases:
+        s, hw, prof, T = _random_case(rng, sampled=mode != "continuous", noisy=mode == "sampled_noisy")
+        if _dwell_ambiguous(prof, s, hw):
+            continue
+        bank = TimerBank(1, s, hw)
+        drive_lane(bank, 0, prof, T)
+        err = _check_against_reference(bank, 0, s, hw, prof, T)
+        assert err is None, (err, s, hw)
+        assert kinds(bank.events).count("armed") <= 1
+        n_armed += bank.state[0] == CHUTE
+        n_dwell_resets += kinds(bank.events).count("dwell_reset")
+        done += 1
+    assert n_armed >= n_cases // 2
+    if mode == "continuous":
+        assert n_dwell_resets > 0  # dwell resets were really exercised
+
+
+def test_reference_comparison_can_fail():
+    """The harness detects a wrong bank: bank and reference disagree on the hardware."""
+    rng = np.random.default_rng(99)
+    s, hw, prof, T = _random_case(rng)
+    s = TimerSettings(threshold_g=s.threshold_g, t_sep_s=0.3, t_cd_s=0.3)
+    hw = HardwareModel(threshold_offset_g=0.0)
+    wrong = [HardwareModel(clock_drift_ppm=1000.0), HardwareModel(clock_tick_s=1e-3),
+             HardwareModel(threshold_offset_g=0.01), HardwareModel(dwell_s=2e-6)]
+    bank = TimerBank(1, s, hw)
+    drive_lane(bank, 0, prof, T)
+    assert bank.state[0] == CHUTE
+    assert _check_against_reference(bank, 0, s, hw, prof, T) is None
+    for w in wrong:
+        b = TimerBank(1, s, w)
+        drive_lane(b, 0, prof, T)
+        if w.clock_tick_s and abs(b.t_sep_fire_s[0] - bank.t_sep_fire_s[0]) < 2e-6:
+            continue  # landed on an edge by chance
+        assert _check_against_reference(b, 0, s, hw, prof, T) is not None, w
