@@ -19,16 +19,16 @@ VENV_STAMP := $(VENV)/.stamp
 WS_STAMP   := $(WS)/install/.stamp
 
 # Everything whose change needs a new colcon build. Python modules need none: the ament_python
-# packages are symlink installs of the top-level code. (Directories are listed so that a
-# deleted .msg/.srv/data file also triggers a rebuild.)
+# packages are symlink installs of the top-level code, and data/launch files are installed as
+# symlinks, so for those only an added/removed file matters (the directories' mtimes).
 PY_PKGS := nrv_sim nrv_timers nrv_design
 WS_INPUTS := $(wildcard \
   $(WS)/src/*/package.xml $(WS)/src/*/setup.py $(WS)/src/*/setup.cfg \
-  $(WS)/src/*/CMakeLists.txt $(WS)/src/*/resource/* \
+  $(WS)/src/*/CMakeLists.txt $(WS)/src/*/resource \
   $(WS)/src/*/msg $(WS)/src/*/msg/*.msg $(WS)/src/*/srv $(WS)/src/*/srv/*.srv \
-  $(WS)/src/*/launch $(WS)/src/*/launch/* \
+  $(WS)/src/*/launch $(WS)/src/*/launch/*/ \
   $(addsuffix /__init__.py,$(PY_PKGS)) \
-  nrv_sim/data nrv_sim/data/* nrv_sim/launch nrv_sim/launch/*)
+  nrv_sim/data nrv_sim/data/*/ nrv_sim/launch nrv_sim/launch/*/)
 
 # Run a command in the project environment (venv + sourced workspace overlay).
 IN_ENV := . scripts/env.sh &&

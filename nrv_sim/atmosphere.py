@@ -103,9 +103,13 @@ a and mu are interpolated linearly. The largest relative error against ``us1962`
 measured at every cell midpoint from -5 to 150 km (and to 700 km) with step 1 m, is
 5.4e-9 in rho and 4.6e-9 in p. This is h^2 / (8 H_rho^2) with scale height H_rho >= 5.4 km;
 it is 3.4e-9 below 100 kft. In a and mu it is 1.4e-10; T is exact to 2e-16. With
-step_m = 2 it is 2.2e-8 in rho. The tests
-require < 1e-7. A query costs: two reductions (range check), ~4 arithmetic passes for s,
-6 ``take`` gathers (idx, idx + 1) from contiguous 1-D tables and 3 in-place lerps. No searchsorted.
+step_m = 2 it is 2.2e-8 in rho. The tests require < 1e-7.
+
+A query costs two reductions (the range check), about 4 arithmetic passes for s, 6
+``take`` gathers (idx and idx + 1) from contiguous 1-D tables and 3 in-place lerps. There
+is no searchsorted. Measured for 10 000 lanes over 0-100 kft, on a shared 2-core Xeon VM:
+about 0.12-0.3 ms per ``density_sound_viscosity`` call, against about 0.5 ms for
+``us1962``.
 
 ``density_scale``: a float, or a pair (altitudes_m, factors) interpolated linearly in
 geometric altitude (``np.interp``: factors held constant outside the given altitudes). It

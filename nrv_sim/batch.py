@@ -92,10 +92,12 @@ class Flight:
                  density_scale=1.0, mass_scale=1.0, stop: str = "touchdown",
                  record: bool = False, output_dt_s: float = 0.0, on_output=None,
                  rtol: float | None = None, atmosphere: Atmosphere | None = None,
-                 max_step_s: float | None = None, t_max_s: float | None = None):
+                 max_step_s: float | None = None, t_max_s: float | None = None,
+                 gravity_mps2: float = G0):
         if stop not in ("touchdown", "chute", "separation"):
             raise ValueError(f"stop={stop!r}")
         self.mission, self.n, self.stop = mission, int(n), stop
+        self.g = float(gravity_mps2)   # flat-Earth constant gravity (paper); 0 for closed-form checks
         self.timer = timer
         self.history = history if history is not None else BoundSelect("nominal", "nominal")
         self.atm = atmosphere if atmosphere is not None else Atmosphere()
@@ -191,9 +193,9 @@ class Flight:
         m = self.mass[idx]
         axm = drag / m
         sg, cg = np.sin(gam), np.cos(gam)
-        dV = -axm - G0 * sg
+        dV = -axm - self.g * sg
         dh = V * sg
-        dy = np.vstack([dh, dV, -G0 * cg / V, V * cg])
+        dy = np.vstack([dh, dV, -self.g * cg / V, V * cg])
         aux = {"q_pa": q, "mach": mach, "reynolds_per_m": re_m, "ax_g": axm / G0, "ca": ca,
                "ca_min": cmin, "ca_max": cmax, "ca_nom": cnom}
         if need_qdot:

@@ -343,7 +343,7 @@ def load_mission(path=DEFAULT_MISSION, *, aero_full=None, aero_nose=None, chute=
         it = Section({}, path, "integration.")
     integration = Integration(
         rtol=it.number("rtol", lo=1e-14, hi=1e-3, default=1e-9),
-        atol_altitude_m=it.number("atol_altitude_m", lo=1e-9, hi=10.0, default=1e-4),
+        atol_altitude_m=it.number("atol_altitude_m", lo=1e-9, hi=10.0, default=1e-6),
         max_step_s=it.number("max_step_s", lo=1e-5, hi=10.0, default=0.25),
         t_max_s=it.number("t_max_s", lo=1.0, hi=1e5, default=3600.0),
     )

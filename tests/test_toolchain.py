@@ -77,18 +77,42 @@ def run_py(env, code: str, cwd=None, timeout=60) -> subprocess.CompletedProcess:
 # --- default environment ---------------------------------------------------------------------
 
 def test_default_ros_environment(ros_domain_id):
-    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST' or \
-        os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')  # a user override is kept
+    rng = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
+    assert rng, 'ROS_AUTOMATIC_DISCOVERY_RANGE must be set in tests'
+    if 'NRV_EXPECT_DISCOVERY_RANGE' in os.environ:  # set by the test below
+        assert rng == os.environ['NRV_EXPECT_DISCOVERY_RANGE']
     assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain_id)
     assert 1 <= ros_domain_id <= 101
-    # children inherit it
+    # children inherit both
     child = subprocess.run(
         [sys.executable, '-c', 'import os; print(os.environ["ROS_DOMAIN_ID"], '
                                'os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"])'],
         capture_output=True, text=True, timeout=60, check=True)
-    dom, rng = child.stdout.split()
-    assert dom == str(ros_domain_id)
-    assert rng == os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']
+    assert child.stdout.split() == [str(ros_domain_id), rng]
+
+
+def test_conftest_defaults_discovery_range_and_picks_a_domain():
+    """Without ROS_AUTOMATIC_DISCOVERY_RANGE, the conftest sets LOCALHOST; a user value stays;
+    a concurrent run gets a different domain id (lock files)."""
+    env = {k: v for k, v in os.environ.items() if k != 'ROS_AUTOMATIC_DISCOVERY_RANGE'}
+    test_id = f'{Path(__file__).name}::test_default_ros_environment'
+    for user_value, expected in ((None, 'LOCALHOST'), ('SUBNET', 'SUBNET')):
+        if user_value:
+            env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = user_value
+        env['NRV_EXPECT_DISCOVERY_RANGE'] = expected
+        r = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider',
+                            test_id], cwd=Path(__file__).parent, env=env,
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_concurrent_runs_get_different_domain_ids(ros_domain_id):
+    code = ('import sys; sys.path.insert(0, %r); import conftest; '
+            'print(conftest._claim_domain_id()[0])' % str(Path(__file__).parent))
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                       timeout=60, check=True)
+    other = int(r.stdout.strip())
+    assert 1 <= other <= 101 and other != ros_domain_id
 
 
 def test_default_discovery_range_is_localhost_when_unset():

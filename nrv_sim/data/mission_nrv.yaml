@@ -22,7 +22,7 @@ criteria:                      # paper "Design Problem"; touchdown limit is ours
   touchdown_speed_max_fps: 35
   ground_altitude_ft: 0
 integration:
-  rtol: 1.0e-9
-  atol_altitude_m: 1.0e-4
+  rtol: 1.0e-10
+  atol_altitude_m: 1.0e-6
   max_step_s: 0.25
   t_max_s: 3600

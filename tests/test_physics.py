@@ -1,0 +1,217 @@
+"""Flight physics validated against results nobody here wrote (issue 3).
+
+- Allen & Eggers (NACA TR-1381) closed form: exponential atmosphere, constant C_A, no gravity.
+- The paper's reported q at chute deployment for its four C_A histories (calibration held).
+- An independent integration with scipy's solve_ivp (DOP853, rtol 1e-10).
+- Convergence, physical sanity, exact events, vectorised == scalar.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nrv_sim import units as u
+from nrv_sim.aero import AeroTable
+from nrv_sim.batch import PH_NOSE, Flight
+from nrv_sim.calibrate import PAPER_CASES, PAPER_DEPLOY_ALTITUDE_FT, PAPER_DESIGN, fly_paper_cases
+from nrv_sim.config import load_mission
+from nrv_sim.flight import fly, make_timer
+from nrv_sim.history import BoundSelect, PiecewiseFraction, Sin2Poly, Tabulated
+from nrv_sim.reference import reference_deployment
+
+
+@pytest.fixture(scope="module")
+def mission():
+    return load_mission()
+
+
+# ------------------------------------------------------------------ Allen & Eggers
+class ExpAtmosphere:
+    """rho = rho0 exp(-h/H) with Allen & Eggers' constants; a and mu constant."""
+    parameters = {"model": "exponential (Allen & Eggers)"}
+
+    def __init__(self, rho0=0.0034 * u.SLUG_FT3_KG_M3, H=u.ft_to_m(22000.0)):
+        self.rho0, self.H = rho0, H
+
+    def density_sound_viscosity(self, h):
+        h = np.asarray(h, float)
+        return self.rho0 * np.exp(-h / self.H), np.full(h.shape, 300.0), np.full(h.shape, 1.5e-5)
+
+
+def _constant_tables(mission, ca):
+    x = np.array([1e-6, 10.0])
+    c = np.full(2, ca)
+    full = AeroTable("const", "m_over_sqrt_re_per_ft", x, c, c, c)
+    nose = AeroTable("const", "mach", np.array([0.0, 100.0]), c, c, c)
+    from dataclasses import replace
+    return replace(mission, aero_full=full, aero_nose=nose)
+
+
+@pytest.mark.parametrize("ca, gamma_deg", [(0.10, 27.5), (0.07, 20.0), (0.15, 40.0)])
+def test_allen_eggers_closed_form(mission, ca, gamma_deg):
+    m = _constant_tables(mission, ca)
+    atm = ExpAtmosphere()
+    fl = Flight(m, 1, gamma0_rad=-u.deg_to_rad(gamma_deg), atmosphere=atm, gravity_mps2=0.0,
+                record=True, rtol=1e-10).run()
+    tr = fl.trajectory(0)
+    veh = m.vehicle.full
+    sg = math.sin(u.deg_to_rad(gamma_deg))
+    B = atm.rho0 * atm.H * ca * veh.reference_area_m2 / (2 * veh.mass_kg * sg)
+    VE, hE = m.initial.velocity_mps, m.initial.altitude_m
+    h, V = tr["altitude_m"], tr["velocity_mps"]
+    V_cf = VE * np.exp(-B * (np.exp(-h / atm.H) - np.exp(-hE / atm.H)))
+    assert np.max(np.abs(V / V_cf - 1)) < 5e-3
+    assert np.max(np.abs(V / V_cf - 1)) < 1e-6          # in fact exact to the integrator tolerance
+    # gamma stays constant without gravity
+    assert np.allclose(tr["flight_path_angle_rad"], -u.deg_to_rad(gamma_deg), atol=1e-12)
+    # peak deceleration: a_max = V_E^2 sin(gamma) / (2 e H) x exp(2 x_E), x_E = B exp(-h_E/H)
+    xE = B * math.exp(-hE / atm.H)
+    a_max = VE**2 * sg / (2 * math.e * atm.H) * math.exp(2 * xE)
+    a_peak = fl.ev_state["peak_q"]["ax_g"][0] * u.G0_MPS2
+    assert abs(a_peak / a_max - 1) < 5e-3
+    assert abs(a_peak / a_max - 1) < 1e-5
+    h_star = atm.H * math.log(2 * B)
+    assert abs(fl.ev_state["peak_q"]["altitude_m"][0] - h_star) < 1.0
+    # the velocity at the peak is V_E exp(-1/2 + x_E)
+    assert abs(fl.ev_state["peak_q"]["velocity_mps"][0] / (VE * math.exp(-0.5 + xE)) - 1) < 1e-6
+
+
+# ------------------------------------------------------------------ paper calibration
+def test_paper_cases_reproduced(mission):
+    q, h, fl = fly_paper_cases(mission, rtol=1e-10)
+    for (before, after, q_paper, tol), qi in zip(PAPER_CASES, q):
+        got = u.pa_to_psf(qi)
+        assert abs(got / q_paper - 1) <= tol, f"C_A {before}/{after}: {got:.0f} psf vs paper {q_paper:.0f}"
+    for i in (2, 3):     # the two extremal cases deploy at about 6000 ft
+        assert abs(u.m_to_ft(h[i]) - PAPER_DEPLOY_ALTITUDE_FT) <= 1000.0
+    # the paper's t_sep = 2.5 s sits on the "separation after peak q" bound: arming -> peak q ~ 2.5 s
+    dt = fl.ev_t["peak_q"] - fl.ev_t["armed"]
+    assert np.all((dt > 1.8) & (dt < 2.5))
+    # separation comes after peak q in every case
+    assert np.all(fl.ev_t["separation"] > fl.ev_t["peak_q"])
+
+
+def test_paper_structure_between(mission):
+    """All-min and all-max flights land between the two switching extremes (paper)."""
+    q, _, _ = fly_paper_cases(mission)
+    q_minmin, q_maxmax, q_maxmin, q_minmax = q
+    assert q_minmax < q_maxmax < q_minmin < q_maxmin
+
+
+# ------------------------------------------------------------------ independent integrator
+@pytest.mark.parametrize("before, after", [("nominal", "nominal"), ("max", "min"), ("min", "max")])
+def test_against_solve_ivp_dop853(mission, before, after):
+    ref = reference_deployment(mission, ca_before=before, ca_after=after, rtol=1e-10)
+    r = fly(mission, ca_before=before, ca_after=after, stop="chute", record=False)
+    fl = r.flight
+    assert abs(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"][0] - ref["q_pa"])) < 0.1
+    assert abs(fl.ev_t["armed"][0] - ref["t_arm_s"]) < 1e-6
+    assert abs(fl.ev_t["chute_deploy"][0] - ref["t_chute_s"]) < 1e-6
+    assert np.allclose(fl.y[:3, 0], ref["state"][:3], rtol=1e-6)
+
+
+def test_convergence_tolerance(mission):
+    q = []
+    for rtol in (1e-9, 1e-10):
+        r = fly(mission, ca_before="max", ca_after="min", stop="chute", record=False, rtol=rtol)
+        q.append(r.flight.ev_state["chute_deploy"]["q_pa"][0])
+    assert abs(q[0] / q[1] - 1) < 1e-4
+
+
+# ------------------------------------------------------------------ events
+def test_events_exact(mission):
+    r = fly(mission, ca_before="max", ca_after="min")
+    fl = r.flight
+    thr = mission.timer.threshold_g
+    t_arm = fl.ev_t["armed"][0]
+    # the g-switch crossing is located on the trajectory: A_x equals the threshold there
+    assert abs(fl.ev_state["armed"]["ax_g"][0] - thr) < 1e-6
+    assert fl.ev_t["separation"][0] - t_arm == pytest.approx(mission.timer.t_sep_s, abs=1e-12)
+    assert fl.ev_t["chute_deploy"][0] - fl.ev_t["separation"][0] == pytest.approx(mission.timer.t_cd_s, abs=1e-12)
+    # A_x just before the arming instant is below the threshold (rising crossing, first one)
+    tr = r.trajectory()
+    before = tr["t_s"] < t_arm - 1e-9
+    assert np.all(tr["ax_g"][before] < thr)
+    # touchdown exactly on the ground
+    assert abs(fl.ev_state["touchdown"]["altitude_m"][0] - mission.criteria.ground_altitude_m) < 1e-6
+    # peak q is a true maximum: q at neighbouring recorded points is lower
+    tpk = fl.ev_t["peak_q"][0]
+    qpk = fl.ev_state["peak_q"]["q_pa"][0]
+    assert np.all(tr["q_pa"][tr["t_s"] < fl.ev_t["separation"][0]] <= qpk * (1 + 1e-9))
+    # canopy sequence
+    ch = mission.chute
+    t_ls = fl.ev_t["drogue_line_stretch"][0]
+    assert t_ls - fl.ev_t["chute_deploy"][0] == pytest.approx(ch.drogue.lag_s, abs=1e-12)
+    v_ls = fl.ev_state["drogue_line_stretch"]["velocity_mps"][0]
+    assert fl.ev_t["drogue_full_open"][0] - t_ls == pytest.approx(ch.drogue.fill_constant * ch.drogue.nominal_diameter_m / v_ls, rel=1e-12)
+    assert fl.ev_t["main_line_stretch"][0] - fl.ev_t["drogue_full_open"][0] == pytest.approx(ch.main.lag_s, abs=1e-12)
+    names = [e["name"] for e in r.summary["events"]]
+    assert names == ["start", "armed", "peak_q", "separation", "chute_deploy", "drogue_line_stretch",
+                     "drogue_full_open", "main_line_stretch", "main_full_open", "touchdown"]
+
+
+def test_physical_sanity(mission):
+    r = fly(mission, ca_before="nominal", ca_after="nominal")
+    tr = r.trajectory()
+    g = mission.criteria.ground_altitude_m
+    assert tr["altitude_m"].min() >= g - 1e-6
+    # specific mechanical energy never increases (drag only removes energy)
+    e = 0.5 * tr["velocity_mps"] ** 2 + u.G0_MPS2 * tr["altitude_m"]
+    assert np.all(np.diff(e) <= 1e-9 * e[:-1])
+    # the state is continuous across the jettison; mass and area switch there
+    fl = r.flight
+    t_sep = fl.ev_t["separation"][0]
+    at = np.nonzero(np.abs(tr["t_s"] - t_sep) < 1e-12)[0]
+    assert at.size >= 2
+    rows = {int(tr["phase"][i]): i for i in at}
+    i0, i1 = rows[0], rows[1]
+    for k in ("altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m", "q_pa"):
+        assert tr[k][i0] == tr[k][i1]
+    assert tr["ax_g"][i1] != tr["ax_g"][i0]     # C_A, S and m change, A_x jumps
+    assert r.summary["criteria"]["all_pass"] is True
+    assert r.summary["touchdown"]["speed_fps"] < 35
+
+
+def test_vectorised_lanes_equal_single_flights(mission):
+    gam = np.radians([-26.0, -27.55, -29.0])
+    codes_b, codes_a = ["max", "nominal", "min"], ["min", "nominal", "max"]
+    n = 3
+    fl = Flight(mission, n, timer=make_timer(mission, n, t_sep_s=[2.5, 2.0, 3.0], t_cd_s=[8.14, 7.0, 9.0]),
+                history=BoundSelect(codes_b, codes_a), gamma0_rad=gam, stop="chute").run()
+    for i in range(n):
+        r = fly(mission, ca_before=codes_b[i], ca_after=codes_a[i], gamma0_deg=math.degrees(gam[i]),
+                t_sep_s=[2.5, 2.0, 3.0][i], t_cd_s=[8.14, 7.0, 9.0][i], stop="chute", record=False)
+        assert r.flight.ev_state["chute_deploy"]["q_pa"][0] == pytest.approx(fl.ev_state["chute_deploy"]["q_pa"][i], rel=1e-12)
+        assert r.flight.ev_t["armed"][0] == pytest.approx(fl.ev_t["armed"][i], abs=1e-12)
+
+
+def test_histories_agree(mission):
+    """The paper's Table 2 sin^2 coefficients, a tabulated fraction and the bound switch agree."""
+    base = fly(mission, ca_before="max", ca_after="min", stop="chute", record=False).flight.ev_state["chute_deploy"]["q_pa"][0]
+    s2 = fly(mission, history=Sin2Poly([[math.pi / 2, 0, 0]], [[0, 0, 0]]), stop="chute", record=False)
+    assert s2.flight.ev_state["chute_deploy"]["q_pa"][0] == pytest.approx(base, rel=1e-9)
+    allmax = fly(mission, ca_before="max", ca_after="max", stop="chute", record=False).flight.ev_state["chute_deploy"]["q_pa"][0]
+    tab = fly(mission, history=Tabulated([0.0, 100.0], [1.0, 1.0], absolute=False), stop="chute", record=False)
+    assert tab.flight.ev_state["chute_deploy"]["q_pa"][0] == pytest.approx(allmax, rel=1e-9)
+    pw = fly(mission, history=PiecewiseFraction(np.linspace(0, 40, 41), np.ones((1, 40))), stop="chute", record=False)
+    assert pw.flight.ev_state["chute_deploy"]["q_pa"][0] == pytest.approx(allmax, rel=1e-6)
+    # an absolute tabulated C_A far above the bounds is clipped to C_A_max
+    clip = fly(mission, history=Tabulated([0.0, 100.0], [4.0, 4.0]), stop="chute", record=False)
+    assert clip.flight.ev_state["chute_deploy"]["q_pa"][0] == pytest.approx(allmax, rel=1e-9)
+
+
+def test_density_perturbation_moves_deployment(mission):
+    q = [fly(mission, density_scale=s, stop="chute", record=False).flight.ev_state["chute_deploy"]["q_pa"][0]
+         for s in (0.9, 1.0, 1.1)]
+    assert q[0] != q[1] != q[2]
+    assert len(set(np.sign(np.diff(q)))) == 1     # monotone in the density scale
+
+
+def test_no_timer_flies_ballistic(mission):
+    fl = Flight(mission, 1).run()          # no timer: no separation, no chute
+    assert np.isnan(fl.ev_t["separation"][0]) and np.isnan(fl.ev_t["chute_deploy"][0])
+    assert np.isfinite(fl.ev_t["touchdown"][0])
+    assert fl.ev_state["touchdown"]["velocity_mps"][0] > 150.0
