@@ -56,12 +56,21 @@ class Section:
     def has(self, key):
         return key in self.doc
 
+    def _missing(self, key):
+        """A required field is absent: blame a misspelt neighbour if there is one."""
+        others = [str(k) for k in self.doc if k not in self.used]
+        close = difflib.get_close_matches(key, others, n=1, cutoff=0.75)
+        if close:
+            raise InputError(self.file, self._name(close[0]), self.doc[close[0]],
+                             f"unknown field (did you mean '{self._name(key)}'?)")
+        raise InputError(self.file, self._name(key), None, "missing required field")
+
     def number(self, key, *, lo=None, hi=None, lo_open=False, default=None, required=True):
         self.used.add(key)
         if key not in self.doc:
             if default is not None or not required:
                 return default
-            raise InputError(self.file, self._name(key), None, "missing required field")
+            self._missing(key)
         v = self.doc[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             if isinstance(v, str):
@@ -86,7 +95,7 @@ class Section:
         if key not in self.doc:
             if default is not None:
                 return default
-            raise InputError(self.file, self._name(key), None, "missing required field")
+            self._missing(key)
         v = self.doc[key]
         if not isinstance(v, str):
             raise InputError(self.file, self._name(key), v, "expected text")
@@ -99,7 +108,7 @@ class Section:
         if key not in self.doc:
             if not required:
                 return None
-            raise InputError(self.file, self._name(key), None, "missing required section")
+            self._missing(key)
         return Section(self.doc[key], self.file, f"{self.prefix}{key}.")
 
     def finish(self):
