@@ -140,6 +140,8 @@ class Flight:
         # k1 cache (FSAL)
         self.k1 = np.zeros((4, n))
         self.k1_ok = np.zeros(n, bool)
+        self.c_ax = np.zeros(n)          # A_x and dq/dt at the current point (valid with k1_ok)
+        self.c_qdot = np.full(n, np.nan)
         # events: first occurrence per name (time and state), plus the chronological log
         self.ev_t = {k: np.full(n, np.nan) for k in EVENT_NAMES}
         self.ev_state = {k: {f: np.full(n, np.nan) for f in STATE_FIELDS} for k in EVENT_NAMES}
@@ -195,7 +197,11 @@ class Flight:
         sg, cg = np.sin(gam), np.cos(gam)
         dV = -axm - self.g * sg
         dh = V * sg
-        dy = np.vstack([dh, dV, -self.g * cg / V, V * cg])
+        dy = np.empty((4, h.shape[0]))
+        dy[0] = dh
+        dy[1] = dV
+        dy[2] = -self.g * cg / V
+        dy[3] = V * cg
         aux = {"q_pa": q, "mach": mach, "reynolds_per_m": re_m, "ax_g": axm / G0, "ca": ca,
                "ca_min": cmin, "ca_max": cmax, "ca_nom": cnom}
         if need_qdot:
@@ -308,8 +314,11 @@ class Flight:
             need = ~self.k1_ok[idx]
             if need.any():
                 j = idx[need]
-                self.k1[:, j] = self.rhs(self.t[j], self.y[:, j], j)[0]
+                k, aux = self.rhs(self.t[j], self.y[:, j], j, need_qdot=self._need_qdot(j))
+                self.k1[:, j] = k
                 self.k1_ok[j] = True
+                self.c_ax[j] = aux["ax_g"]
+                self.c_qdot[j] = aux["qdot"] if "qdot" in aux else np.nan
             k1 = self.k1[:, idx]
             y1, err, k7, aux1 = self._dp_step(t0, y0, hh, idx, k1)
             sc = self.atol + self.rtol * np.maximum(np.abs(y0), np.abs(y1))
@@ -326,7 +335,9 @@ class Flight:
             t0a, y0a, y1a, hha = t0[ok], y0[:, ok], y1[:, ok], hh[ok]
             aux1a = {k: v[ok] for k, v in aux1.items()}
             # state events over this step
-            aux0 = self.rhs(t0a, y0a, a_idx, need_qdot="qdot" in aux1a)[1]
+            aux0 = {"ax_g": self.c_ax[a_idx]}          # cached at the step start (FSAL)
+            if "qdot" in aux1a:
+                aux0["qdot"] = self.c_qdot[a_idx]
             f0 = self._event_funcs(a_idx, y0a, aux0)
             f1 = dict((nm, (g, d)) for nm, g, d in self._event_funcs(a_idx, y1a, aux1a))
             s_ev = np.full(a_idx.size, np.inf)
@@ -347,7 +358,10 @@ class Flight:
                 self.t[j] = np.where(lands[ok][plain], tn[ok][plain], t0a[plain] + hha[plain])
                 self.y[:, j] = y1a[:, plain]
                 self.k1[:, j] = k7[:, ok][:, plain]
-                self._after_step(j, {k: v[plain] for k, v in aux1a.items()})
+                auxp = {k: v[plain] for k, v in aux1a.items()}
+                self.c_ax[j] = auxp["ax_g"]
+                self.c_qdot[j] = auxp["qdot"] if "qdot" in auxp else np.nan
+                self._after_step(j, auxp)
             if ev.any():
                 j = np.nonzero(ev)[0]
                 lanes = a_idx[j]
@@ -388,9 +402,8 @@ class Flight:
         self.ev_t[name][fi] = t[first] if np.ndim(t) else t
         for f in STATE_FIELDS:
             self.ev_state[name][f][fi] = st[f][first]
-        for k, i in enumerate(idx):
-            self.log.append((int(i), float(t[k] if np.ndim(t) else t), name, detail,
-                             {f: float(st[f][k]) for f in STATE_FIELDS}))
+        tt = np.broadcast_to(np.asarray(t, float), idx.shape).copy()
+        self.log.append((idx.copy(), tt, name, detail, {f: np.asarray(st[f], float).copy() for f in STATE_FIELDS}))
         if self.record:
             self._record(idx, aux)
 
@@ -439,48 +452,62 @@ class Flight:
             self.done[j] = True
 
     def _handle_timer_events(self, events):
-        for e in events:
-            self.timer_events.append(e)
-            if e.kind == "armed":
-                self._log_simple(e.lane, e.t_s, "armed")
-            elif e.kind == "separation":
-                self.apply_separation(e.lane, e.t_s)
-            elif e.kind == "chute":
-                self.apply_chute(e.lane, e.t_s)
-
-    def _log_simple(self, lane, t_s, name):
-        i = np.array([lane])
-        self._event(i, name, np.array([t_s]))
-
-    def _lateness(self, lane, t_fire):
-        late = self.t[lane] - t_fire
-        if late > 1e-9:
-            self.late_commands_s[lane] = max(self.late_commands_s[lane], late)
-
-    def apply_separation(self, lane, t_fire):
-        """Jettison of the aft section at the current time of ``lane`` (commanded at t_fire)."""
-        if self.phase[lane] != PH_FULL or self.done[lane]:
+        """Apply the timer's events in time order, vectorised over lanes per kind."""
+        if not events:
             return
-        self._lateness(lane, t_fire)
-        self.phase[lane] = PH_NOSE
-        self.mass[lane] = self.m_nose[lane]
-        self.area[lane] = self.s_nose
-        self.k1_ok[lane] = False
-        self._log_simple(lane, self.t[lane], "separation")
+        self.timer_events.extend(events)
+        i = 0
+        while i < len(events):            # runs of equal kind keep the per-lane order
+            j = i
+            while j < len(events) and events[j].kind == events[i].kind:
+                j += 1
+            kind = events[i].kind
+            lanes = np.array([e.lane for e in events[i:j]], dtype=np.intp)
+            tf = np.array([e.t_s for e in events[i:j]], dtype=float)
+            if kind == "armed":
+                self._event(lanes, "armed", tf)
+            elif kind == "separation":
+                self.apply_separation(lanes, tf)
+            elif kind == "chute":
+                self.apply_chute(lanes, tf)
+            i = j
+
+    def _lateness(self, lanes, t_fire):
+        late = self.t[lanes] - t_fire
+        self.late_commands_s[lanes] = np.maximum(self.late_commands_s[lanes], np.where(late > 1e-9, late, 0.0))
+
+    def apply_separation(self, lanes, t_fire):
+        """Jettison of the aft section at the current time of ``lanes`` (commanded at t_fire)."""
+        lanes = np.atleast_1d(np.asarray(lanes, dtype=np.intp))
+        t_fire = np.broadcast_to(np.asarray(t_fire, float), lanes.shape)
+        ok = (self.phase[lanes] == PH_FULL) & ~self.done[lanes]
+        lanes, t_fire = lanes[ok], t_fire[ok]
+        if lanes.size == 0:
+            return
+        self._lateness(lanes, t_fire)
+        self.phase[lanes] = PH_NOSE
+        self.mass[lanes] = self.m_nose[lanes]
+        self.area[lanes] = self.s_nose
+        self.k1_ok[lanes] = False
+        self._event(lanes, "separation", self.t[lanes].copy())
         if self.stop == "separation":
-            self.done[lane] = True
+            self.done[lanes] = True
 
-    def apply_chute(self, lane, t_fire):
+    def apply_chute(self, lanes, t_fire):
         """Chute command: the drogue's line stretch follows after the deployment lag."""
-        if self.phase[lane] >= PH_DROGUE or self.done[lane]:
+        lanes = np.atleast_1d(np.asarray(lanes, dtype=np.intp))
+        t_fire = np.broadcast_to(np.asarray(t_fire, float), lanes.shape)
+        ok = (self.phase[lanes] < PH_DROGUE) & ~self.done[lanes]
+        lanes, t_fire = lanes[ok], t_fire[ok]
+        if lanes.size == 0:
             return
-        self._lateness(lane, t_fire)
-        self._log_simple(lane, self.t[lane], "chute_deploy")
-        self.phase[lane] = PH_DROGUE
-        self.k1_ok[lane] = False
-        self.sched["drogue_line_stretch"][lane] = self.t[lane] + self.mission.chute.drogue.lag_s
+        self._lateness(lanes, t_fire)
+        self._event(lanes, "chute_deploy", self.t[lanes].copy())
+        self.phase[lanes] = PH_DROGUE
+        self.k1_ok[lanes] = False
+        self.sched["drogue_line_stretch"][lanes] = self.t[lanes] + self.mission.chute.drogue.lag_s
         if self.stop == "chute":
-            self.done[lane] = True
+            self.done[lanes] = True
 
     def _chute_event(self, name, idx):
         ch = self.mission.chute
@@ -511,4 +538,9 @@ class Flight:
         return {c: arr[:, i] for i, c in enumerate(cols)}
 
     def events_of(self, lane=0) -> list[dict]:
-        return [{"name": nm, "t_s": t, "detail": det, **st} for (ln, t, nm, det, st) in self.log if ln == lane]
+        """The chronological event table of one lane (name, t_s, detail and the state)."""
+        out = []
+        for idx, tt, nm, det, st in self.log:
+            for k in np.nonzero(idx == lane)[0]:
+                out.append({"name": nm, "t_s": float(tt[k]), "detail": det, **{f: float(st[f][k]) for f in STATE_FIELDS}})
+        return out

@@ -23,3 +23,7 @@ float64 ca_min                 # lower bound of the aero table at this Mach/Re [
 float64 ca_max                 # upper bound of the aero table at this Mach/Re [-]
 uint8 phase                    # one of PHASE_*
 bool gswitch_closed            # g-switch comparator output: true when the true ax >= watch level
+
+# Co-simulation (docs/ros_interfaces.md)
+uint64 seq                     # state sequence number (1, 2, ...; strictly increasing within a run)
+bool exchange                  # true: the timer must acknowledge this state (TimerStatus.last_input_seq = seq)

@@ -1,0 +1,187 @@
+"""Shared ROS 2 helpers for the NRV nodes: QoS profiles of the contract, topic names,
+argument handling, heartbeats, and the environment for child processes.
+
+The QoS profiles and topic names here ARE the contract of docs/ros_interfaces.md; every node
+imports them from this module so the publisher and subscriber sides always agree.
+
+Importing this module does not import rclpy (so ``--help`` works without a ROS environment);
+the QoS helpers import it lazily.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+WS_INSTALL = REPO / "ros2_ws" / "install"
+
+# --- topic / service names (all absolute) ---------------------------------------------------
+T_CLOCK = "/clock"
+T_STATE = "/nrv/vehicle_state"
+T_EVENT = "/nrv/flight_event"
+T_SUMMARY = "/nrv/flight_summary"
+T_STATUS = "/nrv/timer_status"
+T_COMMAND = "/nrv/timer_command"
+T_SETTINGS = "/nrv/timer_settings"
+T_HEARTBEAT = "/nrv/heartbeat/"          # + node name
+S_LOAD = "/nrv/load_timer_settings"
+
+HEARTBEAT_PERIOD_S = 0.5                 # 2 Hz wall
+HEARTBEAT_TIMEOUT_S = 1.25               # a node is considered gone after this much silence (wall)
+
+
+# --- QoS --------------------------------------------------------------------------------------
+def qos_stream():
+    """reliable, volatile, keep_all (/clock, /nrv/vehicle_state)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def qos_latched(depth: int = 1):
+    """reliable, transient_local, keep_last(depth) (status, summary, settings, events, commands)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def qos_heartbeat():
+    """best effort, volatile, keep_last 1."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+QOS_DEPTH = {T_EVENT: 100, T_SUMMARY: 1, T_STATUS: 1, T_COMMAND: 10, T_SETTINGS: 1}
+
+
+# --- time ---------------------------------------------------------------------------------------
+def stamp_of(t_s: float):
+    """builtin_interfaces/Time for a sim time in seconds (exact to the nanosecond)."""
+    from builtin_interfaces.msg import Time
+    ns = int(round(float(t_s) * 1e9)) if math.isfinite(t_s) else 0
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+# --- arguments ----------------------------------------------------------------------------------
+def split_ros_args(argv=None):
+    """(user args, full argv for rclpy.init): argparse sees only the non-ROS arguments.
+
+    Everything after ``--ros-args`` (ROS 2 convention) goes to rclpy; ``--help`` therefore works
+    before rclpy is initialised.
+    """
+    argv = list(sys.argv if argv is None else argv)
+    try:
+        from rclpy.utilities import remove_ros_args
+        user = remove_ros_args(args=argv)
+    except Exception:  # noqa: BLE001 - rclpy missing: argparse will still handle --help
+        user = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
+    return list(user[1:]), argv
+
+
+def default_ros_env() -> None:
+    """Keep DDS on loopback unless the user chose otherwise (set before rclpy.init)."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+# --- child processes (nrv fly) -------------------------------------------------------------------
+def _prepend(env: dict, var: str, *dirs) -> None:
+    cur = [p for p in env.get(var, "").split(os.pathsep) if p]
+    new = [str(d) for d in dirs if str(d) not in cur]
+    env[var] = os.pathsep.join(new + cur)
+
+
+def project_env(base: dict | None = None) -> dict:
+    """Environment for the node processes: what ``. scripts/env.sh`` gives, without a shell.
+
+    The venv (sys.prefix) is the ROS underlay (AMENT_PREFIX_PATH/CMAKE_PREFIX_PATH); the
+    workspace overlay ros2_ws/install adds its packages to AMENT_PREFIX_PATH, PYTHONPATH
+    (site-packages of each package; nrv_msgs' generated Python code) and LD_LIBRARY_PATH
+    (nrv_msgs' typesupport libraries), which is what sourcing install/setup.bash does.
+    The repository root goes first on PYTHONPATH (the import root).
+    """
+    env = dict(os.environ if base is None else base)
+    venv = sys.prefix
+    env["VIRTUAL_ENV"] = venv
+    _prepend(env, "PATH", Path(venv) / "bin")
+    _prepend(env, "AMENT_PREFIX_PATH", venv)
+    _prepend(env, "CMAKE_PREFIX_PATH", venv)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.pop("PYTHONHOME", None)
+    py = f"python{sys.version_info.major}.{sys.version_info.minor}"
+    pkgs, sps, libs = [], [], []
+    if WS_INSTALL.is_dir():
+        for pkg in sorted(p for p in WS_INSTALL.iterdir() if p.is_dir()):
+            if not (pkg / "share" / "ament_index").is_dir() and not (pkg / "share" / pkg.name).is_dir():
+                continue
+            pkgs.append(pkg)
+            for sp in (pkg / "lib" / py / "site-packages", pkg / "local" / "lib" / py / "dist-packages"):
+                if sp.is_dir():
+                    sps.append(sp)
+            if (pkg / "lib").is_dir():
+                libs.append(pkg / "lib")
+    if pkgs:
+        _prepend(env, "AMENT_PREFIX_PATH", *pkgs)
+        _prepend(env, "CMAKE_PREFIX_PATH", *pkgs)
+        env["COLCON_PREFIX_PATH"] = str(WS_INSTALL)
+    _prepend(env, "PYTHONPATH", REPO, *sps)
+    if libs:
+        _prepend(env, "LD_LIBRARY_PATH", *libs)
+    return env
+
+
+def workspace_built() -> bool:
+    return (WS_INSTALL / "nrv_msgs").is_dir()
+
+
+def ensure_msgs_importable() -> None:
+    """Make nrv_msgs importable in THIS process when the overlay was not sourced
+    (python -m nrv_sim.sim_node from the plain venv). LD_LIBRARY_PATH cannot be changed for
+    the running process, but the generated typesupport is found via the Python package and
+    AMENT_PREFIX_PATH; preloading is not needed for rclpy's type support lookup."""
+    try:
+        import nrv_msgs.msg  # noqa: F401
+        return
+    except ImportError:
+        pass
+    py = f"python{sys.version_info.major}.{sys.version_info.minor}"
+    sp = WS_INSTALL / "nrv_msgs" / "lib" / py / "site-packages"
+    if sp.is_dir():
+        sys.path.insert(0, str(sp))
+        _prepend(os.environ, "AMENT_PREFIX_PATH", WS_INSTALL / "nrv_msgs")
+
+
+class Heartbeat:
+    """2 Hz wall-clock heartbeat publisher on /nrv/heartbeat/<name> plus a watcher of others'."""
+
+    def __init__(self, node, name: str):
+        from rclpy.clock import Clock, ClockType
+        from std_msgs.msg import Header
+        self._Header = Header
+        self.node = node
+        self.name = name
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.pub = node.create_publisher(Header, T_HEARTBEAT + name, qos_heartbeat())
+        self.timer = node.create_timer(HEARTBEAT_PERIOD_S, self.beat, clock=self._wall)
+        self.last_seen: dict[str, float] = {}
+        self.seq = 0
+
+    def beat(self):
+        self.seq += 1
+        self.pub.publish(self._Header(stamp=self.node.get_clock().now().to_msg(), frame_id=f"{self.name}#{self.seq}"))
+
+    def watch(self, other: str, callback=None):
+        import time
+
+        def cb(msg, other=other):
+            self.last_seen[other] = time.monotonic()
+            if callback:
+                callback(other, msg)
+        return self.node.create_subscription(self._Header, T_HEARTBEAT + other, cb, qos_heartbeat())
+
+    def age_s(self, other: str) -> float:
+        import time
+        t = self.last_seen.get(other)
+        return math.inf if t is None else time.monotonic() - t
