@@ -129,6 +129,7 @@ class Flight:
         self.j_m = ch.main.growth_exponent if ch.main else 1.0
         inf = lambda: np.full(n, np.inf)  # noqa: E731
         self.t_dls, self.t_dfill, self.t_mls, self.t_mfill = inf(), inf(), inf(), inf()
+        self.fill_step = inf()
         self.sched = {"drogue_line_stretch": inf(), "drogue_full_open": inf(),
                       "main_line_stretch": inf(), "main_full_open": inf()}
         self.output_dt = float(output_dt_s)
@@ -307,6 +308,8 @@ class Flight:
                 self._time_events(idx[due])
                 continue
             hh = np.minimum(np.minimum(self.h[idx], self.max_step), tn - t0)
+            # resolve the opening-load peak: at most 1/50 of the filling time while a canopy inflates
+            hh = np.minimum(hh, self.fill_step[idx])
             lands = hh >= tn - t0
             hh = np.where(lands, tn - t0, hh)
             y0 = self.y[:, idx]
@@ -517,14 +520,19 @@ class Flight:
             self.t_dls[idx] = t
             self.t_dfill[idx] = ch.drogue.fill_constant * ch.drogue.nominal_diameter_m / V
             self.sched["drogue_full_open"][idx] = t + self.t_dfill[idx]
+            self.fill_step[idx] = self.t_dfill[idx] / 50.0
         elif name == "drogue_full_open":
+            self.fill_step[idx] = np.inf
             if ch.main is not None:
                 self.sched["main_line_stretch"][idx] = t + ch.main.lag_s
         elif name == "main_line_stretch":
             self.t_mls[idx] = t
             self.t_mfill[idx] = ch.main.fill_constant * ch.main.nominal_diameter_m / V
             self.sched["main_full_open"][idx] = t + self.t_mfill[idx]
+            self.fill_step[idx] = self.t_mfill[idx] / 50.0
             self.phase[idx] = PH_MAIN
+        elif name == "main_full_open":
+            self.fill_step[idx] = np.inf
         self.k1_ok[idx] = False
         self._event(idx, name, t.copy())
 

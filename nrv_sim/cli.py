@@ -35,6 +35,33 @@ def add_flight_options(ap: argparse.ArgumentParser):
     ap.add_argument("--t-cd-s", type=float, default=None, help="chute timer, s after separation (default 8.14)")
     ap.add_argument("--threshold-g", type=float, default=None, help="g-switch arming threshold, g (default 35)")
     ap.add_argument("--density-scale", type=float, default=1.0, help="multiply the standard-atmosphere density (dispersion), default 1")
+    hw = ap.add_argument_group("timer hardware realism (all off by default: the paper's ideal timers)")
+    hw.add_argument("--timer-tick-s", type=float, default=0.0, help="timer clock resolution, s (e.g. 0.001); commands fire on the next tick edge")
+    hw.add_argument("--timer-drift-ppm", type=float, default=0.0, help="timer clock drift, ppm (positive = fast clock, fires early)")
+    hw.add_argument("--threshold-offset-g", type=float, default=0.0, help="g-switch closing level minus the nominal threshold, g (tolerance)")
+    hw.add_argument("--gswitch-dwell-s", type=float, default=0.0, help="A_x must stay at or above the level this long before the switch latches, s")
+    hw.add_argument("--accel-rate-hz", type=float, default=0.0, help="sample the accelerometer at this rate (0 = continuous analog g-switch)")
+    hw.add_argument("--accel-noise-g", type=float, default=0.0, help="accelerometer noise, 1-sigma per sample, g (needs --accel-rate-hz)")
+    hw.add_argument("--accel-bias-g", type=float, default=0.0, help="accelerometer bias, g")
+    hw.add_argument("--seed", type=int, default=0, help="noise seed (deterministic)")
+
+
+def hardware_from_args(args):
+    """HardwareModel from the options above; InputError naming the option when invalid."""
+    from nrv_timers.core import HardwareModel, SettingsError, validate_hardware
+    names = {"clock_tick_s": "--timer-tick-s", "clock_drift_ppm": "--timer-drift-ppm",
+             "threshold_offset_g": "--threshold-offset-g", "dwell_s": "--gswitch-dwell-s",
+             "sample_rate_hz": "--accel-rate-hz", "noise_sigma_g": "--accel-noise-g", "bias_g": "--accel-bias-g",
+             "seed": "--seed"}
+    hw = HardwareModel(clock_tick_s=args.timer_tick_s, clock_drift_ppm=args.timer_drift_ppm,
+                       threshold_offset_g=args.threshold_offset_g, dwell_s=args.gswitch_dwell_s,
+                       sample_rate_hz=args.accel_rate_hz, noise_sigma_g=args.accel_noise_g,
+                       bias_g=args.accel_bias_g, seed=args.seed)
+    try:
+        validate_hardware(hw)
+    except SettingsError as e:
+        raise InputError(None, names.get(e.field, e.field), e.value, e.reason) from None
+    return hw
 
 
 def build_flight_inputs(args):
@@ -58,7 +85,7 @@ def build_flight_inputs(args):
     mission = load_mission(args.mission or DEFAULT_MISSION, aero_full=args.aero_full, aero_nose=args.aero_nose, chute=args.chute)
     kw = dict(ca_before=args.ca_before, ca_after=args.ca_after, gamma0_deg=args.gamma0_deg,
               t_sep_s=args.t_sep_s, t_cd_s=args.t_cd_s, threshold_g=args.threshold_g,
-              density_scale=args.density_scale)
+              density_scale=args.density_scale, hardware=hardware_from_args(args))
     if args.ca_history:
         kw["history"] = load_tabulated(args.ca_history)
     return mission, kw
@@ -120,7 +147,8 @@ def format_report(s: dict) -> str:
         out.append(f"peak q {s['peak_q']['q_psf']:.0f} psf at t = {s['peak_q']['t_s']:.3f} s, {s['arming_to_peak_q_s']:.3f} s after arming; peak A_x {s['peak_ax_g']:.1f} g")
     ol = s["opening_load"]
     if ol.get("drogue_peak_g") is not None:
-        out.append(f"opening load: drogue {ol['drogue_peak_g']:.1f} g" + (f", main {ol['main_peak_g']:.1f} g" if ol.get("main_peak_g") is not None else ""))
+        out.append(f"opening load (trajectory peak / Knacke infinite-mass bound C_x q_s (C_D S)_0): drogue {ol['drogue_peak_g']:.1f} g / {ol['drogue_knacke_infinite_mass_g']:.1f} g"
+                   + (f", main {ol['main_peak_g']:.1f} g / {ol['main_knacke_infinite_mass_g']:.1f} g" if ol.get("main_peak_g") is not None else ""))
     out.append("recovery criteria:")
     c = s["criteria"]
     q, h, v = c["q_at_deployment"], c["deployment_altitude"], c["touchdown_speed"]

@@ -110,6 +110,24 @@ def criteria_check(mission: Mission, q_deploy_pa, h_deploy_m, v_touchdown_mps, d
     }
 
 
+def opening_loads(fl: Flight, mission: Mission, lane: int) -> dict:
+    """Opening loads: the peak A_x flown through each inflation (point-mass trajectory, filling-time
+    law) and Knacke's estimate F = (C_D S)_0 q_s C_x (X1 = 1) at line stretch, in g of the nose section."""
+    out = {}
+    ch = mission.chute
+    w = fl.m_nose[lane] * u.G0_MPS2
+    for key, canopy, ph, ev in (("drogue", ch.drogue, 2, "drogue_line_stretch"), ("main", ch.main, 3, "main_line_stretch")):
+        if canopy is None or not np.isfinite(fl.ev_t[ev][lane]):
+            out[f"{key}_peak_g"] = None
+            out[f"{key}_knacke_infinite_mass_g"] = None
+            continue
+        q_s = float(fl.ev_state[ev]["q_pa"][lane])
+        out[f"{key}_peak_g"] = float(fl.max_ax[ph][lane])
+        out[f"{key}_knacke_infinite_mass_g"] = canopy.drag_area_m2 * q_s * canopy.opening_force_factor / w
+        out[f"{key}_line_stretch_q_psf"] = u.pa_to_psf(q_s)
+    return out
+
+
 def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: dict, extra: dict | None = None) -> dict:
     """The flight summary (schema ``nrv-flight-summary/1``, documented in docs/flight_summary.md)."""
     evs = []
@@ -129,10 +147,7 @@ def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: 
     crit = criteria_check(mission, dep["q_pa"] if dep else math.nan, dep["altitude_m"] if dep else math.nan,
                           td["velocity_mps"] if td else math.nan, dep is not None, td is not None)
     ph = fl.max_ax
-    opening = {
-        "drogue_peak_g": float(ph[2][lane]) if dep else None,
-        "main_peak_g": float(ph[3][lane]) if fl.ev_t["main_line_stretch"][lane] == fl.ev_t["main_line_stretch"][lane] else None,
-    }
+    opening = opening_loads(fl, mission, lane)
     s = {
         "schema": SCHEMA,
         "mission": mission.vehicle.name,
@@ -167,6 +182,12 @@ def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: 
     return _clean(s)
 
 
+def _hardware_dict(hw) -> dict:
+    from dataclasses import asdict
+    from nrv_timers.core import HardwareModel
+    return asdict(hw if hw is not None else HardwareModel())
+
+
 def fly(mission: Mission, *, ca_before="nominal", ca_after="nominal", history: History | None = None,
         gamma0_deg=None, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None,
         density_scale=1.0, mass_scale=1.0, velocity0_fps=None, record=True, stop="touchdown",
@@ -186,7 +207,8 @@ def fly(mission: Mission, *, ca_before="nominal", ca_after="nominal", history: H
                 "velocity0_fps": u.mps_to_fps(float(fl.ev_state["start"]["velocity_mps"][0])),
                 "altitude0_ft": u.m_to_ft(float(fl.ev_state["start"]["altitude_m"][0])),
                 "density_scale": float(np.asarray(density_scale).ravel()[0]),
-                "mass_scale": float(np.asarray(mass_scale).ravel()[0])}
+                "mass_scale": float(np.asarray(mass_scale).ravel()[0]),
+                "timer_hardware": _hardware_dict(hardware)}
     hd = hist.describe()
     res = FlightResult(fl, mission, settings, hd)
     res.summary = summarize(fl, mission, 0, settings, hd)

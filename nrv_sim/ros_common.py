@@ -136,21 +136,25 @@ def workspace_built() -> bool:
     return (WS_INSTALL / "nrv_msgs").is_dir()
 
 
-def ensure_msgs_importable() -> None:
-    """Make nrv_msgs importable in THIS process when the overlay was not sourced
-    (python -m nrv_sim.sim_node from the plain venv). LD_LIBRARY_PATH cannot be changed for
-    the running process, but the generated typesupport is found via the Python package and
-    AMENT_PREFIX_PATH; preloading is not needed for rclpy's type support lookup."""
+def ensure_overlay(module: str) -> None:
+    """Make nrv_msgs importable in this process when the workspace overlay was not sourced.
+
+    ``python -m <module>`` from the plain venv: nrv_msgs' typesupport libraries need
+    LD_LIBRARY_PATH, which cannot change for a running process, so re-execute once with
+    :func:`project_env` (the environment ``nrv fly`` gives its children).
+    """
     try:
         import nrv_msgs.msg  # noqa: F401
         return
     except ImportError:
-        pass
-    py = f"python{sys.version_info.major}.{sys.version_info.minor}"
-    sp = WS_INSTALL / "nrv_msgs" / "lib" / py / "site-packages"
-    if sp.is_dir():
-        sys.path.insert(0, str(sp))
-        _prepend(os.environ, "AMENT_PREFIX_PATH", WS_INSTALL / "nrv_msgs")
+        if os.environ.get("NRV_OVERLAY_REEXEC") or not workspace_built():
+            raise SystemExit(f"{module}: cannot import nrv_msgs: build the workspace first (make setup) "
+                             "or source ros2_ws/install/setup.bash")
+    env = project_env()
+    env["NRV_OVERLAY_REEXEC"] = "1"
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execve(sys.executable, [sys.executable, "-m", module] + sys.argv[1:], env)
 
 
 class Heartbeat:

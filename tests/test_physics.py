@@ -215,3 +215,57 @@ def test_no_timer_flies_ballistic(mission):
     assert np.isnan(fl.ev_t["separation"][0]) and np.isnan(fl.ev_t["chute_deploy"][0])
     assert np.isfinite(fl.ev_t["touchdown"][0])
     assert fl.ev_state["touchdown"]["velocity_mps"][0] > 150.0
+
+
+# ------------------------------------------------------------------ from the paper's 300 kft start
+def test_start_at_300_kft_reaches_paper_velocity_at_100_kft(mission):
+    """The paper: re-entry starts at 300 kft with 19,080.5 ft/s; integrating the nominal C_A
+    down to 100 kft gave the 19,104 ft/s of Table 1 (a six-degree-of-freedom program). Our flat-Earth
+    point mass through the 1962 atmosphere (its layers above 81 km included) agrees within 0.5 %."""
+    h100 = u.ft_to_m(100000.0)
+
+    def at_100kft(gamma300_deg):
+        fl = Flight(mission, 1, altitude0_m=u.ft_to_m(300000.0), velocity0_mps=u.fps_to_mps(19080.5),
+                    gamma0_rad=math.radians(gamma300_deg), record=True)
+        fl.run(t_until=40.0)
+        tr = fl.trajectory(0)
+        h = tr["altitude_m"][::-1]
+        return (np.interp(h100, h, tr["velocity_mps"][::-1]), math.degrees(np.interp(h100, h, tr["flight_path_angle_rad"][::-1])))
+
+    g_a, g_b = -25.5, -26.0
+    f_a, f_b = at_100kft(g_a)[1] + 27.55, at_100kft(g_b)[1] + 27.55
+    for _ in range(6):                       # secant on the 300 kft angle
+        g_c = g_b - f_b * (g_b - g_a) / (f_b - f_a)
+        g_a, f_a, g_b = g_b, f_b, g_c
+        V, gam = at_100kft(g_b)
+        f_b = gam + 27.55
+        if abs(f_b) < 1e-6:
+            break
+    assert abs(gam + 27.55) < 1e-4
+    assert abs(u.mps_to_fps(V) / 19104.0 - 1) < 5e-3
+
+
+# ------------------------------------------------------------------ timer hardware in the loop
+def test_timer_hardware_realism_in_the_loop(mission):
+    from nrv_timers.core import HardwareModel
+    ideal = fly(mission, stop="chute", record=False).flight
+    tick = fly(mission, stop="chute", record=False, hardware=HardwareModel(clock_tick_s=1e-3)).flight
+    for name in ("separation", "chute_deploy"):
+        t = tick.ev_t[name][0]
+        assert abs(t * 1000 - round(t * 1000)) < 1e-6          # on a 1 ms tick edge
+        assert 0 <= t - ideal.ev_t[name][0] < 2e-3              # at most one tick per timer late
+    assert tick.ev_t["armed"][0] == ideal.ev_t["armed"][0]       # the g-switch itself is analog
+    sampled = fly(mission, stop="chute", record=False, hardware=HardwareModel(sample_rate_hz=1000.0)).flight
+    t = sampled.ev_t["armed"][0]
+    assert abs(t * 1000 - round(t * 1000)) < 1e-6 and 0 <= t - ideal.ev_t["armed"][0] < 1e-3
+    dwell = fly(mission, stop="chute", record=False, hardware=HardwareModel(dwell_s=0.05)).flight
+    assert dwell.ev_t["armed"][0] - ideal.ev_t["armed"][0] == pytest.approx(0.05, abs=1e-9)
+    fast = fly(mission, stop="chute", record=False, hardware=HardwareModel(clock_drift_ppm=1000.0)).flight
+    dt_sep = fast.ev_t["separation"][0] - fast.ev_t["armed"][0]
+    assert dt_sep == pytest.approx(mission.timer.t_sep_s / 1.001, rel=1e-9)   # a fast clock fires early
+    noisy = [fly(mission, stop="chute", record=False,
+                 hardware=HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=2.0, dwell_s=0.003, seed=s)).flight
+             for s in (1, 1, 2)]
+    assert noisy[0].ev_t["armed"][0] == noisy[1].ev_t["armed"][0]        # deterministic per seed
+    arms = [e for e in noisy[0].timer_events if e.kind == "armed"]
+    assert len(arms) == 1                                                 # armed once, latched

@@ -1,0 +1,349 @@
+"""ROS 2 recorder node: every project topic + /clock into a rosbag2 (Jazzy) MCAP bag.
+
+``ros2 run nrv_sim recorder --bag bags/NAME`` or
+``python -m nrv_sim.recorder_node --bag bags/NAME [--topics T ...] [--design FILE]
+[--attach FILE ...] [--mission FILE]``
+
+- Subscribes with ``raw=True`` (the CDR bytes exactly as rclpy receives them; nothing is
+  deserialised) to the contract topics of docs/ros_interfaces.md with QoS matching the
+  publishers (keep_all reliable for /clock and the state stream, so nothing is dropped;
+  transient_local for the latched topics), plus any other ``/nrv/...`` topic that
+  appears (heartbeats), with QoS adapted to the publishers' offers.
+- log_time: the *sim time the sample is about*. For stamped messages (every project
+  message whose first field is a std_msgs/Header, and /clock itself) that is the stamp,
+  read straight from the CDR bytes; for the rest (timer settings, heartbeats) the node's
+  sim clock at receipt (use_sim_time). Rationale: under sim time, "receipt time" is the
+  last /clock sample the recorder happened to have processed, which depends on thread
+  scheduling; the stamp is exact and deterministic, so replay reproduces the original
+  sim-time sequence. publish_time = the stamp as well.
+- Written with :class:`nrv_sim.bagio.BagWriter` (zstd chunks; the chunk in progress is
+  closed every ``--flush-interval`` s, so a SIGKILL loses at most that much: run
+  ``nrv salvage BAG``). Attachments: the mission file set (mission, vehicle, aero
+  tables, chute) and ``--design`` / ``--attach`` files. Metadata records ``nrv_run``
+  (run name, code version, config/data hashes, attachment hashes, start time) and, on
+  close, ``nrv_counts`` (messages per topic).
+- SIGINT / SIGTERM: drain what DDS already delivered, finalise the bag, print the counts.
+- An existing non-empty bag directory is never overwritten (one line, exit 2).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import hashlib
+import importlib
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from nrv_sim.analysis_topics import (HEARTBEAT_PREFIX, PROJECT_PREFIX, TOPICS,
+                                     stamp_ns)
+from nrv_sim.bagio import BagError, BagWriter, normalize_type_name
+from nrv_sim.errors import InputError
+
+RECORDER_VERSION = "1.0"
+_MEDIA = {".yaml": "application/yaml", ".yml": "application/yaml", ".json": "application/json",
+          ".csv": "text/csv", ".txt": "text/plain", ".md": "text/markdown"}
+
+
+def media_type(path: Path) -> str:
+    return _MEDIA.get(path.suffix.lower(), "application/octet-stream")
+
+
+def mission_files(mission_path: str | os.PathLike | None) -> tuple[dict, dict]:
+    """({attachment name: (media, bytes)}, {key: value} for nrv_run) of a mission file set."""
+    from nrv_sim.config import DEFAULT_MISSION, load_mission
+    mission = load_mission(mission_path or DEFAULT_MISSION)
+    mp = Path(mission.path)
+    import yaml
+    doc = yaml.safe_load(mp.read_text(encoding="utf-8"))
+    files = {"mission": mp}
+    for k, rel in (doc.get("files") or {}).items():
+        p = Path(rel)
+        files[k] = p if p.is_absolute() else mp.parent / p
+    att, meta = {}, {"mission_file": str(mp), "data_hash": mission.data_hash()}
+    for role, p in files.items():
+        data = p.read_bytes()
+        name = f"config/{p.name}"
+        att[name] = (media_type(p), data)
+        meta[f"config.{role}"] = name
+    for k, v in mission.hashes().items():
+        meta[f"hash.{k}"] = v
+    return att, meta
+
+
+def _import_type(type_name: str):
+    pkg, ns, name = normalize_type_name(type_name).split("/")
+    try:
+        return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+    except (ImportError, AttributeError):
+        raise BagError(type_name, "unknown message type (package not built/sourced?)") from None
+
+
+def _rclpy_qos(q: dict):
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
+                           ReliabilityPolicy)
+    keep_all = q.get("history") == "keep_all"
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
+        depth=max(1, int(q.get("depth", 10) or 1)),
+        reliability=(ReliabilityPolicy.BEST_EFFORT if q.get("reliability") == "best_effort"
+                     else ReliabilityPolicy.RELIABLE),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if q.get("durability") == "transient_local"
+                    else DurabilityPolicy.VOLATILE))
+
+
+def _offer_dict(qos) -> dict:
+    """A publisher's offered rclpy QoSProfile as a bagio QoS dict."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+    return {
+        "history": "keep_all" if qos.history == HistoryPolicy.KEEP_ALL else "keep_last",
+        "depth": int(qos.depth),
+        "reliability": ("best_effort" if qos.reliability == ReliabilityPolicy.BEST_EFFORT
+                        else "reliable"),
+        "durability": ("transient_local" if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                       else "volatile"),
+    }
+
+
+class Recorder:
+    """The recorder node (one rclpy Node) writing into one BagWriter."""
+
+    def __init__(self, writer: BagWriter, topics: list[str] | None, discover: bool):
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        self.writer = writer
+        self.node = Node("nrv_recorder", parameter_overrides=[
+            Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        self._subs = {}
+        self._stamped: dict[str, bool] = {}
+        self._lock = threading.Lock()
+        self.last_msg_wall = time.monotonic()
+        self.last_log_ns = 0
+        self.stopping = False
+        self.write_errors = 0
+        self.only = set(topics) if topics else None
+        for name, (typ, qos, stamped) in TOPICS.items():
+            if self.only is None or name in self.only:
+                self._subscribe(name, typ, qos, stamped)
+        self.discover = discover
+        if discover:
+            from rclpy.clock import Clock, ClockType
+            self.node.create_timer(0.5, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._discover()
+
+    def _subscribe(self, name: str, typ: str, qos: dict, stamped: bool, offered=None) -> None:
+        cls = _import_type(typ)
+        self.writer.add_topic(name, typ, offered if offered else qos)
+        self._stamped[name] = stamped
+        cb = self._make_callback(name, stamped)
+        self._subs[name] = self.node.create_subscription(cls, name, cb, _rclpy_qos(qos), raw=True)
+
+    def _make_callback(self, topic: str, stamped: bool):
+        write = self.writer.write
+        clock = self.node.get_clock()
+
+        def cb(data: bytes) -> None:
+            if self.stopping and self.writer.closed:
+                return
+            t = stamp_ns(data) if stamped else None
+            if t is None:
+                t = clock.now().nanoseconds or self.last_log_ns
+            try:
+                write(topic, data, t, t)
+            except ValueError:  # writer closed under us (shutdown race)
+                self.write_errors += 1
+                return
+            self.last_log_ns = t
+            self.last_msg_wall = time.monotonic()
+        return cb
+
+    def _discover(self) -> None:
+        try:
+            names = self.node.get_topic_names_and_types()
+        except Exception:  # noqa: BLE001 - context going down
+            return
+        for name, types in names:
+            if name in self._subs or not name.startswith(PROJECT_PREFIX) or len(types) != 1:
+                continue
+            if self.only is not None and name not in self.only:
+                continue
+            typ = types[0]
+            try:
+                infos = self.node.get_publishers_info_by_topic(name)
+            except Exception:  # noqa: BLE001
+                infos = []
+            offers = [_offer_dict(i.qos_profile) for i in infos]
+            if not offers:
+                continue
+            qos = {"history": "keep_last", "depth": max(o["depth"] for o in offers) or 10,
+                   "reliability": ("reliable" if all(o["reliability"] == "reliable" for o in offers)
+                                   else "best_effort"),
+                   "durability": ("transient_local" if all(o["durability"] == "transient_local"
+                                                           for o in offers) else "volatile")}
+            stamped = typ.startswith("nrv_msgs/") and not name.startswith(HEARTBEAT_PREFIX)
+            try:
+                self._subscribe(name, typ, qos, stamped, offered=offers)
+                self.node.get_logger().info(f"recording {name} [{typ}]")
+            except (BagError, ValueError) as err:
+                self.node.get_logger().warning(f"not recording {name}: {err}")
+                self._subs[name] = None
+
+
+def _make_executor():
+    # SingleThreadedExecutor by default: rclpy 7.1.6's experimental EventsExecutor was
+    # seen to spin without ever running the raw callbacks here (and starving the main
+    # thread); opt in with NRV_RECORDER_EXECUTOR=events.
+    if os.environ.get("NRV_RECORDER_EXECUTOR", "single") != "events":
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    except Exception:  # noqa: BLE001 - fall back to the standard executor
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--bag", default=None, help="bag directory to create (default bags/nrv_<UTC time>); "
+                    "never overwritten")
+    ap.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
+                    help="record only these topics (default: every project topic + /clock)")
+    ap.add_argument("--mission", default=None, help="mission file whose file set is embedded "
+                    "(default: nrv_sim/data/mission_nrv.yaml)")
+    ap.add_argument("--design", default=None, metavar="FILE", help="design file to embed (attachment design/<name>)")
+    ap.add_argument("--attach", nargs="+", default=[], metavar="FILE", help="more files to embed")
+    ap.add_argument("--run-name", default=None, help="run name stored in the bag (default: the bag's name)")
+    ap.add_argument("--flush-interval", type=float, default=1.0,
+                    help="close the chunk in progress every S wall seconds (bounds SIGKILL loss; default 1)")
+    ap.add_argument("--fsync", action="store_true", help="fsync every chunk (survives power loss)")
+    ap.add_argument("--no-discover", action="store_true", help="do not add other /nrv/ topics as they appear")
+
+
+def _attachments(args) -> tuple[dict, dict]:
+    att, meta = mission_files(args.mission)
+    for role, files in (("design", [args.design] if args.design else []), ("files", args.attach)):
+        for f in files:
+            p = Path(f)
+            try:
+                data = p.read_bytes()
+            except OSError as err:
+                raise InputError(p, None, None, f"cannot read: {err.strerror or err}") from None
+            name = f"{role}/{p.name}"
+            att[name] = (media_type(p), data)
+            if role == "design":
+                meta["design"] = name
+                meta["design_file"] = str(p)
+    for name, (_m, data) in att.items():
+        meta[f"sha256.{name}"] = hashlib.sha256(data).hexdigest()
+    return att, meta
+
+
+def run(args) -> int:
+    from nrv_sim.flight import code_version
+    bag = Path(args.bag) if args.bag else Path("bags") / _dt.datetime.now(
+        _dt.timezone.utc).strftime("nrv_%Y%m%dT%H%M%SZ")
+    if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):
+        raise BagError(bag, "exists; a bag is never overwritten (choose another --bag)")
+    if not args.flush_interval > 0:
+        raise InputError(None, "--flush-interval", args.flush_interval, "must be > 0")
+    att, meta = _attachments(args)
+    run_name = args.run_name or bag.resolve().name
+    meta.update({"run_name": run_name, "code_version": code_version(),
+                 "recorder": f"nrv_sim.recorder_node/{RECORDER_VERSION}",
+                 "started_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                 "log_time": "sim time: header.stamp (Clock: its value); unstamped: sim clock at receipt"})
+    custom = {"run_name": run_name, "code_version": meta["code_version"], "data_hash": meta["data_hash"]}
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    stop = threading.Event()
+    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+    writer = BagWriter(bag, attachments=att, metadata={"nrv_run": meta}, custom_data=custom,
+                       fsync=args.fsync)
+    signals = []
+
+    def on_signal(signum, _frame):
+        signals.append(signum)
+        if len(signals) > 1:  # second signal: stop draining at once
+            rec.last_msg_wall = 0.0
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    rec = None
+    executor = _make_executor()
+    spin_error = []
+    try:
+        rec = Recorder(writer, args.topics, not args.no_discover)
+        executor.add_node(rec.node)
+
+        def spin():
+            try:
+                executor.spin()
+            except Exception as err:  # noqa: BLE001 - reported below
+                if not stop.is_set():
+                    spin_error.append(err)
+                    stop.set()
+
+        th = threading.Thread(target=spin, name="recorder-spin", daemon=True)
+        th.start()
+        print(f"recorder: recording {len(rec._subs)} topics to {bag} "
+              f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})", flush=True)
+        last_flush = time.monotonic()
+        while not stop.wait(0.05):
+            now = time.monotonic()
+            if now - last_flush >= args.flush_interval:
+                writer.flush()
+                last_flush = now
+        # drain: keep taking what DDS already delivered until 0.3 s of silence (max 5 s)
+        t_stop = time.monotonic()
+        while (time.monotonic() - rec.last_msg_wall < 0.3 and time.monotonic() - t_stop < 5.0
+               and len(signals) < 2 and th.is_alive()):
+            time.sleep(0.05)
+        rec.stopping = True
+        try:
+            executor.shutdown(timeout_sec=1.0)
+        except Exception:  # noqa: BLE001
+            pass
+        rclpy.try_shutdown()
+        th.join(timeout=2.0)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        counts = writer.counts
+        if not writer.closed:
+            try:
+                writer.add_metadata("nrv_counts", {t: str(n) for t, n in counts.items()})
+            except ValueError:
+                pass
+            writer.close()
+        rclpy.try_shutdown()
+    for t, n in counts.items():
+        print(f"recorder: {t}: {n}", flush=True)
+    print(f"recorder: {sum(counts.values())} messages in {bag}", flush=True)
+    if spin_error:
+        print(f"recorder: error: {spin_error[0]}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="recorder", description=__doc__.split("\n\n")[0])
+    add_arguments(ap)
+    # ros2 run passes --ros-args ...; ignore them
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--ros-args" in argv:
+        argv = argv[:argv.index("--ros-args")]
+    args = ap.parse_args(argv)
+    try:
+        return run(args)
+    except InputError as err:
+        print(f"recorder: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,210 @@
+"""ROS 2 timer node (``ros2 run nrv_timers timers`` / ``python -m nrv_timers.timer_node``).
+
+A thin wrapper of :class:`nrv_timers.core.TimerBank` (n = 1), as the onboard timer would run
+on its own hardware. Its only inputs are, from each ``/nrv/vehicle_state``: the sensed axial
+acceleration ``ax_g``, the g-switch comparator output ``gswitch_closed`` and the sim time
+``t_s`` (never altitude, velocity, ...). A change of ``gswitch_closed`` between consecutive
+states is a crossing of the watch level at that state's time (the simulator models the
+comparator and publishes the exact crossing instant as an exchange).
+
+Outputs: ``/nrv/timer_command`` (separation / chute deploy, stamped with the fire time) and the
+latched ``/nrv/timer_status``, which also acknowledges every exchange state
+(``last_input_seq``) and announces when the outputs can next change (``next_wakeup_s``) and
+the level the comparator must watch. Serves ``/nrv/load_timer_settings``: invalid settings and
+any change after arming are refused with the reason; every decision is logged.
+Protocol: docs/ros_interfaces.md; parameters: docs/ros.md.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from nrv_sim import ros_common as rc
+from nrv_timers.core import COMMAND_KINDS, HardwareModel, SettingsError, TimerBank, TimerSettings, TimerState
+
+NODE_NAME = "timers"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = TimerSettings()
+    ap = argparse.ArgumentParser(
+        prog="timers", description="NRV onboard timer node: g-switch + separation and chute timers over ROS 2. "
+        "ROS parameters (override with --ros-args -p name:=value): clock_tick_s, threshold_g, t_sep_s, t_cd_s "
+        "(power-on settings; the design node loads the flight's settings through /nrv/load_timer_settings).")
+    ap.add_argument("--clock-tick-s", type=float, default=None, help="timer resolution, s (default 0.001)")
+    ap.add_argument("--threshold-g", type=float, default=None, help=f"power-on g-switch threshold, g (default {d.threshold_g:g})")
+    ap.add_argument("--t-sep-s", type=float, default=None, help=f"power-on separation delay, s (default {d.t_sep_s:g})")
+    ap.add_argument("--t-cd-s", type=float, default=None, help=f"power-on chute delay, s (default {d.t_cd_s:g})")
+    return ap
+
+
+def _f(x) -> float:
+    return float(x)
+
+
+def make_node(args):
+    import rclpy
+    from rclpy.node import Node
+    from nrv_msgs.msg import TimerCommand, TimerStatus, VehicleState
+    from nrv_msgs.msg import TimerSettings as TimerSettingsMsg
+    from nrv_msgs.srv import LoadTimerSettings
+
+    class TimerNode(Node):
+        def __init__(self):
+            super().__init__(NODE_NAME)
+            d = TimerSettings()
+            pick = lambda a, v: v if a is None else a  # noqa: E731
+            self.declare_parameter("clock_tick_s", pick(args.clock_tick_s, 0.001))
+            self.declare_parameter("threshold_g", pick(args.threshold_g, d.threshold_g))
+            self.declare_parameter("t_sep_s", pick(args.t_sep_s, d.t_sep_s))
+            self.declare_parameter("t_cd_s", pick(args.t_cd_s, d.t_cd_s))
+            gp = lambda n: float(self.get_parameter(n).value)  # noqa: E731
+            self.hw = HardwareModel(clock_tick_s=gp("clock_tick_s"))
+            s0 = TimerSettings(gp("threshold_g"), gp("t_sep_s"), gp("t_cd_s"), "power-on")
+            self.bank = TimerBank(1, s0, self.hw)  # raises SettingsError on bad parameters
+            self.settings_msg = self._to_msg(s0, "")
+            self.settings_version = 0
+            self.prev_closed = False
+            self.last_seq = 0
+            self.last_t = math.nan
+            self.n_commands = 0
+            self.status_seq = 0
+            self.TimerCommand, self.TimerStatus = TimerCommand, TimerStatus
+            self.pub_status = self.create_publisher(TimerStatus, rc.T_STATUS, rc.qos_latched(1))
+            self.pub_cmd = self.create_publisher(TimerCommand, rc.T_COMMAND, rc.qos_latched(10))
+            self.sub_state = self.create_subscription(VehicleState, rc.T_STATE, self.on_state, rc.qos_stream())
+            self.srv = self.create_service(LoadTimerSettings, rc.S_LOAD, self.on_load)
+            self.hb = rc.Heartbeat(self, NODE_NAME)
+            self.get_logger().info(
+                f"timer ready: tick {self.hw.clock_tick_s:g} s, power-on settings threshold {s0.threshold_g:g} g, "
+                f"t_sep {s0.t_sep_s:g} s, t_cd {s0.t_cd_s:g} s")
+            self.publish_status()
+
+        @staticmethod
+        def _to_msg(s: TimerSettings, design_hash: str):
+            return TimerSettingsMsg(threshold_g=float(s.threshold_g), t_sep_s=float(s.t_sep_s), t_cd_s=float(s.t_cd_s),
+                                    design_id=s.design_id, design_hash=design_hash)
+
+        def publish_status(self):
+            b = self.bank
+            level, direc = b.watch_level_g()
+            self.status_seq += 1
+            m = TimerStatus()
+            m.header.stamp = rc.stamp_of(self.last_t if math.isfinite(self.last_t) else 0.0)
+            m.state = int(b.state[0])
+            m.locked = bool(b.locked()[0])
+            m.t_arm_s = _f(b.t_arm_s[0])
+            m.t_sep_fire_s = _f(b.t_sep_fire_s[0])
+            m.t_cd_fire_s = _f(b.t_cd_fire_s[0])
+            m.next_wakeup_s = _f(b.next_time_s()[0])
+            m.watch_level_g = _f(level[0])
+            m.watch_direction = int(direc[0])
+            m.settings = self.settings_msg
+            m.seq = self.status_seq
+            m.last_input_seq = self.last_seq
+            m.last_input_t_s = self.last_t
+            m.n_commands = self.n_commands
+            m.clock_tick_s = float(self.hw.clock_tick_s)
+            m.settings_version = self.settings_version
+            self.pub_status.publish(m)
+
+        def on_state(self, msg):
+            if msg.seq <= self.last_seq:
+                self.get_logger().warning(f"ignoring vehicle state seq {msg.seq} (already at {self.last_seq})")
+                return
+            t = float(msg.t_s)
+            closed = bool(msg.gswitch_closed)
+            try:
+                if closed != self.prev_closed:
+                    events = self.bank.on_crossing(0, t, 1 if closed else -1)
+                else:
+                    events = self.bank.on_time(0, t, float(msg.ax_g))
+            except ValueError as e:
+                self.get_logger().error(f"state seq {msg.seq} t={t!r}: {e}")
+                events = []
+            self.prev_closed = closed
+            self.last_seq = int(msg.seq)
+            self.last_t = t
+            for e in events:
+                self.get_logger().info(f"t={e.t_s:.6f} s: {e.kind}" + (f" ({e.detail})" if e.detail else ""))
+                if e.kind in COMMAND_KINDS:
+                    c = TimerCommand()
+                    c.header.stamp = rc.stamp_of(e.t_s)
+                    c.command = TimerCommand.SEPARATION if e.kind == "separation" else TimerCommand.CHUTE_DEPLOY
+                    c.t_fire_s = float(e.t_s)
+                    self.n_commands += 1
+                    c.seq = self.n_commands
+                    self.pub_cmd.publish(c)
+            if msg.exchange or events:
+                self.publish_status()
+
+        def on_load(self, req, resp):
+            s = req.settings
+            new = TimerSettings(s.threshold_g, s.t_sep_s, s.t_cd_s, s.design_id)
+            try:
+                ok, reason = self.bank.load(0, new, self.last_t)
+            except SettingsError as e:  # defensive: load() reports, it should not raise
+                ok, reason = False, str(e)
+            if ok:
+                self.settings_version += 1
+                self.settings_msg = self._to_msg(new, s.design_hash)
+                self.get_logger().info(
+                    f"settings ACCEPTED (version {self.settings_version}): threshold {new.threshold_g:g} g, "
+                    f"t_sep {new.t_sep_s:g} s, t_cd {new.t_cd_s:g} s, design {new.design_id!r} hash {s.design_hash[:12]!r}")
+                self.publish_status()
+            else:
+                st = TimerState(int(self.bank.state[0])).name
+                self.get_logger().warning(f"settings REFUSED (state {st}): {reason}; request threshold "
+                                          f"{s.threshold_g!r} g, t_sep {s.t_sep_s!r} s, t_cd {s.t_cd_s!r} s, design {s.design_id!r}")
+            resp.accepted = bool(ok)
+            resp.reason = "ok" if ok else reason
+            return resp
+
+    return TimerNode()
+
+
+def spin_node(node) -> int:
+    """Spin until shutdown (SIGINT/SIGTERM handled by rclpy); returns the exit status."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    try:
+        from rclpy.experimental import EventsExecutor
+        ex = EventsExecutor()
+    except Exception:  # noqa: BLE001
+        from rclpy.executors import SingleThreadedExecutor
+        ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    try:
+        ex.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        try:
+            ex.shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+def main(argv=None) -> int:
+    user, full = rc.split_ros_args(argv)
+    args = build_parser().parse_args(user)
+    rc.default_ros_env()
+    rc.ensure_overlay("nrv_timers.timer_node")
+    import rclpy
+    rclpy.init(args=full)
+    try:
+        node = make_node(args)
+    except SettingsError as e:
+        print(f"error: timer parameter {e}", file=sys.stderr)
+        rclpy.shutdown()
+        return 2
+    return spin_node(node)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
