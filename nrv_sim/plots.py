@@ -82,6 +82,8 @@ def plot_flight(res, path, t_end=None):
     if t_end is None and d is not None:
         t_end = d["t_s"] + 6.0
     draw_flight(axs, tr, ev, t_end=t_end)
+    if t_end is not None:
+        axs[-1].set_xlim(0, t_end)
     axs[4].legend(loc="upper left", fontsize=7)
     ymax = np.nanmax(tr["ca_max"][tr["t_s"] <= (t_end or np.inf)])
     axs[4].set_ylim(0, min(1.0, 1.15 * ymax))

@@ -1,0 +1,286 @@
+"""ROS 2 design node (``ros2 run nrv_design design`` / ``python -m nrv_design.design_node``).
+
+Gets the timer settings of the flight, checks them, pushes them into the timer node through
+``/nrv/load_timer_settings`` (``call_async``), reports the response and publishes what was
+pushed on the latched ``/nrv/timer_settings`` (the simulator starts when the timer has loaded
+exactly that).
+
+Where the settings come from (first that applies):
+1. ``--design FILE``: a design file (``nrv_design.designfile.load_design(path, mission)`` when
+   that module exists; otherwise a JSON/YAML file with threshold_g, t_sep_s, t_cd_s, design_id,
+   data_hash and optionally predicted.all_pass). A design made with other data (its data hash
+   differs from the mission's) is refused.
+2. ``--optimize``: runs the optimiser (``python -m nrv_design.optimize``) -- when available.
+3. ``--threshold-g/--t-sep-s/--t-cd-s`` over the mission's default timer settings.
+
+Check: the design's predicted worst case (from the design file, or, for 2/3, an offline batch
+over the C_A bound corners min/max, max/min, min/min, max/max and nominal with the timer's
+1 ms tick) must meet the recovery criteria; otherwise the design is refused unless ``--force``.
+
+Exit status: 0 after a clean shutdown following an accepted push (or ``--exit-after-push``);
+2 bad input; 3 design refused by this node (criteria / data hash); 4 refused by the timer node;
+5 timer service not available in time.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from nrv_sim import ros_common as rc
+from nrv_sim.errors import InputError
+
+NODE_NAME = "design"
+CORNERS = (("min", "max"), ("max", "min"), ("min", "min"), ("max", "max"), ("nominal", "nominal"))
+
+
+class DesignRefused(Exception):
+    pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="design", description="NRV design node: load or make the timer settings, "
+                                 "check them against the recovery criteria and push them into the timer node.")
+    ap.add_argument("--mission", default=None, help="mission file (default: the paper's NRV)")
+    ap.add_argument("--aero-full", default=None, metavar="CSV")
+    ap.add_argument("--aero-nose", default=None, metavar="CSV")
+    ap.add_argument("--chute", default=None, metavar="YAML")
+    ap.add_argument("--design", default=None, metavar="FILE", help="design file to push")
+    ap.add_argument("--optimize", action="store_true", help="run the optimiser (nrv_design.optimize) and push its design")
+    ap.add_argument("--threshold-g", type=float, default=None)
+    ap.add_argument("--t-sep-s", type=float, default=None)
+    ap.add_argument("--t-cd-s", type=float, default=None)
+    ap.add_argument("--gamma0-deg", type=float, default=None, help="entry angle for the check (default: mission)")
+    ap.add_argument("--design-id", default=None, help="identifier sent with the settings")
+    ap.add_argument("--clock-tick-s", type=float, default=0.001, help="timer resolution assumed by the check (default 0.001)")
+    ap.add_argument("--no-check", dest="check", action="store_false", help="skip the predicted-worst-case check")
+    ap.add_argument("--force", action="store_true", help="push even when the predicted worst case violates the criteria")
+    ap.add_argument("--service-timeout-s", type=float, default=60.0, help="wait this long for the timer's service (default 60)")
+    ap.add_argument("--exit-after-push", action="store_true", help="exit once the settings were accepted (default: keep serving the latched settings)")
+    return ap
+
+
+# ----------------------------------------------------------------------------- design sources
+def _read_design_fallback(path: Path) -> dict:
+    text = path.read_text()
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError:
+        import yaml
+        d = yaml.safe_load(text)
+    if not isinstance(d, dict):
+        raise InputError(path, None, None, "not a design file (expected a mapping)")
+    s = d.get("settings", d)
+    out = {}
+    for k in ("threshold_g", "t_sep_s", "t_cd_s"):
+        if k not in s:
+            raise InputError(path, k, None, "missing")
+        out[k] = float(s[k])
+    out["design_id"] = str(d.get("design_id", path.stem))
+    out["data_hash"] = d.get("data_hash") or d.get("provenance", {}).get("data_hash")
+    pred = d.get("predicted") or d.get("worst_case") or {}
+    out["predicted_pass"] = pred.get("all_pass") if isinstance(pred, dict) else None
+    return out
+
+
+def load_design_settings(path: str, mission) -> dict:
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(path, None, None, "no such design file")
+    try:
+        from nrv_design.designfile import load_design
+    except ImportError:
+        load_design = None
+    if load_design is not None:
+        d = load_design(path, mission)   # refuses a hash mismatch itself (InputError)
+        get = (lambda k, default=None: d.get(k, default)) if isinstance(d, dict) else (lambda k, default=None: getattr(d, k, default))
+        s = get("settings") or d
+        sg = (lambda k: s[k]) if isinstance(s, dict) else (lambda k: getattr(s, k))
+        pred = get("predicted") or get("worst_case")
+        ppass = pred.get("all_pass") if isinstance(pred, dict) else getattr(pred, "all_pass", None)
+        out = {"threshold_g": float(sg("threshold_g")), "t_sep_s": float(sg("t_sep_s")), "t_cd_s": float(sg("t_cd_s")),
+               "design_id": str(get("design_id", p.stem) or p.stem), "data_hash": get("data_hash"), "predicted_pass": ppass}
+    else:
+        out = _read_design_fallback(p)
+    if out["data_hash"] and out["data_hash"] != mission.data_hash():
+        raise DesignRefused(f"design {path} was made with other data: data hash {str(out['data_hash'])[:12]} != "
+                            f"{mission.data_hash()[:12]} of the current vehicle/aero/chute data")
+    return out
+
+
+def predict_corners(mission, settings: dict, gamma0_deg, tick_s: float) -> dict:
+    """Offline batch over the C_A bound corners; the worst lane decides."""
+    import numpy as np
+    from nrv_sim import units as u
+    from nrv_sim.batch import Flight
+    from nrv_sim.flight import criteria_check, make_timer
+    from nrv_sim.history import BoundSelect
+    from nrv_timers.core import HardwareModel
+    n = len(CORNERS)
+    timer = make_timer(mission, n, threshold_g=settings["threshold_g"], t_sep_s=settings["t_sep_s"],
+                       t_cd_s=settings["t_cd_s"], hardware=HardwareModel(clock_tick_s=tick_s))
+    hist = BoundSelect([c[0] for c in CORNERS], [c[1] for c in CORNERS])
+    g0 = None if gamma0_deg is None else u.deg_to_rad(gamma0_deg)
+    fl = Flight(mission, n, timer=timer, history=hist, gamma0_rad=g0).run()
+    cases = []
+    for i, (b, a) in enumerate(CORNERS):
+        dep = np.isfinite(fl.ev_t["chute_deploy"][i])
+        td = np.isfinite(fl.ev_t["touchdown"][i])
+        c = criteria_check(mission, fl.ev_state["chute_deploy"]["q_pa"][i], fl.ev_state["chute_deploy"]["altitude_m"][i],
+                           fl.ev_state["touchdown"]["velocity_mps"][i], bool(dep), bool(td))
+        cases.append({"ca_before": b, "ca_after": a, "all_pass": c["all_pass"],
+                      "q_psf": c["q_at_deployment"]["value_psf"], "h_ft": c["deployment_altitude"]["value_ft"],
+                      "touchdown_fps": c["touchdown_speed"]["value_fps"]})
+    return {"all_pass": all(c["all_pass"] for c in cases), "cases": cases}
+
+
+def resolve(args):
+    """(settings dict, check report or None). Raises InputError / DesignRefused."""
+    from nrv_sim.config import DEFAULT_MISSION, load_mission
+    for name in ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg"):
+        v = getattr(args, name)
+        if v is not None and not math.isfinite(v):
+            raise InputError(None, "--" + name.replace("_", "-"), v, "not finite")
+    mission = load_mission(args.mission or DEFAULT_MISSION, aero_full=args.aero_full, aero_nose=args.aero_nose, chute=args.chute)
+    if args.design:
+        s = load_design_settings(args.design, mission)
+    elif args.optimize:
+        try:
+            import nrv_design.optimize as opt
+        except ImportError:
+            raise InputError(None, "--optimize", None, "the optimiser (nrv_design.optimize) is not available") from None
+        run = getattr(opt, "design_for_node", None)
+        if run is None:
+            raise InputError(None, "--optimize", None, "nrv_design.optimize has no design_for_node(mission); "
+                             "run `python -m nrv_design.optimize` and pass its design file with --design")
+        s = dict(run(mission))
+        s.setdefault("design_id", "optimize")
+        s.setdefault("data_hash", mission.data_hash())
+        s.setdefault("predicted_pass", None)
+    else:
+        td = mission.timer
+        s = {"threshold_g": td.threshold_g if args.threshold_g is None else args.threshold_g,
+             "t_sep_s": td.t_sep_s if args.t_sep_s is None else args.t_sep_s,
+             "t_cd_s": td.t_cd_s if args.t_cd_s is None else args.t_cd_s,
+             "design_id": "mission-defaults" if all(getattr(args, k) is None for k in ("threshold_g", "t_sep_s", "t_cd_s")) else "command-line",
+             "data_hash": mission.data_hash(), "predicted_pass": None}
+        for k in ("threshold_g", "t_sep_s", "t_cd_s"):
+            if args.design and getattr(args, k) is not None:
+                s[k] = getattr(args, k)
+    if args.design_id:
+        s["design_id"] = args.design_id
+    s["data_hash"] = s.get("data_hash") or mission.data_hash()
+    report = None
+    if args.check:
+        if s.get("predicted_pass") is not None:
+            report = {"all_pass": bool(s["predicted_pass"]), "source": "design file"}
+        else:
+            from nrv_timers.core import SettingsError, TimerSettings, validate_settings
+            try:
+                validate_settings(TimerSettings(s["threshold_g"], s["t_sep_s"], s["t_cd_s"], s["design_id"]))
+                report = predict_corners(mission, s, args.gamma0_deg, args.clock_tick_s)
+                report["source"] = "offline C_A bound corners"
+            except SettingsError as e:
+                # invalid settings: let the timer node refuse them (and log why)
+                report = {"all_pass": None, "source": f"not checked: {e}"}
+    return s, report
+
+
+# ----------------------------------------------------------------------------- the node
+def push(args, s: dict) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.node import Node
+    from nrv_msgs.msg import TimerSettings
+    from nrv_msgs.srv import LoadTimerSettings
+
+    node = Node(NODE_NAME)
+    log = node.get_logger()
+    hb = rc.Heartbeat(node, NODE_NAME)  # noqa: F841
+    pub = node.create_publisher(TimerSettings, rc.T_SETTINGS, rc.qos_latched(1))
+    cli = node.create_client(LoadTimerSettings, rc.S_LOAD)
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    code = 0
+    try:
+        t0 = time.monotonic()
+        while not cli.service_is_ready():
+            if time.monotonic() - t0 > args.service_timeout_s:
+                log.error(f"timer service {rc.S_LOAD} not available after {args.service_timeout_s:g} s")
+                return 5
+            ex.spin_once(timeout_sec=0.05)
+        msg = TimerSettings(threshold_g=float(s["threshold_g"]), t_sep_s=float(s["t_sep_s"]), t_cd_s=float(s["t_cd_s"]),
+                            design_id=str(s["design_id"]), design_hash=str(s["data_hash"] or ""))
+        fut = cli.call_async(LoadTimerSettings.Request(settings=msg))
+        while not fut.done():
+            ex.spin_once(timeout_sec=0.05)
+            if time.monotonic() - t0 > args.service_timeout_s + 10:
+                log.error("no response from the timer service")
+                return 5
+        resp = fut.result()
+        if not resp.accepted:
+            log.error(f"timer REFUSED design {s['design_id']!r}: {resp.reason}")
+            return 4
+        log.info(f"timer ACCEPTED design {s['design_id']!r}: threshold {msg.threshold_g:g} g, t_sep {msg.t_sep_s:g} s, "
+                 f"t_cd {msg.t_cd_s:g} s")
+        pub.publish(msg)
+        if args.exit_after_push:
+            t1 = time.monotonic() + 0.5
+            while time.monotonic() < t1:
+                ex.spin_once(timeout_sec=0.05)
+            return 0
+        ex.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        try:
+            ex.shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+def main(argv=None) -> int:
+    user, full = rc.split_ros_args(argv)
+    args = build_parser().parse_args(user)
+    rc.default_ros_env()
+    rc.ensure_overlay("nrv_design.design_node")
+    import rclpy
+    rclpy.init(args=full)
+    logger = rclpy.logging.get_logger(NODE_NAME)
+    try:
+        try:
+            s, report = resolve(args)
+        except InputError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        except DesignRefused as e:
+            logger.error(f"design REFUSED: {e}")
+            return 3
+        logger.info(f"design {s['design_id']!r}: threshold {s['threshold_g']:g} g, t_sep {s['t_sep_s']:g} s, "
+                    f"t_cd {s['t_cd_s']:g} s, data hash {str(s['data_hash'])[:12]}")
+        if report is not None:
+            logger.info(f"predicted worst case ({report.get('source')}): "
+                        f"{'PASS' if report['all_pass'] else ('FAIL' if report['all_pass'] is False else 'n/a')}"
+                        + ("; " + "; ".join(f"{c['ca_before']}/{c['ca_after']}: q {c['q_psf'] if c['q_psf'] is None else round(c['q_psf'], 1)} psf "
+                                            f"{'pass' if c['all_pass'] else 'FAIL'}" for c in report.get("cases", [])) if report.get("cases") else ""))
+            if report["all_pass"] is False:
+                if args.force:
+                    logger.warning("predicted worst case violates the recovery criteria: pushing anyway (--force)")
+                else:
+                    logger.error("design REFUSED: its predicted worst case violates the recovery criteria (use --force to push anyway)")
+                    return 3
+        return push(args, s)
+    finally:
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""Bag subcommands for ``nrv``: replay, analyze, salvage, check.
+
+``add_subcommands(sub)`` registers all four on an argparse subparsers object (what
+nrv_sim/nrv_cli.py calls). Standalone until then:
+``python -m nrv_sim.analysis_cli {replay,analyze,salvage,check} ...``.
+Every command: a bad input is one line on stderr, exit status 2, no traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from nrv_sim.errors import InputError
+
+
+def cmd_salvage(args) -> int:
+    from nrv_sim.bagio import salvage
+    rep = salvage(args.bag, args.out)
+    print(rep)
+    for p in rep.problems:
+        print(f"  {p}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from nrv_sim.bagio import check
+    rep = check(args.bag)
+    print(rep)
+    return 0 if rep.valid else 1
+
+
+def add_salvage_parser(sub) -> argparse.ArgumentParser:
+    ap = sub.add_parser("salvage", help="recover every complete chunk of a truncated bag into a new bag",
+                        description="Rewrite every message of every complete chunk of a (truncated, "
+                                    "e.g. SIGKILLed) bag into a new valid bag; the source is only read.")
+    ap.add_argument("bag", help="bag directory or .mcap file")
+    ap.add_argument("--out", default=None, help="output bag directory (default BAG_salvaged)")
+    ap.set_defaults(func=cmd_salvage)
+    return ap
+
+
+def add_check_parser(sub) -> argparse.ArgumentParser:
+    ap = sub.add_parser("check", help="check a bag (exit 0 valid, 1 truncated/corrupt)")
+    ap.add_argument("bag", help="bag directory or .mcap file")
+    ap.set_defaults(func=cmd_check)
+    return ap
+
+
+def add_subcommands(sub) -> None:
+    from nrv_sim import analyze, replay
+    replay.add_parser(sub)
+    analyze.add_parser(sub)
+    add_salvage_parser(sub)
+    add_check_parser(sub)
+
+
+def run(args, prog="nrv") -> int:
+    """Call ``args.func(args)``; InputError/BagError -> one line, exit 2."""
+    try:
+        return args.func(args)
+    except InputError as err:
+        print(f"{prog} {args.command}: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="nrv", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    add_subcommands(sub)
+    args = ap.parse_args(argv)
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
