@@ -253,6 +253,7 @@ def main(argv=None) -> int:
     rc.ensure_overlay("nrv_design.design_node")
     import rclpy
     rclpy.init(args=full)
+    import rclpy.logging
     logger = rclpy.logging.get_logger(NODE_NAME)
     try:
         try:

@@ -67,8 +67,11 @@ class Pub:
             p.wait_for_all_acked(Duration(seconds=timeout))
 
 
-def state_msg(VS, st: dict, t: float):
+def state_msg(VS, st: dict, t: float, seq: int = 0, exchange: bool = False):
     m = VS()
+    if hasattr(m, "seq"):  # fields added with the co-simulation protocol
+        m.seq = int(seq)
+        m.exchange = bool(exchange)
     m.header.stamp = _stamp(t)
     m.header.frame_id = "nrv"
     m.t_s = float(t)
@@ -100,7 +103,7 @@ def synthetic(node, hz: float, duration: float) -> dict:
         c.clock = _stamp(t)
         p.publish("/clock", c)
         p.publish("/nrv/vehicle_state", state_msg(VS, {"altitude_m": 30000 - t, "ax_g": t,
-                                                       "velocity_mps": 5000.0, "mach": 15.0}, t))
+                                                       "velocity_mps": 5000.0, "mach": 15.0}, t, k + 1))
     wall = time.perf_counter() - t0
     p.wait_acked()
     return {"published": p.counts, "wall_s": wall}
@@ -183,7 +186,9 @@ def flight(node, state_hz: float, speed: float, mission_path=None) -> dict:
         p.publish("/clock", c)
         row = {k: v[i] for k, v in st.items()}
         row["gswitch_closed"] = tstate["state"] > 0 or row["ax_g"] >= thr
+        exchange = False
         while ei < len(events) and events[ei]["t_s"] <= t + 1e-12:
+            exchange = True
             e = events[ei]
             ei += 1
             name = {"armed": "arm", "chute_deploy": "chute_deploy"}.get(e["name"], e["name"])
@@ -209,7 +214,7 @@ def flight(node, state_hz: float, speed: float, mission_path=None) -> dict:
                     mach=float(es["mach"]), detail=str(e.get("detail", "")))
             fe.header.stamp = _stamp(e["t_s"])
             p.publish("/nrv/flight_event", fe)
-        p.publish("/nrv/vehicle_state", state_msg(VS, row, t))
+        p.publish("/nrv/vehicle_state", state_msg(VS, row, t, i + 1, exchange))
     fs = FS(json=json.dumps(s), touchdown=s.get("touchdown") is not None, fault=False)
     fs.header.stamp = _stamp(float(tt[-1]))
     p.publish("/nrv/flight_summary", fs)

@@ -59,6 +59,19 @@ _A = (
 _B = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0)
 _E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
 
+# continuous extension of Dormand-Prince 5(4) (4th order; as scipy's RK45.P):
+# y(t0 + x h) = y0 + h sum_i k_i sum_j P[i][j] x^(j+1)
+_P = np.array([
+    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+    [0.0, 0.0, 0.0, 0.0],
+    [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+    [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+    [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
+    [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+    [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+])
+NEVER = 1e300          # "no such time yet" for chute times (finite: keeps the arithmetic warning-free)
+
 EVENT_NAMES = ("start", "armed", "peak_q", "separation", "chute_deploy", "drogue_line_stretch",
                "drogue_full_open", "main_line_stretch", "main_full_open", "touchdown", "timeout")
 STATE_FIELDS = ("altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m", "mach",
@@ -90,7 +103,7 @@ class Flight:
     def __init__(self, mission: Mission, n: int = 1, *, timer=None, history: History | None = None,
                  gamma0_rad=None, velocity0_mps=None, altitude0_m=None,
                  density_scale=1.0, mass_scale=1.0, stop: str = "touchdown",
-                 record: bool = False, output_dt_s: float = 0.0, on_output=None,
+                 record: bool = False, output_dt_s: float = 0.0, on_output=None, output_interpolate: bool = False,
                  rtol: float | None = None, atmosphere: Atmosphere | None = None,
                  max_step_s: float | None = None, t_max_s: float | None = None,
                  gravity_mps2: float = G0):
@@ -128,13 +141,21 @@ class Flight:
         self.cds_m = ch.main.drag_area_m2 if ch.main else 0.0
         self.j_m = ch.main.growth_exponent if ch.main else 1.0
         inf = lambda: np.full(n, np.inf)  # noqa: E731
-        self.t_dls, self.t_dfill, self.t_mls, self.t_mfill = inf(), inf(), inf(), inf()
+        never = lambda: np.full(n, NEVER)  # noqa: E731
+        self.t_dls, self.t_dfill, self.t_mls, self.t_mfill = never(), never(), never(), never()
+        self.any_chute = False
         self.fill_step = inf()
         self.sched = {"drogue_line_stretch": inf(), "drogue_full_open": inf(),
                       "main_line_stretch": inf(), "main_full_open": inf()}
         self.output_dt = float(output_dt_s)
         self.on_output = on_output
         self.t_out = np.zeros(n) if self.output_dt > 0 else inf()
+        # interpolate outputs with the integrator's continuous extension (outputs then do not
+        # touch the step sequence: the trajectory is independent of the output rate), or make
+        # each output instant a time event (the step ends there)
+        self.output_interp = bool(output_interpolate) and self.output_dt > 0
+        self.out_k = np.zeros(n, np.int64)      # output instants are out_k * output_dt (no drift)
+        self.n_outputs = 0
         self.peak_found = np.zeros(n, bool)
         self.record = record
         self.rows: list[list] = [[] for _ in range(n)] if record else []
@@ -161,15 +182,13 @@ class Flight:
 
     # ----------------------------------------------------------------- physics
     def _chute_area(self, t, idx):
-        if not np.isfinite(self.t_dls[idx]).any():
+        """(C_D S)(t) of the canopies: Knacke's filling-time law from line stretch."""
+        if not self.any_chute:
             return 0.0
-        tds, tdf, tms, tmf = self.t_dls[idx], self.t_dfill[idx], self.t_mls[idx], self.t_mfill[idx]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            fd = np.clip(np.where(np.isfinite(tdf), (t - tds) / tdf, 0.0), 0.0, 1.0) ** self.j_d
-            fm = np.clip(np.where(np.isfinite(tmf), (t - tms) / tmf, 0.0), 0.0, 1.0) ** self.j_m
-        drogue = np.where((t >= tds) & (t < tms), self.cds_d * fd, 0.0)
-        main = np.where(t >= tms, self.cds_m * fm, 0.0)
-        return drogue + main
+        tds, tms = self.t_dls[idx], self.t_mls[idx]
+        fd = np.minimum(np.maximum((t - tds) / self.t_dfill[idx], 0.0), 1.0) ** self.j_d
+        fm = np.minimum(np.maximum((t - tms) / self.t_mfill[idx], 0.0), 1.0) ** self.j_m
+        return np.where(t < tms, self.cds_d * fd, self.cds_m * fm)
 
     def rhs(self, t, y, idx, need_qdot=False):
         """Derivatives (4, m) and the auxiliary quantities at (t, y) for lanes idx."""
@@ -233,6 +252,7 @@ class Flight:
             else:
                 ks.append(self.rhs(t0 + _C[s] * hh, yi, idx)[0])
         err = hh * sum(e * k for e, k in zip(_E, ks) if e != 0.0)
+        self._last_ks = ks
         return y1, err, ks[6], aux
 
     def _need_qdot(self, idx):
@@ -288,7 +308,7 @@ class Flight:
 
     # ----------------------------------------------------------------- main loop
     def _next_time(self, idx):
-        tn = np.minimum(self.t_out[idx], self.t_max)
+        tn = np.full(idx.shape, self.t_max) if self.output_interp else np.minimum(self.t_out[idx], self.t_max)
         for arr in self.sched.values():
             tn = np.minimum(tn, arr[idx])
         if self.timer is not None:
@@ -324,6 +344,7 @@ class Flight:
                 self.c_qdot[j] = aux["qdot"] if "qdot" in aux else np.nan
             k1 = self.k1[:, idx]
             y1, err, k7, aux1 = self._dp_step(t0, y0, hh, idx, k1)
+            ks_step = self._last_ks
             sc = self.atol + self.rtol * np.maximum(np.abs(y0), np.abs(y1))
             en = np.sqrt(np.mean((err / sc) ** 2, axis=0))
             ok = en <= 1.0
@@ -356,6 +377,12 @@ class Flight:
                     which[j[better]] = nm
             ev = np.isfinite(s_ev)
             plain = ~ev
+            if self.output_interp:
+                ks_ok = [k[:, ok] for k in ks_step]
+                if plain.any():
+                    pl = np.nonzero(plain)[0]
+                    t1p = np.where(lands[ok][plain], tn[ok][plain], t0a[plain] + hha[plain])
+                    self._interp_outputs(a_idx[pl], t0a[pl], t1p, hha[pl], y0a[:, pl], [k[:, pl] for k in ks_ok])
             if plain.any():
                 j = a_idx[plain]
                 self.t[j] = np.where(lands[ok][plain], tn[ok][plain], t0a[plain] + hha[plain])
@@ -369,6 +396,8 @@ class Flight:
                 j = np.nonzero(ev)[0]
                 lanes = a_idx[j]
                 ys, _, _, auxs = self._dp_step(t0a[j], y0a[:, j], s_ev[j], lanes, self.k1[:, lanes])
+                if self.output_interp:
+                    self._interp_outputs(lanes, t0a[j], t0a[j] + s_ev[j], s_ev[j], y0a[:, j], self._last_ks)
                 self.t[lanes] = t0a[j] + s_ev[j]
                 self.y[:, lanes] = ys
                 self.k1_ok[lanes] = False
@@ -444,15 +473,49 @@ class Flight:
         due = self.t_out[idx] <= t + TIME_TOL_S
         if due.any():
             j = idx[due]
+            self.n_outputs += j.size
             if self.on_output is not None:
-                self.on_output(j, self.t[j].copy(), self._aux_at(j))
-            self.t_out[j] = self.t_out[j] + self.output_dt
-            self.t_out[j] = np.where(self.t_out[j] <= self.t[j] + TIME_TOL_S, self.t[j] + self.output_dt, self.t_out[j])
+                self.on_output(j, self.t[j].copy(), self._output_aux(j, self.y[:, j], self._aux_at(j)))
+            self.out_k[j] = np.floor(self.t[j] / self.output_dt + 1e-9).astype(np.int64) + 1
+            self.t_out[j] = self.out_k[j] * self.output_dt
         due = self.t_max <= t + TIME_TOL_S
         if due.any():
             j = idx[due]
             self._event(j, "timeout", self.t[j].copy())
             self.done[j] = True
+
+    def _output_aux(self, lanes, y, aux):
+        aux = dict(aux)
+        aux.update(altitude_m=y[0], velocity_mps=y[1], flight_path_angle_rad=y[2], downrange_m=y[3],
+                   phase=self.phase[lanes].copy())
+        return aux
+
+    def _interp_outputs(self, lanes, t0, t1, hh, y0, ks):
+        """Outputs due in (t0, t1] from the continuous extension of this step, in time order
+        (all of a step's outputs are evaluated in one vectorised pass)."""
+        due = self.t_out[lanes] <= t1 + TIME_TOL_S
+        if not due.any():
+            return
+        j = np.nonzero(due)[0]
+        lj = lanes[j]
+        cnt = np.floor((t1[j] + TIME_TOL_S - self.t_out[lj]) / self.output_dt).astype(np.intp) + 1
+        rep = np.repeat(np.arange(j.size), cnt)                     # output rows -> position in j
+        kth = np.arange(rep.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        tq = np.minimum((self.out_k[lj][rep] + kth) * self.output_dt, t1[j][rep])
+        jj = j[rep]
+        h = hh[jj]
+        x = np.where(h > 0, (tq - t0[jj]) / np.where(h > 0, h, 1.0), 1.0)
+        w = _P @ np.vstack([x, x * x, x ** 3, x ** 4])              # (7, rows)
+        yq = y0[:, jj] + h * sum(w[i] * ks[i][:, jj] for i in range(7) if i != 1)
+        aux = self.rhs(tq, yq, lanes[jj])[1]
+        out = self._output_aux(lanes[jj], yq, aux)
+        self.n_outputs += rep.size
+        self.out_k[lj] += cnt
+        self.t_out[lj] = self.out_k[lj] * self.output_dt
+        if self.on_output is not None:
+            for k in range(int(cnt.max())):                          # one call per output instant
+                sel = np.nonzero(kth == k)[0]
+                self.on_output(lanes[jj[sel]], tq[sel].copy(), {key: v[sel] for key, v in out.items()})
 
     def _handle_timer_events(self, events):
         """Apply the timer's events in time order, vectorised over lanes per kind."""
@@ -517,6 +580,7 @@ class Flight:
         t = self.t[idx]
         V = self.y[1, idx]
         if name == "drogue_line_stretch":
+            self.any_chute = True
             self.t_dls[idx] = t
             self.t_dfill[idx] = ch.drogue.fill_constant * ch.drogue.nominal_diameter_m / V
             self.sched["drogue_full_open"][idx] = t + self.t_dfill[idx]

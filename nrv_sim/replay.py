@@ -62,7 +62,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--start-paused", action="store_true",
                     help="wait for SIGUSR1 or a line on stdin before playing")
     ap.add_argument("--wait-subscribers", action="store_true",
-                    help="wait (max 30 s) until every publisher has a subscriber before playing")
+                    help="wait (max 30 s) until every publisher (except /clock) has a subscriber before playing")
     ap.add_argument("--quiet", "-q", action="store_true")
 
 
@@ -148,7 +148,8 @@ def cmd_replay(args) -> int:
         if args.wait_subscribers:
             t0 = time.monotonic()
             while (not stop.is_set() and time.monotonic() - t0 < 30.0
-                   and any(p.get_subscription_count() < 1 for p in pubs.values())):
+                   and any(p.get_subscription_count() < 1 for t, p in pubs.items()
+                           if t != "/clock")):
                 time.sleep(0.02)
             time.sleep(0.3)  # let the matched readers finish discovery of each other
         if args.start_paused:

@@ -269,3 +269,24 @@ def test_timer_hardware_realism_in_the_loop(mission):
     assert noisy[0].ev_t["armed"][0] == noisy[1].ev_t["armed"][0]        # deterministic per seed
     arms = [e for e in noisy[0].timer_events if e.kind == "armed"]
     assert len(arms) == 1                                                 # armed once, latched
+
+
+def test_outputs_interpolated_do_not_change_the_flight(mission):
+    """Output instants from the continuous extension leave the step sequence alone: the events are
+    bit-identical with and without outputs, and the states agree with outputs made time events."""
+    def run(**kw):
+        rows = []
+        fl = Flight(mission, 1, timer=make_timer(mission, 1), stop="chute",
+                    on_output=lambda lanes, t, aux: rows.append((t[0], aux["altitude_m"][0], aux["velocity_mps"][0], aux["q_pa"][0])),
+                    **kw).run()
+        return fl, np.array(rows)
+    bare, _ = run()
+    interp, a = run(output_dt_s=0.01, output_interpolate=True)
+    exact, b = run(output_dt_s=0.01, output_interpolate=False)
+    for name in ("armed", "separation", "chute_deploy", "peak_q"):
+        assert interp.ev_t[name][0] == bare.ev_t[name][0]
+    assert interp.ev_state["chute_deploy"]["q_pa"][0] == bare.ev_state["chute_deploy"]["q_pa"][0]
+    assert a.shape == b.shape and a.shape[0] > 1500
+    assert np.all(np.diff(a[:, 0]) > 0)
+    assert np.allclose(a[:, 0], np.round(a[:, 0] / 0.01) * 0.01, atol=1e-12, rtol=0)   # on the 10 ms grid
+    assert np.allclose(a[:, 1:], b[:, 1:], rtol=2e-6, atol=1e-3)
