@@ -79,6 +79,7 @@ def test_counts_recorded_equal_published_at_1khz(tmp_path):
             ts.append(dec.t_s)
             assert msg.log_time == dec.header.stamp.sec * 10**9 + dec.header.stamp.nanosec
         assert ts == sorted(ts) and len(ts) == 3000 and abs(ts[-1] - 2.999) < 1e-9
+        f.seek(0)
         att = {a.name for a in make_reader(f).iter_attachments()}
     assert {"config/mission_nrv.yaml", "config/vehicle_nrv.yaml", "config/chute_nrv.yaml"} <= att
     # rosbag2 layout: metadata.yaml v9 + NAME_0.mcap
