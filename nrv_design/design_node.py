@@ -6,16 +6,18 @@ pushed on the latched ``/nrv/timer_settings`` (the simulator starts when the tim
 exactly that).
 
 Where the settings come from (first that applies):
-1. ``--design FILE``: a design file (``nrv_design.designfile.load_design(path, mission)`` when
-   that module exists; otherwise a JSON/YAML file with threshold_g, t_sep_s, t_cd_s, design_id,
-   data_hash and optionally predicted.all_pass). A design made with other data (its data hash
-   differs from the mission's) is refused.
+1. ``--design FILE``: a design file, schema ``nrv-design/1`` (``nrv_design.designfile.load_design``;
+   timer settings, predicted worst-case q range and deployment heights, provenance data hash).
+   A design made with other data (its data hash differs from the mission's) is refused.
 2. ``--optimize``: runs the optimiser (``python -m nrv_design.optimize``) -- when available.
 3. ``--threshold-g/--t-sep-s/--t-cd-s`` over the mission's default timer settings.
 
-Check: the design's predicted worst case (from the design file, or, for 2/3, an offline batch
-over the C_A bound corners min/max, max/min, min/min, max/max and nominal with the timer's
-1 ms tick) must meet the recovery criteria; otherwise the design is refused unless ``--force``.
+Check: a design's predicted worst case (from the design file, or an offline batch over the C_A
+bound corners min/max, max/min, min/min, max/max and nominal with the timer's 1 ms tick) must
+meet the recovery criteria; otherwise the design is refused unless ``--force``. Settings given
+by hand (3.) are pushed as given (they are the experiment) unless ``--check-corners``: the
+paper's settings fail the min/max and max/min corners (q 752 / 2474 psf), which is the point
+of the worst-case design.
 
 Exit status: 0 after a clean shutdown following an accepted push (or ``--exit-after-push``);
 2 bad input; 3 design refused by this node (criteria / data hash); 4 refused by the timer node;
@@ -57,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--design-id", default=None, help="identifier sent with the settings")
     ap.add_argument("--clock-tick-s", type=float, default=0.001, help="timer resolution assumed by the check (default 0.001)")
     ap.add_argument("--no-check", dest="check", action="store_false", help="skip the predicted-worst-case check")
+    ap.add_argument("--check-corners", action="store_true",
+                    help="also check settings given on the command line / mission defaults against the offline C_A "
+                         "bound corners (about 7 s; refused when a corner fails, unless --force). Design files are "
+                         "always checked with their own predicted worst case.")
     ap.add_argument("--force", action="store_true", help="push even when the predicted worst case violates the criteria")
     ap.add_argument("--service-timeout-s", type=float, default=60.0, help="wait this long for the timer's service (default 60)")
     ap.add_argument("--exit-after-push", action="store_true", help="exit once the settings were accepted (default: keep serving the latched settings)")
@@ -86,6 +92,24 @@ def _read_design_fallback(path: Path) -> dict:
     return out
 
 
+def predicted_pass(mission, pred: dict):
+    """Does a design file's predicted worst case (q range, deployment heights) meet the criteria?"""
+    if not isinstance(pred, dict):
+        return None
+    if "all_pass" in pred:
+        return bool(pred["all_pass"])
+    c = mission.criteria
+    ok = True
+    if pred.get("q_min_pa") is not None:
+        ok &= float(pred["q_min_pa"]) >= c.q_deploy_min_pa
+    if pred.get("q_max_pa") is not None:
+        ok &= float(pred["q_max_pa"]) <= c.q_deploy_max_pa
+    for k in ("h_deploy_q_max_m", "h_deploy_q_min_m"):
+        if pred.get(k) is not None:
+            ok &= float(pred[k]) - c.ground_altitude_m >= c.deploy_altitude_min_m
+    return bool(ok)
+
+
 def load_design_settings(path: str, mission) -> dict:
     p = Path(path)
     if not p.is_file():
@@ -95,14 +119,16 @@ def load_design_settings(path: str, mission) -> dict:
     except ImportError:
         load_design = None
     if load_design is not None:
-        d = load_design(path, mission)   # refuses a hash mismatch itself (InputError)
-        get = (lambda k, default=None: d.get(k, default)) if isinstance(d, dict) else (lambda k, default=None: getattr(d, k, default))
-        s = get("settings") or d
-        sg = (lambda k: s[k]) if isinstance(s, dict) else (lambda k: getattr(s, k))
-        pred = get("predicted") or get("worst_case")
-        ppass = pred.get("all_pass") if isinstance(pred, dict) else getattr(pred, "all_pass", None)
-        out = {"threshold_g": float(sg("threshold_g")), "t_sep_s": float(sg("t_sep_s")), "t_cd_s": float(sg("t_cd_s")),
-               "design_id": str(get("design_id", p.stem) or p.stem), "data_hash": get("data_hash"), "predicted_pass": ppass}
+        try:
+            doc = load_design(path, mission)     # schema nrv-design/1; refuses other data (hash)
+        except InputError as e:
+            if e.field and str(e.field).startswith("provenance.") and "match" in e.reason:
+                raise DesignRefused(f"design {path} was made with other data: {e}") from None
+            raise
+        t = doc["timer"]
+        out = {"threshold_g": float(t["threshold_g"]), "t_sep_s": float(t["t_sep_s"]), "t_cd_s": float(t["t_cd_s"]),
+               "design_id": str(doc.get("design_id") or p.stem), "data_hash": doc["provenance"]["data_hash"],
+               "predicted_pass": predicted_pass(mission, doc.get("predicted")), "gamma0_deg": doc.get("gamma0_deg")}
     else:
         out = _read_design_fallback(p)
     if out["data_hash"] and out["data_hash"] != mission.data_hash():
@@ -177,7 +203,7 @@ def resolve(args):
     if args.check:
         if s.get("predicted_pass") is not None:
             report = {"all_pass": bool(s["predicted_pass"]), "source": "design file"}
-        else:
+        elif args.design or args.optimize or args.check_corners:
             from nrv_timers.core import SettingsError, TimerSettings, validate_settings
             try:
                 validate_settings(TimerSettings(s["threshold_g"], s["t_sep_s"], s["t_cd_s"], s["design_id"]))

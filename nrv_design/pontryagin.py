@@ -95,6 +95,8 @@ class Costates:
     J: float
     mu: float
     K: np.ndarray
+    phase_nodes: np.ndarray = None
+    arm_point: float = 0.0
 
 
 def _trapezoid_backward(A, t, lam_end):
@@ -162,8 +164,14 @@ def costates(m, fl, lane, history, sense: str, dscale=1.0) -> Costates:
     fa = np.array([fmid0[ia - 1] if ia > 0 else fmid0[0]])
     _, ga = jacobian(m, atm, xa, 0, fa, dscale=dscale)
     f_a, _ = dynamics(m, atm, xa, 0, fa, dscale=dscale)
-    gdot = float(ga[0] @ f_a[:, 0])
+    # dg/dt along the flown trajectory includes the control's own rate (g depends on C directly)
+    _, aux_a = dynamics(m, atm, xa, 0, fa, dscale=dscale)
+    g_f = float(aux_a["qfac"][0] * aux_a["span"][0] / G0)        # d(A_x in g) / d(bound fraction)
+    eps = 1e-4
+    fdot = float((fr(t_arm - eps, False)[0] - fr(t_arm - 2 * eps, False)[0]) / eps)
+    gdot = float(ga[0] @ f_a[:, 0]) + g_f * fdot
     K = -ga[0] / gdot
+    arm_point = -mu * g_f / gdot     # dJ per unit jump of the bound fraction AT the arming instant
     lam_a_minus = lam0b[:, 0] + mu * K
     lam0a = _trapezoid_backward(A0[:ia + 1], t0[:ia + 1], lam_a_minus)
     lam0 = np.concatenate([lam0a[:, :-1], lam0b], axis=1)
@@ -197,10 +205,13 @@ def costates(m, fl, lane, history, sense: str, dscale=1.0) -> Costates:
         for i in k:
             sw.append(float(ts[i] - sg[i] * (ts[i + 1] - ts[i]) / (sg[i + 1] - sg[i])))
     return Costates(T, L, sigma, sigma_f, fmid, dt, pmid, frac_ok(np.ones_like(agree)), frac_ok(pmid == 0),
-                    frac_ok(pmid == 1), sw, t_arm, t_sep, t_f, float(J), mu, K)
+                    frac_ok(pmid == 1), sw, t_arm, t_sep, t_f, float(J), mu, K, PH, arm_point)
 
 
 def _per_lane(history):
+    from .history_ext import Stacked
+    if isinstance(history, Stacked):
+        return True
     for attr in ("before", "cb", "frac"):
         v = getattr(history, attr, None)
         if v is not None:
@@ -228,4 +239,28 @@ def adjoint_gradient_pwf(cs: Costates, edges):
     vals = 0.5 * (cs.sigma_f[n0] + cs.sigma_f[n0 + 1]) * (T[n0 + 1] - T[n0])
     k = np.clip(np.searchsorted(edges, mids, side="right") - 1, 0, len(g) - 1)
     np.add.at(g, k, vals)
+    return g
+
+
+def adjoint_gradient_sin2(cs: Costates, b, degree, t_scale=10.0):
+    """dJ/db for the sin^2 history with scaled coefficients b: int sigma_f d(sin^2 p)/db dt."""
+    b = np.asarray(b, float)
+    T, ph = cs.t, cs.phase_nodes
+    s = T / t_scale
+    g = np.zeros(b.size)
+    for seg in (0, 1):
+        sel = ph == seg
+        ts, ss, sf = T[sel], s[sel], cs.sigma_f[sel]
+        c = b[seg * (degree + 1):(seg + 1) * (degree + 1)]
+        p = sum(ck * ss ** k for k, ck in enumerate(c))
+        dfd = np.sin(2 * p)
+        for k in range(degree + 1):
+            w = sf * dfd * ss ** k
+            g[seg * (degree + 1) + k] = np.trapz(w, ts) if hasattr(np, "trapz") else np.trapezoid(w, ts)
+    # point term: the control at the arming instant moves the arming time (A_x depends on C)
+    sa = cs.t_arm_s / t_scale
+    c = b[:degree + 1]
+    pa = sum(ck * sa ** k for k, ck in enumerate(c))
+    for k in range(degree + 1):
+        g[k] += cs.arm_point * np.sin(2 * pa) * sa ** k
     return g

@@ -160,7 +160,7 @@ def ensure_overlay(module: str) -> None:
 class Heartbeat:
     """2 Hz wall-clock heartbeat publisher on /nrv/heartbeat/<name> plus a watcher of others'."""
 
-    def __init__(self, node, name: str):
+    def __init__(self, node, name: str, info=None):
         from rclpy.clock import Clock, ClockType
         from std_msgs.msg import Header
         self._Header = Header
@@ -171,10 +171,12 @@ class Heartbeat:
         self.timer = node.create_timer(HEARTBEAT_PERIOD_S, self.beat, clock=self._wall)
         self.last_seen: dict[str, float] = {}
         self.seq = 0
+        self.info = info   # callable -> str appended to frame_id (e.g. the timer's "seq=<last input>")
 
     def beat(self):
         self.seq += 1
-        self.pub.publish(self._Header(stamp=self.node.get_clock().now().to_msg(), frame_id=f"{self.name}#{self.seq}"))
+        fid = f"{self.name}#{self.seq}" + (f" {self.info()}" if self.info else "")
+        self.pub.publish(self._Header(stamp=self.node.get_clock().now().to_msg(), frame_id=fid))
 
     def watch(self, other: str, callback=None):
         import time

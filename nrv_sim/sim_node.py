@@ -38,7 +38,13 @@ from nrv_sim.errors import InputError
 
 NODE_NAME = "sim"
 TIMER_NODE = "timers"
+WINDOW = 600           # flow control: states the simulator may run ahead of the timer
 PHASE_WALL = ("startup", "full_vehicle", "nose", "drogue", "main", "summary")
+
+
+def _sc(x) -> float:
+    """A float from a scalar or a one-element array."""
+    return float(np.asarray(x, dtype=float).ravel()[0])
 
 
 class TimerFault(Exception):
@@ -61,13 +67,16 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rate-factor", type=float, default=0.0, help="pacing: 0 = as fast as possible (default), 1 = real time, k = k x real time")
     ap.add_argument("--state-rate-hz", type=float, default=100.0, help="vehicle state / clock rate in sim time (default 100 Hz)")
     ap.add_argument("--lockstep-dt-s", type=float, default=0.0, help="full lockstep: make every frame of this period an exchange (e.g. 0.001); 0 = event-driven (default)")
+    ap.add_argument("--state-mode", choices=("interpolate", "exact"), default="interpolate",
+                    help="regular states: 'interpolate' between the integrator's steps (default; the steps are those of "
+                         "the offline run) or 'exact' (the integrator's steps end on every state instant; slower)")
     ap.add_argument("--stop", choices=("touchdown", "chute", "separation"), default="touchdown", help="end of the run (default touchdown)")
     ap.add_argument("--summary-out", default="", metavar="PATH", help="also write the flight summary JSON here")
     ap.add_argument("--no-wait-for-design", dest="wait_for_design", action="store_false",
                     help="start with the timer's current settings instead of waiting for the design node's push")
     ap.add_argument("--wait-for-subscribers", type=int, default=1, help="vehicle-state subscribers to wait for before the start (timer + recorder; default 1)")
     ap.add_argument("--start-timeout-s", type=float, default=120.0, help="give up when the timer/design are not ready after this wall time (default 120)")
-    ap.add_argument("--exchange-timeout-s", type=float, default=1.5, help="fault when an exchange is not acknowledged within this wall time (default 1.5)")
+    ap.add_argument("--exchange-timeout-s", type=float, default=2.0, help="fault when the timer makes no progress for this wall time while the simulator waits for it (default 2)")
     ap.add_argument("--heartbeat-timeout-s", type=float, default=rc.HEARTBEAT_TIMEOUT_S, help=f"fault when the timer's heartbeat is silent this long (default {rc.HEARTBEAT_TIMEOUT_S})")
     ap.add_argument("--linger-s", type=float, default=0.5, help="keep serving the latched summary this long after the end (default 0.5 s)")
     return ap
@@ -79,7 +88,7 @@ PARAMS = {
     "ca_history": str, "gamma0_deg": float, "density_scale": float, "rate_factor": float,
     "state_rate_hz": float, "lockstep_dt_s": float, "stop": str, "summary_out": str, "wait_for_design": bool,
     "wait_for_subscribers": int, "start_timeout_s": float, "exchange_timeout_s": float,
-    "heartbeat_timeout_s": float, "linger_s": float,
+    "heartbeat_timeout_s": float, "linger_s": float, "state_mode": str,
 }
 
 
@@ -109,6 +118,8 @@ def apply_parameters(node, args):
         setattr(out, name, val)
     if out.ca_before not in ("nominal", "min", "max") or out.ca_after not in ("nominal", "min", "max"):
         raise InputError(None, "ca_before/ca_after", (out.ca_before, out.ca_after), "must be nominal, min or max")
+    if out.state_mode not in ("interpolate", "exact"):
+        raise InputError(None, "state_mode", out.state_mode, "must be interpolate or exact")
     if out.stop not in ("touchdown", "chute", "separation"):
         raise InputError(None, "stop", out.stop, "must be touchdown, chute or separation")
     for name in ("rate_factor", "lockstep_dt_s"):
@@ -218,6 +229,68 @@ class RemoteTimer:
         self.sim.record_fault(t, reason)
 
 
+# ----------------------------------------------------------------------------- regular states
+class StateStream:
+    """state_mode 'interpolate' (default): the regular states on the grid k / state_rate_hz are
+    interpolated between the integrator's accepted steps (cubic Hermite on h, V, gamma, x with
+    the step-end derivatives; linear on the auxiliary quantities), so the integrator's steps
+    are exactly those of the offline run (state events and time events still end steps
+    exactly). Hooks into Flight's step/event methods; changes nothing Flight computes.
+    """
+
+    def __init__(self, node, fl, dt: float):
+        self.node, self.fl, self.dt = node, fl, float(dt)
+        self.k = 0
+        self.idx = np.array([0])
+        self.prev = self.point()
+        self.emit_to(self.prev[0])
+        orig_after, orig_time, orig_state = fl._after_step, fl._time_events, fl._state_event
+
+        def after_step(idx, aux):
+            orig_after(idx, aux)
+            self.on_step(aux)
+
+        def time_events(idx):
+            orig_time(idx)
+            self.prev = self.point()
+
+        def state_event(name, idx):
+            orig_state(name, idx)
+            self.prev = self.point()
+        fl._after_step, fl._time_events, fl._state_event = after_step, time_events, state_event
+
+    def point(self):
+        fl = self.fl
+        dy, aux = fl.rhs(fl.t[self.idx], fl.y[:, self.idx], self.idx)
+        return (float(fl.t[0]), fl.y[:, 0].copy(), dy[:, 0].copy(), {k: _sc(v) for k, v in aux.items()}, int(fl.phase[0]))
+
+    def on_step(self, aux):
+        fl = self.fl
+        t1 = float(fl.t[0])
+        y1 = fl.y[:, 0].copy()
+        d1 = fl.k1[:, 0].copy() if fl.k1_ok[0] else fl.rhs(fl.t[self.idx], fl.y[:, self.idx], self.idx)[0][:, 0]
+        cur = (t1, y1, d1, {k: _sc(v) for k, v in aux.items()}, int(fl.phase[0]))
+        self.emit_to(t1, cur)
+        self.prev = cur
+
+    def emit_to(self, t1: float, cur=None):
+        t0, y0, d0, a0, ph = self.prev
+        while self.k * self.dt <= t1 + 1e-12:
+            tk = self.k * self.dt
+            self.k += 1
+            if cur is None or t1 - t0 <= 0:
+                self.node.emit_state(tk, y0, a0, ph)
+                continue
+            h = t1 - t0
+            s = min(max((tk - t0) / h, 0.0), 1.0)
+            s2, s3 = s * s, s * s * s
+            y = ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * d0
+                 + (-2 * s3 + 3 * s2) * cur[1] + (s3 - s2) * h * cur[2])
+            a1 = cur[3]
+            aux = {k: (1 - s) * v + s * a1[k] for k, v in a0.items()}
+            self.node.emit_state(tk, y, aux, ph)
+
+
 # ----------------------------------------------------------------------------- the node
 def make_node(args):
     import rclpy
@@ -242,13 +315,10 @@ def make_node(args):
             self.create_subscription(TimerCommand, rc.T_COMMAND, self._on_command, rc.qos_latched(10))
             self.create_subscription(TimerSettings, rc.T_SETTINGS, self._on_settings, rc.qos_latched(1))
             self.hb = rc.Heartbeat(self, NODE_NAME)
-            self.hb.watch(TIMER_NODE)
-            try:
-                from rclpy.experimental import EventsExecutor
-                self.ex = EventsExecutor()
-            except Exception:  # noqa: BLE001
-                from rclpy.executors import SingleThreadedExecutor
-                self.ex = SingleThreadedExecutor()
+            self.hb.watch(TIMER_NODE, self._on_timer_beat)
+            self.progress_seq, self.progress_wall = 0, time.monotonic()
+            from rclpy.executors import SingleThreadedExecutor
+            self.ex = SingleThreadedExecutor()
             self.ex.add_node(self)
             self.seq = 0
             self.states = 0
@@ -263,9 +333,25 @@ def make_node(args):
             self.state_msg = VehicleState()
             self._init_aux = None
             self.timer = None
+            self.flow_wait_s = 0.0
+            self.last_check = 0.0
+            self.publish_retries = 0
 
         # ---- callbacks
+        def _progress(self, seq: int):
+            if seq > self.progress_seq:
+                self.progress_seq, self.progress_wall = seq, time.monotonic()
+
+        def _on_timer_beat(self, other, m):
+            for part in m.frame_id.split():
+                if part.startswith("seq="):
+                    try:
+                        self._progress(int(part[4:]))
+                    except ValueError:
+                        pass
+
         def _on_status(self, m):
+            self._progress(int(m.last_input_seq))
             if self.status is None or m.seq >= self.status.seq or m.last_input_seq >= self.status.last_input_seq:
                 self.status = m
 
@@ -297,9 +383,9 @@ def make_node(args):
                 if not self.timer_alive():
                     raise TimerFault(f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s "
                                      f"(waiting for the ack of state #{seq})")
-                if now - t0 > self.opts.exchange_timeout_s:
-                    raise TimerFault(f"timer node stopped answering: state #{seq} not acknowledged within "
-                                     f"{self.opts.exchange_timeout_s:g} s")
+                if now - max(t0, self.progress_wall) > self.opts.exchange_timeout_s:
+                    raise TimerFault(f"timer node stopped answering: state #{seq} not acknowledged and no progress "
+                                     f"for {self.opts.exchange_timeout_s:g} s (timer at state #{self.progress_seq})")
                 self.spin_for(0.02)
 
         def wait_ready(self):
@@ -334,10 +420,14 @@ def make_node(args):
                 self.spin_for(0.05)
 
         # ---- publishing
-        def publish_state(self, t: float, exchange: bool, comparator: bool, aux=None) -> int:
+        def publish_state(self, t: float, exchange: bool, comparator: bool, y=None, aux=None, phase=None) -> int:
+            """/clock then /nrv/vehicle_state at sim time t. y (4,), aux {name: float}: the state to
+            publish (default: Flight's current state)."""
             fl = self.fl
             if not rclpy.ok():
                 raise Interrupted()
+            if self.opts.rate_factor > 0:
+                self.pace(t)
             self.seq += 1
             stamp = rc.stamp_of(t)
             self.clock_msg.clock = stamp
@@ -348,49 +438,91 @@ def make_node(args):
             m.seq = self.seq
             m.exchange = bool(exchange)
             m.gswitch_closed = bool(comparator)
-            if fl is not None:
-                if aux is None:
-                    aux = fl._aux_at(np.array([0]))
-                    k = 0
-                else:
-                    k = 0
+            if y is None and fl is not None:
                 y = fl.y[:, 0]
+                aux = {k: _sc(v) for k, v in fl._aux_at(np.array([0])).items()}
+                phase = int(fl.phase[0])
+            if y is not None:
                 m.altitude_m, m.velocity_mps, m.flight_path_angle_rad, m.downrange_m = (float(v) for v in y)
-                m.mach = float(aux["mach"][k])
-                m.reynolds_per_m = float(aux["reynolds_per_m"][k])
-                m.q_pa = float(aux["q_pa"][k])
-                m.ax_g = float(aux["ax_g"][k])
-                m.ca = float(aux["ca"][k])
-                m.ca_min = float(aux["ca_min"][k])
-                m.ca_max = float(aux["ca_max"][k])
-                m.phase = int(fl.phase[0])
+                m.mach = aux["mach"]
+                m.reynolds_per_m = aux["reynolds_per_m"]
+                m.q_pa = aux["q_pa"]
+                m.ax_g = aux["ax_g"]
+                m.ca = aux["ca"]
+                m.ca_min = aux["ca_min"]
+                m.ca_max = aux["ca_max"]
+                m.phase = int(phase)
             elif self._init_aux is not None:   # the t = 0 exchange from inside Flight.__init__
                 ini = self.mission.initial
                 m.altitude_m, m.velocity_mps = ini.altitude_m, ini.velocity_mps
                 m.flight_path_angle_rad, m.downrange_m = self._gamma0_rad, ini.downrange_m
                 m.ax_g = float(self._init_aux)
                 m.phase = 0
-            self.pub_state.publish(m)
+            if not exchange:
+                self.flow_control()
+            self.publish_reliably(self.pub_state, m)
             self.states += 1
             return self.seq
 
-        def on_output(self, lanes, t, aux):
-            t = float(t[0])
-            self.publish_state(t, exchange=False, comparator=self.timer.closed, aux=aux)
+        def flow_control(self):
+            """Never run more than WINDOW states ahead of the timer (its status reports progress):
+            a reliable keep-all stream to a slower subscriber would otherwise fill the DDS history."""
+            st = self.status
+            if st is None or self.timer is None or self.timer.faulted:
+                return
+            if self.seq - st.last_input_seq <= WINDOW:
+                return
+            t0 = time.monotonic()
+            while self.status.last_input_seq < self.seq - WINDOW // 2:
+                self.spin_for(0.01)
+                now = time.monotonic()
+                t_now = float(self.fl.t[0]) if self.fl is not None else 0.0
+                if not self.timer_alive():
+                    self.timer.fault(t_now, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
+                    break
+                if now - max(t0, self.progress_wall) > self.opts.exchange_timeout_s:
+                    self.timer.fault(t_now, f"timer node stopped answering: no progress for {self.opts.exchange_timeout_s:g} s "
+                                            f"(at state #{self.progress_seq} of #{self.seq})")
+                    break
+            self.flow_wait_s += time.monotonic() - t0
+
+        def publish_reliably(self, pub, m):
+            from rclpy._rclpy_pybind11 import RCLError
+            t0 = time.monotonic()
+            while True:
+                try:
+                    pub.publish(m)
+                    return
+                except RCLError:
+                    if time.monotonic() - t0 > 5.0:
+                        raise
+                    self.publish_retries += 1
+                    self.spin_for(0.01)
+
+        def pace(self, t: float):
+            target = self.flight_wall0 + t / self.opts.rate_factor
+            while True:
+                rem = target - time.monotonic()
+                if rem <= 0:
+                    return
+                self.spin_for(min(rem, 0.05))
+
+        def emit_state(self, t: float, y, aux: dict, phase: int):
+            """A regular (exchange = false) state, plus the housekeeping done at the state rate."""
+            self.publish_state(t, exchange=False, comparator=self.timer.closed, y=y, aux=aux, phase=phase)
             self.publish_new_events()
             self._phase_clock()
-            o = self.opts
-            if o.rate_factor > 0:
-                target = self.flight_wall0 + t / o.rate_factor
-                while True:
-                    rem = target - time.monotonic()
-                    if rem <= 0:
-                        break
-                    self.spin_for(min(rem, 0.05))
-            if time.monotonic() - self.last_spin > 0.05:
+            now = time.monotonic()
+            if now - self.last_spin > 0.05:
                 self.spin_for(0.0)
+            if now - self.last_check > 0.05:
+                self.last_check = now
                 if not self.timer.faulted and not self.timer_alive():
                     self.timer.fault(t, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
+
+        def on_output(self, lanes, t, aux):
+            """state_mode 'exact': Flight's own output instants (steps truncated on the grid)."""
+            self.emit_state(_sc(t), self.fl.y[:, 0].copy(), {k: _sc(v) for k, v in aux.items()}, int(self.fl.phase[0]))
 
         def _phase_clock(self):
             from nrv_sim.batch import PHASE_NAMES
@@ -408,19 +540,22 @@ def make_node(args):
                 return
             while self.n_logged < len(fl.log):
                 lane, t, name, detail, st = fl.log[self.n_logged]
+                t = _sc(t)
                 self.n_logged += 1
                 e = FlightEvent()
                 e.header.stamp = rc.stamp_of(t)
                 e.name, e.t_s, e.detail = name, float(t), str(detail)
-                e.altitude_m, e.velocity_mps, e.q_pa, e.mach = (float(st[k]) for k in ("altitude_m", "velocity_mps", "q_pa", "mach"))
+                e.altitude_m, e.velocity_mps, e.q_pa, e.mach = (_sc(st[k]) for k in ("altitude_m", "velocity_mps", "q_pa", "mach"))
                 self.pub_event.publish(e)
                 if name != "fault":
-                    self.get_logger().info(f"t={t:.6f} s: {name} h={st['altitude_m']:.1f} m q={st['q_pa']:.1f} Pa")
+                    self.get_logger().info(f"t={t:.6f} s: {name} h={_sc(st['altitude_m']):.1f} m q={_sc(st['q_pa']):.1f} Pa")
 
         def record_fault(self, t: float, reason: str):
             wall = time.monotonic() - self.hb.last_seen.get(TIMER_NODE, self.wall0)
             self.faults.append({"t_s": t, "reason": reason, "wall_since_last_heartbeat_s": round(wall, 3)})
-            self.get_logger().error(f"FAULT at t={t:.6f} s: {reason}; flying on without the timer (no separation/chute)")
+            self.get_logger().error(f"FAULT at t={t:.6f} s: {reason}; flying on without the timer (no separation/chute), "
+                                    "as fast as possible, to touchdown")
+            self.opts.rate_factor = 0.0
             if self.fl is not None:
                 self._log_fault(t, reason)
             else:
@@ -471,10 +606,14 @@ def make_node(args):
                 self._init_aux = float(np.ravel(ax)[0])
                 return orig_sync(lanes, t, ax)
             self.timer.sync_level = sync
+            exact = o.state_mode == "exact"
             fl = Flight(mission, 1, timer=self.timer, history=hist, gamma0_rad=g0,
                         density_scale=kw["density_scale"], stop=o.stop,
-                        output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output)
+                        output_dt_s=(1.0 / o.state_rate_hz) if exact else 0.0,
+                        on_output=self.on_output if exact else None)
             self.fl = fl
+            if not exact:
+                StateStream(self, fl, 1.0 / o.state_rate_hz)
             for t, reason in self.pending_fault_events:
                 self._log_fault(t, reason)
             self.publish_new_events()
@@ -496,6 +635,7 @@ def make_node(args):
                    "exchange_wait_wall_s": round(tm.wait_wall_s, 4), "exchange_wait_max_wall_s": round(tm.max_wait_wall_s, 4),
                    "wall_s": {k: round(v, 4) for k, v in self.phase_wall.items() if k != "summary"},
                    "flight_wall_s": round(now - self.flight_wall0, 4),
+                   "flow_control_wait_wall_s": round(self.flow_wait_s, 4), "publish_retries": self.publish_retries,
                    "rate_factor": o.rate_factor, "state_rate_hz": o.state_rate_hz, "lockstep_dt_s": o.lockstep_dt_s,
                    "timer": {"clock_tick_s": st.clock_tick_s, "design_id": s0.design_id, "design_hash": s0.design_hash},
                    "ros_domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)}

@@ -24,6 +24,8 @@ from nrv_sim import ros_common as rc
 from nrv_timers.core import COMMAND_KINDS, HardwareModel, SettingsError, TimerBank, TimerSettings, TimerState
 
 NODE_NAME = "timers"
+DRAIN_MAX = 100        # states taken per executor callback (the heartbeat timer still runs in between)
+PROGRESS_EVERY = 200   # states between unsolicited status messages (flow control of the simulator)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,9 +75,10 @@ def make_node(args):
             self.TimerCommand, self.TimerStatus = TimerCommand, TimerStatus
             self.pub_status = self.create_publisher(TimerStatus, rc.T_STATUS, rc.qos_latched(1))
             self.pub_cmd = self.create_publisher(TimerCommand, rc.T_COMMAND, rc.qos_latched(10))
-            self.sub_state = self.create_subscription(VehicleState, rc.T_STATE, self.on_state, rc.qos_stream())
+            self.next_wakeup = float(self.bank.next_time_s()[0])
+            self.sub_state = self.create_subscription(VehicleState, rc.T_STATE, self.on_state_batch, rc.qos_stream())
             self.srv = self.create_service(LoadTimerSettings, rc.S_LOAD, self.on_load)
-            self.hb = rc.Heartbeat(self, NODE_NAME)
+            self.hb = rc.Heartbeat(self, NODE_NAME, info=lambda: f"seq={self.last_seq}")
             self.get_logger().info(
                 f"timer ready: tick {self.hw.clock_tick_s:g} s, power-on settings threshold {s0.threshold_g:g} g, "
                 f"t_sep {s0.t_sep_s:g} s, t_cd {s0.t_cd_s:g} s")
@@ -109,12 +112,36 @@ def make_node(args):
             m.settings_version = self.settings_version
             self.pub_status.publish(m)
 
+        def on_state_batch(self, msg):
+            """Executor callback: process the state, then drain the states already queued.
+
+            Taking the queued messages directly (same order, same processing) avoids the
+            executor's per-callback overhead, which limits rclpy to a few thousand messages/s.
+            """
+            self.on_state(msg)
+            h = self.sub_state.handle
+            for _ in range(DRAIN_MAX):
+                try:
+                    with h:
+                        got = h.take_message(VehicleState, False)
+                except Exception:  # noqa: BLE001 - internal API changed: the executor delivers the rest
+                    return
+                if got is None:
+                    return
+                self.on_state(got[0] if isinstance(got, tuple) else got)
+
         def on_state(self, msg):
             if msg.seq <= self.last_seq:
                 self.get_logger().warning(f"ignoring vehicle state seq {msg.seq} (already at {self.last_seq})")
                 return
             t = float(msg.t_s)
             closed = bool(msg.gswitch_closed)
+            if (closed == self.prev_closed and not msg.exchange and msg.seq % PROGRESS_EVERY
+                    and t + 1e-9 < self.next_wakeup and t >= self.last_t):
+                # nothing can happen before the next wakeup (TimerBank.on_time would be a no-op)
+                self.last_seq = int(msg.seq)
+                self.last_t = t
+                return
             try:
                 if closed != self.prev_closed:
                     events = self.bank.on_crossing(0, t, 1 if closed else -1)
@@ -124,6 +151,7 @@ def make_node(args):
                 self.get_logger().error(f"state seq {msg.seq} t={t!r}: {e}")
                 events = []
             self.prev_closed = closed
+            self.next_wakeup = float(self.bank.next_time_s()[0])
             self.last_seq = int(msg.seq)
             self.last_t = t
             for e in events:
@@ -136,7 +164,9 @@ def make_node(args):
                     self.n_commands += 1
                     c.seq = self.n_commands
                     self.pub_cmd.publish(c)
-            if msg.exchange or events:
+            # exchanges are acknowledged; progress every PROGRESS_EVERY states lets the simulator
+            # keep its flow-control window (it never runs more than a window ahead of the timer)
+            if msg.exchange or events or msg.seq % PROGRESS_EVERY == 0:
                 self.publish_status()
 
         def on_load(self, req, resp):
@@ -148,6 +178,7 @@ def make_node(args):
                 ok, reason = False, str(e)
             if ok:
                 self.settings_version += 1
+                self.next_wakeup = float(self.bank.next_time_s()[0])
                 self.settings_msg = self._to_msg(new, s.design_hash)
                 self.get_logger().info(
                     f"settings ACCEPTED (version {self.settings_version}): threshold {new.threshold_g:g} g, "
@@ -168,12 +199,10 @@ def spin_node(node) -> int:
     """Spin until shutdown (SIGINT/SIGTERM handled by rclpy); returns the exit status."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
-    try:
-        from rclpy.experimental import EventsExecutor
-        ex = EventsExecutor()
-    except Exception:  # noqa: BLE001
-        from rclpy.executors import SingleThreadedExecutor
-        ex = SingleThreadedExecutor()
+    # SingleThreadedExecutor: rclpy 7.1's experimental EventsExecutor does not fire timers in spin()
+    # (no heartbeat), measured here.
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor()
     ex.add_node(node)
     try:
         ex.spin()

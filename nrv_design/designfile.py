@@ -1,0 +1,108 @@
+"""Design file (JSON, schema ``nrv-design/1``): written atomically, validated on load.
+
+Fields: schema, timer {threshold_g, t_sep_s, t_cd_s}, gamma0_deg, predicted {q_max_psf, q_max_pa,
+q_min_psf, q_min_pa, h_deploy_q_max_ft/m, h_deploy_q_min_ft/m}, G, extremals {max, min: structure,
+coefficients a (paper's t convention), switch times}, active_constraints, verification,
+provenance {hashes, data_hash, code_version, created_utc, options}. See docs/design.md.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+from nrv_sim.errors import InputError
+
+SCHEMA = "nrv-design/1"
+DEFAULT_PATH = Path("out/design.json")
+
+
+def _clean(v):
+    import numpy as np
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _clean(v.tolist())
+    if isinstance(v, (np.floating, float)):
+        v = float(v)
+        return v if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+def write_design(doc: dict, path=DEFAULT_PATH) -> Path:
+    """Write atomically (temp file in the same directory + fsync + rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(_clean(doc), indent=2, allow_nan=False) + "\n"
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _num(path, doc, dotted, lo=None, hi=None):
+    cur = doc
+    for k in dotted.split("."):
+        if not isinstance(cur, dict) or k not in cur:
+            raise InputError(path, dotted, None, "missing required field")
+        cur = cur[k]
+    if isinstance(cur, bool) or not isinstance(cur, (int, float)) or not math.isfinite(cur):
+        raise InputError(path, dotted, cur, "not a finite number")
+    if (lo is not None and cur < lo) or (hi is not None and cur > hi):
+        raise InputError(path, dotted, cur, f"out of range [{lo}, {hi}]")
+    return float(cur)
+
+
+def load_design(path, mission=None) -> dict:
+    """Load and validate a design file; with ``mission``, refuse it if the data hashes differ."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise InputError(path, None, None, "design file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(path, None, None, f"cannot read design file ({e})") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise InputError(path, None, None, f"not valid JSON (line {e.lineno}: {e.msg})") from None
+    if not isinstance(doc, dict):
+        raise InputError(path, None, None, "expected a JSON object")
+    if doc.get("schema") != SCHEMA:
+        raise InputError(path, "schema", doc.get("schema"), f"expected '{SCHEMA}'")
+    _num(path, doc, "timer.threshold_g", 5, 100)
+    _num(path, doc, "timer.t_sep_s", 0, 60)
+    _num(path, doc, "timer.t_cd_s", 0.001, 300)
+    _num(path, doc, "gamma0_deg", -90, 0)
+    for k in ("q_max_psf", "q_min_psf", "q_max_pa", "q_min_pa"):
+        _num(path, doc, f"predicted.{k}", 0)
+    _num(path, doc, "G", 0)
+    prov = doc.get("provenance")
+    if not isinstance(prov, dict) or not isinstance(prov.get("data_hash"), str):
+        raise InputError(path, "provenance.data_hash", None, "missing required field")
+    if mission is not None:
+        want = mission.data_hash()
+        if prov["data_hash"] != want:
+            raise InputError(path, "provenance.data_hash", prov["data_hash"][:12],
+                             f"does not match the mission data ({want[:12]}): design made with other tables")
+        hs = prov.get("hashes", {})
+        for k, v in mission.hashes().items():
+            if k in hs and k != "mission" and hs[k] != v:
+                raise InputError(path, f"provenance.hashes.{k}", str(hs[k])[:12],
+                                 f"does not match the mission data ({v[:12]})")
+    return doc

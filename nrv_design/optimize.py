@@ -1,0 +1,323 @@
+"""python -m nrv_design.optimize: the paper's min-max design, verified.
+
+Phases (timed): 1. inner worst-case C_A problems at the starting design (sin^2 method, multi-start,
+batched BFGS); 2. outer design with the extremal structure fixed (paper's decomposition, SLSQP);
+3. inner problems re-solved at the optimum (structure confirmed or not); 4. Pontryagin check
+(costates + switching function) of the boundary extremals and of the re-solved ones; 5. design
+file (out/design.json). ``--json`` prints a machine-readable result (docs/design.md).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import sys
+import time
+
+import numpy as np
+
+from nrv_sim import units as u
+from nrv_sim.errors import InputError
+
+from .core import PAPER, Design, Progress, Stats, Timer
+
+PAPER_TABLE3 = {"gamma0_deg": -27.55, "t_sep_s": 2.5, "t_cd_s": 8.14, "q_max_psf": 2460.0, "q_min_psf": 730.0,
+                "h_deploy_ft": 6000.0}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        sys.stderr.write(f"nrv_design.optimize: error: {message}\n")
+        sys.exit(2)
+
+
+def build_parser():
+    p = _Parser(prog="python -m nrv_design.optimize",
+                description="Min-max design of the NRV timer settings (separation t_sep after the "
+                            "A_x threshold, chute t_cd after separation) and entry angle gamma0 against "
+                            "worst-case C_A histories inside the aero-table bounds.")
+    g = p.add_argument_group("mission and starting point")
+    g.add_argument("--mission", default=None, help="mission YAML (default: the packaged NRV mission)")
+    g.add_argument("--gamma0-deg", type=float, default=PAPER.gamma0_deg, help="starting entry angle [deg] (default -27.55)")
+    g.add_argument("--t-sep-s", type=float, default=PAPER.t_sep_s, help="starting separation delay after arming [s] (default 2.5)")
+    g.add_argument("--t-cd-s", type=float, default=PAPER.t_cd_s, help="starting chute delay after separation [s] (default 8.14)")
+    g.add_argument("--threshold-g", type=float, default=35.0, help="arming threshold on A_x [g], fixed (default 35)")
+    g = p.add_argument_group("outer problem")
+    g.add_argument("--objective", choices=("G", "minimax", "margin"), default="G",
+                   help="G = (q_max-q_d)^2+(q_min-q_d)^2 (paper); minimax = max |q - q_d|; "
+                        "margin = maximise the distance of [q_min, q_max] inside the window")
+    g.add_argument("--q-d-psf", type=float, default=2000.0, help="desired q at deployment [psf] (default 2000)")
+    g.add_argument("--window-psf", type=float, nargs=2, default=(800.0, 2400.0), metavar=("LO", "HI"),
+                   help="acceptable q window for --objective margin [psf] (default 800 2400)")
+    g.add_argument("--gamma0-range-deg", type=float, nargs=2, default=(-30.0, -25.0), metavar=("LO", "HI"),
+                   help="bounds on gamma0 [deg] (default -30 -25)")
+    g.add_argument("--t-cd-range-s", type=float, nargs=2, default=(0.5, 30.0), metavar=("LO", "HI"),
+                   help="bounds on t_cd [s] (default 0.5 30)")
+    g.add_argument("--h-min-ft", type=float, default=1500.0, help="minimum deployment altitude [ft] (default 1500)")
+    g.add_argument("--outer-maxiter", type=int, default=40, help="SLSQP iterations (default 40)")
+    g = p.add_argument_group("inner problems (sin^2 method)")
+    g.add_argument("--degree", type=int, default=2, help="polynomial degree per segment (paper: 2)")
+    g.add_argument("--starts", type=int, default=1, help="random starts per problem beside the mid-bound start (default 1)")
+    g.add_argument("--inner-maxiter", type=int, default=12, help="BFGS iterations (default 12)")
+    g.add_argument("--seed", type=int, default=1, help="random seed of the multi-start (default 1)")
+    g.add_argument("--rtol", type=float, default=1e-7, help="integrator relative tolerance in the iterations (default 1e-7)")
+    g.add_argument("--skip-initial-inner", action="store_true",
+                   help="do not solve the inner problems at the starting design (only at the optimum)")
+    g = p.add_argument_group("extra uncertainties in the worst case (corners combined with the C_A extremals)")
+    g.add_argument("--density-unc", type=float, default=0.0, help="density scale +/- fraction (e.g. 0.1)")
+    g.add_argument("--mass-unc", type=float, default=0.0, help="mass scale +/- fraction")
+    g.add_argument("--v0-unc-fps", type=float, default=0.0, help="entry speed +/- [ft/s]")
+    g.add_argument("--gamma0-unc-deg", type=float, default=0.0, help="entry angle dispersion +/- [deg]")
+    g.add_argument("--clock-ppm", type=float, default=0.0, help="timer clock tolerance +/- [ppm]")
+    g.add_argument("--threshold-unc-g", type=float, default=0.0, help="g-switch threshold tolerance +/- [g]")
+    g = p.add_argument_group("verification and outputs")
+    g.add_argument("--no-verify", action="store_true", help="skip the Pontryagin check")
+    g.add_argument("--out", default="out/design.json", help="design file (default out/design.json)")
+    g.add_argument("--figures", default=None, metavar="DIR", help="write Fig. 3/4 analogues (PNG) into DIR")
+    g.add_argument("--json", action="store_true", help="print the result as JSON on stdout (docs/design.md)")
+    g.add_argument("--quiet", action="store_true", help="no progress display on stderr")
+    return p
+
+
+def _check(args):
+    def bad(name, v, why):
+        raise InputError("command line", name, v, why)
+    if not -90 < args.gamma0_deg < 0:
+        bad("--gamma0-deg", args.gamma0_deg, "must be in (-90, 0)")
+    lo, hi = args.gamma0_range_deg
+    if not (-90 < lo < hi < 0):
+        bad("--gamma0-range-deg", [lo, hi], "need -90 < LO < HI < 0")
+    if not (0 <= args.t_sep_s <= 60):
+        bad("--t-sep-s", args.t_sep_s, "must be in [0, 60]")
+    if not (0 < args.t_cd_s <= 300):
+        bad("--t-cd-s", args.t_cd_s, "must be in (0, 300]")
+    if not (0 < args.t_cd_range_s[0] < args.t_cd_range_s[1]):
+        bad("--t-cd-range-s", list(args.t_cd_range_s), "need 0 < LO < HI")
+    if not (5 <= args.threshold_g <= 100):
+        bad("--threshold-g", args.threshold_g, "must be in [5, 100]")
+    if not (0 <= args.degree <= 6):
+        bad("--degree", args.degree, "must be in [0, 6]")
+    if args.starts < 0 or args.inner_maxiter < 1 or args.outer_maxiter < 1:
+        bad("--starts/--inner-maxiter/--outer-maxiter", (args.starts, args.inner_maxiter, args.outer_maxiter), "must be >= 0 / >= 1")
+    if not (1e-12 <= args.rtol <= 1e-3):
+        bad("--rtol", args.rtol, "must be in [1e-12, 1e-3]")
+    for k in ("q_d_psf", "h_min_ft"):
+        v = getattr(args, k)
+        if not (math.isfinite(v) and v >= 0):
+            bad("--" + k.replace("_", "-"), v, "must be finite and >= 0")
+    for k in ("density_unc", "mass_unc", "v0_unc_fps", "gamma0_unc_deg", "clock_ppm", "threshold_unc_g"):
+        v = getattr(args, k)
+        if not (math.isfinite(v) and v >= 0):
+            bad("--" + k.replace("_", "-"), v, "must be finite and >= 0")
+    if args.density_unc >= 0.5 or args.mass_unc >= 0.5:
+        bad("--density-unc/--mass-unc", max(args.density_unc, args.mass_unc), "must be < 0.5")
+
+
+def _ext_dict(e, cs=None):
+    d = {"q_psf": u.pa_to_psf(e.q_pa), "q_pa": e.q_pa, "h_deploy_ft": u.m_to_ft(e.altitude_m),
+         "h_deploy_m": e.altitude_m, "before": e.structure["before"], "after": e.structure["after"],
+         "frac_before": e.structure["frac_before"], "frac_after": e.structure["frac_after"],
+         "a": list(map(float, e.a)), "iterations": e.iterations, "grad_inf": e.grad_inf,
+         "t_arm_s": e.t_arm_s, "t_sep_s": e.t_sep_s, "t_cd_s": e.t_cd_s}
+    if cs is not None:
+        d["pontryagin"] = _cs_dict(cs)
+    return d
+
+
+def _cs_dict(cs):
+    return {"agreement": cs.agreement, "agreement_before_separation": cs.agreement_before,
+            "agreement_after_separation": cs.agreement_after, "switches_s": cs.switches_s,
+            "t_arm_s": cs.t_arm_s, "t_sep_s": cs.t_sep_s, "t_chute_s": cs.t_f_s}
+
+
+def run(args, progress):
+    from nrv_sim.config import DEFAULT_MISSION, load_mission
+    from nrv_sim.flight import code_version
+    from nrv_sim.history import BoundSelect
+
+    from . import designfile
+    from .inner import InnerOptions, solve_inner, table2
+    from .outer import OuterOptions, solve_outer
+
+    t_start = time.perf_counter()
+    Stats.reset()
+    m = load_mission(args.mission or DEFAULT_MISSION)
+    start = Design(args.gamma0_deg, args.t_sep_s, args.t_cd_s, args.threshold_g)
+    iopt = InnerOptions(degree=args.degree, starts=args.starts, seed=args.seed, maxiter=args.inner_maxiter,
+                        rtol=max(args.rtol, 1e-9) if args.rtol > 1e-8 else args.rtol)
+    unc = {"density": args.density_unc, "mass": args.mass_unc, "v0": u.fps_to_mps(args.v0_unc_fps),
+           "gamma0": args.gamma0_unc_deg, "clock_ppm": args.clock_ppm, "threshold_g": args.threshold_unc_g}
+    oopt = OuterOptions(objective=args.objective, q_d_psf=args.q_d_psf, window_psf=tuple(args.window_psf),
+                        gamma0_bounds_deg=tuple(args.gamma0_range_deg), t_cd_bounds_s=tuple(args.t_cd_range_s),
+                        h_min_ft=args.h_min_ft, threshold_g=args.threshold_g, rtol=args.rtol,
+                        maxiter=args.outer_maxiter, uncertainty={k: v for k, v in unc.items() if v})
+    res = {}
+    inner0 = None
+    if not args.skip_initial_inner:
+        with Timer("inner_at_start"):
+            progress("inner problems at the starting design")
+            inner0 = solve_inner(m, start, iopt, progress)
+    with Timer("outer"):
+        progress("outer design (structure fixed: C_A max/min and min/max)")
+        outer = solve_outer(m, start, oopt, progress)
+    with Timer("inner_at_optimum"):
+        progress("inner problems re-solved at the optimum")
+        inner1 = solve_inner(m, outer.design, iopt, progress)
+    cs = {}
+    fl_v = None
+    if not args.no_verify:
+        with Timer("pontryagin"):
+            progress("Pontryagin check (costates backward)")
+            from .inner import history_from_b
+            from .pontryagin import verify
+            hs = [BoundSelect("max", "min"), BoundSelect("min", "max"),
+                  history_from_b(inner1.best["max"].b, args.degree), history_from_b(inner1.best["min"].b, args.degree)]
+            out, fl_v = verify(m, outer.design, hs, ["max", "min", "max", "min"], max_step_s=0.02)
+            cs = {"boundary_max": out[0], "boundary_min": out[1], "sin2_max": out[2], "sin2_min": out[3]}
+    same = all(inner1.best[s].structure["before"] == b and inner1.best[s].structure["after"] == a
+               for s, (b, a) in zip(("max", "min"), oopt.structure))
+    wall = time.perf_counter() - t_start
+    d = outer.design
+    bx = inner1.checks
+    doc = {
+        "schema": designfile.SCHEMA,
+        "timer": {"threshold_g": d.threshold_g, "t_sep_s": d.t_sep_s, "t_cd_s": d.t_cd_s},
+        "gamma0_deg": d.gamma0_deg,
+        "objective": args.objective,
+        "predicted": {"q_max_psf": outer.q_max_psf, "q_max_pa": u.psf_to_pa(outer.q_max_psf),
+                      "q_min_psf": outer.q_min_psf, "q_min_pa": u.psf_to_pa(outer.q_min_psf),
+                      "h_deploy_q_max_ft": outer.h_max_ft, "h_deploy_q_max_m": u.ft_to_m(outer.h_max_ft),
+                      "h_deploy_q_min_ft": outer.h_min_ft, "h_deploy_q_min_m": u.ft_to_m(outer.h_min_ft),
+                      "structure": {"q_max": {"before": "max", "after": "min"}, "q_min": {"before": "min", "after": "max"}}},
+        "G": outer.G,
+        "extremals": {"max": _ext_dict(inner1.best["max"], cs.get("sin2_max")),
+                      "min": _ext_dict(inner1.best["min"], cs.get("sin2_min")),
+                      "degree": args.degree},
+        "active_constraints": outer.active,
+        "constraints": outer.constraints,
+        "peak_q_delay_s": outer.peak_delay_s,
+        "verification": {
+            "structure_unchanged_at_optimum": same,
+            "between_check": bx,
+            "pontryagin": {k: _cs_dict(v) for k, v in cs.items()},
+            "inner_at_start": ({s: _ext_dict(inner0.best[s]) for s in ("max", "min")} if inner0 else None),
+            "outer_success": outer.success, "outer_message": outer.message,
+        },
+        "provenance": {"hashes": m.hashes(), "data_hash": m.data_hash(), "code_version": code_version(),
+                       "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                       "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(args).items()},
+                       "mission_file": m.path},
+    }
+    path = designfile.write_design(doc, args.out)
+    if args.figures and fl_v is not None:
+        with Timer("figures"):
+            figures(fl_v, args.figures)
+    res = {"doc": doc, "outer": outer, "inner0": inner0, "inner1": inner1, "cs": cs, "wall_s": wall,
+           "path": str(path), "same": same}
+    return res
+
+
+def figures(fl, outdir):
+    from pathlib import Path
+
+    from nrv_sim.plots import flight_axes, draw_flight, save
+    Path(outdir).mkdir(parents=True, exist_ok=True)
+    for lane, name, title in ((0, "fig3_qmax.png", "Fig. 3 analogue: C_A max before / min after separation (q max)"),
+                              (1, "fig4_qmin.png", "Fig. 4 analogue: C_A min before / max after separation (q min)")):
+        fig, axs = flight_axes(title)
+        draw_flight(axs, fl.trajectory(lane), fl.events_of(lane))
+        save(fig, Path(outdir) / name)
+
+
+def json_summary(r) -> dict:
+    doc, cs = r["doc"], r["cs"]
+    ex = doc["extremals"]
+    pa = {k: v.agreement for k, v in cs.items()}
+    return {
+        "schema": "nrv-design-result/1",
+        "gamma0_deg": doc["gamma0_deg"], "t_sep_s": doc["timer"]["t_sep_s"], "t_cd_s": doc["timer"]["t_cd_s"],
+        "threshold_g": doc["timer"]["threshold_g"], "objective": doc["objective"],
+        "q_max_psf": doc["predicted"]["q_max_psf"], "q_min_psf": doc["predicted"]["q_min_psf"],
+        "h_deploy_q_max_ft": doc["predicted"]["h_deploy_q_max_ft"], "h_deploy_q_min_ft": doc["predicted"]["h_deploy_q_min_ft"],
+        "G": doc["G"],
+        "active_constraints": doc["active_constraints"],
+        "extremals": {s: {"before": ex[s]["before"], "after": ex[s]["after"], "q_psf": ex[s]["q_psf"],
+                          "h_deploy_ft": ex[s]["h_deploy_ft"], "a": ex[s]["a"]} for s in ("max", "min")},
+        "structure_unchanged_at_optimum": doc["verification"]["structure_unchanged_at_optimum"],
+        "between_check": doc["verification"]["between_check"]["between"],
+        "pontryagin_agreement": pa,
+        "pontryagin_switches_s": {k: v.switches_s for k, v in cs.items()},
+        "design_file": r["path"],
+        "trajectories": Stats.trajectories, "batches": Stats.batches,
+        "phase_s": dict(Stats.phases), "wall_s": r["wall_s"],
+    }
+
+
+def report(r) -> str:
+    doc, o = r["doc"], r["outer"]
+    L = []
+    if r["inner0"] is not None:
+        L.append("== Inner problems at the starting design ==")
+        L.append(_t2(r["inner0"]))
+    L.append("")
+    L.append(f"== Table 3: results of the optimisation (objective {doc['objective']}) ==")
+    P = PAPER_TABLE3
+    rows = [("gamma0 [deg]", P["gamma0_deg"], o.design.gamma0_deg),
+            (f"t_sep after A_x = {o.design.threshold_g:g} g [s]", P["t_sep_s"], o.design.t_sep_s),
+            ("t_cd after separation [s]", P["t_cd_s"], o.design.t_cd_s),
+            ("q_max [psf]", P["q_max_psf"], o.q_max_psf), ("q_min [psf]", P["q_min_psf"], o.q_min_psf),
+            ("h deploy, q_max case [ft]", P["h_deploy_ft"], o.h_max_ft), ("h deploy, q_min case [ft]", P["h_deploy_ft"], o.h_min_ft),
+            ("G [psf^2]", (2460 - 2000) ** 2 + (730 - 2000) ** 2, o.G)]
+    L.append(f"  {'':32s} {'paper':>10s} {'ours':>10s}")
+    for name, p, v in rows:
+        L.append(f"  {name:32s} {p:10.2f} {v:10.2f}")
+    L.append(f"  arming-to-peak-q delay (bound on t_sep): {o.peak_delay_s:.3f} s")
+    L.append("  active constraints: " + (", ".join(o.active) if o.active else "none (all interior)")
+             + "   (paper: t_sep on its bound, gamma0 interior)")
+    L.append(f"  SLSQP: {o.message} ({o.iterations} iterations, {o.evaluations} batches)")
+    L.append("")
+    L.append("== Inner problems re-solved at the optimum (decomposition check) ==")
+    L.append(_t2(r["inner1"]))
+    L.append(f"  structure unchanged (max: max/min, min: min/max): {'yes' if r['same'] else 'NO'}")
+    if r["cs"]:
+        L.append("")
+        L.append("== Pontryagin check (fraction of flight time where C_A is on the bound sign(sigma) prescribes) ==")
+        for k, c in r["cs"].items():
+            L.append(f"  {k:13s}: {100 * c.agreement:6.2f} % (before sep {100 * c.agreement_before:6.2f} %, after "
+                     f"{100 * c.agreement_after:6.2f} %); sigma zeros at t = {', '.join(f'{s:.2f}' for s in c.switches_s) or '-'} s "
+                     f"(arming {c.t_arm_s:.2f}, separation {c.t_sep_s:.2f}, chute {c.t_f_s:.2f})")
+    L.append("")
+    L.append(f"design file: {r['path']}")
+    L.append(f"trajectories flown {Stats.trajectories} in {Stats.batches} batches; phases: "
+             + ", ".join(f"{k} {v:.2f} s" for k, v in Stats.phases.items()) + f"; wall {r['wall_s']:.2f} s")
+    return "\n".join(L)
+
+
+def _t2(inner):
+    from .inner import table2
+    return table2(inner)
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        _check(args)
+        progress = Progress(enabled=not args.quiet)
+        r = run(args, progress)
+        progress.done()
+    except InputError as e:
+        sys.stderr.write(f"nrv_design.optimize: error: {e}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("nrv_design.optimize: interrupted\n")
+        return 130
+    if args.json:
+        print(json.dumps(json_summary(r), indent=2, default=float))
+    else:
+        print(report(r))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

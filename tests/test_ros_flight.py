@@ -1,0 +1,382 @@
+"""Closed-loop ROS 2 flight (issue 5): real node processes over real DDS, no rclpy mocks.
+
+Every process runs on this test run's own ROS_DOMAIN_ID with localhost-only discovery
+(tests/conftest.py). Flights use `nrv fly --json --no-record` (as a subprocess of the venv's
+python) and are compared with the offline model `nrv_sim.flight.fly` with the same 1 ms tick.
+"""
+from __future__ import annotations
+
+import ast
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+INSTALL = ROOT / "ros2_ws" / "install"
+TICK = 0.001
+FLY_TIMEOUT = 150
+
+pytestmark = pytest.mark.skipif(not (INSTALL / "nrv_msgs").is_dir(), reason="ROS 2 workspace not built (make setup)")
+
+
+# ----------------------------------------------------------------------------- helpers
+def tagged_env(tag: str) -> dict:
+    env = dict(os.environ)
+    env["NRV_TEST_TAG"] = tag
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return env
+
+
+def procs_with_tag(tag: str) -> list[int]:
+    """pids whose environment carries NRV_TEST_TAG=tag (a /proc scan, no psutil)."""
+    needle = f"NRV_TEST_TAG={tag}".encode()
+    out = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/environ", "rb") as f:
+                env = f.read()
+            with open(f"/proc/{d}/stat") as f:
+                state = f.read().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if needle in env.split(b"\0") and state != "Z":
+            out.append(int(d))
+    return out
+
+
+def nrv_fly(*args, tag=None, extra_env=None, timeout=FLY_TIMEOUT):
+    tag = tag or uuid.uuid4().hex
+    env = tagged_env(tag)
+    if extra_env:
+        env.update(extra_env)
+    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--no-record", *args],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
+    summary = json.loads(r.stdout) if r.stdout.strip().startswith("{") else None
+    return r, summary, tag
+
+
+def offline(ca_before, ca_after, **kw):
+    from nrv_sim.config import load_mission
+    from nrv_sim.flight import fly
+    from nrv_timers.core import HardwareModel
+    return fly(load_mission(), ca_before=ca_before, ca_after=ca_after, record=False,
+               hardware=HardwareModel(clock_tick_s=TICK), **kw).summary
+
+
+def ev(summary, name):
+    for e in summary["events"]:
+        if e["name"] == name:
+            return e
+    return None
+
+
+def event_table(summary):
+    return [(e["name"], e["t_s"], e["state"]["q_pa"], e["state"]["altitude_m"]) for e in summary["events"]]
+
+
+_cache: dict = {}
+
+
+def fly_case(ca_before, ca_after):
+    key = (ca_before, ca_after)
+    if key not in _cache:
+        r, s, tag = nrv_fly("--ca-before", ca_before, "--ca-after", ca_after)
+        assert r.returncode == 0, f"nrv fly failed ({r.returncode}):\n{r.stderr[-4000:]}"
+        assert not procs_with_tag(tag), "processes left behind"
+        _cache[key] = s
+    return _cache[key]
+
+
+# ----------------------------------------------------------------------------- settings service
+def test_settings_service_accept_refuse(ros_domain_id):
+    """Accepted; refused when invalid; refused after arming (the timer armed by a real state)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from nrv_sim import ros_common as rc
+    from nrv_msgs.msg import TimerSettings, TimerStatus, VehicleState
+    from nrv_msgs.srv import LoadTimerSettings
+
+    tag = uuid.uuid4().hex
+    timer = subprocess.Popen([sys.executable, "-m", "nrv_timers.timer_node"], cwd=ROOT, env=tagged_env(tag),
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = Node("test_client", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        status = []
+        node.create_subscription(TimerStatus, rc.T_STATUS, status.append, rc.qos_latched(1))
+        pub = node.create_publisher(VehicleState, rc.T_STATE, rc.qos_stream())
+        cli = node.create_client(LoadTimerSettings, rc.S_LOAD)
+        t0 = time.monotonic()
+        while not cli.service_is_ready() or pub.get_subscription_count() < 1:
+            ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() - t0 < 30, "timer node did not come up"
+
+        def call(th, ts, tc, did="test"):
+            fut = cli.call_async(LoadTimerSettings.Request(settings=TimerSettings(
+                threshold_g=th, t_sep_s=ts, t_cd_s=tc, design_id=did, design_hash="")))
+            t1 = time.monotonic()
+            while not fut.done():
+                ex.spin_once(timeout_sec=0.05)
+                assert time.monotonic() - t1 < 10
+            return fut.result()
+
+        r = call(30.0, 2.0, 8.0, "good")
+        assert r.accepted, r.reason
+        for bad, field in (((math.nan, 2.0, 8.0), "threshold_g"), ((30.0, -1.0, 8.0), "t_sep_s"),
+                           ((30.0, 2.0, 0.0), "t_cd_s"), ((500.0, 2.0, 8.0), "threshold_g")):
+            r = call(*bad)
+            assert not r.accepted and field in r.reason, (bad, r.reason)
+
+        def wait_status(pred):
+            t1 = time.monotonic()
+            while not (status and pred(status[-1])):
+                ex.spin_once(timeout_sec=0.05)
+                assert time.monotonic() - t1 < 10, status[-1] if status else None
+            return status[-1]
+        st = wait_status(lambda s: s.settings.design_id == "good")
+        assert (st.settings.threshold_g, st.settings.t_sep_s, st.settings.t_cd_s) == (30.0, 2.0, 8.0)
+        assert st.watch_level_g == 30.0 and st.watch_direction == 1 and st.settings_version == 1
+        # arm it: a state with the comparator closed at t = 1.234 s (an exchange)
+        m = VehicleState(t_s=1.234, seq=1, exchange=True, gswitch_closed=True, ax_g=31.0)
+        pub.publish(m)
+        st = wait_status(lambda s: s.last_input_seq == 1)
+        assert st.state == TimerStatus.STATE_ARMED and st.locked and st.t_arm_s == 1.234
+        assert st.next_wakeup_s == pytest.approx(3.234, abs=1e-12)
+        r = call(40.0, 2.0, 8.0, "late")
+        assert not r.accepted and "locked" in r.reason, r.reason
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+        timer.send_signal(signal.SIGINT)
+        out, _ = timer.communicate(timeout=10)
+    assert timer.returncode == 0, out
+    # every decision is logged
+    assert "ACCEPTED" in out and out.count("REFUSED") == 5, out
+
+
+def design_doc(data_hash=None, q_min_psf=1000.0, q_max_psf=2000.0):
+    from nrv_sim import units as u
+    from nrv_sim.config import load_mission
+    m = load_mission()
+    return {"schema": "nrv-design/1", "timer": {"threshold_g": 35.0, "t_sep_s": 2.5, "t_cd_s": 8.0},
+            "gamma0_deg": -27.55, "G": 1.0,
+            "predicted": {"q_max_psf": q_max_psf, "q_min_psf": q_min_psf, "q_max_pa": u.psf_to_pa(q_max_psf),
+                          "q_min_pa": u.psf_to_pa(q_min_psf)},
+            "provenance": {"data_hash": data_hash or m.data_hash(), "hashes": {}}}
+
+
+def test_design_node_refuses_hash_mismatch(tmp_path):
+    d = tmp_path / "design.json"
+    d.write_text(json.dumps(design_doc(data_hash="0" * 64)))
+    r = subprocess.run([sys.executable, "-m", "nrv_design.design_node", "--design", str(d), "--exit-after-push",
+                        "--service-timeout-s", "2"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 3, r.stdout + r.stderr
+    assert "other data" in r.stdout + r.stderr
+
+
+def test_design_node_refuses_failing_worst_case(tmp_path):
+    d = tmp_path / "design.json"
+    d.write_text(json.dumps(design_doc(q_min_psf=700.0)))       # below the 800 psf criterion
+    r = subprocess.run([sys.executable, "-m", "nrv_design.design_node", "--design", str(d), "--exit-after-push",
+                        "--service-timeout-s", "2"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 3 and "worst case" in r.stdout + r.stderr, r.stdout + r.stderr
+    # with --force it is pushed (here: no timer, so the service wait times out -> 5)
+    r = subprocess.run([sys.executable, "-m", "nrv_design.design_node", "--design", str(d), "--exit-after-push",
+                        "--force", "--service-timeout-s", "1"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 5, r.stdout + r.stderr
+
+
+# ----------------------------------------------------------------------------- closed loop vs offline
+@pytest.mark.parametrize("case", [("nominal", "nominal"), ("max", "min"), ("min", "max")])
+def test_closed_loop_matches_offline(case):
+    s = fly_case(*case)
+    ref = offline(*case)
+    assert s["schema"] == ref["schema"] == "nrv-flight-summary/1"
+    assert s["fault"] is False and s["touchdown"] is not None
+    assert s["ros"]["exchanges"] >= 4 and s["ros"]["timer"]["clock_tick_s"] == TICK
+    for name in ("armed", "separation", "chute_deploy"):
+        a, b = ev(s, name), ev(ref, name)
+        assert a and b, name
+        assert abs(a["t_s"] - b["t_s"]) <= 1e-3, (name, a["t_s"], b["t_s"])
+        assert a["t_s"] == pytest.approx(b["t_s"], abs=1e-9), (name, a["t_s"], b["t_s"])   # in fact identical
+    # the fire times are on the 1 ms tick of the ideal timer
+    t_arm = ev(s, "armed")["t_s"]
+    st = s["settings"]
+    ideal_sep = math.ceil((t_arm + st["t_sep_s"]) / TICK - 1e-9) * TICK
+    assert abs(ev(s, "separation")["t_s"] - ideal_sep) <= 1e-9
+    assert abs(ev(s, "chute_deploy")["t_s"] - (ideal_sep + st["t_cd_s"])) <= 1e-3
+    q, qr = s["deployment"]["q_pa"], ref["deployment"]["q_pa"]
+    assert abs(q - qr) <= 0.005 * qr
+    assert q == pytest.approx(qr, rel=1e-9)
+    assert s["criteria"] == ref["criteria"]
+    assert s["touchdown"]["t_s"] == pytest.approx(ref["touchdown"]["t_s"], rel=1e-9)
+
+
+def test_determinism_two_runs_identical():
+    a = fly_case("nominal", "nominal")
+    r, b, _ = nrv_fly("--ca-before", "nominal", "--ca-after", "nominal")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert event_table(a) == event_table(b)
+    assert a["deployment"] == b["deployment"] and a["touchdown"] == b["touchdown"]
+
+
+def test_under_cpu_load_identical():
+    a = fly_case("min", "max")
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True) for _ in range(3)]
+    try:
+        r, b, _ = nrv_fly("--ca-before", "min", "--ca-after", "max")
+    finally:
+        for h in hogs:
+            os.killpg(h.pid, signal.SIGKILL)
+            h.wait()
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert event_table(a) == event_table(b)
+
+
+def test_realtime_pacing_identical_until_chute():
+    """Paced (here 4 x real time, to chute deployment) gives the same events as as-fast-as-possible."""
+    a = fly_case("nominal", "nominal")
+    r, b, _ = nrv_fly("--rate-factor", "4", "--stop", "chute")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert b["ros"]["flight_wall_s"] >= 17.44 / 4 * 0.95
+    tab_b = event_table(b)
+    assert tab_b == event_table(a)[: len(tab_b)]
+    assert b["deployment"] == a["deployment"]
+
+
+def test_full_lockstep_same_result():
+    """A 1 ms lockstep (every frame an exchange) to chute deployment = the event-driven exchange."""
+    a = fly_case("nominal", "nominal")
+    r, b, _ = nrv_fly("--lockstep-dt-s", "0.001", "--stop", "chute")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert b["ros"]["exchanges"] >= 17000
+    assert ev(b, "separation")["t_s"] == ev(a, "separation")["t_s"]
+    assert ev(b, "chute_deploy")["t_s"] == ev(a, "chute_deploy")["t_s"]
+    # the integrator's steps end on every 1 ms frame in lockstep: same result to integrator precision
+    assert ev(b, "armed")["t_s"] == pytest.approx(ev(a, "armed")["t_s"], abs=1e-6)
+    assert b["deployment"]["q_pa"] == pytest.approx(a["deployment"]["q_pa"], rel=1e-6)
+
+
+# ----------------------------------------------------------------------------- faults and shutdown
+def _start_fly(tag, *args, log_dir):
+    return subprocess.Popen([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--no-record",
+                             "--log-dir", str(log_dir), *args], cwd=ROOT, env=tagged_env(tag),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_log(path: Path, text: str, timeout=60):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if path.exists() and text in path.read_text(errors="replace"):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{text!r} not in {path}")
+
+
+def _pid_of(tag, module):
+    for pid in procs_with_tag(tag):
+        try:
+            cmd = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+        except OSError:
+            continue
+        if module.encode() in cmd:
+            return pid
+    return None
+
+
+def test_killed_timer_node_fault(tmp_path):
+    tag = uuid.uuid4().hex
+    p = _start_fly(tag, "--rate-factor", "1", log_dir=tmp_path)
+    try:
+        _wait_log(tmp_path / "sim.log", "start: timer settings")
+        time.sleep(1.0)                                  # t ~ 1 s, before arming (6.8 s)
+        pid = _pid_of(tag, "nrv_timers.timer_node")
+        assert pid
+        os.kill(pid, signal.SIGKILL)
+        out, err = p.communicate(timeout=90)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 1, err[-3000:]
+    s = json.loads(out)
+    assert s["fault"] is True and s["faults"]
+    f = s["faults"][0]
+    assert f["wall_since_last_heartbeat_s"] <= 2.0, f
+    assert "timer" in f["reason"]
+    assert ev(s, "fault") is not None
+    assert ev(s, "armed") is None and ev(s, "chute_deploy") is None   # flew on without the timer
+    assert s["touchdown"] is not None and s["criteria"]["all_pass"] is False
+    assert not procs_with_tag(tag)
+
+
+def test_sigint_stops_everything(tmp_path):
+    tag = uuid.uuid4().hex
+    p = _start_fly(tag, "--rate-factor", "1", log_dir=tmp_path)
+    try:
+        _wait_log(tmp_path / "sim.log", "start: timer settings")
+        assert len(procs_with_tag(tag)) >= 4          # nrv + timers + design + sim
+        p.send_signal(signal.SIGINT)
+        p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130
+    time.sleep(0.2)
+    assert not procs_with_tag(tag), "processes left behind after SIGINT"
+
+
+def test_node_crash_stops_everything(tmp_path):
+    tag = uuid.uuid4().hex
+    p = _start_fly(tag, "--rate-factor", "1", log_dir=tmp_path)
+    try:
+        _wait_log(tmp_path / "sim.log", "start: timer settings")
+        os.kill(_pid_of(tag, "nrv_sim.sim_node"), signal.SIGKILL)
+        p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode not in (0, None)
+    time.sleep(0.2)
+    assert not procs_with_tag(tag), "processes left behind after a node crash"
+
+
+# ----------------------------------------------------------------------------- entry points
+@pytest.mark.parametrize("module", ["nrv_sim.sim_node", "nrv_timers.timer_node", "nrv_design.design_node"])
+def test_python_m_help(module):
+    r = subprocess.run([sys.executable, "-m", module, "--help"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "usage" in r.stdout, r.stderr
+
+
+def test_nrv_fly_bad_input_exit_2():
+    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--gamma0-deg", "10"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.startswith("error:") and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_launch_file_valid():
+    path = ROOT / "nrv_sim" / "launch" / "nrv_flight.launch.py"
+    ast.parse(path.read_text())
+    try:
+        import launch  # noqa: F401
+        import launch_ros  # noqa: F401
+    except ImportError:
+        pytest.skip("launch/launch_ros not installed (not on PyPI)")
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("nrv_flight_launch", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.generate_launch_description() is not None
