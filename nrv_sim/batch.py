@@ -317,6 +317,7 @@ class Flight:
 
     def run(self, t_until: float = math.inf):
         """Advance every lane until it is done (or reaches ``t_until``). Returns self."""
+        stalled, last_due = 0, None
         while True:
             idx = np.nonzero(~self.done & (self.t < t_until - TIME_TOL_S))[0]
             if idx.size == 0:
@@ -326,7 +327,14 @@ class Flight:
             due = tn - t0 <= TIME_TOL_S
             if due.any():
                 self._time_events(idx[due])
+                stalled = stalled + 1 if np.array_equal(idx[due], last_due) else 0
+                last_due = idx[due]
+                if stalled > 1000:
+                    i = int(last_due[0])
+                    raise RuntimeError(f"integrator stalled at t = {self.t[i]!r} s on lane {i}: a time event "
+                                       f"at {self._next_time(np.array([i]))[0]!r} s is never consumed")
                 continue
+            stalled = 0
             hh = np.minimum(np.minimum(self.h[idx], self.max_step), tn - t0)
             # resolve the opening-load peak: at most 1/50 of the filling time while a canopy inflates
             hh = np.minimum(hh, self.fill_step[idx])

@@ -134,7 +134,8 @@ class PiecewiseFraction(History):
         return cmin + (cmax - cmin) * f
 
     def next_breakpoint(self, t, lanes):
-        i = np.searchsorted(self.edges, t, side="right")
+        # an edge within 1e-12 s of t counts as reached (the integrator's time tolerance)
+        i = np.searchsorted(self.edges, np.asarray(t) + 1e-12, side="right")
         out = np.full(np.shape(t), np.inf)
         ok = i < self.edges.size
         out[ok] = self.edges[i[ok]]
