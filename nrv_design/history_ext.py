@@ -1,9 +1,10 @@
-"""Extra C_A history helpers: stacking several single-lane histories into one batch."""
+"""Extra C_A history helpers: stacking several single-lane histories into one batch (Stacked) and
+bang-bang histories with switch times (BangBang)."""
 from __future__ import annotations
 
 import numpy as np
 
-from nrv_sim.history import BoundSelect, History, PiecewiseFraction, Sin2Poly
+from nrv_sim.history import CODES, MAX, MIN, NOM, BoundSelect, History, PiecewiseFraction, Sin2Poly  # noqa: F401
 
 
 class Stacked(History):
@@ -42,3 +43,68 @@ def _sel(a, sel):
 
 def stack(histories):
     return histories[0] if len(histories) == 1 else Stacked(histories)
+
+
+class BangBang(History):
+    """Bang-bang C_A history with switch times, per lane.
+
+    Before separation lane k sits on bound ``codes_before[k, j]`` (0 = C_A_min, 1 = nominal,
+    2 = C_A_max, or "min"/"nominal"/"max") for t in [sw_before[k, j-1], sw_before[k, j]) (t in s
+    since the start at 100 kft; sw_before[k, -1] = -inf, sw_before[k, K] = +inf); after separation
+    the same with ``codes_after`` / ``sw_after``. Pad unused switch times with +inf.
+
+    Every switch time is a time breakpoint (``next_breakpoint``): the integrator's steps end on it
+    exactly. Separation and arming stay state / timer events of the flight; a switch that makes
+    A_x jump through the arming level arms the g-switch at the switch instant (see
+    ``core.DesignFlight``)."""
+
+    def __init__(self, codes_before, sw_before, codes_after, sw_after):
+        def codes(c):
+            c = np.atleast_2d(np.asarray(c, dtype=object))
+            return np.vectorize(lambda x: CODES[x] if isinstance(x, str) else int(x), otypes=[np.int8])(c)
+
+        self.cb, self.ca_ = codes(codes_before), codes(codes_after)
+        self.sb = np.atleast_2d(np.asarray(sw_before, float)).reshape(self.cb.shape[0], self.cb.shape[1] - 1)
+        self.sa = np.atleast_2d(np.asarray(sw_after, float)).reshape(self.ca_.shape[0], self.ca_.shape[1] - 1)
+        if np.any(np.diff(self.sb, axis=1) < 0) or np.any(np.diff(self.sa, axis=1) < 0):
+            raise ValueError("BangBang: switch times must be non-decreasing")
+        self.n = max(self.cb.shape[0], self.ca_.shape[0], self.sb.shape[0], self.sa.shape[0])
+
+    @staticmethod
+    def _rows(a, lanes):
+        return a[lanes] if a.shape[0] > 1 else np.broadcast_to(a[0], (len(lanes), a.shape[1]))
+
+    def code(self, t, lanes, separated):
+        lanes = np.asarray(lanes)
+        t = np.broadcast_to(np.asarray(t, float), lanes.shape)
+        out = np.empty(lanes.shape, np.int8)
+        sep = np.broadcast_to(np.asarray(separated, bool), lanes.shape)
+        for s, c, m in ((self.sb, self.cb, ~sep), (self.sa, self.ca_, sep)):
+            if m.any():
+                S, C = self._rows(s, lanes[m]), self._rows(c, lanes[m])
+                j = (S <= t[m][:, None]).sum(axis=1)          # segments started so far
+                out[m] = C[np.arange(j.size), j]
+        return out
+
+    def ca(self, t, lanes, separated, cmin, cnom, cmax):
+        c = self.code(t, lanes, separated)
+        return np.where(c == MIN, cmin, np.where(c == MAX, cmax, cnom))
+
+    def next_breakpoint(self, t, lanes):
+        lanes = np.asarray(lanes)
+        t = np.asarray(t, float)
+        S = np.concatenate([self._rows(self.sb, lanes), self._rows(self.sa, lanes)], axis=1)
+        S = np.where(S > t[:, None] + 1e-12, S, np.inf)       # within the time tolerance = reached
+        return S.min(axis=1) if S.shape[1] else np.full(lanes.shape, np.inf)
+
+    def describe(self):
+        names = {MIN: "min", NOM: "nominal", MAX: "max"}
+        return {"kind": "bang_bang",
+                "codes_before": [[names[int(x)] for x in r] for r in self.cb],
+                "switch_before_s": self.sb.tolist(),
+                "codes_after": [[names[int(x)] for x in r] for r in self.ca_],
+                "switch_after_s": self.sa.tolist()}
+
+    def take(self, lanes):
+        f = lambda a: a if a.shape[0] == 1 else a[lanes]  # noqa: E731
+        return BangBang(f(self.cb), f(self.sb), f(self.ca_), f(self.sa))

@@ -97,6 +97,7 @@ class Costates:
     K: np.ndarray
     phase_nodes: np.ndarray = None
     arm_point: float = 0.0
+    arm_by_jump: bool = False
 
 
 def _trapezoid_backward(A, t, lam_end):
@@ -172,6 +173,14 @@ def costates(m, fl, lane, history, sense: str, dscale=1.0) -> Costates:
     gdot = float(ga[0] @ f_a[:, 0]) + g_f * fdot
     K = -ga[0] / gdot
     arm_point = -mu * g_f / gdot     # dJ per unit jump of the bound fraction AT the arming instant
+    # arming by a control jump: A_x jumped through the level at a history breakpoint, so the arming
+    # instant is the switch time (fixed in t), locally independent of the state: no costate jump
+    li = np.array([lane]) if _per_lane(history) else np.array([0])
+    nb = float(np.asarray(history.next_breakpoint(np.array([t_arm - 1e-9]), li))[0])
+    arm_by_jump = abs(nb - t_arm) < 1e-8
+    if arm_by_jump:
+        K = np.zeros(3)
+        arm_point = 0.0
     lam_a_minus = lam0b[:, 0] + mu * K
     lam0a = _trapezoid_backward(A0[:ia + 1], t0[:ia + 1], lam_a_minus)
     lam0 = np.concatenate([lam0a[:, :-1], lam0b], axis=1)
@@ -205,7 +214,7 @@ def costates(m, fl, lane, history, sense: str, dscale=1.0) -> Costates:
         for i in k:
             sw.append(float(ts[i] - sg[i] * (ts[i + 1] - ts[i]) / (sg[i + 1] - sg[i])))
     return Costates(T, L, sigma, sigma_f, fmid, dt, pmid, frac_ok(np.ones_like(agree)), frac_ok(pmid == 0),
-                    frac_ok(pmid == 1), sw, t_arm, t_sep, t_f, float(J), mu, K, PH, arm_point)
+                    frac_ok(pmid == 1), sw, t_arm, t_sep, t_f, float(J), mu, K, PH, arm_point, arm_by_jump)
 
 
 def _per_lane(history):
@@ -230,7 +239,8 @@ def verify(m, design: Design, histories: list, senses: list, rtol=1e-9, max_step
 
 
 def adjoint_gradient_pwf(cs: Costates, edges):
-    """dJ/dfrac_k for a PiecewiseFraction on ``edges`` from the costates: int_k sigma_f dt."""
+    """dJ/dfrac_k for a PiecewiseFraction on ``edges`` from the costates: int_k sigma_f dt, plus the
+    arming point term (-mu dg/dfrac / gdot) in the interval holding t_arm."""
     T = cs.t
     # node-based trapezoid per interval, assigned by interval midpoint
     g = np.zeros(len(edges) - 1)
@@ -239,6 +249,10 @@ def adjoint_gradient_pwf(cs: Costates, edges):
     vals = 0.5 * (cs.sigma_f[n0] + cs.sigma_f[n0 + 1]) * (T[n0 + 1] - T[n0])
     k = np.clip(np.searchsorted(edges, mids, side="right") - 1, 0, len(g) - 1)
     np.add.at(g, k, vals)
+    # point term: the fraction at the arming instant moves t_arm (A_x depends on C directly); it
+    # lands in the interval holding t_arm (the history value there is the right limit at t_arm)
+    ka = int(np.clip(np.searchsorted(edges, cs.t_arm_s, side="right") - 1, 0, len(g) - 1))
+    g[ka] += cs.arm_point
     return g
 
 

@@ -76,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="start with the timer's current settings instead of waiting for the design node's push")
     ap.add_argument("--wait-for-subscribers", type=int, default=1, help="vehicle-state subscribers to wait for before the start (timer + recorder; default 1)")
     ap.add_argument("--start-timeout-s", type=float, default=120.0, help="give up when the timer/design are not ready after this wall time (default 120)")
-    ap.add_argument("--exchange-timeout-s", type=float, default=2.0, help="fault when the timer makes no progress for this wall time while the simulator waits for it (default 2)")
+    ap.add_argument("--exchange-timeout-s", type=float, default=5.0, help="fault when the (heartbeating) timer makes no progress for this wall time while the simulator waits for it (default 5; a dead timer is detected by its heartbeat within heartbeat_timeout_s)")
     ap.add_argument("--heartbeat-timeout-s", type=float, default=rc.HEARTBEAT_TIMEOUT_S, help=f"fault when the timer's heartbeat is silent this long (default {rc.HEARTBEAT_TIMEOUT_S})")
     ap.add_argument("--linger-s", type=float, default=0.5, help="keep serving the latched summary this long after the end (default 0.5 s)")
     return ap
@@ -715,5 +715,12 @@ def main(argv=None) -> int:
     return code
 
 
+def _main_entry() -> int:
+    try:
+        return main()
+    except KeyboardInterrupt:   # SIGINT before rclpy installed its handler (still importing)
+        return 0
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(_main_entry())

@@ -235,5 +235,12 @@ def main(argv=None) -> int:
     return spin_node(node)
 
 
+def _main_entry() -> int:
+    try:
+        return main()
+    except KeyboardInterrupt:   # SIGINT before rclpy installed its handler (still importing)
+        return 0
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(_main_entry())

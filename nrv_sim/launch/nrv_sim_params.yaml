@@ -20,6 +20,6 @@ sim:
     wait_for_design: true  # start when the timer has loaded the design node's settings
     wait_for_subscribers: 1
     start_timeout_s: 120.0
-    exchange_timeout_s: 2.0
+    exchange_timeout_s: 5.0
     heartbeat_timeout_s: 1.25
     linger_s: 0.5

@@ -21,6 +21,6 @@ uint64 seq                # status sequence number
 # Co-simulation acknowledgement (docs/ros_interfaces.md)
 uint64 last_input_seq     # seq of the last VehicleState the timer processed
 float64 last_input_t_s    # t_s of that state [s] (NaN before the first state)
-uint32 n_commands         # TimerCommands published so far (the simulator waits until it has them all)
+uint64 n_commands         # TimerCommands published so far (the simulator waits until it has them all)
 float64 clock_tick_s      # timer resolution [s] (hardware model; 0 = ideal)
-uint32 settings_version   # number of settings loads accepted (0 = power-on defaults)
+uint64 settings_version   # number of settings loads accepted (0 = power-on defaults)
