@@ -37,7 +37,7 @@ IN_ENV := . scripts/env.sh &&
 
 help:  ## list the targets
 	@echo "NRV make targets (each one sets up what is missing first):"
-	@echo "  make run      fly the built-in default NRV (python -m nrv_sim fly) and print the result"
+	@echo "  make run      fly the paper's NRV closed loop over ROS 2 (nrv fly: design, timer, sim, recorder nodes) and print the summary"
 	@echo "  make test     run the whole test suite (pytest); non-zero exit on any failure"
 	@echo "  make bench    run every bench/*.py"
 	@echo "  make design   run the timer-settings optimiser (python -m nrv_design.optimize)"
@@ -79,7 +79,7 @@ setup: $(WS_STAMP)  ## venv + colcon build, when needed
 
 # --- jobs -----------------------------------------------------------------------------------
 run: $(WS_STAMP)
-	@$(IN_ENV) python -m nrv_sim fly $(ARGS)
+	@$(IN_ENV) nrv fly $(ARGS)
 
 test: $(WS_STAMP)
 	@$(IN_ENV) python -m pytest tests -q $(ARGS)

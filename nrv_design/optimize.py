@@ -75,6 +75,12 @@ def build_parser():
     g.add_argument("--no-verify", action="store_true", help="skip the Pontryagin check")
     g.add_argument("--out", default="out/design.json", help="design file (default out/design.json)")
     g.add_argument("--figures", default=None, metavar="DIR", help="write Fig. 3/4 analogues (PNG) into DIR")
+    g.add_argument("--maps", default=None, metavar="DIR",
+                   help="also write the sensitivity maps and the extremal-structure map (PNG) into DIR "
+                        "(~15 s more; default off)")
+    g.add_argument("--bangbang", action="store_true",
+                   help="also solve the inner problems at the optimum with bang-bang switch times "
+                        "(arming instant as a control; ~5 s more) and report them beside the boundary case")
     g.add_argument("--json", action="store_true", help="print the result as JSON on stdout (docs/design.md)")
     g.add_argument("--quiet", action="store_true", help="no progress display on stderr")
     return p
@@ -177,7 +183,6 @@ def run(args, progress):
             cs = {"boundary_max": out[0], "boundary_min": out[1], "sin2_max": out[2], "sin2_min": out[3]}
     same = all(inner1.best[s].structure["before"] == b and inner1.best[s].structure["after"] == a
                for s, (b, a) in zip(("max", "min"), oopt.structure))
-    wall = time.perf_counter() - t_start
     d = outer.design
     bx = inner1.checks
     doc = {
@@ -213,7 +218,28 @@ def run(args, progress):
     if args.figures and fl_v is not None:
         with Timer("figures"):
             figures(fl_v, args.figures)
-    res = {"doc": doc, "outer": outer, "inner0": inner0, "inner1": inner1, "cs": cs, "wall_s": wall,
+    bb = None
+    if args.bangbang or args.maps:
+        with Timer("bangbang"):
+            progress("inner problems with bang-bang switch times at the optimum")
+            from .bangbang import BBProblem, solve_bangbang, verify_bangbang
+            bb = solve_bangbang(m, [BBProblem(d, "max"), BBProblem(d, "min")], progress=progress)
+            bcs, _ = verify_bangbang(m, bb, max_step_s=0.02)
+            doc["extremals"]["bang_bang"] = {r.problem.sense: {**r.describe(), "pontryagin": _cs_dict(c)}
+                                             for r, c in zip(bb, bcs)}
+            path = designfile.write_design(doc, args.out)
+    maps = None
+    if args.maps:
+        with Timer("maps"):
+            progress("sensitivity maps and extremal-structure map")
+            from pathlib import Path as _P
+
+            from .maps import sensitivity_maps, structure_map
+            sm = sensitivity_maps(m, d, args.maps)
+            rows = structure_map(m, d, outpath=_P(args.maps) / "design_structure_map.png", progress=progress)
+            maps = {"sensitivity": {k: v["path"] for k, v in sm.items()}, "structure": rows}
+    wall = time.perf_counter() - t_start
+    res = {"doc": doc, "outer": outer, "bb": bb, "maps": maps, "inner0": inner0, "inner1": inner1, "cs": cs, "wall_s": wall,
            "path": str(path), "same": same}
     return res
 
@@ -223,8 +249,8 @@ def figures(fl, outdir):
 
     from nrv_sim.plots import flight_axes, draw_flight, save
     Path(outdir).mkdir(parents=True, exist_ok=True)
-    for lane, name, title in ((0, "fig3_qmax.png", "Fig. 3 analogue: C_A max before / min after separation (q max)"),
-                              (1, "fig4_qmin.png", "Fig. 4 analogue: C_A min before / max after separation (q min)")):
+    for lane, name, title in ((0, "design_fig3_qmax.png", "Fig. 3 analogue: C_A max before / min after separation (q max)"),
+                              (1, "design_fig4_qmin.png", "Fig. 4 analogue: C_A min before / max after separation (q min)")):
         fig, axs = flight_axes(title)
         draw_flight(axs, fl.trajectory(lane), fl.events_of(lane))
         save(fig, Path(outdir) / name)
@@ -248,6 +274,9 @@ def json_summary(r) -> dict:
         "between_check": doc["verification"]["between_check"]["between"],
         "pontryagin_agreement": pa,
         "pontryagin_switches_s": {k: v.switches_s for k, v in cs.items()},
+        "bang_bang": ({k: {kk: v[kk] for kk in ("q_psf", "codes_before", "switch_before_s", "codes_after", "t_arm_s",
+                                                 "arm_by_jump")} | {"pontryagin_agreement": v["pontryagin"]["agreement"]}
+                       for k, v in ex["bang_bang"].items()} if "bang_bang" in ex else None),
         "design_file": r["path"],
         "trajectories": Stats.trajectories, "batches": Stats.batches,
         "phase_s": dict(Stats.phases), "wall_s": r["wall_s"],
@@ -287,6 +316,22 @@ def report(r) -> str:
             L.append(f"  {k:13s}: {100 * c.agreement:6.2f} % (before sep {100 * c.agreement_before:6.2f} %, after "
                      f"{100 * c.agreement_after:6.2f} %); sigma zeros at t = {', '.join(f'{s:.2f}' for s in c.switches_s) or '-'} s "
                      f"(arming {c.t_arm_s:.2f}, separation {c.t_sep_s:.2f}, chute {c.t_f_s:.2f})")
+    if r.get("bb"):
+        L.append("")
+        L.append("== Bang-bang switch-time extremals at the optimum (arming instant as a control) ==")
+        bd = r["doc"]["extremals"]["bang_bang"]
+        qb = {"max": o.q_max_psf, "min": o.q_min_psf}
+        for s_ in ("max", "min"):
+            e = bd[s_]
+            L.append(f"  q_{s_}: {e['q_psf']:.1f} psf ({100 * (e['q_psf'] - qb[s_]) / qb[s_]:+.1f} % vs boundary "
+                     f"{qb[s_]:.1f}); before sep {'/'.join(e['codes_before'])} switches "
+                     f"{', '.join(f'{x:.4f}' for x in e['switch_before_s'])} s; arming {e['t_arm_s']:.4f} s; "
+                     f"Pontryagin {100 * e['pontryagin']['agreement']:.2f} %")
+    if r.get("maps"):
+        from .maps import structure_table
+        L.append("")
+        L.append("== Extremal structure over t_cd ==")
+        L.append(structure_table(r["maps"]["structure"]))
     L.append("")
     L.append(f"design file: {r['path']}")
     L.append(f"trajectories flown {Stats.trajectories} in {Stats.batches} batches; phases: "

@@ -1,16 +1,12 @@
 """Bag subcommands for ``nrv``: replay, analyze, salvage, check.
 
-``add_subcommands(sub)`` registers all four on an argparse subparsers object (what
-nrv_sim/nrv_cli.py calls). Standalone until then:
-``python -m nrv_sim.analysis_cli {replay,analyze,salvage,check} ...``.
-Every command: a bad input is one line on stderr, exit status 2, no traceback.
+``add_subcommands(sub)`` registers all four on the ``nrv`` command's subparsers
+(nrv_sim/nrv_cli.py): ``nrv {replay,analyze,salvage,check} ...``. Every command: a bad
+input is one line on stderr, exit status 2, no traceback (nrv_cli.main handles it).
 """
 from __future__ import annotations
 
 import argparse
-import sys
-
-from nrv_sim.errors import InputError
 
 
 def cmd_salvage(args) -> int:
@@ -52,26 +48,3 @@ def add_subcommands(sub) -> None:
     analyze.add_parser(sub)
     add_salvage_parser(sub)
     add_check_parser(sub)
-
-
-def run(args, prog="nrv") -> int:
-    """Call ``args.func(args)``; InputError/BagError -> one line, exit 2."""
-    try:
-        return args.func(args)
-    except InputError as err:
-        print(f"{prog} {args.command}: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="nrv", description=__doc__.split("\n\n")[0])
-    sub = ap.add_subparsers(dest="command", required=True)
-    add_subcommands(sub)
-    args = ap.parse_args(argv)
-    return run(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import struct
 
+from nrv_sim import ros_common as rc
+
 KEEP_ALL_RELIABLE = {"history": "keep_all", "depth": 0, "reliability": "reliable",
                      "durability": "volatile"}
 
@@ -18,18 +20,19 @@ def latched(depth: int) -> dict:
 BEST_EFFORT = {"history": "keep_last", "depth": 10, "reliability": "best_effort",
                "durability": "volatile"}
 
-#: topic -> (type, QoS dict as bagio.qos_profile takes it, stamped in sim time)
+#: topic -> (type, QoS dict as bagio.qos_profile takes it, stamped in sim time); the names and
+#: depths are the contract's (nrv_sim.ros_common, docs/ros_interfaces.md)
 TOPICS: dict[str, tuple[str, dict, bool]] = {
-    "/clock": ("rosgraph_msgs/msg/Clock", KEEP_ALL_RELIABLE, True),
-    "/nrv/vehicle_state": ("nrv_msgs/msg/VehicleState", KEEP_ALL_RELIABLE, True),
-    "/nrv/flight_event": ("nrv_msgs/msg/FlightEvent", latched(100), True),
-    "/nrv/flight_summary": ("nrv_msgs/msg/FlightSummary", latched(1), True),
-    "/nrv/timer_status": ("nrv_msgs/msg/TimerStatus", latched(1), True),
-    "/nrv/timer_command": ("nrv_msgs/msg/TimerCommand", latched(10), True),
-    "/nrv/timer_settings": ("nrv_msgs/msg/TimerSettings", latched(1), False),
+    rc.T_CLOCK: ("rosgraph_msgs/msg/Clock", KEEP_ALL_RELIABLE, True),
+    rc.T_STATE: ("nrv_msgs/msg/VehicleState", KEEP_ALL_RELIABLE, True),
+    rc.T_EVENT: ("nrv_msgs/msg/FlightEvent", latched(rc.QOS_DEPTH[rc.T_EVENT]), True),
+    rc.T_SUMMARY: ("nrv_msgs/msg/FlightSummary", latched(rc.QOS_DEPTH[rc.T_SUMMARY]), True),
+    rc.T_STATUS: ("nrv_msgs/msg/TimerStatus", latched(rc.QOS_DEPTH[rc.T_STATUS]), True),
+    rc.T_COMMAND: ("nrv_msgs/msg/TimerCommand", latched(rc.QOS_DEPTH[rc.T_COMMAND]), True),
+    rc.T_SETTINGS: ("nrv_msgs/msg/TimerSettings", latched(rc.QOS_DEPTH[rc.T_SETTINGS]), False),
 }
 #: dynamic project topics (one per node): std_msgs/Header, best effort, wall-clock stamps
-HEARTBEAT_PREFIX = "/nrv/heartbeat/"
+HEARTBEAT_PREFIX = rc.T_HEARTBEAT
 HEARTBEAT_TYPE = "std_msgs/msg/Header"
 PROJECT_PREFIX = "/nrv/"
 

@@ -95,6 +95,8 @@ class Flight:
                     if t == STATE:
                         for k, a in get:
                             cols[k].append(getattr(m, a))
+                        nom = getattr(m, "ca_nom", None)   # absent in bags recorded before the field existed
+                        cols.setdefault("ca_nom", []).append(np.nan if nom is None else nom)
                     elif t == "/nrv/flight_summary":
                         self.summary = m
                     else:
@@ -347,8 +349,11 @@ def plot_ca_check(flights: list[Flight], path: Path) -> None:
             if j == 0:
                 ax.fill_between(x[m][o], s["ca_min"][m][o], s["ca_max"][m][o], color="0.85",
                                 label="C_A bounds (table)")
-                ax.plot(x[m][o], 0.5 * (s["ca_min"][m][o] + s["ca_max"][m][o]), "k--", lw=0.8,
-                        label="nominal (mid-band)")
+                if np.all(np.isfinite(s["ca_nom"][m])):
+                    ax.plot(x[m][o], s["ca_nom"][m][o], "k--", lw=0.8, label="nominal (table)")
+                else:
+                    ax.plot(x[m][o], 0.5 * (s["ca_min"][m][o] + s["ca_max"][m][o]), "k--", lw=0.8,
+                            label="nominal (mid-band: bag without ca_nom)")
                 ax.plot(x[m][o], s["ca"][m][o], color="0.4", lw=0.8, label="C_A in use (sim)")
             ax.plot(x[m], ca[m], ".", ms=2, label=f"telemetry A_x W/(q S): {Path(fl.bag).name}")
     axes[0].set_xscale("log")
@@ -448,7 +453,7 @@ def flight_section(fl: Flight, label: str) -> list[str]:
         rows.append([name, absc, int(m.sum()), f"{100 * inside:.1f} %", dev])
     L += _table(["stage", "abscissa", "samples", "telemetry C_A within bounds", "max |C_A tel - C_A sim|"], rows)
     L += ["", "C_A from telemetry = A_x W / (q S), W and S of the current stage from "
-          f"`{fl.vehicle_source}`; nominal = mid-band of the table bounds the simulator reports.", ""]
+          f"`{fl.vehicle_source}`; nominal = the table's C_A_nom the simulator reports (mid-band for bags without it).", ""]
     L += ["### Settings and design used", ""]
     su = fl.settings_used()
     L += _table(["setting", "value"], [[k, v] for k, v in su.items()] or [["(none recorded)", ""]]) + [""]

@@ -188,6 +188,19 @@ def _hardware_dict(hw) -> dict:
     return asdict(hw if hw is not None else HardwareModel())
 
 
+def flight_settings(fl: Flight, lane: int, timer_settings, density_scale=1.0, mass_scale=1.0, hardware=None) -> dict:
+    """The summary's ``settings`` block (timer settings: anything with threshold_g, t_sep_s, t_cd_s)."""
+    st = fl.ev_state["start"]
+    return {"threshold_g": float(timer_settings.threshold_g), "t_sep_s": float(timer_settings.t_sep_s),
+            "t_cd_s": float(timer_settings.t_cd_s),
+            "gamma0_deg": u.rad_to_deg(float(st["flight_path_angle_rad"][lane])),
+            "velocity0_fps": u.mps_to_fps(float(st["velocity_mps"][lane])),
+            "altitude0_ft": u.m_to_ft(float(st["altitude_m"][lane])),
+            "density_scale": float(np.asarray(density_scale).ravel()[0]),
+            "mass_scale": float(np.asarray(mass_scale).ravel()[0]),
+            "timer_hardware": _hardware_dict(hardware)}
+
+
 def fly(mission: Mission, *, ca_before="nominal", ca_after="nominal", history: History | None = None,
         gamma0_deg=None, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None,
         density_scale=1.0, mass_scale=1.0, velocity0_fps=None, record=True, stop="touchdown",
@@ -201,14 +214,7 @@ def fly(mission: Mission, *, ca_before="nominal", ca_after="nominal", history: H
                 density_scale=density_scale, mass_scale=mass_scale, record=record, stop=stop, rtol=rtol,
                 output_dt_s=output_dt_s)
     fl.run()
-    s0 = timer.settings(0)
-    settings = {"threshold_g": s0.threshold_g, "t_sep_s": s0.t_sep_s, "t_cd_s": s0.t_cd_s,
-                "gamma0_deg": u.rad_to_deg(float(fl.ev_state["start"]["flight_path_angle_rad"][0])),
-                "velocity0_fps": u.mps_to_fps(float(fl.ev_state["start"]["velocity_mps"][0])),
-                "altitude0_ft": u.m_to_ft(float(fl.ev_state["start"]["altitude_m"][0])),
-                "density_scale": float(np.asarray(density_scale).ravel()[0]),
-                "mass_scale": float(np.asarray(mass_scale).ravel()[0]),
-                "timer_hardware": _hardware_dict(hardware)}
+    settings = flight_settings(fl, 0, timer.settings(0), density_scale, mass_scale, hardware)
     hd = hist.describe()
     res = FlightResult(fl, mission, settings, hd)
     res.summary = summarize(fl, mission, 0, settings, hd)

@@ -4,6 +4,9 @@ Subcommands:
   fly       closed-loop flight over ROS 2: design, timer, simulator (and recorder) nodes as
             separate processes; prints the flight summary (same schema as
             ``python -m nrv_sim fly --json`` plus ``bag`` and ``ros``).
+  replay    republish a recorded bag with its timing and QoS (like ``ros2 bag play``).
+  analyze   post-flight data package (Markdown report + PNG plots) from one or two bags.
+  salvage   recover every complete chunk of a truncated bag; ``check`` tells valid/truncated.
 
 Adding a subcommand (replay / analyze / salvage): write ``add_<name>_parser(sub)`` that
 creates the subparser and sets ``func=cmd_<name>`` with ``set_defaults``, and append it to
@@ -69,6 +72,23 @@ class Proc:
         except OSError:
             return ""
         return "\n".join(f"  [{self.name}] {ln}" for ln in lines[-n:])
+
+
+def wait_for_recorder(rec, bag, quiet_s=10.0, limit_s=120.0):
+    """Let the recorder finish by itself (it exits once every state the summary announces is
+    written): wait while its bag keeps growing, at most ``limit_s``."""
+    t0 = last = time.monotonic()
+    size = -1
+    while rec.poll() is None and time.monotonic() - t0 < limit_s:
+        try:
+            now_size = sum(f.stat().st_size for f in Path(bag).glob("*.mcap"))
+        except OSError:
+            now_size = size
+        if now_size != size:
+            size, last = now_size, time.monotonic()
+        elif time.monotonic() - last > quiet_s:
+            return
+        time.sleep(0.05)
 
 
 def stop_all(procs, grace_s=5.0):
@@ -166,7 +186,7 @@ def cmd_fly(args) -> int:
         design.append("--force")
     specs.append(("design", design))
     if record:
-        rec = [py, "-m", "nrv_sim.recorder_node", "--bag", str(bag), "--run-name", run]
+        rec = [py, "-m", "nrv_sim.recorder_node", "--bag", str(bag), "--run-name", run, "--exit-when-complete"]
         if args.mission:
             rec += ["--mission", args.mission]
         if args.design:
@@ -205,6 +225,8 @@ def cmd_fly(args) -> int:
             rc_sim = by["sim"].poll()
             if rc_sim is not None:
                 outcome = "sim_exit"
+                if "recorder" in by:
+                    wait_for_recorder(by["recorder"], bag)
                 break
             rc_d = by["design"].poll()
             if rc_d not in (None, 0) and not summary_path.exists():
@@ -279,8 +301,13 @@ def cmd_fly(args) -> int:
 
 
 # ----------------------------------------------------------------------------- main
-#: subcommand parser builders; replay / analyze / salvage go here (see the module docstring)
-SUBCOMMANDS = [add_fly_parser]
+def add_bag_parsers(sub):
+    from nrv_sim import analysis_cli
+    analysis_cli.add_subcommands(sub)      # replay, analyze, salvage, check
+
+
+#: subcommand parser builders (see the module docstring)
+SUBCOMMANDS = [add_fly_parser, add_bag_parsers]
 
 
 def build_parser() -> argparse.ArgumentParser:

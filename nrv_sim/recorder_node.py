@@ -38,6 +38,7 @@ import threading
 import time
 from pathlib import Path
 
+from nrv_sim.ros_common import T_STATE as STATE_TOPIC, T_SUMMARY as SUMMARY_TOPIC  # noqa: E402
 from nrv_sim.analysis_topics import (HEARTBEAT_PREFIX, PROJECT_PREFIX, TOPICS,
                                      stamp_ns)
 from nrv_sim.bagio import BagError, BagWriter, normalize_type_name
@@ -124,6 +125,7 @@ class Recorder:
         self.last_log_ns = 0
         self.stopping = False
         self.write_errors = 0
+        self.expected: dict[str, int] | None = None
         self.only = set(topics) if topics else None
         for name, (typ, qos, stamped) in TOPICS.items():
             if self.only is None or name in self.only:
@@ -141,6 +143,26 @@ class Recorder:
         cb = self._make_callback(name, stamped)
         self._subs[name] = self.node.create_subscription(cls, name, cb, _rclpy_qos(qos), raw=True)
 
+    def _expect_from_summary(self, data: bytes) -> None:
+        """The flight summary (the simulator's last message) says how many states and clock
+        samples were published: the recorder is complete once it has them all."""
+        import json
+        from rclpy.serialization import deserialize_message
+        try:
+            from nrv_msgs.msg import FlightSummary
+            ros = json.loads(deserialize_message(data, FlightSummary).json).get("ros") or {}
+            n = int(ros["states_published"])
+        except Exception:  # noqa: BLE001 - a summary without the count: nothing to wait for
+            return
+        self.expected = {STATE_TOPIC: n, "/clock": n}
+
+    def complete(self) -> bool:
+        """True once the summary arrived and every state / clock sample it announced is written."""
+        if self.expected is None:
+            return False
+        counts = self.writer.counts
+        return all(counts.get(t, 0) >= n for t, n in self.expected.items())
+
     def _make_callback(self, topic: str, stamped: bool):
         write = self.writer.write
         clock = self.node.get_clock()
@@ -148,6 +170,8 @@ class Recorder:
         def cb(data: bytes) -> None:
             if self.stopping and self.writer.closed:
                 return
+            if topic == SUMMARY_TOPIC:
+                self._expect_from_summary(data)
             t = stamp_ns(data) if stamped else None
             if t is None:
                 t = clock.now().nanoseconds or self.last_log_ns
@@ -221,6 +245,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="close the chunk in progress every S wall seconds (bounds SIGKILL loss; default 1)")
     ap.add_argument("--fsync", action="store_true", help="fsync every chunk (survives power loss)")
     ap.add_argument("--no-discover", action="store_true", help="do not add other /nrv/ topics as they appear")
+    ap.add_argument("--exit-when-complete", action="store_true",
+                    help="finish by itself once the flight summary arrived and every state and clock sample it "
+                         "announces is recorded (what nrv fly uses)")
 
 
 def _attachments(args) -> tuple[dict, dict]:
@@ -298,10 +325,20 @@ def run(args) -> int:
             if now - last_flush >= args.flush_interval:
                 writer.flush()
                 last_flush = now
-        # drain: keep taking what DDS already delivered until 0.3 s of silence (max 5 s)
+            if args.exit_when_complete and rec.complete():
+                print("recorder: the flight summary arrived and every state it announced is recorded", flush=True)
+                break
+        # drain: keep taking what DDS delivers: until the summary's counts are complete (while
+        # messages keep coming), or else until 0.3 s of silence (max 5 s)
         t_stop = time.monotonic()
-        while (time.monotonic() - rec.last_msg_wall < 0.3 and time.monotonic() - t_stop < 5.0
-               and len(signals) < 2 and th.is_alive()):
+        while len(signals) < 2 and th.is_alive() and not rec.complete():
+            quiet = time.monotonic() - rec.last_msg_wall
+            if rec.expected is None and (quiet > 0.3 or time.monotonic() - t_stop > 5.0):
+                break
+            if rec.expected is not None and quiet > 5.0:
+                print(f"recorder: WARNING: incomplete: expected {rec.expected}, have "
+                      f"{ {t: writer.counts.get(t, 0) for t in rec.expected} }", file=sys.stderr, flush=True)
+                break
             time.sleep(0.05)
         rec.stopping = True
         try:

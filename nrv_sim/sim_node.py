@@ -229,68 +229,6 @@ class RemoteTimer:
         self.sim.record_fault(t, reason)
 
 
-# ----------------------------------------------------------------------------- regular states
-class StateStream:
-    """state_mode 'interpolate' (default): the regular states on the grid k / state_rate_hz are
-    interpolated between the integrator's accepted steps (cubic Hermite on h, V, gamma, x with
-    the step-end derivatives; linear on the auxiliary quantities), so the integrator's steps
-    are exactly those of the offline run (state events and time events still end steps
-    exactly). Hooks into Flight's step/event methods; changes nothing Flight computes.
-    """
-
-    def __init__(self, node, fl, dt: float):
-        self.node, self.fl, self.dt = node, fl, float(dt)
-        self.k = 0
-        self.idx = np.array([0])
-        self.prev = self.point()
-        self.emit_to(self.prev[0])
-        orig_after, orig_time, orig_state = fl._after_step, fl._time_events, fl._state_event
-
-        def after_step(idx, aux):
-            orig_after(idx, aux)
-            self.on_step(aux)
-
-        def time_events(idx):
-            orig_time(idx)
-            self.prev = self.point()
-
-        def state_event(name, idx):
-            orig_state(name, idx)
-            self.prev = self.point()
-        fl._after_step, fl._time_events, fl._state_event = after_step, time_events, state_event
-
-    def point(self):
-        fl = self.fl
-        dy, aux = fl.rhs(fl.t[self.idx], fl.y[:, self.idx], self.idx)
-        return (float(fl.t[0]), fl.y[:, 0].copy(), dy[:, 0].copy(), {k: _sc(v) for k, v in aux.items()}, int(fl.phase[0]))
-
-    def on_step(self, aux):
-        fl = self.fl
-        t1 = float(fl.t[0])
-        y1 = fl.y[:, 0].copy()
-        d1 = fl.k1[:, 0].copy() if fl.k1_ok[0] else fl.rhs(fl.t[self.idx], fl.y[:, self.idx], self.idx)[0][:, 0]
-        cur = (t1, y1, d1, {k: _sc(v) for k, v in aux.items()}, int(fl.phase[0]))
-        self.emit_to(t1, cur)
-        self.prev = cur
-
-    def emit_to(self, t1: float, cur=None):
-        t0, y0, d0, a0, ph = self.prev
-        while self.k * self.dt <= t1 + 1e-12:
-            tk = self.k * self.dt
-            self.k += 1
-            if cur is None or t1 - t0 <= 0:
-                self.node.emit_state(tk, y0, a0, ph)
-                continue
-            h = t1 - t0
-            s = min(max((tk - t0) / h, 0.0), 1.0)
-            s2, s3 = s * s, s * s * s
-            y = ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * d0
-                 + (-2 * s3 + 3 * s2) * cur[1] + (s3 - s2) * h * cur[2])
-            a1 = cur[3]
-            aux = {k: (1 - s) * v + s * a1[k] for k, v in a0.items()}
-            self.node.emit_state(tk, y, aux, ph)
-
-
 # ----------------------------------------------------------------------------- the node
 def make_node(args):
     import rclpy
@@ -431,7 +369,7 @@ def make_node(args):
             self.seq += 1
             stamp = rc.stamp_of(t)
             self.clock_msg.clock = stamp
-            self.pub_clock.publish(self.clock_msg)
+            self.publish_reliably(self.pub_clock, self.clock_msg)
             m = self.state_msg
             m.header.stamp = stamp
             m.t_s = float(t)
@@ -451,6 +389,7 @@ def make_node(args):
                 m.ca = aux["ca"]
                 m.ca_min = aux["ca_min"]
                 m.ca_max = aux["ca_max"]
+                m.ca_nom = aux["ca_nom"]
                 m.phase = int(phase)
             elif self._init_aux is not None:   # the t = 0 exchange from inside Flight.__init__
                 ini = self.mission.initial
@@ -521,8 +460,10 @@ def make_node(args):
                     self.timer.fault(t, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
 
         def on_output(self, lanes, t, aux):
-            """state_mode 'exact': Flight's own output instants (steps truncated on the grid)."""
-            self.emit_state(_sc(t), self.fl.y[:, 0].copy(), {k: _sc(v) for k, v in aux.items()}, int(self.fl.phase[0]))
+            """A regular state from Flight's output instants (interpolated with the integrator's
+            continuous extension, or, state_mode 'exact', steps truncated on the grid)."""
+            y = np.array([_sc(aux[k]) for k in ("altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m")])
+            self.emit_state(_sc(t), y, {k: _sc(v) for k, v in aux.items()}, int(_sc(aux["phase"])))
 
         def _phase_clock(self):
             from nrv_sim.batch import PHASE_NAMES
@@ -574,7 +515,7 @@ def make_node(args):
             from nrv_sim import units as u
             from nrv_sim.batch import Flight
             from nrv_sim.cli import build_flight_inputs
-            from nrv_sim.flight import summarize
+            from nrv_sim.flight import flight_settings, summarize
             from nrv_sim.history import BoundSelect
             o = self.opts
             mission, kw = build_flight_inputs(o)
@@ -609,11 +550,9 @@ def make_node(args):
             exact = o.state_mode == "exact"
             fl = Flight(mission, 1, timer=self.timer, history=hist, gamma0_rad=g0,
                         density_scale=kw["density_scale"], stop=o.stop,
-                        output_dt_s=(1.0 / o.state_rate_hz) if exact else 0.0,
-                        on_output=self.on_output if exact else None)
+                        output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output,
+                        output_interpolate=not exact)
             self.fl = fl
-            if not exact:
-                StateStream(self, fl, 1.0 / o.state_rate_hz)
             for t, reason in self.pending_fault_events:
                 self._log_fault(t, reason)
             self.publish_new_events()
@@ -622,11 +561,8 @@ def make_node(args):
             self._phase_clock()
             # the summary
             s0 = st.settings if self.status is None else self.status.settings
-            settings = {"threshold_g": s0.threshold_g, "t_sep_s": s0.t_sep_s, "t_cd_s": s0.t_cd_s,
-                        "gamma0_deg": u.rad_to_deg(float(fl.ev_state["start"]["flight_path_angle_rad"][0])),
-                        "velocity0_fps": u.mps_to_fps(float(fl.ev_state["start"]["velocity_mps"][0])),
-                        "altitude0_ft": u.m_to_ft(float(fl.ev_state["start"]["altitude_m"][0])),
-                        "density_scale": float(kw["density_scale"]), "mass_scale": 1.0}
+            from nrv_timers.core import HardwareModel
+            settings = flight_settings(fl, 0, s0, kw["density_scale"], 1.0, HardwareModel(clock_tick_s=st.clock_tick_s))
             now = time.monotonic()
             self.phase_wall[self.phase_cur] += now - self.phase_t0
             self.phase_cur, self.phase_t0 = "summary", now
@@ -642,6 +578,16 @@ def make_node(args):
             summary = summarize(fl, mission, 0, settings, hist.describe(),
                                 extra={"fault": bool(self.faults), "faults": self.faults, "ros": ros})
             return summary
+
+        def wait_delivered(self, timeout_s: float = 60.0):
+            """Before exiting: every reliable sample acknowledged by every subscriber (the
+            recorder may lag behind the stream; samples still queued would die with us)."""
+            from rclpy.duration import Duration
+            t0 = time.monotonic()
+            for pub in (self.pub_clock, self.pub_state, self.pub_event, self.pub_summary):
+                left = max(0.1, timeout_s - (time.monotonic() - t0))
+                if not pub.wait_for_all_acked(Duration(seconds=left)):
+                    self.get_logger().warning(f"{pub.topic_name}: not every sample was acknowledged within {timeout_s:g} s")
 
         def publish_summary(self, summary: dict):
             m = FlightSummary()
@@ -685,6 +631,7 @@ def main(argv=None) -> int:
             f"q at deployment {'%.1f psf' % dep['q_psf'] if dep else 'n/a (no chute)'}; criteria "
             f"{'PASS' if summary['criteria']['all_pass'] else 'FAIL'}; fault {summary['fault']}; "
             f"{ros['exchanges']} exchanges, {ros['states_published']} states, flight {ros['flight_wall_s']:.2f} s wall")
+        node.wait_delivered()
         t_end = time.monotonic() + node.opts.linger_s
         while time.monotonic() < t_end and rclpy.ok():
             node.spin_for(0.05)

@@ -14,7 +14,7 @@ BAG = ROOT / "bags" / "default_flight"
 
 
 def run(*args, timeout=60):
-    return subprocess.run([sys.executable, "-m", "nrv_sim.analysis_cli", "analyze", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "analyze", *map(str, args)],
                           cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 

@@ -126,7 +126,7 @@ def test_sigkill_then_salvage_recovers_completed_chunks(tmp_path):
         rec.send_signal(signal.SIGKILL)
         rec.communicate(timeout=20)
     assert not (bag / "metadata.yaml").exists()
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.analysis_cli", "salvage", str(bag)], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "salvage", str(bag)], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert "salvaged" in r.stdout

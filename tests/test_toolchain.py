@@ -238,8 +238,8 @@ MSG_FIELDS = {
         'header': 'std_msgs/Header', 't_s': 'double', 'altitude_m': 'double',
         'velocity_mps': 'double', 'flight_path_angle_rad': 'double', 'downrange_m': 'double',
         'mach': 'double', 'reynolds_per_m': 'double', 'q_pa': 'double', 'ax_g': 'double',
-        'ca': 'double', 'ca_min': 'double', 'ca_max': 'double', 'phase': 'uint8',
-        'gswitch_closed': 'boolean'},
+        'ca': 'double', 'ca_min': 'double', 'ca_max': 'double', 'ca_nom': 'double', 'phase': 'uint8',
+        'gswitch_closed': 'boolean', 'seq': 'uint64', 'exchange': 'boolean'},
     'TimerSettings': {
         'threshold_g': 'double', 't_sep_s': 'double', 't_cd_s': 'double',
         'design_id': 'string', 'design_hash': 'string'},
@@ -247,7 +247,9 @@ MSG_FIELDS = {
         'header': 'std_msgs/Header', 'state': 'uint8', 'locked': 'boolean',
         't_arm_s': 'double', 't_sep_fire_s': 'double', 't_cd_fire_s': 'double',
         'next_wakeup_s': 'double', 'watch_level_g': 'double', 'watch_direction': 'int8',
-        'settings': 'nrv_msgs/TimerSettings', 'seq': 'uint64'},
+        'settings': 'nrv_msgs/TimerSettings', 'seq': 'uint64', 'last_input_seq': 'uint64',
+        'last_input_t_s': 'double', 'n_commands': 'uint64', 'clock_tick_s': 'double',
+        'settings_version': 'uint64'},
     'TimerCommand': {
         'header': 'std_msgs/Header', 'command': 'uint8', 't_fire_s': 'double',
         'seq': 'uint64'},

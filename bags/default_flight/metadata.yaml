@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 207355051707
+    nanoseconds: 207286434630
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 20772
+  message_count: 20833
   topics_with_message_count:
     - topic_metadata:
         name: /clock
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-      message_count: 10377
+      message_count: 10369
     - topic_metadata:
         name: /nrv/vehicle_state
         type: nrv_msgs/msg/VehicleState
@@ -49,8 +49,8 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_37d7c55047b8ea231dab00052ddd040f050a19ca97386da4aad31e95888aaa93
-      message_count: 10377
+        type_description_hash: RIHS01_c5642cf3b76c11090243adfd52ac4eb5795d159368dde11ea9648185284c1902
+      message_count: 10369
     - topic_metadata:
         name: /nrv/flight_event
         type: nrv_msgs/msg/FlightEvent
@@ -115,8 +115,8 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_ca461d0556833853d4c9b18da42a6058a4ade02a6c55a92d787eaed9547e2f6d
-      message_count: 4
+        type_description_hash: RIHS01_f60964ab8e3178dcb1d6f1bf88cbd32eee5ca4216ddd3aa6a3323afed666a836
+      message_count: 53
     - topic_metadata:
         name: /nrv/timer_command
         type: nrv_msgs/msg/TimerCommand
@@ -161,6 +161,72 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_4f7b0b328604f8fcc191035748afcef54a31c9e8e0feceea477c3a5ff7a54e8a
       message_count: 1
+    - topic_metadata:
+        name: /nrv/heartbeat/design
+        type: std_msgs/msg/Header
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: keep_last
+            depth: 0
+            reliability: best_effort
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01
+      message_count: 9
+    - topic_metadata:
+        name: /nrv/heartbeat/sim
+        type: std_msgs/msg/Header
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: keep_last
+            depth: 0
+            reliability: best_effort
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01
+      message_count: 9
+    - topic_metadata:
+        name: /nrv/heartbeat/timers
+        type: std_msgs/msg/Header
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: keep_last
+            depth: 0
+            reliability: best_effort
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01
+      message_count: 10
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -170,10 +236,10 @@ rosbag2_bagfile_information:
       starting_time:
         nanoseconds_since_epoch: 0
       duration:
-        nanoseconds: 207355051707
-      message_count: 20772
+        nanoseconds: 207286434630
+      message_count: 20833
   custom_data:
     run_name: default_flight
-    code_version: "6573bd9cd2be-dirty"
+    code_version: cae956dc2a7a-dirty
     data_hash: d4e29265ed7d79a6269ea92bb90cc78eef8a20f8c22e28a6734810a0aed61d34
   ros_distro: jazzy

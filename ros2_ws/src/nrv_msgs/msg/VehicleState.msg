@@ -21,6 +21,7 @@ float64 ax_g                   # sensed axial acceleration (what the acceleromet
 float64 ca                     # axial-force coefficient in use [-]
 float64 ca_min                 # lower bound of the aero table at this Mach/Re [-]
 float64 ca_max                 # upper bound of the aero table at this Mach/Re [-]
+float64 ca_nom                 # nominal of the aero table at this Mach/Re [-]
 uint8 phase                    # one of PHASE_*
 bool gswitch_closed            # g-switch comparator output: true when the true ax >= watch level
 
