@@ -9,7 +9,7 @@ structures it suggests, with switch times in t (s since the start at 100 kft):
 
 Arming is state-defined (A_x rises through the threshold), so C_A near the arming instant moves
 every timer event: a min -> max switch while C_min/C_max * 35 g < A_x < 35 g makes A_x jump
-through the level and arms the switch AT t1 (``core.DesignFlight``); a max -> min switch just
+through the level and arms the switch AT t1 (``nrv_sim.batch.Flight._check_jumps``); a max -> min switch just
 before the C_max flight would arm drops A_x below the level and postpones the arming to where
 A_x on C_min reaches it. The arming time thus becomes a control inside a window.
 

@@ -67,25 +67,6 @@ class Progress:
             self.stream.flush()
 
 
-class DesignFlight(Flight):
-    """Flight whose g-switch also sees jumps of A_x at C_A history breakpoints.
-
-    The stock integrator locates *continuous* crossings of the arming level; a history that jumps
-    in t (BangBang, PiecewiseFraction) can make A_x jump through the level at a breakpoint, where
-    both step ends lie on the same side of the level as seen by the event function. After every
-    time event the timer is told the acceleration with the new control (``TimerBank.sync_level``),
-    which arms the switch exactly at the breakpoint when A_x jumped above the level."""
-
-    def _time_events(self, idx):
-        super()._time_events(idx)
-        if self.timer is None:
-            return
-        j = idx[~self.done[idx]]
-        if j.size:
-            ax = self._aux_at(j)["ax_g"]
-            self._handle_timer_events(self.timer.sync_level(j, self.t[j].copy(), ax))
-
-
 def fly(m, history, *, gamma0_deg, t_sep_s, t_cd_s, threshold_g, n=None, rtol=1e-7, record=False,
         stop="chute", hardware=None, density_scale=1.0, mass_scale=1.0, velocity0_mps=None,
         max_step_s=None) -> Flight:
@@ -97,7 +78,7 @@ def fly(m, history, *, gamma0_deg, t_sep_s, t_cd_s, threshold_g, n=None, rtol=1e
     g0, ts, tc, th, ds, ms = (np.broadcast_to(a, (n,)).copy() for a in arrs)
     timer = make_timer(m, n, threshold_g=th, t_sep_s=ts, t_cd_s=tc, hardware=hardware)
     v0 = None if velocity0_mps is None else np.broadcast_to(np.asarray(velocity0_mps, float), (n,)).copy()
-    fl = DesignFlight(m, n, timer=timer, history=history, gamma0_rad=u.deg_to_rad(g0), velocity0_mps=v0,
+    fl = Flight(m, n, timer=timer, history=history, gamma0_rad=u.deg_to_rad(g0), velocity0_mps=v0,
                 density_scale=ds, mass_scale=ms, stop=stop, rtol=rtol, record=record, max_step_s=max_step_s)
     fl.run()
     Stats.trajectories += n

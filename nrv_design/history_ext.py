@@ -56,7 +56,7 @@ class BangBang(History):
     Every switch time is a time breakpoint (``next_breakpoint``): the integrator's steps end on it
     exactly. Separation and arming stay state / timer events of the flight; a switch that makes
     A_x jump through the arming level arms the g-switch at the switch instant (see
-    ``core.DesignFlight``)."""
+    ``nrv_sim.batch.Flight._check_jumps``)."""
 
     def __init__(self, codes_before, sw_before, codes_after, sw_after):
         def codes(c):

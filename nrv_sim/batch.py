@@ -273,6 +273,31 @@ class Flight:
             out.append(("peak_q", aux["qdot"], np.where(act, -1.0, 0.0)))
         return out
 
+    GRAZE_BAND_G = 1.0     # look inside a step when both ends are this close below/above the g-switch level
+
+    def _grazing(self, idx, t0, y0, hh, ks, g0, g1, d):
+        """A_x can touch the watch level inside a step with both ends on the same side (a graze,
+        e.g. a C_A history riding just below the threshold). For lanes near the level, sample the
+        step's continuous extension at x = 1/4, 1/2, 3/4; a sample across the level brackets the
+        crossing in [0, x h]. Returns (g at the bracket end, bracket length) per lane."""
+        near = (d != 0) & (d * g0 < 0) & (d * g1 < 0) & (np.minimum(np.abs(g0), np.abs(g1)) < self.GRAZE_BAND_G)
+        if not near.any():
+            return g1, hh
+        g1, hh = g1.copy(), hh.copy()
+        j = np.nonzero(near)[0]
+        level = self.timer.watch_level_g()[0][idx[j]]
+        for x in (0.25, 0.5, 0.75):
+            w = _P @ np.array([x, x * x, x ** 3, x ** 4])
+            yq = y0[:, j] + hh[j] * sum(w[i] * ks[i][:, j] for i in range(7) if i != 1)
+            gq = self.rhs(t0[j] + x * hh[j], yq, idx[j])[1]["ax_g"] - level
+            hit = (d[j] * gq >= 0) & (hh[j] == hh[j])
+            hit &= g1[j] * d[j] < 0                  # not already bracketed by an earlier sample
+            if hit.any():
+                k = j[hit]
+                g1[k] = gq[hit]
+                hh[k] = x * hh[k]
+        return g1, hh
+
     @staticmethod
     def _crossed(g0, g1, d):
         return ((d > 0) & (g0 < 0) & (g1 >= 0)) | ((d < 0) & (g0 > 0) & (g1 <= 0))
@@ -376,10 +401,13 @@ class Flight:
             which = np.full(a_idx.size, "", dtype=object)
             for nm, g0, d in f0:
                 g1, _ = f1[nm]
+                hb = hha
+                if nm == "gswitch":
+                    g1, hb = self._grazing(a_idx, t0a, y0a, hha, [k[:, ok] for k in ks_step], g0, g1, d)
                 cr = self._crossed(g0, g1, d)
                 if cr.any():
                     j = np.nonzero(cr)[0]
-                    s = self._locate(nm, t0a[j], y0a[:, j], self.k1[:, a_idx[j]], hha[j], a_idx[j], g0[j], g1[j], d[j])
+                    s = self._locate(nm, t0a[j], y0a[:, j], self.k1[:, a_idx[j]], hb[j], a_idx[j], g0[j], g1[j], d[j])
                     better = s < s_ev[j]
                     s_ev[j[better]] = s[better]
                     which[j[better]] = nm
@@ -465,6 +493,10 @@ class Flight:
         t = self.t[idx].copy()
         self.k1_ok[idx] = False
         if self.timer is not None:
+            # A_x just before the event: a jump of the control at a breakpoint (or any other
+            # discontinuity here) may take A_x through the g-switch level (see _check_jumps)
+            ax_left = self.rhs(t - 1e-9, self.y[:, idx], idx)[1]["ax_g"]
+        if self.timer is not None:
             nt = self.timer.next_time_s()[idx]
             due = nt <= t + TIME_TOL_S
             if due.any():
@@ -491,6 +523,24 @@ class Flight:
             j = idx[due]
             self._event(j, "timeout", self.t[j].copy())
             self.done[j] = True
+        if self.timer is not None:
+            self._check_jumps(idx, ax_left)
+
+    def _check_jumps(self, idx, ax_left):
+        """A_x jumped through the g-switch level at this instant (the control or the configuration
+        changed): that is a crossing at this instant, reported to the timer like any other."""
+        live = ~self.done[idx]
+        if not live.any():
+            return
+        j, axl = idx[live], ax_left[live]
+        level, direc = self.timer.watch_level_g()
+        d = direc[j].astype(float)
+        if not d.any():
+            return
+        axr = self._aux_at(j)["ax_g"]
+        cr = self._crossed(axl - level[j], axr - level[j], d)
+        if cr.any():
+            self._handle_timer_events(self.timer.on_crossing(j[cr], self.t[j[cr]].copy(), d[cr]))
 
     def _output_aux(self, lanes, y, aux):
         aux = dict(aux)

@@ -290,3 +290,33 @@ def test_outputs_interpolated_do_not_change_the_flight(mission):
     assert np.all(np.diff(a[:, 0]) > 0)
     assert np.allclose(a[:, 0], np.round(a[:, 0] / 0.01) * 0.01, atol=1e-12, rtol=0)   # on the 10 ms grid
     assert np.allclose(a[:, 1:], b[:, 1:], rtol=2e-6, atol=1e-3)
+
+
+def test_gswitch_sees_jumps_and_grazes(mission):
+    """The g-switch arms (a) when a C_A jump takes A_x through the level at a breakpoint, and
+    (b) when A_x only grazes the level inside one integrator step."""
+    ref = fly(mission, ca_before="min", ca_after="min", stop="separation", record=False).flight
+    t_arm_min = ref.ev_t["armed"][0]
+    # (a) C_A_min until t_b, C_A_max after: at t_b A_x jumps by C_max/C_min > 35/A_x(t_b)
+    t_b = t_arm_min - 0.3
+    edges = np.array([0.0, t_b, 100.0])
+    fl = Flight(mission, 1, timer=make_timer(mission, 1), history=PiecewiseFraction(edges, [[0.0, 1.0]]),
+                stop="separation").run()
+    assert fl.ev_t["armed"][0] == pytest.approx(t_b, abs=1e-9)
+    assert fl.ev_state["armed"]["ax_g"][0] >= mission.timer.threshold_g
+    # (b) a threshold between the largest A_x at the integrator's step ends and the true peak
+    # (found on a 0.1 ms grid of the continuous extension): A_x crosses it up and down inside
+    # one step; the step-end signs alone miss it
+    dense = []
+    steps = Flight(mission, 1, stop="separation", t_max_s=12.0, output_dt_s=1e-4, output_interpolate=True,
+                   on_output=lambda lanes, t, aux: dense.append(aux["ax_g"][0])).run()
+    at_steps, true_peak = float(steps.max_ax[0][0]), max(dense)
+    assert true_peak > at_steps + 1e-5
+    level = 0.5 * (at_steps + true_peak)
+    for band, arms in ((Flight.GRAZE_BAND_G, True), (0.0, False)):
+        fl = Flight(mission, 1, timer=make_timer(mission, 1, threshold_g=level), stop="separation", t_max_s=12.0)
+        fl.GRAZE_BAND_G = band
+        fl.run()
+        assert np.isfinite(fl.ev_t["armed"][0]) == arms
+        if arms:
+            assert abs(fl.ev_state["armed"]["ax_g"][0] - level) < 1e-6
