@@ -217,7 +217,6 @@ def resolve(args):
 
 # ----------------------------------------------------------------------------- the node
 def push(args, s: dict) -> int:
-    import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.node import Node
     from nrv_msgs.msg import TimerSettings
@@ -262,13 +261,7 @@ def push(args, s: dict) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        try:
-            ex.shutdown()
-        except Exception:  # noqa: BLE001
-            pass
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rc.teardown(node, ex)
     return code
 
 
@@ -309,12 +302,5 @@ def main(argv=None) -> int:
             rclpy.shutdown()
 
 
-def _main_entry() -> int:
-    try:
-        return main()
-    except KeyboardInterrupt:   # SIGINT before rclpy installed its handler (still importing)
-        return 0
-
-
 if __name__ == "__main__":
-    sys.exit(_main_entry())
+    sys.exit(rc.main_entry(main))

@@ -100,15 +100,36 @@ def _starts(opt: InnerOptions):
     return np.array(X), np.array(S)
 
 
-def _stencil(m, design: Design, X, signs, opt: InnerOptions):
+class DesignRows:
+    """One design per row of X (several designs' inner problems in one batched BFGS)."""
+
+    def __init__(self, designs):
+        self.designs = list(designs)
+
+    def take(self, idx):
+        return DesignRows([self.designs[i] for i in idx])
+
+    def lanes(self, per):
+        f = lambda k: np.repeat([getattr(d, k) for d in self.designs], per)  # noqa: E731
+        return f("gamma0_deg"), f("t_sep_s"), f("t_cd_s"), f("threshold_g")
+
+
+def _design_lanes(design, K, per):
+    if isinstance(design, DesignRows):
+        return design.lanes(per)
+    return design.gamma0_deg, design.t_sep_s, design.t_cd_s, design.threshold_g
+
+
+def _stencil(m, design, X, signs, opt: InnerOptions):
     """J = -sign q/Q_REF and its central-difference gradient for the rows of X, one batch."""
     K, P = X.shape
     h = opt.fd_step
     E = np.eye(P)
     rows = [X[:, None, :], X[:, None, :] + h * E[None], X[:, None, :] - h * E[None]]
     L = np.concatenate(rows, axis=1).reshape(-1, P)          # (K*(2P+1), P)
-    fl = fly(m, history_from_b(L, opt.degree), gamma0_deg=design.gamma0_deg, t_sep_s=design.t_sep_s,
-             t_cd_s=design.t_cd_s, threshold_g=design.threshold_g, rtol=opt.rtol, n=L.shape[0])
+    g0, ts, tc, th = _design_lanes(design, K, 2 * P + 1)
+    fl = fly(m, history_from_b(L, opt.degree), gamma0_deg=g0, t_sep_s=ts,
+             t_cd_s=tc, threshold_g=th, rtol=opt.rtol, n=L.shape[0])
     q = fl.ev_state["chute_deploy"]["q_pa"].reshape(K, 2 * P + 1) / Q_REF_PA
     Jall = -signs[:, None] * q
     J = Jall[:, 0]
@@ -147,7 +168,7 @@ def bfgs_batched(m, design, X0, signs, opt: InnerOptions, progress=None):
         cap = np.minimum(1.0, 1.0 / np.maximum(np.abs(d).max(axis=1), 1e-12))
         step = (alpha[ia] * cap)[:, None] * d
         Xt = X[ia] + step
-        Jt, Gt, nl = _stencil(m, design, Xt, signs[ia], opt)
+        Jt, Gt, nl = _stencil(m, design.take(ia) if isinstance(design, DesignRows) else design, Xt, signs[ia], opt)
         lanes += nl
         ok = Jt <= J[ia] + 1e-4 * alpha[ia] * cap * slope
         for j, k in enumerate(ia):
@@ -209,6 +230,38 @@ def solve_inner(m, design: Design, opt: InnerOptions | None = None, progress=Non
             local.append(e)
     checks = between_check(m, design, best, rtol=opt.rtol)
     return InnerResult(design, best, local, checks, Stats.batches - b0, lanes + K + 4)
+
+
+def solve_inner_many(m, designs, opt: InnerOptions | None = None):
+    """The sin^2 inner problems of several designs as one batched BFGS (rows = design x start x
+    sense); returns [{"max": Extremal, "min": Extremal}] per design (altitudes above ground)."""
+    opt = opt or InnerOptions()
+    X1, s1 = _starts(opt)
+    n = len(designs)
+    X0 = np.tile(X1, (n, 1))
+    signs = np.tile(s1, n)
+    rows = DesignRows([d for d in designs for _ in range(len(s1))])
+    X, J, G, its, lanes = bfgs_batched(m, rows, X0, signs, opt)
+    g0, ts, tc, th = rows.lanes(1)
+    fl = fly(m, history_from_b(X, opt.degree), gamma0_deg=g0, t_sep_s=ts, t_cd_s=tc, threshold_g=th,
+             rtol=opt.rtol, record=True, n=X.shape[0])
+    st = fl.ev_state["chute_deploy"]
+    out = []
+    for i in range(n):
+        best = {}
+        for k in range(i * len(s1), (i + 1) * len(s1)):
+            sense = "max" if signs[k] > 0 else "min"
+            q = float(st["q_pa"][k])
+            if not np.isfinite(q):
+                continue
+            if sense not in best or (q > best[sense].q_pa if sense == "max" else q < best[sense].q_pa):
+                best[sense] = Extremal(sense, X[k].copy(), to_paper(X[k], opt.degree), q,
+                                       float(st["altitude_m"][k] - m.criteria.ground_altitude_m), int(its[k]),
+                                       float(np.abs(G[k]).max()), classify_fraction(fl.trajectory(k)),
+                                       float(fl.ev_t["armed"][k]), float(fl.ev_t["separation"][k]),
+                                       float(fl.ev_t["chute_deploy"][k]), k)
+        out.append(best)
+    return out
 
 
 def between_check(m, design: Design, best: dict, rtol=1e-8) -> dict:

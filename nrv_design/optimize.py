@@ -22,6 +22,7 @@ from nrv_sim.errors import InputError
 
 from .core import PAPER, Design, Progress, Stats, Timer
 
+MULTISTARTS = ((-25.0, 4.8, 6.5), (-29.5, 2.4, 9.0))
 PAPER_TABLE3 = {"gamma0_deg": -27.55, "t_sep_s": 2.5, "t_cd_s": 8.14, "q_max_psf": 2460.0, "q_min_psf": 730.0,
                 "h_deploy_ft": 6000.0}
 
@@ -56,6 +57,16 @@ def build_parser():
                    help="bounds on t_cd [s] (default 0.5 30)")
     g.add_argument("--h-min-ft", type=float, default=1500.0, help="minimum deployment altitude [ft] (default 1500)")
     g.add_argument("--outer-maxiter", type=int, default=40, help="SLSQP iterations (default 40)")
+    g.add_argument("--multistart", action="store_true",
+                   help="also start the outer SLSQP at gamma0 = -25 deg (t_sep 4.8, t_cd 6.5 s) and -29.5 deg "
+                        "(2.4, 9.0 s), in lockstep (one batch per round); the best feasible answer wins. "
+                        "Default for --objective minimax/margin")
+    g.add_argument("--nested", action="store_true",
+                   help="also run the full nested min-max (inner worst case re-solved at every outer "
+                        "evaluation; ~1-2 min) and store it in the design file (verification.nested)")
+    g.add_argument("--nested-inner", choices=("bangbang", "sin2"), default="bangbang",
+                   help="inner solver of --nested: bang-bang switch times (default) or the sin^2 method")
+    g.add_argument("--nested-maxiter", type=int, default=6, help="SLSQP iterations of --nested (default 6)")
     g = p.add_argument_group("inner problems (sin^2 method)")
     g.add_argument("--degree", type=int, default=2, help="polynomial degree per segment (paper: 2)")
     g.add_argument("--starts", type=int, default=1, help="random starts per problem beside the mid-bound start (default 1)")
@@ -104,7 +115,7 @@ def _check(args):
         bad("--threshold-g", args.threshold_g, "must be in [5, 100]")
     if not (0 <= args.degree <= 6):
         bad("--degree", args.degree, "must be in [0, 6]")
-    if args.starts < 0 or args.inner_maxiter < 1 or args.outer_maxiter < 1:
+    if args.starts < 0 or args.inner_maxiter < 1 or args.outer_maxiter < 1 or args.nested_maxiter < 1:
         bad("--starts/--inner-maxiter/--outer-maxiter", (args.starts, args.inner_maxiter, args.outer_maxiter), "must be >= 0 / >= 1")
     if not (1e-12 <= args.rtol <= 1e-3):
         bad("--rtol", args.rtol, "must be in [1e-12, 1e-3]")
@@ -157,7 +168,8 @@ def run(args, progress):
     oopt = OuterOptions(objective=args.objective, q_d_psf=args.q_d_psf, window_psf=tuple(args.window_psf),
                         gamma0_bounds_deg=tuple(args.gamma0_range_deg), t_cd_bounds_s=tuple(args.t_cd_range_s),
                         h_min_ft=args.h_min_ft, threshold_g=args.threshold_g, rtol=args.rtol,
-                        maxiter=args.outer_maxiter, uncertainty={k: v for k, v in unc.items() if v})
+                        maxiter=args.outer_maxiter, uncertainty={k: v for k, v in unc.items() if v},
+                        starts=(MULTISTARTS if (args.multistart or args.objective != "G") else ()))
     res = {}
     inner0 = None
     if not args.skip_initial_inner:
@@ -194,7 +206,9 @@ def run(args, progress):
                       "q_min_psf": outer.q_min_psf, "q_min_pa": u.psf_to_pa(outer.q_min_psf),
                       "h_deploy_q_max_ft": outer.h_max_ft, "h_deploy_q_max_m": u.ft_to_m(outer.h_max_ft),
                       "h_deploy_q_min_ft": outer.h_min_ft, "h_deploy_q_min_m": u.ft_to_m(outer.h_min_ft),
-                      "structure": {"q_max": {"before": "max", "after": "min"}, "q_min": {"before": "min", "after": "max"}}},
+                      "structure": {"q_max": {"before": "max", "after": "min"}, "q_min": {"before": "min", "after": "max"}},
+                      "source": "boundary_structure (paper's decomposition; NOT the true worst case: "
+                                "run --bangbang for it, docs/design.md)"},
         "G": outer.G,
         "extremals": {"max": _ext_dict(inner1.best["max"], cs.get("sin2_max")),
                       "min": _ext_dict(inner1.best["min"], cs.get("sin2_min")),
@@ -219,7 +233,7 @@ def run(args, progress):
         with Timer("figures"):
             figures(fl_v, args.figures)
     bb = None
-    if args.bangbang or args.maps:
+    if args.bangbang or args.maps or args.nested:
         with Timer("bangbang"):
             progress("inner problems with bang-bang switch times at the optimum")
             from .bangbang import BBProblem, solve_bangbang, verify_bangbang
@@ -227,6 +241,28 @@ def run(args, progress):
             bcs, _ = verify_bangbang(m, bb, max_step_s=0.02)
             doc["extremals"]["bang_bang"] = {r.problem.sense: {**r.describe(), "pontryagin": _cs_dict(c)}
                                              for r, c in zip(bb, bcs)}
+            _honest_predicted(doc, bb, args.q_d_psf)
+            path = designfile.write_design(doc, args.out)
+    nested = None
+    if args.nested:
+        with Timer("nested"):
+            progress(f"nested min-max (inner: {args.nested_inner} re-solved at every outer evaluation)")
+            from .nested import InnerSettings, solve_nested, true_worst_case
+            nopt = OuterOptions(**{**vars(oopt), "maxiter": args.nested_maxiter, "uncertainty": {}})
+            nr = solve_nested(m, start, nopt, InnerSettings(kind=args.nested_inner), progress=progress)
+            progress("true (bang-bang) worst case of both designs")
+            tw = true_worst_case(m, [d, nr.design], opt=nopt)
+            nested = {"inner": args.nested_inner, "design": nr.design.as_dict(),
+                      "q_max_psf": nr.q_max_psf, "q_min_psf": nr.q_min_psf, "G": nr.G,
+                      "h_deploy_q_max_ft": nr.h_max_ft, "h_deploy_q_min_ft": nr.h_min_ft,
+                      "peak_q_delay_s": nr.peak_delay_s, "active_constraints": nr.active,
+                      "q_max_boundary_psf": nr.extra["q_max_boundary_psf"],
+                      "q_min_boundary_psf": nr.extra["q_min_boundary_psf"],
+                      "inner_at_optimum": nr.extra["inner_at_optimum"], "starts": nr.starts,
+                      "slsqp": {"success": nr.success, "message": nr.message, "iterations": nr.iterations,
+                                "evaluations": nr.extra["evaluations"]},
+                      "true_worst_case": {"decomposition_design": tw[0], "nested_design": tw[1]}}
+            doc["verification"]["nested"] = nested
             path = designfile.write_design(doc, args.out)
     maps = None
     if args.maps:
@@ -239,9 +275,31 @@ def run(args, progress):
             rows = structure_map(m, d, outpath=_P(args.maps) / "design_structure_map.png", progress=progress)
             maps = {"sensitivity": {k: v["path"] for k, v in sm.items()}, "structure": rows}
     wall = time.perf_counter() - t_start
-    res = {"doc": doc, "outer": outer, "bb": bb, "maps": maps, "inner0": inner0, "inner1": inner1, "cs": cs, "wall_s": wall,
+    res = {"doc": doc, "outer": outer, "bb": bb, "nested": nested, "maps": maps, "inner0": inner0, "inner1": inner1, "cs": cs, "wall_s": wall,
            "path": str(path), "same": same}
     return res
+
+
+def _honest_predicted(doc, bb, q_d):
+    """predicted = the worst case actually found (bang-bang, or the boundary structure if that is
+    more extreme); the paper-structure numbers stay under predicted.boundary_structure."""
+    pr = doc["predicted"]
+    bs = pr.get("boundary_structure") or {k: pr[k] for k in list(pr) if k != "source"}
+    bmax, bmin = bb
+    qx = max(bmax.q_psf, bs["q_max_psf"])
+    qn = min(bmin.q_psf, bs["q_min_psf"])
+    hx = bmax.altitude_m if bmax.q_psf >= bs["q_max_psf"] else bs["h_deploy_q_max_m"]
+    hn = bmin.altitude_m if bmin.q_psf <= bs["q_min_psf"] else bs["h_deploy_q_min_m"]
+    doc["predicted"] = {
+        "source": "bang_bang (true worst case found: switch-time extremals, arming instant as a control)",
+        "q_max_psf": qx, "q_max_pa": u.psf_to_pa(qx), "q_min_psf": qn, "q_min_pa": u.psf_to_pa(qn),
+        "h_deploy_q_max_ft": u.m_to_ft(hx), "h_deploy_q_max_m": hx,
+        "h_deploy_q_min_ft": u.m_to_ft(hn), "h_deploy_q_min_m": hn,
+        "G": (qx - q_d) ** 2 + (qn - q_d) ** 2,
+        "structure": {"q_max": {"before": "/".join(bmax.describe()["codes_before"]), "after": "min"},
+                      "q_min": {"before": "/".join(bmin.describe()["codes_before"]), "after": "max"}},
+        "boundary_structure": {**bs, "source": "paper's boundary structure (max/min, min/max): what the design optimised"},
+    }
 
 
 def figures(fl, outdir):
@@ -277,6 +335,10 @@ def json_summary(r) -> dict:
         "bang_bang": ({k: {kk: v[kk] for kk in ("q_psf", "codes_before", "switch_before_s", "codes_after", "t_arm_s",
                                                  "arm_by_jump")} | {"pontryagin_agreement": v["pontryagin"]["agreement"]}
                        for k, v in ex["bang_bang"].items()} if "bang_bang" in ex else None),
+        "predicted_source": doc["predicted"].get("source"),
+        "boundary_structure": doc["predicted"].get("boundary_structure"),
+        "outer_starts": r["outer"].starts or None,
+        "nested": r.get("nested"),
         "design_file": r["path"],
         "trajectories": Stats.trajectories, "batches": Stats.batches,
         "phase_s": dict(Stats.phases), "wall_s": r["wall_s"],
@@ -327,6 +389,32 @@ def report(r) -> str:
                      f"{qb[s_]:.1f}); before sep {'/'.join(e['codes_before'])} switches "
                      f"{', '.join(f'{x:.4f}' for x in e['switch_before_s'])} s; arming {e['t_arm_s']:.4f} s; "
                      f"Pontryagin {100 * e['pontryagin']['agreement']:.2f} %")
+    if len(o.starts) > 1:
+        L.append("")
+        L.append("== Outer multi-start (lockstep) ==")
+        for st in o.starts:
+            L.append(f"  start {st['start']} -> gamma0 {st['end'][0]:.3f}, t_sep {st['end'][1]:.3f}, t_cd {st['end'][2]:.3f}: "
+                     f"q {st['q_min_psf']:.1f}..{st['q_max_psf']:.1f} psf, G {st['G']:.4g}, objective {st['value']:.4g}"
+                     f"{'' if st['feasible'] else ' (INFEASIBLE)'}")
+    if r.get("bb"):
+        p_ = doc["predicted"]
+        L.append(f"  predicted worst case in the design file (bang-bang): q {p_['q_min_psf']:.1f}..{p_['q_max_psf']:.1f} psf, "
+                 f"G {p_['G']:.4g} (boundary structure: {p_['boundary_structure']['q_min_psf']:.1f}.."
+                 f"{p_['boundary_structure']['q_max_psf']:.1f})")
+    if r.get("nested"):
+        n_ = r["nested"]
+        tw = n_["true_worst_case"]
+        L.append("")
+        L.append(f"== Nested min-max (inner {n_['inner']} re-solved at every evaluation) vs decomposition ==")
+        L.append(f"  {'':22s} {'gamma0':>8s} {'t_sep':>7s} {'t_cd':>7s} {'q_min':>7s} {'q_max':>7s} {'G':>10s} "
+                 f"{'true q_min':>10s} {'true q_max':>10s} {'true G':>10s} {'peak delay':>10s}")
+        for name, dd, q1, q2, G, t in (("decomposition", o.design.as_dict(), o.q_min_psf, o.q_max_psf, o.G, tw["decomposition_design"]),
+                                       ("nested", n_["design"], n_["q_min_psf"], n_["q_max_psf"], n_["G"], tw["nested_design"])):
+            L.append(f"  {name:22s} {dd['gamma0_deg']:8.3f} {dd['t_sep_s']:7.3f} {dd['t_cd_s']:7.3f} {q1:7.1f} {q2:7.1f} "
+                     f"{G:10.4g} {t['q_min_psf']:10.1f} {t['q_max_psf']:10.1f} {t['G']:10.4g} {t['peak_q_delay_s']:10.3f}"
+                     f"{'' if t['t_sep_after_peak_q'] else '  (t_sep < delay!)'}")
+        L.append(f"  nested active constraints: {', '.join(n_['active_constraints']) or 'none'}; SLSQP {n_['slsqp']['message']} "
+                 f"({n_['slsqp']['iterations']} iterations, {n_['slsqp']['evaluations']} batched evaluations)")
     if r.get("maps"):
         from .maps import structure_table
         L.append("")

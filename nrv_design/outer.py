@@ -45,6 +45,7 @@ class OuterOptions:
     rtol: float = 1e-7
     maxiter: int = 40
     structure: tuple = (("max", "min"), ("min", "max"))   # (before, after) for q_max, q_min
+    starts: tuple = ()                    # extra starting designs (gamma0, t_sep, t_cd), run in lockstep
     uncertainty: dict = field(default_factory=dict)      # corner scales, see worst_case_lanes
 
 
@@ -64,6 +65,8 @@ class OuterResult:
     iterations: int
     evaluations: int
     history: list
+    starts: list = field(default_factory=list)     # per start: (start z, final z, objective, feasible)
+    extra: dict = field(default_factory=dict)
 
 
 def corners(unc: dict):
@@ -85,6 +88,7 @@ class Evaluator:
         self.cache = {}
         self.n_eval = 0
         self.corners = corners(opt.uncertainty)
+        self.step = STEP
 
     def batch(self, Z):
         """q_max, q_min (psf), h (ft) of each extremal, peak delay (s) for rows of Z, one batch.
@@ -124,24 +128,151 @@ class Evaluator:
         return {"q_max": qx.max(axis=1), "q_min": qn.min(axis=1), "h_max": hx.min(axis=1),
                 "h_min": hn.min(axis=1), "delay": np.nanmax(delay[:, 2 * C:], axis=1), "fl": fl}
 
-    def stencil(self, z):
-        key = tuple(np.round(z, 12))
-        if key in self.cache:
-            return self.cache[key]
-        Z = [z] + [z + s * e for s, e in zip(STEP, np.eye(3))] + [z - s * e for s, e in zip(STEP, np.eye(3))]
-        r = self.batch(np.array(Z))
+    def points(self, z):
+        S = self.step
+        return [z] + [z + s * e for s, e in zip(S, np.eye(3))] + [z - s * e for s, e in zip(S, np.eye(3))]
+
+    def from_batch(self, r, k0):
+        """The stencil dict of the 7 rows k0..k0+6 of a batch result."""
+        S = self.step
         out = {}
         for name in ("q_max", "q_min", "h_max", "h_min", "delay"):
-            v = r[name]
+            v = r[name][k0:k0 + 7]
             out[name] = float(v[0])
-            out["d" + name] = (v[1:4] - v[4:7]) / (2 * STEP)
-        self.cache[key] = out
+            out["d" + name] = (v[1:4] - v[4:7]) / (2 * S)
         return out
 
+    @staticmethod
+    def key(z):
+        return tuple(np.round(np.asarray(z, float), 12))
 
-def solve_outer(m, start: Design, opt: OuterOptions | None = None, progress=None) -> OuterResult:
+    def stencil(self, z):
+        key = self.key(z)
+        if key not in self.cache:
+            self.cache[key] = self.from_batch(self.batch(np.array(self.points(z))), 0)
+        return self.cache[key]
+
+    def stencils(self, zs):
+        """Several stencils as ONE batch (the lockstep multi-start)."""
+        todo = [z for z in zs if self.key(z) not in self.cache]
+        uniq = {self.key(z): z for z in todo}
+        if uniq:
+            pts = np.array([p for z in uniq.values() for p in self.points(z)])
+            r = self.batch(pts)
+            for j, k in enumerate(uniq):
+                self.cache[k] = self.from_batch(r, 7 * j)
+        return [self.cache[self.key(z)] for z in zs]
+
+
+class _Lockstep:
+    """Stencil requests of several SLSQP threads answered together (one batch per round)."""
+
+    def __init__(self, ev, n):
+        import threading
+        self.ev, self.n = ev, n
+        self.req, self.ans, self.done = [None] * n, [None] * n, [False] * n
+        self.cv = threading.Condition()
+
+    def stencil(self, i, z):
+        k = self.ev.key(z)
+        if k in self.ev.cache:
+            return self.ev.cache[k]
+        with self.cv:
+            self.req[i] = np.array(z, float)
+            self.cv.notify_all()
+            while self.ans[i] is None:
+                self.cv.wait()
+            a, self.ans[i] = self.ans[i], None
+        return a
+
+    def finish(self, i):
+        with self.cv:
+            self.done[i] = True
+            self.cv.notify_all()
+
+    def serve(self):
+        while True:
+            with self.cv:
+                while not all(self.done[i] or self.req[i] is not None for i in range(self.n)):
+                    self.cv.wait()
+                pend = [i for i in range(self.n) if self.req[i] is not None]
+                if not pend:
+                    return
+                zs = [self.req[i] for i in pend]
+            try:
+                res = self.ev.stencils(zs)
+            except BaseException as e:          # hand the error to every waiting thread
+                res = [e] * len(pend)
+            with self.cv:
+                for i, r in zip(pend, res):
+                    self.ans[i], self.req[i] = r, None
+                self.cv.notify_all()
+
+
+def objective_value(opt: OuterOptions, q_max, q_min):
+    """The outer objective on its own scale: G [psf^2]; minimax: max |q - q_d| [psf] (smaller is
+    better); margin: min distance of [q_min, q_max] inside the window [psf] (larger is better)."""
+    qd = opt.q_d_psf
+    lo_w, hi_w = opt.window_psf
+    if opt.objective == "minimax":
+        return max(q_max - qd, qd - q_min)
+    if opt.objective == "margin":
+        return min(q_min - lo_w, hi_w - q_max)
+    return (q_max - qd) ** 2 + (q_min - qd) ** 2
+
+
+def _better(opt, a, b):
+    return a > b if opt.objective == "margin" else a < b
+
+
+def solve_outer(m, start: Design, opt: OuterOptions | None = None, progress=None, evaluator=None) -> OuterResult:
+    """SLSQP from ``start`` and from every ``opt.starts`` design, in lockstep (the pending stencils
+    of all starts are ONE batch); the best feasible answer on the objective's own scale wins."""
     opt = opt or OuterOptions()
-    ev = Evaluator(m, opt)
+    ev = evaluator or Evaluator(m, opt)
+    z0s = [np.array([start.gamma0_deg, start.t_sep_s, start.t_cd_s], float)] + [np.array(z, float) for z in opt.starts]
+    if len(z0s) == 1:
+        results = [_slsqp(ev, ev.stencil, z0s[0], opt, progress, 0)]
+    else:
+        import threading
+        ls = _Lockstep(ev, len(z0s))
+        results = [None] * len(z0s)
+
+        def worker(i):
+            def get(z):
+                a = ls.stencil(i, z)
+                if isinstance(a, BaseException):
+                    raise a
+                return a
+            try:
+                results[i] = _slsqp(ev, get, z0s[i], opt, progress, i)
+            except BaseException as e:     # noqa: BLE001
+                results[i] = e
+            finally:
+                ls.finish(i)
+        th = [threading.Thread(target=worker, args=(i,), daemon=True) for i in range(len(z0s))]
+        for t in th:
+            t.start()
+        ls.serve()
+        for t in th:
+            t.join()
+        for r in results:
+            if isinstance(r, BaseException):
+                raise r
+    feas = [r for r in results if r.extra["feasible"]] or results
+    best = feas[0]
+    for r in feas[1:]:
+        if _better(opt, r.extra["value"], best.extra["value"]):
+            best = r
+    best.starts = [{"start": z.tolist(), "end": [r.design.gamma0_deg, r.design.t_sep_s, r.design.t_cd_s],
+                    "value": r.extra["value"], "G": r.G, "q_max_psf": r.q_max_psf, "q_min_psf": r.q_min_psf,
+                    "feasible": r.extra["feasible"], "iterations": r.iterations, "success": r.success}
+                   for z, r in zip(z0s, results)]
+    best.evaluations = ev.n_eval
+    return best
+
+
+def _slsqp(ev, stencil, z0, opt: OuterOptions, progress, tag) -> OuterResult:
     qd = opt.q_d_psf
     lo_w, hi_w = opt.window_psf
     epi = opt.objective in ("minimax", "margin")
@@ -152,21 +283,21 @@ def solve_outer(m, start: Design, opt: OuterOptions | None = None, progress=None
 
     def fun(x):
         z, s = split(x)
-        r = ev.stencil(z)
+        r = stencil(z)
         if epi:
             return s if opt.objective == "minimax" else -s
         return ((r["q_max"] - qd) ** 2 + (r["q_min"] - qd) ** 2) / SCALE ** 2
 
     def jac(x):
         z, s = split(x)
-        r = ev.stencil(z)
+        r = stencil(z)
         if epi:
             return np.array([0, 0, 0, 1.0 if opt.objective == "minimax" else -1.0])
         return (2 * (r["q_max"] - qd) * r["dq_max"] + 2 * (r["q_min"] - qd) * r["dq_min"]) / SCALE ** 2
 
     def cons(x):
         z, s = split(x)
-        r = ev.stencil(z)
+        r = stencil(z)
         c = [z[1] - r["delay"], (r["h_max"] - opt.h_min_ft) / SCALE, (r["h_min"] - opt.h_min_ft) / SCALE]
         if opt.objective == "minimax":
             c += [s - (r["q_max"] - qd) / SCALE, s - (qd - r["q_min"]) / SCALE]
@@ -176,7 +307,7 @@ def solve_outer(m, start: Design, opt: OuterOptions | None = None, progress=None
 
     def cjac(x):
         z, s = split(x)
-        r = ev.stencil(z)
+        r = stencil(z)
         rows = [np.array([0, 1.0, 0]) - r["ddelay"], r["dh_max"] / SCALE, r["dh_min"] / SCALE]
         if epi:
             rows = [np.append(v, 0.0) for v in rows]
@@ -188,20 +319,23 @@ def solve_outer(m, start: Design, opt: OuterOptions | None = None, progress=None
 
     def cb(x):
         z, _ = split(x)
-        r = ev.stencil(z)
+        r = stencil(z)
         hist.append((z.tolist(), r["q_max"], r["q_min"]))
         if progress:
-            progress(f"outer iteration {len(hist)}: gamma0 {z[0]:.3f} deg, t_sep {z[1]:.3f} s, t_cd {z[2]:.3f} s, "
-                     f"q_max {r['q_max']:.0f}, q_min {r['q_min']:.0f} psf")
+            progress(f"outer iteration {len(hist)} (start {tag}): gamma0 {z[0]:.3f} deg, t_sep {z[1]:.3f} s, "
+                     f"t_cd {z[2]:.3f} s, q_max {r['q_max']:.0f}, q_min {r['q_min']:.0f} psf")
 
-    z0 = np.array([start.gamma0_deg, start.t_sep_s, start.t_cd_s], float)
-    # start feasible in t_sep (separation after peak q)
-    r0 = ev.stencil(z0)
-    z0[1] = max(z0[1], r0["delay"] + 0.01)
+    z0 = np.array(z0, float)
     bounds = [opt.gamma0_bounds_deg, opt.t_sep_bounds_s, opt.t_cd_bounds_s]
+    z0 = np.clip(z0, [b[0] for b in bounds], [b[1] for b in bounds])
+    # start feasible in t_sep (separation after peak q)
+    r0 = stencil(z0)
+    if z0[1] < r0["delay"] + 0.01:
+        z0[1] = r0["delay"] + 0.01
+        r0 = stencil(z0)
     x0 = z0
     if epi:
-        r0 = ev.stencil(z0)
+        # the epigraph variable starts ON its constraint (feasible start)
         s0 = (max(r0["q_max"] - qd, qd - r0["q_min"]) if opt.objective == "minimax"
               else min(r0["q_min"] - lo_w, hi_w - r0["q_max"])) / SCALE
         x0 = np.append(z0, s0)
@@ -210,9 +344,21 @@ def solve_outer(m, start: Design, opt: OuterOptions | None = None, progress=None
                    constraints=[{"type": "ineq", "fun": cons, "jac": cjac}],
                    options={"maxiter": opt.maxiter, "ftol": 1e-10})
     z, _ = split(sol.x)
-    r = ev.stencil(z)
+    # the answer is the best FEASIBLE point seen (SLSQP's last iterate, or an earlier one when the
+    # iteration limit stopped it on an infeasible or worse point)
+    cand = [z] + [np.array(h[0]) for h in hist] + [z0]
+    best, bv, bf = None, None, None
+    for zc in cand:
+        r = stencil(zc)
+        c = np.array([zc[1] - r["delay"], r["h_max"] - opt.h_min_ft, r["h_min"] - opt.h_min_ft])
+        f = bool(np.all(c >= -1e-3))
+        v = objective_value(opt, r["q_max"], r["q_min"])
+        if best is None or (f and not bf) or (f == bf and _better(opt, v, bv)):
+            best, bv, bf = zc, v, f
+    z = best
+    r = stencil(z)
     G = (r["q_max"] - qd) ** 2 + (r["q_min"] - qd) ** 2
-    c = cons(sol.x)
+    c = np.array([z[1] - r["delay"], (r["h_max"] - opt.h_min_ft) / SCALE, (r["h_min"] - opt.h_min_ft) / SCALE])
     active = []
     names = ["gamma0_deg", "t_sep_s", "t_cd_s"]
     for i, (lo, hi) in enumerate(bounds[:3]):
@@ -229,4 +375,5 @@ def solve_outer(m, start: Design, opt: OuterOptions | None = None, progress=None
     return OuterResult(d, r["q_max"], r["q_min"], r["h_max"], r["h_min"], float(G), r["delay"], active,
                        {"t_sep_minus_peak_delay_s": float(c[0]), "h_max_margin_ft": float(c[1] * SCALE),
                         "h_min_margin_ft": float(c[2] * SCALE)},
-                       bool(sol.success), str(sol.message), int(sol.nit), ev.n_eval, hist)
+                       bool(sol.success), str(sol.message), int(sol.nit), ev.n_eval, hist,
+                       extra={"feasible": bf, "value": float(bv)})

@@ -36,7 +36,6 @@ Run ``python -m nrv_sim.aero_buildup`` to rebuild the tables from
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import hashlib
 import json
 import math
@@ -250,7 +249,6 @@ def main(argv=None):
     ap.add_argument("--calibrate", action="store_true", help="re-fit the calibrated parameters to the paper's results first")
     args = ap.parse_args(argv)
     params = load_params(args.params)
-    from .config import load_mission
     vehicle = load_vehicle(DATA_DIR / "vehicle_nrv.yaml")
     from .config import Initial
     ini = Initial(u.ft_to_m(100000.0), u.fps_to_mps(19104.0), u.deg_to_rad(-27.55))

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import units as u
-from .batch import EVENT_NAMES, PHASE_NAMES, Flight
+from .batch import PHASE_NAMES, Flight
 from .config import Mission
 from .history import BoundSelect, History
 

@@ -191,3 +191,27 @@ class Heartbeat:
         import time
         t = self.last_seen.get(other)
         return math.inf if t is None else time.monotonic() - t
+
+
+# --- node lifetime ------------------------------------------------------------------------------
+def teardown(node, executor=None) -> None:
+    """Stop the executor, destroy the node and shut rclpy down (safe to call more than once)."""
+    import rclpy
+    if executor is not None:
+        try:
+            executor.shutdown()
+        except Exception:  # noqa: BLE001 - shutting down anyway
+            pass
+    if node is not None:
+        node.destroy_node()
+    if rclpy.ok():
+        rclpy.shutdown()
+
+
+def main_entry(main) -> int:
+    """``python -m`` entry: a SIGINT that arrives before rclpy installed its handler (while the
+    node is still importing) is a clean stop, not a traceback."""
+    try:
+        return main()
+    except KeyboardInterrupt:
+        return 0

@@ -651,23 +651,9 @@ def main(argv=None) -> int:
         else:
             raise
     finally:
-        if node is not None:
-            try:
-                node.ex.shutdown()
-            except Exception:  # noqa: BLE001
-                pass
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rc.teardown(node, node.ex if node is not None else None)
     return code
 
 
-def _main_entry() -> int:
-    try:
-        return main()
-    except KeyboardInterrupt:   # SIGINT before rclpy installed its handler (still importing)
-        return 0
-
-
 if __name__ == "__main__":
-    sys.exit(_main_entry())
+    sys.exit(rc.main_entry(main))

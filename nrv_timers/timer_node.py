@@ -46,7 +46,6 @@ def _f(x) -> float:
 
 
 def make_node(args):
-    import rclpy
     from rclpy.node import Node
     from nrv_msgs.msg import TimerCommand, TimerStatus, VehicleState
     from nrv_msgs.msg import TimerSettings as TimerSettingsMsg
@@ -197,7 +196,6 @@ def make_node(args):
 
 def spin_node(node) -> int:
     """Spin until shutdown (SIGINT/SIGTERM handled by rclpy); returns the exit status."""
-    import rclpy
     from rclpy.executors import ExternalShutdownException
     # SingleThreadedExecutor: rclpy 7.1's experimental EventsExecutor does not fire timers in spin()
     # (no heartbeat), measured here.
@@ -209,13 +207,7 @@ def spin_node(node) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        try:
-            ex.shutdown()
-        except Exception:  # noqa: BLE001
-            pass
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rc.teardown(node, ex)
     return 0
 
 
@@ -235,12 +227,5 @@ def main(argv=None) -> int:
     return spin_node(node)
 
 
-def _main_entry() -> int:
-    try:
-        return main()
-    except KeyboardInterrupt:   # SIGINT before rclpy installed its handler (still importing)
-        return 0
-
-
 if __name__ == "__main__":
-    sys.exit(_main_entry())
+    sys.exit(rc.main_entry(main))

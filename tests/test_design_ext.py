@@ -106,3 +106,42 @@ def test_uncertainty_corners_widen(m):
         r = Evaluator(m, OuterOptions(uncertainty=unc)).batch(z)
         assert r["q_max"][0] >= base["q_max"][0] - 1e-6 and r["q_min"][0] <= base["q_min"][0] + 1e-6, unc
         assert r["q_max"][0] - r["q_min"][0] > base["q_max"][0] - base["q_min"][0] + 1.0, unc
+
+
+def test_nested_coarse_beats_decomposition_on_true_worst_case(m):
+    """Full nested min-max (bang-bang inner re-solved at every outer evaluation), coarse: started
+    at the decomposition's design, two SLSQP iterations. Its true (bang-bang) worst-case G must not
+    exceed the decomposition design's, and it must respect separation-after-peak-q for the
+    worst-case histories (which the decomposition design does not: their arming comes earlier)."""
+    from nrv_design.nested import InnerSettings, solve_nested, true_worst_case
+    from nrv_design.outer import OuterOptions
+    opt = OuterOptions(maxiter=2)
+    nr = solve_nested(m, D, opt, InnerSettings(grid=5, rounds_cold=7, rounds_warm=5))
+    tw_dec, tw_nest = true_worst_case(m, [D, nr.design], grid=5, rounds=8, opt=opt)
+    assert tw_nest["G"] <= tw_dec["G"] * (1 + 1e-3)
+    assert tw_nest["q_max_psf"] >= tw_nest["q_max_boundary_psf"] and tw_nest["q_min_psf"] <= tw_nest["q_min_boundary_psf"]
+    assert nr.design.t_sep_s >= nr.peak_delay_s - 1e-3
+    assert not tw_dec["t_sep_after_peak_q"]          # the finding: documented in docs/design.md
+
+
+def test_predicted_is_true_worst_case_when_bangbang_ran(m, bb, tmp_path):
+    from nrv_design import designfile
+    from nrv_design.optimize import _honest_predicted
+    qx, qn = boundary_q(m, [D])
+    bs = {"q_max_psf": float(qx[0]), "q_max_pa": float(u.psf_to_pa(qx[0])), "q_min_psf": float(qn[0]),
+          "q_min_pa": float(u.psf_to_pa(qn[0])), "h_deploy_q_max_m": 1950.0, "h_deploy_q_max_ft": 6398.0,
+          "h_deploy_q_min_m": 1617.0, "h_deploy_q_min_ft": 5305.0}
+    doc = {"schema": designfile.SCHEMA, "timer": {"threshold_g": 35.0, "t_sep_s": D.t_sep_s, "t_cd_s": D.t_cd_s},
+           "gamma0_deg": D.gamma0_deg, "predicted": dict(bs), "G": 1.77e6,
+           "provenance": {"data_hash": m.data_hash(), "hashes": m.hashes()}}
+    _honest_predicted(doc, bb, 2000.0)
+    p = doc["predicted"]
+    assert p["q_max_psf"] == pytest.approx(bb[0].q_psf) and p["q_min_psf"] == pytest.approx(bb[1].q_psf)
+    assert p["q_max_psf"] > p["boundary_structure"]["q_max_psf"] and p["q_min_psf"] < p["boundary_structure"]["q_min_psf"]
+    assert p["source"].startswith("bang_bang")
+    out = designfile.write_design(doc, tmp_path / "d.json")
+    back = designfile.load_design(out, m)
+    assert back["predicted"]["q_max_pa"] == pytest.approx(u.psf_to_pa(bb[0].q_psf))
+    # the design node's check reads exactly these keys
+    from nrv_design.design_node import predicted_pass
+    assert predicted_pass(m, back["predicted"]) in (True, False)

@@ -8,15 +8,14 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from nrv_sim import units as u
 from nrv_sim.aero import AeroTable
-from nrv_sim.batch import PH_NOSE, Flight
-from nrv_sim.calibrate import PAPER_CASES, PAPER_DEPLOY_ALTITUDE_FT, PAPER_DESIGN, fly_paper_cases
+from nrv_sim.batch import Flight
+from nrv_sim.calibrate import PAPER_CASES, PAPER_DEPLOY_ALTITUDE_FT, fly_paper_cases
 from nrv_sim.config import load_mission
 from nrv_sim.flight import fly, make_timer
 from nrv_sim.history import BoundSelect, PiecewiseFraction, Sin2Poly, Tabulated
@@ -138,7 +137,6 @@ def test_events_exact(mission):
     # touchdown exactly on the ground
     assert abs(fl.ev_state["touchdown"]["altitude_m"][0] - mission.criteria.ground_altitude_m) < 1e-6
     # peak q is a true maximum: q at neighbouring recorded points is lower
-    tpk = fl.ev_t["peak_q"][0]
     qpk = fl.ev_state["peak_q"]["q_pa"][0]
     assert np.all(tr["q_pa"][tr["t_s"] < fl.ev_t["separation"][0]] <= qpk * (1 + 1e-9))
     # canopy sequence
