@@ -150,3 +150,41 @@ def test_hil_replay_into_fresh_timer_reproduces_event_times(tmp_path, default_ba
     assert [c.command for c in sorted(cmds, key=lambda c: c.seq)] == [1, 2]
     assert abs(cmds[0].t_fire_s - ev["separation"]["t_s"]) <= 1e-3
     assert abs(cmds[1].t_fire_s - ev["chute_deploy"]["t_s"]) <= 1e-3
+
+
+def _count(bag: Path, topic: str) -> int:
+    from nrv_sim.bagio import BagReader
+    return BagReader(bag).counts.get(topic, 0)
+
+
+def test_replay_start_paused_and_loop(tmp_path, default_bag):
+    """--start-paused publishes nothing until SIGUSR1; --loop plays the bag again and again."""
+    n_events = _count(default_bag, "/nrv/flight_event")
+    assert n_events >= 5
+    args = [sys.executable, "-m", "nrv_sim.replay", str(default_bag), "--topics", "/nrv/flight_event",
+            "--rate", "100", "--start-paused", "--loop"]
+    # paused, never resumed: nothing arrives
+    rec = _recorder(tmp_path / "paused", "/nrv/flight_event")
+    play = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdin=subprocess.PIPE)
+    try:
+        assert "paused" in play.stdout.readline()
+        time.sleep(2.0)
+    finally:
+        _stop(play)
+        _stop(rec)
+    assert _count(tmp_path / "paused", "/nrv/flight_event") == 0
+    # resumed with SIGUSR1, looping: more than one pass of the bag arrives
+    rec = _recorder(tmp_path / "looped", "/nrv/flight_event")
+    play = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdin=subprocess.PIPE)
+    try:
+        assert "paused" in play.stdout.readline()
+        time.sleep(1.0)
+        play.send_signal(signal.SIGUSR1)
+        time.sleep(6.0)           # 207 s of bag at 100 x: ~2 s a pass
+    finally:
+        _stop(play)
+        _stop(rec)
+    assert play.returncode == 0
+    assert _count(tmp_path / "looped", "/nrv/flight_event") > n_events
