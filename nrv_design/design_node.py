@@ -51,7 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--aero-nose", default=None, metavar="CSV")
     ap.add_argument("--chute", default=None, metavar="YAML")
     ap.add_argument("--design", default=None, metavar="FILE", help="design file to push")
-    ap.add_argument("--optimize", action="store_true", help="run the optimiser (nrv_design.optimize) and push its design")
+    ap.add_argument("--optimize", action="store_true", help="run the optimiser (the default run of python -m nrv_design.optimize, "
+                    "~7 s) and push its design")
+    ap.add_argument("--optimize-out", default="out/design.json", metavar="FILE",
+                    help="where --optimize writes its design file (default out/design.json)")
     ap.add_argument("--threshold-g", type=float, default=None)
     ap.add_argument("--t-sep-s", type=float, default=None)
     ap.add_argument("--t-cd-s", type=float, default=None)
@@ -70,28 +73,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ----------------------------------------------------------------------------- design sources
-def _read_design_fallback(path: Path) -> dict:
-    text = path.read_text()
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError:
-        import yaml
-        d = yaml.safe_load(text)
-    if not isinstance(d, dict):
-        raise InputError(path, None, None, "not a design file (expected a mapping)")
-    s = d.get("settings", d)
-    out = {}
-    for k in ("threshold_g", "t_sep_s", "t_cd_s"):
-        if k not in s:
-            raise InputError(path, k, None, "missing")
-        out[k] = float(s[k])
-    out["design_id"] = str(d.get("design_id", path.stem))
-    out["data_hash"] = d.get("data_hash") or d.get("provenance", {}).get("data_hash")
-    pred = d.get("predicted") or d.get("worst_case") or {}
-    out["predicted_pass"] = pred.get("all_pass") if isinstance(pred, dict) else None
-    return out
-
-
 def predicted_pass(mission, pred: dict):
     """Does a design file's predicted worst case (q range, deployment heights) meet the criteria?"""
     if not isinstance(pred, dict):
@@ -114,23 +95,17 @@ def load_design_settings(path: str, mission) -> dict:
     p = Path(path)
     if not p.is_file():
         raise InputError(path, None, None, "no such design file")
+    from nrv_design.designfile import load_design
     try:
-        from nrv_design.designfile import load_design
-    except ImportError:
-        load_design = None
-    if load_design is not None:
-        try:
-            doc = load_design(path, mission)     # schema nrv-design/1; refuses other data (hash)
-        except InputError as e:
-            if e.field and str(e.field).startswith("provenance.") and "match" in e.reason:
-                raise DesignRefused(f"design {path} was made with other data: {e}") from None
-            raise
-        t = doc["timer"]
-        out = {"threshold_g": float(t["threshold_g"]), "t_sep_s": float(t["t_sep_s"]), "t_cd_s": float(t["t_cd_s"]),
-               "design_id": str(doc.get("design_id") or p.stem), "data_hash": doc["provenance"]["data_hash"],
-               "predicted_pass": predicted_pass(mission, doc.get("predicted")), "gamma0_deg": doc.get("gamma0_deg")}
-    else:
-        out = _read_design_fallback(p)
+        doc = load_design(path, mission)     # schema nrv-design/1; refuses other data (hash)
+    except InputError as e:
+        if e.field and str(e.field).startswith("provenance.") and "match" in e.reason:
+            raise DesignRefused(f"design {path} was made with other data: {e}") from None
+        raise
+    t = doc["timer"]
+    out = {"threshold_g": float(t["threshold_g"]), "t_sep_s": float(t["t_sep_s"]), "t_cd_s": float(t["t_cd_s"]),
+           "design_id": str(doc.get("design_id") or p.stem), "data_hash": doc["provenance"]["data_hash"],
+           "predicted_pass": predicted_pass(mission, doc.get("predicted")), "gamma0_deg": doc.get("gamma0_deg")}
     if out["data_hash"] and out["data_hash"] != mission.data_hash():
         raise DesignRefused(f"design {path} was made with other data: data hash {str(out['data_hash'])[:12]} != "
                             f"{mission.data_hash()[:12]} of the current vehicle/aero/chute data")
@@ -174,18 +149,10 @@ def resolve(args):
     if args.design:
         s = load_design_settings(args.design, mission)
     elif args.optimize:
-        try:
-            import nrv_design.optimize as opt
-        except ImportError:
-            raise InputError(None, "--optimize", None, "the optimiser (nrv_design.optimize) is not available") from None
-        run = getattr(opt, "design_for_node", None)
-        if run is None:
-            raise InputError(None, "--optimize", None, "nrv_design.optimize has no design_for_node(mission); "
-                             "run `python -m nrv_design.optimize` and pass its design file with --design")
-        s = dict(run(mission))
-        s.setdefault("design_id", "optimize")
-        s.setdefault("data_hash", mission.data_hash())
-        s.setdefault("predicted_pass", None)
+        from nrv_design.optimize import design_file_for
+        path = design_file_for(args.mission, args.optimize_out)   # the default optimisation, as the CLI runs it
+        print(f"design: the optimiser wrote {path}", file=sys.stderr, flush=True)
+        s = load_design_settings(path, mission)
     else:
         td = mission.timer
         s = {"threshold_g": td.threshold_g if args.threshold_g is None else args.threshold_g,

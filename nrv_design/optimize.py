@@ -432,6 +432,15 @@ def _t2(inner):
     return table2(inner)
 
 
+def design_file_for(mission_path=None, out="out/design.json") -> str:
+    """Run the default optimisation (exactly ``python -m nrv_design.optimize --quiet``) and return
+    the path of the design file it wrote (what the design node pushes with ``--optimize``)."""
+    argv = ["--quiet", "--out", str(out)] + (["--mission", str(mission_path)] if mission_path else [])
+    args = build_parser().parse_args(argv)
+    _check(args)
+    return str(run(args, Progress(enabled=False))["path"])
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
     try:

@@ -200,6 +200,21 @@ def test_design_node_refuses_failing_worst_case(tmp_path):
     assert r.returncode == 5, r.stdout + r.stderr
 
 
+def test_nrv_fly_optimize_flies_the_optimisers_design(tmp_path):
+    """nrv fly --optimize: the optimiser's design (out/design.json) is pushed and flown; its
+    predicted worst case fails the 800 psf floor with our tables, so it is refused without --force."""
+    r, s, tag = nrv_fly("--optimize", "--stop", "chute")
+    assert r.returncode == 3 and "REFUSED" in r.stderr, r.stderr[-2000:]
+    r, s, tag = nrv_fly("--optimize", "--force", "--stop", "chute")
+    assert r.returncode == 0, r.stderr[-3000:]
+    design = json.loads((ROOT / "out" / "design.json").read_text())
+    assert s["settings"]["t_sep_s"] == pytest.approx(design["timer"]["t_sep_s"], abs=1e-12)
+    assert s["settings"]["t_cd_s"] == pytest.approx(design["timer"]["t_cd_s"], abs=1e-12)
+    assert s["settings"]["gamma0_deg"] == pytest.approx(design["gamma0_deg"], abs=1e-9)
+    assert s["ros"]["timer"]["design_hash"]
+    assert not procs_with_tag(tag)
+
+
 # ----------------------------------------------------------------------------- closed loop vs offline
 @pytest.mark.parametrize("case", [("nominal", "nominal"), ("max", "min"), ("min", "max")])
 def test_closed_loop_matches_offline(case):
