@@ -26,7 +26,6 @@ Exit status: 0 after a clean shutdown following an accepted push (or ``--exit-af
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time

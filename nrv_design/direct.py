@@ -214,7 +214,6 @@ def _evaluate_many(m, designs, edges_list, X, senses, rtol, max_step_s, grad=Tru
 
 def bangbang_to_fraction(bb, edges):
     """Interval fractions (time-weighted bound code) of a bang-bang result on ``edges``."""
-    p = bb.problem
     e = np.asarray(edges)
     fine = np.linspace(e[0], e[-1], 40 * (e.size - 1) + 1)
     mid = 0.5 * (fine[1:] + fine[:-1])

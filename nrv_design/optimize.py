@@ -15,7 +15,6 @@ import math
 import sys
 import time
 
-import numpy as np
 
 from nrv_sim import units as u
 from nrv_sim.errors import InputError
@@ -154,7 +153,7 @@ def run(args, progress):
     from nrv_sim.history import BoundSelect
 
     from . import designfile
-    from .inner import InnerOptions, solve_inner, table2
+    from .inner import InnerOptions, solve_inner
     from .outer import OuterOptions, solve_outer
 
     t_start = time.perf_counter()

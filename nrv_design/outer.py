@@ -17,7 +17,6 @@ Objectives: "G" (the paper's), "minimax" (min max |q - q_d|), "margin" (max the 
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

@@ -23,7 +23,6 @@ perturbation dC(t): dJ = int sigma dC dt (used for the direct method).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,7 +122,6 @@ def costates(m, fl, lane, history, sense: str, dscale=1.0) -> Costates:
     t, ph = tr["t_s"][keep], tr["phase"][keep].astype(int)
     X = np.vstack([tr["altitude_m"][keep], tr["velocity_mps"][keep], tr["flight_path_angle_rad"][keep]])
     t_arm, t_sep, t_f = (float(fl.ev_t[k][lane]) for k in ("armed", "separation", "chute_deploy"))
-    lanes = np.array([lane])
 
     def fr(tt, sep):
         tt = np.atleast_1d(tt)
