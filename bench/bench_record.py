@@ -41,3 +41,17 @@ with tempfile.TemporaryDirectory() as d:
     n = 5 * len(msgs)
     print(f"bench_record: writer alone (zstd chunks): {n / dt:,.0f} msgs/s, {5 * nbytes / dt / 1e6:.1f} MB/s "
           f"(1 kHz state + clock needs 2,000 msgs/s: headroom x{n / dt / 2000:.0f})")
+
+# the recorder in the real closed loop: the simulator publishes the whole flight as fast as it
+# can (100 Hz state in sim time, ~20,700 states + clock), the recorder must keep up
+with tempfile.TemporaryDirectory() as d:
+    logs = Path(d) / "logs"
+    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--bag", str(Path(d) / "fly"),
+                        "--log-dir", str(logs)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    s = json.loads(r.stdout)
+    line = [l for l in (logs / "recorder.log").read_text().splitlines() if "msgs/s" in l]
+    from nrv_sim.bagio import BagReader
+    counts = BagReader(Path(d) / "fly").counts
+    print(f"bench_record: nrv fly (full flight, as fast as possible): {s['ros']['states_published']} states published, "
+          f"{counts.get('/nrv/vehicle_state')} recorded; {line[-1].split(',', 1)[-1].strip() if line else 'rate n/a'}; "
+          f"flight {s['ros']['flight_wall_s']:.2f} s wall")

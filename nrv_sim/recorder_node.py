@@ -126,6 +126,7 @@ class Recorder:
         self.stopping = False
         self.write_errors = 0
         self.expected: dict[str, int] | None = None
+        self.first_msg_wall: float | None = None
         self.only = set(topics) if topics else None
         for name, (typ, qos, stamped) in TOPICS.items():
             if self.only is None or name in self.only:
@@ -163,13 +164,13 @@ class Recorder:
         counts = self.writer.counts
         return all(counts.get(t, 0) >= n for t, n in self.expected.items())
 
+    DRAIN_MAX = 200   # messages taken per executor callback (see cb)
+
     def _make_callback(self, topic: str, stamped: bool):
         write = self.writer.write
         clock = self.node.get_clock()
 
-        def cb(data: bytes) -> None:
-            if self.stopping and self.writer.closed:
-                return
+        def one(data: bytes) -> bool:
             if topic == SUMMARY_TOPIC:
                 self._expect_from_summary(data)
             t = stamp_ns(data) if stamped else None
@@ -179,9 +180,34 @@ class Recorder:
                 write(topic, data, t, t)
             except ValueError:  # writer closed under us (shutdown race)
                 self.write_errors += 1
-                return
+                return False
             self.last_log_ns = t
-            self.last_msg_wall = time.monotonic()
+            now = time.monotonic()
+            self.last_msg_wall = now
+            if self.first_msg_wall is None:
+                self.first_msg_wall = now
+            return True
+
+        def cb(data: bytes) -> None:
+            """Write this message, then take the ones already queued on the same subscription
+            directly (same order; avoids the executor's per-callback cost, which caps rclpy
+            near a few thousand messages/s)."""
+            if self.stopping and self.writer.closed:
+                return
+            if not one(data):
+                return
+            sub = self._subs.get(topic)
+            if sub is None:
+                return
+            h = sub.handle
+            for _ in range(self.DRAIN_MAX):
+                try:
+                    with h:
+                        got = h.take_message(sub.msg_type, True)
+                except Exception:  # noqa: BLE001 - internal API differs: the executor delivers the rest
+                    return
+                if got is None or not one(got[0] if isinstance(got, tuple) else got):
+                    return
         return cb
 
     def _discover(self) -> None:
@@ -360,7 +386,9 @@ def run(args) -> int:
         rclpy.try_shutdown()
     for t, n in counts.items():
         print(f"recorder: {t}: {n}", flush=True)
-    print(f"recorder: {sum(counts.values())} messages in {bag}", flush=True)
+    span = (rec.last_msg_wall - rec.first_msg_wall) if rec is not None and rec.first_msg_wall is not None else 0.0
+    rate = f", {sum(counts.values()) / span:,.0f} msgs/s while recording ({span:.2f} s wall)" if span > 0 else ""
+    print(f"recorder: {sum(counts.values())} messages in {bag}{rate}", flush=True)
     if spin_error:
         print(f"recorder: error: {spin_error[0]}", file=sys.stderr)
         return 1
