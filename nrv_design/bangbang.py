@@ -104,16 +104,18 @@ def bb_history(problems, S):
     return BangBang(cb, sb, ca, sa)
 
 
+def boundary_flights(m, designs, rtol=1e-8):
+    """The paper's boundary structure (max/min, then min/max) for each design: one batch of 2n lanes."""
+    n = len(designs)
+    g0, ts, tc, th = (np.repeat([getattr(d, k) for d in designs], 2)
+                      for k in ("gamma0_deg", "t_sep_s", "t_cd_s", "threshold_g"))
+    return fly(m, BoundSelect(["max", "min"] * n, ["min", "max"] * n), gamma0_deg=g0, t_sep_s=ts, t_cd_s=tc,
+               threshold_g=th, rtol=rtol, n=2 * n)
+
+
 def arming_times(m, designs, rtol=1e-8):
     """t_arm with C_A_max and with C_A_min before separation, for each design (one batch)."""
-    n = len(designs)
-    g0 = np.repeat([d.gamma0_deg for d in designs], 2)
-    ts = np.repeat([d.t_sep_s for d in designs], 2)
-    tc = np.repeat([d.t_cd_s for d in designs], 2)
-    th = np.repeat([d.threshold_g for d in designs], 2)
-    fl = fly(m, BoundSelect(["max", "min"] * n, ["min", "max"] * n), gamma0_deg=g0, t_sep_s=ts, t_cd_s=tc,
-             threshold_g=th, rtol=rtol, n=2 * n)
-    t = fl.ev_t["armed"].reshape(n, 2)
+    t = boundary_flights(m, designs, rtol).ev_t["armed"].reshape(len(designs), 2)
     return t[:, 0], t[:, 1]
 
 
@@ -225,14 +227,8 @@ def verify_bangbang(m, results, max_step_s=0.01, rtol=1e-9):
 
 def boundary_q(m, designs, rtol=1e-8):
     """q at deployment of the paper's boundary structure (max/min and min/max) per design, psf."""
-    n = len(designs)
-    g0 = np.repeat([d.gamma0_deg for d in designs], 2)
-    ts = np.repeat([d.t_sep_s for d in designs], 2)
-    tc = np.repeat([d.t_cd_s for d in designs], 2)
-    th = np.repeat([d.threshold_g for d in designs], 2)
-    fl = fly(m, BoundSelect(["max", "min"] * n, ["min", "max"] * n), gamma0_deg=g0, t_sep_s=ts, t_cd_s=tc,
-             threshold_g=th, rtol=rtol, n=2 * n)
-    q = u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"]).reshape(n, 2)
+    fl = boundary_flights(m, designs, rtol)
+    q = u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"]).reshape(len(designs), 2)
     return q[:, 0], q[:, 1]
 
 
