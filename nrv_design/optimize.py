@@ -17,7 +17,7 @@ import time
 
 
 from nrv_sim import units as u
-from nrv_sim.errors import InputError
+from nrv_sim.errors import InputError, run_cli
 
 from .core import PAPER, Design, Progress, Stats, Timer
 
@@ -440,24 +440,20 @@ def design_file_for(mission_path=None, out="out/design.json") -> str:
     return str(run(args, Progress(enabled=False))["path"])
 
 
-def main(argv=None):
-    args = build_parser().parse_args(argv)
-    try:
-        _check(args)
-        progress = Progress(enabled=not args.quiet)
-        r = run(args, progress)
-        progress.done()
-    except InputError as e:
-        sys.stderr.write(f"nrv_design.optimize: error: {e}\n")
-        return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("nrv_design.optimize: interrupted\n")
-        return 130
+def _optimize(args) -> int:
+    _check(args)
+    progress = Progress(enabled=not args.quiet)
+    r = run(args, progress)
+    progress.done()
     if args.json:
         print(json.dumps(json_summary(r), indent=2, default=float))
     else:
         print(report(r))
     return 0
+
+
+def main(argv=None):
+    return run_cli(_optimize, build_parser().parse_args(argv), prog="nrv_design.optimize")
 
 
 if __name__ == "__main__":

@@ -11,11 +11,10 @@ import csv
 import json
 import math
 import os
-import sys
 from pathlib import Path
 
 from . import units as u
-from .errors import InputError
+from .errors import InputError, run_cli
 
 CA_CHOICES = ("nominal", "min", "max")
 
@@ -198,13 +197,4 @@ def main(argv=None) -> int:
     fp.add_argument("--plot", default=None, metavar="PATH", help="write a PNG of h, V, q, A_x and C_A (with bounds) against time, events marked")
     fp.add_argument("--json", action="store_true", help="print the flight summary as JSON (schema nrv-flight-summary/1) instead of the report")
     args = ap.parse_args(argv)
-    try:
-        if args.cmd == "fly":
-            return cmd_fly(args)
-    except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    return 1
+    return run_cli({"fly": cmd_fly}[args.cmd], args)

@@ -21,3 +21,18 @@ class InputError(Exception):
             parts.append(f"{field} = {value!r}" if value is not None else str(field))
         parts.append(reason)
         super().__init__(": ".join(parts))
+
+
+def run_cli(command, args, prog: str = "") -> int:
+    """Run a CLI command ``command(args) -> exit status``: bad input (InputError) is one line on
+    stderr and exit status 2, Ctrl-C is exit status 130; never a traceback for either."""
+    import sys
+    prefix = f"{prog}: " if prog else ""
+    try:
+        return int(command(args) or 0)
+    except InputError as e:
+        print(f"{prefix}error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prefix}interrupted", file=sys.stderr)
+        return 130

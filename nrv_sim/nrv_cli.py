@@ -36,7 +36,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .errors import InputError
+from .errors import InputError, run_cli
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -329,14 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    return run_cli(args.func, args)
 
 
 if __name__ == "__main__":
