@@ -167,6 +167,8 @@ def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: 
         "opening_load": opening,
         "criteria": crit,
         "late_command_s": float(fl.late_commands_s[lane]),
+        "fault": False,          # the closed loop reports node faults here (nrv fly)
+        "faults": [],
         "provenance": {
             "code_version": code_version(),
             "hashes": mission.hashes(),
