@@ -106,7 +106,7 @@ class Flight:
                  record: bool = False, output_dt_s: float = 0.0, on_output=None, output_interpolate: bool = False,
                  rtol: float | None = None, atmosphere: Atmosphere | None = None,
                  max_step_s: float | None = None, t_max_s: float | None = None,
-                 gravity_mps2: float = G0):
+                 gravity_mps2: float = G0, start_sync: bool = True):
         if stop not in ("touchdown", "chute", "separation"):
             raise ValueError(f"stop={stop!r}")
         self.mission, self.n, self.stop = mission, int(n), stop
@@ -176,9 +176,15 @@ class Flight:
         self.n_rhs_lanes = 0
         self.clipped_s = np.zeros(n)
         self._event(np.arange(n), "start", self.t.copy())
+        if start_sync:
+            self.sync_timer()
+
+    def sync_timer(self):
+        """Tell the timer the acceleration at the start (it assumes a signal below its level).
+        Done by the constructor unless ``start_sync=False`` (a caller that must be ready first)."""
         if self.timer is not None and hasattr(self.timer, "sync_level"):
-            aux = self._aux_at(np.arange(n))
-            self._handle_timer_events(self.timer.sync_level(np.arange(n), self.t.copy(), aux["ax_g"]))
+            idx = np.arange(self.n)
+            self._handle_timer_events(self.timer.sync_level(idx, self.t[idx].copy(), self._aux_at(idx)["ax_g"]))
 
     # ----------------------------------------------------------------- physics
     def _chute_area(self, t, idx):

@@ -269,7 +269,6 @@ def make_node(args):
             self.phase_cur, self.phase_t0 = "startup", self.wall0
             self.clock_msg = Clock()
             self.state_msg = VehicleState()
-            self._init_aux = None
             self.timer = None
             self.flow_wait_s = 0.0
             self.last_check = 0.0
@@ -391,12 +390,6 @@ def make_node(args):
                 m.ca_max = aux["ca_max"]
                 m.ca_nom = aux["ca_nom"]
                 m.phase = int(phase)
-            elif self._init_aux is not None:   # the t = 0 exchange from inside Flight.__init__
-                ini = self.mission.initial
-                m.altitude_m, m.velocity_mps = ini.altitude_m, ini.velocity_mps
-                m.flight_path_angle_rad, m.downrange_m = self._gamma0_rad, ini.downrange_m
-                m.ax_g = float(self._init_aux)
-                m.phase = 0
             if not exchange:
                 self.flow_control()
             self.publish_reliably(self.pub_state, m)
@@ -525,7 +518,6 @@ def make_node(args):
                     self.get_logger().warning(f"--{k.replace('_', '-')} ignored: the timer settings come from the timer/design nodes")
             hist = kw.get("history") or BoundSelect(kw["ca_before"], kw["ca_after"])
             g0 = None if kw["gamma0_deg"] is None else u.deg_to_rad(kw["gamma0_deg"])
-            self._gamma0_rad = mission.initial.flight_path_angle_rad if g0 is None else g0
             st = self.wait_ready()
             if self.pub_state.get_subscription_count() and st.settings.design_hash and st.settings.design_hash != mission.data_hash():
                 self.get_logger().warning("the timer's settings were designed with other data (design hash "
@@ -536,23 +528,15 @@ def make_node(args):
                 f"C_A {hist.describe()}; pacing {'as fast as possible' if o.rate_factor == 0 else f'{o.rate_factor:g} x real time'}; "
                 f"{'lockstep %g s' % o.lockstep_dt_s if o.lockstep_dt_s > 0 else 'event-driven exchanges'}")
             self.timer = RemoteTimer(self, st, o.lockstep_dt_s)
-            self._init_aux = None
             self._phase_clock()
             self.flight_wall0 = time.monotonic()
-            # ax at t = 0 for the first exchange (sync_level inside Flight.__init__)
-            self._init_aux = math.nan
-            orig_sync = self.timer.sync_level
-
-            def sync(lanes, t, ax):
-                self._init_aux = float(np.ravel(ax)[0])
-                return orig_sync(lanes, t, ax)
-            self.timer.sync_level = sync
             exact = o.state_mode == "exact"
             fl = Flight(mission, 1, timer=self.timer, history=hist, gamma0_rad=g0,
                         density_scale=kw["density_scale"], stop=o.stop,
                         output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output,
-                        output_interpolate=not exact)
+                        output_interpolate=not exact, start_sync=False)
             self.fl = fl
+            fl.sync_timer()          # the t = 0 exchange, published with the full initial state
             for t, reason in self.pending_fault_events:
                 self._log_fault(t, reason)
             self.publish_new_events()

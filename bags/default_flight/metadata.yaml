@@ -5,7 +5,7 @@ rosbag2_bagfile_information:
     nanoseconds: 207286434630
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 20833
+  message_count: 20832
   topics_with_message_count:
     - topic_metadata:
         name: /clock
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_f60964ab8e3178dcb1d6f1bf88cbd32eee5ca4216ddd3aa6a3323afed666a836
-      message_count: 53
+      message_count: 57
     - topic_metadata:
         name: /nrv/timer_command
         type: nrv_msgs/msg/TimerCommand
@@ -182,7 +182,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01
-      message_count: 9
+      message_count: 8
     - topic_metadata:
         name: /nrv/heartbeat/sim
         type: std_msgs/msg/Header
@@ -204,7 +204,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01
-      message_count: 9
+      message_count: 8
     - topic_metadata:
         name: /nrv/heartbeat/timers
         type: std_msgs/msg/Header
@@ -226,7 +226,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01
-      message_count: 10
+      message_count: 7
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -237,9 +237,9 @@ rosbag2_bagfile_information:
         nanoseconds_since_epoch: 0
       duration:
         nanoseconds: 207286434630
-      message_count: 20833
+      message_count: 20832
   custom_data:
     run_name: default_flight
-    code_version: cae956dc2a7a-dirty
+    code_version: "4066a5d75e67-dirty"
     data_hash: d4e29265ed7d79a6269ea92bb90cc78eef8a20f8c22e28a6734810a0aed61d34
   ros_distro: jazzy
