@@ -101,6 +101,10 @@ def _check(args) -> None:
 def cmd_replay(args) -> int:
     _check(args)
     reader = BagReader(args.bag)
+    if any(t.startswith("nrv_msgs/") for t in reader.types.values()):
+        from nrv_sim import ros_common as rc
+        rc.default_ros_env()
+        rc.ensure_overlay()      # the project's message types: re-exec with the workspace environment
     topics = list(reader.topics)
     if args.topics:
         missing = [t for t in args.topics if t not in reader.topics]

@@ -136,13 +136,21 @@ def workspace_built() -> bool:
     return (WS_INSTALL / "nrv_msgs").is_dir()
 
 
-def ensure_overlay(module: str) -> None:
+def invoked_module(default: str = "nrv_sim.nrv_cli") -> str:
+    """The module this process runs as (``python -m X`` -> X); a console script (``nrv``) -> default."""
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    return spec.name if spec is not None and spec.name else default
+
+
+def ensure_overlay(module: str | None = None) -> None:
     """Make nrv_msgs importable in this process when the workspace overlay was not sourced.
 
-    ``python -m <module>`` from the plain venv: nrv_msgs' typesupport libraries need
-    LD_LIBRARY_PATH, which cannot change for a running process, so re-execute once with
-    :func:`project_env` (the environment ``nrv fly`` gives its children).
+    ``python -m <module>`` (or ``nrv ...``) from the plain venv: nrv_msgs' typesupport libraries
+    need LD_LIBRARY_PATH, which cannot change for a running process, so re-execute once with
+    :func:`project_env` (the environment ``nrv fly`` gives its children). ``module`` defaults to
+    the module this process was started as.
     """
+    module = module or invoked_module()
     try:
         import nrv_msgs.msg  # noqa: F401
         return

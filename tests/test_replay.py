@@ -188,3 +188,16 @@ def test_replay_start_paused_and_loop(tmp_path, default_bag):
         _stop(rec)
     assert play.returncode == 0
     assert _count(tmp_path / "looped", "/nrv/flight_event") > n_events
+
+
+def test_replay_from_the_plain_venv(default_bag):
+    """`nrv replay` works from the activated venv alone (no workspace overlay sourced)."""
+    import os
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONPATH", "LD_LIBRARY_PATH", "AMENT_PREFIX_PATH", "COLCON_PREFIX_PATH",
+                        "CMAKE_PREFIX_PATH", "NRV_OVERLAY_REEXEC")}
+    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "replay", str(default_bag), "--topics",
+                        "/nrv/flight_event", "--duration", "1", "--rate", "50"],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "/nrv/flight_event:" in r.stdout
