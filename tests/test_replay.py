@@ -195,7 +195,7 @@ def test_replay_from_the_plain_venv(default_bag):
     import os
     env = {k: v for k, v in os.environ.items()
            if k not in ("PYTHONPATH", "LD_LIBRARY_PATH", "AMENT_PREFIX_PATH", "COLCON_PREFIX_PATH",
-                        "CMAKE_PREFIX_PATH", "NRV_OVERLAY_REEXEC")}
+                        "CMAKE_PREFIX_PATH", "NRV_OVERLAY_REEXEC", "_ROS_WHEELS_BOOTSTRAP_COMPLETE")}
     r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "replay", str(default_bag), "--topics",
                         "/nrv/flight_event", "--duration", "1", "--rate", "50"],
                        cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
