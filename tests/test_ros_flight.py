@@ -382,6 +382,23 @@ def test_nrv_fly_bad_input_exit_2():
     assert r.returncode == 2 and r.stderr.startswith("error:") and len(r.stderr.strip().splitlines()) == 1
 
 
+def test_launch_file_names_installed_executables():
+    """Without `launch` (not on PyPI): every Node(package=..., executable=...) of the launch file
+    is an executable the workspace installs where `ros2 run`/`ros2 launch` look for it, and the
+    launch file is installed into the package's share directory."""
+    path = ROOT / "nrv_sim" / "launch" / "nrv_flight.launch.py"
+    nodes = []
+    for call in ast.walk(ast.parse(path.read_text())):
+        if isinstance(call, ast.Call) and getattr(call.func, "id", None) == "Node":
+            kw = {k.arg: k.value.value for k in call.keywords if isinstance(k.value, ast.Constant)}
+            nodes.append((kw["package"], kw["executable"]))
+    assert sorted(nodes) == sorted([("nrv_timers", "timers"), ("nrv_design", "design"),
+                                    ("nrv_sim", "recorder"), ("nrv_sim", "sim")])
+    for pkg, exe in nodes:
+        assert (INSTALL / pkg / "lib" / pkg / exe).is_file(), (pkg, exe)
+    assert (INSTALL / "nrv_sim" / "share" / "nrv_sim" / "launch" / path.name).exists()
+
+
 def test_launch_file_valid():
     path = ROOT / "nrv_sim" / "launch" / "nrv_flight.launch.py"
     ast.parse(path.read_text())
