@@ -232,12 +232,8 @@ def push(args, s: dict) -> int:
 
 
 def main(argv=None) -> int:
-    user, full = rc.split_ros_args(argv)
-    args = build_parser().parse_args(user)
-    rc.default_ros_env()
-    rc.ensure_overlay("nrv_design.design_node")
+    args = rc.init_node_process(argv, build_parser(), "nrv_design.design_node")
     import rclpy
-    rclpy.init(args=full)
     import rclpy.logging
     logger = rclpy.logging.get_logger(NODE_NAME)
     try:

@@ -202,6 +202,19 @@ class Heartbeat:
 
 
 # --- node lifetime ------------------------------------------------------------------------------
+def init_node_process(argv, parser, module: str):
+    """The start of every node's ``main``: split off the ROS arguments, parse ours (``--help``
+    works without ROS), set the loopback defaults, make nrv_msgs importable (re-exec as
+    ``python -m module`` when needed) and ``rclpy.init`` with the ROS arguments. Returns our args."""
+    user, full = split_ros_args(argv)
+    args = parser.parse_args(user)
+    default_ros_env()
+    ensure_overlay(module)
+    import rclpy
+    rclpy.init(args=full)
+    return args
+
+
 def teardown(node, executor=None) -> None:
     """Stop the executor, destroy the node and shut rclpy down (safe to call more than once)."""
     import rclpy

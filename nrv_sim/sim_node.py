@@ -593,12 +593,8 @@ def write_json_atomic(path, obj):
 
 
 def main(argv=None) -> int:
-    user, full = rc.split_ros_args(argv)
-    args = build_parser().parse_args(user)
-    rc.default_ros_env()
-    rc.ensure_overlay("nrv_sim.sim_node")
+    args = rc.init_node_process(argv, build_parser(), "nrv_sim.sim_node")
     import rclpy
-    rclpy.init(args=full)
     node = None
     code = 0
     try:

@@ -212,12 +212,8 @@ def spin_node(node) -> int:
 
 
 def main(argv=None) -> int:
-    user, full = rc.split_ros_args(argv)
-    args = build_parser().parse_args(user)
-    rc.default_ros_env()
-    rc.ensure_overlay("nrv_timers.timer_node")
+    args = rc.init_node_process(argv, build_parser(), "nrv_timers.timer_node")
     import rclpy
-    rclpy.init(args=full)
     try:
         node = make_node(args)
     except SettingsError as e:
