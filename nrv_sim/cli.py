@@ -10,11 +10,10 @@ import argparse
 import csv
 import json
 import math
-import os
-from pathlib import Path
 
 from . import units as u
-from .errors import InputError, run_cli
+from .errors import ArgumentParser, InputError, run_cli
+from .outputs import Outputs, write_with
 
 CA_CHOICES = ("nominal", "min", "max")
 
@@ -65,14 +64,14 @@ def hardware_from_args(args):
 
 def build_flight_inputs(args):
     """Validate the shared options; returns (mission, kwargs for flight.fly). Raises InputError."""
-    from .config import DEFAULT_MISSION, load_mission
+    from .config import DEFAULT_MISSION, check_entry_angle, load_mission
     from .history import load_tabulated
     for name in ("gamma0_deg", "t_sep_s", "t_cd_s", "threshold_g", "density_scale"):
         v = getattr(args, name)
         if v is not None and not math.isfinite(v):
             raise InputError(None, "--" + name.replace("_", "-"), v, "not finite")
-    if args.gamma0_deg is not None and not (-90.0 < args.gamma0_deg < 0.0):
-        raise InputError(None, "--gamma0-deg", args.gamma0_deg, "entry angle must point downward (-90 < gamma0 < 0)")
+    if args.gamma0_deg is not None:
+        check_entry_angle(args.gamma0_deg, None, "--gamma0-deg")
     if args.t_sep_s is not None and args.t_sep_s < 0:
         raise InputError(None, "--t-sep-s", args.t_sep_s, "must be >= 0")
     if args.t_cd_s is not None and args.t_cd_s <= 0:
@@ -98,18 +97,17 @@ def _timer_errors(fn):
         raise InputError(None, "timer " + e.field, e.value, e.reason) from None
 
 
-def write_csv_atomic(path, header, rows):
-    path = Path(path)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    try:
-        with open(tmp, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(header)
-            w.writerows(rows)
-        tmp.replace(path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise InputError(path, None, None, f"cannot write ({e.strerror})") from None
+def write_csv(path, header, rows):
+    """Write a CSV file to ``path`` (a temporary of :class:`nrv_sim.outputs.Outputs`)."""
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def write_csv_atomic(path, header, rows, what=None):
+    """One CSV output, atomically (nrv_sim.outputs)."""
+    return write_with(path, lambda t: write_csv(t, header, rows), what)
 
 
 TRAJ_COLUMNS = ("t_s", "altitude_m", "altitude_ft", "velocity_mps", "velocity_fps", "flight_path_angle_deg",
@@ -164,16 +162,19 @@ def format_report(s: dict) -> str:
 def cmd_fly(args) -> int:
     from .flight import fly
     mission, kw = build_flight_inputs(args)
-    for p in (args.csv, args.plot):
-        if p and not Path(p).resolve().parent.is_dir():
-            raise InputError(p, None, None, "output directory does not exist")
-    res = _timer_errors(lambda: fly(mission, **kw))
-    s = res.summary
-    if args.csv:
-        write_csv_atomic(args.csv, TRAJ_COLUMNS, trajectory_rows(res.trajectory()))
-    if args.plot:
-        from .plots import plot_flight
-        plot_flight(res, args.plot)
+    with Outputs() as out:     # outputs checked before the flight; committed together at the end
+        csv_tmp = out.add(args.csv, "--csv") if args.csv else None
+        plot_tmp = out.add(args.plot, "--plot") if args.plot else None
+        res = _timer_errors(lambda: fly(mission, **kw))
+        s = res.summary
+        if csv_tmp:
+            try:
+                write_csv(csv_tmp, TRAJ_COLUMNS, trajectory_rows(res.trajectory()))
+            except OSError as e:
+                raise InputError(None, "--csv", args.csv, f"cannot write ({e.strerror})") from None
+        if plot_tmp:
+            from .plots import plot_flight
+            plot_flight(res, plot_tmp)
     if args.json:
         print(json.dumps(s, indent=2))
     else:
@@ -186,7 +187,7 @@ def cmd_fly(args) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m nrv_sim", description="NRV flight physics (offline).")
+    ap = ArgumentParser(prog="python -m nrv_sim", description="NRV flight physics (offline).")
     sub = ap.add_subparsers(dest="cmd", required=True)
     fp = sub.add_parser("fly", help="fly one trajectory from 100 kft to touchdown and print the event table and criteria",
                         description="Fly one offline NRV trajectory (paper's Eq. 1, 1962 standard atmosphere, C_A tables with "

@@ -22,21 +22,72 @@ from .errors import InputError
 DATA_DIR = Path(__file__).resolve().parent / "data"
 DEFAULT_MISSION = DATA_DIR / "mission_nrv.yaml"
 
+#: a configuration file larger than this is refused before it is read
+MAX_CONFIG_BYTES = 4 * 1024 * 1024
+#: deepest nesting of mappings/lists accepted in a YAML file (the real files nest 2 deep)
+MAX_YAML_DEPTH = 32
+
+#: integrator limits that cannot make a flight hang: the step cap is at least 0.05 s and the
+#: run can force at most MAX_FORCED_STEPS steps (t_max_s / max_step_s), a few seconds of wall
+MIN_MAX_STEP_S = 0.05
+MAX_FORCED_STEPS = 20000
+
+
+# --------------------------------------------------------------------------- shared rules
+def check_entry_angle(value, file=None, field="initial.flight_path_angle_deg") -> float:
+    """The one rule for the entry (initial flight-path) angle, wherever it enters (mission file,
+    ``--gamma0-deg``, design file ``gamma0_deg``, Monte Carlo): a finite number of degrees
+    pointing downward and not past vertical, -90 < gamma0 < 0. Returns it as float."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(file, field, value, "not a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(file, field, v, "not finite")
+    if not (-90.0 < v < 0.0):
+        raise InputError(file, field, v, "entry angle must point downward (-90 < gamma0 < 0 deg)")
+    return v
+
+
+def _depth(doc, limit=MAX_YAML_DEPTH) -> int:
+    """Nesting depth of a parsed document, iteratively (no recursion)."""
+    best, stack = 0, [(doc, 1)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, (dict, list)):
+            best = max(best, d)
+            if best > limit:
+                return best
+            stack.extend((x, d + 1) for x in (v.values() if isinstance(v, dict) else v))
+    return best
+
 
 # --------------------------------------------------------------------------- helpers
 def read_yaml(path) -> tuple[dict, bytes]:
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        if path.is_file() and path.stat().st_size > MAX_CONFIG_BYTES:
+            raise InputError(path, None, None, f"file too large ({path.stat().st_size} bytes; "
+                                               f"a configuration file is at most {MAX_CONFIG_BYTES} bytes)")
+        with open(path, "rb") as f:
+            raw = f.read(MAX_CONFIG_BYTES + 1)
     except FileNotFoundError:
         raise InputError(path, None, None, "file not found") from None
+    except IsADirectoryError:
+        raise InputError(path, None, None, "is a directory, not a file") from None
     except OSError as e:
         raise InputError(path, None, None, f"cannot read ({e.strerror})") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise InputError(path, None, None, f"file too large (a configuration file is at most {MAX_CONFIG_BYTES} bytes)")
+    too_deep = f"nested too deeply (more than {MAX_YAML_DEPTH} levels)"
     try:
         doc = yaml.safe_load(raw.decode("utf-8"))
     except (UnicodeDecodeError, yaml.YAMLError) as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise InputError(path, None, None, f"not valid YAML ({msg})") from None
+    except RecursionError:
+        raise InputError(path, None, None, too_deep) from None
+    if _depth(doc) > MAX_YAML_DEPTH:
+        raise InputError(path, None, None, too_deep)
     if not isinstance(doc, dict):
         raise InputError(path, None, None, "expected a YAML mapping at the top level")
     return doc, raw
@@ -319,10 +370,7 @@ def load_mission(path=DEFAULT_MISSION, *, aero_full=None, aero_nose=None, chute=
     ch_p = Path(chute) if chute else ref["chute"]
     files.finish()
     ini = sec.sub("initial")
-    gamma_deg = ini.number("flight_path_angle_deg", lo=-90, hi=90)
-    if gamma_deg >= 0:
-        raise InputError(path, "initial.flight_path_angle_deg", gamma_deg,
-                         "entry angle must point downward (negative)")
+    gamma_deg = check_entry_angle(ini.number("flight_path_angle_deg"), path)
     initial = Initial(
         altitude_m=u.ft_to_m(ini.number("altitude_ft", lo=1000, hi=492000)),
         velocity_mps=u.fps_to_mps(ini.number("velocity_fps", lo=0, lo_open=True, hi=40000)),
@@ -344,6 +392,10 @@ def load_mission(path=DEFAULT_MISSION, *, aero_full=None, aero_nose=None, chute=
         ground_altitude_m=u.ft_to_m(cr.number("ground_altitude_ft", lo=-1000, hi=20000, default=0.0)),
     )
     cr.finish()
+    if criteria.ground_altitude_m >= initial.altitude_m:
+        raise InputError(path, "criteria.ground_altitude_ft", u.m_to_ft(criteria.ground_altitude_m),
+                         f"the ground must be below the start altitude (initial.altitude_ft = "
+                         f"{u.m_to_ft(initial.altitude_m):g})")
     if criteria.q_deploy_min_pa >= criteria.q_deploy_max_pa:
         raise InputError(path, "criteria.q_deploy_min_psf", u.pa_to_psf(criteria.q_deploy_min_pa),
                          "must be below criteria.q_deploy_max_psf")
@@ -351,12 +403,17 @@ def load_mission(path=DEFAULT_MISSION, *, aero_full=None, aero_nose=None, chute=
     if it is None:
         it = Section({}, path, "integration.")
     integration = Integration(
-        rtol=it.number("rtol", lo=1e-14, hi=1e-3, default=1e-9),
+        rtol=it.number("rtol", lo=1e-12, hi=1e-3, default=1e-9),
         atol_altitude_m=it.number("atol_altitude_m", lo=1e-9, hi=10.0, default=1e-6),
-        max_step_s=it.number("max_step_s", lo=1e-5, hi=10.0, default=0.25),
+        max_step_s=it.number("max_step_s", lo=MIN_MAX_STEP_S, hi=10.0, default=0.25),
         t_max_s=it.number("t_max_s", lo=1.0, hi=1e5, default=3600.0),
     )
     it.finish()
+    if integration.t_max_s / integration.max_step_s > MAX_FORCED_STEPS:
+        raise InputError(path, "integration.t_max_s", integration.t_max_s,
+                         f"t_max_s / max_step_s must be <= {MAX_FORCED_STEPS} (a run that cannot hang): "
+                         f"at max_step_s = {integration.max_step_s:g}, t_max_s <= "
+                         f"{MAX_FORCED_STEPS * integration.max_step_s:g}")
     sec.finish()
     return Mission(
         vehicle=load_vehicle(veh_p),

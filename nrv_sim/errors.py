@@ -36,3 +36,21 @@ def run_cli(command, args, prog: str = "") -> int:
     except KeyboardInterrupt:
         print(f"{prefix}interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line_parser_class():
+    import argparse
+
+    class OneLineParser(argparse.ArgumentParser):
+        """argparse with one-line errors: ``prog: error: argument --x: invalid float value: 'a'``
+        and exit status 2 (the usage text only with ``--help``). Subparsers inherit it."""
+
+        def error(self, message):
+            msg = " ".join(str(message).split())
+            self.exit(2, f"{self.prog}: error: {msg} (see --help)\n")
+
+    return OneLineParser
+
+
+#: ``ArgumentParser`` for every command of the project (one-line argparse errors, exit 2).
+ArgumentParser = _one_line_parser_class()

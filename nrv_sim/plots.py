@@ -1,9 +1,6 @@
 """PNG plots of flights (matplotlib, Agg backend)."""
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import matplotlib
 
 matplotlib.use("Agg")
@@ -11,7 +8,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from . import units as u  # noqa: E402
-from .errors import InputError  # noqa: E402
 
 EVENT_STYLE = {"armed": ("tab:orange", "arm"), "peak_q": ("tab:gray", "peak q"), "separation": ("tab:red", "sep"),
                "chute_deploy": ("tab:green", "chute"), "drogue_full_open": ("tab:olive", "drogue open"),
@@ -56,16 +52,10 @@ def draw_flight(axs, tr, events, label=None, color=None, t_end=None, bounds=True
 
 
 def save(fig, path):
-    path = Path(path)
-    if not path.resolve().parent.is_dir():
-        raise InputError(path, None, None, "output directory does not exist")
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}.png")
+    """Write the figure as PNG atomically (nrv_sim.outputs: only over a regular file)."""
+    from .outputs import write_with
     try:
-        fig.savefig(tmp, dpi=110)
-        tmp.replace(path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise InputError(path, None, None, f"cannot write ({e.strerror})") from None
+        write_with(path, lambda t: fig.savefig(t, dpi=110, format="png"))
     finally:
         plt.close(fig)
 

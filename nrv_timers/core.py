@@ -131,6 +131,18 @@ __all__ = [
 TIME_TOL_S = 1e-12
 #: maximum |clock drift| [ppm] (exclusive)
 MAX_DRIFT_PPM = 1e5
+#: physical ranges of the hardware model (inclusive): a timer resolves at least 0.1 s, a
+#: g-switch latches within 1 s, a sampled accelerometer runs at 10 Hz .. 20 kHz (0 = analog),
+#: noise, bias and threshold tolerance are within 20 g of a ~35 g switch. Outside them a run
+#: would never arm or would take minutes (a 1 MHz accelerometer), so they are refused.
+HARDWARE_LIMITS = {
+    "clock_tick_s": (0.0, 0.1),
+    "dwell_s": (0.0, 1.0),
+    "sample_rate_hz": (10.0, 20000.0),
+    "noise_sigma_g": (0.0, 20.0),
+    "bias_g": (-20.0, 20.0),
+    "threshold_offset_g": (-20.0, 20.0),
+}
 
 EVENT_KINDS = (
     "settings_accepted",
@@ -277,6 +289,13 @@ def validate_hardware(hw: HardwareModel) -> None:
         raise SettingsError("clock_drift_ppm", hw.clock_drift_ppm, f"|drift| must be < {MAX_DRIFT_PPM:g} ppm")
     _check_real("threshold_offset_g", hw.threshold_offset_g)
     _check_real("bias_g", hw.bias_g)
+    for f, (lo, hi) in HARDWARE_LIMITS.items():
+        v = float(getattr(hw, f))
+        if f == "sample_rate_hz" and v == 0.0:
+            continue
+        if not (lo <= v <= hi):
+            extra = " or 0 (analog)" if f == "sample_rate_hz" else ""
+            raise SettingsError(f, getattr(hw, f), f"out of the physical range [{lo:g}, {hi:g}]{extra}")
     if float(hw.noise_sigma_g) > 0.0 and float(hw.sample_rate_hz) == 0.0:
         raise SettingsError("noise_sigma_g", hw.noise_sigma_g, "noise needs a sampled accelerometer (sample_rate_hz > 0)")
     if isinstance(hw.seed, (bool, np.bool_)) or not isinstance(hw.seed, numbers.Integral):
