@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 from nrv_sim.errors import InputError
+from nrv_sim.outputs import write_text
 
 SCHEMA = "nrv-design/1"
 DEFAULT_PATH = Path("out/design.json")
@@ -42,16 +41,7 @@ def write_design(doc: dict, path=DEFAULT_PATH) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(_clean(doc), indent=2, allow_nan=False) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text(path, text)      # nrv_sim.outputs: temp file + fsync + rename, only over a regular file
     return path
 
 

@@ -35,7 +35,6 @@ Run ``python -m nrv_sim.aero_buildup`` to rebuild the tables from
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import math
@@ -43,7 +42,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from . import units as u
 from .aero import AeroTable
@@ -229,25 +227,32 @@ def _sha(obj) -> str:
 
 
 def load_params(path=PARAMS_FILE) -> dict:
-    with open(path) as f:
-        doc = yaml.safe_load(f)
+    from .config import read_yaml
+    doc, _ = read_yaml(path)      # InputError (one line) for a missing, unreadable or non-YAML file
     return doc
 
 
 def write_tables(full: AeroTable, nose: AeroTable, out_dir=DATA_DIR):
+    from .outputs import Outputs
     out_dir = Path(out_dir)
-    for tab, name in ((full, "aero_full_vehicle.csv"), (nose, "aero_nose.csv")):
-        tmp = out_dir / (name + ".tmp")
-        tmp.write_text(tab.to_csv_text())
-        tmp.replace(out_dir / name)
+    with Outputs() as out:      # both tables or neither
+        for tab, name in ((full, "aero_full_vehicle.csv"), (nose, "aero_nose.csv")):
+            out.add(out_dir / name, "--out-dir").write_text(tab.to_csv_text())
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m nrv_sim.aero_buildup", description=__doc__.split("\n\n")[0])
+    from .errors import ArgumentParser, run_cli
+    ap = ArgumentParser(prog="python -m nrv_sim.aero_buildup", description=__doc__.split("\n\n")[0])
     ap.add_argument("--params", default=str(PARAMS_FILE), help="build-up parameter file (YAML)")
     ap.add_argument("--out-dir", default=str(DATA_DIR), help="where to write aero_full_vehicle.csv and aero_nose.csv")
     ap.add_argument("--calibrate", action="store_true", help="re-fit the calibrated parameters to the paper's results first")
-    args = ap.parse_args(argv)
+    return run_cli(_run, ap.parse_args(argv), prog="nrv_sim.aero_buildup")
+
+
+def _run(args) -> int:
+    from .outputs import check_target
+    for name in ("aero_full_vehicle.csv", "aero_nose.csv"):     # before any work
+        check_target(Path(args.out_dir) / name, "--out-dir")
     params = load_params(args.params)
     vehicle = load_vehicle(DATA_DIR / "vehicle_nrv.yaml")
     from .config import Initial

@@ -713,7 +713,8 @@ class BagWriter:
                 f.write(metadata_yaml_text(meta))
                 f.flush()
                 os.fsync(f.fileno())
-            os.replace(tmp, self.metadata_path)
+            from .outputs import replace_file
+            replace_file(tmp, self.metadata_path)   # only over a regular file
 
     def __enter__(self) -> "BagWriter":
         return self

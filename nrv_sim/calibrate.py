@@ -113,5 +113,6 @@ def calibrate(doc: dict, vehicle, initial, path=None, verbose=True) -> dict:
                     pre, _, rest = line.partition(":")
                     comment = rest[rest.index("#"):] if "#" in rest else ""
                     lines[i] = f"{pre}: {float(v):.4f}" + (" " * max(1, 26 - len(pre) - 8) + comment if comment else "")
-        Path(path).write_text("\n".join(lines) + "\n")
+        from .outputs import write_text
+        write_text(path, "\n".join(lines) + "\n")
     return out

@@ -18,20 +18,22 @@ gives the same samples and the same answer.
 """
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import json
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
 from . import units as u
-from .errors import InputError, run_cli
+from .errors import ArgumentParser, InputError, run_cli
 
 DEFAULTS = {"density_sigma": 0.03, "mass_sigma": 0.01, "v0_sigma_fps": 30.0, "gamma0_sigma_deg": 0.1,
             "clock_sigma_ppm": 100.0, "threshold_sigma_g": 0.5}
+#: physical upper limits of the 1-sigma dispersions (inclusive; each may be 0). The entry speed
+#: sigma is further limited to a sixth of the entry speed (no lane starts at a negative speed).
+SIGMA_MAX = {"density_sigma": 0.25, "mass_sigma": 0.1, "v0_sigma_fps": 2000.0, "gamma0_sigma_deg": 5.0,
+             "clock_sigma_ppm": 1e4, "threshold_sigma_g": 5.0}
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -54,8 +56,8 @@ def draw(n: int, seed: int, sig: dict, gamma0_deg: float, v0_mps: float) -> dict
         "f_before": f[0], "f_after": f[1],
         "density_scale": np.clip(1.0 + sig["density_sigma"] * z[0], 0.5, 1.5),
         "mass_scale": np.clip(1.0 + sig["mass_sigma"] * z[1], 0.8, 1.2),
-        "velocity0_mps": v0_mps + u.fps_to_mps(sig["v0_sigma_fps"]) * z[2],
-        "gamma0_deg": np.minimum(gamma0_deg + sig["gamma0_sigma_deg"] * z[3], -1.0),
+        "velocity0_mps": np.maximum(v0_mps + u.fps_to_mps(sig["v0_sigma_fps"]) * z[2], 0.1 * v0_mps),
+        "gamma0_deg": np.clip(gamma0_deg + sig["gamma0_sigma_deg"] * z[3], -89.9, -1.0),
         "clock_drift_ppm": sig["clock_sigma_ppm"] * z[4],
         "threshold_offset_g": sig["threshold_sigma_g"] * z[5],
     }
@@ -116,7 +118,7 @@ def analyse(mission, x: dict, fl, to_touchdown: bool) -> dict:
 
 
 def build_parser():
-    ap = argparse.ArgumentParser(prog="python -m nrv_sim.montecarlo", description=__doc__.split("\n\n")[0])
+    ap = ArgumentParser(prog="python -m nrv_sim.montecarlo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=2000, help="number of dispersed trajectories (default 2000)")
     ap.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     ap.add_argument("--mission", default=None, help="mission file (default: the paper's NRV)")
@@ -126,7 +128,8 @@ def build_parser():
     ap.add_argument("--t-cd-s", type=float, default=None, help="chute timer, s after separation")
     ap.add_argument("--gamma0-deg", type=float, default=None, help="nominal entry angle, deg")
     for k, v in DEFAULTS.items():
-        ap.add_argument("--" + k.replace("_", "-"), type=float, default=v, help=f"1-sigma (default {v:g})")
+        ap.add_argument("--" + k.replace("_", "-"), type=float, default=v,
+                        help=f"1-sigma (default {v:g}; 0 .. {SIGMA_MAX[k]:g})")
     ap.add_argument("--to-touchdown", action="store_true", help="fly every lane to touchdown (touchdown speed statistics; slower)")
     ap.add_argument("--json", action="store_true", help="print the result as JSON (schema nrv-montecarlo/1)")
     ap.add_argument("--csv", default=None, metavar="PATH", help="write every sample (inputs and outcome) as CSV")
@@ -139,9 +142,10 @@ def _settings(args, mission):
          "gamma0_deg": u.rad_to_deg(mission.initial.flight_path_angle_rad), "design": None}
     if args.design:
         from nrv_design.designfile import load_design
+        from .config import check_entry_angle
         d = load_design(args.design, mission)
         s.update({k: float(d["timer"][k]) for k in ("threshold_g", "t_sep_s", "t_cd_s")})
-        s["gamma0_deg"] = float(d["gamma0_deg"])
+        s["gamma0_deg"] = check_entry_angle(d["gamma0_deg"], args.design, "gamma0_deg")
         s["design"] = str(args.design)
     for k in ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg"):
         if getattr(args, k) is not None:
@@ -150,17 +154,39 @@ def _settings(args, mission):
 
 
 def _check(args):
+    """Every option, before any work (InputError naming the option)."""
+    from .config import check_entry_angle
     if not 1 <= args.n <= 1_000_000:
         raise InputError(None, "--n", args.n, "must be within 1..1000000")
+    if args.seed < 0:
+        raise InputError(None, "--seed", args.seed, "must be >= 0")
     for k in DEFAULTS:
         v = getattr(args, k)
-        if not (math.isfinite(v) and v >= 0):
-            raise InputError(None, "--" + k.replace("_", "-"), v, "must be a finite sigma >= 0")
-    if args.gamma0_deg is not None and not (-90 < args.gamma0_deg < 0):
-        raise InputError(None, "--gamma0-deg", args.gamma0_deg, "entry angle must point downward (-90 < gamma0 < 0)")
-    for p in (args.csv, args.plot):
-        if p and not Path(p).resolve().parent.is_dir():
-            raise InputError(p, None, None, "output directory does not exist")
+        if not (math.isfinite(v) and 0 <= v <= SIGMA_MAX[k]):
+            raise InputError(None, "--" + k.replace("_", "-"), v, f"must be a finite sigma within [0, {SIGMA_MAX[k]:g}]")
+    for k in ("threshold_g", "t_sep_s", "t_cd_s"):
+        v = getattr(args, k)
+        if v is not None and not math.isfinite(v):
+            raise InputError(None, "--" + k.replace("_", "-"), v, "not finite")
+    if args.gamma0_deg is not None:
+        check_entry_angle(args.gamma0_deg, None, "--gamma0-deg")
+
+
+def _check_v0_sigma(args, mission):
+    v0_fps = u.mps_to_fps(mission.initial.velocity_mps)
+    if args.v0_sigma_fps > v0_fps / 6:
+        raise InputError(None, "--v0-sigma-fps", args.v0_sigma_fps,
+                         f"must be <= a sixth of the entry speed ({v0_fps / 6:.0f} ft/s)")
+
+
+def _check_timer(s):
+    """The timer settings (mission, design or options) by the timer's own rules, before the flights."""
+    from nrv_timers.core import SettingsError, TimerSettings, validate_settings
+    try:
+        validate_settings(TimerSettings(s["threshold_g"], s["t_sep_s"], s["t_cd_s"]))
+    except SettingsError as e:
+        name = "--" + e.field.replace("_", "-")
+        raise InputError(None, name, e.value, e.reason) from None
 
 
 def run(args) -> int:
@@ -168,10 +194,16 @@ def run(args) -> int:
     from nrv_timers.core import SettingsError
     from .config import DEFAULT_MISSION, load_mission
     from .flight import code_version
+    from .outputs import Outputs
     _check(args)
+    out = Outputs()          # outputs checked before any work, committed together at the end
+    csv_tmp = out.add(args.csv, "--csv") if args.csv else None
+    plot_tmp = out.add(args.plot, "--plot") if args.plot else None
     mission = load_mission(args.mission or DEFAULT_MISSION)
+    _check_v0_sigma(args, mission)
     s = _settings(args, mission)
     sig = {k: float(getattr(args, k)) for k in DEFAULTS}
+    _check_timer(s)
     t0 = time.perf_counter()
     try:
         x, fl = fly_dispersed(mission, args.n, args.seed, sig, threshold_g=s["threshold_g"], t_sep_s=s["t_sep_s"],
@@ -185,14 +217,18 @@ def run(args) -> int:
            "wall_s": wall, "trajectories_per_s": args.n / wall,
            "provenance": {"code_version": code_version(), "hashes": mission.hashes(), "data_hash": mission.data_hash(),
                           "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}}
-    if args.csv:
-        from .cli import write_csv_atomic
-        cols = list(x)
-        rows = ([f"{x[c][i]:.9g}" for c in cols] + [f"{u.pa_to_psf(q[i]):.4f}", f"{u.m_to_ft(h[i]):.2f}"]
-                for i in range(args.n))
-        write_csv_atomic(args.csv, cols + ["q_deploy_psf", "h_deploy_ft"], rows)
-    if args.plot:
-        _plot(mission, q, h, doc, args.plot)
+    with out:
+        if csv_tmp:
+            from .cli import write_csv
+            cols = list(x)
+            rows = ([f"{x[c][i]:.9g}" for c in cols] + [f"{u.pa_to_psf(q[i]):.4f}", f"{u.m_to_ft(h[i]):.2f}"]
+                    for i in range(args.n))
+            try:
+                write_csv(csv_tmp, cols + ["q_deploy_psf", "h_deploy_ft"], rows)
+            except OSError as e:
+                raise InputError(None, "--csv", args.csv, f"cannot write ({e.strerror})") from None
+        if plot_tmp:
+            _plot(mission, q, h, doc, plot_tmp)
     if args.json:
         print(json.dumps(doc, indent=2))
     else:

@@ -159,18 +159,10 @@ def _flag_args(args, names):
 
 
 def cmd_fly(args) -> int:
-    from .cli import build_flight_inputs, format_report
+    from .cli import format_report
+    from .fly_checks import validate_fly_args
     from .ros_common import project_env, workspace_built
-    build_flight_inputs(args)   # validate everything before starting any process (InputError -> exit 2)
-    for name in ("rate_factor", "lockstep_dt_s"):
-        if not getattr(args, name) >= 0:
-            raise InputError(None, "--" + name.replace("_", "-"), getattr(args, name), "must be >= 0")
-    if not args.timeout_s > 0:
-        raise InputError(None, "--timeout-s", args.timeout_s, "must be > 0")
-    if args.design and args.optimize:
-        raise InputError(None, "--optimize", None, "give either --design FILE or --optimize, not both")
-    if args.design and not Path(args.design).is_file():
-        raise InputError(args.design, None, None, "no such design file")
+    validate_fly_args(args)   # every option and file, paths made absolute, before any process (exit 2)
     if args.optimize:
         from nrv_design.optimize import design_file_for
         print("nrv fly: running the optimiser (python -m nrv_design.optimize) ...", file=sys.stderr, flush=True)
@@ -320,7 +312,8 @@ SUBCOMMANDS = [add_fly_parser, add_bag_parsers]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="nrv", description="NRV closed-loop flight system (ROS 2).")
+    from .errors import ArgumentParser
+    ap = ArgumentParser(prog="nrv", description="NRV closed-loop flight system (ROS 2).")
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
     for add in SUBCOMMANDS:
         add(sub)

@@ -122,11 +122,8 @@ def apply_parameters(node, args):
         raise InputError(None, "state_mode", out.state_mode, "must be interpolate or exact")
     if out.stop not in ("touchdown", "chute", "separation"):
         raise InputError(None, "stop", out.stop, "must be touchdown, chute or separation")
-    for name in ("rate_factor", "lockstep_dt_s"):
-        if not (math.isfinite(getattr(out, name)) and getattr(out, name) >= 0):
-            raise InputError(None, name, getattr(out, name), "must be >= 0")
-    if not (math.isfinite(out.state_rate_hz) and out.state_rate_hz > 0):
-        raise InputError(None, "state_rate_hz", out.state_rate_hz, "must be > 0")
+    from .fly_checks import check_pacing
+    check_pacing(out, prefix="")     # the ranges of nrv fly's options (nrv_sim/fly_checks.py)
     return out
 
 
@@ -585,11 +582,10 @@ def make_node(args):
 
 
 def write_json_atomic(path, obj):
+    from .outputs import write_text
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2))
-    tmp.replace(p)
+    write_text(p, json.dumps(obj, indent=2))
 
 
 def main(argv=None) -> int:
