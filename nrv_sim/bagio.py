@@ -24,6 +24,7 @@ message type) are :class:`BagError`: one line naming the file and what is wrong.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import json
@@ -93,6 +94,20 @@ class BagError(InputError):
     def __init__(self, path: Any, reason: str):
         self.path = str(path) if path is not None else None
         super().__init__(self.path, None, None, reason)
+
+
+@contextlib.contextmanager
+def _damage_is_bag_error(path):
+    """Reading a damaged MCAP (a flipped byte: bad CRC, bad compressed data, a record naming an
+    unknown channel) raises many exception types; each is one BagError naming the file."""
+    try:
+        yield
+    except BagError:
+        raise
+    except Exception as err:  # noqa: BLE001 - any decoder error on damaged data
+        msg = " ".join(str(err).split())[:200]
+        raise BagError(path, f"damaged MCAP data ({type(err).__name__}: {msg}); "
+                             f"`nrv check` shows where the damage is, `nrv salvage` recovers the rest") from None
 
 
 # ---------------------------------------------------------------------------------------
@@ -1195,8 +1210,8 @@ class BagReader:
             f.seek(0)
             try:
                 summary = make_reader(f).get_summary()
-            except (McapError, struct.error, ValueError, EOFError) as err:
-                raise BagError(path, f"corrupt MCAP summary ({err}); run salvage") from None
+            except Exception as err:  # noqa: BLE001 - any decoder error on a damaged summary
+                raise BagError(path, f"corrupt MCAP summary ({type(err).__name__}: {err}); run salvage") from None
             if summary is None or summary.statistics is None:
                 raise BagError(path, "MCAP has no summary/statistics; run salvage to rebuild it")
         stats = summary.statistics
@@ -1230,8 +1245,8 @@ class BagReader:
             topics = [topics]
         topics = None if topics is None else list(topics)
         for path in self.files:
-            with open(path, "rb") as f:
-                reader = make_reader(f)
+            with open(path, "rb") as f, _damage_is_bag_error(path):
+                reader = make_reader(f, validate_crcs=True)
                 for _schema, channel, msg in reader.iter_messages(
                         topics=topics, log_time_order=True,
                         starting_at=start_ns, ending_before=end_ns):
@@ -1243,9 +1258,9 @@ class BagReader:
         if isinstance(topics, str):
             topics = [topics]
         for path in self.files:
-            with open(path, "rb") as f:
-                for _s, ch, msg in make_reader(f).iter_messages(topics=topics,
-                                                                log_time_order=True):
+            with open(path, "rb") as f, _damage_is_bag_error(path):
+                for _s, ch, msg in make_reader(f, validate_crcs=True).iter_messages(
+                        topics=topics, log_time_order=True):
                     yield ch.topic, msg.log_time, msg.publish_time, msg.sequence, msg.data
 
     __iter__ = messages
@@ -1254,8 +1269,8 @@ class BagReader:
     def attachments(self) -> dict[str, tuple[str, bytes]]:
         out = {}
         for path in self.files:
-            with open(path, "rb") as f:
-                for a in make_reader(f).iter_attachments():
+            with open(path, "rb") as f, _damage_is_bag_error(path):
+                for a in make_reader(f, validate_crcs=True).iter_attachments():
                     out[a.name] = (a.media_type, a.data)
         return out
 
@@ -1263,8 +1278,8 @@ class BagReader:
     def metadata(self) -> dict[str, dict[str, str]]:
         out = {}
         for path in self.files:
-            with open(path, "rb") as f:
-                for m in make_reader(f).iter_metadata():
+            with open(path, "rb") as f, _damage_is_bag_error(path):
+                for m in make_reader(f, validate_crcs=True).iter_metadata():
                     out[m.name] = dict(m.metadata)
         return out
 

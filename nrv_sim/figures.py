@@ -7,7 +7,6 @@
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -86,7 +85,8 @@ def paper_cases_figure(m, out: Path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m nrv_sim.figures", description=__doc__.split("\n\n")[0])
+    from .errors import ArgumentParser
+    ap = ArgumentParser(prog="python -m nrv_sim.figures", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "docs" / "figures"))
     a = ap.parse_args(argv)
     out = Path(a.out)

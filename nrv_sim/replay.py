@@ -88,14 +88,14 @@ def _check(args) -> None:
         v = getattr(args, name)
         if v != v or v in (float("inf"), float("-inf")):
             raise InputError(None, "--" + name.replace("_", "-"), v, "not finite")
-    if not args.rate > 0:
-        raise InputError(None, "--rate", args.rate, "must be > 0")
+    if not 0.01 <= args.rate <= 1000:
+        raise InputError(None, "--rate", args.rate, "out of range [0.01, 1000] (x recorded speed)")
     if args.start_offset < 0:
         raise InputError(None, "--start-offset", args.start_offset, "must be >= 0")
-    if args.clock is not None and not args.clock > 0:
-        raise InputError(None, "--clock", args.clock, "must be > 0 Hz")
-    if args.duration is not None and not args.duration > 0:
-        raise InputError(None, "--duration", args.duration, "must be > 0")
+    if args.clock is not None and not 1 <= args.clock <= 1000:
+        raise InputError(None, "--clock", args.clock, "out of range [1, 1000] Hz")
+    if args.duration is not None and not (args.duration > 0 and args.duration != float("inf")):
+        raise InputError(None, "--duration", args.duration, "must be a finite number > 0 s")
 
 
 def cmd_replay(args) -> int:
@@ -233,7 +233,8 @@ def _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, 
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="nrv replay", description=__doc__.split("\n\n")[0])
+    from nrv_sim.errors import ArgumentParser
+    ap = ArgumentParser(prog="nrv replay", description=__doc__.split("\n\n")[0])
     add_arguments(ap)
     args = ap.parse_args(argv)
     try:
