@@ -66,6 +66,9 @@ def build_flight_inputs(args):
     """Validate the shared options; returns (mission, kwargs for flight.fly). Raises InputError."""
     from .config import DEFAULT_MISSION, check_entry_angle, load_mission
     from .history import load_tabulated
+    for name in ("mission", "aero_full", "aero_nose", "chute", "ca_history"):
+        if getattr(args, name) == "":
+            raise InputError(None, "--" + name.replace("_", "-"), "", "empty file name")
     for name in ("gamma0_deg", "t_sep_s", "t_cd_s", "threshold_g", "density_scale"):
         v = getattr(args, name)
         if v is not None and not math.isfinite(v):
@@ -84,9 +87,25 @@ def build_flight_inputs(args):
     kw = dict(ca_before=args.ca_before, ca_after=args.ca_after, gamma0_deg=args.gamma0_deg,
               t_sep_s=args.t_sep_s, t_cd_s=args.t_cd_s, threshold_g=args.threshold_g,
               density_scale=args.density_scale, hardware=hardware_from_args(args))
-    if args.ca_history:
+    if args.ca_history is not None:
+        _check_input_file(args.ca_history, "--ca-history")
         kw["history"] = load_tabulated(args.ca_history)
     return mission, kw
+
+
+#: an input table (C_A history) larger than this is refused before it is read
+MAX_TABLE_BYTES = 16 * 1024 * 1024
+
+
+def _check_input_file(path, what):
+    from pathlib import Path
+    p = Path(path)
+    if str(path) == "":
+        raise InputError(None, what, path, "empty file name")
+    if p.is_dir():
+        raise InputError(path, None, None, "is a directory, not a file")
+    if p.is_file() and p.stat().st_size > MAX_TABLE_BYTES:
+        raise InputError(path, None, None, f"file too large ({p.stat().st_size} bytes; at most {MAX_TABLE_BYTES})")
 
 
 def _timer_errors(fn):
@@ -163,8 +182,8 @@ def cmd_fly(args) -> int:
     from .flight import fly
     mission, kw = build_flight_inputs(args)
     with Outputs() as out:     # outputs checked before the flight; committed together at the end
-        csv_tmp = out.add(args.csv, "--csv") if args.csv else None
-        plot_tmp = out.add(args.plot, "--plot") if args.plot else None
+        csv_tmp = out.add(args.csv, "--csv") if args.csv is not None else None
+        plot_tmp = out.add(args.plot, "--plot", suffix=".png") if args.plot is not None else None
         res = _timer_errors(lambda: fly(mission, **kw))
         s = res.summary
         if csv_tmp:

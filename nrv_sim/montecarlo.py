@@ -197,8 +197,8 @@ def run(args) -> int:
     from .outputs import Outputs
     _check(args)
     out = Outputs()          # outputs checked before any work, committed together at the end
-    csv_tmp = out.add(args.csv, "--csv") if args.csv else None
-    plot_tmp = out.add(args.plot, "--plot") if args.plot else None
+    csv_tmp = out.add(args.csv, "--csv") if args.csv is not None else None
+    plot_tmp = out.add(args.plot, "--plot", suffix=".png") if args.plot is not None else None
     mission = load_mission(args.mission or DEFAULT_MISSION)
     _check_v0_sigma(args, mission)
     s = _settings(args, mission)

@@ -41,7 +41,20 @@ def _err(path, what, reason):
     return InputError(None, what, str(path), reason)
 
 
-def check_target(path, what: str | None = None) -> Path:
+def _through_dev_or_proc(p: Path) -> bool:
+    """Does the path (or any symlink on the way) name something in /dev (but /dev/shm) or /proc?"""
+    q = Path(os.path.abspath(p))
+    for _ in range(40):
+        s = str(q)
+        if (s.startswith("/dev/") and not s.startswith("/dev/shm/")) or s.startswith("/proc/"):
+            return True
+        if not q.is_symlink():
+            return False
+        q = Path(os.path.normpath(q.parent / os.readlink(q)))
+    return True
+
+
+def check_target(path, what: str | None = None, suffix: str | None = None) -> Path:
     """Check that ``path`` may be written as an output file; returns the path to write
     (a symlink to a regular file resolves to that file). Raises InputError when the target is a
     directory, a device or another non-regular file, or its directory is missing or unwritable."""
@@ -50,6 +63,8 @@ def check_target(path, what: str | None = None) -> Path:
     p = Path(path)
     if "\x00" in str(p):
         raise _err(path, what, "NUL character in the output path")
+    if _through_dev_or_proc(p):      # /dev/stdout -> /proc/self/fd/1 -> a terminal, pipe or file
+        raise _err(path, what, "is not a regular file (a device or stream is never replaced)")
     if p.is_symlink():
         p = Path(os.path.realpath(p))
     try:
@@ -65,6 +80,8 @@ def check_target(path, what: str | None = None) -> Path:
             raise _err(path, what, "is a directory (an output file only replaces a regular file)")
         if not stat.S_ISREG(st.st_mode):
             raise _err(path, what, "is not a regular file (a device, pipe or socket is never replaced)")
+    if suffix is not None and p.suffix.lower() != suffix:
+        raise _err(path, what, f"the file name must end in {suffix}")
     parent = p.parent if str(p.parent) else Path(".")
     try:
         pst = os.stat(parent)
@@ -145,8 +162,8 @@ class Outputs:
         self._staged: list[tuple[Path, Path, str | None]] = []
         self._done = False
 
-    def add(self, path, what: str | None = None) -> Path:
-        final = check_target(path, what)
+    def add(self, path, what: str | None = None, suffix: str | None = None) -> Path:
+        final = check_target(path, what, suffix)
         for _, f, w in self._staged:
             if os.path.abspath(f) == os.path.abspath(final):
                 raise _err(path, what, f"the same file is also given as {w or f}")

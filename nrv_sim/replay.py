@@ -101,6 +101,10 @@ def _check(args) -> None:
 def cmd_replay(args) -> int:
     _check(args)
     reader = BagReader(args.bag)
+    from nrv_sim.bagio import check
+    damage = [p for p in check(args.bag).problems if "corrupt" in p or "unreadable (" in p]
+    if damage:      # refuse before any node starts (nrv check shows the same lines)
+        raise BagError(args.bag, "damaged bag: " + "; ".join(damage)[:300] + " (`nrv salvage` recovers the rest)")
     if any(t.startswith("nrv_msgs/") for t in reader.types.values()):
         from nrv_sim import ros_common as rc
         rc.default_ros_env()

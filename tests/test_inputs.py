@@ -158,3 +158,252 @@ def test_cli_output_dir_missing_writes_nothing(tmp_path):
     r = _cli("fly", "--csv", str(out))
     assert r.returncode == 2 and "output directory does not exist" in r.stderr
     assert not out.exists()
+
+
+# =========================================================================== issue 13
+# Every bad input: exit status 2, one line on stderr naming the option/field and the value,
+# no traceback, nothing left behind (and an existing output not destroyed). Table-driven: each
+# case is (id, command, argv, words expected in the one line, setup). ``setup(tmp)`` prepares
+# files in the working directory ``tmp`` and returns the argv substitutions.
+import json  # noqa: E402
+import os  # noqa: E402
+
+BAG = ROOT / "bags" / "default_flight"
+#: the commands' entry points, run in-process (fast; the checks come before any work or node);
+#: "nrv-subprocess" runs `nrv` as its own process (replay may re-execute itself for ROS)
+COMMANDS = {"sim": "nrv_sim.cli", "nrv": "nrv_sim.nrv_cli", "mc": "nrv_sim.montecarlo",
+            "buildup": "nrv_sim.aero_buildup", "nrv-subprocess": None}
+
+
+def _mission(tmp: Path, old: str, new: str) -> str:
+    d = tmp / "data"
+    if not d.exists():
+        shutil.copytree(DATA_DIR, d)
+    _edit(d / "mission_nrv.yaml", old, new)
+    return str(d / "mission_nrv.yaml")
+
+
+def _design(tmp: Path, name="d.json", **change) -> str:
+    m = load_mission()
+    doc = {"schema": "nrv-design/1", "timer": {"threshold_g": 35.0, "t_sep_s": 2.5, "t_cd_s": 8.14},
+           "gamma0_deg": -27.55, "G": 1.0,
+           "predicted": {"q_max_psf": 2000.0, "q_min_psf": 1000.0, "q_max_pa": 95760.5, "q_min_pa": 47880.3},
+           "provenance": {"data_hash": m.data_hash(), "hashes": {}}}
+    for k, v in change.items():
+        if k == "data_hash":
+            doc["provenance"]["data_hash"] = v
+        else:
+            doc[k] = v
+    (tmp / name).write_text(json.dumps(doc))
+    return name
+
+
+def _deep_yaml(tmp):
+    p = tmp / "deep.yaml"
+    p.write_text("format: nrv-mission/1\nfiles: " + "[" * 20000 + "]" * 20000 + "\n")
+    return {"M": str(p)}
+
+
+def _flipped_bag(tmp):
+    b = tmp / "flipped"
+    shutil.copytree(BAG, b)
+    f = next(b.glob("*.mcap"))
+    data = bytearray(f.read_bytes())
+    data[348777] ^= 0xFF          # inside a compressed chunk: CRC fails
+    f.write_bytes(bytes(data))
+    return {"B": str(b)}
+
+
+def _foreign_bag(tmp):
+    from nrv_sim.bagio import BagWriter
+    with BagWriter(tmp / "foreign") as w:
+        w.add_topic("/nrv/vehicle_state", "std_msgs/msg/String")
+        w.write("/nrv/vehicle_state", b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", 1)
+    return {"B": str(tmp / "foreign")}
+
+
+def _existing(tmp):
+    (tmp / "a.csv").write_text("precious\n")
+    (tmp / "DIR").mkdir()
+    (tmp / "old_bag").mkdir()
+    (tmp / "old_bag" / "metadata.yaml").write_text("precious\n")
+    return {}
+
+
+def _sparse(tmp):
+    with open(tmp / "huge.csv", "wb") as f:
+        f.truncate(1 << 30)          # 1 GB sparse file
+    return {}
+
+
+CASES = [
+    # -- outputs
+    ("csv_then_plot_dir", "sim", ["fly", "--csv", "new.csv", "--plot", "DIR"], ["--plot", "'DIR'", "is a directory"], _existing),
+    ("csv_dir", "sim", ["fly", "--csv", "DIR"], ["--csv", "is a directory"], _existing),
+    ("csv_existing_kept_plot_bad", "sim", ["fly", "--csv", "a.csv", "--plot", "DIR"], ["--plot", "DIR"], _existing),
+    ("csv_stdout", "sim", ["fly", "--csv", "/dev/stdout"], ["--csv", "/dev/stdout", "not a regular file"], None),
+    ("csv_empty_name", "sim", ["fly", "--csv", ""], ["--csv", "empty output path"], None),
+    ("csv_missing_dir", "sim", ["fly", "--csv", "nope/t.csv"], ["--csv", "output directory does not exist"], None),
+    ("csv_parent_is_file", "sim", ["fly", "--csv", "a.csv/t.csv"], ["--csv", "not a directory"], _existing),
+    ("plot_not_png", "sim", ["fly", "--plot", "x.jpg"], ["--plot", "x.jpg", ".png"], None),
+    ("mc_plot_dir", "mc", ["--n", "10", "--csv", "new.csv", "--plot", "DIR"], ["--plot", "DIR"], _existing),
+    ("buildup_out_dir_file", "buildup", ["--out-dir", "a.csv"], ["--out-dir", "a.csv"], _existing),
+    ("analyze_out_existing_file", "nrv", ["analyze", str(BAG), "--out", "a.csv"], ["--out", "a.csv", "not a directory"], _existing),
+    # -- mission file
+    ("mission_nested_20000", "sim", ["fly", "--mission", "{M}"], ["deep.yaml", "nested too deeply"], _deep_yaml),
+    ("mission_ground_above_start", "sim", ["fly", "--mission", "{M}"], ["criteria.ground_altitude_ft = 16000.0", "below the start altitude"],
+     lambda t: [_mission(t, "altitude_ft: 100000", "altitude_ft: 15000"),
+                {"M": _mission(t, "ground_altitude_ft: 0", "ground_altitude_ft: 16000")}][1]),
+    ("mission_ground_equal_start", "sim", ["fly", "--mission", "{M}"], ["criteria.ground_altitude_ft = 15000.0", "below the start"],
+     lambda t: [_mission(t, "altitude_ft: 100000", "altitude_ft: 15000"),
+                {"M": _mission(t, "ground_altitude_ft: 0", "ground_altitude_ft: 15000")}][1]),
+    ("mission_max_step_1e-5", "sim", ["fly", "--mission", "{M}"], ["integration.max_step_s = 1e-05", ">= 0.05"],
+     lambda t: {"M": _mission(t, "max_step_s: 0.25", "max_step_s: 1.0e-5")}),
+    ("mission_forced_steps", "sim", ["fly", "--mission", "{M}"], ["integration.t_max_s = 3600.0", "t_max_s / max_step_s"],
+     lambda t: {"M": _mission(t, "max_step_s: 0.25", "max_step_s: 0.05")}),
+    ("mission_rtol_1e-14", "sim", ["fly", "--mission", "{M}"], ["integration.rtol", ">= 1e-12"],
+     lambda t: {"M": _mission(t, "rtol: 1.0e-10", "rtol: 1.0e-14")}),
+    ("mission_gamma0_zero", "sim", ["fly", "--mission", "{M}"], ["initial.flight_path_angle_deg = 0.0", "-90 < gamma0 < 0"],
+     lambda t: {"M": _mission(t, "flight_path_angle_deg: -27.55", "flight_path_angle_deg: 0")}),
+    ("mission_gamma0_vertical", "sim", ["fly", "--mission", "{M}"], ["initial.flight_path_angle_deg = -90.0", "-90 < gamma0 < 0"],
+     lambda t: {"M": _mission(t, "flight_path_angle_deg: -27.55", "flight_path_angle_deg: -90")}),
+    ("mission_empty_name", "sim", ["fly", "--mission", ""], ["--mission", "empty file name"], None),
+    ("mission_directory", "sim", ["fly", "--mission", "DIR"], ["DIR", "is a directory"], _existing),
+    ("mission_sparse_1gb", "sim", ["fly", "--mission", "huge.csv"], ["huge.csv", "too large"], _sparse),
+    ("ca_history_sparse_1gb", "sim", ["fly", "--ca-history", "huge.csv"], ["huge.csv", "too large"], _sparse),
+    # -- flight options: physical ranges
+    ("gswitch_dwell_1e12", "sim", ["fly", "--gswitch-dwell-s", "1e12"], ["--gswitch-dwell-s = 1000000000000.0", "physical range"], None),
+    ("accel_rate_1e6", "sim", ["fly", "--accel-rate-hz", "1e6"], ["--accel-rate-hz", "physical range"], None),
+    ("accel_rate_tiny", "sim", ["fly", "--accel-rate-hz", "1e-6"], ["--accel-rate-hz", "or 0"], None),
+    ("timer_tick_100", "sim", ["fly", "--timer-tick-s", "100"], ["--timer-tick-s = 100.0", "physical range"], None),
+    ("accel_bias_1e6", "sim", ["fly", "--accel-bias-g", "1e6"], ["--accel-bias-g", "physical range"], None),
+    ("gamma0_zero_cli", "sim", ["fly", "--gamma0-deg", "0"], ["--gamma0-deg = 0.0", "-90 < gamma0 < 0"], None),
+    ("bad_float", "sim", ["fly", "--t-cd-s", "soon"], ["argument --t-cd-s", "invalid float value: 'soon'"], None),
+    ("bad_choice", "sim", ["fly", "--ca-before", "maximum"], ["argument --ca-before", "invalid choice", "nominal"], None),
+    ("unknown_option", "nrv", ["fly", "--tiemout-s", "3"], ["unrecognized arguments: --tiemout-s"], None),
+    # -- Monte Carlo
+    ("mc_v0_sigma_1e6", "mc", ["--n", "10", "--v0-sigma-fps", "1e6"], ["--v0-sigma-fps = 1000000.0", "[0, 2000]"], None),
+    ("mc_gamma0_sigma_1e3", "mc", ["--n", "10", "--gamma0-sigma-deg", "1e3"], ["--gamma0-sigma-deg = 1000.0", "[0, 5]"], None),
+    ("mc_design_gamma0_zero", "mc", ["--n", "10", "--design", "{D}"], ["d.json", "gamma0_deg = 0.0", "-90 < gamma0 < 0"],
+     lambda t: {"D": _design(t, gamma0_deg=0.0)}),
+    ("mc_t_cd_nan", "mc", ["--n", "10", "--t-cd-s", "nan"], ["--t-cd-s = nan"], None),
+    ("mc_threshold_500", "mc", ["--n", "10", "--threshold-g", "500"], ["--threshold-g = 500.0", "out of range"], None),
+    # -- nrv fly: checked before any node starts
+    ("fly_state_rate_0", "nrv", ["fly", "--state-rate-hz", "0"], ["--state-rate-hz = 0.0", "out of range"], None),
+    ("fly_state_rate_nan", "nrv", ["fly", "--state-rate-hz", "nan"], ["--state-rate-hz = nan", "finite"], None),
+    ("fly_rate_factor_inf", "nrv", ["fly", "--rate-factor", "inf"], ["--rate-factor = inf", "finite"], None),
+    ("fly_lockstep_tiny", "nrv", ["fly", "--lockstep-dt-s", "1e-9"], ["--lockstep-dt-s", "or 0"], None),
+    ("fly_clock_tick_nan", "nrv", ["fly", "--clock-tick-s", "nan"], ["--clock-tick-s = nan", "finite"], None),
+    ("fly_timeout_inf", "nrv", ["fly", "--timeout-s", "inf"], ["--timeout-s = inf", "out of range"], None),
+    ("fly_design_gamma0_zero", "nrv", ["fly", "--design", "{D}"], ["d.json", "gamma0_deg = 0.0", "-90 < gamma0 < 0"],
+     lambda t: {"D": _design(t, gamma0_deg=0.0)}),
+    ("fly_design_garbage", "nrv", ["fly", "--design", "g.json"], ["g.json", "not valid JSON"],
+     lambda t: (t / "g.json").write_text("garbage{") and {}),
+    ("fly_design_other_data", "nrv", ["fly", "--design", "{D}"], ["d.json", "provenance.data_hash", "other tables"],
+     lambda t: {"D": _design(t, data_hash="0" * 64)}),
+    ("fly_design_missing", "nrv", ["fly", "--design", "nothere.json"], ["nothere.json", "no such design file"], None),
+    ("fly_bag_existing", "nrv", ["fly", "--bag", "old_bag"], ["--bag", "old_bag", "already exists"], _existing),
+    ("fly_bag_file", "nrv", ["fly", "--bag", "a.csv"], ["--bag", "a.csv", "already exists"], _existing),
+    ("fly_run_name_escape", "nrv", ["fly", "--run-name", "../../etc"], ["--run-name", "letters, digits"], None),
+    ("fly_relative_ca_history", "nrv", ["fly", "--ca-history", "h.csv"], ["{T}/h.csv", "expected columns"],
+     lambda t: (t / "h.csv").write_text("t_s,cd\n0,0.1\n") and {}),
+    # -- bags
+    ("analyze_flipped_byte", "nrv", ["analyze", "{B}", "--out", "rep"], ["flipped", "damaged MCAP data", "nrv check"], _flipped_bag),
+    ("replay_flipped_byte", "nrv-subprocess", ["replay", "{B}", "--topics", "/nrv/vehicle_state"], ["flipped", "damaged"], _flipped_bag),
+    ("analyze_foreign_schema", "nrv", ["analyze", "{B}", "--out", "rep"], ["/nrv/vehicle_state", "std_msgs/msg/String", "not the NRV VehicleState"],
+     _foreign_bag),
+    ("replay_rate_tiny", "nrv-subprocess", ["replay", str(BAG), "--rate", "1e-9"], ["--rate = 1e-09", "out of range"], None),
+    ("replay_clock_inf", "nrv-subprocess", ["replay", str(BAG), "--clock", "inf"], ["--clock = inf", "out of range"], None),
+]
+
+
+def _snapshot(d: Path) -> dict:
+    """Every file and folder under ``d`` with its content (size and mtime for big files)."""
+    def content(p: Path):
+        if not p.is_file():
+            return None
+        st = p.stat()
+        return p.read_bytes() if st.st_size < (1 << 22) else (st.st_size, st.st_mtime_ns)
+    return {str(p.relative_to(d)): content(p) for p in sorted(d.rglob("*"))}
+
+
+def _run(cmd, argv, cwd, monkeypatch, capsys):
+    """(exit status, stdout, stderr) of one command run in ``cwd``."""
+    if COMMANDS[cmd] is None:
+        r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", *argv], capture_output=True, text=True,
+                           cwd=cwd, timeout=60, env={**os.environ, "PYTHONPATH": str(ROOT)})
+        err = "\n".join(ln for ln in r.stderr.splitlines() if "RTPS_TRANSPORT_SHM" not in ln)  # DDS noise
+        return r.returncode, r.stdout, err
+    import importlib
+    main = importlib.import_module(COMMANDS[cmd]).main
+    monkeypatch.chdir(cwd)
+    capsys.readouterr()
+    try:
+        code = main(argv)
+    except SystemExit as e:     # argparse
+        code = e.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_bad_input_table(tmp_path, monkeypatch, capsys, case):
+    """issue 13: every bad input is one line naming the option/field and value, exit 2,
+    no traceback, nothing written and nothing lost."""
+    _id, cmd, argv, words, setup = case
+    subs = (setup(tmp_path) if setup else None) or {}
+    subs = {"T": str(tmp_path), **subs}
+    argv = [a.format(**subs) if "{" in a else a for a in argv]
+    words = [w.format(**subs) if "{" in w else w for w in words]
+    before = _snapshot(tmp_path)
+    bags_before = set(os.listdir(ROOT / "bags"))
+    code, out, err = _run(cmd, argv, tmp_path, monkeypatch, capsys)
+    assert code == 2, (code, out[-500:], err[-2000:])
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert _snapshot(tmp_path) == before, "a bad input left or changed a file"
+    assert set(os.listdir(ROOT / "bags")) == bags_before, "a bag folder was left"
+    assert out == ""
+
+
+def test_dev_full_never_replaced(tmp_path):
+    """`fly --csv /dev/full` as root used to rename the CSV over the device node."""
+    if os.geteuid() != 0 or not Path("/dev/full").is_char_device():
+        pytest.skip("needs root and /dev/full")
+    r = _cli("fly", "--csv", "/dev/full")
+    assert r.returncode == 2 and "--csv = '/dev/full'" in r.stderr and "not a regular file" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert Path("/dev/full").is_char_device()
+
+
+def test_failed_plot_keeps_existing_csv(tmp_path):
+    """A run whose plot cannot be written leaves the existing CSV untouched and no temporaries."""
+    (tmp_path / "a.csv").write_text("precious\n")
+    (tmp_path / "DIR").mkdir()
+    r = _cli("fly", "--csv", str(tmp_path / "a.csv"), "--plot", str(tmp_path / "DIR"))
+    assert r.returncode == 2
+    assert (tmp_path / "a.csv").read_text() == "precious\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["DIR", "a.csv"]
+
+
+def test_fly_paths_resolved_against_caller(tmp_path, monkeypatch):
+    """nrv fly: every path option made absolute against the caller's directory, once."""
+    import argparse
+    from nrv_sim.fly_checks import PATH_OPTIONS, resolve_paths
+    ns = argparse.Namespace(**{k: None for k in PATH_OPTIONS})
+    ns.mission, ns.bag, ns.log_dir, ns.design = "m.yaml", "bags/b1", str(tmp_path / "abs"), None
+    resolve_paths(ns, cwd=tmp_path)
+    assert ns.mission == str(tmp_path / "m.yaml") and ns.bag == str(tmp_path / "bags" / "b1")
+    assert ns.log_dir == str(tmp_path / "abs") and ns.design is None
+
+
+def test_one_entry_angle_rule():
+    """The entry angle: one rule (config.check_entry_angle) for mission, CLI, design and Monte Carlo."""
+    from nrv_sim.config import check_entry_angle
+    assert check_entry_angle(-27.55) == -27.55
+    for bad in (0.0, -90.0, 5.0, float("nan"), "x", True):
+        with pytest.raises(InputError):
+            check_entry_angle(bad, "f", "gamma0_deg")
