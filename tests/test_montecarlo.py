@@ -86,7 +86,7 @@ def test_cli_json_csv_plot(tmp_path):
 
 
 @pytest.mark.parametrize("args, words", [(["--n", "0"], "--n"), (["--density-sigma", "-1"], "--density-sigma"),
-                                         (["--gamma0-deg", "3"], "--gamma0-deg"), (["--t-cd-s", "-2"], "t_cd_s")])
+                                         (["--gamma0-deg", "3"], "--gamma0-deg"), (["--t-cd-s", "-2"], "--t-cd-s = -2.0")])
 def test_cli_bad_input(args, words):
     r = _cli(*args)
     assert r.returncode == 2 and "Traceback" not in r.stderr
