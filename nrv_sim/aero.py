@@ -69,15 +69,15 @@ def _fail(path, field, value, reason):
     raise InputError(path, field, value, reason)
 
 
+#: an aero table larger than this is refused before it is read (the shipped ones are ~10 kB)
+MAX_TABLE_BYTES = 16 * 1024 * 1024
+
+
 def load_table(path, expect_abscissa: str | None = None) -> AeroTable:
     """Read and validate an aero table; raises InputError naming file/field/value."""
+    from .inputs import read_input
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        _fail(path, None, None, "aero table not found")
-    except OSError as e:
-        _fail(path, None, None, f"cannot read aero table ({e.strerror})")
+    raw = read_input(path, MAX_TABLE_BYTES, "aero table")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:

@@ -523,6 +523,8 @@ def analyze(bags: list[str], out: Path) -> Path:
     t0 = time.perf_counter()
     out = check_output_dir(out, "--out")
     made = not out.exists()
+    if not made and ((out / "metadata.yaml").exists() or any(out.glob("*.mcap"))):
+        raise InputError(None, "--out", str(out), "is a bag folder (a report never goes into a bag)")
     if not made:
         for name in REPORT_FILES:       # every target replaceable, before any work
             check_target(out / name, "--out")

@@ -98,14 +98,8 @@ MAX_TABLE_BYTES = 16 * 1024 * 1024
 
 
 def _check_input_file(path, what):
-    from pathlib import Path
-    p = Path(path)
-    if str(path) == "":
-        raise InputError(None, what, path, "empty file name")
-    if p.is_dir():
-        raise InputError(path, None, None, "is a directory, not a file")
-    if p.is_file() and p.stat().st_size > MAX_TABLE_BYTES:
-        raise InputError(path, None, None, f"file too large ({p.stat().st_size} bytes; at most {MAX_TABLE_BYTES})")
+    from .inputs import check_input
+    check_input(path, MAX_TABLE_BYTES, "C_A history")
 
 
 def _timer_errors(fn):

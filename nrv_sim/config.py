@@ -63,21 +63,9 @@ def _depth(doc, limit=MAX_YAML_DEPTH) -> int:
 
 # --------------------------------------------------------------------------- helpers
 def read_yaml(path) -> tuple[dict, bytes]:
+    from .inputs import read_input
     path = Path(path)
-    try:
-        if path.is_file() and path.stat().st_size > MAX_CONFIG_BYTES:
-            raise InputError(path, None, None, f"file too large ({path.stat().st_size} bytes; "
-                                               f"a configuration file is at most {MAX_CONFIG_BYTES} bytes)")
-        with open(path, "rb") as f:
-            raw = f.read(MAX_CONFIG_BYTES + 1)
-    except FileNotFoundError:
-        raise InputError(path, None, None, "file not found") from None
-    except IsADirectoryError:
-        raise InputError(path, None, None, "is a directory, not a file") from None
-    except OSError as e:
-        raise InputError(path, None, None, f"cannot read ({e.strerror})") from None
-    if len(raw) > MAX_CONFIG_BYTES:
-        raise InputError(path, None, None, f"file too large (a configuration file is at most {MAX_CONFIG_BYTES} bytes)")
+    raw = read_input(path, MAX_CONFIG_BYTES, "configuration file")
     too_deep = f"nested too deeply (more than {MAX_YAML_DEPTH} levels)"
     try:
         doc = yaml.safe_load(raw.decode("utf-8"))

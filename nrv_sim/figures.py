@@ -89,8 +89,14 @@ def main(argv=None):
     ap = ArgumentParser(prog="python -m nrv_sim.figures", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "docs" / "figures"))
     a = ap.parse_args(argv)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from .errors import run_cli
+    return run_cli(_run, a, prog="nrv_sim.figures")
+
+
+def _run(a) -> int:
+    from .outputs import check_output_dir
+    out = check_output_dir(a.out, "--out")      # before any work
+    out.mkdir(exist_ok=True)
     m = load_mission()
     aero_figures(m, out)
     paper_cases_figure(m, out)

@@ -172,7 +172,7 @@ BAG = ROOT / "bags" / "default_flight"
 #: the commands' entry points, run in-process (fast; the checks come before any work or node);
 #: "nrv-subprocess" runs `nrv` as its own process (replay may re-execute itself for ROS)
 COMMANDS = {"sim": "nrv_sim.cli", "nrv": "nrv_sim.nrv_cli", "mc": "nrv_sim.montecarlo",
-            "buildup": "nrv_sim.aero_buildup", "nrv-subprocess": None}
+            "buildup": "nrv_sim.aero_buildup", "figures": "nrv_sim.figures", "nrv-subprocess": None}
 
 
 def _mission(tmp: Path, old: str, new: str) -> str:
@@ -248,6 +248,8 @@ CASES = [
     ("plot_not_png", "sim", ["fly", "--plot", "x.jpg"], ["--plot", "x.jpg", ".png"], None),
     ("mc_plot_dir", "mc", ["--n", "10", "--csv", "new.csv", "--plot", "DIR"], ["--plot", "DIR"], _existing),
     ("buildup_out_dir_file", "buildup", ["--out-dir", "a.csv"], ["--out-dir", "a.csv"], _existing),
+    ("analyze_out_into_bag", "nrv", ["analyze", "{B}", "--out", "{B}"], ["--out", "is a bag folder"], _flipped_bag),
+    ("figures_out_file", "figures", ["--out", "a.csv"], ["--out", "a.csv", "not a directory"], _existing),
     ("analyze_out_existing_file", "nrv", ["analyze", str(BAG), "--out", "a.csv"], ["--out", "a.csv", "not a directory"], _existing),
     # -- mission file
     ("mission_nested_20000", "sim", ["fly", "--mission", "{M}"], ["deep.yaml", "nested too deeply"], _deep_yaml),
@@ -270,6 +272,10 @@ CASES = [
     ("mission_empty_name", "sim", ["fly", "--mission", ""], ["--mission", "empty file name"], None),
     ("mission_directory", "sim", ["fly", "--mission", "DIR"], ["DIR", "is a directory"], _existing),
     ("mission_sparse_1gb", "sim", ["fly", "--mission", "huge.csv"], ["huge.csv", "too large"], _sparse),
+    ("mission_dev_zero", "sim", ["fly", "--mission", "/dev/zero"], ["/dev/zero", "is a device"], None),
+    ("aero_dev_zero", "sim", ["fly", "--aero-full", "/dev/zero"], ["/dev/zero", "is a device"], None),
+    ("aero_sparse_1gb", "sim", ["fly", "--aero-nose", "huge.csv"], ["huge.csv", "too large"], _sparse),
+    ("ca_history_dev_zero", "sim", ["fly", "--ca-history", "/dev/zero"], ["/dev/zero", "is a device"], None),
     ("ca_history_sparse_1gb", "sim", ["fly", "--ca-history", "huge.csv"], ["huge.csv", "too large"], _sparse),
     # -- flight options: physical ranges
     ("gswitch_dwell_1e12", "sim", ["fly", "--gswitch-dwell-s", "1e12"], ["--gswitch-dwell-s = 1000000000000.0", "physical range"], None),
