@@ -367,9 +367,11 @@ def load_mission(path=DEFAULT_MISSION, *, aero_full=None, aero_nose=None, chute=
     )
     ini.finish()
     tm = sec.sub("timer")
-    timer = TimerDefaults(tm.number("threshold_g", lo=0, lo_open=True, hi=200),
-                          tm.number("t_sep_s", lo=0, hi=600),
-                          tm.number("t_cd_s", lo=0, lo_open=True, hi=600))
+    from nrv_timers.core import SettingsLimits      # the timer's own limits: one rule
+    lim = SettingsLimits()
+    timer = TimerDefaults(tm.number("threshold_g", lo=lim.threshold_g[0], hi=lim.threshold_g[1]),
+                          tm.number("t_sep_s", lo=lim.t_sep_s[0], hi=lim.t_sep_s[1]),
+                          tm.number("t_cd_s", lo=lim.t_cd_s[0], hi=lim.t_cd_s[1]))
     tm.finish()
     cr = sec.sub("criteria")
     criteria = Criteria(

@@ -269,6 +269,8 @@ CASES = [
      lambda t: {"M": _mission(t, "flight_path_angle_deg: -27.55", "flight_path_angle_deg: 0")}),
     ("mission_gamma0_vertical", "sim", ["fly", "--mission", "{M}"], ["initial.flight_path_angle_deg = -90.0", "-90 < gamma0 < 0"],
      lambda t: {"M": _mission(t, "flight_path_angle_deg: -27.55", "flight_path_angle_deg: -90")}),
+    ("mission_t_sep_600", "sim", ["fly", "--mission", "{M}"], ["mission_nrv.yaml", "timer.t_sep_s = 600.0", "<= 60"],
+     lambda t: {"M": _mission(t, "t_sep_s: 2.5", "t_sep_s: 600")}),
     ("mission_empty_name", "sim", ["fly", "--mission", ""], ["--mission", "empty file name"], None),
     ("mission_directory", "sim", ["fly", "--mission", "DIR"], ["DIR", "is a directory"], _existing),
     ("mission_sparse_1gb", "sim", ["fly", "--mission", "huge.csv"], ["huge.csv", "too large"], _sparse),
