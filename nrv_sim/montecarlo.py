@@ -71,6 +71,8 @@ def fly_dispersed(mission, n: int, seed: int, sig: dict, *, threshold_g, t_sep_s
     from .flight import make_timer
     from .history import Sin2Poly
     x = draw(n, seed, sig, gamma0_deg, mission.initial.velocity_mps)
+    # a g-switch closes above 0 g in every lane (the sigma is at most a sixth of the threshold)
+    x["threshold_offset_g"] = np.maximum(x["threshold_offset_g"], -0.9 * float(threshold_g))
     hw = [HardwareModel(clock_drift_ppm=float(d), threshold_offset_g=float(o))
           for d, o in zip(x["clock_drift_ppm"], x["threshold_offset_g"])]
     timer = make_timer(mission, n, threshold_g=threshold_g, t_sep_s=t_sep_s, t_cd_s=t_cd_s, hardware=hw)
@@ -204,6 +206,9 @@ def run(args) -> int:
     s = _settings(args, mission)
     sig = {k: float(getattr(args, k)) for k in DEFAULTS}
     _check_timer(s)
+    if sig["threshold_sigma_g"] > s["threshold_g"] / 6:
+        raise InputError(None, "--threshold-sigma-g", sig["threshold_sigma_g"],
+                         f"must be <= a sixth of the threshold ({s['threshold_g'] / 6:g} g)")
     t0 = time.perf_counter()
     try:
         x, fl = fly_dispersed(mission, args.n, args.seed, sig, threshold_g=s["threshold_g"], t_sep_s=s["t_sep_s"],

@@ -294,6 +294,8 @@ CASES = [
     ("mc_gamma0_sigma_1e3", "mc", ["--n", "10", "--gamma0-sigma-deg", "1e3"], ["--gamma0-sigma-deg = 1000.0", "[0, 5]"], None),
     ("mc_design_gamma0_zero", "mc", ["--n", "10", "--design", "{D}"], ["d.json", "gamma0_deg = 0.0", "-90 < gamma0 < 0"],
      lambda t: {"D": _design(t, gamma0_deg=0.0)}),
+    ("mc_threshold_sigma_vs_threshold", "mc", ["--n", "10", "--threshold-g", "5", "--threshold-sigma-g", "5"],
+     ["--threshold-sigma-g = 5.0", "a sixth of the threshold"], None),
     ("mc_t_cd_nan", "mc", ["--n", "10", "--t-cd-s", "nan"], ["--t-cd-s = nan"], None),
     ("mc_threshold_500", "mc", ["--n", "10", "--threshold-g", "500"], ["--threshold-g = 500.0", "out of range"], None),
     # -- nrv fly: checked before any node starts
