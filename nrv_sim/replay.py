@@ -102,6 +102,9 @@ def cmd_replay(args) -> int:
     _check(args)
     reader = BagReader(args.bag)
     from nrv_sim.bagio import check
+    if args.start_offset * 1e9 > reader.duration_ns:
+        raise InputError(None, "--start-offset", args.start_offset,
+                         f"beyond the end of the bag (it lasts {reader.duration_ns / 1e9:g} s)")
     damage = [p for p in check(args.bag).problems if "corrupt" in p or "unreadable (" in p]
     if damage:      # refuse before any node starts (nrv check shows the same lines)
         raise BagError(args.bag, "damaged bag: " + "; ".join(damage)[:300] + " (`nrv salvage` recovers the rest)")

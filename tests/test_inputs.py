@@ -323,6 +323,8 @@ CASES = [
     ("analyze_foreign_schema", "nrv", ["analyze", "{B}", "--out", "rep"], ["/nrv/vehicle_state", "std_msgs/msg/String", "not the NRV VehicleState"],
      _foreign_bag),
     ("replay_rate_tiny", "nrv-subprocess", ["replay", str(BAG), "--rate", "1e-9"], ["--rate = 1e-09", "out of range"], None),
+    ("replay_start_offset_huge", "nrv-subprocess", ["replay", str(BAG), "--start-offset", "1e300"],
+     ["--start-offset = 1e+300", "beyond the end of the bag"], None),
     ("replay_clock_inf", "nrv-subprocess", ["replay", str(BAG), "--clock", "inf"], ["--clock = inf", "out of range"], None),
 ]
 
