@@ -30,7 +30,7 @@ PACING_LIMITS = {
 ZERO_MEANS_OFF = ("rate_factor", "lockstep_dt_s")
 #: ``nrv fly --timeout-s`` range, s
 TIMEOUT_LIMITS = (1.0, 86400.0)
-#: timer resolution of the timer node, s (nrv_timers.core.HARDWARE_LIMITS["clock_tick_s"])
+#: a run name becomes a folder name under bags/: no path separators, no leading dot
 RUN_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 PATH_OPTIONS = ("mission", "aero_full", "aero_nose", "chute", "ca_history", "design", "bag", "log_dir")
 
@@ -54,6 +54,7 @@ def check_pacing(ns, prefix: str = "--") -> None:
 
 
 def check_clock_tick(v, what="--clock-tick-s") -> float:
+    """The timer node's resolution by the hardware model's range (nrv_timers.core.HARDWARE_LIMITS)."""
     from nrv_timers.core import HARDWARE_LIMITS
     lo, hi = HARDWARE_LIMITS["clock_tick_s"]
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):

@@ -419,3 +419,17 @@ def test_one_entry_angle_rule():
     for bad in (0.0, -90.0, 5.0, float("nan"), "x", True):
         with pytest.raises(InputError):
             check_entry_angle(bad, "f", "gamma0_deg")
+
+
+def test_pacing_rule_shared_by_nrv_fly_and_sim_node_parameters():
+    """The simulator node checks its ROS parameters with the ranges of nrv fly's options."""
+    import argparse
+    from nrv_sim.fly_checks import check_pacing
+    ok = argparse.Namespace(rate_factor=0.0, lockstep_dt_s=0.0, state_rate_hz=100.0)
+    check_pacing(ok, prefix="")
+    for name, bad in (("state_rate_hz", 0.0), ("state_rate_hz", float("nan")), ("rate_factor", float("inf")),
+                      ("lockstep_dt_s", 1e-9), ("rate_factor", -1.0)):
+        ns = argparse.Namespace(**{**vars(ok), name: bad})
+        with pytest.raises(InputError) as e:
+            check_pacing(ns, prefix="")
+        assert str(e.value).startswith(f"{name} = ")
