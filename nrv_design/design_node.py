@@ -31,6 +31,8 @@ import sys
 import time
 from pathlib import Path
 
+from rclpy.node import Node
+
 from nrv_sim import ros_common as rc
 from nrv_sim.errors import InputError
 
@@ -182,86 +184,119 @@ def resolve(args):
 
 
 # ----------------------------------------------------------------------------- the node
-def push(args, s: dict) -> int:
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from rclpy.node import Node
-    from nrv_msgs.msg import TimerSettings
-    from nrv_msgs.srv import LoadTimerSettings
+class DesignNode(Node):
+    """Pushes one set of timer settings into the timer node and then serves them latched on
+    /nrv/timer_settings. The push is a state machine driven by the executor (a 20 Hz wall
+    timer): wait for the service, ``call_async``, check the response, publish. :attr:`done`
+    completes with the exit status when the push failed (4 refused, 5 no service) or, with
+    ``exit_after_push``, after it succeeded; otherwise the node keeps spinning until shut down.
+    The settings come from :func:`resolve` (a plain function: no ROS)."""
 
-    node = Node(NODE_NAME)
-    log = node.get_logger()
-    hb = rc.Heartbeat(node, NODE_NAME)  # noqa: F841
-    pub = node.create_publisher(TimerSettings, rc.T_SETTINGS, rc.qos_latched(1))
-    cli = node.create_client(LoadTimerSettings, rc.S_LOAD)
-    ex = SingleThreadedExecutor()
-    ex.add_node(node)
-    code = 0
-    try:
-        t0 = time.monotonic()
-        while not cli.service_is_ready():
-            if time.monotonic() - t0 > args.service_timeout_s:
-                log.error(f"timer service {rc.S_LOAD} not available after {args.service_timeout_s:g} s")
-                return 5
-            ex.spin_once(timeout_sec=0.05)
-        msg = TimerSettings(threshold_g=float(s["threshold_g"]), t_sep_s=float(s["t_sep_s"]), t_cd_s=float(s["t_cd_s"]),
-                            design_id=str(s["design_id"]), design_hash=str(s["data_hash"] or ""))
-        fut = cli.call_async(LoadTimerSettings.Request(settings=msg))
-        while not fut.done():
-            ex.spin_once(timeout_sec=0.05)
-            if time.monotonic() - t0 > args.service_timeout_s + 10:
+    def __init__(self, settings: dict, service_timeout_s: float = 60.0, exit_after_push: bool = False, **node_kw):
+        from rclpy.clock import Clock, ClockType
+        from rclpy.task import Future
+        from nrv_msgs.msg import TimerSettings
+        from nrv_msgs.srv import LoadTimerSettings
+        super().__init__(NODE_NAME, **node_kw)
+        self.s = settings
+        self.service_timeout_s = float(service_timeout_s)
+        self.exit_after_push = bool(exit_after_push)
+        self.LoadTimerSettings = LoadTimerSettings
+        self.msg = TimerSettings(threshold_g=float(settings["threshold_g"]), t_sep_s=float(settings["t_sep_s"]),
+                                 t_cd_s=float(settings["t_cd_s"]), design_id=str(settings["design_id"]),
+                                 design_hash=str(settings["data_hash"] or ""))
+        self.hb = rc.Heartbeat(self, NODE_NAME, info=lambda: "pushed" if self.pushed else "")
+        self.pub = self.create_publisher(TimerSettings, rc.T_SETTINGS, rc.qos(rc.T_SETTINGS))
+        self.cli = self.create_client(LoadTimerSettings, rc.S_LOAD)
+        self.done = Future()
+        self.pushed = False
+        self.fut = None
+        self.t0 = time.monotonic()
+        self.t_pushed = None
+        self.step_timer = self.create_timer(0.05, self.step, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def finish(self, code: int):
+        if not self.done.done():
+            self.done.set_result(code)
+
+    def step(self):
+        """One step of the push (executor thread)."""
+        log = self.get_logger()
+        now = time.monotonic()
+        if self.done.done():
+            return
+        if self.pushed:
+            if self.exit_after_push and now - self.t_pushed > 0.5:
+                self.finish(0)
+            return
+        if self.fut is None:
+            if self.cli.service_is_ready():
+                self.fut = self.cli.call_async(self.LoadTimerSettings.Request(settings=self.msg))
+            elif now - self.t0 > self.service_timeout_s:
+                log.error(f"timer service {rc.S_LOAD} not available after {self.service_timeout_s:g} s")
+                self.finish(5)
+            return
+        if not self.fut.done():
+            if now - self.t0 > self.service_timeout_s + 10:
                 log.error("no response from the timer service")
-                return 5
-        resp = fut.result()
+                self.finish(5)
+            return
+        resp = self.fut.result()
+        s, msg = self.s, self.msg
         if not resp.accepted:
             log.error(f"timer REFUSED design {s['design_id']!r}: {resp.reason}")
-            return 4
+            self.finish(4)
+            return
         log.info(f"timer ACCEPTED design {s['design_id']!r}: threshold {msg.threshold_g:g} g, t_sep {msg.t_sep_s:g} s, "
                  f"t_cd {msg.t_cd_s:g} s")
-        pub.publish(msg)
-        if args.exit_after_push:
-            t1 = time.monotonic() + 0.5
-            while time.monotonic() < t1:
-                ex.spin_once(timeout_sec=0.05)
-            return 0
-        ex.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        rc.teardown(node, ex)
-    return code
+        self.pub.publish(msg)
+        self.pushed, self.t_pushed = True, now
+
+
+def check_and_report(args, logger):
+    """Resolve and check the settings (no ROS); (settings, None) or (None, exit status)."""
+    try:
+        s, report = resolve(args)
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return None, 2
+    except DesignRefused as e:
+        logger.error(f"design REFUSED: {e}")
+        return None, 3
+    logger.info(f"design {s['design_id']!r}: threshold {s['threshold_g']:g} g, t_sep {s['t_sep_s']:g} s, "
+                f"t_cd {s['t_cd_s']:g} s, data hash {str(s['data_hash'])[:12]}")
+    if report is not None:
+        logger.info(f"predicted worst case ({report.get('source')}): "
+                    f"{'PASS' if report['all_pass'] else ('FAIL' if report['all_pass'] is False else 'n/a')}"
+                    + ("; " + "; ".join(f"{c['ca_before']}/{c['ca_after']}: q {c['q_psf'] if c['q_psf'] is None else round(c['q_psf'], 1)} psf "
+                                        f"{'pass' if c['all_pass'] else 'FAIL'}" for c in report.get("cases", [])) if report.get("cases") else ""))
+        if report["all_pass"] is False:
+            if args.force:
+                logger.warning("predicted worst case violates the recovery criteria: pushing anyway (--force)")
+            else:
+                logger.error("design REFUSED: its predicted worst case violates the recovery criteria (use --force to push anyway)")
+                return None, 3
+    return s, None
 
 
 def main(argv=None) -> int:
+    """Init, resolve/check the settings, spin the node (push, then serve), shut down."""
     args = rc.init_node_process(argv, build_parser(), "nrv_design.design_node")
-    import rclpy
     import rclpy.logging
-    logger = rclpy.logging.get_logger(NODE_NAME)
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    node, ex = None, SingleThreadedExecutor()
     try:
-        try:
-            s, report = resolve(args)
-        except InputError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-        except DesignRefused as e:
-            logger.error(f"design REFUSED: {e}")
-            return 3
-        logger.info(f"design {s['design_id']!r}: threshold {s['threshold_g']:g} g, t_sep {s['t_sep_s']:g} s, "
-                    f"t_cd {s['t_cd_s']:g} s, data hash {str(s['data_hash'])[:12]}")
-        if report is not None:
-            logger.info(f"predicted worst case ({report.get('source')}): "
-                        f"{'PASS' if report['all_pass'] else ('FAIL' if report['all_pass'] is False else 'n/a')}"
-                        + ("; " + "; ".join(f"{c['ca_before']}/{c['ca_after']}: q {c['q_psf'] if c['q_psf'] is None else round(c['q_psf'], 1)} psf "
-                                            f"{'pass' if c['all_pass'] else 'FAIL'}" for c in report.get("cases", [])) if report.get("cases") else ""))
-            if report["all_pass"] is False:
-                if args.force:
-                    logger.warning("predicted worst case violates the recovery criteria: pushing anyway (--force)")
-                else:
-                    logger.error("design REFUSED: its predicted worst case violates the recovery criteria (use --force to push anyway)")
-                    return 3
-        return push(args, s)
+        s, code = check_and_report(args, rclpy.logging.get_logger(NODE_NAME))
+        if s is None:
+            return code
+        node = DesignNode(s, args.service_timeout_s, args.exit_after_push)
+        ex.add_node(node)
+        ex.spin_until_future_complete(node.done)
+        return node.done.result() if node.done.done() else 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
     finally:
-        if rclpy.ok():
-            rclpy.shutdown()
+        rc.teardown(node, ex)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
 """The project's topic table (docs/ros_interfaces.md) as data: names, types, QoS.
 
-Pure module (no rclpy): used by the recorder node, replay and analyze.
+Pure module (no rclpy): used by the recorder node, replay and analyze. The table itself is
+:data:`nrv_sim.ros_common.TOPICS` (the one source the nodes build their QoS profiles from);
+this module re-exports it under the names the bag tools use.
 """
 from __future__ import annotations
 
@@ -8,32 +10,16 @@ import struct
 
 from nrv_sim import ros_common as rc
 
-KEEP_ALL_RELIABLE = {"history": "keep_all", "depth": 0, "reliability": "reliable",
-                     "durability": "volatile"}
-
-
-def latched(depth: int) -> dict:
-    return {"history": "keep_last", "depth": depth, "reliability": "reliable",
-            "durability": "transient_local"}
-
-
+KEEP_ALL_RELIABLE = rc.QOS_STREAM
+latched = rc.latched
 BEST_EFFORT = {"history": "keep_last", "depth": 10, "reliability": "best_effort",
                "durability": "volatile"}
 
-#: topic -> (type, QoS dict as bagio.qos_profile takes it, stamped in sim time); the names and
-#: depths are the contract's (nrv_sim.ros_common, docs/ros_interfaces.md)
-TOPICS: dict[str, tuple[str, dict, bool]] = {
-    rc.T_CLOCK: ("rosgraph_msgs/msg/Clock", KEEP_ALL_RELIABLE, True),
-    rc.T_STATE: ("nrv_msgs/msg/VehicleState", KEEP_ALL_RELIABLE, True),
-    rc.T_EVENT: ("nrv_msgs/msg/FlightEvent", latched(rc.QOS_DEPTH[rc.T_EVENT]), True),
-    rc.T_SUMMARY: ("nrv_msgs/msg/FlightSummary", latched(rc.QOS_DEPTH[rc.T_SUMMARY]), True),
-    rc.T_STATUS: ("nrv_msgs/msg/TimerStatus", latched(rc.QOS_DEPTH[rc.T_STATUS]), True),
-    rc.T_COMMAND: ("nrv_msgs/msg/TimerCommand", latched(rc.QOS_DEPTH[rc.T_COMMAND]), True),
-    rc.T_SETTINGS: ("nrv_msgs/msg/TimerSettings", latched(rc.QOS_DEPTH[rc.T_SETTINGS]), False),
-}
+#: topic -> (type, QoS dict as bagio.qos_profile takes it, stamped in sim time)
+TOPICS: dict[str, tuple[str, dict, bool]] = rc.TOPICS
 #: dynamic project topics (one per node): std_msgs/Header, best effort, wall-clock stamps
 HEARTBEAT_PREFIX = rc.T_HEARTBEAT
-HEARTBEAT_TYPE = "std_msgs/msg/Header"
+HEARTBEAT_TYPE = rc.HEARTBEAT_TYPE
 PROJECT_PREFIX = "/nrv/"
 
 

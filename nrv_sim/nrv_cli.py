@@ -43,12 +43,31 @@ REPO = Path(__file__).resolve().parent.parent
 
 # ----------------------------------------------------------------------------- process supervision
 class Proc:
+    """A node process in its own process group; it exits when this process dies, even by
+    SIGKILL (``NRV_PARENT_PID``: the node asks for a parent-death signal, ros_common.die_with_parent)."""
+
     def __init__(self, name, argv, env, log_path):
+        from .ros_common import PARENT_ENV
         self.name, self.argv, self.log_path = name, argv, Path(log_path)
         self.log = open(self.log_path, "wb")
+        env = dict(env)
+        env[PARENT_ENV] = str(os.getpid())
         self.p = subprocess.Popen(argv, env=env, stdout=self.log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                   start_new_session=True, cwd=str(REPO))
         self.pgid = self.p.pid
+        self.exit_seen_unix = None      # when the supervisor noticed the exit (time.time())
+
+    def how(self) -> str:
+        """'exit N' or 'killed by SIGNAME' of an exited process."""
+        rc = self.p.returncode
+        if rc is None:
+            return "running"
+        if rc < 0:
+            try:
+                return f"killed by {signal.Signals(-rc).name}"
+            except ValueError:
+                return f"killed by signal {-rc}"
+        return f"exit {rc}"
 
     def poll(self):
         return self.p.poll()
@@ -112,6 +131,53 @@ def stop_all(procs, grace_s=5.0):
         except subprocess.TimeoutExpired:
             pass
         p.log.close()
+
+
+class RunRefused(Exception):
+    """Another run holds this ROS domain or this bag (exit 5)."""
+
+
+def _lock(path: Path, what: str):
+    """An exclusive lock held for the life of this process (the kernel drops it when we die);
+    raises RunRefused with the holder's note when another process has it."""
+    import fcntl
+    path.parent.mkdir(parents=True, exist_ok=True)
+    f = open(path, "a+")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        holder = f.read().strip() or "another process"
+        f.close()
+        raise RunRefused(f"{what} is in use by {holder}") from None
+    f.seek(0)
+    f.truncate()
+    return f
+
+
+def claim_run(domain_id: str, run: str, bag: Path | None) -> list:
+    """Run isolation: one `nrv fly` per ROS domain on this machine (discovery is localhost-only,
+    so only runs on this machine can see each other) and one run per bag directory. Returns
+    the held lock files; raises RunRefused with the reason."""
+    note = f"nrv fly pid {os.getpid()} (run {run})"
+    locks = [_lock(Path(tempfile.gettempdir()) / f"nrv-fly-domain-{domain_id}.lock", f"ROS_DOMAIN_ID {domain_id}")]
+    locks[0].write(note + "\n")
+    locks[0].flush()
+    if bag is not None:
+        try:
+            lk = _lock(bag.parent / f".{bag.name}.nrv-fly.lock", f"the bag {bag}")
+        except RunRefused:
+            for f in locks:
+                f.close()
+            raise
+        lk.write(note + "\n")
+        lk.flush()
+        locks.append(lk)
+        if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):
+            for f in locks:
+                f.close()
+            raise RunRefused(f"the bag {bag} exists (a bag is never overwritten): choose another --run-name or --bag")
+    return locks
 
 
 class _Signalled(Exception):
@@ -182,6 +248,7 @@ def cmd_fly(args) -> int:
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix=f"nrv-fly-{run}-"))
     log_dir.mkdir(parents=True, exist_ok=True)
     summary_path = log_dir / "summary.json"
+    started_path = log_dir / "started.json"
     env = project_env()
     py = sys.executable
     common = _flag_args(args, ("mission", "aero_full", "aero_nose", "chute"))
@@ -213,39 +280,84 @@ def cmd_fly(args) -> int:
            *_flag_args(args, ("ca_before", "ca_after", "ca_history", "gamma0_deg", "density_scale")),
            "--rate-factor", str(args.rate_factor), "--lockstep-dt-s", str(args.lockstep_dt_s),
            "--state-rate-hz", str(args.state_rate_hz), "--state-mode", args.state_mode, "--stop", args.stop,
-           "--summary-out", str(summary_path), "--wait-for-subscribers", "2" if record else "1",
+           "--summary-out", str(summary_path), "--started-out", str(started_path),
+           *(["--wait-for-recorder"] if record else []),
            "--start-timeout-s", str(min(args.timeout_s, 300.0))]
     specs.append(("sim", sim))
 
+    try:
+        locks = claim_run(env.get("ROS_DOMAIN_ID", "0") or "0", run, bag if record else None)
+    except RunRefused as e:
+        print(f"nrv fly: refused: {e}; wait for that run to end or use another "
+              f"{'ROS_DOMAIN_ID' if 'DOMAIN' in str(e) else '--run-name/--bag'}", file=sys.stderr)
+        return 5
+    try:
+        return _supervise(args, specs, env, log_dir, summary_path, started_path, record, bag, run)
+    finally:
+        for f in locks:
+            f.close()
+
+
+#: what nrv fly's exit status means (docs/ros.md "Faults")
+EXIT_OK, EXIT_FAULT, EXIT_INPUT, EXIT_DESIGN, EXIT_LOST, EXIT_REFUSED, EXIT_TIMEOUT = 0, 1, 2, 3, 4, 5, 124
+
+
+def _supervise(args, specs, env, log_dir, summary_path, started_path, record, bag, run) -> int:
+    """Start the nodes, watch them (every 50 ms), stop them, report. A node that dies before
+    the flight started ends the run (exit 4, or the design node's own refusal 3); after the
+    start only the simulator's death ends it (exit 4, no summary): the others' deaths are
+    faults that the simulator records in the flight (heartbeats, within 2 s) and the flight
+    goes on. Every detection is written to LOG_DIR/nrv_fly.json (unix times)."""
+    from .cli import format_report
     procs: list[Proc] = []
     old = {}
+    record_log = {"run": run, "pid": os.getpid(), "started_unix": time.time(), "detections": []}
+
+    def note(what: str, **kw):
+        d = {"what": what, "unix": time.time(), **kw}
+        record_log["detections"].append(d)
+        print(f"nrv fly: {what}", file=sys.stderr, flush=True)
 
     def on_signal(signum, frame):
         raise _Signalled(signum)
     for s in (signal.SIGINT, signal.SIGTERM):
         old[s] = signal.signal(s, on_signal)
     t0 = time.monotonic()
-    outcome, code = None, 1
+    outcome, code = None, EXIT_FAULT
     try:
         for name, argv in specs:
             procs.append(Proc(name, argv, env, log_dir / f"{name}.log"))
+        (log_dir / "procs.json").write_text(json.dumps({p.name: p.p.pid for p in procs}))
         by = {p.name: p for p in procs}
         while True:
-            rc_sim = by["sim"].poll()
+            started = started_path.exists()
+            for p in procs:
+                if p.exit_seen_unix is None and p.poll() is not None:
+                    p.exit_seen_unix = time.time()
+                    if p.name != "sim" and (p.p.returncode != 0 or (started and not summary_path.exists())):
+                        note(f"the {p.name} node {'died' if p.p.returncode else 'exited'} ({p.how()}) "
+                             f"{'during the flight' if started else 'before the flight started'}",
+                             node=p.name, returncode=p.p.returncode, started=started)
+            rc_sim = by["sim"].p.returncode
             if rc_sim is not None:
                 outcome = "sim_exit"
-                if "recorder" in by:
+                if "recorder" in by and summary_path.exists() and by["recorder"].poll() is None:
                     wait_for_recorder(by["recorder"], bag)
+                elif not summary_path.exists():
+                    note(f"the simulator {'died' if rc_sim < 0 else 'ended'} ({by['sim'].how()}) without a flight summary",
+                         node="sim", returncode=rc_sim, started=started)
                 break
-            rc_d = by["design"].poll()
-            if rc_d not in (None, 0) and not summary_path.exists():
-                outcome, code = "design_failed", (3 if rc_d in (3, 4) else 1)
-                break
-            rc_t = by["timers"].poll()
-            if rc_t is not None and not summary_path.exists() and by["design"].poll() is None and time.monotonic() - t0 < 5:
-                pass   # the simulator handles a dead timer (fault) once the flight has started
+            if not started:
+                dead = [p for p in procs if p.name != "sim" and p.p.returncode is not None and not summary_path.exists()]
+                if dead:
+                    p = dead[0]
+                    if p.name == "design" and p.p.returncode in (2, 3, 4, 5):
+                        outcome, code = "design_failed", (EXIT_DESIGN if p.p.returncode in (3, 4) else EXIT_FAULT)
+                    else:
+                        outcome, code = "startup_failed", EXIT_LOST
+                    break
             if time.monotonic() - t0 > args.timeout_s:
-                outcome, code = "timeout", 124
+                outcome, code = "timeout", EXIT_TIMEOUT
                 break
             time.sleep(0.05)
     except _Signalled as e:
@@ -266,28 +378,66 @@ def cmd_fly(args) -> int:
 
     def dump_logs():
         for p in procs:
-            print(f"--- {p.name} (exit {p.p.returncode}) log {p.log_path}:\n{p.tail()}", file=sys.stderr)
-    if outcome in ("signal",):
-        return code
+            print(f"--- {p.name} ({p.how()}) log {p.log_path}:\n{p.tail()}", file=sys.stderr)
+
+    def finish(c: int, keep_logs: bool = True) -> int:
+        record_log.update(outcome=outcome, exit_status=c, exits={p.name: p.p.returncode for p in procs},
+                          wall_s=round(wall, 3))
+        try:
+            (log_dir / "nrv_fly.json").write_text(json.dumps(record_log, indent=2))
+        except OSError:
+            pass
+        if not keep_logs and not args.log_dir:
+            import shutil
+            shutil.rmtree(log_dir, ignore_errors=True)
+        return c
+
     if outcome == "design_failed":
-        print(f"nrv fly: the design node failed (exit {by['design'].p.returncode}): the design was not pushed", file=sys.stderr)
+        print(f"nrv fly: the design node failed ({by['design'].how()}): the design was not pushed", file=sys.stderr)
         dump_logs()
-        return code
+        return finish(code)
+    if outcome == "startup_failed":
+        dead = [p for p in procs if p.name != "sim" and p.p.returncode is not None and p.exit_seen_unix]
+        who = ", ".join(f"the {p.name} node ({p.how()})" for p in dead) or "a node"
+        print(f"nrv fly: FAULT: {who} died before the flight started: nothing was flown (exit {EXIT_LOST})", file=sys.stderr)
+        dump_logs()
+        return finish(EXIT_LOST)
     if outcome == "timeout":
         print(f"nrv fly: timeout after {args.timeout_s:g} s", file=sys.stderr)
         dump_logs()
-        return code
+        return finish(code)
     if not summary_path.exists():
-        print(f"nrv fly: the simulator ended without a summary (exit {by['sim'].p.returncode})", file=sys.stderr)
+        if outcome == "signal":
+            return finish(code)
+        rc_sim = by["sim"].p.returncode
+        if rc_sim == 2:
+            print("nrv fly: the simulator refused its input", file=sys.stderr)
+            dump_logs()
+            return finish(EXIT_INPUT)
+        if rc_sim == 3:
+            print("nrv fly: refused by the simulator: another run's nodes are on this ROS domain", file=sys.stderr)
+            dump_logs()
+            return finish(EXIT_REFUSED)
+        print(f"nrv fly: FAULT: the simulator ended without a summary ({by['sim'].how()}): the flight is lost "
+              f"(exit {EXIT_LOST})" + (f"; the bag {bag} is incomplete: recover it with `nrv salvage {bag}`"
+                                       if record and bag.exists() else ""), file=sys.stderr)
         dump_logs()
-        return by["sim"].p.returncode or 1
+        return finish(EXIT_LOST)
     summary = json.loads(summary_path.read_text())
     ros = summary.setdefault("ros", {})
     ros["nrv_fly_wall_s"] = round(wall, 3)
     ros["exit_codes"] = {p.name: p.p.returncode for p in procs}
     ros["logs"] = str(log_dir)
-    if record and bag.exists():
-        summary["bag"] = str(bag)
+    ros["supervisor"] = record_log["detections"]
+    bag_ok = True
+    if record:
+        rec = by.get("recorder")
+        bag_ok = rec is not None and rec.p.returncode == 0
+        summary["bag_complete"] = bag_ok
+        if bag.exists():
+            summary["bag"] = str(bag)
+    # the summary is saved (LOG_DIR/summary.json, kept) whatever happens next
+    summary_path.write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -295,18 +445,26 @@ def cmd_fly(args) -> int:
         print(f"ROS 2: {ros.get('exchanges')} exchanges, {ros.get('states_published')} states, flight "
               f"{ros.get('flight_wall_s')} s wall (per phase: {ros.get('wall_s')}), nrv fly {wall:.2f} s wall")
         if summary.get("bag"):
-            print(f"bag: {summary['bag']}")
+            print(f"bag: {summary['bag']}" + ("" if bag_ok else " (INCOMPLETE)"))
         for f in summary.get("faults") or []:
-            print(f"FAULT at t = {f['t_s']:.3f} s: {f['reason']}")
+            print(f"FAULT at t = {f['t_s']:.3f} s ({f.get('node', '?')}, {f.get('phase', '?')}): {f['reason']}; "
+                  f"effect: {f.get('effect', '')}")
+    print(f"nrv fly: summary saved in {summary_path}", file=sys.stderr)
     if args.verbose:
         dump_logs()
+    if outcome == "signal":
+        print(f"nrv fly: interrupted after the flight had ended (exit {code})", file=sys.stderr)
+        return finish(code)
+    if record and not bag_ok:
+        print(f"nrv fly: the bag {bag} is INCOMPLETE (recorder {by['recorder'].how()})"
+              + (f": recover it with `nrv salvage {bag}`" if by["recorder"].p.returncode not in (0, 1) else ""),
+              file=sys.stderr)
     if summary.get("fault"):
         print("nrv fly: the run ended with a fault (see above)", file=sys.stderr)
-        return 1
-    if not args.log_dir:
-        import shutil
-        shutil.rmtree(log_dir, ignore_errors=True)
-    return 0
+        return finish(EXIT_FAULT)
+    if record and not bag_ok:
+        return finish(EXIT_FAULT)
+    return finish(EXIT_OK, keep_logs=False)
 
 
 # ----------------------------------------------------------------------------- main

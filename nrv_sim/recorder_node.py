@@ -24,6 +24,11 @@
   close, ``nrv_counts`` (messages per topic).
 - SIGINT / SIGTERM: drain what DDS already delivered, finalise the bag, print the counts.
 - An existing non-empty bag directory is never overwritten (one line, exit 2).
+- Heartbeat ``/nrv/heartbeat/recorder`` with ``ready`` once subscribed (the simulator's
+  readiness handshake, ``wait_for_recorder``); ``exit`` when it stops on purpose.
+- Exit status: 0 the bag holds a complete flight (the summary and every state and clock
+  sample it announces); 1 incomplete (no summary recorded, or samples missing: the start was
+  missed or the stream was cut) or a DDS error; 2 bad input / the bag exists.
 """
 from __future__ import annotations
 
@@ -38,6 +43,9 @@ import threading
 import time
 from pathlib import Path
 
+from rclpy.node import Node
+
+from nrv_sim import ros_common as rc
 from nrv_sim.ros_common import T_STATE as STATE_TOPIC, T_SUMMARY as SUMMARY_TOPIC  # noqa: E402
 from nrv_sim.analysis_topics import (HEARTBEAT_PREFIX, PROJECT_PREFIX, TOPICS,
                                      stamp_ns)
@@ -83,17 +91,7 @@ def _import_type(type_name: str):
         raise BagError(type_name, "unknown message type (package not built/sourced?)") from None
 
 
-def _rclpy_qos(q: dict):
-    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
-                           ReliabilityPolicy)
-    keep_all = q.get("history") == "keep_all"
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
-        depth=max(1, int(q.get("depth", 10) or 1)),
-        reliability=(ReliabilityPolicy.BEST_EFFORT if q.get("reliability") == "best_effort"
-                     else ReliabilityPolicy.RELIABLE),
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if q.get("durability") == "transient_local"
-                    else DurabilityPolicy.VOLATILE))
+_rclpy_qos = rc.rclpy_qos     # (the name replay and the test fakes import)
 
 
 def _offer_dict(qos) -> dict:
@@ -109,15 +107,18 @@ def _offer_dict(qos) -> dict:
     }
 
 
-class Recorder:
-    """The recorder node (one rclpy Node) writing into one BagWriter."""
+class Recorder(Node):
+    """The recorder node writing into one BagWriter: subscriptions created up front (the
+    contract's topics, :data:`nrv_sim.ros_common.TOPICS`), others discovered; a heartbeat
+    ``/nrv/heartbeat/recorder`` that says ``ready`` once every subscription exists (the
+    simulator's readiness handshake, ``wait_for_recorder``)."""
 
-    def __init__(self, writer: BagWriter, topics: list[str] | None, discover: bool):
-        from rclpy.node import Node
+    def __init__(self, writer: BagWriter, topics: list[str] | None, discover: bool, run_name: str = ""):
         from rclpy.parameter import Parameter
-        self.writer = writer
-        self.node = Node("nrv_recorder", parameter_overrides=[
+        super().__init__("nrv_recorder", parameter_overrides=[
             Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        self.node = self
+        self.writer = writer
         self._subs = {}
         self._stamped: dict[str, bool] = {}
         self._lock = threading.Lock()
@@ -136,6 +137,8 @@ class Recorder:
             from rclpy.clock import Clock, ClockType
             self.node.create_timer(0.5, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
             self._discover()
+        self.run_name = run_name
+        self.hb = rc.Heartbeat(self, "recorder", info=lambda: "ready" + (f" run={self.run_name}" if self.run_name else ""))
 
     def _subscribe(self, name: str, typ: str, qos: dict, stamped: bool, offered=None) -> None:
         cls = _import_type(typ)
@@ -155,7 +158,7 @@ class Recorder:
             n = int(ros["states_published"])
         except Exception:  # noqa: BLE001 - a summary without the count: nothing to wait for
             return
-        self.expected = {STATE_TOPIC: n, "/clock": n}
+        self.expected = {t: n for t in (STATE_TOPIC, rc.T_CLOCK) if t in self._subs}
 
     def complete(self) -> bool:
         """True once the summary arrived and every state / clock sample it announced is written."""
@@ -314,6 +317,8 @@ def run(args) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     stop = threading.Event()
+    rc.die_with_parent()
+    rc.default_ros_env()
     rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
     writer = BagWriter(bag, attachments=att, metadata={"nrv_run": meta}, custom_data=custom,
                        fsync=args.fsync)
@@ -329,8 +334,9 @@ def run(args) -> int:
     rec = None
     executor = _make_executor()
     spin_error = []
+    complete = False
     try:
-        rec = Recorder(writer, args.topics, not args.no_discover)
+        rec = Recorder(writer, args.topics, not args.no_discover, run_name)
         executor.add_node(rec.node)
 
         def spin():
@@ -366,6 +372,8 @@ def run(args) -> int:
                       f"{ {t: writer.counts.get(t, 0) for t in rec.expected} }", file=sys.stderr, flush=True)
                 break
             time.sleep(0.05)
+        complete = rec.complete()
+        rec.hb.goodbye()
         rec.stopping = True
         try:
             executor.shutdown(timeout_sec=1.0)
@@ -391,6 +399,14 @@ def run(args) -> int:
     print(f"recorder: {sum(counts.values())} messages in {bag}{rate}", flush=True)
     if spin_error:
         print(f"recorder: error: {spin_error[0]}", file=sys.stderr)
+        return 1
+    if not complete and (rec is None or SUMMARY_TOPIC in rec._subs):
+        if rec is None or rec.expected is None:
+            why = "no flight summary was recorded (the flight did not end while recording)"
+        else:
+            why = (f"the flight summary announces {rec.expected}, the bag has "
+                   f"{ {t: counts.get(t, 0) for t in rec.expected} } (the recording missed part of the flight)")
+        print(f"recorder: INCOMPLETE bag {bag}: {why}", file=sys.stderr, flush=True)
         return 1
     return 0
 

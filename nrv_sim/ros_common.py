@@ -32,29 +32,66 @@ HEARTBEAT_PERIOD_S = 0.5                 # 2 Hz wall
 HEARTBEAT_TIMEOUT_S = 1.25               # a node is considered gone after this much silence (wall)
 
 
-# --- QoS --------------------------------------------------------------------------------------
+# --- the topic table: names, types, QoS (one source) --------------------------------------------
+# QoS as data, in the form rosbag2's metadata (and nrv_sim.bagio.qos_profile) uses; the rclpy
+# profiles of the nodes are built from the same dicts (rclpy_qos), so the publishers, the
+# subscribers, the recorder's subscriptions and the bag metadata cannot disagree.
+QOS_STREAM = {"history": "keep_all", "depth": 0, "reliability": "reliable", "durability": "volatile"}
+QOS_HEARTBEAT = {"history": "keep_last", "depth": 1, "reliability": "best_effort", "durability": "volatile"}
+
+
+def latched(depth: int) -> dict:
+    """reliable, transient_local, keep_last(depth) as a QoS dict."""
+    return {"history": "keep_last", "depth": int(depth), "reliability": "reliable", "durability": "transient_local"}
+
+
+#: topic -> (type, QoS dict, stamped in sim time: first field a builtin_interfaces/Time)
+TOPICS: dict[str, tuple[str, dict, bool]] = {
+    T_CLOCK: ("rosgraph_msgs/msg/Clock", QOS_STREAM, True),
+    T_STATE: ("nrv_msgs/msg/VehicleState", QOS_STREAM, True),
+    T_EVENT: ("nrv_msgs/msg/FlightEvent", latched(100), True),
+    T_SUMMARY: ("nrv_msgs/msg/FlightSummary", latched(1), True),
+    T_STATUS: ("nrv_msgs/msg/TimerStatus", latched(1), True),
+    T_COMMAND: ("nrv_msgs/msg/TimerCommand", latched(10), True),
+    T_SETTINGS: ("nrv_msgs/msg/TimerSettings", latched(1), False),
+}
+HEARTBEAT_TYPE = "std_msgs/msg/Header"
+QOS_DEPTH = {t: q["depth"] for t, (_typ, q, _st) in TOPICS.items() if q["history"] == "keep_last"}
+
+
+def rclpy_qos(q: dict):
+    """The rclpy QoSProfile of a QoS dict (keep_all/keep_last, depth, reliability, durability)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    keep_all = q.get("history") == "keep_all"
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
+        depth=max(1, int(q.get("depth", 10) or 1)),
+        reliability=(ReliabilityPolicy.BEST_EFFORT if q.get("reliability") == "best_effort"
+                     else ReliabilityPolicy.RELIABLE),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if q.get("durability") == "transient_local"
+                    else DurabilityPolicy.VOLATILE))
+
+
+def qos(topic: str):
+    """The contract's rclpy QoS profile of a topic of :data:`TOPICS` (or a heartbeat topic)."""
+    if topic.startswith(T_HEARTBEAT):
+        return rclpy_qos(QOS_HEARTBEAT)
+    return rclpy_qos(TOPICS[topic][1])
+
+
 def qos_stream():
     """reliable, volatile, keep_all (/clock, /nrv/vehicle_state)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+    return rclpy_qos(QOS_STREAM)
 
 
 def qos_latched(depth: int = 1):
     """reliable, transient_local, keep_last(depth) (status, summary, settings, events, commands)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return rclpy_qos(latched(depth))
 
 
 def qos_heartbeat():
     """best effort, volatile, keep_last 1."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.VOLATILE)
-
-
-QOS_DEPTH = {T_EVENT: 100, T_SUMMARY: 1, T_STATUS: 1, T_COMMAND: 10, T_SETTINGS: 1}
+    return rclpy_qos(QOS_HEARTBEAT)
 
 
 # --- time ---------------------------------------------------------------------------------------
@@ -81,9 +118,23 @@ def split_ros_args(argv=None):
     return list(user[1:]), argv
 
 
+DDS_PROFILE = Path(__file__).resolve().parent / "data" / "dds" / "fastdds_nrv.xml"
+DDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"     # Fast DDS 2.14 (Jazzy)
+
+
+def dds_defaults(env) -> None:
+    """The project's DDS defaults, unless the user chose otherwise: discovery on loopback
+    (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and the Fast DDS participant profile
+    ``nrv_sim/data/dds/fastdds_nrv.xml`` (a dead participant is dropped after 2 s instead of
+    Fast DDS's 20 s, so a killed subscriber never blocks a reliable publisher for long)."""
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if DDS_PROFILE.is_file() and not env.get(DDS_PROFILE_ENV) and not env.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        env[DDS_PROFILE_ENV] = str(DDS_PROFILE)
+
+
 def default_ros_env() -> None:
-    """Keep DDS on loopback unless the user chose otherwise (set before rclpy.init)."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    """Set the project's DDS defaults in this process (before rclpy.init): :func:`dds_defaults`."""
+    dds_defaults(os.environ)
 
 
 # --- child processes (nrv fly) -------------------------------------------------------------------
@@ -108,7 +159,7 @@ def project_env(base: dict | None = None) -> dict:
     _prepend(env, "PATH", Path(venv) / "bin")
     _prepend(env, "AMENT_PREFIX_PATH", venv)
     _prepend(env, "CMAKE_PREFIX_PATH", venv)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    dds_defaults(env)
     env.pop("PYTHONHOME", None)
     py = f"python{sys.version_info.major}.{sys.version_info.minor}"
     pkgs, sps, libs = [], [], []
@@ -166,9 +217,18 @@ def ensure_overlay(module: str | None = None) -> None:
 
 
 class Heartbeat:
-    """2 Hz wall-clock heartbeat publisher on /nrv/heartbeat/<name> plus a watcher of others'."""
+    """2 Hz wall-clock heartbeat publisher on /nrv/heartbeat/<name> plus a watcher of others'.
+
+    frame_id = ``<name>#<n>[ <info>]``; a node that stops cleanly sends ``<name>#<n> exit``
+    (:meth:`goodbye`), so its watchers can tell a clean exit from a death (silence).
+    A watcher judges silence only while it is itself being scheduled: when its own beat timer
+    was held up (a blocking publish, CPU starvation), the ages are not trusted again until a
+    full heartbeat period has passed (:meth:`silent`), so a busy watcher never mistakes its
+    own stall for a dead peer.
+    """
 
     def __init__(self, node, name: str, info=None):
+        import time
         from rclpy.clock import Clock, ClockType
         from std_msgs.msg import Header
         self._Header = Header
@@ -178,19 +238,45 @@ class Heartbeat:
         self.pub = node.create_publisher(Header, T_HEARTBEAT + name, qos_heartbeat())
         self.timer = node.create_timer(HEARTBEAT_PERIOD_S, self.beat, clock=self._wall)
         self.last_seen: dict[str, float] = {}
+        self.first_seen: dict[str, float] = {}
+        self.last_info: dict[str, str] = {}
+        self.left: set[str] = set()        # peers that said goodbye
         self.seq = 0
         self.info = info   # callable -> str appended to frame_id (e.g. the timer's "seq=<last input>")
+        self._last_beat = time.monotonic()
+        self.trust_from = 0.0
 
     def beat(self):
+        import time
+        now = time.monotonic()
+        if now - self._last_beat > 2 * HEARTBEAT_PERIOD_S:
+            self.trust_from = now + HEARTBEAT_PERIOD_S + 0.1
+        self._last_beat = now
         self.seq += 1
         fid = f"{self.name}#{self.seq}" + (f" {self.info()}" if self.info else "")
         self.pub.publish(self._Header(stamp=self.node.get_clock().now().to_msg(), frame_id=fid))
+
+    def goodbye(self):
+        """Tell the watchers that this node stops on purpose (best effort, sent 3 times)."""
+        try:
+            for _ in range(3):
+                self.seq += 1
+                self.pub.publish(self._Header(stamp=self.node.get_clock().now().to_msg(),
+                                              frame_id=f"{self.name}#{self.seq} exit"))
+        except Exception:  # noqa: BLE001 - the context may already be shut down
+            pass
 
     def watch(self, other: str, callback=None):
         import time
 
         def cb(msg, other=other):
-            self.last_seen[other] = time.monotonic()
+            now = time.monotonic()
+            self.last_seen[other] = now
+            self.first_seen.setdefault(other, now)
+            info = msg.frame_id.split(" ", 1)[1] if " " in msg.frame_id else ""
+            self.last_info[other] = info
+            if info == "exit":
+                self.left.add(other)
             if callback:
                 callback(other, msg)
         return self.node.create_subscription(self._Header, T_HEARTBEAT + other, cb, qos_heartbeat())
@@ -200,6 +286,105 @@ class Heartbeat:
         t = self.last_seen.get(other)
         return math.inf if t is None else time.monotonic() - t
 
+    def silent(self, other: str, timeout_s: float = HEARTBEAT_TIMEOUT_S) -> bool:
+        """``other`` was seen, did not say goodbye, and has been silent for more than
+        ``timeout_s`` while this node was being scheduled (see the class doc)."""
+        import time
+        if other not in self.last_seen or other in self.left:
+            return False
+        return self.age_s(other) > timeout_s and time.monotonic() >= self.trust_from
+
+
+# --- parameters ---------------------------------------------------------------------------------
+def coerce_param(name: str, value, typ):
+    """A parameter value as the node uses it: what ``ros2 param set`` and launch substitutions
+    produce is accepted (an integer for a float, a number for a path, ``true``/``false`` text
+    for a bool); anything else raises :class:`nrv_sim.errors.InputError`."""
+    from nrv_sim.errors import InputError
+    if typ is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+    elif typ is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if isinstance(value, str):
+            try:
+                return int(value)
+            except ValueError:
+                pass
+    elif typ is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false"):
+            return value.lower() == "true"
+    elif typ is str:
+        if isinstance(value, (str, int, float)) and not isinstance(value, bool):
+            return str(value)
+    raise InputError(None, name, value, f"must be a {typ.__name__}")
+
+
+def declare_parameters(node, spec: dict) -> dict:
+    """Declare every parameter of a node up front: ``spec`` = {name: (type, default)}.
+
+    Declared with dynamic typing so that ``-p rate_factor:=1`` (an INTEGER) or a launch
+    substitution (a string) is not refused by rclpy's type check; the values are coerced to
+    ``type`` here (:func:`coerce_param`). Later ``ros2 param set`` calls are checked the same
+    way (a value that cannot be coerced is refused with the reason). Returns {name: value}.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+    out = {}
+    for name, (typ, default) in spec.items():
+        p = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+        out[name] = coerce_param(name, p.value, typ)
+
+    def check(params):
+        for prm in params:
+            if prm.name in spec:
+                try:
+                    coerce_param(prm.name, prm.value, spec[prm.name][0])
+                except Exception as e:  # noqa: BLE001 - InputError: the reason goes back to the caller
+                    return SetParametersResult(successful=False, reason=str(e))
+        return SetParametersResult(successful=True)
+    node.add_on_set_parameters_callback(check)
+    return out
+
+
+# --- process supervision --------------------------------------------------------------------------
+PARENT_ENV = "NRV_PARENT_PID"     # set by `nrv fly` for its children
+
+
+def die_with_parent() -> None:
+    """A node started by ``nrv fly`` (``NRV_PARENT_PID`` in its environment) exits when its
+    launcher dies, even by SIGKILL: the kernel sends it SIGTERM (``prctl(PR_SET_PDEATHSIG)``,
+    kept across exec); if the launcher is already gone, exit now."""
+    ppid = os.environ.get(PARENT_ENV)
+    if not ppid or not ppid.isdigit():
+        return
+    import signal
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)      # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):                   # not Linux: a watchdog thread instead
+        import threading
+        import time
+
+        def watch():
+            while os.getppid() == int(ppid):
+                time.sleep(0.5)
+            os.kill(os.getpid(), signal.SIGTERM)
+        threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+    if os.getppid() != int(ppid):
+        sys.stderr.write(f"{invoked_module()}: the launcher (pid {ppid}) is gone: exiting\n")
+        os._exit(143)
+
 
 # --- node lifetime ------------------------------------------------------------------------------
 def init_node_process(argv, parser, module: str):
@@ -208,6 +393,7 @@ def init_node_process(argv, parser, module: str):
     ``python -m module`` when needed) and ``rclpy.init`` with the ROS arguments. Returns our args."""
     user, full = split_ros_args(argv)
     args = parser.parse_args(user)
+    die_with_parent()
     default_ros_env()
     ensure_overlay(module)
     import rclpy
@@ -216,8 +402,12 @@ def init_node_process(argv, parser, module: str):
 
 
 def teardown(node, executor=None) -> None:
-    """Stop the executor, destroy the node and shut rclpy down (safe to call more than once)."""
+    """Say goodbye (heartbeat), stop the executor, destroy the node and shut rclpy down (safe to
+    call more than once)."""
     import rclpy
+    hb = getattr(node, "hb", None)
+    if isinstance(hb, Heartbeat):
+        hb.goodbye()
     if executor is not None:
         try:
             executor.shutdown()

@@ -28,10 +28,13 @@ import json
 import math
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
+
+from rclpy.node import Node
 
 from nrv_sim import ros_common as rc
 from nrv_sim.errors import InputError
@@ -49,6 +52,10 @@ def _sc(x) -> float:
 
 class TimerFault(Exception):
     pass
+
+
+class StartRefused(Exception):
+    """Another run's nodes are on this ROS domain (exit 3)."""
 
 
 class Interrupted(Exception):
@@ -74,7 +81,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--summary-out", default="", metavar="PATH", help="also write the flight summary JSON here")
     ap.add_argument("--no-wait-for-design", dest="wait_for_design", action="store_false",
                     help="start with the timer's current settings instead of waiting for the design node's push")
-    ap.add_argument("--wait-for-subscribers", type=int, default=1, help="vehicle-state subscribers to wait for before the start (timer + recorder; default 1)")
+    ap.add_argument("--wait-for-subscribers", type=int, default=1, help="vehicle-state subscribers to wait for before the start (default 1: the timer)")
+    ap.add_argument("--wait-for-recorder", action="store_true",
+                    help="readiness handshake: start only when the recorder (ros2 run nrv_sim recorder) announces it is ready "
+                         "and is subscribed, and report its death as a fault (nrv fly and the launch file set this when recording)")
+    ap.add_argument("--started-out", default="", metavar="PATH", help="write a small JSON here when the flight starts (nrv fly: "
+                    "a node that dies before this is a start-up failure)")
     ap.add_argument("--start-timeout-s", type=float, default=120.0, help="give up when the timer/design are not ready after this wall time (default 120)")
     ap.add_argument("--exchange-timeout-s", type=float, default=5.0, help="fault when the (heartbeating) timer makes no progress for this wall time while the simulator waits for it (default 5; a dead timer is detected by its heartbeat within heartbeat_timeout_s)")
     ap.add_argument("--heartbeat-timeout-s", type=float, default=rc.HEARTBEAT_TIMEOUT_S, help=f"fault when the timer's heartbeat is silent this long (default {rc.HEARTBEAT_TIMEOUT_S})")
@@ -88,7 +100,8 @@ PARAMS = {
     "ca_history": str, "gamma0_deg": float, "density_scale": float, "rate_factor": float,
     "state_rate_hz": float, "lockstep_dt_s": float, "stop": str, "summary_out": str, "wait_for_design": bool,
     "wait_for_subscribers": int, "start_timeout_s": float, "exchange_timeout_s": float,
-    "heartbeat_timeout_s": float, "linger_s": float, "state_mode": str,
+    "heartbeat_timeout_s": float, "linger_s": float, "state_mode": str, "wait_for_recorder": bool,
+    "started_out": str,
 }
 
 
@@ -101,20 +114,18 @@ def _param_default(v, typ):
 
 
 def apply_parameters(node, args):
-    """Declare the ROS parameters (defaults = the command-line values) and read them back."""
+    """Declare every ROS parameter up front (defaults = the command-line values; integers are
+    accepted for floats, see ros_common.declare_parameters) and read them back, validated."""
     out = argparse.Namespace(**vars(args))
+    vals = rc.declare_parameters(node, {name: (typ, _param_default(getattr(args, name), typ)) for name, typ in PARAMS.items()})
     for name, typ in PARAMS.items():
-        val = node.declare_parameter(name, _param_default(getattr(args, name), typ)).value
+        val = vals[name]
         if typ is str:
             val = val or None
             if name in ("ca_before", "ca_after") and val is None:
                 val = "nominal"
-        elif typ is float:
-            val = float(val)
-            if name == "gamma0_deg" and math.isnan(val):
-                val = None
-        else:
-            val = typ(val)
+        elif typ is float and name == "gamma0_deg" and math.isnan(val):
+            val = None
         setattr(out, name, val)
     if out.ca_before not in ("nominal", "min", "max") or out.ca_after not in ("nominal", "min", "max"):
         raise InputError(None, "ca_before/ca_after", (out.ca_before, out.ca_after), "must be nominal, min or max")
@@ -226,362 +237,528 @@ class RemoteTimer:
         if self.faulted:
             return
         self.faulted = True
-        self.sim.record_fault(t, reason)
+        done = self.state >= 3      # TimerStatus.STATE_CHUTE: both commands fired and applied
+        self.sim.record_fault(t, reason, node=TIMER_NODE,
+                              effect=("none: the timer's work was done (separation and chute commanded)" if done else
+                                      "flying on without the timer: no further separation/chute command"),
+                              affects_flight=not done)
 
 
 # ----------------------------------------------------------------------------- the node
-def make_node(args):
-    import rclpy
-    from rclpy.node import Node
-    from rosgraph_msgs.msg import Clock
-    from nrv_msgs.msg import FlightEvent, FlightSummary, TimerCommand, TimerSettings, TimerStatus, VehicleState
+class SimNode(Node):
+    """The simulator node: declares its parameters, publishers and subscriptions up front; the
+    flight runs in a worker thread (:meth:`start`) while ``main`` spins the executor, which
+    delivers the timer's status/commands and every heartbeat (the worker waits on a condition
+    those callbacks notify). :attr:`done` completes with the exit status.
 
-    class SimNode(Node):
-        def __init__(self):
-            super().__init__(NODE_NAME)
-            self.wall0 = time.monotonic()
-            self.opts = apply_parameters(self, args)
-            self.VehicleState, self.FlightEvent = VehicleState, FlightEvent
-            self.pub_clock = self.create_publisher(Clock, rc.T_CLOCK, rc.qos_stream())
-            self.pub_state = self.create_publisher(VehicleState, rc.T_STATE, rc.qos_stream())
-            self.pub_event = self.create_publisher(FlightEvent, rc.T_EVENT, rc.qos_latched(100))
-            self.pub_summary = self.create_publisher(FlightSummary, rc.T_SUMMARY, rc.qos_latched(1))
-            self.status = None
-            self.commands: dict[int, object] = {}
-            self.settings = None
-            self.create_subscription(TimerStatus, rc.T_STATUS, self._on_status, rc.qos_latched(1))
-            self.create_subscription(TimerCommand, rc.T_COMMAND, self._on_command, rc.qos_latched(10))
-            self.create_subscription(TimerSettings, rc.T_SETTINGS, self._on_settings, rc.qos_latched(1))
-            self.hb = rc.Heartbeat(self, NODE_NAME)
-            self.hb.watch(TIMER_NODE, self._on_timer_beat)
-            self.progress_seq, self.progress_wall = 0, time.monotonic()
-            from rclpy.executors import SingleThreadedExecutor
-            self.ex = SingleThreadedExecutor()
-            self.ex.add_node(self)
-            self.seq = 0
-            self.states = 0
-            self.faults: list[dict] = []
-            self.fl = None
-            self.n_logged = 0
-            self.pending_fault_events: list = []
-            self.last_spin = time.monotonic()
-            self.phase_wall = {k: 0.0 for k in PHASE_WALL}
-            self.phase_cur, self.phase_t0 = "startup", self.wall0
-            self.clock_msg = Clock()
-            self.state_msg = VehicleState()
-            self.timer = None
-            self.flow_wait_s = 0.0
-            self.last_check = 0.0
-            self.publish_retries = 0
+    Fault model (docs/ros.md, "Faults"): a peer whose heartbeat is silent for
+    ``heartbeat_timeout_s`` is a fault event (in the summary's ``faults`` and events, and on
+    /nrv/flight_event); publish failures are retried and never end the flight.
+    """
 
-        # ---- callbacks
-        def _progress(self, seq: int):
-            if seq > self.progress_seq:
-                self.progress_seq, self.progress_wall = seq, time.monotonic()
+    PEERS = (TIMER_NODE, "design", "recorder")
 
-        def _on_timer_beat(self, other, m):
+    def __init__(self, args=None, **node_kw):
+        from rclpy.task import Future
+        from rosgraph_msgs.msg import Clock
+        from nrv_msgs.msg import FlightEvent, FlightSummary, TimerCommand, TimerSettings, TimerStatus, VehicleState
+        super().__init__(NODE_NAME, **node_kw)
+        self.wall0 = time.monotonic()
+        self.opts = apply_parameters(self, args if args is not None else build_parser().parse_args([]))
+        self.VehicleState, self.FlightEvent, self.FlightSummary = VehicleState, FlightEvent, FlightSummary
+        self.pub_clock = self.create_publisher(Clock, rc.T_CLOCK, rc.qos(rc.T_CLOCK))
+        self.pub_state = self.create_publisher(VehicleState, rc.T_STATE, rc.qos(rc.T_STATE))
+        self.pub_event = self.create_publisher(FlightEvent, rc.T_EVENT, rc.qos(rc.T_EVENT))
+        self.pub_summary = self.create_publisher(FlightSummary, rc.T_SUMMARY, rc.qos(rc.T_SUMMARY))
+        self.status = None
+        self.commands: dict[int, object] = {}
+        self.settings = None
+        self._cv = threading.Condition()
+        self.create_subscription(TimerStatus, rc.T_STATUS, self._on_status, rc.qos(rc.T_STATUS))
+        self.create_subscription(TimerCommand, rc.T_COMMAND, self._on_command, rc.qos(rc.T_COMMAND))
+        self.create_subscription(TimerSettings, rc.T_SETTINGS, self._on_settings, rc.qos(rc.T_SETTINGS))
+        self.hb = rc.Heartbeat(self, NODE_NAME)
+        for peer in self.PEERS:
+            self.hb.watch(peer, self._on_beat)
+        self.progress_seq, self.progress_wall = 0, time.monotonic()
+        self.seq = 0
+        self.states = 0
+        self.faults: list[dict] = []
+        self.lost_peers: set[str] = set()
+        self.fl = None
+        self.n_logged = 0
+        self.pending_fault_events: list = []
+        self.phase_wall = {k: 0.0 for k in PHASE_WALL}
+        self.phase_cur, self.phase_t0 = "startup", self.wall0
+        self.clock_msg = Clock()
+        self.state_msg = VehicleState()
+        self.timer = None
+        self.flow_wait_s = 0.0
+        self.last_check = 0.0
+        self.last_graph_check = 0.0
+        self.publish_retries = 0
+        self.publish_dropped = 0
+        self.started_wall = None
+        self.summary = None
+        self.stop_event = threading.Event()
+        self.done = Future()
+        self.exit_code = None
+        self.worker = None
+
+    # ---- callbacks (executor thread)
+    def _notify(self):
+        with self._cv:
+            self._cv.notify_all()
+
+    def _progress(self, seq: int):
+        if seq > self.progress_seq:
+            self.progress_seq, self.progress_wall = seq, time.monotonic()
+
+    def _on_beat(self, other, m):
+        if other == TIMER_NODE:
             for part in m.frame_id.split():
                 if part.startswith("seq="):
                     try:
                         self._progress(int(part[4:]))
                     except ValueError:
                         pass
+        self._notify()
 
-        def _on_status(self, m):
-            self._progress(int(m.last_input_seq))
-            if self.status is None or m.seq >= self.status.seq or m.last_input_seq >= self.status.last_input_seq:
-                self.status = m
+    def _on_status(self, m):
+        self._progress(int(m.last_input_seq))
+        if self.status is None or m.seq >= self.status.seq or m.last_input_seq >= self.status.last_input_seq:
+            self.status = m
+        self._notify()
 
-        def _on_command(self, m):
-            self.commands.setdefault(int(m.seq), m)
+    def _on_command(self, m):
+        self.commands.setdefault(int(m.seq), m)
+        self._notify()
 
-        def _on_settings(self, m):
-            self.settings = m
+    def _on_settings(self, m):
+        self.settings = m
+        self._notify()
 
-        # ---- spinning
-        def spin_for(self, timeout_s: float):
-            if not rclpy.ok():
-                raise Interrupted()
-            self.ex.spin_once(timeout_sec=max(0.0, timeout_s))
-            self.last_spin = time.monotonic()
-            if not rclpy.ok():
-                raise Interrupted()
+    # ---- the worker
+    def start(self):
+        """Fly in a worker thread; :attr:`done` gets the exit status."""
+        self.worker = threading.Thread(target=self._work, name="sim-flight", daemon=True)
+        self.worker.start()
 
-        def timer_alive(self) -> bool:
-            return self.hb.age_s(TIMER_NODE) <= self.opts.heartbeat_timeout_s
-
-        def wait_ack(self, seq: int):
-            t0 = time.monotonic()
-            while True:
-                st = self.status
-                if st is not None and st.last_input_seq >= seq and len(self.commands) >= st.n_commands:
-                    return st
-                now = time.monotonic()
-                if not self.timer_alive():
-                    raise TimerFault(f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s "
-                                     f"(waiting for the ack of state #{seq})")
-                if now - max(t0, self.progress_wall) > self.opts.exchange_timeout_s:
-                    raise TimerFault(f"timer node stopped answering: state #{seq} not acknowledged and no progress "
-                                     f"for {self.opts.exchange_timeout_s:g} s (timer at state #{self.progress_seq})")
-                self.spin_for(0.02)
-
-        def wait_ready(self):
-            """Until the timer (and the design's settings, unless disabled) and the subscribers are there."""
-            o = self.opts
-            t0 = time.monotonic()
-            last_log = t0
-            while True:
-                st, want = self.status, self.settings
-                why = []
-                if st is None:
-                    why.append("timer status")
-                elif not self.timer_alive():
-                    why.append("timer heartbeat")
-                if o.wait_for_design:
-                    if want is None:
-                        why.append("design settings on " + rc.T_SETTINGS)
-                    elif st is not None and not (st.settings_version >= 1 and
-                                                 (st.settings.threshold_g, st.settings.t_sep_s, st.settings.t_cd_s, st.settings.design_id)
-                                                 == (want.threshold_g, want.t_sep_s, want.t_cd_s, want.design_id)):
-                        why.append("timer to load the design's settings")
-                if self.pub_state.get_subscription_count() < o.wait_for_subscribers:
-                    why.append(f"{o.wait_for_subscribers} subscriber(s) of {rc.T_STATE}")
-                if not why:
-                    return st
-                now = time.monotonic()
-                if now - t0 > o.start_timeout_s:
-                    raise TimerFault("not ready after %.0f s: waiting for %s" % (now - t0, ", ".join(why)))
-                if now - last_log > 5.0:
-                    self.get_logger().info("waiting for " + ", ".join(why))
-                    last_log = now
-                self.spin_for(0.05)
-
-        # ---- publishing
-        def publish_state(self, t: float, exchange: bool, comparator: bool, y=None, aux=None, phase=None) -> int:
-            """/clock then /nrv/vehicle_state at sim time t. y (4,), aux {name: float}: the state to
-            publish (default: Flight's current state)."""
-            fl = self.fl
-            if not rclpy.ok():
-                raise Interrupted()
-            if self.opts.rate_factor > 0:
-                self.pace(t)
-            self.seq += 1
-            stamp = rc.stamp_of(t)
-            self.clock_msg.clock = stamp
-            self.publish_reliably(self.pub_clock, self.clock_msg)
-            m = self.state_msg
-            m.header.stamp = stamp
-            m.t_s = float(t)
-            m.seq = self.seq
-            m.exchange = bool(exchange)
-            m.gswitch_closed = bool(comparator)
-            if y is None and fl is not None:
-                y = fl.y[:, 0]
-                aux = {k: _sc(v) for k, v in fl._aux_at(np.array([0])).items()}
-                phase = int(fl.phase[0])
-            if y is not None:
-                m.altitude_m, m.velocity_mps, m.flight_path_angle_rad, m.downrange_m = (float(v) for v in y)
-                m.mach = aux["mach"]
-                m.reynolds_per_m = aux["reynolds_per_m"]
-                m.q_pa = aux["q_pa"]
-                m.ax_g = aux["ax_g"]
-                m.ca = aux["ca"]
-                m.ca_min = aux["ca_min"]
-                m.ca_max = aux["ca_max"]
-                m.ca_nom = aux["ca_nom"]
-                m.phase = int(phase)
-            if not exchange:
-                self.flow_control()
-            self.publish_reliably(self.pub_state, m)
-            self.states += 1
-            return self.seq
-
-        def flow_control(self):
-            """Never run more than WINDOW states ahead of the timer (its status reports progress):
-            a reliable keep-all stream to a slower subscriber would otherwise fill the DDS history."""
-            st = self.status
-            if st is None or self.timer is None or self.timer.faulted:
-                return
-            if self.seq - st.last_input_seq <= WINDOW:
-                return
-            t0 = time.monotonic()
-            while self.status.last_input_seq < self.seq - WINDOW // 2:
-                self.spin_for(0.01)
-                now = time.monotonic()
-                t_now = float(self.fl.t[0]) if self.fl is not None else 0.0
-                if not self.timer_alive():
-                    self.timer.fault(t_now, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
-                    break
-                if now - max(t0, self.progress_wall) > self.opts.exchange_timeout_s:
-                    self.timer.fault(t_now, f"timer node stopped answering: no progress for {self.opts.exchange_timeout_s:g} s "
-                                            f"(at state #{self.progress_seq} of #{self.seq})")
-                    break
-            self.flow_wait_s += time.monotonic() - t0
-
-        def publish_reliably(self, pub, m):
-            from rclpy._rclpy_pybind11 import RCLError
-            t0 = time.monotonic()
-            while True:
-                try:
-                    pub.publish(m)
-                    return
-                except RCLError:
-                    if time.monotonic() - t0 > 5.0:
-                        raise
-                    self.publish_retries += 1
-                    self.spin_for(0.01)
-
-        def pace(self, t: float):
-            target = self.flight_wall0 + t / self.opts.rate_factor
-            while True:
-                rem = target - time.monotonic()
-                if rem <= 0:
-                    return
-                self.spin_for(min(rem, 0.05))
-
-        def emit_state(self, t: float, y, aux: dict, phase: int):
-            """A regular (exchange = false) state, plus the housekeeping done at the state rate."""
-            self.publish_state(t, exchange=False, comparator=self.timer.closed, y=y, aux=aux, phase=phase)
-            self.publish_new_events()
-            self._phase_clock()
-            now = time.monotonic()
-            if now - self.last_spin > 0.05:
-                self.spin_for(0.0)
-            if now - self.last_check > 0.05:
-                self.last_check = now
-                if not self.timer.faulted and not self.timer_alive():
-                    self.timer.fault(t, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
-
-        def on_output(self, lanes, t, aux):
-            """A regular state from Flight's output instants (interpolated with the integrator's
-            continuous extension, or, state_mode 'exact', steps truncated on the grid)."""
-            y = np.array([_sc(aux[k]) for k in ("altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m")])
-            self.emit_state(_sc(t), y, {k: _sc(v) for k, v in aux.items()}, int(_sc(aux["phase"])))
-
-        def _phase_clock(self):
-            from nrv_sim.batch import PHASE_NAMES
-            name = PHASE_NAMES[int(self.fl.phase[0])] if self.fl is not None else "startup"
-            if name == "landed":
-                name = "summary"
-            if name != self.phase_cur:
-                now = time.monotonic()
-                self.phase_wall[self.phase_cur] = self.phase_wall.get(self.phase_cur, 0.0) + now - self.phase_t0
-                self.phase_cur, self.phase_t0 = name, now
-
-        def publish_new_events(self):
-            fl = self.fl
-            if fl is None:
-                return
-            while self.n_logged < len(fl.log):
-                lane, t, name, detail, st = fl.log[self.n_logged]
-                t = _sc(t)
-                self.n_logged += 1
-                e = FlightEvent()
-                e.header.stamp = rc.stamp_of(t)
-                e.name, e.t_s, e.detail = name, float(t), str(detail)
-                e.altitude_m, e.velocity_mps, e.q_pa, e.mach = (_sc(st[k]) for k in ("altitude_m", "velocity_mps", "q_pa", "mach"))
-                self.pub_event.publish(e)
-                if name != "fault":
-                    self.get_logger().info(f"t={t:.6f} s: {name} h={_sc(st['altitude_m']):.1f} m q={_sc(st['q_pa']):.1f} Pa")
-
-        def record_fault(self, t: float, reason: str):
-            wall = time.monotonic() - self.hb.last_seen.get(TIMER_NODE, self.wall0)
-            self.faults.append({"t_s": t, "reason": reason, "wall_since_last_heartbeat_s": round(wall, 3)})
-            self.get_logger().error(f"FAULT at t={t:.6f} s: {reason}; flying on without the timer (no separation/chute), "
-                                    "as fast as possible, to touchdown")
-            self.opts.rate_factor = 0.0
-            if self.fl is not None:
-                self._log_fault(t, reason)
+    def _work(self):
+        import rclpy
+        code = 0
+        try:
+            code = self.fly()
+        except InputError as e:
+            print(f"error: {e}", file=sys.stderr)
+            code = 2
+        except StartRefused as e:
+            print(f"error: refused: {e}", file=sys.stderr)
+            code = 3
+        except TimerFault as e:
+            print(f"error: {e}", file=sys.stderr)
+            code = 1
+        except Interrupted:
+            print("sim: interrupted", file=sys.stderr)
+            code = 0
+        except Exception as e:  # noqa: BLE001
+            if not rclpy.ok() or self.stop_event.is_set():
+                print("sim: interrupted", file=sys.stderr)
+                code = 0
             else:
-                self.pending_fault_events.append((t, reason))
+                import traceback
+                traceback.print_exc()
+                code = 1
+        finally:
+            self.exit_code = code
+            if not self.done.done():
+                self.done.set_result(code)
 
-        def _log_fault(self, t, reason):
-            fl = self.fl
-            from nrv_sim.batch import STATE_FIELDS
-            if "fault" not in fl.ev_t:
-                fl.ev_t["fault"] = np.full(fl.n, np.nan)
-                fl.ev_state["fault"] = {f: np.full(fl.n, np.nan) for f in STATE_FIELDS}
-            fl._event(np.array([0]), "fault", np.array([float(fl.t[0])]), reason)
+    def stopping(self) -> bool:
+        import rclpy
+        return self.stop_event.is_set() or not rclpy.ok(context=self.context)
 
-        # ---- the run
-        def run(self) -> dict:
-            from nrv_sim import units as u
-            from nrv_sim.batch import Flight
-            from nrv_sim.cli import build_flight_inputs
-            from nrv_sim.flight import flight_settings, summarize
-            from nrv_sim.history import BoundSelect
-            o = self.opts
-            mission, kw = build_flight_inputs(o)
-            self.mission = mission
-            for k in ("threshold_g", "t_sep_s", "t_cd_s"):
-                if kw.get(k) is not None:
-                    self.get_logger().warning(f"--{k.replace('_', '-')} ignored: the timer settings come from the timer/design nodes")
-            hist = kw.get("history") or BoundSelect(kw["ca_before"], kw["ca_after"])
-            g0 = None if kw["gamma0_deg"] is None else u.deg_to_rad(kw["gamma0_deg"])
-            st = self.wait_ready()
-            if self.pub_state.get_subscription_count() and st.settings.design_hash and st.settings.design_hash != mission.data_hash():
-                self.get_logger().warning("the timer's settings were designed with other data (design hash "
-                                          f"{st.settings.design_hash[:12]} != data hash {mission.data_hash()[:12]})")
-            self.get_logger().info(
-                f"start: timer settings threshold {st.settings.threshold_g:g} g, t_sep {st.settings.t_sep_s:g} s, "
-                f"t_cd {st.settings.t_cd_s:g} s (design {st.settings.design_id!r}), tick {st.clock_tick_s:g} s; "
-                f"C_A {hist.describe()}; pacing {'as fast as possible' if o.rate_factor == 0 else f'{o.rate_factor:g} x real time'}; "
-                f"{'lockstep %g s' % o.lockstep_dt_s if o.lockstep_dt_s > 0 else 'event-driven exchanges'}")
-            self.timer = RemoteTimer(self, st, o.lockstep_dt_s)
-            self._phase_clock()
-            self.flight_wall0 = time.monotonic()
-            exact = o.state_mode == "exact"
-            fl = Flight(mission, 1, timer=self.timer, history=hist, gamma0_rad=g0,
-                        density_scale=kw["density_scale"], stop=o.stop,
-                        output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output,
-                        output_interpolate=not exact, start_sync=False)
-            self.fl = fl
-            fl.sync_timer()          # the t = 0 exchange, published with the full initial state
-            for t, reason in self.pending_fault_events:
-                self._log_fault(t, reason)
-            self.publish_new_events()
-            fl.run()
-            self.publish_new_events()
-            self._phase_clock()
-            # the summary
-            s0 = st.settings if self.status is None else self.status.settings
-            from nrv_timers.core import HardwareModel
-            settings = flight_settings(fl, 0, s0, kw["density_scale"], 1.0, HardwareModel(clock_tick_s=st.clock_tick_s))
+    def wait_for(self, timeout_s: float):
+        """Wait until a callback brings news or ``timeout_s`` passed (worker thread)."""
+        if self.stopping():
+            raise Interrupted()
+        with self._cv:
+            self._cv.wait(timeout=max(0.0, timeout_s))
+        if self.stopping():
+            raise Interrupted()
+
+    # ---- peers
+    def check_peers(self, t: float):
+        """Faults for peers gone silent (design, recorder; the timer through the adapter) and
+        for another run's simulator or timer appearing on this domain."""
+        if not self.timer.faulted and self.hb.silent(TIMER_NODE, self.opts.heartbeat_timeout_s):
+            self.timer.fault(t, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
+        for peer in ("design", "recorder"):
+            if peer in self.lost_peers or not self.hb.silent(peer, self.opts.heartbeat_timeout_s):
+                continue
+            self.lost_peers.add(peer)
+            if peer == "design":
+                self.record_fault(t, f"design node silent: no heartbeat for {self.hb.age_s(peer):.2f} s", node=peer,
+                                  effect="none: its settings were loaded into the timer before the start")
+            else:
+                self.record_fault(t, f"recorder silent: no heartbeat for {self.hb.age_s(peer):.2f} s", node=peer,
+                                  effect="the bag is incomplete from here on (recover it: nrv salvage BAG)")
+        now = time.monotonic()
+        if now - self.last_graph_check < 0.5 or "other_run" in self.lost_peers:
+            return
+        self.last_graph_check = now
+        others = self.other_runs()
+        if others:
+            self.lost_peers.add("other_run")
+            self.record_fault(t, f"another run on ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}: {others}",
+                              node="domain", effect="its messages may mix with this run's")
+
+    def other_runs(self) -> str:
+        """'' or why another run's nodes are visible (a second simulator or timer)."""
+        why = []
+        try:
+            n_sim = self.count_publishers(rc.T_STATE)
+            n_timer = self.count_publishers(rc.T_STATUS)
+        except Exception:  # noqa: BLE001 - graph not available while shutting down
+            return ""
+        if n_sim > 1:
+            why.append(f"{n_sim} publishers of {rc.T_STATE} (another simulator)")
+        if n_timer > 1:
+            why.append(f"{n_timer} publishers of {rc.T_STATUS} (another timer)")
+        return "; ".join(why)
+
+    def wait_ack(self, seq: int):
+        t0 = time.monotonic()
+        while True:
+            st = self.status
+            if st is not None and st.last_input_seq >= seq and len(self.commands) >= st.n_commands:
+                return st
             now = time.monotonic()
-            self.phase_wall[self.phase_cur] += now - self.phase_t0
-            self.phase_cur, self.phase_t0 = "summary", now
-            tm = self.timer
-            ros = {"exchanges": tm.exchanges, "states_published": self.states,
-                   "exchange_wait_wall_s": round(tm.wait_wall_s, 4), "exchange_wait_max_wall_s": round(tm.max_wait_wall_s, 4),
-                   "wall_s": {k: round(v, 4) for k, v in self.phase_wall.items() if k != "summary"},
-                   "flight_wall_s": round(now - self.flight_wall0, 4),
-                   "flow_control_wait_wall_s": round(self.flow_wait_s, 4), "publish_retries": self.publish_retries,
-                   "rate_factor": o.rate_factor, "state_rate_hz": o.state_rate_hz, "lockstep_dt_s": o.lockstep_dt_s,
-                   "timer": {"clock_tick_s": st.clock_tick_s, "design_id": s0.design_id, "design_hash": s0.design_hash},
-                   "ros_domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)}
-            summary = summarize(fl, mission, 0, settings, hist.describe(),
-                                extra={"fault": bool(self.faults), "faults": self.faults, "ros": ros})
-            return summary
+            if self.hb.silent(TIMER_NODE, self.opts.heartbeat_timeout_s):
+                raise TimerFault(f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s "
+                                 f"(waiting for the ack of state #{seq})")
+            if now - max(t0, self.progress_wall) > self.opts.exchange_timeout_s:
+                raise TimerFault(f"timer node stopped answering: state #{seq} not acknowledged and no progress "
+                                 f"for {self.opts.exchange_timeout_s:g} s (timer at state #{self.progress_seq})")
+            self.wait_for(0.02)
 
-        def wait_delivered(self, timeout_s: float = 60.0):
-            """Before exiting: every reliable sample acknowledged by every subscriber (the
-            recorder may lag behind the stream; samples still queued would die with us)."""
-            from rclpy.duration import Duration
-            t0 = time.monotonic()
-            for pub in (self.pub_clock, self.pub_state, self.pub_event, self.pub_summary):
-                left = max(0.1, timeout_s - (time.monotonic() - t0))
-                if not pub.wait_for_all_acked(Duration(seconds=left)):
+    def wait_ready(self):
+        """Until the timer (and the design's settings, unless disabled), the recorder (when asked
+        for: the readiness handshake) and the subscribers are there."""
+        o = self.opts
+        t0 = time.monotonic()
+        last_log = t0
+        n_subs = max(o.wait_for_subscribers, 2 if o.wait_for_recorder else 1)
+        while True:
+            st, want = self.status, self.settings
+            why = []
+            if st is None:
+                why.append("timer status")
+            elif self.hb.age_s(TIMER_NODE) > o.heartbeat_timeout_s:
+                why.append("timer heartbeat")
+            if self.hb.silent(TIMER_NODE, o.heartbeat_timeout_s) or TIMER_NODE in self.hb.left:
+                raise TimerFault(f"the timer node died before the start (no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s)")
+            if o.wait_for_design:
+                if want is None:
+                    why.append("design settings on " + rc.T_SETTINGS)
+                    if self.hb.silent("design", o.heartbeat_timeout_s):
+                        raise TimerFault(f"the design node died before pushing its settings (no heartbeat for "
+                                         f"{self.hb.age_s('design'):.2f} s)")
+                elif st is not None and not (st.settings_version >= 1 and
+                                             (st.settings.threshold_g, st.settings.t_sep_s, st.settings.t_cd_s, st.settings.design_id)
+                                             == (want.threshold_g, want.t_sep_s, want.t_cd_s, want.design_id)):
+                    why.append("timer to load the design's settings")
+            if o.wait_for_recorder:
+                if "ready" not in self.hb.last_info.get("recorder", "").split():
+                    why.append("the recorder's ready heartbeat")
+                    if self.hb.silent("recorder", o.heartbeat_timeout_s) or "recorder" in self.hb.left:
+                        raise TimerFault("the recorder died before the start")
+                elif self.pub_clock.get_subscription_count() < 1:
+                    why.append(f"the recorder's subscription of {rc.T_CLOCK}")
+            if self.pub_state.get_subscription_count() < n_subs:
+                why.append(f"{n_subs} subscriber(s) of {rc.T_STATE}")
+            others = self.other_runs()
+            if others:
+                raise StartRefused(f"another run is active on ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}: "
+                                   f"{others}; use another ROS_DOMAIN_ID")
+            if not why:
+                return st
+            now = time.monotonic()
+            if now - t0 > o.start_timeout_s:
+                raise TimerFault("not ready after %.0f s: waiting for %s" % (now - t0, ", ".join(why)))
+            if now - last_log > 5.0:
+                self.get_logger().info("waiting for " + ", ".join(why))
+                last_log = now
+            self.wait_for(0.05)
+
+    # ---- publishing
+    def publish_state(self, t: float, exchange: bool, comparator: bool, y=None, aux=None, phase=None) -> int:
+        """/clock then /nrv/vehicle_state at sim time t. y (4,), aux {name: float}: the state to
+        publish (default: Flight's current state)."""
+        fl = self.fl
+        if self.stopping():
+            raise Interrupted()
+        if self.opts.rate_factor > 0:
+            self.pace(t)
+        self.seq += 1
+        stamp = rc.stamp_of(t)
+        self.clock_msg.clock = stamp
+        self.publish_reliably(self.pub_clock, self.clock_msg)
+        m = self.state_msg
+        m.header.stamp = stamp
+        m.t_s = float(t)
+        m.seq = self.seq
+        m.exchange = bool(exchange)
+        m.gswitch_closed = bool(comparator)
+        if y is None and fl is not None:
+            y = fl.y[:, 0]
+            aux = {k: _sc(v) for k, v in fl._aux_at(np.array([0])).items()}
+            phase = int(fl.phase[0])
+        if y is not None:
+            m.altitude_m, m.velocity_mps, m.flight_path_angle_rad, m.downrange_m = (float(v) for v in y)
+            m.mach = aux["mach"]
+            m.reynolds_per_m = aux["reynolds_per_m"]
+            m.q_pa = aux["q_pa"]
+            m.ax_g = aux["ax_g"]
+            m.ca = aux["ca"]
+            m.ca_min = aux["ca_min"]
+            m.ca_max = aux["ca_max"]
+            m.ca_nom = aux["ca_nom"]
+            m.phase = int(phase)
+        if not exchange:
+            self.flow_control()
+        self.publish_reliably(self.pub_state, m)
+        self.states += 1
+        return self.seq
+
+    def flow_control(self):
+        """Never run more than WINDOW states ahead of the timer (its status reports progress):
+        a reliable keep-all stream to a slower subscriber would otherwise fill the DDS history."""
+        st = self.status
+        if st is None or self.timer is None or self.timer.faulted:
+            return
+        if self.seq - st.last_input_seq <= WINDOW:
+            return
+        t0 = time.monotonic()
+        while self.status.last_input_seq < self.seq - WINDOW // 2:
+            self.wait_for(0.01)
+            now = time.monotonic()
+            t_now = float(self.fl.t[0]) if self.fl is not None else 0.0
+            if self.hb.silent(TIMER_NODE, self.opts.heartbeat_timeout_s):
+                self.timer.fault(t_now, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
+                break
+            if now - max(t0, self.progress_wall) > self.opts.exchange_timeout_s:
+                self.timer.fault(t_now, f"timer node stopped answering: no progress for {self.opts.exchange_timeout_s:g} s "
+                                        f"(at state #{self.progress_seq} of #{self.seq})")
+                break
+        self.flow_wait_s += time.monotonic() - t0
+
+    PUBLISH_RETRY_S = 10.0   # > the DDS profile's 2 s lease: a dead reader is dropped well before
+
+    def publish_reliably(self, pub, m):
+        """Publish; a failure (a reliable writer's history held by a subscriber that just died)
+        is retried for PUBLISH_RETRY_S, then the sample is dropped and counted: a publish
+        failure never ends the flight."""
+        from rclpy._rclpy_pybind11 import RCLError
+        t0 = time.monotonic()
+        while True:
+            try:
+                pub.publish(m)
+                return
+            except RCLError as e:
+                if self.stopping():
+                    raise Interrupted() from None
+                if time.monotonic() - t0 > self.PUBLISH_RETRY_S:
+                    self.publish_dropped += 1
+                    if self.publish_dropped == 1:
+                        self.get_logger().error(f"{pub.topic_name}: publish failed for {self.PUBLISH_RETRY_S:g} s ({e}); "
+                                                "dropping samples that cannot be published")
+                    return
+                self.publish_retries += 1
+                self.wait_for(0.01)
+
+    def pace(self, t: float):
+        target = self.flight_wall0 + t / self.opts.rate_factor
+        while True:
+            rem = target - time.monotonic()
+            if rem <= 0:
+                return
+            self.wait_for(min(rem, 0.05))
+
+    def emit_state(self, t: float, y, aux: dict, phase: int):
+        """A regular (exchange = false) state, plus the housekeeping done at the state rate."""
+        self.publish_state(t, exchange=False, comparator=self.timer.closed, y=y, aux=aux, phase=phase)
+        self.publish_new_events()
+        self._phase_clock()
+        now = time.monotonic()
+        if now - self.last_check > 0.05:
+            self.last_check = now
+            self.check_peers(t)
+
+    def on_output(self, lanes, t, aux):
+        """A regular state from Flight's output instants (interpolated with the integrator's
+        continuous extension, or, state_mode 'exact', steps truncated on the grid)."""
+        y = np.array([_sc(aux[k]) for k in ("altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m")])
+        self.emit_state(_sc(t), y, {k: _sc(v) for k, v in aux.items()}, int(_sc(aux["phase"])))
+
+    def _phase_clock(self):
+        from nrv_sim.batch import PHASE_NAMES
+        name = PHASE_NAMES[int(self.fl.phase[0])] if self.fl is not None else "startup"
+        if name == "landed":
+            name = "summary"
+        if name != self.phase_cur:
+            now = time.monotonic()
+            self.phase_wall[self.phase_cur] = self.phase_wall.get(self.phase_cur, 0.0) + now - self.phase_t0
+            self.phase_cur, self.phase_t0 = name, now
+
+    def publish_new_events(self):
+        fl = self.fl
+        if fl is None:
+            return
+        while self.n_logged < len(fl.log):
+            lane, t, name, detail, st = fl.log[self.n_logged]
+            t = _sc(t)
+            self.n_logged += 1
+            e = self.FlightEvent()
+            e.header.stamp = rc.stamp_of(t)
+            e.name, e.t_s, e.detail = name, float(t), str(detail)
+            e.altitude_m, e.velocity_mps, e.q_pa, e.mach = (_sc(st[k]) for k in ("altitude_m", "velocity_mps", "q_pa", "mach"))
+            self.publish_reliably(self.pub_event, e)
+            if name != "fault":
+                self.get_logger().info(f"t={t:.6f} s: {name} h={_sc(st['altitude_m']):.1f} m q={_sc(st['q_pa']):.1f} Pa")
+
+    def record_fault(self, t: float, reason: str, node: str = TIMER_NODE, effect: str = "", affects_flight: bool = True):
+        """A fault: logged, in the summary's ``faults`` and as a ``fault`` flight event."""
+        last = self.hb.last_seen.get(node, self.wall0)
+        wall = time.monotonic() - last
+        phase = self.phase_cur
+        self.faults.append({"t_s": t, "node": node, "phase": phase, "reason": reason, "effect": effect,
+                            "affects_flight": bool(affects_flight),
+                            "wall_since_last_heartbeat_s": round(wall, 3)})
+        self.get_logger().error(f"FAULT at t={t:.6f} s ({phase}): {reason}; effect: {effect}")
+        if affects_flight and node == TIMER_NODE:
+            self.opts.rate_factor = 0.0      # flying on without the timer: as fast as possible, to touchdown
+        if self.fl is not None:
+            self._log_fault(t, f"{node}: {reason}")
+        else:
+            self.pending_fault_events.append((t, f"{node}: {reason}"))
+
+    def _log_fault(self, t, reason):
+        fl = self.fl
+        from nrv_sim.batch import STATE_FIELDS
+        if "fault" not in fl.ev_t:
+            fl.ev_t["fault"] = np.full(fl.n, np.nan)
+            fl.ev_state["fault"] = {f: np.full(fl.n, np.nan) for f in STATE_FIELDS}
+        fl._event(np.array([0]), "fault", np.array([float(fl.t[0])]), reason)
+
+    # ---- the run
+    def run(self) -> dict:
+        """Wait for the peers, fly to the end, return the flight summary (worker thread)."""
+        from nrv_sim import units as u
+        from nrv_sim.batch import Flight
+        from nrv_sim.cli import build_flight_inputs
+        from nrv_sim.flight import flight_settings, summarize
+        from nrv_sim.history import BoundSelect
+        o = self.opts
+        mission, kw = build_flight_inputs(o)
+        self.mission = mission
+        for k in ("threshold_g", "t_sep_s", "t_cd_s"):
+            if kw.get(k) is not None:
+                self.get_logger().warning(f"--{k.replace('_', '-')} ignored: the timer settings come from the timer/design nodes")
+        hist = kw.get("history") or BoundSelect(kw["ca_before"], kw["ca_after"])
+        g0 = None if kw["gamma0_deg"] is None else u.deg_to_rad(kw["gamma0_deg"])
+        st = self.wait_ready()
+        if self.pub_state.get_subscription_count() and st.settings.design_hash and st.settings.design_hash != mission.data_hash():
+            self.get_logger().warning("the timer's settings were designed with other data (design hash "
+                                      f"{st.settings.design_hash[:12]} != data hash {mission.data_hash()[:12]})")
+        self.get_logger().info(
+            f"start: timer settings threshold {st.settings.threshold_g:g} g, t_sep {st.settings.t_sep_s:g} s, "
+            f"t_cd {st.settings.t_cd_s:g} s (design {st.settings.design_id!r}), tick {st.clock_tick_s:g} s; "
+            f"C_A {hist.describe()}; pacing {'as fast as possible' if o.rate_factor == 0 else f'{o.rate_factor:g} x real time'}; "
+            f"{'lockstep %g s' % o.lockstep_dt_s if o.lockstep_dt_s > 0 else 'event-driven exchanges'}"
+            f"{'; recorder ready' if o.wait_for_recorder else ''}")
+        self.started_wall = time.monotonic()
+        if o.started_out:
+            write_json_atomic(o.started_out, {"started": True, "pid": os.getpid(),
+                                              "settings": {"threshold_g": st.settings.threshold_g, "t_sep_s": st.settings.t_sep_s,
+                                                           "t_cd_s": st.settings.t_cd_s, "design_id": st.settings.design_id}})
+        self.timer = RemoteTimer(self, st, o.lockstep_dt_s)
+        self._phase_clock()
+        self.flight_wall0 = time.monotonic()
+        exact = o.state_mode == "exact"
+        fl = Flight(mission, 1, timer=self.timer, history=hist, gamma0_rad=g0,
+                    density_scale=kw["density_scale"], stop=o.stop,
+                    output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output,
+                    output_interpolate=not exact, start_sync=False)
+        self.fl = fl
+        fl.sync_timer()          # the t = 0 exchange, published with the full initial state
+        for t, reason in self.pending_fault_events:
+            self._log_fault(t, reason)
+        self.publish_new_events()
+        fl.run()
+        self.check_peers(float(fl.t[0]))
+        self.publish_new_events()
+        self._phase_clock()
+        # the summary
+        s0 = st.settings if self.status is None else self.status.settings
+        from nrv_timers.core import HardwareModel
+        settings = flight_settings(fl, 0, s0, kw["density_scale"], 1.0, HardwareModel(clock_tick_s=st.clock_tick_s))
+        now = time.monotonic()
+        self.phase_wall[self.phase_cur] += now - self.phase_t0
+        self.phase_cur, self.phase_t0 = "summary", now
+        tm = self.timer
+        ros = {"exchanges": tm.exchanges, "states_published": self.states,
+               "exchange_wait_wall_s": round(tm.wait_wall_s, 4), "exchange_wait_max_wall_s": round(tm.max_wait_wall_s, 4),
+               "wall_s": {k: round(v, 4) for k, v in self.phase_wall.items() if k != "summary"},
+               "flight_wall_s": round(now - self.flight_wall0, 4),
+               "flow_control_wait_wall_s": round(self.flow_wait_s, 4), "publish_retries": self.publish_retries,
+               "publish_dropped": self.publish_dropped,
+               "rate_factor": o.rate_factor, "state_rate_hz": o.state_rate_hz, "lockstep_dt_s": o.lockstep_dt_s,
+               "timer": {"clock_tick_s": st.clock_tick_s, "design_id": s0.design_id, "design_hash": s0.design_hash},
+               "ros_domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)}
+        return summarize(fl, mission, 0, settings, hist.describe(),
+                         extra={"fault": bool(self.faults), "faults": self.faults, "ros": ros})
+
+    def wait_delivered(self, timeout_s: float = 60.0):
+        """Before exiting: every reliable sample acknowledged by every subscriber (the
+        recorder may lag behind the stream; samples still queued would die with us)."""
+        from rclpy.duration import Duration
+        t0 = time.monotonic()
+        for pub in (self.pub_clock, self.pub_state, self.pub_event, self.pub_summary):
+            while not pub.wait_for_all_acked(Duration(seconds=0.5)):
+                if self.stopping():
+                    return
+                if time.monotonic() - t0 > timeout_s:
                     self.get_logger().warning(f"{pub.topic_name}: not every sample was acknowledged within {timeout_s:g} s")
+                    break
 
-        def publish_summary(self, summary: dict):
-            m = FlightSummary()
-            m.header.stamp = rc.stamp_of(float(self.fl.t[0]) if self.fl is not None else 0.0)
-            m.json = json.dumps(summary)
-            m.touchdown = summary.get("touchdown") is not None
-            m.fault = bool(summary.get("fault"))
-            self.pub_summary.publish(m)
+    def publish_summary(self, summary: dict):
+        m = self.FlightSummary()
+        m.header.stamp = rc.stamp_of(float(self.fl.t[0]) if self.fl is not None else 0.0)
+        m.json = json.dumps(summary)
+        m.touchdown = summary.get("touchdown") is not None
+        m.fault = bool(summary.get("fault"))
+        self.publish_reliably(self.pub_summary, m)
 
-    return SimNode()
+    def fly(self) -> int:
+        """The whole job of the node (worker thread): fly, save and publish the summary, wait until
+        the subscribers have every sample, linger. Returns the exit status (0: a summary)."""
+        summary = self.run()
+        self.summary = summary
+        if self.opts.summary_out:
+            write_json_atomic(self.opts.summary_out, summary)     # saved first: a signal now cannot lose it
+        self.publish_summary(summary)
+        ros = summary["ros"]
+        td = summary.get("touchdown")
+        dep = summary.get("deployment")
+        self.get_logger().info(
+            f"end: {'touchdown at t=%.3f s, %.1f ft/s' % (td['t_s'], td['speed_fps']) if td else 'no touchdown'}; "
+            f"q at deployment {'%.1f psf' % dep['q_psf'] if dep else 'n/a (no chute)'}; criteria "
+            f"{'PASS' if summary['criteria']['all_pass'] else 'FAIL'}; fault {summary['fault']}; "
+            f"{ros['exchanges']} exchanges, {ros['states_published']} states, flight {ros['flight_wall_s']:.2f} s wall")
+        self.wait_delivered()
+        self.stop_event.wait(self.opts.linger_s)
+        return 0
 
 
 def write_json_atomic(path, obj):
@@ -593,46 +770,28 @@ def write_json_atomic(path, obj):
 
 
 def main(argv=None) -> int:
+    """Init, spin (the flight runs in the node's worker thread), shut down."""
     args = rc.init_node_process(argv, build_parser(), "nrv_sim.sim_node")
-    import rclpy
-    node = None
-    code = 0
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    node, ex = None, SingleThreadedExecutor()
     try:
-        node = make_node(args)
-        summary = node.run()
-        node.publish_summary(summary)
-        ros = summary["ros"]
-        if node.opts.summary_out:
-            write_json_atomic(node.opts.summary_out, summary)
-        td = summary.get("touchdown")
-        dep = summary.get("deployment")
-        node.get_logger().info(
-            f"end: {'touchdown at t=%.3f s, %.1f ft/s' % (td['t_s'], td['speed_fps']) if td else 'no touchdown'}; "
-            f"q at deployment {'%.1f psf' % dep['q_psf'] if dep else 'n/a (no chute)'}; criteria "
-            f"{'PASS' if summary['criteria']['all_pass'] else 'FAIL'}; fault {summary['fault']}; "
-            f"{ros['exchanges']} exchanges, {ros['states_published']} states, flight {ros['flight_wall_s']:.2f} s wall")
-        node.wait_delivered()
-        t_end = time.monotonic() + node.opts.linger_s
-        while time.monotonic() < t_end and rclpy.ok():
-            node.spin_for(0.05)
-    except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
-        code = 2
-    except TimerFault as e:
-        print(f"error: {e}", file=sys.stderr)
-        code = 1
-    except (Interrupted, KeyboardInterrupt):
-        print("sim: interrupted", file=sys.stderr)
-        code = 0
-    except Exception as e:  # noqa: BLE001
-        from rclpy.executors import ExternalShutdownException
-        if isinstance(e, ExternalShutdownException) or not rclpy.ok():
-            print("sim: interrupted", file=sys.stderr)
-        else:
-            raise
+        try:
+            node = SimNode(args)
+        except InputError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        ex.add_node(node)
+        node.start()
+        try:
+            ex.spin_until_future_complete(node.done)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        node.stop_event.set()
+        node._notify()
+        node.worker.join(timeout=30.0)
+        return node.exit_code if node.exit_code is not None else 0
     finally:
-        rc.teardown(node, node.ex if node is not None else None)
-    return code
+        rc.teardown(node, ex)
 
 
 if __name__ == "__main__":

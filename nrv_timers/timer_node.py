@@ -20,7 +20,10 @@ import argparse
 import math
 import sys
 
+from rclpy.node import Node
+
 from nrv_sim import ros_common as rc
+from nrv_sim.errors import InputError
 from nrv_timers.core import COMMAND_KINDS, HardwareModel, SettingsError, TimerBank, TimerSettings, TimerState
 
 NODE_NAME = "timers"
@@ -45,182 +48,178 @@ def _f(x) -> float:
     return float(x)
 
 
-def make_node(args):
-    from rclpy.node import Node
-    from nrv_msgs.msg import TimerCommand, TimerStatus, VehicleState
-    from nrv_msgs.msg import TimerSettings as TimerSettingsMsg
-    from nrv_msgs.srv import LoadTimerSettings
+class TimerNode(Node):
+    """The timer node: parameters declared up front (the command-line options give their
+    defaults), TimerBank built from them, publishers/subscription/service created here; the
+    state handling (:meth:`on_state`) and the settings service (:meth:`on_load`) are plain
+    methods that tests can drive without a process."""
 
-    class TimerNode(Node):
-        def __init__(self):
-            super().__init__(NODE_NAME)
-            d = TimerSettings()
-            pick = lambda a, v: v if a is None else a  # noqa: E731
-            self.declare_parameter("clock_tick_s", pick(args.clock_tick_s, 0.001))
-            self.declare_parameter("threshold_g", pick(args.threshold_g, d.threshold_g))
-            self.declare_parameter("t_sep_s", pick(args.t_sep_s, d.t_sep_s))
-            self.declare_parameter("t_cd_s", pick(args.t_cd_s, d.t_cd_s))
-            gp = lambda n: float(self.get_parameter(n).value)  # noqa: E731
-            self.hw = HardwareModel(clock_tick_s=gp("clock_tick_s"))
-            s0 = TimerSettings(gp("threshold_g"), gp("t_sep_s"), gp("t_cd_s"), "power-on")
-            self.bank = TimerBank(1, s0, self.hw)  # raises SettingsError on bad parameters
-            self.settings_msg = self._to_msg(s0, "")
-            self.settings_version = 0
-            self.prev_closed = False
-            self.last_seq = 0
-            self.last_t = math.nan
-            self.n_commands = 0
-            self.status_seq = 0
-            self.TimerCommand, self.TimerStatus = TimerCommand, TimerStatus
-            self.pub_status = self.create_publisher(TimerStatus, rc.T_STATUS, rc.qos_latched(1))
-            self.pub_cmd = self.create_publisher(TimerCommand, rc.T_COMMAND, rc.qos_latched(10))
-            self.next_wakeup = float(self.bank.next_time_s()[0])
-            self.sub_state = self.create_subscription(VehicleState, rc.T_STATE, self.on_state_batch, rc.qos_stream())
-            self.srv = self.create_service(LoadTimerSettings, rc.S_LOAD, self.on_load)
-            self.hb = rc.Heartbeat(self, NODE_NAME, info=lambda: f"seq={self.last_seq}")
-            self.get_logger().info(
-                f"timer ready: tick {self.hw.clock_tick_s:g} s, power-on settings threshold {s0.threshold_g:g} g, "
-                f"t_sep {s0.t_sep_s:g} s, t_cd {s0.t_cd_s:g} s")
-            self.publish_status()
+    def __init__(self, args=None, **node_kw):
+        from nrv_msgs.msg import TimerCommand, TimerStatus, VehicleState
+        from nrv_msgs.msg import TimerSettings as TimerSettingsMsg
+        from nrv_msgs.srv import LoadTimerSettings
+        super().__init__(NODE_NAME, **node_kw)
+        args = args if args is not None else build_parser().parse_args([])
+        d = TimerSettings()
+        pick = lambda a, v: v if a is None else a  # noqa: E731
+        p = rc.declare_parameters(self, {
+            "clock_tick_s": (float, float(pick(args.clock_tick_s, 0.001))),
+            "threshold_g": (float, float(pick(args.threshold_g, d.threshold_g))),
+            "t_sep_s": (float, float(pick(args.t_sep_s, d.t_sep_s))),
+            "t_cd_s": (float, float(pick(args.t_cd_s, d.t_cd_s))),
+        })
+        self.VehicleState, self.TimerSettingsMsg = VehicleState, TimerSettingsMsg
+        self.hw = HardwareModel(clock_tick_s=p["clock_tick_s"])
+        s0 = TimerSettings(p["threshold_g"], p["t_sep_s"], p["t_cd_s"], "power-on")
+        self.bank = TimerBank(1, s0, self.hw)  # raises SettingsError on bad parameters
+        self.settings_msg = self._to_msg(s0, "")
+        self.settings_version = 0
+        self.prev_closed = False
+        self.last_seq = 0
+        self.last_t = math.nan
+        self.n_commands = 0
+        self.status_seq = 0
+        self.TimerCommand, self.TimerStatus = TimerCommand, TimerStatus
+        self.pub_status = self.create_publisher(TimerStatus, rc.T_STATUS, rc.qos(rc.T_STATUS))
+        self.pub_cmd = self.create_publisher(TimerCommand, rc.T_COMMAND, rc.qos(rc.T_COMMAND))
+        self.next_wakeup = float(self.bank.next_time_s()[0])
+        self.sub_state = self.create_subscription(VehicleState, rc.T_STATE, self.on_state_batch, rc.qos(rc.T_STATE))
+        self.srv = self.create_service(LoadTimerSettings, rc.S_LOAD, self.on_load)
+        self.hb = rc.Heartbeat(self, NODE_NAME, info=lambda: f"seq={self.last_seq}")
+        self.get_logger().info(
+            f"timer ready: tick {self.hw.clock_tick_s:g} s, power-on settings threshold {s0.threshold_g:g} g, "
+            f"t_sep {s0.t_sep_s:g} s, t_cd {s0.t_cd_s:g} s")
+        self.publish_status()
 
-        @staticmethod
-        def _to_msg(s: TimerSettings, design_hash: str):
-            return TimerSettingsMsg(threshold_g=float(s.threshold_g), t_sep_s=float(s.t_sep_s), t_cd_s=float(s.t_cd_s),
-                                    design_id=s.design_id, design_hash=design_hash)
+    def _to_msg(self, s: TimerSettings, design_hash: str):
+        return self.TimerSettingsMsg(threshold_g=float(s.threshold_g), t_sep_s=float(s.t_sep_s), t_cd_s=float(s.t_cd_s),
+                                     design_id=s.design_id, design_hash=design_hash)
 
-        def publish_status(self):
-            b = self.bank
-            level, direc = b.watch_level_g()
-            self.status_seq += 1
-            m = TimerStatus()
-            m.header.stamp = rc.stamp_of(self.last_t if math.isfinite(self.last_t) else 0.0)
-            m.state = int(b.state[0])
-            m.locked = bool(b.locked()[0])
-            m.t_arm_s = _f(b.t_arm_s[0])
-            m.t_sep_fire_s = _f(b.t_sep_fire_s[0])
-            m.t_cd_fire_s = _f(b.t_cd_fire_s[0])
-            m.next_wakeup_s = _f(b.next_time_s()[0])
-            m.watch_level_g = _f(level[0])
-            m.watch_direction = int(direc[0])
-            m.settings = self.settings_msg
-            m.seq = self.status_seq
-            m.last_input_seq = self.last_seq
-            m.last_input_t_s = self.last_t
-            m.n_commands = self.n_commands
-            m.clock_tick_s = float(self.hw.clock_tick_s)
-            m.settings_version = self.settings_version
-            self.pub_status.publish(m)
+    def publish_status(self):
+        b = self.bank
+        level, direc = b.watch_level_g()
+        self.status_seq += 1
+        m = self.TimerStatus()
+        m.header.stamp = rc.stamp_of(self.last_t if math.isfinite(self.last_t) else 0.0)
+        m.state = int(b.state[0])
+        m.locked = bool(b.locked()[0])
+        m.t_arm_s = _f(b.t_arm_s[0])
+        m.t_sep_fire_s = _f(b.t_sep_fire_s[0])
+        m.t_cd_fire_s = _f(b.t_cd_fire_s[0])
+        m.next_wakeup_s = _f(b.next_time_s()[0])
+        m.watch_level_g = _f(level[0])
+        m.watch_direction = int(direc[0])
+        m.settings = self.settings_msg
+        m.seq = self.status_seq
+        m.last_input_seq = self.last_seq
+        m.last_input_t_s = self.last_t
+        m.n_commands = self.n_commands
+        m.clock_tick_s = float(self.hw.clock_tick_s)
+        m.settings_version = self.settings_version
+        self.pub_status.publish(m)
 
-        def on_state_batch(self, msg):
-            """Executor callback: process the state, then drain the states already queued.
+    def on_state_batch(self, msg):
+        """Executor callback: process the state, then drain the states already queued.
 
-            Taking the queued messages directly (same order, same processing) avoids the
-            executor's per-callback overhead, which limits rclpy to a few thousand messages/s.
-            """
-            self.on_state(msg)
-            h = self.sub_state.handle
-            for _ in range(DRAIN_MAX):
-                try:
-                    with h:
-                        got = h.take_message(VehicleState, False)
-                except Exception:  # noqa: BLE001 - internal API changed: the executor delivers the rest
-                    return
-                if got is None:
-                    return
-                self.on_state(got[0] if isinstance(got, tuple) else got)
-
-        def on_state(self, msg):
-            if msg.seq <= self.last_seq:
-                self.get_logger().warning(f"ignoring vehicle state seq {msg.seq} (already at {self.last_seq})")
-                return
-            t = float(msg.t_s)
-            closed = bool(msg.gswitch_closed)
-            if (closed == self.prev_closed and not msg.exchange and msg.seq % PROGRESS_EVERY
-                    and t + 1e-9 < self.next_wakeup and t >= self.last_t):
-                # nothing can happen before the next wakeup (TimerBank.on_time would be a no-op)
-                self.last_seq = int(msg.seq)
-                self.last_t = t
-                return
+        Taking the queued messages directly (same order, same processing) avoids the
+        executor's per-callback overhead, which limits rclpy to a few thousand messages/s.
+        """
+        self.on_state(msg)
+        h = self.sub_state.handle
+        for _ in range(DRAIN_MAX):
             try:
-                if closed != self.prev_closed:
-                    events = self.bank.on_crossing(0, t, 1 if closed else -1)
-                else:
-                    events = self.bank.on_time(0, t, float(msg.ax_g))
-            except ValueError as e:
-                self.get_logger().error(f"state seq {msg.seq} t={t!r}: {e}")
-                events = []
-            self.prev_closed = closed
-            self.next_wakeup = float(self.bank.next_time_s()[0])
+                with h:
+                    got = h.take_message(self.VehicleState, False)
+            except Exception:  # noqa: BLE001 - internal API changed: the executor delivers the rest
+                return
+            if got is None:
+                return
+            self.on_state(got[0] if isinstance(got, tuple) else got)
+
+    def on_state(self, msg):
+        if msg.seq <= self.last_seq:
+            self.get_logger().warning(f"ignoring vehicle state seq {msg.seq} (already at {self.last_seq})")
+            return
+        t = float(msg.t_s)
+        closed = bool(msg.gswitch_closed)
+        if (closed == self.prev_closed and not msg.exchange and msg.seq % PROGRESS_EVERY
+                and t + 1e-9 < self.next_wakeup and t >= self.last_t):
+            # nothing can happen before the next wakeup (TimerBank.on_time would be a no-op)
             self.last_seq = int(msg.seq)
             self.last_t = t
-            for e in events:
-                self.get_logger().info(f"t={e.t_s:.6f} s: {e.kind}" + (f" ({e.detail})" if e.detail else ""))
-                if e.kind in COMMAND_KINDS:
-                    c = TimerCommand()
-                    c.header.stamp = rc.stamp_of(e.t_s)
-                    c.command = TimerCommand.SEPARATION if e.kind == "separation" else TimerCommand.CHUTE_DEPLOY
-                    c.t_fire_s = float(e.t_s)
-                    self.n_commands += 1
-                    c.seq = self.n_commands
-                    self.pub_cmd.publish(c)
-            # exchanges are acknowledged; progress every PROGRESS_EVERY states lets the simulator
-            # keep its flow-control window (it never runs more than a window ahead of the timer)
-            if msg.exchange or events or msg.seq % PROGRESS_EVERY == 0:
-                self.publish_status()
-
-        def on_load(self, req, resp):
-            s = req.settings
-            new = TimerSettings(s.threshold_g, s.t_sep_s, s.t_cd_s, s.design_id)
-            try:
-                ok, reason = self.bank.load(0, new, self.last_t)
-            except SettingsError as e:  # defensive: load() reports, it should not raise
-                ok, reason = False, str(e)
-            if ok:
-                self.settings_version += 1
-                self.next_wakeup = float(self.bank.next_time_s()[0])
-                self.settings_msg = self._to_msg(new, s.design_hash)
-                self.get_logger().info(
-                    f"settings ACCEPTED (version {self.settings_version}): threshold {new.threshold_g:g} g, "
-                    f"t_sep {new.t_sep_s:g} s, t_cd {new.t_cd_s:g} s, design {new.design_id!r} hash {s.design_hash[:12]!r}")
-                self.publish_status()
+            return
+        try:
+            if closed != self.prev_closed:
+                events = self.bank.on_crossing(0, t, 1 if closed else -1)
             else:
-                st = TimerState(int(self.bank.state[0])).name
-                self.get_logger().warning(f"settings REFUSED (state {st}): {reason}; request threshold "
-                                          f"{s.threshold_g!r} g, t_sep {s.t_sep_s!r} s, t_cd {s.t_cd_s!r} s, design {s.design_id!r}")
-            resp.accepted = bool(ok)
-            resp.reason = "ok" if ok else reason
-            return resp
+                events = self.bank.on_time(0, t, float(msg.ax_g))
+        except ValueError as e:
+            self.get_logger().error(f"state seq {msg.seq} t={t!r}: {e}")
+            events = []
+        self.prev_closed = closed
+        self.next_wakeup = float(self.bank.next_time_s()[0])
+        self.last_seq = int(msg.seq)
+        self.last_t = t
+        for e in events:
+            self.get_logger().info(f"t={e.t_s:.6f} s: {e.kind}" + (f" ({e.detail})" if e.detail else ""))
+            if e.kind in COMMAND_KINDS:
+                c = self.TimerCommand()
+                c.header.stamp = rc.stamp_of(e.t_s)
+                c.command = self.TimerCommand.SEPARATION if e.kind == "separation" else self.TimerCommand.CHUTE_DEPLOY
+                c.t_fire_s = float(e.t_s)
+                self.n_commands += 1
+                c.seq = self.n_commands
+                self.pub_cmd.publish(c)
+        # exchanges are acknowledged; progress every PROGRESS_EVERY states lets the simulator
+        # keep its flow-control window (it never runs more than a window ahead of the timer)
+        if msg.exchange or events or msg.seq % PROGRESS_EVERY == 0:
+            self.publish_status()
 
-    return TimerNode()
+    def on_load(self, req, resp):
+        s = req.settings
+        new = TimerSettings(s.threshold_g, s.t_sep_s, s.t_cd_s, s.design_id)
+        try:
+            ok, reason = self.bank.load(0, new, self.last_t)
+        except SettingsError as e:  # defensive: load() reports, it should not raise
+            ok, reason = False, str(e)
+        if ok:
+            self.settings_version += 1
+            self.next_wakeup = float(self.bank.next_time_s()[0])
+            self.settings_msg = self._to_msg(new, s.design_hash)
+            self.get_logger().info(
+                f"settings ACCEPTED (version {self.settings_version}): threshold {new.threshold_g:g} g, "
+                f"t_sep {new.t_sep_s:g} s, t_cd {new.t_cd_s:g} s, design {new.design_id!r} hash {s.design_hash[:12]!r}")
+            self.publish_status()
+        else:
+            st = TimerState(int(self.bank.state[0])).name
+            self.get_logger().warning(f"settings REFUSED (state {st}): {reason}; request threshold "
+                                      f"{s.threshold_g!r} g, t_sep {s.t_sep_s!r} s, t_cd {s.t_cd_s!r} s, design {s.design_id!r}")
+        resp.accepted = bool(ok)
+        resp.reason = "ok" if ok else reason
+        return resp
 
 
-def spin_node(node) -> int:
-    """Spin until shutdown (SIGINT/SIGTERM handled by rclpy); returns the exit status."""
-    from rclpy.executors import ExternalShutdownException
+
+def main(argv=None) -> int:
+    """Init, spin until SIGINT/SIGTERM (or the launcher's death), shut down."""
+    args = rc.init_node_process(argv, build_parser(), "nrv_timers.timer_node")
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     # SingleThreadedExecutor: rclpy 7.1's experimental EventsExecutor does not fire timers in spin()
     # (no heartbeat), measured here.
-    from rclpy.executors import SingleThreadedExecutor
-    ex = SingleThreadedExecutor()
-    ex.add_node(node)
+    node, ex = None, SingleThreadedExecutor()
     try:
+        try:
+            node = TimerNode(args)
+        except (SettingsError, InputError) as e:
+            print(f"error: timer parameter {e}", file=sys.stderr)
+            return 2
+        ex.add_node(node)
         ex.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         rc.teardown(node, ex)
     return 0
-
-
-def main(argv=None) -> int:
-    args = rc.init_node_process(argv, build_parser(), "nrv_timers.timer_node")
-    import rclpy
-    try:
-        node = make_node(args)
-    except SettingsError as e:
-        print(f"error: timer parameter {e}", file=sys.stderr)
-        rclpy.shutdown()
-        return 2
-    return spin_node(node)
 
 
 if __name__ == "__main__":
