@@ -27,6 +27,14 @@ _nrv_prepend CMAKE_PREFIX_PATH "$VIRTUAL_ENV"
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 
+# the real ROS 2 tools' interface package (make setup installs them when ros2-tools is found)
+if [ -f "$VIRTUAL_ENV/opt/ros2-tools/local_setup.bash" ]; then
+  case $- in *u*) _nrv_u=1; set +u ;; *) _nrv_u= ;; esac
+  . "$VIRTUAL_ENV/opt/ros2-tools/local_setup.bash"
+  if [ -n "$_nrv_u" ]; then set -u; fi
+  unset _nrv_u
+fi
+
 if [ -f "$_nrv_root/ros2_ws/install/setup.bash" ]; then
   # colcon's scripts are not written for `set -u`
   case $- in *u*) _nrv_u=1; set +u ;; *) _nrv_u= ;; esac
