@@ -399,10 +399,12 @@ class SimNode(Node):
             self.lost_peers.add(peer)
             if peer == "design":
                 self.record_fault(t, f"design node silent: no heartbeat for {self.hb.age_s(peer):.2f} s", node=peer,
-                                  effect="none: its settings were loaded into the timer before the start")
+                                  effect="none: its settings were loaded into the timer before the start",
+                                  affects_flight=False)
             else:
                 self.record_fault(t, f"recorder silent: no heartbeat for {self.hb.age_s(peer):.2f} s", node=peer,
-                                  effect="the bag is incomplete from here on (recover it: nrv salvage BAG)")
+                                  effect="the bag is incomplete from here on (recover it: nrv salvage BAG)",
+                                  affects_flight=False)
         now = time.monotonic()
         if now - self.last_graph_check < 0.5 or "other_run" in self.lost_peers:
             return
@@ -411,7 +413,7 @@ class SimNode(Node):
         if others:
             self.lost_peers.add("other_run")
             self.record_fault(t, f"another run on ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}: {others}",
-                              node="domain", effect="its messages may mix with this run's")
+                              node="domain", effect="its messages may mix with this run's", affects_flight=True)
 
     def other_runs(self) -> str:
         """'' or why another run's nodes are visible (a second simulator or timer)."""

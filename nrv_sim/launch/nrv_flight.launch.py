@@ -1,45 +1,105 @@
-"""ros2 launch nrv_sim nrv_flight.launch.py [ca_before:=min ca_after:=max design:=FILE rate_factor:=1 record:=true]
+"""ros2 launch nrv_sim nrv_flight.launch.py [ca_before:=min ca_after:=max design:=FILE rate_factor:=1 record:=true ...]
 
-The NRV closed loop on a full ROS 2 Jazzy install (launch/launch_ros are not on PyPI, so this file
-is not run on the development machines; `nrv fly` does the same there). Starts the timer, design,
-simulator (and recorder) nodes; the simulator reads its parameters from nrv_sim_params.yaml
-(installed next to this file) and the launch arguments; when the simulator exits (touchdown) the
-whole launch shuts down.
+The NRV closed loop on a ROS 2 Jazzy install (what `nrv fly` does on the PyPI machines):
+starts the timer, design, simulator and (record:=true, the default) recorder nodes. The
+simulator reads nrv_sim_params.yaml (installed next to this file) and the launch arguments;
+with a recorder it waits for the recorder's readiness handshake, so the bag holds the whole
+flight. `ros2 launch nrv_sim nrv_flight.launch.py --show-args` lists the arguments.
+
+End and exit status: the launch ends when the flight is over (the simulator exited 0 and,
+when recording, the recorder exited 0 with a complete bag) and `ros2 launch` exits 0. A node
+that fails (the simulator or recorder exits non-zero, the design is refused, the timer dies)
+makes the launch shut down and `ros2 launch` exit 1, with the reason in the log.
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
-from launch.conditions import IfCondition
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+#: (name, default, description): every `nrv fly` option a launch user needs
+ARGUMENTS = [
+    ('ca_before', 'nominal', 'C_A before separation: nominal|min|max'),
+    ('ca_after', 'nominal', 'C_A after separation: nominal|min|max'),
+    ('ca_history', '', 'tabulated C_A history CSV (overrides ca_before/ca_after)'),
+    ('mission', '', 'mission YAML (default: the paper NRV)'),
+    ('gamma0_deg', '', 'entry flight-path angle [deg] (default: the mission, or the design file)'),
+    ('density_scale', '1.0', 'atmosphere density factor'),
+    ('design', '', 'design file (nrv-design/1) for the design node; default: the mission timer settings'),
+    ('force', 'false', 'push a design whose predicted worst case fails'),
+    ('threshold_g', '', 'g-switch threshold [g] given by hand (design node)'),
+    ('t_sep_s', '', 'separation delay [s] given by hand (design node)'),
+    ('t_cd_s', '', 'chute delay [s] given by hand (design node)'),
+    ('rate_factor', '0.0', 'pacing: 0 = as fast as possible, 1 = real time'),
+    ('lockstep_dt_s', '0.0', 'full lockstep frame [s] (0 = event-driven)'),
+    ('state_rate_hz', '100.0', 'vehicle state rate in sim time [Hz]'),
+    ('state_mode', 'interpolate', 'interpolate|exact'),
+    ('stop', 'touchdown', 'end of the run: touchdown|chute|separation'),
+    ('clock_tick_s', '0.001', 'timer resolution [s]'),
+    ('summary_out', '', 'write the flight summary JSON here'),
+    ('record', 'true', 'start the recorder (and wait for its readiness handshake)'),
+    ('bag', 'bags/nrv_launch', 'bag directory of the recorder (never overwritten)'),
+]
+
+
+def _setup(context):
+    v = {name: LaunchConfiguration(name).perform(context) for name, _d, _h in ARGUMENTS}
+    record = v['record'].strip().lower() in ('true', '1', 'yes')
+    params = os.path.join(get_package_share_directory('nrv_sim'), 'launch', 'nrv_sim_params.yaml')
+
+    def flag(name, *names):
+        out = []
+        for n in (name,) + names:
+            if v[n] != '':
+                out += ['--' + n.replace('_', '-'), v[n]]
+        return out
+
+    gamma0 = v['gamma0_deg']
+    if v['design'] and not gamma0:
+        import json
+        try:   # the design's entry angle is part of the design (as nrv fly does)
+            g = json.loads(open(v['design']).read()).get('gamma0_deg')
+            gamma0 = str(float(g)) if isinstance(g, (int, float)) else ''
+        except (OSError, ValueError, AttributeError):
+            pass
+    timers = Node(package='nrv_timers', executable='timers', name='timers', output='screen',
+                  parameters=[{'clock_tick_s': v['clock_tick_s']}])
+    design = Node(package='nrv_design', executable='design', name='design', output='screen',
+                  arguments=flag('mission', 'design', 'threshold_g', 't_sep_s', 't_cd_s') + ['--clock-tick-s', v['clock_tick_s']]
+                  + (['--gamma0-deg', gamma0] if gamma0 else [])
+                  + (['--force'] if v['force'].lower() in ('true', '1', 'yes') else []))
+    sim_params = {k: v[k] for k in ('ca_before', 'ca_after', 'ca_history', 'mission', 'density_scale', 'rate_factor',
+                                    'lockstep_dt_s', 'state_rate_hz', 'state_mode', 'stop', 'summary_out')}
+    if gamma0:
+        sim_params['gamma0_deg'] = gamma0
+    sim_params['wait_for_recorder'] = record
+    sim = Node(package='nrv_sim', executable='sim', name='sim', output='screen', parameters=[params, sim_params])
+    actions = [timers, design, sim]
+    if record:
+        recorder = Node(package='nrv_sim', executable='recorder', name='recorder', output='screen',
+                        arguments=['--bag', v['bag'], '--exit-when-complete'] + (['--design', v['design']] if v['design'] else [])
+                        + (['--mission', v['mission']] if v['mission'] else []))
+        actions.append(recorder)
+
+    def failed(name):
+        def on_exit(event, ctx):
+            if event.returncode not in (0, -2, -15) or (name == 'sim' and event.returncode != 0):
+                raise RuntimeError(f'the {name} node failed (exit {event.returncode}): see its log above')
+            if name == ('recorder' if record else 'sim'):
+                return [EmitEvent(event=Shutdown(reason='the flight is over'
+                                                 + (' and the bag is complete' if record else '')))]
+            return None
+        return on_exit
+
+    for node, name in list(zip(actions, ('timers', 'design', 'sim', 'recorder'))):
+        actions.append(RegisterEventHandler(OnProcessExit(target_action=node, on_exit=failed(name))))
+    return actions
+
 
 def generate_launch_description():
-    share = get_package_share_directory('nrv_sim')
-    params = os.path.join(share, 'launch', 'nrv_sim_params.yaml')
-    arg = LaunchConfiguration
-    args = [
-        DeclareLaunchArgument('ca_before', default_value='nominal', description='C_A before separation: nominal|min|max'),
-        DeclareLaunchArgument('ca_after', default_value='nominal', description='C_A after separation: nominal|min|max'),
-        DeclareLaunchArgument('rate_factor', default_value='0.0', description='0 = as fast as possible, 1 = real time'),
-        DeclareLaunchArgument('lockstep_dt_s', default_value='0.0', description='full lockstep frame (0 = event-driven)'),
-        DeclareLaunchArgument('clock_tick_s', default_value='0.001', description='timer resolution [s]'),
-        DeclareLaunchArgument('summary_out', default_value='', description='write the flight summary JSON here'),
-        DeclareLaunchArgument('record', default_value='true', description='start the recorder'),
-        DeclareLaunchArgument('bag', default_value='bags/nrv_launch', description='bag directory of the recorder'),
-    ]
-    timers = Node(package='nrv_timers', executable='timers', name='timers', output='screen',
-                  parameters=[{'clock_tick_s': arg('clock_tick_s')}])
-    design = Node(package='nrv_design', executable='design', name='design', output='screen')
-    recorder = Node(package='nrv_sim', executable='recorder', name='recorder', output='screen',
-                    arguments=['--bag', arg('bag')], condition=IfCondition(arg('record')))
-    sim = Node(package='nrv_sim', executable='sim', name='sim', output='screen',
-               parameters=[params, {'ca_before': arg('ca_before'), 'ca_after': arg('ca_after'),
-                                    'rate_factor': arg('rate_factor'), 'lockstep_dt_s': arg('lockstep_dt_s'),
-                                    'summary_out': arg('summary_out')}])
-    end = RegisterEventHandler(OnProcessExit(target_action=sim, on_exit=[EmitEvent(event=Shutdown(reason='touchdown'))]))
-    return LaunchDescription(args + [timers, design, recorder, sim, end])
+    return LaunchDescription([DeclareLaunchArgument(n, default_value=d, description=h) for n, d, h in ARGUMENTS]
+                             + [OpaqueFunction(function=_setup)])

@@ -19,6 +19,8 @@ sim:
     summary_out: ""        # also write the summary JSON here
     wait_for_design: true  # start when the timer has loaded the design node's settings
     wait_for_subscribers: 1
+    wait_for_recorder: false  # readiness handshake with the recorder (the launch file sets it with record:=true)
+    started_out: ""        # write a small JSON here when the flight starts
     start_timeout_s: 120.0
     exchange_timeout_s: 5.0
     heartbeat_timeout_s: 1.25
