@@ -412,3 +412,176 @@ def test_launch_file_valid():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     assert mod.generate_launch_description() is not None
+
+
+# ----------------------------------------------------------------------------- with the real ROS 2 tools
+# (ros2cli, launch, launch_ros from ../shared/ros2-tools, installed by `make setup` when present)
+def _ros2_tools_reason():
+    import shutil
+    venv_ros2 = Path(sys.prefix) / "bin" / "ros2"
+    if not venv_ros2.exists() and not shutil.which("ros2"):
+        return ("the real ros2 tools are not installed (make setup installs them from NRV_ROS2_TOOLS or "
+                "../shared/ros2-tools when present)")
+    if not (Path(sys.prefix) / "opt" / "ros2-tools" / "local_setup.bash").exists():
+        return "ros2-tools' composition_interfaces not built (make setup)"
+    return None
+
+
+needs_ros2 = pytest.mark.skipif(_ros2_tools_reason() is not None, reason=str(_ros2_tools_reason()))
+
+
+def ros2_sh(cmd: str, tag: str, cwd=ROOT, **kw):
+    """A shell command in the project environment (scripts/env.sh: venv, ros2-tools, workspace)."""
+    return subprocess.Popen(["bash", "-c", f". {ROOT}/scripts/env.sh && exec {cmd}"], cwd=cwd, env=tagged_env(tag),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True, **kw)
+
+
+def ros2_run(cmd: str, tag=None, timeout=120):
+    p = ros2_sh(cmd, tag or uuid.uuid4().hex)
+    try:
+        out, _ = p.communicate(timeout=timeout)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.communicate()
+    return p.returncode, out
+
+
+def _stop(p, timeout=20):
+    if p.poll() is None:
+        os.killpg(p.pid, signal.SIGINT)
+    try:
+        out, _ = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        out, _ = p.communicate()
+    return out
+
+
+def bag_counts(bag):
+    from nrv_sim.bagio import check
+    rep = check(bag)
+    assert rep.status == "valid", rep
+    return rep.messages
+
+
+@needs_ros2
+def test_ros2_pkg_executables():
+    for pkg, exes in (("nrv_sim", {"recorder", "sim"}), ("nrv_timers", {"timers"}), ("nrv_design", {"design"})):
+        code, out = ros2_run(f"ros2 pkg executables {pkg}")
+        assert code == 0, out
+        assert {ln.split()[1] for ln in out.splitlines() if ln.startswith(pkg + " ")} == exes, out
+
+
+@needs_ros2
+def test_ros2_run_every_node_records_the_whole_flight(tmp_path):
+    """README's four `ros2 run` commands, the simulator started FIRST and the recorder last: the
+    readiness handshake holds the start until the recorder is subscribed, so the bag is complete
+    (the recorder exits 0); `-p rate_factor:=0` is an INTEGER parameter for a float."""
+    tag = uuid.uuid4().hex
+    bag, summ = tmp_path / "bag", tmp_path / "summary.json"
+    sim = ros2_sh(f"ros2 run nrv_sim sim --ros-args -p rate_factor:=0 -p wait_for_recorder:=true -p summary_out:={summ}", tag)
+    timers = ros2_sh("ros2 run nrv_timers timers", tag)
+    design = ros2_sh("ros2 run nrv_design design", tag)
+    try:
+        time.sleep(3.0)
+        assert sim.poll() is None, sim.communicate()[0]
+        assert not summ.exists()                     # waiting for the recorder
+        rec = ros2_sh(f"ros2 run nrv_sim recorder --bag {bag} --exit-when-complete", tag)
+        rec_out, _ = rec.communicate(timeout=FLY_TIMEOUT)
+        sim_out, _ = sim.communicate(timeout=60)
+    finally:
+        for p in (sim, timers, design):
+            _stop(p)
+    assert sim.returncode == 0, sim_out[-3000:]
+    assert rec.returncode == 0, rec_out[-3000:]
+    s = json.loads(summ.read_text())
+    counts = bag_counts(bag)
+    assert counts["/nrv/vehicle_state"] == counts["/clock"] == s["ros"]["states_published"]
+    ref = offline("nominal", "nominal")
+    assert s["deployment"]["q_pa"] == pytest.approx(ref["deployment"]["q_pa"], rel=1e-9)
+    assert not procs_with_tag(tag)
+
+
+@needs_ros2
+def test_ros2_run_recorder_started_late_says_so(tmp_path):
+    """Without the handshake a recorder that starts after the flight began exits non-zero."""
+    tag = uuid.uuid4().hex
+    bag, summ = tmp_path / "bag", tmp_path / "summary.json"
+    timers = ros2_sh("ros2 run nrv_timers timers", tag)
+    design = ros2_sh("ros2 run nrv_design design", tag)
+    sim = ros2_sh(f"ros2 run nrv_sim sim --ros-args -p rate_factor:=10 -p summary_out:={summ} -p linger_s:=3", tag)
+    try:
+        _wait_file = time.monotonic()
+        while not (tmp_path / "x").exists() and time.monotonic() - _wait_file < 60:
+            if "start: timer settings" in (sim.stdout.readline() or ""):
+                break
+        time.sleep(2.0)          # t ~ 20 s sim: the recorder misses the start
+        code, out = ros2_run(f"ros2 run nrv_sim recorder --bag {bag} --exit-when-complete", tag, timeout=FLY_TIMEOUT)
+    finally:
+        for p in (sim, timers, design):
+            _stop(p)
+    assert code == 1 and "INCOMPLETE" in out, out[-3000:]
+
+
+@needs_ros2
+def test_ros2_launch_to_touchdown_complete_bag(tmp_path):
+    tag = uuid.uuid4().hex
+    bag, summ = tmp_path / "bag", tmp_path / "summary.json"
+    code, out = ros2_run(f"ros2 launch nrv_sim nrv_flight.launch.py rate_factor:=0 bag:={bag} summary_out:={summ} "
+                         "ca_before:=min ca_after:=max", tag, timeout=FLY_TIMEOUT)
+    assert code == 0, out[-4000:]
+    s = json.loads(summ.read_text())
+    counts = bag_counts(bag)
+    assert counts["/nrv/vehicle_state"] == counts["/clock"] == s["ros"]["states_published"]
+    assert s["touchdown"] is not None and s["fault"] is False
+    ref = offline("min", "max")
+    assert s["deployment"]["q_pa"] == pytest.approx(ref["deployment"]["q_pa"], rel=1e-9)
+    assert not procs_with_tag(tag)
+
+
+@needs_ros2
+def test_ros2_launch_fails_when_a_node_fails(tmp_path):
+    """docs/ros.md's `rate_factor:=1 record:=false` form, with a design the design node refuses
+    (other data): the launch shuts down and exits non-zero."""
+    d = tmp_path / "design.json"
+    d.write_text(json.dumps(design_doc(data_hash="0" * 64)))
+    tag = uuid.uuid4().hex
+    code, out = ros2_run(f"ros2 launch nrv_sim nrv_flight.launch.py rate_factor:=1 record:=false design:={d}", tag, timeout=120)
+    assert code != 0 and "design node failed (exit 3)" in out, out[-3000:]
+    assert not procs_with_tag(tag)
+
+
+@needs_ros2
+def test_ros2_param_and_service_calls_on_the_timer():
+    """`ros2 param set` with an integer for a float; `ros2 service call` of the settings
+    service: accepted, refused (invalid), and refused once armed (locked)."""
+    tag = uuid.uuid4().hex
+    timers = ros2_sh("ros2 run nrv_timers timers --ros-args -p clock_tick_s:=0", tag)
+    try:
+        t0 = time.monotonic()
+        while True:
+            code, out = ros2_run("ros2 param get /timers clock_tick_s", tag, timeout=60)
+            if code == 0:
+                break
+            assert time.monotonic() - t0 < 60, out
+        assert "0" in out, out
+        code, out = ros2_run("ros2 param set /timers clock_tick_s 1", tag)
+        assert code == 0 and "successful" in out, out
+        code, out = ros2_run("ros2 param set /timers clock_tick_s not_a_number", tag)
+        assert "must be a float" in out, out
+        srv = "ros2 service call /nrv/load_timer_settings nrv_msgs/srv/LoadTimerSettings"
+        code, out = ros2_run(srv + " \"{settings: {threshold_g: 30.0, t_sep_s: 2.0, t_cd_s: 8.0, design_id: ok}}\"", tag)
+        assert code == 0 and "accepted=True" in out, out
+        code, out = ros2_run(srv + " \"{settings: {threshold_g: 30.0, t_sep_s: 2.0, t_cd_s: 0.0, design_id: bad}}\"", tag)
+        assert code == 0 and "accepted=False" in out and "t_cd_s" in out, out
+        code, out = ros2_run("ros2 topic pub --once -w 1 /nrv/vehicle_state nrv_msgs/msg/VehicleState "
+                             "\"{t_s: 1.0, seq: 1, exchange: true, gswitch_closed: true, ax_g: 31.0}\"", tag)
+        assert code == 0, out
+        code, out = ros2_run("ros2 topic echo --once --qos-durability transient_local --qos-reliability reliable /nrv/timer_status", tag)
+        assert code == 0 and "locked: true" in out, out
+        code, out = ros2_run(srv + " \"{settings: {threshold_g: 40.0, t_sep_s: 2.0, t_cd_s: 8.0, design_id: late}}\"", tag)
+        assert code == 0 and "accepted=False" in out and "locked" in out, out
+    finally:
+        out = _stop(timers)
+    assert timers.returncode == 0, out
