@@ -123,6 +123,7 @@ class Recorder(Node):
         self._stamped: dict[str, bool] = {}
         self._lock = threading.Lock()
         self.last_msg_wall = time.monotonic()
+        self.last_stream_wall = self.last_msg_wall
         self.last_log_ns = 0
         self.stopping = False
         self.write_errors = 0
@@ -172,6 +173,7 @@ class Recorder(Node):
     def _make_callback(self, topic: str, stamped: bool):
         write = self.writer.write
         clock = self.node.get_clock()
+        stream = topic in (STATE_TOPIC, rc.T_CLOCK)
 
         def one(data: bytes) -> bool:
             if topic == SUMMARY_TOPIC:
@@ -187,6 +189,8 @@ class Recorder(Node):
             self.last_log_ns = t
             now = time.monotonic()
             self.last_msg_wall = now
+            if stream:
+                self.last_stream_wall = now
             if self.first_msg_wall is None:
                 self.first_msg_wall = now
             return True
@@ -360,6 +364,8 @@ def run(args) -> int:
             if args.exit_when_complete and rec.complete():
                 print("recorder: the flight summary arrived and every state it announced is recorded", flush=True)
                 break
+            if args.exit_when_complete and rec.expected is not None and now - rec.last_stream_wall > 5.0:
+                break      # the summary is here, the stream has ended, and samples are missing
         # drain: keep taking what DDS delivers: until the summary's counts are complete (while
         # messages keep coming), or else until 0.3 s of silence (max 5 s)
         t_stop = time.monotonic()
@@ -367,7 +373,7 @@ def run(args) -> int:
             quiet = time.monotonic() - rec.last_msg_wall
             if rec.expected is None and (quiet > 0.3 or time.monotonic() - t_stop > 5.0):
                 break
-            if rec.expected is not None and quiet > 5.0:
+            if rec.expected is not None and time.monotonic() - rec.last_stream_wall > 5.0:
                 print(f"recorder: WARNING: incomplete: expected {rec.expected}, have "
                       f"{ {t: writer.counts.get(t, 0) for t in rec.expected} }", file=sys.stderr, flush=True)
                 break

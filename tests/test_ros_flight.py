@@ -512,9 +512,11 @@ def test_ros2_run_recorder_started_late_says_so(tmp_path):
     design = ros2_sh("ros2 run nrv_design design", tag)
     sim = ros2_sh(f"ros2 run nrv_sim sim --ros-args -p rate_factor:=10 -p summary_out:={summ} -p linger_s:=3", tag)
     try:
-        _wait_file = time.monotonic()
-        while not (tmp_path / "x").exists() and time.monotonic() - _wait_file < 60:
-            if "start: timer settings" in (sim.stdout.readline() or ""):
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 60:
+            line = sim.stdout.readline()
+            assert line, "the simulator ended before the start"
+            if "start: timer settings" in line:
                 break
         time.sleep(2.0)          # t ~ 20 s sim: the recorder misses the start
         code, out = ros2_run(f"ros2 run nrv_sim recorder --bag {bag} --exit-when-complete", tag, timeout=FLY_TIMEOUT)
@@ -585,3 +587,39 @@ def test_ros2_param_and_service_calls_on_the_timer():
     finally:
         out = _stop(timers)
     assert timers.returncode == 0, out
+
+
+# ----------------------------------------------------------------------------- node logic without a process
+def test_nodes_build_and_work_in_process(ros_domain_id):
+    """The node classes are importable and testable without a process: built in this test's own
+    rclpy context, integer parameter values accepted for floats, the timer's state handling and
+    settings service called directly."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from nrv_msgs.msg import TimerSettings, VehicleState
+    from nrv_msgs.srv import LoadTimerSettings
+    from nrv_sim.sim_node import SimNode
+    from nrv_timers.timer_node import TimerNode
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        sim = SimNode(context=ctx, parameter_overrides=[Parameter("rate_factor", value=1),
+                                                        Parameter("state_rate_hz", value=50)])
+        assert sim.opts.rate_factor == 1.0 and isinstance(sim.opts.rate_factor, float)
+        assert sim.opts.state_rate_hz == 50.0 and sim.opts.wait_for_recorder is False
+        res = sim.set_parameters([Parameter("rate_factor", value="fast")])
+        assert not res[0].successful and "must be a float" in res[0].reason
+        sim.destroy_node()
+        tm = TimerNode(context=ctx, parameter_overrides=[Parameter("clock_tick_s", value=0)])
+        assert tm.hw.clock_tick_s == 0.0
+        r = tm.on_load(LoadTimerSettings.Request(settings=TimerSettings(threshold_g=30.0, t_sep_s=2.0, t_cd_s=8.0,
+                                                                        design_id="t")), LoadTimerSettings.Response())
+        assert r.accepted, r.reason
+        tm.on_state(VehicleState(t_s=1.5, seq=1, exchange=True, gswitch_closed=True, ax_g=31.0))
+        assert int(tm.bank.state[0]) == 1 and tm.last_seq == 1 and float(tm.bank.t_arm_s[0]) == 1.5
+        r = tm.on_load(LoadTimerSettings.Request(settings=TimerSettings(threshold_g=40.0, t_sep_s=2.0, t_cd_s=8.0,
+                                                                        design_id="late")), LoadTimerSettings.Response())
+        assert not r.accepted and "locked" in r.reason
+        tm.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
