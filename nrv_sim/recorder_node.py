@@ -26,9 +26,12 @@
 - An existing non-empty bag directory is never overwritten (one line, exit 2).
 - Heartbeat ``/nrv/heartbeat/recorder`` with ``ready`` once subscribed (the simulator's
   readiness handshake, ``wait_for_recorder``); ``exit`` when it stops on purpose.
-- Exit status: 0 the bag holds a complete flight (the summary and every state and clock
-  sample it announces); 1 incomplete (no summary recorded, or samples missing: the start was
-  missed or the stream was cut) or a DDS error; 2 bad input / the bag exists.
+- Exit status: 0 the bag is complete: it holds every state and clock sample the recorded
+  flight summary announces (with ``--exit-when-complete``, what ``nrv fly``, the launch file and
+  the README use: a summary is required; without it, a recording with no summary is not
+  judged); 1 incomplete (samples missing: the start was missed or the stream was cut; or,
+  with ``--exit-when-complete``, no summary was recorded) or a DDS error; 2 bad input / the
+  bag exists.
 """
 from __future__ import annotations
 
@@ -225,6 +228,8 @@ class Recorder(Node):
         for name, types in names:
             if name in self._subs or not name.startswith(PROJECT_PREFIX) or len(types) != 1:
                 continue
+            if name == HEARTBEAT_PREFIX + "recorder":      # our own (the handshake), not flight data
+                continue
             if self.only is not None and name not in self.only:
                 continue
             typ = types[0]
@@ -406,7 +411,10 @@ def run(args) -> int:
     if spin_error:
         print(f"recorder: error: {spin_error[0]}", file=sys.stderr)
         return 1
-    if not complete and (rec is None or SUMMARY_TOPIC in rec._subs):
+    # incomplete: the summary is in and samples are missing, or (recording a flight,
+    # --exit-when-complete) the flight's summary never came
+    if not complete and (rec is None or SUMMARY_TOPIC in rec._subs) and (
+            args.exit_when_complete or (rec is not None and rec.expected is not None)):
         if rec is None or rec.expected is None:
             why = "no flight summary was recorded (the flight did not end while recording)"
         else:

@@ -1,7 +1,7 @@
 """nrv replay over real DDS: counts/QoS, and hardware-in-the-loop replay into a fresh timer node.
 
 HIL: the recorded /nrv/vehicle_state (+ /clock) of bags/default_flight is replayed into a
-fresh nrv_timers timer node (the node's own class, nrv_timers.timer_node.make_node, same
+fresh nrv_timers timer node (the node's own class, nrv_timers.timer_node.TimerNode, same
 power-on settings as the recorded flight: 35 g / 2.5 s / 8.14 s, 1 ms tick); its
 /nrv/timer_status and /nrv/timer_command are recorded by the recorder node and compared with
 the arming/separation/chute times in the original bag: equal within the 1 ms resolution.
@@ -28,9 +28,9 @@ BAG = ROOT / "bags" / "default_flight"
 TIMER = """
 import sys, rclpy
 from rclpy.executors import SingleThreadedExecutor, ExternalShutdownException
-from nrv_timers.timer_node import build_parser, make_node
+from nrv_timers.timer_node import TimerNode
 rclpy.init()
-node = make_node(build_parser().parse_args([]))
+node = TimerNode()
 ex = SingleThreadedExecutor(); ex.add_node(node)
 print("timer up", flush=True)
 try:
