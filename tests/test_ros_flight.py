@@ -276,7 +276,7 @@ def test_realtime_pacing_identical_until_chute():
 def test_full_lockstep_same_result():
     """A 1 ms lockstep (every frame an exchange) to chute deployment = the event-driven exchange."""
     a = fly_case("nominal", "nominal")
-    r, b, _ = nrv_fly("--lockstep-dt-s", "0.001", "--stop", "chute")
+    r, b, _ = nrv_fly("--lockstep-dt-s", "0.001", "--stop", "chute", timeout=600)   # 17 440 exchanges: slow under load
     assert r.returncode == 0, r.stderr[-3000:]
     assert b["ros"]["exchanges"] >= 17000
     assert ev(b, "separation")["t_s"] == ev(a, "separation")["t_s"]
