@@ -274,8 +274,8 @@ class SimNode(Node):
         self.commands: dict[int, object] = {}
         self.settings = None
         self._cv = threading.Condition()
-        self.create_subscription(TimerStatus, rc.T_STATUS, self._on_status, rc.qos(rc.T_STATUS))
-        self.create_subscription(TimerCommand, rc.T_COMMAND, self._on_command, rc.qos(rc.T_COMMAND))
+        self.sub_status = self.create_subscription(TimerStatus, rc.T_STATUS, self._on_status, rc.qos(rc.T_STATUS))
+        self.sub_command = self.create_subscription(TimerCommand, rc.T_COMMAND, self._on_command, rc.qos(rc.T_COMMAND))
         self.create_subscription(TimerSettings, rc.T_SETTINGS, self._on_settings, rc.qos(rc.T_SETTINGS))
         self.hb = rc.Heartbeat(self, NODE_NAME)
         for peer in self.PEERS:
@@ -429,9 +429,26 @@ class SimNode(Node):
             why.append(f"{n_timer} publishers of {rc.T_STATUS} (another timer)")
         return "; ".join(why)
 
+    def take_direct(self):
+        """Take what DDS already delivered on the command and status subscriptions right here
+        (worker thread) instead of waiting for the executor thread to run their callbacks: an
+        exchange's reply then costs no thread hand-over. The same callbacks run; a message is
+        taken once, by whichever thread comes first (the executor skips an empty take)."""
+        for sub, cb in ((self.sub_command, self._on_command), (self.sub_status, self._on_status)):
+            for _ in range(64):
+                try:
+                    with sub.handle:
+                        got = sub.handle.take_message(sub.msg_type, False)
+                except Exception:  # noqa: BLE001 - destroyed / internal API differs: the executor delivers
+                    return
+                if got is None:
+                    break
+                cb(got[0] if isinstance(got, tuple) else got)
+
     def wait_ack(self, seq: int):
         t0 = time.monotonic()
         while True:
+            self.take_direct()
             st = self.status
             if st is not None and st.last_input_seq >= seq and len(self.commands) >= st.n_commands:
                 return st
@@ -442,7 +459,7 @@ class SimNode(Node):
             if now - max(t0, self.progress_wall) > self.opts.exchange_timeout_s:
                 raise TimerFault(f"timer node stopped answering: state #{seq} not acknowledged and no progress "
                                  f"for {self.opts.exchange_timeout_s:g} s (timer at state #{self.progress_seq})")
-            self.wait_for(0.02)
+            self.wait_for(0.0005)
 
     def wait_ready(self):
         """Until the timer (and the design's settings, unless disabled), the recorder (when asked

@@ -623,3 +623,23 @@ def test_nodes_build_and_work_in_process(ros_domain_id):
         tm.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+@needs_ros2
+def test_launch_testing_of_the_launch_file(tmp_path):
+    """tests/launch/launch_nrv_flight.py run by the real `launch_test` (launch_testing): the
+    flight ends while it watches, and every node exits 0 after the shutdown."""
+    tag = uuid.uuid4().hex
+    bag, summ = tmp_path / "bag", tmp_path / "summary.json"
+    p = subprocess.Popen(["bash", "-c", f". {ROOT}/scripts/env.sh && exec launch_test {ROOT}/tests/launch/launch_nrv_flight.py"],
+                         cwd=tmp_path, env={**tagged_env(tag), "NRV_LT_BAG": str(bag), "NRV_LT_SUMMARY": str(summ)},
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        out, _ = p.communicate(timeout=FLY_TIMEOUT)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.communicate()
+    assert p.returncode == 0, out[-4000:]
+    assert json.loads(summ.read_text())["deployment"] is not None
+    assert not procs_with_tag(tag)
