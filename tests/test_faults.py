@@ -112,6 +112,7 @@ def same_flight_as_offline(s):
         assert ev(s, name)["t_s"] == pytest.approx(ev(ref, name)["t_s"], abs=1e-9), name
     assert s["deployment"]["q_pa"] == pytest.approx(ref["deployment"]["q_pa"], rel=1e-9)
     assert s["criteria"] == ref["criteria"]
+    assert s["ros"]["publish_dropped"] == 0        # a dead reader held the writers up, nothing was lost
 
 
 def salvageable(bag: Path, tmp: Path) -> int:
