@@ -586,7 +586,12 @@ def test_ros2_param_and_service_calls_on_the_timer():
         assert code == 0 and "accepted=False" in out and "locked" in out, out
     finally:
         out = _stop(timers)
+        ros2_run("ros2 daemon stop", tag, timeout=60)     # the ros2 CLI's daemon, started by param/service/topic
     assert timers.returncode == 0, out
+    t0 = time.monotonic()
+    while procs_with_tag(tag) and time.monotonic() - t0 < 10:
+        time.sleep(0.2)
+    assert not procs_with_tag(tag), "processes left behind"
 
 
 # ----------------------------------------------------------------------------- node logic without a process
