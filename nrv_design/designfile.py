@@ -89,9 +89,21 @@ def load_design(path, mission=None) -> dict:
     _num(path, doc, "timer.t_sep_s", 0, 60)
     _num(path, doc, "timer.t_cd_s", 0.001, 300)
     _num(path, doc, "gamma0_deg", -90, 0)
+    if not isinstance(doc.get("predicted"), dict):
+        raise InputError(path, "predicted", doc.get("predicted"), "missing required object")
     for k in ("q_max_psf", "q_min_psf", "q_max_pa", "q_min_pa"):
         _num(path, doc, f"predicted.{k}", 0)
+    for k in ("h_deploy_q_max_m", "h_deploy_q_min_m", "h_deploy_q_max_ft", "h_deploy_q_min_ft"):
+        _num(path, doc, f"predicted.{k}", -1e4, 1e6)
+    if "all_pass" in doc["predicted"] and not isinstance(doc["predicted"]["all_pass"], bool):
+        raise InputError(path, "predicted.all_pass", doc["predicted"]["all_pass"], "must be true or false (a JSON boolean)")
+    if doc["predicted"]["q_min_pa"] > doc["predicted"]["q_max_pa"]:
+        raise InputError(path, "predicted.q_min_pa", doc["predicted"]["q_min_pa"], "above predicted.q_max_pa")
     _num(path, doc, "G", 0)
+    if "worst_case" in doc:
+        wc = doc["worst_case"]
+        if not isinstance(wc, dict) or any(not isinstance(wc.get(s), dict) for s in ("max", "min")):
+            raise InputError(path, "worst_case", None, "expected objects worst_case.max and worst_case.min")
     prov = doc.get("provenance")
     if not isinstance(prov, dict) or not isinstance(prov.get("data_hash"), str):
         raise InputError(path, "provenance.data_hash", None, "missing required field")

@@ -97,7 +97,9 @@ def test_outer_respects_constraints(outer):
 def _doc(m):
     return {"schema": designfile.SCHEMA, "timer": {"threshold_g": 35.0, "t_sep_s": 2.5, "t_cd_s": 8.14},
             "gamma0_deg": -27.55, "predicted": {"q_max_psf": 2400.0, "q_min_psf": 730.0, "q_max_pa": 1.1e5,
-                                                 "q_min_pa": 3.5e4},
+                                                 "q_min_pa": 3.5e4, "h_deploy_q_max_m": 2000.0,
+                                                 "h_deploy_q_min_m": 1700.0, "h_deploy_q_max_ft": 6561.7,
+                                                 "h_deploy_q_min_ft": 5577.4},
             "G": 1.7e6, "provenance": {"data_hash": m.data_hash(), "hashes": m.hashes()}}
 
 

@@ -1,0 +1,267 @@
+"""Worst-case records: the C_A history and adversary parameters that give a design's extreme q
+at chute deployment, as data a design file carries, and their re-flight.
+
+A :class:`WorstCase` is what the design stands on: "this admissible C_A history (and these
+bounded adversary parameters) gives q = q_pa at deployment with these timer settings". It is
+stored in the design file (``worst_case.max`` / ``worst_case.min``); :func:`refly` flies it again
+with the exact-event integrator and :func:`verify_design` checks that the file's ``predicted``
+block is what the histories really give (an edited or forged prediction is refused with the
+reason).
+
+History specs are the ``describe()`` dicts of the history classes (nrv_sim.history,
+nrv_design.history_ext) restricted to one lane; :func:`history_from_spec` rebuilds them.
+
+Adversary parameters (all optional; absent = nominal):
+  density_scale (x), mass_scale (x), velocity0_offset_mps, gamma0_offset_deg,
+  clock_drift_ppm, threshold_offset_g.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nrv_sim import units as u
+from nrv_sim.errors import InputError
+from nrv_sim.history import BoundSelect, History, PiecewiseFraction, Sin2Poly
+
+from .core import Design, fly
+from .history_ext import BangBang
+
+SENSES = ("max", "min")
+#: the tolerance within which a re-flown worst case must reproduce the recorded q [psf]
+REFLY_TOL_PSF = 0.1
+#: integrator tolerance of the re-flight (and of the recorded q)
+REFLY_RTOL = 1e-10
+ADVERSARY_LIMITS = {            # physical ranges a design file may ask for
+    "density_scale": (0.5, 1.5),
+    "mass_scale": (0.5, 1.5),
+    "velocity0_offset_mps": (-1000.0, 1000.0),
+    "gamma0_offset_deg": (-5.0, 5.0),
+    "clock_drift_ppm": (-1e4, 1e4),
+    "threshold_offset_g": (-10.0, 10.0),
+}
+
+
+@dataclass
+class WorstCase:
+    sense: str                        # "max" or "min"
+    q_pa: float                       # q at chute deployment
+    altitude_m: float                 # deployment altitude (above sea level)
+    history: dict                     # a history spec (see history_from_spec)
+    adversary: dict = field(default_factory=dict)
+    source: str = ""                  # which method found it ("ocp", "search", "bang_bang", "boundary", ...)
+    events_s: dict = field(default_factory=dict)   # armed, separation, chute_deploy (s since the start)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def q_psf(self):
+        return u.pa_to_psf(self.q_pa)
+
+    def to_dict(self) -> dict:
+        return {"sense": self.sense, "q_pa": self.q_pa, "q_psf": self.q_psf, "altitude_m": self.altitude_m,
+                "altitude_ft": u.m_to_ft(self.altitude_m), "source": self.source, "history": self.history,
+                "adversary": dict(self.adversary), "events_s": dict(self.events_s), "rtol": REFLY_RTOL,
+                **({"extra": self.extra} if self.extra else {})}
+
+
+# ----------------------------------------------------------------------------- history specs
+def _floats(where, name, v, n=None, lo=None, hi=None, nondecreasing=False):
+    if not isinstance(v, list) or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
+        raise InputError(where, name, _short(v), "expected a list of numbers")
+    a = np.asarray(v, float)
+    if not np.all(np.isfinite(a)) and not (name.startswith("switch") and np.all(np.isfinite(a) | (a == np.inf))):
+        raise InputError(where, name, _short(v), "values must be finite")
+    if n is not None and a.size != n:
+        raise InputError(where, name, _short(v), f"expected {n} values, got {a.size}")
+    if lo is not None and np.any(a < lo) or hi is not None and np.any(a > hi):
+        raise InputError(where, name, _short(v), f"values must be within [{lo}, {hi}]")
+    if nondecreasing and np.any(np.diff(a) < 0):
+        raise InputError(where, name, _short(v), "values must be non-decreasing")
+    return a
+
+
+def _short(v):
+    s = repr(v)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
+def _code(where, name, v):
+    if v not in ("min", "max", "nominal"):
+        raise InputError(where, name, v, "expected 'min', 'max' or 'nominal'")
+    return v
+
+
+def _one_row(a):
+    """A describe() list of rows -> the single row (specs are one lane)."""
+    return a[0] if isinstance(a, list) and a and isinstance(a[0], list) else a
+
+
+def history_from_spec(spec, where="design file", name="history") -> History:
+    """Rebuild a one-lane history from its spec; a malformed spec is a one-line InputError."""
+    if not isinstance(spec, dict) or not isinstance(spec.get("kind"), str):
+        raise InputError(where, name, _short(spec), "expected an object with a 'kind'")
+    kind = spec["kind"]
+    try:
+        if kind == "bounds":
+            return BoundSelect(_code(where, f"{name}.before", spec.get("before")),
+                               _code(where, f"{name}.after", spec.get("after")))
+        if kind == "piecewise_fraction":
+            e = _floats(where, f"{name}.edges_s", spec.get("edges_s"), lo=0.0)
+            if e.size < 2 or np.any(np.diff(e) <= 0):
+                raise InputError(where, f"{name}.edges_s", _short(spec.get("edges_s")),
+                                 "need >= 2 strictly increasing edges")
+            f = _floats(where, f"{name}.frac", _one_row(spec.get("frac")), n=e.size - 1, lo=0.0, hi=1.0)
+            return PiecewiseFraction(e, f[None, :])
+        if kind == "bang_bang":
+            cb = [_code(where, f"{name}.codes_before", c) for c in _one_row(spec.get("codes_before") or [])]
+            ca = [_code(where, f"{name}.codes_after", c) for c in _one_row(spec.get("codes_after") or [])]
+            sb = _floats(where, f"{name}.switch_before_s", _one_row(spec.get("switch_before_s")), n=len(cb) - 1,
+                         nondecreasing=True)
+            sa = _floats(where, f"{name}.switch_after_s", _one_row(spec.get("switch_after_s")), n=len(ca) - 1,
+                         nondecreasing=True)
+            if not cb or not ca:
+                raise InputError(where, name, "bang_bang", "codes_before and codes_after must not be empty")
+            return BangBang([cb], sb[None, :], [ca], sa[None, :])
+        if kind == "sin2":
+            b = _floats(where, f"{name}.coef_before", _one_row(spec.get("coef_before")))
+            a = _floats(where, f"{name}.coef_after", _one_row(spec.get("coef_after")))
+            return Sin2Poly(b[None, :], a[None, :])
+    except (TypeError, ValueError) as exc:       # shape errors inside the history classes
+        raise InputError(where, name, kind, f"malformed history ({exc})") from None
+    raise InputError(where, f"{name}.kind", kind,
+                     "unknown history kind (expected bounds, piecewise_fraction, bang_bang or sin2)")
+
+
+# ----------------------------------------------------------------------------- adversary
+def check_adversary(adv, where="design file", name="adversary") -> dict:
+    if not isinstance(adv, dict):
+        raise InputError(where, name, _short(adv), "expected an object")
+    out = {}
+    for k, v in adv.items():
+        if k not in ADVERSARY_LIMITS:
+            raise InputError(where, f"{name}.{k}", v, f"unknown adversary parameter (expected one of "
+                                                      f"{', '.join(ADVERSARY_LIMITS)})")
+        lo, hi = ADVERSARY_LIMITS[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+            raise InputError(where, f"{name}.{k}", v, f"must be a number within [{lo:g}, {hi:g}]")
+        out[k] = float(v)
+    return out
+
+
+def fly_args(mission, design: Design, adversaries) -> dict:
+    """Per-lane keyword arguments of nrv_design.core.fly for designs flown with adversary parameters."""
+    from nrv_timers.core import HardwareModel
+    advs = list(adversaries)
+    V0 = mission.initial.velocity_mps
+    g = lambda k, d: np.array([a.get(k, d) for a in advs], float)  # noqa: E731
+    return {"gamma0_deg": design.gamma0_deg + g("gamma0_offset_deg", 0.0),
+            "t_sep_s": design.t_sep_s, "t_cd_s": design.t_cd_s, "threshold_g": design.threshold_g,
+            "density_scale": g("density_scale", 1.0), "mass_scale": g("mass_scale", 1.0),
+            "velocity0_mps": V0 + g("velocity0_offset_mps", 0.0),
+            "hardware": [HardwareModel(clock_drift_ppm=a.get("clock_drift_ppm", 0.0),
+                                       threshold_offset_g=a.get("threshold_offset_g", 0.0)) for a in advs],
+            "n": len(advs)}
+
+
+# ----------------------------------------------------------------------------- re-flight
+def refly(mission, design: Design, histories, adversaries=None, rtol=REFLY_RTOL) -> list[dict]:
+    """Fly one lane per (history, adversary) to chute deployment with the exact-event integrator.
+
+    Returns per lane {q_pa, q_psf, altitude_m, events_s {armed, separation, chute_deploy}}
+    (q_pa NaN when the chute never deployed)."""
+    from .history_ext import stack
+    hs = list(histories)
+    advs = list(adversaries) if adversaries is not None else [{}] * len(hs)
+    fl = fly(mission, stack(hs), rtol=rtol, stop="chute", **fly_args(mission, design, advs))
+    out = []
+    for i in range(len(hs)):
+        q = float(fl.ev_state["chute_deploy"]["q_pa"][i])
+        out.append({"q_pa": q, "q_psf": u.pa_to_psf(q), "altitude_m": float(fl.ev_state["chute_deploy"]["altitude_m"][i]),
+                    "events_s": {k: float(fl.ev_t[k][i]) for k in ("armed", "separation", "chute_deploy")}})
+    return out
+
+
+def record(mission, design: Design, sense: str, history: History, adversary=None, source="", extra=None) -> WorstCase:
+    """A WorstCase whose q is what the re-flight gives (so the file and a re-flight agree)."""
+    adv = check_adversary(adversary or {}, "worst case", "adversary")
+    r = refly(mission, design, [history], [adv])[0]
+    spec = history.describe()
+    spec = {k: _one_row(v) for k, v in spec.items()}
+    return WorstCase(sense, r["q_pa"], r["altitude_m"], spec, adv, source, r["events_s"], extra or {})
+
+
+def parse_worst_case(d, where, sense) -> tuple[History, dict, dict]:
+    name = f"worst_case.{sense}"
+    if not isinstance(d, dict):
+        raise InputError(where, name, _short(d), "expected an object")
+    for k in ("q_pa", "altitude_m"):
+        v = d.get(k)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise InputError(where, f"{name}.{k}", v, "not a finite number")
+    h = history_from_spec(d.get("history"), where, f"{name}.history")
+    adv = check_adversary(d.get("adversary", {}), where, f"{name}.adversary")
+    return h, adv, d
+
+
+def predicted_block(mission, wc_max: WorstCase, wc_min: WorstCase, q_d_psf: float, source: str) -> dict:
+    """The design file's ``predicted``: the worst case the histories give and whether it meets the criteria."""
+    from nrv_sim.flight import criteria_check
+    c = mission.criteria
+    ok_max = criteria_check(mission, wc_max.q_pa, wc_max.altitude_m, 0.0, True, True)
+    ok_min = criteria_check(mission, wc_min.q_pa, wc_min.altitude_m, 0.0, True, True)
+    qx, qn = wc_max.q_psf, wc_min.q_psf
+    return {"source": source,
+            "q_max_psf": qx, "q_max_pa": wc_max.q_pa, "q_min_psf": qn, "q_min_pa": wc_min.q_pa,
+            "h_deploy_q_max_ft": u.m_to_ft(wc_max.altitude_m), "h_deploy_q_max_m": wc_max.altitude_m,
+            "h_deploy_q_min_ft": u.m_to_ft(wc_min.altitude_m), "h_deploy_q_min_m": wc_min.altitude_m,
+            "G": (qx - q_d_psf) ** 2 + (qn - q_d_psf) ** 2,
+            "q_window_psf": [u.pa_to_psf(c.q_deploy_min_pa), u.pa_to_psf(c.q_deploy_max_pa)],
+            "all_pass": bool(ok_max["q_at_deployment"]["pass"] and ok_max["deployment_altitude"]["pass"]
+                             and ok_min["q_at_deployment"]["pass"] and ok_min["deployment_altitude"]["pass"])}
+
+
+def verify_design(mission, doc: dict, where="design file", tol_psf=REFLY_TOL_PSF) -> dict:
+    """Re-fly the design file's worst-case histories; refuse (InputError) unless they reproduce its
+    ``predicted`` q range within ``tol_psf`` and its ``all_pass`` is what the criteria say.
+
+    Returns {sense: {recorded_psf, reflown_psf, diff_psf}, all_pass}."""
+    wcs = doc.get("worst_case")
+    if not isinstance(wcs, dict):
+        raise InputError(where, "worst_case", None,
+                         "missing: the design file carries no worst-case histories to verify (re-run the optimiser)")
+    design = Design(float(doc["gamma0_deg"]), float(doc["timer"]["t_sep_s"]), float(doc["timer"]["t_cd_s"]),
+                    float(doc["timer"]["threshold_g"]))
+    parsed = {s: parse_worst_case(wcs.get(s), where, s) for s in SENSES}
+    flown = refly(mission, design, [parsed[s][0] for s in SENSES], [parsed[s][1] for s in SENSES])
+    pred = doc["predicted"]
+    out = {}
+    for s, r in zip(SENSES, flown):
+        if not math.isfinite(r["q_pa"]):
+            raise InputError(where, f"worst_case.{s}", None, "the history never deploys the chute when re-flown")
+        rec = float(parsed[s][2]["q_pa"])
+        said = float(pred[f"q_{s}_pa"])
+        d_rec = u.pa_to_psf(r["q_pa"]) - u.pa_to_psf(rec)
+        d_pred = u.pa_to_psf(r["q_pa"]) - u.pa_to_psf(said)
+        if abs(d_rec) > tol_psf:
+            raise InputError(where, f"worst_case.{s}.q_pa", rec,
+                             f"re-flown history gives {r['q_psf']:.2f} psf, the file says {u.pa_to_psf(rec):.2f} psf "
+                             f"(tolerance {tol_psf} psf)")
+        if abs(d_pred) > tol_psf:
+            raise InputError(where, f"predicted.q_{s}_pa", said,
+                             f"the worst-case history re-flown gives {r['q_psf']:.2f} psf, the prediction says "
+                             f"{u.pa_to_psf(said):.2f} psf (tolerance {tol_psf} psf): edited or forged prediction")
+        h_said = float(pred[f"h_deploy_q_{s}_m"])
+        if abs(r["altitude_m"] - h_said) > 1.0:
+            raise InputError(where, f"predicted.h_deploy_q_{s}_m", h_said,
+                             f"the worst-case history re-flown deploys at {r['altitude_m']:.1f} m: edited or forged prediction")
+        out[s] = {"recorded_psf": u.pa_to_psf(rec), "reflown_psf": r["q_psf"], "diff_psf": d_pred,
+                  "altitude_m": r["altitude_m"]}
+    wc_objs = {s: WorstCase(s, f["q_pa"], f["altitude_m"], {}) for s, f in zip(SENSES, flown)}
+    truth = predicted_block(mission, wc_objs["max"], wc_objs["min"], 0.0, "")["all_pass"]
+    if "all_pass" in pred and pred["all_pass"] is not truth:
+        raise InputError(where, "predicted.all_pass", pred["all_pass"],
+                         f"the re-flown worst case {'meets' if truth else 'violates'} the criteria: edited or forged")
+    out["all_pass"] = truth
+    return out

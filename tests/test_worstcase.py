@@ -1,0 +1,129 @@
+"""Worst-case records in the design file: re-flown before a push, forged predictions refused."""
+from __future__ import annotations
+
+import copy
+
+import pytest
+
+from nrv_sim import units as u
+from nrv_sim.config import load_mission
+from nrv_sim.errors import InputError
+from nrv_sim.history import BoundSelect, PiecewiseFraction
+
+from nrv_design import designfile, worstcase
+from nrv_design.core import PAPER
+from nrv_design.history_ext import BangBang
+
+
+@pytest.fixture(scope="module")
+def m():
+    return load_mission()
+
+
+@pytest.fixture(scope="module")
+def doc(m):
+    wmax = worstcase.record(m, PAPER, "max", BoundSelect("max", "min"), source="boundary")
+    wmin = worstcase.record(m, PAPER, "min", BoundSelect("min", "max"), source="boundary")
+    return {"schema": designfile.SCHEMA, "timer": {"threshold_g": 35.0, "t_sep_s": PAPER.t_sep_s, "t_cd_s": PAPER.t_cd_s},
+            "gamma0_deg": PAPER.gamma0_deg,
+            "predicted": worstcase.predicted_block(m, wmax, wmin, 2000.0, "boundary"),
+            "worst_case": {"max": wmax.to_dict(), "min": wmin.to_dict()},
+            "G": 1.0, "provenance": {"data_hash": m.data_hash(), "hashes": m.hashes()}}
+
+
+def test_record_is_the_paper_case(m, doc):
+    # the paper's q_max / q_min boundary cases at its design point (README table: 2475 / 752 psf)
+    assert doc["worst_case"]["max"]["q_psf"] == pytest.approx(2475, abs=2)
+    assert doc["worst_case"]["min"]["q_psf"] == pytest.approx(752, abs=2)
+    assert doc["predicted"]["all_pass"] is False          # 752 < 800 psf
+
+
+def test_verify_accepts_the_true_file(m, doc, tmp_path):
+    p = designfile.write_design(doc, tmp_path / "d.json")
+    d = designfile.load_design(p, m)
+    r = worstcase.verify_design(m, d, str(p))
+    for s in ("max", "min"):
+        assert abs(r[s]["diff_psf"]) <= 0.1
+    assert r["all_pass"] is False
+
+
+@pytest.mark.parametrize("field,value,match", [
+    ("q_min_pa", +u.psf_to_pa(100.0), "predicted.q_min_pa"),
+    ("q_max_pa", -u.psf_to_pa(0.5), "predicted.q_max_pa"),
+    ("h_deploy_q_min_m", 50.0, "predicted.h_deploy_q_min_m"),
+])
+def test_edited_prediction_refused(m, doc, field, value, match):
+    d = copy.deepcopy(doc)
+    d["predicted"][field] += value
+    with pytest.raises(InputError, match=match) as e:
+        worstcase.verify_design(m, d, "d.json")
+    assert "\n" not in str(e.value)
+
+
+def test_forged_all_pass_refused(m, doc, tmp_path):
+    d = copy.deepcopy(doc)
+    d["predicted"]["all_pass"] = True
+    with pytest.raises(InputError, match="all_pass"):
+        worstcase.verify_design(m, d, "d.json")
+    d["predicted"]["all_pass"] = "false"          # a string is not a boolean
+    p = designfile.write_design(d, tmp_path / "s.json")
+    with pytest.raises(InputError, match="all_pass"):
+        designfile.load_design(p, m)
+
+
+def test_typed_predicted_fields(m, doc, tmp_path):
+    d = copy.deepcopy(doc)
+    d["predicted"]["h_deploy_q_max_m"] = "high"
+    p = designfile.write_design(d, tmp_path / "h.json")
+    with pytest.raises(InputError, match="h_deploy_q_max_m") as e:
+        designfile.load_design(p, m)
+    assert "\n" not in str(e.value)
+
+
+def test_history_swapped_refused(m, doc):
+    d = copy.deepcopy(doc)
+    d["worst_case"]["min"]["history"] = {"kind": "bounds", "before": "max", "after": "max"}
+    with pytest.raises(InputError, match="worst_case.min"):
+        worstcase.verify_design(m, d, "d.json")
+
+
+def test_missing_worst_case_refused(m, doc):
+    d = copy.deepcopy(doc)
+    del d["worst_case"]
+    with pytest.raises(InputError, match="worst_case"):
+        worstcase.verify_design(m, d, "d.json")
+
+
+@pytest.mark.parametrize("spec,match", [
+    ({"kind": "spline"}, "kind"),
+    ({"kind": "piecewise_fraction", "edges_s": [0, 1], "frac": [1.5]}, "frac"),
+    ({"kind": "piecewise_fraction", "edges_s": [1, 0], "frac": [0.5]}, "edges_s"),
+    ({"kind": "bang_bang", "codes_before": ["min", "top"], "switch_before_s": [3.0],
+      "codes_after": ["max"], "switch_after_s": []}, "codes_before"),
+    ("max", "history"),
+])
+def test_malformed_history_one_line(spec, match):
+    with pytest.raises(InputError, match=match) as e:
+        worstcase.history_from_spec(spec, "d.json", "worst_case.max.history")
+    assert "\n" not in str(e.value)
+
+
+def test_spec_roundtrip_is_bit_identical(m):
+    hs = [PiecewiseFraction([0, 5, 7.5, 30], [[1.0, 0.3, 0.0]]),
+          BangBang([["max", "min"]], [[6.5]], [["max"]], [[]]),
+          BoundSelect("min", "max")]
+    for h in hs:
+        w = worstcase.record(m, PAPER, "min", h)
+        h2 = worstcase.history_from_spec(w.history)
+        r = worstcase.refly(m, PAPER, [h2])[0]
+        assert r["q_pa"] == w.q_pa
+
+
+def test_adversary_parameters_are_flown_and_checked(m):
+    w0 = worstcase.record(m, PAPER, "min", BoundSelect("min", "max"))
+    w1 = worstcase.record(m, PAPER, "min", BoundSelect("min", "max"), adversary={"density_scale": 1.1})
+    assert w1.q_pa != w0.q_pa
+    with pytest.raises(InputError, match="density_scale"):
+        worstcase.check_adversary({"density_scale": 7.0})
+    with pytest.raises(InputError, match="unknown"):
+        worstcase.check_adversary({"wind": 1.0})
