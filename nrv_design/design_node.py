@@ -90,6 +90,16 @@ def predicted_pass(mission, pred: dict):
     return bool(ok)
 
 
+def verify_worst_case(mission, doc: dict, path: str) -> dict:
+    """Re-fly the design file's worst-case histories (nrv_design.worstcase.verify_design): a file
+    whose predicted q range or pass/fail is not what its own histories give is refused."""
+    from nrv_design.worstcase import verify_design
+    try:
+        return verify_design(mission, doc, path)
+    except InputError as e:
+        raise DesignRefused(f"design {path} does not stand on its worst case: {e}") from None
+
+
 def load_design_settings(path: str, mission) -> dict:
     p = Path(path)
     if not p.is_file():
@@ -101,10 +111,11 @@ def load_design_settings(path: str, mission) -> dict:
         if e.field and str(e.field).startswith("provenance.") and "match" in e.reason:
             raise DesignRefused(f"design {path} was made with other data: {e}") from None
         raise
+    verified = verify_worst_case(mission, doc, path)
     t = doc["timer"]
     out = {"threshold_g": float(t["threshold_g"]), "t_sep_s": float(t["t_sep_s"]), "t_cd_s": float(t["t_cd_s"]),
            "design_id": str(doc.get("design_id") or p.stem), "data_hash": doc["provenance"]["data_hash"],
-           "predicted_pass": predicted_pass(mission, doc.get("predicted")), "gamma0_deg": doc.get("gamma0_deg")}
+           "predicted_pass": verified["all_pass"], "gamma0_deg": doc.get("gamma0_deg"), "verified": verified}
     if out["data_hash"] and out["data_hash"] != mission.data_hash():
         raise DesignRefused(f"design {path} was made with other data: data hash {str(out['data_hash'])[:12]} != "
                             f"{mission.data_hash()[:12]} of the current vehicle/aero/chute data")
@@ -168,7 +179,10 @@ def resolve(args):
     report = None
     if args.check:
         if s.get("predicted_pass") is not None:
-            report = {"all_pass": bool(s["predicted_pass"]), "source": "design file"}
+            v = s.get("verified") or {}
+            report = {"all_pass": bool(s["predicted_pass"]),
+                      "source": "design file" + (f", worst-case histories re-flown: q_max {v['max']['reflown_psf']:.1f} psf, "
+                                                 f"q_min {v['min']['reflown_psf']:.1f} psf" if "max" in v else "")}
         elif args.design or args.optimize or args.check_corners:
             from nrv_timers.core import SettingsError, TimerSettings, validate_settings
             try:

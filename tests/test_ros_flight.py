@@ -168,14 +168,20 @@ def test_settings_service_accept_refuse(ros_domain_id):
     assert "ACCEPTED" in out and out.count("REFUSED") == 5, out
 
 
-def design_doc(data_hash=None, q_min_psf=1000.0, q_max_psf=2000.0):
-    from nrv_sim import units as u
+def design_doc(data_hash=None, t_cd_s=8.0):
+    """A real design file (worst-case histories recorded by re-flight) for the paper's settings."""
     from nrv_sim.config import load_mission
+    from nrv_sim.history import BoundSelect
+    from nrv_design import worstcase
+    from nrv_design.core import Design
     m = load_mission()
-    return {"schema": "nrv-design/1", "timer": {"threshold_g": 35.0, "t_sep_s": 2.5, "t_cd_s": 8.0},
-            "gamma0_deg": -27.55, "G": 1.0,
-            "predicted": {"q_max_psf": q_max_psf, "q_min_psf": q_min_psf, "q_max_pa": u.psf_to_pa(q_max_psf),
-                          "q_min_pa": u.psf_to_pa(q_min_psf)},
+    d = Design(-27.55, 2.5, t_cd_s, 35.0)
+    wmax = worstcase.record(m, d, "max", BoundSelect("max", "min"), source="boundary")
+    wmin = worstcase.record(m, d, "min", BoundSelect("min", "max"), source="boundary")
+    return {"schema": "nrv-design/1", "timer": {"threshold_g": 35.0, "t_sep_s": d.t_sep_s, "t_cd_s": d.t_cd_s},
+            "gamma0_deg": d.gamma0_deg, "G": 1.0,
+            "predicted": worstcase.predicted_block(m, wmax, wmin, 2000.0, "boundary structure"),
+            "worst_case": {"max": wmax.to_dict(), "min": wmin.to_dict()},
             "provenance": {"data_hash": data_hash or m.data_hash(), "hashes": {}}}
 
 
@@ -190,7 +196,7 @@ def test_design_node_refuses_hash_mismatch(tmp_path):
 
 def test_design_node_refuses_failing_worst_case(tmp_path):
     d = tmp_path / "design.json"
-    d.write_text(json.dumps(design_doc(q_min_psf=700.0)))       # below the 800 psf criterion
+    d.write_text(json.dumps(design_doc()))       # q_min about 740 psf: below the 800 psf criterion
     r = subprocess.run([sys.executable, "-m", "nrv_design.design_node", "--design", str(d), "--exit-after-push",
                         "--service-timeout-s", "2"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 3 and "worst case" in r.stdout + r.stderr, r.stdout + r.stderr
@@ -198,6 +204,20 @@ def test_design_node_refuses_failing_worst_case(tmp_path):
     r = subprocess.run([sys.executable, "-m", "nrv_design.design_node", "--design", str(d), "--exit-after-push",
                         "--force", "--service-timeout-s", "1"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 5, r.stdout + r.stderr
+
+
+def test_design_node_refuses_forged_prediction(tmp_path):
+    """A design file whose predicted q range was edited is refused even with --force: the node
+    re-flies the file's worst-case histories and they give other numbers."""
+    from nrv_sim import units as u
+    doc = design_doc()
+    doc["predicted"].update(q_min_psf=1000.0, q_min_pa=u.psf_to_pa(1000.0), all_pass=True)
+    d = tmp_path / "forged.json"
+    d.write_text(json.dumps(doc))
+    r = subprocess.run([sys.executable, "-m", "nrv_design.design_node", "--design", str(d), "--exit-after-push",
+                        "--force", "--service-timeout-s", "1"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 3, r.stdout + r.stderr
+    assert "forged" in r.stdout + r.stderr and "predicted.q_min_pa" in r.stdout + r.stderr
 
 
 def test_nrv_fly_optimize_flies_the_optimisers_design(tmp_path):
