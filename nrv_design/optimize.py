@@ -12,9 +12,10 @@ import argparse
 import datetime as _dt
 import json
 import math
+import os
 import sys
 import time
-
+from pathlib import Path
 
 from nrv_sim import units as u
 from nrv_sim.errors import InputError, run_cli
@@ -37,6 +38,16 @@ def build_parser():
                 description="Min-max design of the NRV timer settings (separation t_sep after the "
                             "A_x threshold, chute t_cd after separation) and entry angle gamma0 against "
                             "worst-case C_A histories inside the aero-table bounds.")
+    g = p.add_argument_group("method")
+    g.add_argument("--method", choices=("certified", "paper"), default="certified",
+                   help="certified (default): the outer problem sees the certified inner worst case (optimal "
+                        "control + independent search) at every step; paper: the paper's decomposition "
+                        "(structure fixed, Table 2/3 reproduction). Either way the chosen design is certified "
+                        "at the end (unless --no-certify) and the design file carries its worst-case histories")
+    g.add_argument("--no-certify", action="store_true",
+                   help="do not certify the chosen design (the prediction is then the method's own, not certified)")
+    g.add_argument("--bangbang-candidates", action="store_true",
+                   help="add the bang-bang switch-time extremals (~5 s) to the certification's candidates")
     g = p.add_argument_group("mission and starting point")
     g.add_argument("--mission", default=None, help="mission YAML (default: the packaged NRV mission)")
     g.add_argument("--gamma0-deg", type=float, default=PAPER.gamma0_deg, help="starting entry angle [deg] (default -27.55)")
@@ -128,6 +139,27 @@ def _check(args):
             bad("--" + k.replace("_", "-"), v, "must be finite and >= 0")
     if args.density_unc >= 0.5 or args.mass_unc >= 0.5:
         bad("--density-unc/--mass-unc", max(args.density_unc, args.mass_unc), "must be < 0.5")
+    lo, hi = args.window_psf
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+        bad("--window-psf", [lo, hi], "need finite 0 <= LO < HI [psf]")
+    check_output_path("--out", args.out)
+    for k in ("figures", "maps"):
+        d = getattr(args, k)
+        if d is not None and Path(d).exists() and not Path(d).is_dir():
+            bad("--" + k, d, "exists and is not a directory")
+
+
+def check_output_path(option, path):
+    """Before any work: the design file must be a regular file (or not exist yet) in a directory we
+    may create and write."""
+    p = Path(path)
+    if p.exists() and not p.is_file():
+        raise InputError("command line", option, str(path), "exists and is not a regular file")
+    parent = p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError("command line", option, str(path), f"cannot write in {parent}")
 
 
 def _ext_dict(e, cs=None):
@@ -148,17 +180,65 @@ def _cs_dict(cs):
 
 
 def run(args, progress):
+    """The whole run: the method's design, its certification, the design file (written once)."""
     from nrv_sim.config import DEFAULT_MISSION, load_mission
-    from nrv_sim.flight import code_version
+
+    from . import designfile
+
+    t_start = time.perf_counter()
+    Stats.reset()
+    m = load_mission(args.mission or DEFAULT_MISSION)
+    if args.method == "paper":
+        res = _run_paper(args, m, progress)
+    else:
+        res = _run_certified(args, m, progress)
+    with Timer("certification"):
+        res["certification"] = _certify(args, m, res, progress)
+    res["path"] = str(designfile.write_design(res["doc"], args.out))
+    res["wall_s"] = time.perf_counter() - t_start
+    return res
+
+
+def _certify(args, m, res, progress):
+    """Certify the chosen design: every method's candidates re-flown, the most extreme per sense;
+    the design file's predicted block and worst-case histories come from it."""
+    from . import certified as C
+    from .worstcase import predicted_block
+    d = res["design"]
+    cands = {"boundary": C.boundary_candidates()}
+    if res.get("bb"):
+        cands["bang_bang"] = {r.problem.sense: [(r.history(), {}, {})] for r in res["bb"]}
+    elif args.bangbang_candidates:
+        cands["bang_bang"] = C.bangbang_candidates(m, d, progress)
+    for meth, per in (res.get("candidates") or {}).items():
+        cands[meth] = per
+    if not args.no_certify:
+        cands.update(C.certification_candidates(m, d, cands, args, progress))
+    cert = C.certify_at(m, d, cands, progress=progress)
+    methods = sorted(cert.by_method)
+    certified = not args.no_certify
+    source = ("certified: most extreme of " if certified else "NOT certified (--no-certify): most extreme of ") \
+        + ", ".join(methods) + ", re-flown by the exact-event integrator"
+    doc = res["doc"]
+    method_pred = doc.get("predicted")
+    doc["predicted"] = predicted_block(m, cert.worst["max"], cert.worst["min"], args.q_d_psf, source)
+    doc["predicted"]["certified"] = certified
+    if method_pred is not None:
+        doc["predicted"]["method_prediction"] = method_pred
+    doc["worst_case"] = {s: w.to_dict() for s, w in cert.worst.items()}
+    doc["certification"] = cert.as_dict()
+    doc["G"] = doc["predicted"]["G"]
+    return cert
+
+
+def _run_paper(args, m, progress):
+    """The paper's decomposition (structure fixed), Table 2/3; extras on request."""
     from nrv_sim.history import BoundSelect
 
     from . import designfile
     from .inner import InnerOptions, solve_inner
     from .outer import OuterOptions, solve_outer
 
-    t_start = time.perf_counter()
-    Stats.reset()
-    m = load_mission(args.mission or DEFAULT_MISSION)
     start = Design(args.gamma0_deg, args.t_sep_s, args.t_cd_s, args.threshold_g)
     iopt = InnerOptions(degree=args.degree, starts=args.starts, seed=args.seed, maxiter=args.inner_maxiter,
                         rtol=max(args.rtol, 1e-9) if args.rtol > 1e-8 else args.rtol)
@@ -201,6 +281,7 @@ def run(args, progress):
         "timer": {"threshold_g": d.threshold_g, "t_sep_s": d.t_sep_s, "t_cd_s": d.t_cd_s},
         "gamma0_deg": d.gamma0_deg,
         "objective": args.objective,
+        "method": "paper",
         "predicted": {"q_max_psf": outer.q_max_psf, "q_max_pa": u.psf_to_pa(outer.q_max_psf),
                       "q_min_psf": outer.q_min_psf, "q_min_pa": u.psf_to_pa(outer.q_min_psf),
                       "h_deploy_q_max_ft": outer.h_max_ft, "h_deploy_q_max_m": u.ft_to_m(outer.h_max_ft),
@@ -222,12 +303,8 @@ def run(args, progress):
             "inner_at_start": ({s: _ext_dict(inner0.best[s]) for s in ("max", "min")} if inner0 else None),
             "outer_success": outer.success, "outer_message": outer.message,
         },
-        "provenance": {"hashes": m.hashes(), "data_hash": m.data_hash(), "code_version": code_version(),
-                       "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-                       "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(args).items()},
-                       "mission_file": m.path},
+        "provenance": _provenance(m, args),
     }
-    path = designfile.write_design(doc, args.out)
     if args.figures and fl_v is not None:
         with Timer("figures"):
             figures(fl_v, args.figures)
@@ -241,7 +318,6 @@ def run(args, progress):
             doc["extremals"]["bang_bang"] = {r.problem.sense: {**r.describe(), "pontryagin": _cs_dict(c)}
                                              for r, c in zip(bb, bcs)}
             _honest_predicted(doc, bb, args.q_d_psf)
-            path = designfile.write_design(doc, args.out)
     nested = None
     if args.nested:
         with Timer("nested"):
@@ -262,7 +338,6 @@ def run(args, progress):
                                 "evaluations": nr.extra["evaluations"]},
                       "true_worst_case": {"decomposition_design": tw[0], "nested_design": tw[1]}}
             doc["verification"]["nested"] = nested
-            path = designfile.write_design(doc, args.out)
     maps = None
     if args.maps:
         with Timer("maps"):
@@ -273,10 +348,23 @@ def run(args, progress):
             sm = sensitivity_maps(m, d, args.maps)
             rows = structure_map(m, d, outpath=_P(args.maps) / "design_structure_map.png", progress=progress)
             maps = {"sensitivity": {k: v["path"] for k, v in sm.items()}, "structure": rows}
-    wall = time.perf_counter() - t_start
-    res = {"doc": doc, "outer": outer, "bb": bb, "nested": nested, "maps": maps, "inner0": inner0, "inner1": inner1, "cs": cs, "wall_s": wall,
-           "path": str(path), "same": same}
-    return res
+    from .inner import history_from_b as _hb
+    sin2 = {s_: [(_hb(inner1.best[s_].b, args.degree), {}, {})] for s_ in ("max", "min")}
+    return {"doc": doc, "design": d, "candidates": {"sin2": sin2}, "outer": outer, "bb": bb, "nested": nested, "maps": maps, "inner0": inner0,
+            "inner1": inner1, "cs": cs, "same": same}
+
+
+def _run_certified(args, m, progress):
+    from .nested_certified import solve_certified_design
+    return solve_certified_design(m, args, progress)
+
+
+def _provenance(m, args):
+    from nrv_sim.flight import code_version
+    return {"hashes": m.hashes(), "data_hash": m.data_hash(), "code_version": code_version(),
+            "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(args).items()},
+            "mission_file": m.path}
 
 
 def _honest_predicted(doc, bb, q_d):
@@ -314,37 +402,94 @@ def figures(fl, outdir):
 
 
 def json_summary(r) -> dict:
-    doc, cs = r["doc"], r["cs"]
-    ex = doc["extremals"]
-    pa = {k: v.agreement for k, v in cs.items()}
-    return {
-        "schema": "nrv-design-result/1",
+    """``nrv-design-result/2``: the top level is the design the run chose and its (certified) worst
+    case; each method's own numbers sit under ``methods.<name>``."""
+    doc = r["doc"]
+    p = doc["predicted"]
+    out = {
+        "schema": "nrv-design-result/2", "method": doc["method"],
         "gamma0_deg": doc["gamma0_deg"], "t_sep_s": doc["timer"]["t_sep_s"], "t_cd_s": doc["timer"]["t_cd_s"],
         "threshold_g": doc["timer"]["threshold_g"], "objective": doc["objective"],
-        "q_max_psf": doc["predicted"]["q_max_psf"], "q_min_psf": doc["predicted"]["q_min_psf"],
-        "h_deploy_q_max_ft": doc["predicted"]["h_deploy_q_max_ft"], "h_deploy_q_min_ft": doc["predicted"]["h_deploy_q_min_ft"],
-        "G": doc["G"],
+        "q_max_psf": p["q_max_psf"], "q_min_psf": p["q_min_psf"],
+        "h_deploy_q_max_ft": p["h_deploy_q_max_ft"], "h_deploy_q_min_ft": p["h_deploy_q_min_ft"],
+        "G": p["G"], "all_pass": p["all_pass"], "certified": p["certified"], "predicted_source": p["source"],
+        "worst_case_sources": {s: w["source"] for s, w in doc["worst_case"].items()},
+        "certification": doc["certification"],
+        "methods": {doc["method"]: (_paper_summary(r) if doc["method"] == "paper" else r.get("method_summary"))},
+        "design_file": r["path"],
+        "trajectories": Stats.trajectories, "batches": Stats.batches,
+        "phase_s": dict(Stats.phases), "wall_s": r["wall_s"],
+    }
+    return out
+
+
+def _pontryagin_summary(c):
+    return {"before_separation": c.agreement_before, "after_separation": c.agreement_after,
+            "whole_flight": c.agreement, "switches_s": c.switches_s}
+
+
+def _paper_summary(r) -> dict:
+    """The paper method's own numbers (boundary structure, Table 3) and its verification extras."""
+    doc, cs, o = r["doc"], r["cs"], r["outer"]
+    ex = doc["extremals"]
+    return {
+        "design": o.design.as_dict(),
+        "q_max_psf": o.q_max_psf, "q_min_psf": o.q_min_psf, "h_deploy_q_max_ft": o.h_max_ft,
+        "h_deploy_q_min_ft": o.h_min_ft, "G": o.G, "structure": "boundary (max/min for q_max, min/max for q_min)",
         "active_constraints": doc["active_constraints"],
         "extremals": {s: {"before": ex[s]["before"], "after": ex[s]["after"], "q_psf": ex[s]["q_psf"],
                           "h_deploy_ft": ex[s]["h_deploy_ft"], "a": ex[s]["a"]} for s in ("max", "min")},
         "structure_unchanged_at_optimum": doc["verification"]["structure_unchanged_at_optimum"],
         "between_check": doc["verification"]["between_check"]["between"],
-        "pontryagin_agreement": pa,
-        "pontryagin_switches_s": {k: v.switches_s for k, v in cs.items()},
+        "pontryagin_agreement": {k: _pontryagin_summary(v) for k, v in cs.items()},
         "bang_bang": ({k: {kk: v[kk] for kk in ("q_psf", "codes_before", "switch_before_s", "codes_after", "t_arm_s",
-                                                 "arm_by_jump")} | {"pontryagin_agreement": v["pontryagin"]["agreement"]}
+                                                 "arm_by_jump")}
+                       | {"pontryagin_agreement": {"before_separation": v["pontryagin"]["agreement_before_separation"],
+                                                   "after_separation": v["pontryagin"]["agreement_after_separation"]}}
                        for k, v in ex["bang_bang"].items()} if "bang_bang" in ex else None),
-        "predicted_source": doc["predicted"].get("source"),
-        "boundary_structure": doc["predicted"].get("boundary_structure"),
-        "outer_starts": r["outer"].starts or None,
+        "outer_starts": o.starts or None,
         "nested": r.get("nested"),
-        "design_file": r["path"],
-        "trajectories": Stats.trajectories, "batches": Stats.batches,
-        "phase_s": dict(Stats.phases), "wall_s": r["wall_s"],
     }
 
 
 def report(r) -> str:
+    doc = r["doc"]
+    L = [_paper_report(r) if doc["method"] == "paper" else _certified_report(r), "", certification_report(r)]
+    L.append("")
+    L.append(f"design file: {r['path']}")
+    L.append(f"trajectories flown {Stats.trajectories} in {Stats.batches} batches; phases: "
+             + ", ".join(f"{k} {v:.2f} s" for k, v in Stats.phases.items()) + f"; wall {r['wall_s']:.2f} s")
+    return "\n".join(L)
+
+
+def certification_report(r) -> str:
+    doc = r["doc"]
+    c, p = doc["certification"], doc["predicted"]
+    d = c["design"]
+    L = [f"== Worst case of the chosen design (gamma0 {d['gamma0_deg']:.3f} deg, t_sep {d['t_sep_s']:.3f} s, "
+         f"t_cd {d['t_cd_s']:.3f} s): every method's histories re-flown =="]
+    L.append(f"  {'method':12s} {'q_max [psf]':>12s} {'h [ft]':>8s} {'q_min [psf]':>12s} {'h [ft]':>8s}")
+    for meth, per in c["by_method"].items():
+        mx, mn = per.get("max"), per.get("min")
+        L.append(f"  {meth:12s} " + (f"{mx['q_psf']:12.1f} {mx['altitude_ft']:8.0f} " if mx else f"{'-':>12s} {'-':>8s} ")
+                 + (f"{mn['q_psf']:12.1f} {mn['altitude_ft']:8.0f}" if mn else f"{'-':>12s} {'-':>8s}"))
+    cc = c["certified"]
+    L.append(f"  {'CERTIFIED' if p['certified'] else 'worst found':12s} {cc['max']['q_psf']:12.1f} {cc['max']['altitude_ft']:8.0f} "
+             f"{cc['min']['q_psf']:12.1f} {cc['min']['altitude_ft']:8.0f}   (from: max {cc['max']['source']}, "
+             f"min {cc['min']['source']})")
+    for s_ in ("max", "min"):
+        if s_ in c["margin_pct"]:
+            L.append(f"  search vs optimiser, q_{s_}: {c['margin_pct'][s_]:+.3f} % in the adverse sense"
+                     + ("  ** OPTIMISER BEATEN (> 0.1 %) **" if c["optimiser_beaten"][s_] else " (optimiser holds)"))
+    lo, hi = p["q_window_psf"]
+    L.append(f"  criteria (q in {lo:g}-{hi:g} psf, deployment >= 1500 ft above ground) for the worst case: "
+             f"{'PASS' if p['all_pass'] else 'FAIL'}")
+    if not p["certified"]:
+        L.append("  NOT certified (--no-certify): only the method's own histories were flown")
+    return "\n".join(L)
+
+
+def _paper_report(r) -> str:
     doc, o = r["doc"], r["outer"]
     L = []
     if r["inner0"] is not None:
@@ -395,11 +540,6 @@ def report(r) -> str:
             L.append(f"  start {st['start']} -> gamma0 {st['end'][0]:.3f}, t_sep {st['end'][1]:.3f}, t_cd {st['end'][2]:.3f}: "
                      f"q {st['q_min_psf']:.1f}..{st['q_max_psf']:.1f} psf, G {st['G']:.4g}, objective {st['value']:.4g}"
                      f"{'' if st['feasible'] else ' (INFEASIBLE)'}")
-    if r.get("bb"):
-        p_ = doc["predicted"]
-        L.append(f"  predicted worst case in the design file (bang-bang): q {p_['q_min_psf']:.1f}..{p_['q_max_psf']:.1f} psf, "
-                 f"G {p_['G']:.4g} (boundary structure: {p_['boundary_structure']['q_min_psf']:.1f}.."
-                 f"{p_['boundary_structure']['q_max_psf']:.1f})")
     if r.get("nested"):
         n_ = r["nested"]
         tw = n_["true_worst_case"]
@@ -419,10 +559,6 @@ def report(r) -> str:
         L.append("")
         L.append("== Extremal structure over t_cd ==")
         L.append(structure_table(r["maps"]["structure"]))
-    L.append("")
-    L.append(f"design file: {r['path']}")
-    L.append(f"trajectories flown {Stats.trajectories} in {Stats.batches} batches; phases: "
-             + ", ".join(f"{k} {v:.2f} s" for k, v in Stats.phases.items()) + f"; wall {r['wall_s']:.2f} s")
     return "\n".join(L)
 
 

@@ -16,7 +16,7 @@ from nrv_sim.errors import InputError
 from nrv_design.core import PAPER, Q_REF_PA, fly
 from nrv_design.inner import InnerOptions, history_from_b, solve_inner
 from nrv_design.outer import OuterOptions, solve_outer
-from nrv_design import designfile
+from nrv_design import designfile, worstcase
 from nrv_design.pontryagin import adjoint_gradient_sin2, verify
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -147,14 +147,36 @@ def test_cli_bad_input_exit_2(args):
 
 def test_cli_json(tmp_path):
     out = tmp_path / "design.json"
-    r = _cli("--json", "--quiet", "--skip-initial-inner", "--out", str(out))
+    r = _cli("--json", "--quiet", "--method", "paper", "--no-certify", "--skip-initial-inner", "--out", str(out))
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    for k in ("gamma0_deg", "t_sep_s", "t_cd_s", "threshold_g", "q_max_psf", "q_min_psf", "h_deploy_q_max_ft",
-              "h_deploy_q_min_ft", "G", "extremals", "pontryagin_agreement", "wall_s"):
+    for k in ("method", "gamma0_deg", "t_sep_s", "t_cd_s", "threshold_g", "q_max_psf", "q_min_psf", "h_deploy_q_max_ft",
+              "h_deploy_q_min_ft", "G", "all_pass", "certified", "certification", "methods", "wall_s"):
         assert k in d
+    assert d["method"] == "paper" and d["certified"] is False and isinstance(d["all_pass"], bool)
+    pm = d["methods"]["paper"]
     for s in ("max", "min"):
-        assert d["extremals"][s]["before"] in ("max", "min", "mixed")
-        assert d["extremals"][s]["after"] in ("max", "min", "mixed")
+        assert pm["extremals"][s]["before"] in ("max", "min", "mixed")
+        assert pm["extremals"][s]["after"] in ("max", "min", "mixed")
+    # per-phase Pontryagin agreement: after separation the paper's structure holds
+    assert pm["pontryagin_agreement"]["boundary_max"]["after_separation"] > 0.99
+    # the top level is the chosen design and the worst case its histories give (never milder than
+    # the paper structure's own numbers)
+    assert d["q_max_psf"] >= pm["q_max_psf"] - 0.5 and d["q_min_psf"] <= pm["q_min_psf"] + 0.5
     doc = designfile.load_design(out, load_mission())
     assert doc["timer"]["t_sep_s"] == pytest.approx(d["t_sep_s"])
+    assert worstcase.verify_design(load_mission(), doc, str(out))["all_pass"] is d["all_pass"]
+
+
+@pytest.mark.parametrize("args,option", [(["--window-psf", "2400", "800"], "--window-psf"),
+                                         (["--window-psf", "nan", "2400"], "--window-psf")])
+def test_cli_bad_window_refused_at_once(args, option, tmp_path):
+    out = tmp_path / "d.json"
+    r = _cli(*args, "--out", str(out), timeout=30)
+    assert r.returncode == 2 and option in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_cli_out_directory_refused_before_work(tmp_path):
+    r = _cli("--out", str(tmp_path), timeout=30)
+    assert r.returncode == 2 and "--out" in r.stderr and "Traceback" not in r.stderr
