@@ -1,0 +1,182 @@
+"""The certified design: the outer problem sees the certified inner optimum at every step.
+
+Outer problem over z = (gamma0_deg, t_sep_s, t_cd_s) (threshold fixed): the objective of
+``outer.objective_value`` (G by default) of the inner worst cases q_max(z), q_min(z), subject to
+    h_deploy(z) - h_min >= 0            for both worst-case histories,
+    t_sep - delay(z) >= 0               separation after peak q on both worst-case histories,
+    gamma0, t_cd within their bounds.
+The inner worst cases are solved at every outer iterate (warm-started from the previous iterate)
+by an inner solver returning :class:`InnerPoint` per sense, with the parametric sensitivity
+dq*/dz of the optimum (envelope theorem: the derivative of the Lagrangian in z at the fixed
+optimal control and multipliers, not finite differences of noisy re-solves). SLSQP (scipy).
+The answer is certified afterwards (``optimize._certify``: optimal control + independent search
++ every other method, re-flown).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from nrv_sim import units as u
+
+from .core import Design, Stats, Timer
+from .outer import objective_value
+
+SCALE_PSF = 1000.0
+
+
+@dataclass
+class InnerPoint:
+    sense: str
+    q_pa: float
+    altitude_m: float
+    dq_dz: np.ndarray                 # d q* / d (gamma0_deg, t_sep_s, t_cd_s) [Pa per deg, s, s]
+    dh_dz: np.ndarray                 # d h_deploy / d z along the fixed optimal control [m per deg, s, s]
+    delay_s: float                    # arming to peak q on this history
+    history: object                   # an nrv_sim.history.History (one lane)
+    adversary: dict = field(default_factory=dict)
+    warm: object = None               # whatever the inner solver warm-starts from
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
+class CertifiedDesignResult:
+    design: Design
+    points: dict                      # sense -> InnerPoint at the optimum
+    value: float
+    G: float
+    active: list
+    success: bool
+    message: str
+    iterations: int
+    evaluations: int
+    trace: list
+    wall_s: float
+
+
+def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> CertifiedDesignResult:
+    """SLSQP over z with the inner optimum re-solved (warm) at every new z.
+
+    ``inner_fn(design, warm) -> {"max": InnerPoint, "min": InnerPoint}``; ``opt`` an
+    ``outer.OuterOptions`` (objective, q_d, window, bounds, h_min_ft, maxiter)."""
+    t0 = time.perf_counter()
+    cache, trace = {}, []
+    warm = {"w": None}
+    h_min_m = u.ft_to_m(opt.h_min_ft) + m.criteria.ground_altitude_m
+    qd = opt.q_d_psf
+
+    def ev(z):
+        k = tuple(np.round(np.asarray(z, float), 10))
+        if k not in cache:
+            d = Design(float(z[0]), float(z[1]), float(z[2]), opt.threshold_g)
+            pts = inner_fn(d, warm["w"])
+            warm["w"] = {s: p.warm for s, p in pts.items()}
+            cache[k] = pts
+            qx, qn = u.pa_to_psf(pts["max"].q_pa), u.pa_to_psf(pts["min"].q_pa)
+            trace.append({"z": [float(x) for x in z], "q_max_psf": qx, "q_min_psf": qn,
+                          "G": (qx - qd) ** 2 + (qn - qd) ** 2,
+                          "h_ft": [u.m_to_ft(pts[s].altitude_m) for s in ("max", "min")]})
+            if progress:
+                progress(f"certified outer: gamma0 {z[0]:.3f} t_sep {z[1]:.3f} t_cd {z[2]:.3f} -> "
+                         f"q {qn:.1f}..{qx:.1f} psf")
+        return cache[k]
+
+    def q_and_grad(z):
+        p = ev(z)
+        qx, qn = u.pa_to_psf(p["max"].q_pa), u.pa_to_psf(p["min"].q_pa)
+        gx, gn = u.pa_to_psf(np.asarray(p["max"].dq_dz)), u.pa_to_psf(np.asarray(p["min"].dq_dz))
+        return qx, qn, gx, gn
+
+    def fun(z):
+        qx, qn, _, _ = q_and_grad(z)
+        return objective_value(opt, qx, qn) / (SCALE_PSF ** 2 if opt.objective == "G" else SCALE_PSF) \
+            * (-1.0 if opt.objective == "margin" else 1.0)
+
+    def jac(z):
+        qx, qn, gx, gn = q_and_grad(z)
+        if opt.objective == "G":
+            return (2 * (qx - qd) * gx + 2 * (qn - qd) * gn) / SCALE_PSF ** 2
+        lo_w, hi_w = opt.window_psf
+        if opt.objective == "minimax":         # subgradient of max(q_max - qd, qd - q_min)
+            return (gx if qx - qd >= qd - qn else -gn) / SCALE_PSF
+        return -((gn if qn - lo_w <= hi_w - qx else -gx)) / SCALE_PSF      # margin (maximised)
+
+    cons = []
+    for s in ("max", "min"):
+        cons.append({"type": "ineq", "fun": lambda z, s=s: (ev(z)[s].altitude_m - h_min_m) / 100.0,
+                     "jac": lambda z, s=s: np.asarray(ev(z)[s].dh_dz, float) / 100.0})
+        cons.append({"type": "ineq", "fun": lambda z, s=s: z[1] - ev(z)[s].delay_s,
+                     "jac": lambda z, s=s: np.array([0.0, 1.0, 0.0])})
+    bounds = [opt.gamma0_bounds_deg, opt.t_sep_bounds_s, opt.t_cd_bounds_s]
+    z0 = np.array([start.gamma0_deg, start.t_sep_s, start.t_cd_s], float)
+    with Timer("certified_outer"):
+        r = minimize(fun, z0, jac=jac, method="SLSQP", bounds=bounds, constraints=cons,
+                     options={"maxiter": opt.maxiter, "ftol": 1e-9})
+    z = np.clip(r.x, [b[0] for b in bounds], [b[1] for b in bounds])
+    # the answer is the best FEASIBLE point seen (SLSQP's last iterate may not be)
+    feas = [t for t in trace if _feasible(t, cache, h_min_m)]
+    if feas:
+        key = lambda t: objective_value(opt, t["q_max_psf"], t["q_min_psf"])  # noqa: E731
+        best = (max if opt.objective == "margin" else min)(feas, key=key)
+        z = np.array(best["z"])
+    pts = ev(z)
+    d = Design(float(z[0]), float(z[1]), float(z[2]), opt.threshold_g)
+    qx, qn = u.pa_to_psf(pts["max"].q_pa), u.pa_to_psf(pts["min"].q_pa)
+    active = []
+    lo, hi = opt.gamma0_bounds_deg
+    if abs(z[0] - lo) < 1e-6 or abs(z[0] - hi) < 1e-6:
+        active.append(f"gamma0 = {z[0]:g} deg (bound)")
+    for s in ("max", "min"):
+        if pts[s].altitude_m - h_min_m < 1.0:
+            active.append(f"h_deploy(q_{s}) = {opt.h_min_ft:g} ft")
+        if z[1] - pts[s].delay_s < 1e-3:
+            active.append(f"t_sep = arming-to-peak-q delay of the q_{s} worst case")
+    Stats.phases.setdefault("certified_outer_wall", 0.0)
+    return CertifiedDesignResult(d, pts, objective_value(opt, qx, qn), (qx - qd) ** 2 + (qn - qd) ** 2, active,
+                                 bool(r.success), str(r.message), int(r.nit), len(cache), trace,
+                                 time.perf_counter() - t0)
+
+
+def _feasible(t, cache, h_min_m):
+    k = tuple(np.round(np.asarray(t["z"], float), 10))
+    p = cache[k]
+    return all(p[s].altitude_m - h_min_m >= -0.5 and t["z"][1] - p[s].delay_s >= -1e-3 for s in ("max", "min"))
+
+
+STEP = np.array([0.01, 0.005, 0.005])          # central-difference steps (deg, s, s)
+
+
+def fixed_history_points(m, design: Design, items, rtol=1e-9, late_sep_s=6.0):
+    """InnerPoints of fixed histories: q, h and their z-derivatives by central differences of the
+    re-flown FIXED history (at a fixed optimal control this is the envelope-theorem derivative of
+    q*), and the arming-to-peak-q delay (history flown with a late separation).
+
+    ``items``: list of (sense, history, adversary). One batch for everything."""
+    from .history_ext import stack
+    from .core import fly
+    from .worstcase import fly_args
+    z = np.array([design.gamma0_deg, design.t_sep_s, design.t_cd_s])
+    pts = [z] + [z + s * e for s, e in zip(STEP, np.eye(3))] + [z - s * e for s, e in zip(STEP, np.eye(3))]
+    hs, advs, zs = [], [], []
+    for _, h, a in items:
+        for p in pts:
+            hs.append(h), advs.append(a), zs.append(p)
+        hs.append(h), advs.append(a), zs.append(np.array([z[0], late_sep_s, 0.01]))
+    kw = fly_args(m, design, advs)
+    zz = np.array(zs)
+    kw["gamma0_deg"] = zz[:, 0] + (kw["gamma0_deg"] - design.gamma0_deg)
+    kw["t_sep_s"], kw["t_cd_s"] = zz[:, 1], zz[:, 2]
+    fl = fly(m, stack(hs), rtol=rtol, stop="chute", **kw)
+    q = fl.ev_state["chute_deploy"]["q_pa"]
+    h = fl.ev_state["chute_deploy"]["altitude_m"]
+    delay = fl.ev_t["peak_q"] - fl.ev_t["armed"]
+    out = []
+    for k, (sense, hist, adv) in enumerate(items):
+        o = 8 * k
+        qq, hh = q[o:o + 7], h[o:o + 7]
+        out.append(InnerPoint(sense, float(qq[0]), float(hh[0]), (qq[1:4] - qq[4:7]) / (2 * STEP),
+                              (hh[1:4] - hh[4:7]) / (2 * STEP), float(delay[o + 7]), hist, dict(adv)))
+    return out
