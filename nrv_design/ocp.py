@@ -703,7 +703,7 @@ def write_step_csv(path, res: OcpResult, merge_tol=1e-12) -> Path:
              f"# events_s: arming={res.t_arm_s:.12g} separation={res.t_sep_s:.12g} deployment={res.t_deploy_s:.12g}",
              "t_s,ca_fraction"]
     for i in keep:
-        lines.append(f"{t[i]!r},{min(max(float(f[i]), 0.0), 1.0)!r}")
+        lines.append(f"{float(t[i]):.17g},{min(max(float(f[i]), 0.0), 1.0):.17g}")
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text("\n".join(lines) + "\n")
     tmp.replace(path)

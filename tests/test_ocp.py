@@ -1,0 +1,150 @@
+"""The inner problems as multi-phase OCPs (nrv_design.ocp): re-fly, constraint, riding history,
+envelope sensitivities, adversary parameters, step-table CSV."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from nrv_sim import units as u
+from nrv_sim.atmosphere import Atmosphere
+from nrv_sim.config import DEFAULT_MISSION, load_mission
+from nrv_sim.errors import InputError
+from nrv_sim.history import BoundSelect
+
+from nrv_design import ocp
+from nrv_design.core import Design, fly
+from nrv_design.ocp_starts import fly_riding
+
+DECOMP = Design(-27.57, 2.55, 8.19, 35.0)
+
+
+@pytest.fixture(scope="module")
+def m():
+    return load_mission(DEFAULT_MISSION)
+
+
+@pytest.fixture(scope="module")
+def r_min(m):
+    return ocp.solve_inner_ocp(m, DECOMP, "min", starts=("paper", "riding", "random:1"))
+
+
+@pytest.fixture(scope="module")
+def r_max(m):
+    return ocp.solve_inner_ocp(m, DECOMP, "max", starts=("paper", "bangbang"))
+
+
+def test_model_atmosphere_is_the_1962_standard(m):
+    M = ocp.Model(m, "linear")
+    h = np.linspace(0.0, 32000.0, 97)
+    rho, a, mu = Atmosphere().density_sound_viscosity(h)
+    got = np.array([[float(v) for v in M.f_atm(x)] for x in h])
+    assert np.max(np.abs(got[:, 0] / rho - 1)) < 1e-8
+    assert np.max(np.abs(got[:, 1] / a - 1)) < 1e-8
+    assert np.max(np.abs(got[:, 2] / mu - 1)) < 1e-8
+
+
+@pytest.mark.parametrize("sense", ["max", "min"])
+def test_refly_matches_and_arms_where_the_ocp_says(sense, r_min, r_max):
+    r = r_min if sense == "min" else r_max
+    assert r.kkt["success"]
+    assert r.kkt["inf_pr"] < 1e-8 and r.kkt["inf_du"] < 1e-8
+    assert abs(r.refly["gap_psf"]) < 0.1, r.refly
+    assert abs(r.refly["dt_arm_s"]) < 1e-3, r.refly
+    # the g-switch did not close early: before the OCP's arming instant A_x stayed below 35 g
+    assert r.refly["t_arm_s"] > r.t_arm_s - 1e-3
+    assert abs(r.refly["t_sep_s"] - r.t_sep_s) < 1e-3 and abs(r.refly["t_deploy_s"] - r.t_deploy_s) < 1e-3
+
+
+def test_multistart_keeps_the_best(r_min):
+    names = [s["name"] for s in r_min.starts]
+    assert {"paper", "riding", "random0"} <= set(names)
+    best = min(s["q_psf"] for s in r_min.starts if s["status"] == "Solve_Succeeded")
+    assert r_min.q_psf == pytest.approx(best, abs=1e-6)
+
+
+def test_riding_beats_paper_and_bangbang_but_not_the_ocp(m, r_min):
+    from nrv_design.bangbang import BBProblem, solve_bangbang
+    d = DECOMP
+    hold = np.linspace(1.5, 2.1, 7)
+    fl = fly_riding(m, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
+                    hold_s=hold)
+    q_ride = float(np.min(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"])))
+    paper = fly(m, BoundSelect("min", "max"), gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s,
+                threshold_g=d.threshold_g, rtol=1e-9)
+    q_paper = float(u.pa_to_psf(paper.ev_state["chute_deploy"]["q_pa"][0]))
+    bb = solve_bangbang(m, [BBProblem(d, "min")])[0]
+    assert q_ride < q_paper
+    assert q_ride < bb.q_psf
+    # the OCP is at least as extreme as the riding history, up to 0.1 %
+    assert q_ride >= r_min.q_psf * (1 - 1e-3), (q_ride, r_min.q_psf)
+    assert r_min.q_psf < bb.q_psf and r_min.q_psf < q_paper
+
+
+def test_qmax_at_least_bangbang_within_gap(r_max):
+    # bang-bang q_max at this design (docs/design.md: 2592.0 psf; the supremum is a jump arming,
+    # the OCP approaches it with a last phase-1 interval of tau_min)
+    assert r_max.q_psf > 2592.0 * (1 - 1e-3)
+    assert r_max.constrained_arc_s == [] or r_max.constrained_arc_s[-1][1] <= r_max.t_arm_s + 1e-9
+
+
+def test_constrained_arc_and_agreement(r_min):
+    arcs = r_min.constrained_arc_s
+    assert arcs, "q_min rides the arming constraint"
+    longest = max(arcs, key=lambda a: a[1] - a[0])
+    assert longest[1] - longest[0] > 0.5
+    assert r_min.t_arm_s - 0.1 < longest[1] <= r_min.t_arm_s + 1e-9
+    assert all(nu > 0 for nu in r_min.path_multipliers["nu"])
+    ag = r_min.agreement
+    for k in ("agreement_phase1_before_arming", "agreement_phase2_armed_to_separation",
+              "agreement_phase3_separation_to_deployment"):
+        assert 0.95 <= ag[k] <= 1.0, (k, ag[k])
+
+
+def test_envelope_sensitivity_matches_finite_differences(m, r_min):
+    d = DECOMP
+    for field, h, key in (("gamma0_deg", 0.01, "dq_dgamma0_psf_per_deg"), ("t_cd_s", 0.005, "dq_dt_cd_psf_per_s"),
+                          ("t_sep_s", 0.005, "dq_dt_sep_psf_per_s")):
+        qp = ocp.solve_inner_ocp(m, dataclasses.replace(d, **{field: getattr(d, field) + h}), "min", warm=r_min,
+                                 refly=False).q_psf
+        qm = ocp.solve_inner_ocp(m, dataclasses.replace(d, **{field: getattr(d, field) - h}), "min", warm=r_min,
+                                 refly=False).q_psf
+        fd = (qp - qm) / (2 * h)
+        assert r_min.sensitivity[key] == pytest.approx(fd, rel=0.02, abs=0.05), (key, fd)
+
+
+def test_adversary_parameters_widen_and_refly(m, r_min):
+    unc = {"density": 0.05, "clock_ppm": 1000.0, "threshold_g": 1.0, "v0": 10.0}
+    r = ocp.solve_inner_ocp(m, DECOMP, "min", corners=unc, warm=r_min)
+    assert r.kkt["success"]
+    assert r.q_psf < r_min.q_psf - 1.0
+    a = r.adversary
+    assert 0.95 - 1e-7 <= a["density_scale"] <= 1.05 + 1e-7
+    assert abs(a["threshold_offset_g"]) <= 1.0 + 1e-6 and abs(a["clock_drift_ppm"]) <= 1000.0 + 1e-3
+    # the re-fly applies the same adversary (density scale, V0, timer drift and threshold offset)
+    assert abs(r.refly["gap_psf"]) < 0.1, r.refly
+    assert abs(r.refly["dt_arm_s"]) < 1e-3
+
+
+def test_step_csv_roundtrip(tmp_path, m, r_min):
+    p = ocp.write_step_csv(tmp_path / "q_min.csv", r_min)
+    text = p.read_text()
+    assert "# nrv-ca-steps: 1" in text and "\nt_s,ca_fraction\n" in text
+    t = [float(l.split(",")[0]) for l in text.splitlines()[text.splitlines().index("t_s,ca_fraction") + 1:]]
+    assert np.all(np.diff(t) > 0)
+    h = ocp.read_step_csv(p)
+    d = DECOMP
+    fl = fly(m, h, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
+             rtol=1e-9)
+    assert float(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"][0])) == pytest.approx(r_min.refly["q_psf"], abs=1e-3)
+
+
+def test_bad_input_is_one_line_error(m, capsys):
+    with pytest.raises(InputError):
+        ocp.solve_inner_ocp(m, DECOMP, "sideways")
+    with pytest.raises(InputError):
+        ocp.solve_inner_ocp(m, DECOMP, "min", corners={"densty": 0.1})
+    assert ocp.main(["--t-sep-s", "-1", "--sense", "min"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "t_sep_s" in err[0]
