@@ -97,3 +97,45 @@ def bangbang_candidates(m, design: Design, progress=None):
     from .bangbang import BBProblem, solve_bangbang
     res = solve_bangbang(m, [BBProblem(design, "max"), BBProblem(design, "min")], progress=progress)
     return {r.problem.sense: [(r.history(), {}, {"switches_s": [float(x) for x in r.switches_s]})] for r in res}
+
+
+def corner_adversary(c: dict) -> dict:
+    """An uncertainty corner of nrv_design.outer.corners in the design file's adversary names."""
+    out = {}
+    for k, (name, f) in {"density": ("density_scale", lambda v: 1.0 + v), "mass": ("mass_scale", lambda v: 1.0 + v),
+                         "v0": ("velocity0_offset_mps", float), "gamma0": ("gamma0_offset_deg", float),
+                         "clock_ppm": ("clock_drift_ppm", float), "threshold_g": ("threshold_offset_g", float)}.items():
+        if c.get(k):
+            out[name] = f(c[k])
+    return out
+
+
+def certification_candidates(m, design: Design, have: dict, args, progress=None) -> dict:
+    """The optimal-control optimum at the design (unless the method already solved it there) and
+    the independent search, seeded with every history the other methods found."""
+    from .certify import build, search_worst_case
+    from .nested_certified import ocp_adversary
+    from .ocp import solve_both
+    out = {}
+    unc = {"density": args.density_unc, "mass": args.mass_unc, "v0": u.fps_to_mps(args.v0_unc_fps),
+           "gamma0": args.gamma0_unc_deg, "clock_ppm": args.clock_ppm, "threshold_g": args.threshold_unc_g}
+    corners = {k: v for k, v in unc.items() if v} or None
+    if "ocp" not in have:
+        if progress:
+            progress("certification: optimal-control inner problems (CasADi + IPOPT)")
+        t0 = time.perf_counter()
+        r = solve_both(m, design, corners=corners, refly=False)
+        out["ocp"] = {s: [(r[s].history(), ocp_adversary(r[s].adversary), {})] for s in ("max", "min")}
+        out["_ocp_results"] = r
+        out["_ocp_s"] = time.perf_counter() - t0
+    seeds = [h for per in list(have.values()) + [out.get("ocp", {})] for lst in per.values() for h, _, _ in lst]
+    if progress:
+        progress(f"certification: independent worst-case search (size {args.search_size}, seed {args.search_seed})")
+    t0 = time.perf_counter()
+    kw = {} if args.search_size is None else {"size": args.search_size}
+    sr = search_worst_case(m, design, sense="both", seed=args.search_seed, corners=corners, seeds_histories=seeds, **kw)
+    out["search"] = {s: [(build([sr.best(s)]), corner_adversary(sr.best(s).corner_dict), {"family": sr.best(s).family})]
+                     for s in ("max", "min")}
+    out["_search_result"] = sr
+    out["_search_s"] = time.perf_counter() - t0
+    return out

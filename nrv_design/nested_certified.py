@@ -174,9 +174,92 @@ def fixed_history_points(m, design: Design, items, rtol=1e-9, late_sep_s=6.0):
     h = fl.ev_state["chute_deploy"]["altitude_m"]
     delay = fl.ev_t["peak_q"] - fl.ev_t["armed"]
     out = []
+    ground = m.criteria.ground_altitude_m
     for k, (sense, hist, adv) in enumerate(items):
         o = 8 * k
-        qq, hh = q[o:o + 7], h[o:o + 7]
+        qq, hh = q[o:o + 7].copy(), h[o:o + 7].copy()
+        # a lane that lands before its chute opens deploys "below ground": infeasible for the
+        # altitude constraint, and q at deployment taken as 0 (the worst of all for q_min)
+        miss = ~np.isfinite(qq)
+        qq[miss], hh[miss] = 0.0, ground - 100.0
         out.append(InnerPoint(sense, float(qq[0]), float(hh[0]), (qq[1:4] - qq[4:7]) / (2 * STEP),
                               (hh[1:4] - hh[4:7]) / (2 * STEP), float(delay[o + 7]), hist, dict(adv)))
     return out
+
+
+def ocp_adversary(adv: dict) -> dict:
+    """The OCP's adversary parameters in the design file's names (nominal values left out)."""
+    names = {"density_scale": ("density_scale", 1.0), "mass_scale": ("mass_scale", 1.0),
+             "dv0_mps": ("velocity0_offset_mps", 0.0), "dgamma0_deg": ("gamma0_offset_deg", 0.0),
+             "clock_drift_ppm": ("clock_drift_ppm", 0.0), "threshold_offset_g": ("threshold_offset_g", 0.0)}
+    out = {}
+    for k, v in (adv or {}).items():
+        name, nom = names[k]
+        if abs(float(v) - nom) > 1e-12:
+            out[name] = float(v)
+    return out
+
+
+def ocp_inner(m, corners=None):
+    """Inner solver of the certified outer problem: both OCPs (warm-started from the previous
+    iterate), q* and its envelope sensitivity from the OCP; h, its derivative and the peak-q delay
+    from the exact-event re-flight of the optimal control (``fixed_history_points``)."""
+    from .ocp import solve_both
+
+    def inner(d, warm):
+        r = solve_both(m, d, corners=corners, warm=warm, refly=False)
+        items = [(s, r[s].history(), ocp_adversary(r[s].adversary)) for s in ("max", "min")]
+        pts = fixed_history_points(m, d, items)
+        out = {}
+        for p in pts:
+            sn = r[p.sense].sensitivity
+            p.dq_dz = u.psf_to_pa(np.array([sn["dq_dgamma0_psf_per_deg"], sn["dq_dt_sep_psf_per_s"],
+                                            sn["dq_dt_cd_psf_per_s"]]))
+            p.warm = r[p.sense]
+            p.extra = {"ocp_q_psf": r[p.sense].q_psf, "kkt": r[p.sense].kkt}
+            out[p.sense] = p
+        return out
+    return inner
+
+
+def solve_certified_design(m, args, progress):
+    """``optimize --method certified``: SLSQP on the certified inner optimum (optimal control) from
+    the paper's design point (or --gamma0-deg/--t-sep-s/--t-cd-s); result dict for optimize.run."""
+    from .optimize import _provenance
+    from .outer import OuterOptions
+    from .designfile import SCHEMA
+    unc = {"density": args.density_unc, "mass": args.mass_unc, "v0": u.fps_to_mps(args.v0_unc_fps),
+           "gamma0": args.gamma0_unc_deg, "clock_ppm": args.clock_ppm, "threshold_g": args.threshold_unc_g}
+    corners = {k: v for k, v in unc.items() if v} or None
+    opt = OuterOptions(objective=args.objective, q_d_psf=args.q_d_psf, window_psf=tuple(args.window_psf),
+                       gamma0_bounds_deg=tuple(args.gamma0_range_deg), t_cd_bounds_s=tuple(args.t_cd_range_s),
+                       h_min_ft=args.h_min_ft, threshold_g=args.threshold_g, maxiter=args.certified_maxiter)
+    start = Design(args.gamma0_deg, args.t_sep_s, args.t_cd_s, args.threshold_g)
+    progress("certified design: optimal-control inner problems at every outer iterate")
+    r = solve_outer_certified(m, start, ocp_inner(m, corners), opt=opt, progress=progress)
+    d = r.design
+    qx, qn = (u.pa_to_psf(r.points[s].q_pa) for s in ("max", "min"))
+    ocp_res = {s: r.points[s].warm for s in ("max", "min")}
+    summary = {"design": d.as_dict(), "q_max_psf": qx, "q_min_psf": qn, "G": r.G, "objective_value": r.value,
+               "h_deploy_q_max_ft": u.m_to_ft(r.points["max"].altitude_m),
+               "h_deploy_q_min_ft": u.m_to_ft(r.points["min"].altitude_m),
+               "active_constraints": r.active, "corners": corners or {},
+               "slsqp": {"success": r.success, "message": r.message, "iterations": r.iterations,
+                         "inner_solves": r.evaluations},
+               "ocp": {s: _ocp_summary(ocp_res[s]) for s in ("max", "min")},
+               "trace": r.trace}
+    doc = {"schema": SCHEMA, "method": "certified",
+           "timer": {"threshold_g": d.threshold_g, "t_sep_s": d.t_sep_s, "t_cd_s": d.t_cd_s},
+           "gamma0_deg": d.gamma0_deg, "objective": args.objective, "G": r.G,
+           "active_constraints": r.active, "verification": {"certified_outer": summary},
+           "provenance": _provenance(m, args)}
+    cands = {"ocp": {s: [(r.points[s].history, r.points[s].adversary, {})] for s in ("max", "min")}}
+    return {"doc": doc, "design": d, "candidates": cands, "ocp": ocp_res, "method_summary": summary,
+            "certified_outer": r}
+
+
+def _ocp_summary(o) -> dict:
+    return {"q_psf": o.q_psf, "t_arm_s": o.t_arm_s, "t_sep_s": o.t_sep_s, "t_deploy_s": o.t_deploy_s,
+            "constrained_arc_s": o.constrained_arc_s, "arming_multiplier": o.arming_multiplier,
+            "kkt": o.kkt, "agreement": o.agreement, "sensitivity": o.sensitivity, "adversary": o.adversary,
+            "solve_s": o.solve_s}

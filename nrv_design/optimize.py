@@ -46,6 +46,11 @@ def build_parser():
                         "at the end (unless --no-certify) and the design file carries its worst-case histories")
     g.add_argument("--no-certify", action="store_true",
                    help="do not certify the chosen design (the prediction is then the method's own, not certified)")
+    g.add_argument("--search-size", type=int, default=None,
+                   help="histories the certification's independent search flies (default: its own default)")
+    g.add_argument("--search-seed", type=int, default=0, help="seed of the certification search (default 0)")
+    g.add_argument("--certified-maxiter", type=int, default=15,
+                   help="SLSQP iterations of --method certified (default 15)")
     g.add_argument("--bangbang-candidates", action="store_true",
                    help="add the bang-bang switch-time extremals (~5 s) to the certification's candidates")
     g = p.add_argument_group("mission and starting point")
@@ -139,6 +144,10 @@ def _check(args):
             bad("--" + k.replace("_", "-"), v, "must be finite and >= 0")
     if args.density_unc >= 0.5 or args.mass_unc >= 0.5:
         bad("--density-unc/--mass-unc", max(args.density_unc, args.mass_unc), "must be < 0.5")
+    if args.search_size is not None and not (100 <= args.search_size <= 10_000_000):
+        bad("--search-size", args.search_size, "must be in [100, 10000000]")
+    if args.certified_maxiter < 1:
+        bad("--certified-maxiter", args.certified_maxiter, "must be >= 1")
     lo, hi = args.window_psf
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
         bad("--window-psf", [lo, hi], "need finite 0 <= LO < HI [psf]")
@@ -212,9 +221,14 @@ def _certify(args, m, res, progress):
         cands["bang_bang"] = C.bangbang_candidates(m, d, progress)
     for meth, per in (res.get("candidates") or {}).items():
         cands[meth] = per
+    extra = {}
     if not args.no_certify:
-        cands.update(C.certification_candidates(m, d, cands, args, progress))
+        more = C.certification_candidates(m, d, cands, args, progress)
+        extra = {k: more.pop(k) for k in list(more) if k.startswith("_")}
+        cands.update(more)
     cert = C.certify_at(m, d, cands, progress=progress)
+    cert.phase_s.update({k[1:]: v for k, v in extra.items() if k.endswith("_s")})
+    res["certification_extra"] = extra
     methods = sorted(cert.by_method)
     certified = not args.no_certify
     source = ("certified: most extreme of " if certified else "NOT certified (--no-certify): most extreme of ") \
@@ -459,6 +473,28 @@ def report(r) -> str:
     L.append(f"design file: {r['path']}")
     L.append(f"trajectories flown {Stats.trajectories} in {Stats.batches} batches; phases: "
              + ", ".join(f"{k} {v:.2f} s" for k, v in Stats.phases.items()) + f"; wall {r['wall_s']:.2f} s")
+    return "\n".join(L)
+
+
+def _certified_report(r) -> str:
+    s = r["method_summary"]
+    d = s["design"]
+    L = ["== Certified design (the outer problem sees the optimal-control worst case at every step) =="]
+    L.append(f"  gamma0 {d['gamma0_deg']:.3f} deg, t_sep {d['t_sep_s']:.3f} s after A_x = {d['threshold_g']:g} g, "
+             f"t_cd {d['t_cd_s']:.3f} s after separation")
+    L.append(f"  optimal-control worst case: q {s['q_min_psf']:.1f}..{s['q_max_psf']:.1f} psf, G {s['G']:.4g} psf^2; "
+             f"deployment {s['h_deploy_q_max_ft']:.0f} / {s['h_deploy_q_min_ft']:.0f} ft")
+    L.append("  active constraints: " + (", ".join(s["active_constraints"]) or "none"))
+    sl = s["slsqp"]
+    L.append(f"  SLSQP: {sl['message']} ({sl['iterations']} iterations, {sl['inner_solves']} inner solves)")
+    for sense in ("max", "min"):
+        o = s["ocp"][sense]
+        arc = ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in o["constrained_arc_s"]) or "none"
+        ag = ", ".join(f"{k.replace('agreement_', '')} {100 * v:.1f} %" for k, v in o["agreement"].items()
+                       if isinstance(v, (int, float)))
+        L.append(f"  q_{sense}: IPOPT {o['kkt'].get('return_status')}, inf_pr {o['kkt'].get('inf_pr', float('nan')):.1e}, "
+                 f"inf_du {o['kkt'].get('inf_du', float('nan')):.1e}; A_x <= threshold active on {arc} s; "
+                 f"arming {o['t_arm_s']:.3f} s; costate agreement {ag}")
     return "\n".join(L)
 
 
