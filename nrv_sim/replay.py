@@ -88,19 +88,26 @@ def _check(args) -> None:
         v = getattr(args, name)
         if v != v or v in (float("inf"), float("-inf")):
             raise InputError(None, "--" + name.replace("_", "-"), v, "not finite")
-    if not args.rate > 0:
-        raise InputError(None, "--rate", args.rate, "must be > 0")
+    if not 0.01 <= args.rate <= 1000:
+        raise InputError(None, "--rate", args.rate, "out of range [0.01, 1000] (x recorded speed)")
     if args.start_offset < 0:
         raise InputError(None, "--start-offset", args.start_offset, "must be >= 0")
-    if args.clock is not None and not args.clock > 0:
-        raise InputError(None, "--clock", args.clock, "must be > 0 Hz")
-    if args.duration is not None and not args.duration > 0:
-        raise InputError(None, "--duration", args.duration, "must be > 0")
+    if args.clock is not None and not 1 <= args.clock <= 1000:
+        raise InputError(None, "--clock", args.clock, "out of range [1, 1000] Hz")
+    if args.duration is not None and not (args.duration > 0 and args.duration != float("inf")):
+        raise InputError(None, "--duration", args.duration, "must be a finite number > 0 s")
 
 
 def cmd_replay(args) -> int:
     _check(args)
     reader = BagReader(args.bag)
+    from nrv_sim.bagio import check
+    if args.start_offset * 1e9 > reader.duration_ns:
+        raise InputError(None, "--start-offset", args.start_offset,
+                         f"beyond the end of the bag (it lasts {reader.duration_ns / 1e9:g} s)")
+    damage = [p for p in check(args.bag).problems if "corrupt" in p or "unreadable (" in p]
+    if damage:      # refuse before any node starts (nrv check shows the same lines)
+        raise BagError(args.bag, "damaged bag: " + "; ".join(damage)[:300] + " (`nrv salvage` recovers the rest)")
     if any(t.startswith("nrv_msgs/") for t in reader.types.values()):
         from nrv_sim import ros_common as rc
         rc.default_ros_env()
@@ -233,7 +240,8 @@ def _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, 
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="nrv replay", description=__doc__.split("\n\n")[0])
+    from nrv_sim.errors import ArgumentParser
+    ap = ArgumentParser(prog="nrv replay", description=__doc__.split("\n\n")[0])
     add_arguments(ap)
     args = ap.parse_args(argv)
     try:
