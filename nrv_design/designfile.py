@@ -11,6 +11,7 @@ import json
 import math
 from pathlib import Path
 
+from nrv_sim.config import check_entry_angle
 from nrv_sim.errors import InputError
 from nrv_sim.outputs import write_text
 
@@ -78,7 +79,7 @@ def load_design(path, mission=None) -> dict:
     _num(path, doc, "timer.threshold_g", 5, 100)
     _num(path, doc, "timer.t_sep_s", 0, 60)
     _num(path, doc, "timer.t_cd_s", 0.001, 300)
-    _num(path, doc, "gamma0_deg", -90, 0)
+    check_entry_angle(doc.get("gamma0_deg"), path, "gamma0_deg")
     if not isinstance(doc.get("predicted"), dict):
         raise InputError(path, "predicted", doc.get("predicted"), "missing required object")
     for k in ("q_max_psf", "q_min_psf", "q_max_pa", "q_min_pa"):

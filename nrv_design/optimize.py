@@ -8,7 +8,6 @@ file (out/design.json). ``--json`` prints a machine-readable result (docs/design
 """
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import json
 import math
@@ -18,7 +17,8 @@ import time
 from pathlib import Path
 
 from nrv_sim import units as u
-from nrv_sim.errors import InputError, run_cli
+from nrv_sim.config import check_entry_angle
+from nrv_sim.errors import ArgumentParser, InputError, run_cli
 
 from .core import PAPER, Design, Progress, Stats, Timer
 
@@ -27,14 +27,8 @@ PAPER_TABLE3 = {"gamma0_deg": -27.55, "t_sep_s": 2.5, "t_cd_s": 8.14, "q_max_psf
                 "h_deploy_ft": 6000.0}
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        sys.stderr.write(f"nrv_design.optimize: error: {message}\n")
-        sys.exit(2)
-
-
 def build_parser():
-    p = _Parser(prog="python -m nrv_design.optimize",
+    p = ArgumentParser(prog="python -m nrv_design.optimize",
                 description="Min-max design of the NRV timer settings (separation t_sep after the "
                             "A_x threshold, chute t_cd after separation) and entry angle gamma0 against "
                             "worst-case C_A histories inside the aero-table bounds.")
@@ -115,8 +109,7 @@ def build_parser():
 def _check(args):
     def bad(name, v, why):
         raise InputError("command line", name, v, why)
-    if not -90 < args.gamma0_deg < 0:
-        bad("--gamma0-deg", args.gamma0_deg, "must be in (-90, 0)")
+    check_entry_angle(args.gamma0_deg, "command line", "--gamma0-deg")
     lo, hi = args.gamma0_range_deg
     if not (-90 < lo < hi < 0):
         bad("--gamma0-range-deg", [lo, hi], "need -90 < LO < HI < 0")
@@ -142,6 +135,8 @@ def _check(args):
         v = getattr(args, k)
         if not (math.isfinite(v) and v >= 0):
             bad("--" + k.replace("_", "-"), v, "must be finite and >= 0")
+    if args.threshold_unc_g > 20.0:
+        bad("--threshold-unc-g", args.threshold_unc_g, "must be <= 20 g (the g-switch's threshold-offset range)")
     if args.density_unc >= 0.5 or args.mass_unc >= 0.5:
         bad("--density-unc/--mass-unc", max(args.density_unc, args.mass_unc), "must be < 0.5")
     if args.search_size is not None and not (100 <= args.search_size <= 10_000_000):
@@ -161,7 +156,11 @@ def _check(args):
 def check_output_path(option, path):
     """Before any work: the design file must be a regular file (or not exist yet) in a directory we
     may create and write."""
+    from nrv_sim.outputs import check_target
     p = Path(path)
+    if p.parent.is_dir():
+        check_target(path, option)       # a device, a directory, an unwritable place: refused
+        return
     if p.exists() and not p.is_file():
         raise InputError("command line", option, str(path), "exists and is not a regular file")
     parent = p.parent
