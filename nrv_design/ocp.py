@@ -275,7 +275,7 @@ _CACHE: dict = {}
 
 
 def _nlp(mission, opt: OcpOptions, interp: str) -> _Nlp:
-    key = (id(mission), opt.key(), interp)
+    key = (mission.data_hash(), mission.initial, opt.key(), interp)
     if key not in _CACHE:
         _CACHE[key] = _Nlp(mission, opt, interp)
     return _CACHE[key]
@@ -330,6 +330,13 @@ def _start_histories(m, d: Design, sense, names, seed=0):
                                      [[0.3 if sense == "max" else 1.3, 0.0, 0.0]])))
         elif nm == "bangbang":
             out.append((nm, "bangbang"))
+        elif nm == "bangbang_solved":        # nrv_design.bangbang's optimised switch times (~2-5 s)
+            from .bangbang import BBProblem, solve_bangbang
+            out.append((nm, solve_bangbang(m, [BBProblem(d, sense)])[0].history()))
+        elif nm == "sin2_solved":            # nrv_design.inner's sin^2 optimum (Eq. 2-5, ~3 s)
+            from .inner import solve_inner
+            a = np.asarray(solve_inner(m, d).best[sense].a, float).ravel()
+            out.append((nm, Sin2Poly([a[:a.size // 2]], [a[a.size // 2:]])))
         elif nm == "riding":
             out.append((nm, "riding"))
         elif nm.startswith("random"):
@@ -337,7 +344,8 @@ def _start_histories(m, d: Design, sense, names, seed=0):
             for i in range(k):
                 out.append((f"random{i}", ("random", rng.uniform(0, 1, 8))))
         else:
-            raise InputError(None, "starts", nm, "unknown start (paper, sin2, bangbang, riding, random[:k])")
+            raise InputError(None, "starts", nm, "unknown start (paper, sin2, sin2_solved, bangbang, bangbang_solved, "
+                                                 "riding, random[:k])")
     return out
 
 
@@ -509,7 +517,7 @@ def solve_inner_ocp(mission, design, sense: str, *, corners: dict | None = None,
         sol_s, kkt_s = _run(nl_s, np.array(sol["x"]).ravel(), p, lbw, ubw)
         smooth = {"q_psf": _qpsf(sol_s, sense), "kkt": kkt_s}
         if refly:
-            smooth["refly_q_psf"] = _refly(mission, d, nl_s, sol_s, sense)["q_psf"]
+            smooth["refly_q_psf"] = _refly(mission, d, nl_s, sol_s, sense, corners)["q_psf"]
             smooth["refly_gap_psf"] = smooth["refly_q_psf"] - smooth["q_psf"]
         times["smooth_compare"] = time.perf_counter() - t1
     best_nlp = nl_t
@@ -521,7 +529,7 @@ def solve_inner_ocp(mission, design, sense: str, *, corners: dict | None = None,
     times["extract"] = time.perf_counter() - t1
     if refly:
         t1 = time.perf_counter()
-        res.refly = _refly(mission, d, best_nlp, sol, sense, res)
+        res.refly = _refly(mission, d, best_nlp, sol, sense, corners)
         times["refly"] = time.perf_counter() - t1
     if smooth:
         smooth["tabulated_minus_smooth_psf"] = res.q_psf - smooth["q_psf"]
@@ -539,6 +547,15 @@ def solve_both(mission, design, *, corners=None, warm: dict | None = None, **kw)
 def _qpsf(sol, sense):
     J = float(sol["f"])
     return u.pa_to_psf(J * Q_REF_PA * (1.0 if sense == "min" else -1.0))
+
+
+SNAP = 1e-6
+
+
+def _snap(Uv):
+    """The control in [0, 1], with IPOPT's interior values within SNAP of a bound put on the bound."""
+    Uv = np.clip(np.asarray(Uv, float), 0.0, 1.0)
+    return np.where(Uv < SNAP, 0.0, np.where(Uv > 1.0 - SNAP, 1.0, Uv))
 
 
 def _merge_arcs(t0s, t1s, tol=1e-9):
@@ -560,6 +577,8 @@ def _extract(nlp: _Nlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
     X = w[:nlp.nx].reshape(N + 1, 3) * X_SCALE
     Uv = w[nlp.iU]
     adv = w[nlp.iadv]
+    lo, hi = adversary_box(corners)
+    adv = np.clip(adv, lo, hi)      # IPOPT relaxes bounds by ~1e-8 (bound_relax_factor)
     dts = np.array(nlp.f_dt(w, p)).ravel()
     tk = np.r_[0.0, np.cumsum(dts)]
     i_arm, i_sep = n1 + 1, n1 + 1 + o.n2
@@ -604,6 +623,7 @@ def _extract(nlp: _Nlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
             "dq_dthreshold_psf_per_g": u.pa_to_psf(dq[3])}
     advd = {"density_scale": adv[0], "mass_scale": adv[1], "dv0_mps": adv[2], "dgamma0_deg": math.degrees(adv[3]),
             "clock_drift_ppm": adv[4], "threshold_offset_g": adv[5]}
+    Uv = _snap(Uv)
     fr = np.r_[Uv, Uv[-1]]
     return OcpResult(sense=sense, q_psf=u.pa_to_psf(q_pa), q_pa=q_pa, design=d.as_dict(), corners=dict(corners or {}),
                      adversary={k: float(v) for k, v in advd.items()}, t_s=tk, ca_fraction=fr,
@@ -661,7 +681,7 @@ def _agreement(nlp, X, Uv, lam, dts, tk, act_rows, rows, prm, zU, eps=1e-3):
     return out
 
 
-def _refly(m, d: Design, nlp: _Nlp, sol, sense, res: OcpResult | None = None) -> dict:
+def _refly(m, d: Design, nlp: _Nlp, sol, sense, corners=None) -> dict:
     """Fly the OCP's control (PiecewiseFraction on the OCP's node times) with the exact-event
     integrator at the OCP's adversary parameters; compare q and the event times."""
     from nrv_timers.core import HardwareModel
@@ -669,8 +689,8 @@ def _refly(m, d: Design, nlp: _Nlp, sol, sense, res: OcpResult | None = None) ->
     p = _pvec(d, sense)
     dts = np.array(nlp.f_dt(w, p)).ravel()
     tk = np.r_[0.0, np.cumsum(dts)]
-    Uv = w[nlp.iU]
-    adv = w[nlp.iadv]
+    Uv = _snap(w[nlp.iU])
+    adv = np.clip(w[nlp.iadv], *adversary_box(corners))
     hist = PiecewiseFraction(tk, Uv[None, :])
     hw = HardwareModel(clock_drift_ppm=float(adv[4]), threshold_offset_g=float(adv[5]))
     fl = fly(m, hist, gamma0_deg=d.gamma0_deg + math.degrees(adv[3]), t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s,
@@ -779,11 +799,11 @@ def main(argv=None) -> int:
                "gamma0": a.gamma0_unc_deg, "clock_ppm": a.clock_ppm, "threshold_g": a.threshold_unc_g}
         unc = {k: v for k, v in unc.items() if v}
         senses = ("max", "min") if a.sense == "both" else (a.sense,)
+        if a.csv_out and not Path(a.csv_out).is_dir():
+            raise InputError(None, "--csv-out", a.csv_out, "not a directory")
         out = {s: solve_inner_ocp(m, d, s, corners=unc) for s in senses}
         if a.csv_out:
             dd = Path(a.csv_out)
-            if not dd.is_dir():
-                raise InputError(None, "--csv-out", a.csv_out, "not a directory")
             for s, r in out.items():
                 write_step_csv(dd / f"ocp_q_{s}.csv", r)
         if a.json:

@@ -114,11 +114,11 @@ def test_envelope_sensitivity_matches_finite_differences(m, r_min):
         assert r_min.sensitivity[key] == pytest.approx(fd, rel=0.02, abs=0.05), (key, fd)
 
 
-def test_adversary_parameters_widen_and_refly(m, r_min):
+def test_adversary_parameters_widen_and_refly(m, r_max):
     unc = {"density": 0.05, "clock_ppm": 1000.0, "threshold_g": 1.0, "v0": 10.0}
-    r = ocp.solve_inner_ocp(m, DECOMP, "min", corners=unc, warm=r_min)
+    r = ocp.solve_inner_ocp(m, DECOMP, "max", corners=unc, warm=r_max)
     assert r.kkt["success"]
-    assert r.q_psf < r_min.q_psf - 1.0
+    assert r.q_psf > r_max.q_psf + 1.0
     a = r.adversary
     assert 0.95 - 1e-7 <= a["density_scale"] <= 1.05 + 1e-7
     assert abs(a["threshold_offset_g"]) <= 1.0 + 1e-6 and abs(a["clock_drift_ppm"]) <= 1000.0 + 1e-3
