@@ -106,7 +106,8 @@ class OcpResult:
     solve_s: dict                    # wall time per phase
     refly: dict                      # exact-event re-fly: q_psf, gap_psf, t_arm_s, dt_arm_s, ...
     smooth: dict = field(default_factory=dict)     # the B-spline (smooth-table) optimum and its re-fly
-    starts: list = field(default_factory=list)     # per start: name, q_psf (smooth), status
+    starts: list = field(default_factory=list)     # per start: name, q_psf, status, iterations
+    grid: dict = field(default_factory=dict)       # intervals per phase, last phase-1 interval tau_s, margin_g
     w: np.ndarray | None = None      # primal/dual solution (warm start)
     lam_x: np.ndarray | None = None
     lam_g: np.ndarray | None = None
@@ -625,11 +626,14 @@ def _extract(nlp: _Nlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
             "clock_drift_ppm": adv[4], "threshold_offset_g": adv[5]}
     Uv = _snap(Uv)
     fr = np.r_[Uv, Uv[-1]]
+    grid = {"intervals_phase1": n1 + 1, "intervals_phase2": o.n2, "intervals_phase3": o.n3,
+            "fine_window_s": o.fine1_s, "tau_s": float(dts[n1]), "margin_g": o.margin_g}
     return OcpResult(sense=sense, q_psf=u.pa_to_psf(q_pa), q_pa=q_pa, design=d.as_dict(), corners=dict(corners or {}),
                      adversary={k: float(v) for k, v in advd.items()}, t_s=tk, ca_fraction=fr,
                      t_arm_s=float(tk[i_arm]), t_sep_s=float(tk[i_sep]), t_deploy_s=float(tk[N]), states=states,
                      constrained_arc_s=arcs, path_multipliers=path_mult, arming_multiplier=arm_mult, kkt=kkt,
-                     agreement=agreement, sensitivity=sens, solve_s={}, refly={}, w=w, lam_x=lam_x, lam_g=lam_g)
+                     agreement=agreement, sensitivity=sens, solve_s={}, refly={}, grid=grid, w=w, lam_x=lam_x,
+                     lam_g=lam_g)
 
 
 def _agreement(nlp, X, Uv, lam, dts, tk, act_rows, rows, prm, zU, eps=1e-3):

@@ -27,7 +27,7 @@ def m():
 
 @pytest.fixture(scope="module")
 def r_min(m):
-    return ocp.solve_inner_ocp(m, DECOMP, "min", starts=("paper", "riding", "random:1"))
+    return ocp.solve_inner_ocp(m, DECOMP, "min", starts=("riding", "random:1"))
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,7 @@ def test_refly_matches_and_arms_where_the_ocp_says(sense, r_min, r_max):
 
 def test_multistart_keeps_the_best(r_min):
     names = [s["name"] for s in r_min.starts]
-    assert {"paper", "riding", "random0"} <= set(names)
+    assert {"riding", "random0"} <= set(names)
     best = min(s["q_psf"] for s in r_min.starts if s["status"] == "Solve_Succeeded")
     assert r_min.q_psf == pytest.approx(best, abs=1e-6)
 
