@@ -97,7 +97,7 @@ class OcpResult:
     t_sep_s: float                   # absolute event times (s since the start at 100 kft)
     t_deploy_s: float
     states: dict                     # per phase end: altitude_m, velocity_mps, flight_path_angle_rad, q_pa, ax_g
-    constrained_arc_s: list          # [[t0, t1], ...] where the path constraint is active (multiplier > 0)
+    constrained_arc_s: list          # [[t0, t1], ...] intervals where the path constraint is active
     path_multipliers: dict           # {"t_s": [...], "nu": [...]} per path row with nu > 0
     arming_multiplier: float
     kkt: dict                        # inf_pr, inf_du, iterations, return_status, success
@@ -563,7 +563,7 @@ def _merge_arcs(t0s, t1s, tol=1e-9):
     arcs = []
     for a, b in sorted(zip(t0s, t1s)):
         if arcs and a <= arcs[-1][1] + tol:
-            arcs[-1][1] = max(arcs[-1][1], b)
+            arcs[-1][1] = float(max(arcs[-1][1], b))
         else:
             arcs.append([float(a), float(b)])
     return arcs
@@ -598,8 +598,11 @@ def _extract(nlp: _Nlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
     kinds = nlp.kinds
     ip = np.nonzero(kinds == "path")[0]
     nu = lam_g[ip]
-    scale_nu = max(1e-12, np.max(np.abs(nu))) if nu.size else 1.0
-    act = nu > 1e-6 * max(scale_nu, 1e-3)
+    # active: the row sits on its bound (slack < 1e-6 g) with a multiplier above IPOPT's
+    # complementarity noise (1e-6 of the arming multiplier, which prices the same g units)
+    slack = -o.margin_g - np.array(sol["g"]).ravel()[ip]
+    arm_nu = abs(float(lam_g[np.nonzero(kinds == "arm")[0][0]]))
+    act = (slack < 1e-6) & (nu > 1e-6 * max(arm_nu, 1e-9))
     rows = nlp.path_rows
     t_rows = np.array([tk[k] for k, _ in rows])
     arcs_t0, arcs_t1 = [], []
