@@ -65,8 +65,8 @@ PHASE_NAMES = ("phase1_before_arming", "phase2_armed_to_separation", "phase3_sep
 @dataclass(frozen=True)
 class OcpOptions:
     n1_coarse: int = 12          # phase-1 intervals over its free-duration first part
-    n1_fine: int = 120           # intervals over the fixed-length part before arming (riding arc)
-    fine1_s: float = 1.8         # its length
+    n1_fine: int = 150           # intervals over the fixed-length part before arming (riding arc)
+    fine1_s: float = 1.5         # its length (the riding arcs found are ~1.25 s long)
     n2: int = 24                 # arming -> separation
     n3: int = 24                 # separation -> deployment
     sub1_coarse: int = 4         # RK4 substeps per interval
@@ -630,7 +630,8 @@ def _extract(nlp: _Nlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
     Uv = _snap(Uv)
     fr = np.r_[Uv, Uv[-1]]
     grid = {"intervals_phase1": n1 + 1, "intervals_phase2": o.n2, "intervals_phase3": o.n3,
-            "fine_window_s": o.fine1_s, "tau_s": float(dts[n1]), "margin_g": o.margin_g}
+            "fine_window_s": o.fine1_s, "fine_window_start_s": float(tk[o.n1_coarse]), "tau_s": float(dts[n1]),
+            "margin_g": o.margin_g}
     return OcpResult(sense=sense, q_psf=u.pa_to_psf(q_pa), q_pa=q_pa, design=d.as_dict(), corners=dict(corners or {}),
                      adversary={k: float(v) for k, v in advd.items()}, t_s=tk, ca_fraction=fr,
                      t_arm_s=float(tk[i_arm]), t_sep_s=float(tk[i_sep]), t_deploy_s=float(tk[N]), states=states,
@@ -711,7 +712,7 @@ def _refly(m, d: Design, nlp: _Nlp, sol, sense, corners=None) -> dict:
     return {"q_psf": q, "q_pa": u.psf_to_pa(q), "gap_psf": q - q_ocp, "t_arm_s": t_arm, "dt_arm_s": t_arm - t_arm_ocp,
             "t_sep_s": float(fl.ev_t["separation"][0]), "t_deploy_s": float(fl.ev_t["chute_deploy"][0]),
             "h_deploy_m": float(fl.ev_state["chute_deploy"]["altitude_m"][0]),
-            "max_ax_before_arming_g": float(fl.max_ax[0][0])}
+            "max_ax_full_vehicle_g": float(fl.max_ax[0][0])}
 
 
 # ----------------------------------------------------------------------------- step-table CSV

@@ -95,6 +95,7 @@ def test_constrained_arc_and_agreement(r_min):
     longest = max(arcs, key=lambda a: a[1] - a[0])
     assert longest[1] - longest[0] > 0.5
     assert r_min.t_arm_s - 0.1 < longest[1] <= r_min.t_arm_s + 1e-9
+    assert longest[0] > r_min.grid["fine_window_start_s"]       # the arc lies on the fine grid
     assert all(nu > 0 for nu in r_min.path_multipliers["nu"])
     ag = r_min.agreement
     for k in ("agreement_phase1_before_arming", "agreement_phase2_armed_to_separation",
@@ -137,7 +138,8 @@ def test_step_csv_roundtrip(tmp_path, m, r_min):
     d = DECOMP
     fl = fly(m, h, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
              rtol=1e-9)
-    assert float(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"][0])) == pytest.approx(r_min.refly["q_psf"], abs=1e-3)
+    # same history (merged equal steps change only the integrator's step sequence)
+    assert float(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"][0])) == pytest.approx(r_min.refly["q_psf"], abs=0.01)
 
 
 def test_bad_input_is_one_line_error(m, capsys):
