@@ -22,11 +22,13 @@ the exact-event integrator (:func:`nrv_design.core.fly`) re-flies; the differenc
 Solution strategy: multi-start (paper boundary structure, sin^2 (Eq. 2), bang-bang, the reviewer's
 riding history, random) on the tabulated model (CasADi linear interpolants = ``nrv_sim.aero``'s
 np.interp), the best kept; ``smooth_compare=True`` re-solves on smooth B-spline tables and re-flies
-that control to measure what the smoothing changes. A warm start (``warm=`` a previous result, at
-a nearby design) is one IPOPT solve with primal and dual warm start (a few iterations). Adversary parameters (``corners``, the
-meaning of ``nrv_design.optimize``'s ``--density-unc`` etc.) are static decision variables in
-their boxes: density scale 1 +/- d, mass scale 1 +/- d, V0 +/- dv [m/s], gamma0 +/- dg [deg],
-clock drift +/- ppm, threshold offset +/- dth [g].
+that control through the tabulated model to measure what the smoothing changes (on the riding
+arc the smooth tables' A_x is not the tabulated one, so a control that rides the smooth model's
+threshold can close the real switch early). A warm start (``warm=`` a previous result, at a
+nearby design) is one IPOPT solve with primal and dual warm start (a few iterations). Adversary
+parameters (``corners``, the meaning of ``nrv_design.optimize``'s ``--density-unc`` etc.) are
+static decision variables in their boxes: density scale 1 +/- d, mass scale 1 +/- d,
+V0 +/- dv [m/s], gamma0 +/- dg [deg], clock drift +/- ppm, threshold offset +/- dth [g].
 
 Outputs (:class:`OcpResult`): q, the history table, event times, states at phase ends, the
 constrained arc, multipliers, IPOPT's KKT residuals, per-phase Pontryagin agreement from the
@@ -44,7 +46,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import casadi as ca
@@ -797,6 +799,7 @@ def main(argv=None) -> int:
     ap.add_argument("--gamma0-unc-deg", type=float, default=0.0)
     ap.add_argument("--clock-ppm", type=float, default=0.0)
     ap.add_argument("--threshold-unc-g", type=float, default=0.0)
+    ap.add_argument("--smooth-compare", action="store_true", help="also solve on smooth B-spline tables and re-fly")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--csv-out", default=None, help="directory for ocp_q_max.csv / ocp_q_min.csv (step tables)")
 
@@ -809,7 +812,7 @@ def main(argv=None) -> int:
         senses = ("max", "min") if a.sense == "both" else (a.sense,)
         if a.csv_out and not Path(a.csv_out).is_dir():
             raise InputError(None, "--csv-out", a.csv_out, "not a directory")
-        out = {s: solve_inner_ocp(m, d, s, corners=unc) for s in senses}
+        out = {s: solve_inner_ocp(m, d, s, corners=unc, smooth_compare=a.smooth_compare) for s in senses}
         if a.csv_out:
             dd = Path(a.csv_out)
             for s, r in out.items():
