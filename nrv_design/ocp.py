@@ -22,11 +22,13 @@ the exact-event integrator (:func:`nrv_design.core.fly`) re-flies; the differenc
 Solution strategy: multi-start (paper boundary structure, sin^2 (Eq. 2), bang-bang, the reviewer's
 riding history, random) on the tabulated model (CasADi linear interpolants = ``nrv_sim.aero``'s
 np.interp), the best kept; ``smooth_compare=True`` re-solves on smooth B-spline tables and re-flies
-that control to measure what the smoothing changes. A warm start (``warm=`` a previous result, at
-a nearby design) is one IPOPT solve with primal and dual warm start (a few iterations). Adversary parameters (``corners``, the
-meaning of ``nrv_design.optimize``'s ``--density-unc`` etc.) are static decision variables in
-their boxes: density scale 1 +/- d, mass scale 1 +/- d, V0 +/- dv [m/s], gamma0 +/- dg [deg],
-clock drift +/- ppm, threshold offset +/- dth [g].
+that control through the tabulated model to measure what the smoothing changes (on the riding
+arc the smooth tables' A_x is not the tabulated one, so a control that rides the smooth model's
+threshold can close the real switch early). A warm start (``warm=`` a previous result, at a
+nearby design) is one IPOPT solve with primal and dual warm start (a few iterations). Adversary
+parameters (``corners``, the meaning of ``nrv_design.optimize``'s ``--density-unc`` etc.) are
+static decision variables in their boxes: density scale 1 +/- d, mass scale 1 +/- d,
+V0 +/- dv [m/s], gamma0 +/- dg [deg], clock drift +/- ppm, threshold offset +/- dth [g].
 
 Outputs (:class:`OcpResult`): q, the history table, event times, states at phase ends, the
 constrained arc, multipliers, IPOPT's KKT residuals, per-phase Pontryagin agreement from the
@@ -44,7 +46,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import casadi as ca
@@ -65,8 +67,8 @@ PHASE_NAMES = ("phase1_before_arming", "phase2_armed_to_separation", "phase3_sep
 @dataclass(frozen=True)
 class OcpOptions:
     n1_coarse: int = 12          # phase-1 intervals over its free-duration first part
-    n1_fine: int = 120           # intervals over the fixed-length part before arming (riding arc)
-    fine1_s: float = 1.8         # its length
+    n1_fine: int = 150           # intervals over the fixed-length part before arming (riding arc)
+    fine1_s: float = 1.5         # its length (the riding arcs found are ~1.25 s long)
     n2: int = 24                 # arming -> separation
     n3: int = 24                 # separation -> deployment
     sub1_coarse: int = 4         # RK4 substeps per interval
@@ -97,7 +99,7 @@ class OcpResult:
     t_sep_s: float                   # absolute event times (s since the start at 100 kft)
     t_deploy_s: float
     states: dict                     # per phase end: altitude_m, velocity_mps, flight_path_angle_rad, q_pa, ax_g
-    constrained_arc_s: list          # [[t0, t1], ...] where the path constraint is active (multiplier > 0)
+    constrained_arc_s: list          # [[t0, t1], ...] intervals where the path constraint is active
     path_multipliers: dict           # {"t_s": [...], "nu": [...]} per path row with nu > 0
     arming_multiplier: float
     kkt: dict                        # inf_pr, inf_du, iterations, return_status, success
@@ -106,7 +108,8 @@ class OcpResult:
     solve_s: dict                    # wall time per phase
     refly: dict                      # exact-event re-fly: q_psf, gap_psf, t_arm_s, dt_arm_s, ...
     smooth: dict = field(default_factory=dict)     # the B-spline (smooth-table) optimum and its re-fly
-    starts: list = field(default_factory=list)     # per start: name, q_psf (smooth), status
+    starts: list = field(default_factory=list)     # per start: name, q_psf, status, iterations
+    grid: dict = field(default_factory=dict)       # intervals per phase, last phase-1 interval tau_s, margin_g
     w: np.ndarray | None = None      # primal/dual solution (warm start)
     lam_x: np.ndarray | None = None
     lam_g: np.ndarray | None = None
@@ -275,7 +278,7 @@ _CACHE: dict = {}
 
 
 def _nlp(mission, opt: OcpOptions, interp: str) -> _Nlp:
-    key = (id(mission), opt.key(), interp)
+    key = (mission.data_hash(), mission.initial, opt.key(), interp)
     if key not in _CACHE:
         _CACHE[key] = _Nlp(mission, opt, interp)
     return _CACHE[key]
@@ -330,6 +333,13 @@ def _start_histories(m, d: Design, sense, names, seed=0):
                                      [[0.3 if sense == "max" else 1.3, 0.0, 0.0]])))
         elif nm == "bangbang":
             out.append((nm, "bangbang"))
+        elif nm == "bangbang_solved":        # nrv_design.bangbang's optimised switch times (~2-5 s)
+            from .bangbang import BBProblem, solve_bangbang
+            out.append((nm, solve_bangbang(m, [BBProblem(d, sense)])[0].history()))
+        elif nm == "sin2_solved":            # nrv_design.inner's sin^2 optimum (Eq. 2-5, ~3 s)
+            from .inner import solve_inner
+            a = np.asarray(solve_inner(m, d).best[sense].a, float).ravel()
+            out.append((nm, Sin2Poly([a[:a.size // 2]], [a[a.size // 2:]])))
         elif nm == "riding":
             out.append((nm, "riding"))
         elif nm.startswith("random"):
@@ -337,7 +347,8 @@ def _start_histories(m, d: Design, sense, names, seed=0):
             for i in range(k):
                 out.append((f"random{i}", ("random", rng.uniform(0, 1, 8))))
         else:
-            raise InputError(None, "starts", nm, "unknown start (paper, sin2, bangbang, riding, random[:k])")
+            raise InputError(None, "starts", nm, "unknown start (paper, sin2, sin2_solved, bangbang, bangbang_solved, "
+                                                 "riding, random[:k])")
     return out
 
 
@@ -509,7 +520,7 @@ def solve_inner_ocp(mission, design, sense: str, *, corners: dict | None = None,
         sol_s, kkt_s = _run(nl_s, np.array(sol["x"]).ravel(), p, lbw, ubw)
         smooth = {"q_psf": _qpsf(sol_s, sense), "kkt": kkt_s}
         if refly:
-            smooth["refly_q_psf"] = _refly(mission, d, nl_s, sol_s, sense)["q_psf"]
+            smooth["refly_q_psf"] = _refly(mission, d, nl_s, sol_s, sense, corners)["q_psf"]
             smooth["refly_gap_psf"] = smooth["refly_q_psf"] - smooth["q_psf"]
         times["smooth_compare"] = time.perf_counter() - t1
     best_nlp = nl_t
@@ -521,7 +532,7 @@ def solve_inner_ocp(mission, design, sense: str, *, corners: dict | None = None,
     times["extract"] = time.perf_counter() - t1
     if refly:
         t1 = time.perf_counter()
-        res.refly = _refly(mission, d, best_nlp, sol, sense, res)
+        res.refly = _refly(mission, d, best_nlp, sol, sense, corners)
         times["refly"] = time.perf_counter() - t1
     if smooth:
         smooth["tabulated_minus_smooth_psf"] = res.q_psf - smooth["q_psf"]
@@ -541,11 +552,20 @@ def _qpsf(sol, sense):
     return u.pa_to_psf(J * Q_REF_PA * (1.0 if sense == "min" else -1.0))
 
 
+SNAP = 1e-6
+
+
+def _snap(Uv):
+    """The control in [0, 1], with IPOPT's interior values within SNAP of a bound put on the bound."""
+    Uv = np.clip(np.asarray(Uv, float), 0.0, 1.0)
+    return np.where(Uv < SNAP, 0.0, np.where(Uv > 1.0 - SNAP, 1.0, Uv))
+
+
 def _merge_arcs(t0s, t1s, tol=1e-9):
     arcs = []
     for a, b in sorted(zip(t0s, t1s)):
         if arcs and a <= arcs[-1][1] + tol:
-            arcs[-1][1] = max(arcs[-1][1], b)
+            arcs[-1][1] = float(max(arcs[-1][1], b))
         else:
             arcs.append([float(a), float(b)])
     return arcs
@@ -560,6 +580,8 @@ def _extract(nlp: _Nlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
     X = w[:nlp.nx].reshape(N + 1, 3) * X_SCALE
     Uv = w[nlp.iU]
     adv = w[nlp.iadv]
+    lo, hi = adversary_box(corners)
+    adv = np.clip(adv, lo, hi)      # IPOPT relaxes bounds by ~1e-8 (bound_relax_factor)
     dts = np.array(nlp.f_dt(w, p)).ravel()
     tk = np.r_[0.0, np.cumsum(dts)]
     i_arm, i_sep = n1 + 1, n1 + 1 + o.n2
@@ -578,8 +600,11 @@ def _extract(nlp: _Nlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
     kinds = nlp.kinds
     ip = np.nonzero(kinds == "path")[0]
     nu = lam_g[ip]
-    scale_nu = max(1e-12, np.max(np.abs(nu))) if nu.size else 1.0
-    act = nu > 1e-6 * max(scale_nu, 1e-3)
+    # active: the row sits on its bound (slack < 1e-6 g) with a multiplier above IPOPT's
+    # complementarity noise (1e-6 of the arming multiplier, which prices the same g units)
+    slack = -o.margin_g - np.array(sol["g"]).ravel()[ip]
+    arm_nu = abs(float(lam_g[np.nonzero(kinds == "arm")[0][0]]))
+    act = (slack < 1e-6) & (nu > 1e-6 * max(arm_nu, 1e-9))
     rows = nlp.path_rows
     t_rows = np.array([tk[k] for k, _ in rows])
     arcs_t0, arcs_t1 = [], []
@@ -604,12 +629,17 @@ def _extract(nlp: _Nlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
             "dq_dthreshold_psf_per_g": u.pa_to_psf(dq[3])}
     advd = {"density_scale": adv[0], "mass_scale": adv[1], "dv0_mps": adv[2], "dgamma0_deg": math.degrees(adv[3]),
             "clock_drift_ppm": adv[4], "threshold_offset_g": adv[5]}
+    Uv = _snap(Uv)
     fr = np.r_[Uv, Uv[-1]]
+    grid = {"intervals_phase1": n1 + 1, "intervals_phase2": o.n2, "intervals_phase3": o.n3,
+            "fine_window_s": o.fine1_s, "fine_window_start_s": float(tk[o.n1_coarse]), "tau_s": float(dts[n1]),
+            "margin_g": o.margin_g}
     return OcpResult(sense=sense, q_psf=u.pa_to_psf(q_pa), q_pa=q_pa, design=d.as_dict(), corners=dict(corners or {}),
                      adversary={k: float(v) for k, v in advd.items()}, t_s=tk, ca_fraction=fr,
                      t_arm_s=float(tk[i_arm]), t_sep_s=float(tk[i_sep]), t_deploy_s=float(tk[N]), states=states,
                      constrained_arc_s=arcs, path_multipliers=path_mult, arming_multiplier=arm_mult, kkt=kkt,
-                     agreement=agreement, sensitivity=sens, solve_s={}, refly={}, w=w, lam_x=lam_x, lam_g=lam_g)
+                     agreement=agreement, sensitivity=sens, solve_s={}, refly={}, grid=grid, w=w, lam_x=lam_x,
+                     lam_g=lam_g)
 
 
 def _agreement(nlp, X, Uv, lam, dts, tk, act_rows, rows, prm, zU, eps=1e-3):
@@ -661,7 +691,7 @@ def _agreement(nlp, X, Uv, lam, dts, tk, act_rows, rows, prm, zU, eps=1e-3):
     return out
 
 
-def _refly(m, d: Design, nlp: _Nlp, sol, sense, res: OcpResult | None = None) -> dict:
+def _refly(m, d: Design, nlp: _Nlp, sol, sense, corners=None) -> dict:
     """Fly the OCP's control (PiecewiseFraction on the OCP's node times) with the exact-event
     integrator at the OCP's adversary parameters; compare q and the event times."""
     from nrv_timers.core import HardwareModel
@@ -669,8 +699,8 @@ def _refly(m, d: Design, nlp: _Nlp, sol, sense, res: OcpResult | None = None) ->
     p = _pvec(d, sense)
     dts = np.array(nlp.f_dt(w, p)).ravel()
     tk = np.r_[0.0, np.cumsum(dts)]
-    Uv = w[nlp.iU]
-    adv = w[nlp.iadv]
+    Uv = _snap(w[nlp.iU])
+    adv = np.clip(w[nlp.iadv], *adversary_box(corners))
     hist = PiecewiseFraction(tk, Uv[None, :])
     hw = HardwareModel(clock_drift_ppm=float(adv[4]), threshold_offset_g=float(adv[5]))
     fl = fly(m, hist, gamma0_deg=d.gamma0_deg + math.degrees(adv[3]), t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s,
@@ -684,7 +714,7 @@ def _refly(m, d: Design, nlp: _Nlp, sol, sense, res: OcpResult | None = None) ->
     return {"q_psf": q, "q_pa": u.psf_to_pa(q), "gap_psf": q - q_ocp, "t_arm_s": t_arm, "dt_arm_s": t_arm - t_arm_ocp,
             "t_sep_s": float(fl.ev_t["separation"][0]), "t_deploy_s": float(fl.ev_t["chute_deploy"][0]),
             "h_deploy_m": float(fl.ev_state["chute_deploy"]["altitude_m"][0]),
-            "max_ax_before_arming_g": float(fl.max_ax[0][0])}
+            "max_ax_full_vehicle_g": float(fl.max_ax[0][0])}
 
 
 # ----------------------------------------------------------------------------- step-table CSV
@@ -769,6 +799,7 @@ def main(argv=None) -> int:
     ap.add_argument("--gamma0-unc-deg", type=float, default=0.0)
     ap.add_argument("--clock-ppm", type=float, default=0.0)
     ap.add_argument("--threshold-unc-g", type=float, default=0.0)
+    ap.add_argument("--smooth-compare", action="store_true", help="also solve on smooth B-spline tables and re-fly")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--csv-out", default=None, help="directory for ocp_q_max.csv / ocp_q_min.csv (step tables)")
 
@@ -779,11 +810,11 @@ def main(argv=None) -> int:
                "gamma0": a.gamma0_unc_deg, "clock_ppm": a.clock_ppm, "threshold_g": a.threshold_unc_g}
         unc = {k: v for k, v in unc.items() if v}
         senses = ("max", "min") if a.sense == "both" else (a.sense,)
-        out = {s: solve_inner_ocp(m, d, s, corners=unc) for s in senses}
+        if a.csv_out and not Path(a.csv_out).is_dir():
+            raise InputError(None, "--csv-out", a.csv_out, "not a directory")
+        out = {s: solve_inner_ocp(m, d, s, corners=unc, smooth_compare=a.smooth_compare) for s in senses}
         if a.csv_out:
             dd = Path(a.csv_out)
-            if not dd.is_dir():
-                raise InputError(None, "--csv-out", a.csv_out, "not a directory")
             for s, r in out.items():
                 write_step_csv(dd / f"ocp_q_{s}.csv", r)
         if a.json:

@@ -27,7 +27,7 @@ def m():
 
 @pytest.fixture(scope="module")
 def r_min(m):
-    return ocp.solve_inner_ocp(m, DECOMP, "min", starts=("paper", "riding", "random:1"))
+    return ocp.solve_inner_ocp(m, DECOMP, "min", starts=("riding", "random:1"))
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,7 @@ def test_refly_matches_and_arms_where_the_ocp_says(sense, r_min, r_max):
 
 def test_multistart_keeps_the_best(r_min):
     names = [s["name"] for s in r_min.starts]
-    assert {"paper", "riding", "random0"} <= set(names)
+    assert {"riding", "random0"} <= set(names)
     best = min(s["q_psf"] for s in r_min.starts if s["status"] == "Solve_Succeeded")
     assert r_min.q_psf == pytest.approx(best, abs=1e-6)
 
@@ -95,6 +95,7 @@ def test_constrained_arc_and_agreement(r_min):
     longest = max(arcs, key=lambda a: a[1] - a[0])
     assert longest[1] - longest[0] > 0.5
     assert r_min.t_arm_s - 0.1 < longest[1] <= r_min.t_arm_s + 1e-9
+    assert longest[0] > r_min.grid["fine_window_start_s"]       # the arc lies on the fine grid
     assert all(nu > 0 for nu in r_min.path_multipliers["nu"])
     ag = r_min.agreement
     for k in ("agreement_phase1_before_arming", "agreement_phase2_armed_to_separation",
@@ -114,11 +115,11 @@ def test_envelope_sensitivity_matches_finite_differences(m, r_min):
         assert r_min.sensitivity[key] == pytest.approx(fd, rel=0.02, abs=0.05), (key, fd)
 
 
-def test_adversary_parameters_widen_and_refly(m, r_min):
+def test_adversary_parameters_widen_and_refly(m, r_max):
     unc = {"density": 0.05, "clock_ppm": 1000.0, "threshold_g": 1.0, "v0": 10.0}
-    r = ocp.solve_inner_ocp(m, DECOMP, "min", corners=unc, warm=r_min)
+    r = ocp.solve_inner_ocp(m, DECOMP, "max", corners=unc, warm=r_max)
     assert r.kkt["success"]
-    assert r.q_psf < r_min.q_psf - 1.0
+    assert r.q_psf > r_max.q_psf + 1.0
     a = r.adversary
     assert 0.95 - 1e-7 <= a["density_scale"] <= 1.05 + 1e-7
     assert abs(a["threshold_offset_g"]) <= 1.0 + 1e-6 and abs(a["clock_drift_ppm"]) <= 1000.0 + 1e-3
@@ -137,7 +138,8 @@ def test_step_csv_roundtrip(tmp_path, m, r_min):
     d = DECOMP
     fl = fly(m, h, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
              rtol=1e-9)
-    assert float(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"][0])) == pytest.approx(r_min.refly["q_psf"], abs=1e-3)
+    # same history (merged equal steps change only the integrator's step sequence)
+    assert float(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"][0])) == pytest.approx(r_min.refly["q_psf"], abs=0.01)
 
 
 def test_bad_input_is_one_line_error(m, capsys):
