@@ -37,7 +37,7 @@ import numpy as np
 from . import units as u
 from .atmosphere import Atmosphere
 from .config import Mission
-from .history import BoundSelect, History
+from .history import BoundSelect, History, RuleContext
 
 PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN, PH_LANDED = 0, 1, 2, 3, 4
 PHASE_NAMES = ("full_vehicle", "nose", "drogue", "main", "landed")
@@ -97,7 +97,8 @@ class Flight:
       record: keep every accepted step (for plots / CSV; small n only);
       output_dt_s: add output instants every output_dt_s (time events) and call
         ``on_output(lanes, t, state)``;
-      rtol: relative tolerance of the error control.
+      rtol: relative tolerance of the error control;
+      peak_q: locate the peak dynamic pressure event (default True; False skips it).
     """
 
     def __init__(self, mission: Mission, n: int = 1, *, timer=None, history: History | None = None,
@@ -106,13 +107,14 @@ class Flight:
                  record: bool = False, output_dt_s: float = 0.0, on_output=None, output_interpolate: bool = False,
                  rtol: float | None = None, atmosphere: Atmosphere | None = None,
                  max_step_s: float | None = None, t_max_s: float | None = None,
-                 gravity_mps2: float = G0, start_sync: bool = True):
+                 gravity_mps2: float = G0, start_sync: bool = True, peak_q: bool = True):
         if stop not in ("touchdown", "chute", "separation"):
             raise ValueError(f"stop={stop!r}")
         self.mission, self.n, self.stop = mission, int(n), stop
         self.g = float(gravity_mps2)   # flat-Earth constant gravity (paper); 0 for closed-form checks
         self.timer = timer
         self.history = history if history is not None else BoundSelect("nominal", "nominal")
+        self._ctx_rule = bool(getattr(self.history, "wants_context", False))
         self.atm = atmosphere if atmosphere is not None else Atmosphere()
         ig = mission.integration
         self.rtol = float(rtol if rtol is not None else ig.rtol)
@@ -156,7 +158,8 @@ class Flight:
         self.output_interp = bool(output_interpolate) and self.output_dt > 0
         self.out_k = np.zeros(n, np.int64)      # output instants are out_k * output_dt (no drift)
         self.n_outputs = 0
-        self.peak_found = np.zeros(n, bool)
+        # peak_q=False: no peak-dynamic-pressure event (saves its location where nobody reads it)
+        self.peak_found = np.full(n, not peak_q)
         self.record = record
         self.rows: list[list] = [[] for _ in range(n)] if record else []
         # k1 cache (FSAL)
@@ -215,8 +218,16 @@ class Flight:
             a1 = mt.aero_full.bounds(mach / np.sqrt(re_m * u.FT_M))
             a2 = mt.aero_nose.bounds(mach)
             cmin, cnom, cmax = (np.where(sep, p2, p1) for p1, p2 in zip(a1, a2))
-        ca = self.history.ca(t, idx, sep, cmin, cnom, cmax)
-        cds = self.area[idx] * ca + self._chute_area(t, idx)
+        if self._ctx_rule:
+            chute = self._chute_area(t, idx)
+            ctx = self._rule_context(t, idx, sep, altitude_m=h, velocity_mps=V, flight_path_angle_rad=gam,
+                                     q_pa=q, mach=mach, reynolds_per_m=re_m, mass_kg=self.mass[idx],
+                                     area_m2=self.area[idx], chute_cds_m2=np.broadcast_to(chute, idx.shape))
+            ca = self.history.ca(t, idx, sep, cmin, cnom, cmax, ctx)
+            cds = self.area[idx] * ca + chute
+        else:
+            ca = self.history.ca(t, idx, sep, cmin, cnom, cmax)
+            cds = self.area[idx] * ca + self._chute_area(t, idx)
         drag = q * cds
         m = self.mass[idx]
         axm = drag / m
@@ -344,7 +355,24 @@ class Flight:
             tn = np.minimum(tn, arr[idx])
         if self.timer is not None:
             tn = np.minimum(tn, self.timer.next_time_s()[idx])
+        if self._ctx_rule:
+            return np.minimum(tn, self.history.next_breakpoint(self.t[idx], idx, self._rule_context(self.t[idx], idx)))
         return np.minimum(tn, self.history.next_breakpoint(self.t[idx], idx))
+
+    def _rule_context(self, t, idx, sep=None, **state):
+        """The read-only RuleContext of lanes idx (timer part always; state fields when given)."""
+        if sep is None:
+            sep = self.phase[idx] >= PH_NOSE
+        t_arm = self.ev_t["armed"][idx]
+        t_sep = self.ev_t["separation"][idx]
+        if self.timer is not None:
+            level = self.timer.watch_level_g()[0][idx]
+            thr = self.timer.threshold_g[idx]
+        else:
+            level = thr = np.full(idx.shape, np.nan)
+        return RuleContext(t_s=np.broadcast_to(np.asarray(t, float), idx.shape), lanes=idx,
+                           armed=np.isfinite(t_arm), t_arm_s=t_arm, separated=np.asarray(sep, bool),
+                           t_sep_s=t_sep, threshold_g=thr, watch_level_g=level, **state)
 
     def run(self, t_until: float = math.inf):
         """Advance every lane until it is done (or reaches ``t_until``). Returns self."""
@@ -364,8 +392,14 @@ class Flight:
                     i = int(last_due[0])
                     raise RuntimeError(f"integrator stalled at t = {self.t[i]!r} s on lane {i}: a time event "
                                        f"at {self._next_time(np.array([i]))[0]!r} s is never consumed")
-                continue
-            stalled = 0
+                # the other lanes step in this same iteration (each lane's own sequence of time
+                # events and steps is unchanged: a lane never waited for another's events)
+                keep = ~due
+                if not keep.any():
+                    continue
+                idx, t0, tn = idx[keep], t0[keep], tn[keep]
+            else:
+                stalled = 0
             hh = np.minimum(np.minimum(self.h[idx], self.max_step), tn - t0)
             # resolve the opening-load peak: at most 1/50 of the filling time while a canopy inflates
             hh = np.minimum(hh, self.fill_step[idx])

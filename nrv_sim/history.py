@@ -16,8 +16,20 @@ Histories:
 - :class:`PiecewiseFraction` C_A = C_min + f (C_max - C_min), f in [0, 1] piecewise
                          constant in t on given edges (direct optimal-control method);
                          per-lane values.
+- :class:`PhaseFraction` per-lane piecewise-constant fractions before arming (absolute switch
+                         times), after arming (times since arming) and after separation (times
+                         since separation); optionally riding the arming threshold before arming.
+- :class:`RideThreshold` the riding rule: before arming the highest fraction with A_x <= the
+                         g-switch level - margin, then per-lane schedules since arming / separation.
+- :class:`LaneBlocks`    several batched histories in consecutive lane blocks of one batch.
 - :class:`Tabulated`     a time-tabulated history from a CSV file (``t_s,ca`` absolute,
-                         linear in t, clipped to the bounds; or ``t_s,ca_fraction``).
+                         linear in t, clipped to the bounds; or ``t_s,ca_fraction``); two rows
+                         with one t_s are a jump (a time breakpoint of the integrator).
+
+Context-aware histories (class attribute ``wants_context = True``) are called as
+``ca(t, lanes, separated, cmin, cnom, cmax, ctx)`` and ``next_breakpoint(t, lanes, ctx)`` with a
+read-only :class:`RuleContext` (state, timer and phase events of the active lanes); every other
+history keeps the old signature and is called exactly as before.
 """
 from __future__ import annotations
 
@@ -29,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .units import G0_MPS2
 
 MIN, NOM, MAX = 0, 1, 2
 CODES = {"min": MIN, "nominal": NOM, "nom": NOM, "max": MAX}
@@ -149,34 +162,371 @@ class PiecewiseFraction(History):
         return PiecewiseFraction(self.edges, self.frac if self.frac.shape[0] == 1 else self.frac[lanes])
 
 
+# --------------------------------------------------------------------------- state-feedback rules
+
+
+class RuleContext:
+    """Read-only view of the flight a context-aware history (``wants_context = True``) sees,
+    arrays over the active lanes of one right-hand-side evaluation (SI units).
+
+    State (at the evaluation point, e.g. an integrator stage): ``t_s``, ``altitude_m``,
+    ``velocity_mps``, ``flight_path_angle_rad``, ``q_pa``, ``mach``, ``reynolds_per_m``,
+    ``mass_kg``, ``area_m2`` (reference area of the current configuration), ``chute_cds_m2``
+    (canopy drag area, 0 before the chute). Timer: ``armed`` (g-switch latched), ``t_arm_s``
+    (nan until armed), ``separated``, ``t_sep_s`` (jettison instant, nan before), ``threshold_g``
+    (the timer's setting) and ``watch_level_g`` (the TRUE axial acceleration at which the
+    g-switch closes: setting + threshold offset - accelerometer bias; nan without a timer).
+
+    For ``next_breakpoint(t, lanes, ctx)`` only the timer fields are filled (state fields None).
+
+    A_x depends on C_A itself: ``ax_g(ca)`` is the axial load that a C_A would give at this
+    state, ``ca_for_ax(ax_g)`` the C_A that puts A_x at a level."""
+
+    __slots__ = ("t_s", "lanes", "altitude_m", "velocity_mps", "flight_path_angle_rad", "q_pa", "mach",
+                 "reynolds_per_m", "mass_kg", "area_m2", "chute_cds_m2", "armed", "t_arm_s", "separated",
+                 "t_sep_s", "threshold_g", "watch_level_g")
+
+    def __init__(self, **kw):
+        # the Flight passes copies (fancy-indexed) of its arrays: a rule cannot change the flight
+        for k in self.__slots__:
+            object.__setattr__(self, k, kw.pop(k, None))
+        if kw:
+            raise TypeError(f"RuleContext: unknown fields {sorted(kw)}")
+
+    def __setattr__(self, k, v):
+        raise AttributeError("RuleContext is read-only")
+
+    def since_arm_s(self, t=None):
+        """Time since arming (nan where not armed)."""
+        t = self.t_s if t is None else t
+        return np.where(self.armed, t - self.t_arm_s, np.nan)
+
+    def since_sep_s(self, t=None):
+        t = self.t_s if t is None else t
+        return np.where(self.separated, t - self.t_sep_s, np.nan)
+
+    def ax_g(self, ca):
+        return self.q_pa * (self.area_m2 * ca + self.chute_cds_m2) / (self.mass_kg * G0_MPS2)
+
+    def ca_for_ax(self, ax_g):
+        return (ax_g * G0_MPS2 * self.mass_kg / self.q_pa - self.chute_cds_m2) / self.area_m2
+
+    def take(self, sel):
+        """The context of a subset of its lanes (boolean mask or index array)."""
+        kw = {}
+        for k in self.__slots__:
+            v = getattr(self, k)
+            kw[k] = v[sel] if isinstance(v, np.ndarray) and v.ndim == 1 else v
+        return RuleContext(**kw)
+
+
+def _sched(spec, n, name):
+    """(switch times (n, k), fractions (n, k+1)) from ``(switch_s, frac)``; switch times per lane
+    non-decreasing, padded with +inf; ``None`` = no switches, fraction 0."""
+    if spec is None:
+        spec = ((), (0.0,))
+    sw, fr = spec
+    fr = np.atleast_2d(np.asarray(fr, float))
+    k = fr.shape[1] - 1
+    sw = np.asarray(sw, float)
+    sw = sw.reshape(-1, k) if sw.size else np.zeros((1, k))
+    m = max(n or 1, fr.shape[0], sw.shape[0])
+    if fr.shape[0] not in (1, m) or sw.shape[0] not in (1, m):
+        raise ValueError(f"PhaseFraction.{name}: lane counts differ")
+    fr = np.broadcast_to(fr, (m, k + 1)).copy()
+    sw = np.broadcast_to(sw, (m, k)).copy()
+    with np.errstate(invalid="ignore"):
+        bad = np.any(np.diff(sw, axis=1) < 0)
+    if bad or np.any(np.isnan(sw)):
+        raise ValueError(f"PhaseFraction.{name}: switch times must be non-decreasing (pad with inf)")
+    if np.any(~np.isfinite(fr)) or np.any((fr < 0) | (fr > 1)):
+        raise ValueError(f"PhaseFraction.{name}: fractions must be in [0, 1]")
+    return sw, fr
+
+
+def _seg_value(sw, fr, tau):
+    """Fraction of the segment holding tau (right-continuous): rows of sw/fr per lane."""
+    j = (sw <= tau[:, None]).sum(axis=1)
+    return fr[np.arange(j.size), j]
+
+
+class PhaseFraction(History):
+    """Per-lane piecewise-constant band fractions in three phases of the flight, with switch
+    times relative to the phase events; optionally riding the arming threshold before arming.
+
+    C_A = C_A_min + f (C_A_max - C_A_min), f in [0, 1]:
+      - before arming (``pre``): switch times in t since the start (absolute);
+      - armed, before separation (``armed``): switch times in t - t_arm (``armed_ref="arm"``,
+        default) or absolute (``"start"``);
+      - after separation (``sep``): switch times in t - t_sep (``sep_ref="sep"``, default),
+        t - t_arm (``"arm"``) or absolute (``"start"``).
+    Each phase spec is ``(switch_s, frac)``: switch_s (n, k) non-decreasing (pad with inf),
+    frac (n, k+1), or one row for all lanes.
+
+    Riding (``ride_margin_g`` finite, per lane; nan = off): before arming and for
+    t < ``ride_until_s``, f = min(f_pre, f_ride) where f_ride is the highest fraction with
+    A_x <= watch_level - margin (computed from the state: ``RuleContext.ca_for_ax``), clipped to
+    [0, 1]. The rule's A_x is exact at every evaluation point (integrator stages, the graze
+    samples), so the g-switch cannot arm by numerical noise as long as margin >> roundoff
+    (margins >= 1e-6 g are safe for the rule itself; a step table sampled from a riding flight
+    needs the margin to cover its interpolation error, see nrv_design.certify). When even C_A_min
+    gives A_x above the riding level, f = 0 and A_x crosses the level continuously: the switch
+    arms there (the latest arming the band allows). After ``ride_until_s`` the pre schedule alone
+    applies (a jump up there may arm the switch at that instant).
+
+    Time breakpoints: every switch time (once its reference event has happened) and
+    ``ride_until_s``; the phase events themselves are timer events of the flight."""
+
+    wants_context = True
+
+    def __init__(self, pre=None, armed=None, sep=None, *, ride_margin_g=np.nan, ride_until_s=np.inf,
+                 armed_ref="arm", sep_ref="sep", n=None):
+        if armed_ref not in ("arm", "start") or sep_ref not in ("sep", "arm", "start"):
+            raise ValueError("PhaseFraction: armed_ref in (arm, start), sep_ref in (sep, arm, start)")
+        pre, armed, sep = _sched(pre, n, "pre"), _sched(armed, n, "armed"), _sched(sep, n, "sep")
+        margin = np.atleast_1d(np.asarray(ride_margin_g, float))
+        until = np.atleast_1d(np.asarray(ride_until_s, float))
+        self.n = max(pre[0].shape[0], armed[0].shape[0], sep[0].shape[0], margin.size, until.size)
+        full = lambda a: np.broadcast_to(a, (self.n,) + a.shape[1:]).copy()  # noqa: E731
+        self.pre = tuple(map(full, pre))
+        self.armed = tuple(map(full, armed))
+        self.sep = tuple(map(full, sep))
+        self.margin, self.until = full(margin), full(until)
+        self.armed_ref, self.sep_ref = armed_ref, sep_ref
+        self._rides = bool(np.any(np.isfinite(self.margin)))
+
+    def _tau(self, which, t, ctx, m):
+        ref = "start" if which == "pre" else (self.armed_ref if which == "armed" else self.sep_ref)
+        if ref == "arm":
+            return t[m] - ctx.t_arm_s[m]
+        if ref == "sep":
+            return t[m] - ctx.t_sep_s[m]
+        return t[m]
+
+    def fraction(self, t, lanes, separated, cmin, cmax, ctx):
+        lanes = np.asarray(lanes)
+        t = np.broadcast_to(np.asarray(t, float), lanes.shape)
+        sep = np.broadcast_to(np.asarray(separated, bool), lanes.shape)
+        armed = ctx.armed & ~sep
+        pre = ~(armed | sep)
+        f = np.empty(lanes.shape)
+        for m, which, (sw, fr) in ((pre, "pre", self.pre), (armed, "armed", self.armed), (sep, "sep", self.sep)):
+            if not m.any():
+                continue
+            lm = lanes[m]
+            if sw.shape[1] == 0:
+                f[m] = fr[lm, 0]
+                continue
+            tau = self._tau(which, t, ctx, m)
+            j = (sw[lm] <= tau[:, None]).sum(axis=1)
+            f[m] = fr[lm, j]
+        if self._rides:
+            mg = self.margin[lanes]
+            ride = pre & np.isfinite(mg) & (t < self.until[lanes])
+            if ride.any():
+                lvl = ctx.watch_level_g[ride] - mg[ride]
+                ca_lvl = (lvl * G0_MPS2 * ctx.mass_kg[ride] / ctx.q_pa[ride] - ctx.chute_cds_m2[ride]) / ctx.area_m2[ride]
+                lo, hi = cmin[ride], cmax[ride]
+                fr_ride = (ca_lvl - lo) / np.maximum(hi - lo, 1e-300)
+                f[ride] = np.clip(np.minimum(f[ride], fr_ride), 0.0, 1.0)
+        return f
+
+    def ca(self, t, lanes, separated, cmin, cnom, cmax, ctx=None):
+        if ctx is None:
+            raise ValueError("PhaseFraction needs the rule context (wants_context)")
+        return cmin + (cmax - cmin) * self.fraction(t, lanes, separated, cmin, cmax, ctx)
+
+    def next_breakpoint(self, t, lanes, ctx=None):
+        lanes = np.asarray(lanes)
+        t = np.broadcast_to(np.asarray(t, float), lanes.shape)
+        out = np.full(lanes.shape, np.inf)
+        if ctx is None:
+            return out
+        sep = np.asarray(ctx.separated, bool)
+        armed = ctx.armed & ~sep
+        pre = ~(armed | sep)
+        for m, which, (sw, _) in ((pre, "pre", self.pre), (armed, "armed", self.armed), (sep, "sep", self.sep)):
+            if sw.shape[1] == 0 or not m.any():
+                continue
+            ref = t[m] - self._tau(which, t, ctx, m)
+            S = sw[lanes[m]] + ref[:, None]
+            S = np.where(S > t[m][:, None] + 1e-12, S, np.inf)
+            out[m] = np.minimum(out[m], S.min(axis=1))
+        if self._rides:
+            u = self.until[lanes]
+            out = np.minimum(out, np.where(pre & np.isfinite(self.margin[lanes]) & (u > t + 1e-12), u, np.inf))
+        return out
+
+    def switch_times(self, lane, t_arm_s, t_sep_s):
+        """Absolute times of the schedule switches of one lane given its flown t_arm / t_sep
+        (only those inside their phase), plus ride_until (the step-table writer puts a jump
+        at each; where f is continuous the jump is zero)."""
+        out = [x for x in self.pre[0][lane] if x < t_arm_s]
+        u = self.until[lane]
+        if np.isfinite(self.margin[lane]) and u < t_arm_s:
+            out.append(u)
+        ref_a = t_arm_s if self.armed_ref == "arm" else 0.0
+        out += [x + ref_a for x in self.armed[0][lane] if t_arm_s <= x + ref_a < t_sep_s]
+        ref_s = {"sep": t_sep_s, "arm": t_arm_s, "start": 0.0}[self.sep_ref]
+        out += [x + ref_s for x in self.sep[0][lane] if np.isfinite(x) and x + ref_s >= t_sep_s]
+        return sorted(float(x) for x in out if np.isfinite(x))
+
+    def describe(self):
+        one = self.n == 1
+
+        def sd(s):
+            sw, fr = s
+            return {"switch_s": sw[0].tolist() if one else sw.tolist(), "frac": fr[0].tolist() if one else fr.tolist()}
+        d = {"kind": "phase_fraction", "pre": sd(self.pre), "armed": sd(self.armed), "sep": sd(self.sep),
+             "armed_ref": self.armed_ref, "sep_ref": self.sep_ref}
+        if self._rides:
+            d["ride_margin_g"] = float(self.margin[0]) if one else self.margin.tolist()
+            d["ride_until_s"] = float(self.until[0]) if one else self.until.tolist()
+        return d
+
+    def take(self, lanes):
+        f = lambda a: a[lanes]  # noqa: E731
+        return PhaseFraction((f(self.pre[0]), f(self.pre[1])), (f(self.armed[0]), f(self.armed[1])),
+                             (f(self.sep[0]), f(self.sep[1])), ride_margin_g=f(self.margin),
+                             ride_until_s=f(self.until), armed_ref=self.armed_ref, sep_ref=self.sep_ref)
+
+
+#: default riding margin below the g-switch closing level [g]
+RIDE_MARGIN_G = 1e-3
+
+
+class RideThreshold(PhaseFraction):
+    """The riding rule: before arming C_A as high as the band allows (capped by ``pre_cap``)
+    while A_x <= watch_level - ``margin_g``; then the per-lane schedule ``armed`` (switch times
+    since ARMING) and ``sep`` (since SEPARATION). See :class:`PhaseFraction` for the margin."""
+
+    def __init__(self, armed=((), (0.0,)), sep=((), (1.0,)), *, margin_g=RIDE_MARGIN_G, pre_cap=1.0,
+                 ride_until_s=np.inf, n=None):
+        super().__init__(((), np.atleast_1d(np.asarray(pre_cap, float))[:, None]), armed, sep,
+                         ride_margin_g=margin_g, ride_until_s=ride_until_s, n=n)
+
+    def describe(self):
+        d = super().describe()
+        d["kind"] = "ride_threshold"
+        return d
+
+
+class LaneBlocks(History):
+    """Consecutive blocks of lanes, each flown with its own (batched) history: lanes
+    [off_k, off_k + n_k) use ``histories[k]`` with lanes renumbered from 0. Lets several
+    history families share one batch."""
+
+    def __init__(self, histories, sizes):
+        self.h = list(histories)
+        self.sizes = np.asarray(sizes, int)
+        self.off = np.concatenate([[0], np.cumsum(self.sizes)])
+        self.wants_context = any(getattr(h, "wants_context", False) for h in self.h)
+
+    def _blocks(self, lanes):
+        b = np.searchsorted(self.off, lanes, side="right") - 1
+        for k in np.unique(b):
+            sel = b == k
+            yield k, sel, lanes[sel] - self.off[k]
+
+    def ca(self, t, lanes, separated, cmin, cnom, cmax, ctx=None):
+        lanes = np.asarray(lanes)
+        out = np.empty(lanes.shape)
+        sep = np.broadcast_to(np.asarray(separated, bool), lanes.shape)
+        for k, sel, loc in self._blocks(lanes):
+            h = self.h[k]
+            args = (t[sel], loc, sep[sel], cmin[sel], cnom[sel], cmax[sel])
+            out[sel] = h.ca(*args, ctx.take(sel)) if getattr(h, "wants_context", False) else h.ca(*args)
+        return out
+
+    def next_breakpoint(self, t, lanes, ctx=None):
+        lanes = np.asarray(lanes)
+        out = np.full(lanes.shape, np.inf)
+        for k, sel, loc in self._blocks(lanes):
+            h = self.h[k]
+            out[sel] = (h.next_breakpoint(t[sel], loc, ctx.take(sel)) if getattr(h, "wants_context", False)
+                        else h.next_breakpoint(t[sel], loc))
+        return out
+
+    def block_of(self, lane):
+        k = int(np.searchsorted(self.off, lane, side="right") - 1)
+        return k, int(lane - self.off[k])
+
+    def describe(self):
+        return {"kind": "lane_blocks", "sizes": self.sizes.tolist(), "blocks": [h.describe() for h in self.h]}
+
+
 class Tabulated(History):
     """A C_A history tabulated in time (same for every lane), linear in t,
     held constant outside the table. ``absolute`` values are clipped into the
     state-dependent bounds (the flight summary reports how much time was clipped);
-    fractions (0..1) place C_A between the bounds."""
+    fractions (0..1) place C_A between the bounds.
+
+    Jumps (step tables): two consecutive rows with the same t_s are a jump at that
+    instant (first row = the value just before, second = the value from t_s on; the
+    history is right-continuous). Every jump time is a time breakpoint
+    (``next_breakpoint``): the integrator's steps end on it exactly, so the jump is an
+    event of the flight, not a ramp."""
 
     def __init__(self, t_s, values, absolute=True, source="", sha256=""):
         self.t = np.asarray(t_s, float)
         self.v = np.asarray(values, float)
         self.absolute = absolute
         self.source, self.sha256 = source, sha256
+        d = np.diff(self.t)
+        if np.any(d < 0):
+            raise ValueError("Tabulated: times must be non-decreasing")
+        if np.any((d[1:] == 0) & (d[:-1] == 0)):
+            raise ValueError("Tabulated: at most two rows per time (a jump)")
+        self.jumps = self.t[1:][d == 0]
+
+    def _value(self, t):
+        if self.jumps.size == 0:
+            return np.interp(t, self.t, self.v)
+        # right-continuous piecewise-linear with jumps: i = the last row with t_i <= t
+        t = np.asarray(t, float)
+        n = self.t.size
+        i = np.searchsorted(self.t, t, side="right") - 1
+        lo = np.clip(i, 0, n - 1)
+        hi = np.clip(i + 1, 0, n - 1)
+        t0, t1, v0, v1 = self.t[lo], self.t[hi], self.v[lo], self.v[hi]
+        inside = (i >= 0) & (i < n - 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            w = np.where(inside, (t - t0) / np.where(inside, t1 - t0, 1.0), 0.0)
+        out = np.where(inside, v0 + (v1 - v0) * w, v0)
+        return np.where(i < 0, self.v[0], out)
 
     def ca(self, t, lanes, separated, cmin, cnom, cmax):
-        v = np.interp(t, self.t, self.v)
+        v = self._value(t)
         if self.absolute:
             return np.clip(v, cmin, cmax)
         return cmin + (cmax - cmin) * v
 
     def raw(self, t):
-        return np.interp(t, self.t, self.v)
+        return self._value(t)
+
+    def next_breakpoint(self, t, lanes):
+        out = np.full(np.shape(lanes), np.inf)
+        if self.jumps.size == 0:
+            return out
+        t = np.broadcast_to(np.asarray(t, float), np.shape(lanes))
+        i = np.searchsorted(self.jumps, t + 1e-12, side="right")
+        ok = i < self.jumps.size
+        out[ok] = self.jumps[i[ok]]
+        return out
 
     def describe(self):
-        return {"kind": "tabulated", "file": self.source, "sha256": self.sha256,
-                "column": "ca" if self.absolute else "ca_fraction"}
+        d = {"kind": "tabulated", "file": self.source, "sha256": self.sha256,
+             "column": "ca" if self.absolute else "ca_fraction"}
+        if self.jumps.size:
+            d["jumps_s"] = self.jumps.tolist()
+        return d
 
 
 def load_tabulated(path) -> Tabulated:
-    """CSV with a header row ``t_s,ca`` or ``t_s,ca_fraction`` (comment lines '#')."""
+    """CSV with a header row ``t_s,ca`` or ``t_s,ca_fraction`` (comment lines '#').
+
+    Times must increase; two consecutive rows with the same t_s are a jump (step table:
+    first row = value before the jump, second = after); three rows with one t_s are an error."""
     path = Path(path)
     try:
         raw = path.read_bytes()
@@ -191,7 +541,7 @@ def load_tabulated(path) -> Tabulated:
     head = [c.strip() for c in lines[0][1].split(",")]
     if len(head) != 2 or head[0] != "t_s" or head[1] not in ("ca", "ca_fraction"):
         raise InputError(path, "header", ",".join(head), "expected columns t_s,ca or t_s,ca_fraction")
-    ts, vs = [], []
+    ts, vs, linenos = [], [], []
     for (lineno, line), row in zip(lines[1:], csv.reader([l for _, l in lines[1:]])):
         if len(row) != 2:
             raise InputError(f"{path}:{lineno}", "row", line, "expected 2 values")
@@ -210,9 +560,19 @@ def load_tabulated(path) -> Tabulated:
                 raise InputError(f"{path}:{lineno}", name, v, "fraction must be within [0, 1]")
         ts.append(float(row[0]))
         vs.append(float(row[1]))
+        linenos.append(lineno)
     if len(ts) < 1:
         raise InputError(path, "rows", 0, "no data rows")
-    if np.any(np.diff(ts) <= 0):
-        i = int(np.nonzero(np.diff(ts) <= 0)[0][0]) + 1
-        raise InputError(path, "t_s", ts[i], f"times not strictly increasing at data row {i + 1}")
+    d = np.diff(ts)
+    if np.any(d < 0):
+        i = int(np.nonzero(d < 0)[0][0]) + 1
+        raise InputError(f"{path}:{linenos[i]}", "t_s", ts[i], f"times not strictly increasing at data row {i + 1}")
+    if len(ts) > 2 and np.any((d[1:] == 0) & (d[:-1] == 0)):
+        i = int(np.nonzero((d[1:] == 0) & (d[:-1] == 0))[0][0]) + 2
+        raise InputError(f"{path}:{linenos[i]}", "t_s", ts[i],
+                         f"times not strictly increasing at data row {i + 1}: three rows with one time "
+                         "(a jump is two rows: the value before, then the value after)")
+    if len(ts) > 1 and d[0] == 0 and ts[0] == 0.0:
+        raise InputError(f"{path}:{linenos[1]}", "t_s", ts[1],
+                         "times not strictly increasing at data row 2: a jump at t_s = 0 has no time before it")
     return Tabulated(ts, vs, absolute=head[1] == "ca", source=str(path), sha256=hashlib.sha256(raw).hexdigest())

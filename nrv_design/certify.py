@@ -1,0 +1,875 @@
+"""Worst-case search, independent of the optimiser: ``python -m nrv_design.certify``.
+
+An adversary that the optimiser does not control: large batches of random admissible C_A
+histories (every one inside the band [C_A_min, C_A_max]) from several families, flown as
+vectorised batches, then a batched local refinement of the best few. Reports the most extreme
+q at chute deployment found (max and min), the history that gives each (as data, and as a
+step-table CSV that ``python -m nrv_sim fly --ca-history`` reproduces), trajectories and wall
+time per phase.
+
+Families (``FAMILIES``; t in s since the start at 100 kft, arming = the g-switch closing):
+  pwc     piecewise-constant band fractions, 0-4 switches in each phase (before arming:
+          absolute times dense around the arming window of the C_A_max / C_A_min flights;
+          after arming: times since arming, dense near 0 and t_sep; after separation: times
+          since separation, dense near 0 and t_cd), values a mix of bounds and interior;
+  bang    bang-bang (fraction 0 / 1) with 1-4 switches over the flight, the same time laws;
+  smooth  the paper's sin^2 of random polynomials (degree 1-3) before and after separation;
+  ride    state feedback: before arming the highest fraction with A_x <= the g-switch level -
+          margin (``nrv_sim.history.RideThreshold``), sometimes released earlier (a jump that
+          may arm the switch), then random bang-bang schedules since arming / separation;
+  corners (with ``corners``) every lane also draws a vertex of the uncertainty box (density,
+          mass, V0, gamma0, clock drift, threshold offset; meaning as in nrv_design.outer), and
+          the best candidates are re-flown at every vertex.
+
+Refinement: batched compass search on the switch times and fractions of the best candidates of
+each sense (all perturbations of all candidates are lanes of one batch per iteration; step
+halved on failure). Deterministic for a seed (numpy default_rng).
+
+The step table written for a worst case samples the flown fraction from the integrator's dense
+output (2 ms) between the history's jumps, and writes every jump (arming, separation, schedule
+switches) as two rows with one t_s; ``python -m nrv_sim fly --ca-history`` honours them as
+events. A riding arc needs its margin (``RIDE_MARGIN_G`` = 1e-3 g by default) to cover the
+table's interpolation error (~1e-6 in the fraction at 2 ms): the re-flown q is reported
+beside the search's (``table_q_psf``, ``table_gap_psf``).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from nrv_sim import units as u
+from nrv_sim.batch import Flight
+from nrv_sim.errors import InputError, run_cli
+from nrv_sim.flight import code_version, make_timer
+from nrv_sim.history import (BoundSelect, LaneBlocks, PhaseFraction, PiecewiseFraction, RIDE_MARGIN_G, Sin2Poly,
+                             History)
+
+from .core import Design, Stats
+from .history_ext import BangBang
+
+SCHEMA = "nrv-certify/1"
+FAMILIES = ("pwc", "bang", "smooth", "ride")
+DEFAULT_SIZE = 1200
+KP = KA = KS = 4                    # switch slots per phase in the sampled families
+TABLE_DT_S = 0.002                  # dense-output sampling of a worst case's step table
+
+
+# ----------------------------------------------------------------------------- candidates
+@dataclass
+class Candidate:
+    """One admissible history of one lane: ``kind`` "pf" (PhaseFraction parameters), "sin2"
+    (coefficients) or "fixed" (any History, evaluated but not refined); ``corner`` index."""
+    kind: str
+    family: str
+    p: dict
+    corner: int = 0
+    q_pa: float = math.nan
+    h_m: float = math.nan
+    t_arm_s: float = math.nan
+    t_sep_s: float = math.nan
+    t_cd_s: float = math.nan
+
+    @property
+    def q_psf(self):
+        return float(u.pa_to_psf(self.q_pa))
+
+    def history(self) -> History:
+        return build([self])
+
+    def describe(self):
+        return build([self]).describe()
+
+
+def _pf_from_rows(rows):
+    """One PhaseFraction for candidates with the same phase references (switch lists padded with
+    +inf, fraction lists with their last value: the padding is never reached)."""
+    P = [c.p for c in rows]
+
+    def st(sw, fr):
+        k = max(len(p[sw]) for p in P)
+        S = np.full((len(P), k), np.inf)
+        F = np.empty((len(P), k + 1))
+        for i, p in enumerate(P):
+            S[i, :len(p[sw])] = p[sw]
+            F[i, :len(p[fr])] = p[fr]
+            F[i, len(p[fr]):] = p[fr][-1]
+        return S, F
+    return PhaseFraction(st("pre_sw", "pre_f"), st("arm_sw", "arm_f"), st("sep_sw", "sep_f"),
+                         ride_margin_g=np.array([p["margin"] for p in P]), ride_until_s=np.array([p["until"] for p in P]),
+                         armed_ref=P[0]["armed_ref"], sep_ref=P[0]["sep_ref"])
+
+
+def _shape_key(c):
+    if c.kind == "pf":
+        return ("pf", c.p["armed_ref"], c.p["sep_ref"])
+    if c.kind == "sin2":
+        return ("sin2", len(c.p["cb"]), len(c.p["ca"]))
+    return ("fixed", id(c.p["history"]))
+
+
+def build(cands) -> History:
+    """One batched history for a list of candidates (lane i = cands[i]); consecutive candidates of
+    one shape share a block."""
+    blocks, sizes = [], []
+    i = 0
+    while i < len(cands):
+        j = i
+        key = _shape_key(cands[i])
+        while j < len(cands) and _shape_key(cands[j]) == key:
+            j += 1
+        rows = cands[i:j]
+        if key[0] == "pf":
+            blocks.append(_pf_from_rows(rows))
+        elif key[0] == "sin2":
+            blocks.append(Sin2Poly(np.array([c.p["cb"] for c in rows]), np.array([c.p["ca"] for c in rows])))
+        else:
+            h = rows[0].p["history"]
+            blocks.append(h if len(rows) == 1 else _Repeat(h))
+        sizes.append(j - i)
+        i = j
+    return blocks[0] if len(blocks) == 1 else LaneBlocks(blocks, sizes)
+
+
+class _Repeat(History):
+    """A one-lane history on every lane of its block."""
+
+    def __init__(self, h):
+        self.h = h
+        self.wants_context = bool(getattr(h, "wants_context", False))
+
+    def ca(self, t, lanes, separated, cmin, cnom, cmax, ctx=None):
+        z = np.zeros(np.shape(lanes), int)
+        return self.h.ca(t, z, separated, cmin, cnom, cmax, *(() if ctx is None else (ctx,)))
+
+    def next_breakpoint(self, t, lanes, ctx=None):
+        z = np.zeros(np.shape(lanes), int)
+        return self.h.next_breakpoint(t, z, *(() if ctx is None else (ctx,)))
+
+    def describe(self):
+        return self.h.describe()
+
+
+def _strip(sw, f):
+    """Drop +inf-padded switch times (and the unreachable fractions after them)."""
+    sw = np.asarray(sw, float)
+    k = int(np.isfinite(sw).sum())
+    return sw[:k].tolist(), np.asarray(f, float)[:k + 1].tolist()
+
+
+def pf_params(pre, arm, sep, margin=math.nan, until=math.inf, armed_ref="arm", sep_ref="sep"):
+    ps, pf = _strip(*pre)
+    as_, af = _strip(*arm)
+    ss, sf = _strip(*sep)
+    return {"pre_sw": ps, "pre_f": pf, "arm_sw": as_, "arm_f": af, "sep_sw": ss, "sep_f": sf,
+            "margin": float(margin), "until": float(until), "armed_ref": armed_ref, "sep_ref": sep_ref}
+
+
+def candidate_from_history(h: History, family="seed") -> Candidate:
+    """A caller's history (one lane) as a candidate: PhaseFraction / RideThreshold, PiecewiseFraction
+    and BangBang (bound codes min/max) become refinable "pf" candidates, Sin2Poly "sin2", anything
+    else is flown as given ("fixed")."""
+    if isinstance(h, PhaseFraction):
+        g = lambda s: (s[0][0], s[1][0])  # noqa: E731
+        return Candidate("pf", family, pf_params(g(h.pre), g(h.armed), g(h.sep), float(h.margin[0]), float(h.until[0]),
+                                                 h.armed_ref, h.sep_ref))
+    if isinstance(h, PiecewiseFraction) and h.frac.shape[0] == 1:
+        s = (h.edges[1:-1], h.frac[0])
+        return Candidate("pf", family, pf_params(s, s, s, armed_ref="start", sep_ref="start"))
+    if isinstance(h, BangBang) and h.n == 1 and not (np.any(h.cb == 1) or np.any(h.ca_ == 1)):
+        fb, fa = h.cb[0] / 2.0, h.ca_[0] / 2.0
+        pre = (h.sb[0], fb)
+        return Candidate("pf", family, pf_params(pre, pre, (h.sa[0], fa), armed_ref="start", sep_ref="start"))
+    if isinstance(h, Sin2Poly) and h.cb.shape[0] == 1 and h.ca_.shape[0] == 1:
+        return Candidate("sin2", family, {"cb": h.cb[0].tolist(), "ca": h.ca_[0].tolist()})
+    return Candidate("fixed", family, {"history": h})
+
+
+# ----------------------------------------------------------------------------- flying
+@dataclass
+class Problem:
+    mission: object
+    design: Design
+    corners: list                      # list of corner dicts (outer.corners); [{}] = none
+    rtol: float = 1e-7
+
+
+def fly_candidates(pb: Problem, cands, rtol=None, peak_q=False) -> None:
+    """Fly the candidates as one batch to chute deployment; fills q/h/event times in place."""
+    from nrv_timers.core import HardwareModel
+    if not cands:
+        return
+    n = len(cands)
+    d, m = pb.design, pb.mission
+    C = [pb.corners[c.corner] for c in cands]
+    g0 = np.array([d.gamma0_deg + c.get("gamma0", 0.0) for c in C])
+    ds = np.array([1.0 + c.get("density", 0.0) for c in C])
+    ms = np.array([1.0 + c.get("mass", 0.0) for c in C])
+    v0 = np.array([m.initial.velocity_mps + c.get("v0", 0.0) for c in C])
+    if any(c.get("clock_ppm") or c.get("threshold_g") for c in C):
+        hw = [HardwareModel(clock_drift_ppm=c.get("clock_ppm", 0.0), threshold_offset_g=c.get("threshold_g", 0.0))
+              for c in C]
+    else:
+        hw = None
+    timer = make_timer(m, n, threshold_g=d.threshold_g, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, hardware=hw)
+    fl = Flight(m, n, timer=timer, history=build(cands), gamma0_rad=u.deg_to_rad(g0), velocity0_mps=v0,
+                density_scale=ds, mass_scale=ms, stop="chute", rtol=pb.rtol if rtol is None else rtol, peak_q=peak_q)
+    fl.run()
+    Stats.trajectories += n
+    Stats.batches += 1
+    q = fl.ev_state["chute_deploy"]["q_pa"]
+    h = fl.ev_state["chute_deploy"]["altitude_m"] - m.criteria.ground_altitude_m
+    for i, c in enumerate(cands):
+        c.q_pa, c.h_m = float(q[i]), float(h[i])
+        c.t_arm_s, c.t_sep_s, c.t_cd_s = (float(fl.ev_t[k][i]) for k in ("armed", "separation", "chute_deploy"))
+
+
+# ----------------------------------------------------------------------------- sampling
+def _times_pre(rng, k, win):
+    """k absolute switch times before arming: dense around the arming window [a, b]."""
+    a, b = win
+    r = rng.random(k)
+    x = np.where(r < 0.6, rng.uniform(a - 0.6, b + 0.3, k),
+                 np.where(r < 0.85, rng.normal(b, 0.4, k), rng.uniform(0.0, b + 0.5, k)))
+    return np.sort(np.maximum(x, 0.0))
+
+
+def _times_rel(rng, k, span):
+    """k switch times in [0, span]: dense near 0 and near span."""
+    r = rng.random(k)
+    e = np.abs(rng.normal(0.0, 0.15 * span, k))
+    x = np.where(r < 0.35, e, np.where(r < 0.6, span - e, rng.uniform(0.0, span, k)))
+    return np.sort(np.clip(x, 0.0, span))
+
+
+def _values(rng, k, p_bound):
+    v = rng.random(k)
+    b = rng.random(k) < p_bound
+    return np.where(b, np.round(v), v)
+
+
+def _pad(x, K):
+    out = np.full(K, np.inf)
+    out[:len(x)] = x
+    return out
+
+
+def _padf(f, K):
+    out = np.full(K + 1, f[-1] if len(f) else 0.0)
+    out[:len(f)] = f
+    return out
+
+
+def sample_family(rng, family, n, pb: Problem, win, corner_idx):
+    d = pb.design
+    out = []
+    for i in range(n):
+        ci = int(corner_idx[i])
+        if family == "smooth":
+            deg_b, deg_a = rng.integers(1, 4), rng.integers(1, 4)
+            # p(tau) with tau = t / 10 s; coefficients of t: b_k / 10^k
+            cb = rng.normal(0.0, 2.0, 4) * (np.arange(4) <= deg_b)
+            ca = rng.normal(0.0, 2.0, 4) * (np.arange(4) <= deg_a)
+            cb[0] = rng.uniform(0, math.pi)
+            ca[0] = rng.uniform(0, math.pi)
+            sc = 10.0 ** -np.arange(4)
+            out.append(Candidate("sin2", family, {"cb": (cb * sc).tolist(), "ca": (ca * sc).tolist()}, ci))
+            continue
+        if family == "pwc":
+            kp, ka, ks = rng.integers(0, KP + 1), rng.integers(0, KA + 1), rng.integers(0, KS + 1)
+            pre = (_times_pre(rng, kp, win), _values(rng, kp + 1, 0.6))
+            arm = (_times_rel(rng, ka, d.t_sep_s), _values(rng, ka + 1, 0.6))
+            sep = (_times_rel(rng, ks, d.t_cd_s), _values(rng, ks + 1, 0.6))
+            out.append(Candidate("pf", family, pf_params(pre, arm, sep), ci))
+            continue
+        if family == "bang":
+            k = int(rng.integers(1, 5))
+            ph = np.sort(rng.integers(0, 3, k))
+            kp, ka, ks = (int((ph == j).sum()) for j in range(3))
+            v = float(rng.integers(0, 2))
+            seq = [v]
+            for _ in range(k):
+                v = 1.0 - v
+                seq.append(v)
+            fp, fa, fs = seq[:kp + 1], seq[kp:kp + ka + 1], seq[kp + ka:]
+            pre = (_times_pre(rng, kp, win), fp)
+            arm = (_times_rel(rng, ka, d.t_sep_s), fa)
+            sep = (_times_rel(rng, ks, d.t_cd_s), fs)
+            out.append(Candidate("pf", family, pf_params(pre, arm, sep), ci))
+            continue
+        # ride
+        ka, ks = int(rng.integers(0, 4)), int(rng.integers(0, 3))
+        v = float(rng.integers(0, 2))
+        fa = [v]
+        for _ in range(ka):
+            v = 1.0 - v
+            fa.append(v)
+        fs = [v] if rng.random() < 0.5 else [1.0 - v]
+        for _ in range(ks):
+            fs.append(1.0 - fs[-1])
+        cap = 1.0 if rng.random() < 0.8 else float(rng.uniform(0.5, 1.0))
+        until = math.inf if rng.random() < 0.75 else float(rng.uniform(win[0] - 0.8, win[1] + 0.2))
+        pre = ([], [cap])
+        margin = RIDE_MARGIN_G * (1.0 if rng.random() < 0.7 else float(rng.uniform(1.0, 50.0)))
+        arm = (_times_rel(rng, ka, d.t_sep_s), fa)
+        sep = (_times_rel(rng, ks, d.t_cd_s), fs)
+        out.append(Candidate("pf", family, pf_params(pre, arm, sep, margin, until), ci))
+    return out
+
+
+# ----------------------------------------------------------------------------- refinement
+def _coords(c: Candidate):
+    """(getter/setter specs) of the refinable coordinates: [(path, index, kind)]."""
+    if c.kind == "sin2":
+        return [("cb", i, "coef") for i in range(len(c.p["cb"]))] + [("ca", i, "coef") for i in range(len(c.p["ca"]))]
+    if c.kind != "pf":
+        return []
+    out = []
+    for k in ("pre", "arm", "sep"):
+        out += [(k + "_sw", i, "time") for i in range(len(c.p[k + "_sw"]))]
+        out += [(k + "_f", i, "frac") for i in range(len(c.p[k + "_f"]))]
+    if math.isfinite(c.p["margin"]) and math.isfinite(c.p["until"]):
+        out.append(("until", None, "time"))
+    return out
+
+
+def _moved(c: Candidate, coord, delta):
+    key, i, kind = coord
+    p = {k: (list(v) if isinstance(v, list) else v) for k, v in c.p.items()}
+    if i is None:
+        p[key] = max(0.0, p[key] + delta)
+    elif kind == "frac":
+        p[key][i] = float(min(1.0, max(0.0, p[key][i] + delta)))
+    elif kind == "time":
+        lo = p[key][i - 1] if i > 0 else 0.0
+        hi = p[key][i + 1] if i + 1 < len(p[key]) else math.inf
+        p[key][i] = float(min(hi, max(lo, p[key][i] + delta)))
+    else:
+        p[key][i] = p[key][i] + delta * 10.0 ** -(i % 4)
+    return Candidate(c.kind, c.family, p, c.corner)
+
+
+def _step0(coord):
+    return {"time": 0.15, "frac": 0.3, "coef": 0.2}[coord[2]]
+
+
+def _better(sense, a, b):
+    """a strictly more extreme than b for the sense."""
+    if not math.isfinite(a):
+        return False
+    if not math.isfinite(b):
+        return True
+    return a > b if sense == "max" else a < b
+
+
+def prune(c: Candidate) -> Candidate:
+    """Drop the switch times a flown candidate never reaches (beyond its phase's end by more than
+    0.3 s; the nearer ones stay, refinement may move them in) and the fractions after them."""
+    if c.kind != "pf" or not all(map(math.isfinite, (c.t_arm_s, c.t_sep_s, c.t_cd_s))):
+        return c
+    p = dict(c.p)
+    ref_a = c.t_arm_s if p["armed_ref"] == "arm" else 0.0
+    ref_s = {"sep": c.t_sep_s, "arm": c.t_arm_s, "start": 0.0}[p["sep_ref"]]
+    for k, end in (("pre", c.t_arm_s), ("arm", c.t_sep_s - ref_a), ("sep", c.t_cd_s - ref_s)):
+        sw = [x for x in p[k + "_sw"] if x < end + 0.3]
+        p[k + "_sw"], p[k + "_f"] = list(sw), list(p[k + "_f"][:len(sw) + 1])
+    out = Candidate(c.kind, c.family, p, c.corner, c.q_pa, c.h_m, c.t_arm_s, c.t_sep_s, c.t_cd_s)
+    return out
+
+
+def refine(pb: Problem, starts: dict, iters: int, progress=None):
+    """Batched compass search with per-coordinate steps (halved when neither direction improves,
+    grown by 1.5 when the move wins). starts: sense -> [Candidate]; returns sense -> [refined]."""
+    state = []      # [sense, cand, steps, coords]
+    for sense, cs in starts.items():
+        for c in cs:
+            c = prune(c)
+            co = _coords(c)
+            if co:
+                state.append([sense, c, np.array([_step0(x) for x in co]), co])
+    for it in range(iters):
+        trial, owner = [], []
+        for k, (sense, c, st, co) in enumerate(state):
+            for j, x in enumerate(co):
+                if st[j] < 1e-4:
+                    continue
+                for sgn in (1.0, -1.0):
+                    trial.append(_moved(c, x, sgn * st[j]))
+                    owner.append((k, j))
+        if not trial:
+            break
+        fly_candidates(pb, trial)
+        best, won = {}, {}
+        for t, (k, j) in zip(trial, owner):
+            sense = state[k][0]
+            if _better(sense, t.q_pa, state[k][1].q_pa):
+                won.setdefault(k, set()).add(j)
+                if k not in best or _better(sense, t.q_pa, best[k][0].q_pa):
+                    best[k] = (t, j)
+        for k, s in enumerate(state):
+            tried = {j for kk, j in owner if kk == k}
+            for j in tried:
+                s[2][j] *= 1.5 if j in won.get(k, ()) else 0.5
+            if k in best:
+                s[1] = best[k][0]
+        if progress:
+            progress(f"refine {it + 1}/{iters}: {len(trial)} lanes")
+    out = {s: [] for s in starts}
+    for sense, c, _, _ in state:
+        out[sense].append(c)
+    return out
+
+
+# ----------------------------------------------------------------------------- result
+@dataclass
+class Extreme:
+    sense: str
+    q_psf: float
+    q_pa: float
+    h_deploy_ft: float
+    family: str
+    corner: dict
+    t_arm_s: float
+    t_sep_s: float
+    t_cd_s: float
+    history: dict
+    search_q_psf: float | None = None     # the same history at the search's tolerance (rtol)
+    csv: str | None = None
+    table_q_psf: float | None = None
+    table_gap_psf: float | None = None
+    cli: str | None = None
+
+
+@dataclass
+class CertifyResult:
+    schema: str
+    design: dict
+    size: int
+    seed: int
+    sense: str
+    corners: dict
+    q_max_psf: float | None
+    q_min_psf: float | None
+    max: Extreme | None
+    min: Extreme | None
+    boundary: dict                  # the paper's structure (BoundSelect max/min, min/max), nominal corner
+    families: dict                  # family -> {q_max_psf, q_min_psf} after sampling
+    refined_gain_psf: dict          # sense -> improvement of the refinement over the sampled best
+    trajectories: int
+    batches: int
+    phase_s: dict
+    wall_s: float
+    phase_cpu_s: dict = field(default_factory=dict)
+    cpu_s: float = 0.0
+    provenance: dict = field(default_factory=dict)
+
+    def best(self, sense) -> Candidate:
+        return self._best[sense]
+
+    def to_dict(self):
+        d = {k: v for k, v in asdict(self).items()}
+        return _clean(d)
+
+
+def _clean(v):
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _clean(v.tolist())
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        return v if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+# ----------------------------------------------------------------------------- the search
+def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZE, seed=0, corners=None,
+                      seeds_histories=None, refine_top=2, refine_iters=5, rtol=1e-7, progress=None) -> CertifyResult:
+    """Random admissible histories (``size`` lanes, families ``FAMILIES``), then a batched compass
+    refinement of the best ``refine_top`` per family and sense (plus the injected
+    ``seeds_histories``: Histories of one lane, see ``candidate_from_history``).
+
+    corners: None, or the uncertainty dict of nrv_design.outer.OuterOptions.uncertainty
+    (density, mass, v0 [m/s], gamma0 [deg], clock_ppm, threshold_g); every vertex is a corner."""
+    from .outer import corners as corner_list
+    if sense not in ("both", "max", "min"):
+        raise ValueError(f"sense={sense!r}")
+    senses = ("max", "min") if sense == "both" else (sense,)
+    size = int(size)
+    if size < len(FAMILIES):
+        raise ValueError("size: need at least one lane per family")
+    t_all, c_all = time.perf_counter(), time.process_time()
+    s0, b0 = Stats.trajectories, Stats.batches
+    phases, cpu = {}, {}
+    clock = [time.perf_counter(), time.process_time()]
+
+    def lap(name):
+        w, c = time.perf_counter(), time.process_time()
+        phases[name] = phases.get(name, 0.0) + w - clock[0]
+        cpu[name] = cpu.get(name, 0.0) + c - clock[1]
+        clock[:] = [w, c]
+    rng = np.random.default_rng(seed)
+    C = corner_list(corners or {})
+    pb = Problem(mission, design, C, rtol)
+
+    # reference flights: the arming window and the paper-structure boundary cases
+    t0 = time.perf_counter()
+    refs = [Candidate("fixed", "boundary", {"history": BoundSelect(b, a)}) for b, a in
+            (("max", "max"), ("min", "min"), ("max", "min"), ("min", "max"))]
+    fly_candidates(pb, refs)
+    win = (min(refs[0].t_arm_s, refs[1].t_arm_s), max(refs[0].t_arm_s, refs[1].t_arm_s))
+    if not all(map(math.isfinite, win)):
+        raise InputError(None, "design", design.as_dict(), "the g-switch does not arm on the C_A bounds: nothing to certify")
+    boundary = {"q_max_psf": refs[2].q_psf, "q_min_psf": refs[3].q_psf, "structure": {"max": ["max", "min"], "min": ["min", "max"]},
+                "t_arm_s": {"ca_max": refs[0].t_arm_s, "ca_min": refs[1].t_arm_s}}
+    lap("reference")
+
+    # sampling
+    shares = {"pwc": 0.3, "bang": 0.25, "smooth": 0.15, "ride": 0.3}
+    counts = {f: max(1, int(round(size * shares[f]))) for f in FAMILIES}
+    counts["pwc"] += size - sum(counts.values())
+    cands = []
+    for f in FAMILIES:
+        ci = rng.integers(0, len(C), counts[f])
+        cands += sample_family(rng, f, counts[f], pb, win, ci)
+    seeds = [candidate_from_history(h) for h in (seeds_histories or [])]
+    chunk = 2000
+    for i in range(0, len(cands), chunk):
+        fly_candidates(pb, cands[i:i + chunk])
+    fly_candidates(pb, seeds)
+    lap("sample")
+    if progress:
+        progress(f"sampled {len(cands)} histories")
+    pool = cands + seeds + refs[2:]
+    fam = {}
+    for f in FAMILIES + (("seed",) if seeds else ()):
+        qs = np.array([c.q_pa for c in pool if c.family == f])
+        qs = qs[np.isfinite(qs)]
+        fam[f] = {"q_max_psf": float(u.pa_to_psf(qs.max())) if qs.size else None,
+                  "q_min_psf": float(u.pa_to_psf(qs.min())) if qs.size else None, "n": int(qs.size)}
+
+    def top(sense, k, within):
+        ok = [c for c in within if math.isfinite(c.q_pa)]
+        ok.sort(key=lambda c: -c.q_pa if sense == "max" else c.q_pa)
+        return ok[:k]
+
+    sampled_best = {s: top(s, 1, pool)[0] for s in senses}
+    # corner sweep of the best candidates
+    if len(C) > 1:
+        sweep = []
+        for s in senses:
+            for c in top(s, 2, cands + seeds):
+                for k in range(len(C)):
+                    if k != c.corner:
+                        sweep.append(Candidate(c.kind, c.family, c.p, k))
+        fly_candidates(pb, sweep)
+        pool += sweep
+        lap("corners")
+
+    # refinement: the best of every family per sense, refine_top more, plus the seeds
+    starts = {}
+    for s in senses:
+        st = []
+        for f in FAMILIES:
+            st += top(s, 1, [c for c in pool if c.family == f])
+        extra = 0
+        for c in top(s, refine_top + len(st), pool):
+            if extra < refine_top and not any(c is x for x in st):
+                st.append(c)
+                extra += 1
+        st += [c for c in seeds if c.kind != "fixed"]
+        starts[s] = st
+    refined = refine(pb, starts, refine_iters, progress)
+    lap("refine")
+    best, gains = {}, {}
+    for s in senses:
+        allc = pool + refined[s]
+        best[s] = top(s, 1, allc)[0]
+        gains[s] = best[s].q_psf - sampled_best[s].q_psf
+
+    # the extremes re-flown at the mission's integration tolerance (what python -m nrv_sim fly uses)
+    fine = [Candidate(best[s].kind, best[s].family, best[s].p, best[s].corner) for s in senses]
+    fly_candidates(pb, fine, rtol=mission.integration.rtol, peak_q=True)
+    lap("verify")
+    ext = {}
+    for s, c in zip(senses, fine):
+        ext[s] = Extreme(s, c.q_psf, c.q_pa, float(u.m_to_ft(c.h_m)), c.family, C[c.corner], c.t_arm_s, c.t_sep_s,
+                         c.t_cd_s, c.describe(), search_q_psf=best[s].q_psf)
+        best[s] = c
+    wall = time.perf_counter() - t_all
+    res = CertifyResult(SCHEMA, design.as_dict(), size, int(seed), sense, dict(corners or {}),
+                        ext["max"].q_psf if "max" in ext else None, ext["min"].q_psf if "min" in ext else None,
+                        ext.get("max"), ext.get("min"), boundary, fam, gains,
+                        Stats.trajectories - s0, Stats.batches - b0, phases, wall,
+                        phase_cpu_s=cpu, cpu_s=time.process_time() - c_all,
+                        provenance=_provenance(mission, {"size": size, "seed": seed, "sense": sense,
+                                                         "corners": corners or {}, "refine_top": refine_top,
+                                                         "refine_iters": refine_iters, "rtol": rtol,
+                                                         "rtol_final": mission.integration.rtol}))
+    res._best = best
+    res._problem = pb
+    return res
+
+
+def _provenance(mission, options):
+    return {"code_version": code_version(), "hashes": mission.hashes(), "data_hash": mission.data_hash(),
+            "mission_file": mission.path, "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "options": options}
+
+
+# ----------------------------------------------------------------------------- step tables
+def step_table(pb: Problem, c: Candidate, dt_s=TABLE_DT_S):
+    """The flown band fraction of one candidate as a step table [(t_s, f)], jumps as two rows.
+
+    Re-flies the candidate alone with the integrator's dense output every dt_s (the step
+    sequence is unchanged by it) and writes: at every jump time (schedule switches, arming,
+    separation) the left limit and the value from then on; between jumps the dense samples
+    (a constant stretch keeps only its ends)."""
+    m, d = pb.mission, pb.design
+    cor = pb.corners[c.corner]
+    from nrv_timers.core import HardwareModel
+    hw = HardwareModel(clock_drift_ppm=cor.get("clock_ppm", 0.0), threshold_offset_g=cor.get("threshold_g", 0.0))
+    timer = make_timer(m, 1, threshold_g=d.threshold_g, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, hardware=hw)
+    samples = []
+
+    def on_out(lanes, t, aux):
+        span = np.maximum(aux["ca_max"] - aux["ca_min"], 1e-300)
+        f = np.clip((aux["ca"] - aux["ca_min"]) / span, 0.0, 1.0)
+        samples.extend(zip(np.asarray(t).tolist(), f.tolist()))
+
+    h = build([c])
+    fl = Flight(m, 1, timer=timer, history=h, gamma0_rad=u.deg_to_rad(d.gamma0_deg + cor.get("gamma0", 0.0)),
+                velocity0_mps=m.initial.velocity_mps + cor.get("v0", 0.0), density_scale=1.0 + cor.get("density", 0.0),
+                mass_scale=1.0 + cor.get("mass", 0.0), stop="chute", rtol=m.integration.rtol, record=True,
+                output_dt_s=dt_s, on_output=on_out, output_interpolate=True)
+    fl.run()
+    Stats.trajectories += 1
+    Stats.batches += 1
+    tr = fl.trajectory(0)
+    span = np.maximum(tr["ca_max"] - tr["ca_min"], 1e-300)
+    samples.extend(zip(tr["t_s"].tolist(), np.clip((tr["ca"] - tr["ca_min"]) / span, 0, 1).tolist()))
+    t_arm, t_sep, t_cd = (float(fl.ev_t[k][0]) for k in ("armed", "separation", "chute_deploy"))
+    jumps = [x for x in (t_arm, t_sep) if math.isfinite(x)]
+    if isinstance(h, PhaseFraction):
+        jumps += h.switch_times(0, t_arm if math.isfinite(t_arm) else math.inf, t_sep if math.isfinite(t_sep) else math.inf)
+    jumps = sorted(set(x for x in jumps if 0.0 < x < t_cd))
+    byt = {}
+    for x, y in samples:
+        byt[x] = y
+    ts = np.array(sorted(byt))
+    fs = np.array([byt[x] for x in ts])
+    t_end = float(ts[-1])
+    edges = [0.0] + jumps + [t_end]
+    rows = []
+    for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        # values at the ends from the samples strictly inside (a sample AT a jump instant may carry
+        # either side's value): the right limit at a, the left limit at b, by linear extrapolation
+        sel = (ts > a) & (ts < b)
+        tt, ff = ts[sel], fs[sel]
+        if tt.size == 0:
+            continue
+        if tt.size < 2:
+            ra = lb = ff[0]
+        else:
+            ra = ff[0] + (ff[1] - ff[0]) * (a - tt[0]) / (tt[1] - tt[0])
+            lb = ff[-1] + (ff[-1] - ff[-2]) * (b - tt[-1]) / (tt[-1] - tt[-2])
+        if k == len(edges) - 2:
+            lb = fs[-1] if ts[-1] == b and tt.size < 2 else lb
+        seg = [(a, ra)] + list(zip(tt.tolist(), ff.tolist())) + [(b, lb)]
+        if np.ptp([y for _, y in seg]) < 1e-12:
+            seg = [seg[0], seg[-1]]
+        rows += [(float(x), float(min(1.0, max(0.0, y)))) for x, y in seg]
+    return rows, {"t_arm_s": t_arm, "t_sep_s": t_sep, "t_cd_s": t_cd, "q_pa": float(fl.ev_state["chute_deploy"]["q_pa"][0])}
+
+
+def write_step_table(path, rows, header_comment=""):
+    """Write atomically (temp file + rename); consecutive equal t_s are the jumps."""
+    path = Path(path)
+    text = "".join(f"# {line}\n" for line in header_comment.splitlines())
+    text += "t_s,ca_fraction\n" + "".join(f"{x!r},{y!r}\n" for x, y in rows)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text(text)
+        tmp.replace(path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise InputError(path, None, None, f"cannot write ({e.strerror})") from None
+    return path
+
+
+def cli_args(design: Design, corner: dict):
+    """``python -m nrv_sim fly`` options that reproduce a worst case (None if the corner has no CLI form)."""
+    if corner.get("mass") or corner.get("v0"):
+        return None
+    a = ["--gamma0-deg", repr(design.gamma0_deg + corner.get("gamma0", 0.0)), "--t-sep-s", repr(design.t_sep_s),
+         "--t-cd-s", repr(design.t_cd_s), "--threshold-g", repr(design.threshold_g)]
+    if corner.get("density"):
+        a += ["--density-scale", repr(1.0 + corner["density"])]
+    if corner.get("clock_ppm"):
+        a += ["--timer-drift-ppm", repr(corner["clock_ppm"])]
+    if corner.get("threshold_g"):
+        a += ["--threshold-offset-g", repr(corner["threshold_g"])]
+    return a
+
+
+def export_tables(res: CertifyResult, outdir, progress=None):
+    """Write worst_q_max.csv / worst_q_min.csv into outdir, re-fly each table (in process, as the
+    CLI does) and store the re-flown q and the gap in the result."""
+    from nrv_sim.history import load_tabulated
+    outdir = Path(outdir)
+    if not outdir.is_dir():
+        raise InputError(outdir, None, None, "output directory does not exist")
+    pb = res._problem
+    t0 = time.perf_counter()
+    for s in ("max", "min"):
+        ex = getattr(res, s)
+        if ex is None:
+            continue
+        c = res._best[s]
+        rows, info = step_table(pb, c)
+        args = cli_args(pb.design, pb.corners[c.corner])
+        note = (f"nrv-certify worst case q_{s}: {ex.q_psf:.3f} psf ({ex.family}); design "
+                f"{json.dumps(pb.design.as_dict())}; corner {json.dumps(pb.corners[c.corner])}\n"
+                + (f"reproduce: python -m nrv_sim fly --json --ca-history FILE {' '.join(args)}" if args else
+                   "the corner (mass / V0) has no python -m nrv_sim fly option"))
+        path = write_step_table(outdir / f"worst_q_{s}.csv", rows, note)
+        tab = load_tabulated(path)
+        probe = Candidate("fixed", "table", {"history": tab}, c.corner)
+        fly_candidates(pb, [probe], rtol=pb.mission.integration.rtol, peak_q=True)
+        ex.csv, ex.table_q_psf = str(path), probe.q_psf
+        ex.table_gap_psf = probe.q_psf - ex.q_psf
+        ex.cli = " ".join(["python -m nrv_sim fly --json --ca-history", str(path)] + args) if args else None
+    res.phase_s["export"] = time.perf_counter() - t0
+    res.wall_s += res.phase_s["export"]
+    res.trajectories += 4
+    res.batches += 4
+    return res
+
+
+# ----------------------------------------------------------------------------- CLI
+def build_parser():
+    p = argparse.ArgumentParser(prog="python -m nrv_design.certify",
+                                description="Worst-case search over admissible C_A histories (random families + batched "
+                                            "refinement), independent of the optimiser.")
+    p.add_argument("--design", default=None, metavar="FILE", help="design file (nrv-design/1, e.g. out/design.json)")
+    p.add_argument("--gamma0-deg", type=float, default=None, help="design without a file: entry angle [deg]")
+    p.add_argument("--t-sep-s", type=float, default=None, help="separation timer after arming [s]")
+    p.add_argument("--t-cd-s", type=float, default=None, help="chute timer after separation [s]")
+    p.add_argument("--threshold-g", type=float, default=None, help="g-switch threshold [g] (default: file or 35)")
+    p.add_argument("--mission", default=None, help="mission file (default: the paper's NRV)")
+    p.add_argument("--size", type=int, default=DEFAULT_SIZE, help=f"random histories (default {DEFAULT_SIZE}, ~2-3 s)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (deterministic; default 0)")
+    p.add_argument("--sense", choices=("both", "max", "min"), default="both")
+    p.add_argument("--refine-iters", type=int, default=5, help="compass-search iterations (default 5)")
+    p.add_argument("--refine-top", type=int, default=2, help="refined per sense besides the best of each family (default 2)")
+    g = p.add_argument_group("uncertainty corners (meaning as in python -m nrv_design.optimize)")
+    g.add_argument("--density-unc", type=float, default=0.0, help="density scale +/- fraction")
+    g.add_argument("--mass-unc", type=float, default=0.0, help="mass scale +/- fraction")
+    g.add_argument("--v0-unc-fps", type=float, default=0.0, help="entry speed +/- [ft/s]")
+    g.add_argument("--gamma0-unc-deg", type=float, default=0.0, help="entry angle +/- [deg]")
+    g.add_argument("--clock-ppm", type=float, default=0.0, help="timer clock drift +/- [ppm]")
+    g.add_argument("--threshold-unc-g", type=float, default=0.0, help="g-switch threshold offset +/- [g]")
+    p.add_argument("--out", default=None, metavar="CSVDIR", help="write worst_q_max.csv / worst_q_min.csv step tables here")
+    p.add_argument("--json", action="store_true", help="print the result (nrv-certify/1) as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    return p
+
+
+def _design_from_args(args, mission):
+    from .designfile import load_design
+    if args.design:
+        doc = load_design(args.design, mission)
+        d = Design(doc["gamma0_deg"], doc["timer"]["t_sep_s"], doc["timer"]["t_cd_s"], doc["timer"]["threshold_g"])
+    else:
+        d = Design(-27.55, 2.5, 8.14, 35.0)
+    for k in ("gamma0_deg", "t_sep_s", "t_cd_s", "threshold_g"):
+        v = getattr(args, k)
+        if v is not None:
+            if not math.isfinite(v):
+                raise InputError("command line", "--" + k.replace("_", "-"), v, "not finite")
+            setattr(d, k, float(v))
+    if not (-90 < d.gamma0_deg < 0):
+        raise InputError("command line", "--gamma0-deg", d.gamma0_deg, "must be in (-90, 0)")
+    if not (0 <= d.t_sep_s <= 60):
+        raise InputError("command line", "--t-sep-s", d.t_sep_s, "must be in [0, 60]")
+    if not (0 < d.t_cd_s <= 300):
+        raise InputError("command line", "--t-cd-s", d.t_cd_s, "must be in (0, 300]")
+    if not (5 <= d.threshold_g <= 100):
+        raise InputError("command line", "--threshold-g", d.threshold_g, "must be in [5, 100]")
+    return d
+
+
+def cmd(args) -> int:
+    from nrv_sim.config import DEFAULT_MISSION, load_mission
+    if args.size < len(FAMILIES) or args.size > 10 ** 6:
+        raise InputError("command line", "--size", args.size, f"must be in [{len(FAMILIES)}, 1000000]")
+    if args.refine_iters < 0 or args.refine_top < 1:
+        raise InputError("command line", "--refine-iters/--refine-top", (args.refine_iters, args.refine_top), "must be >= 0 / >= 1")
+    unc = {"density": args.density_unc, "mass": args.mass_unc, "v0": u.fps_to_mps(args.v0_unc_fps),
+           "gamma0": args.gamma0_unc_deg, "clock_ppm": args.clock_ppm, "threshold_g": args.threshold_unc_g}
+    for k, v in unc.items():
+        if not (math.isfinite(v) and v >= 0):
+            raise InputError("command line", k, v, "uncertainty must be finite and >= 0")
+    if args.density_unc >= 0.5 or args.mass_unc >= 0.5:
+        raise InputError("command line", "--density-unc/--mass-unc", max(args.density_unc, args.mass_unc), "must be < 0.5")
+    if args.out and not Path(args.out).is_dir():
+        raise InputError(args.out, None, None, "output directory does not exist")
+    mission = load_mission(args.mission or DEFAULT_MISSION)
+    design = _design_from_args(args, mission)
+    prog = None if args.quiet else (lambda msg: print(f"certify: {msg}", file=sys.stderr))
+    res = search_worst_case(mission, design, sense=args.sense, size=args.size, seed=args.seed,
+                            corners={k: v for k, v in unc.items() if v} or None, refine_top=args.refine_top,
+                            refine_iters=args.refine_iters, progress=prog)
+    if args.out:
+        export_tables(res, args.out, prog)
+    if args.json:
+        print(json.dumps(res.to_dict(), indent=2, allow_nan=False))
+    else:
+        print(format_report(res))
+    return 0
+
+
+def format_report(res: CertifyResult) -> str:
+    d = res.design
+    out = [f"worst-case search at gamma0 {d['gamma0_deg']:.3f} deg, t_sep {d['t_sep_s']:.3f} s, t_cd {d['t_cd_s']:.3f} s, "
+           f"{d['threshold_g']:g} g; size {res.size}, seed {res.seed}" + (f", corners {res.corners}" if res.corners else "")]
+    b = res.boundary
+    out.append(f"paper structure (boundary): q_max {b['q_max_psf']:.1f} psf, q_min {b['q_min_psf']:.1f} psf")
+    for s in ("max", "min"):
+        ex = getattr(res, s)
+        if ex is None:
+            continue
+        out.append(f"q_{s}: {ex.q_psf:.2f} psf ({ex.family}; refinement {res.refined_gain_psf[s]:+.2f} psf; "
+                   f"{ex.search_q_psf:.2f} at the search rtol), "
+                   f"arming {ex.t_arm_s:.4f} s, separation {ex.t_sep_s:.4f} s, h deploy {ex.h_deploy_ft:.0f} ft"
+                   + (f", corner {ex.corner}" if ex.corner else ""))
+        if ex.csv:
+            out.append(f"  step table {ex.csv}: re-flown q {ex.table_q_psf:.2f} psf (gap {ex.table_gap_psf:+.3f} psf)")
+    out.append("families (sampled): " + "; ".join(f"{k} {v['q_min_psf']:.1f}-{v['q_max_psf']:.1f}"
+                                                   for k, v in res.families.items() if v["n"]))
+    out.append(f"{res.trajectories} trajectories in {res.batches} batches, {res.wall_s:.2f} s wall ("
+               + ", ".join(f"{k} {v:.2f} s" for k, v in res.phase_s.items()) + f"); search cpu {res.cpu_s:.2f} s ("
+               + ", ".join(f"{k} {v:.2f} s" for k, v in res.phase_cpu_s.items()) + ")")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_cli(cmd, args, "nrv_design.certify")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
