@@ -57,9 +57,10 @@ from .history_ext import BangBang
 
 SCHEMA = "nrv-certify/1"
 FAMILIES = ("pwc", "bang", "smooth", "ride")
-DEFAULT_SIZE = 1200
+DEFAULT_SIZE = 800
 KP = KA = KS = 4                    # switch slots per phase in the sampled families
 TABLE_DT_S = 0.002                  # dense-output sampling of a worst case's step table
+ARM_LAG_S = 1e-5                    # a step table's jump at arming is written this long after it
 
 
 # ----------------------------------------------------------------------------- candidates
@@ -497,10 +498,11 @@ def _clean(v):
 
 # ----------------------------------------------------------------------------- the search
 def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZE, seed=0, corners=None,
-                      seeds_histories=None, refine_top=2, refine_iters=5, rtol=1e-7, progress=None) -> CertifyResult:
+                      seeds_histories=None, refine_top=2, refine_iters=3, rtol=1e-7, progress=None) -> CertifyResult:
     """Random admissible histories (``size`` lanes, families ``FAMILIES``), then a batched compass
-    refinement of the best ``refine_top`` per family and sense (plus the injected
-    ``seeds_histories``: Histories of one lane, see ``candidate_from_history``).
+    refinement (``refine_iters`` rounds) of the best ``refine_top`` per sense, the best riding and
+    the best bang-bang candidate, and the injected ``seeds_histories`` (Histories of one lane, see
+    ``candidate_from_history``; they are flown, and refined when they have a parametric form).
 
     corners: None, or the uncertainty dict of nrv_design.outer.OuterOptions.uncertainty
     (density, mass, v0 [m/s], gamma0 [deg], clock_ppm, threshold_g); every vertex is a corner."""
@@ -582,14 +584,11 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
     # refinement: the best of every family per sense, refine_top more, plus the seeds
     starts = {}
     for s in senses:
-        st = []
-        for f in FAMILIES:
-            st += top(s, 1, [c for c in pool if c.family == f])
-        extra = 0
-        for c in top(s, refine_top + len(st), pool):
-            if extra < refine_top and not any(c is x for x in st):
-                st.append(c)
-                extra += 1
+        st = top(s, refine_top, pool)
+        for f in ("ride", "bang"):
+            for c in top(s, 1, [c for c in pool if c.family == f]):
+                if not any(c is x for x in st):
+                    st.append(c)
         st += [c for c in seeds if c.kind != "fixed"]
         starts[s] = st
     refined = refine(pb, starts, refine_iters, progress)
@@ -662,14 +661,20 @@ def step_table(pb: Problem, c: Candidate, dt_s=TABLE_DT_S):
     span = np.maximum(tr["ca_max"] - tr["ca_min"], 1e-300)
     samples.extend(zip(tr["t_s"].tolist(), np.clip((tr["ca"] - tr["ca_min"]) / span, 0, 1).tolist()))
     t_arm, t_sep, t_cd = (float(fl.ev_t[k][0]) for k in ("armed", "separation", "chute_deploy"))
-    jumps = [x for x in (t_arm, t_sep) if math.isfinite(x)]
+    # the jump at the arming instant is written ARM_LAG_S after it: a table flight arms on the same
+    # crossing within ~1e-10 s, and a jump down placed before its crossing would postpone the arming
+    # (ties in favour of the arming; the lag costs < 0.01 psf)
+    t_arm_j = t_arm + ARM_LAG_S
+    jumps = [x for x in (t_arm_j, t_sep) if math.isfinite(x)]
     if isinstance(h, PhaseFraction):
-        jumps += h.switch_times(0, t_arm if math.isfinite(t_arm) else math.inf, t_sep if math.isfinite(t_sep) else math.inf)
+        jumps += [x for x in h.switch_times(0, t_arm if math.isfinite(t_arm) else math.inf,
+                                            t_sep if math.isfinite(t_sep) else math.inf)
+                  if not (t_arm <= x < t_arm_j)]
     jumps = sorted(set(x for x in jumps if 0.0 < x < t_cd))
     byt = {}
     for x, y in samples:
         byt[x] = y
-    ts = np.array(sorted(byt))
+    ts = np.array(sorted(x for x in byt if not (t_arm <= x < t_arm_j)))
     fs = np.array([byt[x] for x in ts])
     t_end = float(ts[-1])
     edges = [0.0] + jumps + [t_end]
@@ -773,8 +778,8 @@ def build_parser():
     p.add_argument("--size", type=int, default=DEFAULT_SIZE, help=f"random histories (default {DEFAULT_SIZE}, ~2-3 s)")
     p.add_argument("--seed", type=int, default=0, help="random seed (deterministic; default 0)")
     p.add_argument("--sense", choices=("both", "max", "min"), default="both")
-    p.add_argument("--refine-iters", type=int, default=5, help="compass-search iterations (default 5)")
-    p.add_argument("--refine-top", type=int, default=2, help="refined per sense besides the best of each family (default 2)")
+    p.add_argument("--refine-iters", type=int, default=3, help="compass-search iterations (default 3)")
+    p.add_argument("--refine-top", type=int, default=2, help="best candidates refined per sense, besides the best ride and bang-bang ones (default 2)")
     g = p.add_argument_group("uncertainty corners (meaning as in python -m nrv_design.optimize)")
     g.add_argument("--density-unc", type=float, default=0.0, help="density scale +/- fraction")
     g.add_argument("--mass-unc", type=float, default=0.0, help="mass scale +/- fraction")
