@@ -54,7 +54,13 @@ def _select(code, cmin, cnom, cmax):
 
 class History:
     """Base class. ``ca(t, lanes, separated, cmin, cnom, cmax)`` gives C_A for
-    the active lanes (index array ``lanes``); ``separated`` is a bool array."""
+    the active lanes (index array ``lanes``); ``separated`` is a bool array.
+
+    A subclass with ``wants_context = True`` is called ``ca(..., ctx)`` and
+    ``next_breakpoint(t, lanes, ctx)`` with a :class:`RuleContext` (state and timer of the
+    active lanes); the Flight calls every other history exactly as before."""
+
+    wants_context = False
 
     #: time breakpoints where the history is discontinuous in t (integrator steps land on them)
     def next_breakpoint(self, t, lanes):

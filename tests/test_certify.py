@@ -170,3 +170,24 @@ def test_certify_cli_errors(tmp_path):
                         (("--t-cd-s", "-1"), "--t-cd-s")):
         r = run(*args)
         assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_certify_cli_design_file_json_and_tables(tmp_path, mission):
+    """--design FILE (nrv-design/1) with --json and --out: the schema, the design read from the
+    file, both step tables written."""
+    from nrv_design.designfile import write_design
+    doc = {"schema": "nrv-design/1", "timer": {"threshold_g": 35.0, "t_sep_s": 3.42, "t_cd_s": 7.79},
+           "gamma0_deg": -27.73, "G": 2.05e6,
+           "predicted": {"q_max_psf": 2237.7, "q_min_psf": 588.0, "q_max_pa": u.psf_to_pa(2237.7),
+                         "q_min_pa": u.psf_to_pa(588.0)},
+           "provenance": {"data_hash": mission.data_hash(), "hashes": mission.hashes()}}
+    f = write_design(doc, tmp_path / "design.json")
+    r = subprocess.run([sys.executable, "-m", "nrv_design.certify", "--design", str(f), "--size", "40", "--seed", "2",
+                        "--refine-iters", "1", "--json", "--quiet", "--out", str(tmp_path)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["schema"] == "nrv-certify/1" and d["design"]["t_sep_s"] == 3.42 and d["design"]["gamma0_deg"] == -27.73
+    assert d["q_min_psf"] < d["boundary"]["q_min_psf"] and d["q_max_psf"] >= d["boundary"]["q_max_psf"] - 1e-6
+    for s in ("max", "min"):
+        assert Path(d[s]["csv"]).is_file() and abs(d[s]["table_gap_psf"]) < 0.1
