@@ -201,6 +201,10 @@ class Problem:
     corners: list                      # list of corner dicts (outer.corners); [{}] = none
     rtol: float = 1e-7
 
+    def corner(self, i):
+        """Corner dict of index i; -1 = the nominal point (no dispersion)."""
+        return {} if i < 0 else self.corners[i]
+
 
 def fly_candidates(pb: Problem, cands, rtol=None, peak_q=False) -> None:
     """Fly the candidates as one batch to chute deployment; fills q/h/event times in place."""
@@ -209,7 +213,7 @@ def fly_candidates(pb: Problem, cands, rtol=None, peak_q=False) -> None:
         return
     n = len(cands)
     d, m = pb.design, pb.mission
-    C = [pb.corners[c.corner] for c in cands]
+    C = [pb.corner(c.corner) for c in cands]
     g0 = np.array([d.gamma0_deg + c.get("gamma0", 0.0) for c in C])
     ds = np.array([1.0 + c.get("density", 0.0) for c in C])
     ms = np.array([1.0 + c.get("mass", 0.0) for c in C])
@@ -529,7 +533,7 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
 
     # reference flights: the arming window and the paper-structure boundary cases
     t0 = time.perf_counter()
-    refs = [Candidate("fixed", "boundary", {"history": BoundSelect(b, a)}) for b, a in
+    refs = [Candidate("fixed", "boundary", {"history": BoundSelect(b, a)}, -1) for b, a in
             (("max", "max"), ("min", "min"), ("max", "min"), ("min", "max"))]
     fly_candidates(pb, refs)
     win = (min(refs[0].t_arm_s, refs[1].t_arm_s), max(refs[0].t_arm_s, refs[1].t_arm_s))
@@ -605,7 +609,7 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
     lap("verify")
     ext = {}
     for s, c in zip(senses, fine):
-        ext[s] = Extreme(s, c.q_psf, c.q_pa, float(u.m_to_ft(c.h_m)), c.family, C[c.corner], c.t_arm_s, c.t_sep_s,
+        ext[s] = Extreme(s, c.q_psf, c.q_pa, float(u.m_to_ft(c.h_m)), c.family, pb.corner(c.corner), c.t_arm_s, c.t_sep_s,
                          c.t_cd_s, c.describe(), search_q_psf=best[s].q_psf)
         best[s] = c
     wall = time.perf_counter() - t_all
@@ -638,7 +642,7 @@ def step_table(pb: Problem, c: Candidate, dt_s=TABLE_DT_S):
     separation) the left limit and the value from then on; between jumps the dense samples
     (a constant stretch keeps only its ends)."""
     m, d = pb.mission, pb.design
-    cor = pb.corners[c.corner]
+    cor = pb.corner(c.corner)
     from nrv_timers.core import HardwareModel
     hw = HardwareModel(clock_drift_ppm=cor.get("clock_ppm", 0.0), threshold_offset_g=cor.get("threshold_g", 0.0))
     timer = make_timer(m, 1, threshold_g=d.threshold_g, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, hardware=hw)
@@ -745,9 +749,9 @@ def export_tables(res: CertifyResult, outdir, progress=None):
             continue
         c = res._best[s]
         rows, info = step_table(pb, c)
-        args = cli_args(pb.design, pb.corners[c.corner])
+        args = cli_args(pb.design, pb.corner(c.corner))
         note = (f"nrv-certify worst case q_{s}: {ex.q_psf:.3f} psf ({ex.family}); design "
-                f"{json.dumps(pb.design.as_dict())}; corner {json.dumps(pb.corners[c.corner])}\n"
+                f"{json.dumps(pb.design.as_dict())}; corner {json.dumps(pb.corner(c.corner))}\n"
                 + (f"reproduce: python -m nrv_sim fly --json --ca-history FILE {' '.join(args)}" if args else
                    "the corner (mass / V0) has no python -m nrv_sim fly option"))
         path = write_step_table(outdir / f"worst_q_{s}.csv", rows, note)

@@ -191,3 +191,17 @@ def test_certify_cli_design_file_json_and_tables(tmp_path, mission):
     assert d["q_min_psf"] < d["boundary"]["q_min_psf"] and d["q_max_psf"] >= d["boundary"]["q_max_psf"] - 1e-6
     for s in ("max", "min"):
         assert Path(d[s]["csv"]).is_file() and abs(d[s]["table_gap_psf"]) < 0.1
+
+
+def test_search_with_corners(mission):
+    """Corners (here density +/-10 %, threshold +/-1 g): lanes draw vertices, the best candidates are
+    swept over every vertex; the worst case names its vertex and widens the nominal range."""
+    from nrv_design.certify import cli_args, search_worst_case
+    d = Design(-27.57, 2.55, 8.19)
+    r = search_worst_case(mission, d, size=60, seed=4, refine_iters=1, corners={"density": 0.1, "threshold_g": 1.0})
+    assert set(r.min.corner) == {"density", "threshold_g"} and set(r.max.corner) == {"density", "threshold_g"}
+    assert r.q_min_psf < r.boundary["q_min_psf"] - 50 and r.q_max_psf > r.boundary["q_max_psf"] + 50
+    assert "corners" in r.phase_s
+    a = cli_args(d, r.min.corner)
+    assert "--density-scale" in a and "--threshold-offset-g" in a
+    assert cli_args(d, {"mass": 0.02}) is None
