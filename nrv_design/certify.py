@@ -260,18 +260,6 @@ def _values(rng, k, p_bound):
     return np.where(b, np.round(v), v)
 
 
-def _pad(x, K):
-    out = np.full(K, np.inf)
-    out[:len(x)] = x
-    return out
-
-
-def _padf(f, K):
-    out = np.full(K + 1, f[-1] if len(f) else 0.0)
-    out[:len(f)] = f
-    return out
-
-
 def sample_family(rng, family, n, pb: Problem, win, corner_idx):
     d = pb.design
     out = []
@@ -532,7 +520,6 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
     pb = Problem(mission, design, C, rtol)
 
     # reference flights: the arming window and the paper-structure boundary cases
-    t0 = time.perf_counter()
     refs = [Candidate("fixed", "boundary", {"history": BoundSelect(b, a)}, -1) for b, a in
             (("max", "max"), ("min", "min"), ("max", "min"), ("min", "max"))]
     fly_candidates(pb, refs)

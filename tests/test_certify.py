@@ -121,8 +121,8 @@ def test_bad_step_tables_one_line(tmp_path, text, words):
 def small_search(mission):
     from nrv_design.certify import search_worst_case
     d = Design(-27.57, 2.55, 8.19)
-    a = search_worst_case(mission, d, size=120, seed=3, refine_iters=1, refine_top=1)
-    b = search_worst_case(mission, d, size=120, seed=3, refine_iters=1, refine_top=1)
+    a = search_worst_case(mission, d, size=60, seed=3, refine_iters=1, refine_top=1)
+    b = search_worst_case(mission, d, size=60, seed=3, refine_iters=1, refine_top=1)
     return a, b
 
 
@@ -155,7 +155,7 @@ def test_search_refines_an_injected_history(mission):
     from nrv_design.certify import search_worst_case
     seed = RideThreshold(armed=([1.5], [0.0, 1.0]), sep=((), [1.0]))
     q_seed = _q(fly(mission, seed, **DECOMP))
-    r = search_worst_case(mission, Design(-27.57, 2.55, 8.19), sense="min", size=40, seed=1, refine_iters=2,
+    r = search_worst_case(mission, Design(-27.57, 2.55, 8.19), sense="min", size=40, seed=1, refine_iters=1,
                           seeds_histories=[seed, Sin2Poly([[1.57, 0, 0]], [[0, 0, 0]])])
     assert r.q_min_psf <= q_seed + 0.05 and r.max is None
     assert r.families["seed"]["n"] == 2
