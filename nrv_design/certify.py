@@ -211,6 +211,8 @@ def fly_candidates(pb: Problem, cands, rtol=None, peak_q=False) -> None:
     from nrv_timers.core import HardwareModel
     if not cands:
         return
+    # one block per history shape (stable order; the results go back to the candidate objects)
+    cands = sorted(cands, key=lambda c: str(_shape_key(c)))
     n = len(cands)
     d, m = pb.design, pb.mission
     C = [pb.corner(c.corner) for c in cands]

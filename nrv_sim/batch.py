@@ -222,7 +222,8 @@ class Flight:
             chute = self._chute_area(t, idx)
             ctx = self._rule_context(t, idx, sep, altitude_m=h, velocity_mps=V, flight_path_angle_rad=gam,
                                      q_pa=q, mach=mach, reynolds_per_m=re_m, mass_kg=self.mass[idx],
-                                     area_m2=self.area[idx], chute_cds_m2=np.broadcast_to(chute, idx.shape))
+                                     area_m2=self.area[idx],
+                                     chute_cds_m2=chute if np.ndim(chute) else np.zeros(idx.shape))
             ca = self.history.ca(t, idx, sep, cmin, cnom, cmax, ctx)
             cds = self.area[idx] * ca + chute
         else:
@@ -370,7 +371,8 @@ class Flight:
             thr = self.timer.threshold_g[idx]
         else:
             level = thr = np.full(idx.shape, np.nan)
-        return RuleContext(t_s=np.broadcast_to(np.asarray(t, float), idx.shape), lanes=idx,
+        t = np.asarray(t, float)
+        return RuleContext(t_s=t if t.shape == idx.shape else np.full(idx.shape, t), lanes=idx,
                            armed=np.isfinite(t_arm), t_arm_s=t_arm, separated=np.asarray(sep, bool),
                            t_sep_s=t_sep, threshold_g=thr, watch_level_g=level, **state)
 

@@ -218,12 +218,17 @@ class RuleContext:
         return (ax_g * G0_MPS2 * self.mass_kg / self.q_pa - self.chute_cds_m2) / self.area_m2
 
     def take(self, sel):
-        """The context of a subset of its lanes (boolean mask or index array)."""
-        kw = {}
+        """The context of a subset of its lanes (boolean mask, index array or slice)."""
+        out = object.__new__(RuleContext)
         for k in self.__slots__:
             v = getattr(self, k)
-            kw[k] = v[sel] if isinstance(v, np.ndarray) and v.ndim == 1 else v
-        return RuleContext(**kw)
+            object.__setattr__(out, k, v[sel] if isinstance(v, np.ndarray) and v.ndim == 1 else v)
+        return out
+
+
+def _full(x, shape, dtype):
+    x = np.asarray(x, dtype)
+    return x if x.shape == shape else np.full(shape, x) if x.ndim == 0 else np.broadcast_to(x, shape)
 
 
 def _sched(spec, n, name):
@@ -311,8 +316,8 @@ class PhaseFraction(History):
 
     def fraction(self, t, lanes, separated, cmin, cmax, ctx):
         lanes = np.asarray(lanes)
-        t = np.broadcast_to(np.asarray(t, float), lanes.shape)
-        sep = np.broadcast_to(np.asarray(separated, bool), lanes.shape)
+        t = _full(t, lanes.shape, float)
+        sep = _full(separated, lanes.shape, bool)
         armed = ctx.armed & ~sep
         pre = ~(armed | sep)
         f = np.empty(lanes.shape)
@@ -344,7 +349,7 @@ class PhaseFraction(History):
 
     def next_breakpoint(self, t, lanes, ctx=None):
         lanes = np.asarray(lanes)
-        t = np.broadcast_to(np.asarray(t, float), lanes.shape)
+        t = _full(t, lanes.shape, float)
         out = np.full(lanes.shape, np.inf)
         if ctx is None:
             return out
@@ -429,15 +434,25 @@ class LaneBlocks(History):
         self.wants_context = any(getattr(h, "wants_context", False) for h in self.h)
 
     def _blocks(self, lanes):
-        b = np.searchsorted(self.off, lanes, side="right") - 1
-        for k in np.unique(b):
-            sel = b == k
-            yield k, sel, lanes[sel] - self.off[k]
+        if lanes.size > 1 and np.any(lanes[1:] < lanes[:-1]):
+            b = np.searchsorted(self.off, lanes, side="right") - 1
+            for k in np.unique(b):
+                sel = b == k
+                yield k, sel, lanes[sel] - self.off[k]
+            return
+        # sorted lanes (the integrator's index arrays are): each block is a slice
+        cut = np.searchsorted(lanes, self.off)
+        for k in range(len(self.h)):
+            a, b = cut[k], cut[k + 1]
+            if b > a:
+                sel = slice(a, b)
+                yield k, sel, lanes[sel] - self.off[k]
 
     def ca(self, t, lanes, separated, cmin, cnom, cmax, ctx=None):
         lanes = np.asarray(lanes)
         out = np.empty(lanes.shape)
-        sep = np.broadcast_to(np.asarray(separated, bool), lanes.shape)
+        sep = _full(separated, lanes.shape, bool)
+        t = _full(t, lanes.shape, float)
         for k, sel, loc in self._blocks(lanes):
             h = self.h[k]
             args = (t[sel], loc, sep[sel], cmin[sel], cnom[sel], cmax[sel])
@@ -447,6 +462,7 @@ class LaneBlocks(History):
     def next_breakpoint(self, t, lanes, ctx=None):
         lanes = np.asarray(lanes)
         out = np.full(lanes.shape, np.inf)
+        t = _full(t, lanes.shape, float)
         for k, sel, loc in self._blocks(lanes):
             h = self.h[k]
             out[sel] = (h.next_breakpoint(t[sel], loc, ctx.take(sel)) if getattr(h, "wants_context", False)
