@@ -124,7 +124,7 @@ def certification_candidates(m, design: Design, have: dict, args, progress=None)
         if progress:
             progress("certification: optimal-control inner problems (CasADi + IPOPT)")
         t0 = time.perf_counter()
-        r = solve_both(m, design, corners=corners, refly=False)
+        r = solve_both(m, design, corners=corners, refly=False, starts=tuple(args.ocp_starts))
         out["ocp"] = {s: [(r[s].history(), ocp_adversary(r[s].adversary), {})] for s in ("max", "min")}
         out["_ocp_results"] = r
         out["_ocp_s"] = time.perf_counter() - t0

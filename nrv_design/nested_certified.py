@@ -200,14 +200,15 @@ def ocp_adversary(adv: dict) -> dict:
     return out
 
 
-def ocp_inner(m, corners=None):
+def ocp_inner(m, corners=None, starts=("riding",)):
     """Inner solver of the certified outer problem: both OCPs (warm-started from the previous
     iterate), q* and its envelope sensitivity from the OCP; h, its derivative and the peak-q delay
     from the exact-event re-flight of the optimal control (``fixed_history_points``)."""
     from .ocp import solve_both
 
     def inner(d, warm):
-        r = solve_both(m, d, corners=corners, warm=warm, refly=False)
+        kw = {} if warm else {"starts": tuple(starts)}
+        r = solve_both(m, d, corners=corners, warm=warm, refly=False, **kw)
         items = [(s, r[s].history(), ocp_adversary(r[s].adversary)) for s in ("max", "min")]
         pts = fixed_history_points(m, d, items)
         out = {}
@@ -236,7 +237,7 @@ def solve_certified_design(m, args, progress):
                        h_min_ft=args.h_min_ft, threshold_g=args.threshold_g, maxiter=args.certified_maxiter)
     start = Design(args.gamma0_deg, args.t_sep_s, args.t_cd_s, args.threshold_g)
     progress("certified design: optimal-control inner problems at every outer iterate")
-    r = solve_outer_certified(m, start, ocp_inner(m, corners), opt=opt, progress=progress)
+    r = solve_outer_certified(m, start, ocp_inner(m, corners, args.ocp_starts), opt=opt, progress=progress)
     d = r.design
     qx, qn = (u.pa_to_psf(r.points[s].q_pa) for s in ("max", "min"))
     ocp_res = {s: r.points[s].warm for s in ("max", "min")}

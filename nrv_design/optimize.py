@@ -43,6 +43,10 @@ def build_parser():
     g.add_argument("--search-size", type=int, default=None,
                    help="histories the certification's independent search flies (default: its own default)")
     g.add_argument("--search-seed", type=int, default=0, help="seed of the certification search (default 0)")
+    g.add_argument("--ocp-starts", nargs="+", default=["riding"], metavar="START",
+                   help="starting histories of the cold optimal-control solves: paper, bangbang, riding, sin2, "
+                        "random:N (default: riding; all of them converged to the same optimum at the designs "
+                        "tried, docs/design.md; the independent search checks the answer either way)")
     g.add_argument("--certified-maxiter", type=int, default=15,
                    help="SLSQP iterations of --method certified (default 15)")
     g.add_argument("--bangbang-candidates", action="store_true",
@@ -141,6 +145,9 @@ def _check(args):
         bad("--density-unc/--mass-unc", max(args.density_unc, args.mass_unc), "must be < 0.5")
     if args.search_size is not None and not (100 <= args.search_size <= 10_000_000):
         bad("--search-size", args.search_size, "must be in [100, 10000000]")
+    for st in args.ocp_starts:
+        if st not in ("paper", "bangbang", "riding", "sin2", "bangbang_solved", "sin2_solved") and not (st.startswith("random:") and st[7:].isdigit()):
+            bad("--ocp-starts", st, "expected paper, bangbang, riding, sin2 or random:N")
     if args.certified_maxiter < 1:
         bad("--certified-maxiter", args.certified_maxiter, "must be >= 1")
     lo, hi = args.window_psf
