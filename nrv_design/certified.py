@@ -76,7 +76,12 @@ def certify_at(m, design: Design, candidates: dict, *, progress=None) -> Certifi
             best[s] = (meth, r, h, adv, ex)
     worst = {}
     for s, (meth, r, h, adv, ex) in best.items():
-        spec = {k: worstcase._one_row(v) for k, v in h.describe().items()}
+        spec = worstcase.one_lane_spec(h)
+        # the file must rebuild exactly what was flown
+        again = worstcase.refly(m, design, [worstcase.history_from_spec(spec, "certification")], [adv])[0]
+        if again["q_pa"] != r["q_pa"]:
+            raise RuntimeError(f"certification: the {meth} q_{s} history does not survive its spec "
+                               f"({u.pa_to_psf(again['q_pa']):.4f} vs {r['q_psf']:.4f} psf)")
         worst[s] = worstcase.WorstCase(s, r["q_pa"], r["altitude_m"], spec, adv, meth, r["events_s"], ex)
     beaten, margin = {}, {}
     for s in ("max", "min"):
@@ -134,8 +139,8 @@ def certification_candidates(m, design: Design, have: dict, args, progress=None)
     t0 = time.perf_counter()
     kw = {} if args.search_size is None else {"size": args.search_size}
     sr = search_worst_case(m, design, sense="both", seed=args.search_seed, corners=corners, seeds_histories=seeds, **kw)
-    out["search"] = {s: [(build([sr.best(s)]), corner_adversary(sr.best(s).corner_dict), {"family": sr.best(s).family})]
-                     for s in ("max", "min")}
+    out["search"] = {s: [(build([sr.best(s)]), corner_adversary(getattr(sr, s).corner),
+                          {"family": getattr(sr, s).family})] for s in ("max", "min")}
     out["_search_result"] = sr
     out["_search_s"] = time.perf_counter() - t0
     return out

@@ -24,7 +24,7 @@ import numpy as np
 
 from nrv_sim import units as u
 from nrv_sim.errors import InputError
-from nrv_sim.history import BoundSelect, History, PiecewiseFraction, Sin2Poly
+from nrv_sim.history import BoundSelect, History, PhaseFraction, PiecewiseFraction, Sin2Poly
 
 from .core import Design, fly
 from .history_ext import BangBang
@@ -98,6 +98,27 @@ def _one_row(a):
     return a[0] if isinstance(a, list) and a and isinstance(a[0], list) else a
 
 
+def one_lane_spec(history: History) -> dict:
+    """The spec of a one-lane history for a file: rows flattened, and switch times padded with
+    +inf (never reached) dropped together with the values that would follow them (JSON has no inf)."""
+    spec = {k: _one_row(v) for k, v in history.describe().items()}
+
+    def strip(sw, vals):
+        keep = [i for i, x in enumerate(sw) if math.isfinite(x)]
+        return [sw[i] for i in keep], [vals[0]] + [vals[i + 1] for i in keep]
+    for key in ("pre", "armed", "sep"):
+        if isinstance(spec.get(key), dict):
+            d = spec[key]
+            sw, fr = strip(_one_row(d["switch_s"]), _one_row(d["frac"]))
+            spec[key] = {"switch_s": sw, "frac": fr}
+    for sw_k, c_k in (("switch_before_s", "codes_before"), ("switch_after_s", "codes_after")):
+        if sw_k in spec:
+            spec[sw_k], spec[c_k] = strip(spec[sw_k], spec[c_k])
+    if isinstance(spec.get("ride_until_s"), float) and not math.isfinite(spec["ride_until_s"]):
+        spec["ride_until_s"] = None
+    return spec
+
+
 def history_from_spec(spec, where="design file", name="history") -> History:
     """Rebuild a one-lane history from its spec; a malformed spec is a one-line InputError."""
     if not isinstance(spec, dict) or not isinstance(spec.get("kind"), str):
@@ -124,6 +145,29 @@ def history_from_spec(spec, where="design file", name="history") -> History:
             if not cb or not ca:
                 raise InputError(where, name, "bang_bang", "codes_before and codes_after must not be empty")
             return BangBang([cb], sb[None, :], [ca], sa[None, :])
+        if kind in ("phase_fraction", "ride_threshold"):
+            def sched(key):
+                d = spec.get(key)
+                if not isinstance(d, dict):
+                    raise InputError(where, f"{name}.{key}", _short(d), "expected {switch_s, frac}")
+                sw = _floats(where, f"{name}.{key}.switch_s", _one_row(d.get("switch_s")), nondecreasing=True)
+                fr = _floats(where, f"{name}.{key}.frac", _one_row(d.get("frac")), n=sw.size + 1, lo=0.0, hi=1.0)
+                return sw[None, :], fr[None, :]
+            kw = {}
+            if "ride_margin_g" in spec:
+                m_ = spec["ride_margin_g"]
+                if isinstance(m_, bool) or not isinstance(m_, (int, float)) or not 0 < m_ <= 1:
+                    raise InputError(where, f"{name}.ride_margin_g", m_, "must be a number in (0, 1] g")
+                kw["ride_margin_g"] = float(m_)
+                u_ = spec.get("ride_until_s", math.inf)
+                u_ = math.inf if u_ is None else u_
+                if isinstance(u_, bool) or not isinstance(u_, (int, float)) or not u_ > 0:
+                    raise InputError(where, f"{name}.ride_until_s", u_, "must be a number > 0 (or null: no limit)")
+                kw["ride_until_s"] = float(u_)
+            for key in ("armed_ref", "sep_ref"):
+                if key in spec:
+                    kw[key] = spec[key]
+            return PhaseFraction(sched("pre"), sched("armed"), sched("sep"), **kw)
         if kind == "sin2":
             b = _floats(where, f"{name}.coef_before", _one_row(spec.get("coef_before")))
             a = _floats(where, f"{name}.coef_after", _one_row(spec.get("coef_after")))
@@ -187,9 +231,7 @@ def record(mission, design: Design, sense: str, history: History, adversary=None
     """A WorstCase whose q is what the re-flight gives (so the file and a re-flight agree)."""
     adv = check_adversary(adversary or {}, "worst case", "adversary")
     r = refly(mission, design, [history], [adv])[0]
-    spec = history.describe()
-    spec = {k: _one_row(v) for k, v in spec.items()}
-    return WorstCase(sense, r["q_pa"], r["altitude_m"], spec, adv, source, r["events_s"], extra or {})
+    return WorstCase(sense, r["q_pa"], r["altitude_m"], one_lane_spec(history), adv, source, r["events_s"], extra or {})
 
 
 def parse_worst_case(d, where, sense) -> tuple[History, dict, dict]:

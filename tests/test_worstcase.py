@@ -8,7 +8,9 @@ import pytest
 from nrv_sim import units as u
 from nrv_sim.config import load_mission
 from nrv_sim.errors import InputError
-from nrv_sim.history import BoundSelect, PiecewiseFraction
+import numpy as np
+
+from nrv_sim.history import BoundSelect, PhaseFraction, PiecewiseFraction, RideThreshold
 
 from nrv_design import designfile, worstcase
 from nrv_design.core import PAPER
@@ -111,7 +113,9 @@ def test_malformed_history_one_line(spec, match):
 def test_spec_roundtrip_is_bit_identical(m):
     hs = [PiecewiseFraction([0, 5, 7.5, 30], [[1.0, 0.3, 0.0]]),
           BangBang([["max", "min"]], [[6.5]], [["max"]], [[]]),
-          BoundSelect("min", "max")]
+          BoundSelect("min", "max"),
+          RideThreshold(armed=((1.8,), (0.0, 1.0)), sep=((), (1.0,))),
+          PhaseFraction(pre=((5.0, np.inf), (1.0, 0.4, 0.0)), armed=((0.5,), (0.0, 1.0)), sep=((), (1.0,)))]
     for h in hs:
         w = worstcase.record(m, PAPER, "min", h)
         h2 = worstcase.history_from_spec(w.history)
