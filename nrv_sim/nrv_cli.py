@@ -145,6 +145,8 @@ def add_fly_parser(sub):
     fp.add_argument("--timeout-s", type=float, default=600.0, help="give up after this wall time (default 600)")
     fp.add_argument("--json", action="store_true", help="print the flight summary JSON (schema nrv-flight-summary/1 + bag + ros)")
     fp.add_argument("--verbose", action="store_true", help="print the nodes' logs at the end")
+    from .live_fly import add_live_options
+    add_live_options(fp)
     fp.set_defaults(func=cmd_fly)
     return fp
 
@@ -178,6 +180,8 @@ def cmd_fly(args) -> int:
         print(f"nrv fly: design {args.design}", file=sys.stderr, flush=True)
     if not workspace_built():
         raise InputError(None, "ros2_ws/install", None, "the ROS 2 workspace is not built: run `make setup`")
+    from .live_fly import LiveLauncher
+    live = LiveLauncher.from_args(args)   # checks --live-host/--live-port (in use: exit 2) before any process
     run = args.run_name or "nrv_" + _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix=f"nrv-fly-{run}-"))
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -227,7 +231,11 @@ def cmd_fly(args) -> int:
     t0 = time.monotonic()
     outcome, code = None, 1
     try:
+        if live:   # first: subscribed before the flight starts; the flight never waits on it after that
+            procs.append(Proc("live", live.argv(py, log_dir), env, log_dir / "live.log"))
         for name, argv in specs:
+            if live and name == "sim":
+                live.wait_ready(procs[0], argv)   # bounded; adds it to the sim's subscriber count if up
             procs.append(Proc(name, argv, env, log_dir / f"{name}.log"))
         by = {p.name: p for p in procs}
         while True:
@@ -288,6 +296,8 @@ def cmd_fly(args) -> int:
     ros["logs"] = str(log_dir)
     if record and bag.exists():
         summary["bag"] = str(bag)
+    if live:
+        ros["live"] = live.report(by.get("live"))
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

@@ -1,0 +1,112 @@
+"""``nrv fly --live``: start the live node (nrv_sim/live_node.py) with the flight.
+
+The flight never depends on it:
+- it is started first and waited for (at most ``READY_TIMEOUT_S``, while the timer, design and
+  recorder nodes start) so that it is subscribed before the first state; then the simulator
+  counts it among the vehicle-state subscribers it waits for at the start (otherwise the
+  timer + live node could satisfy a count meant for timer + recorder). A live node that does
+  not come up in time, or dies before that, is left out: the flight goes on without it.
+- it subscribes best effort to the high-rate streams, so neither a slow nor a dead live node
+  can fill the simulator's reliable writer history;
+- ``nrv fly`` does not watch it during the flight: its death is reported (``ros.live`` in the
+  summary, a line on stderr) and the flight goes on; the exit status is the flight's.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from nrv_sim.live_server import DEFAULT_HOST, DEFAULT_PORT, check_endpoint, is_loopback, read_status
+
+READY_TIMEOUT_S = 20.0
+
+
+def add_live_options(ap) -> None:
+    g = ap.add_argument_group("live view (Foxglove WebSocket)")
+    g.add_argument("--live", action="store_true",
+                   help=f"serve every topic + /clock to Foxglove while flying (ws://{DEFAULT_HOST}:{DEFAULT_PORT})")
+    g.add_argument("--live-port", default=str(DEFAULT_PORT), help=f"port of the live server (default {DEFAULT_PORT})")
+    g.add_argument("--live-host", default=DEFAULT_HOST,
+                   help=f"address of the live server (default {DEFAULT_HOST}; loopback unless you say otherwise)")
+    g.add_argument("--live-wait-client", type=float, default=0.0, metavar="S",
+                   help="wait up to S s before the flight starts until a Foxglove client has subscribed to every "
+                        "channel (default 0: do not wait)")
+
+
+class LiveLauncher:
+    """What nrv fly does for --live (None-like when --live is not given)."""
+
+    def __init__(self, host: str, port: int, wait_client_s: float):
+        self.host, self.port, self.wait_client_s = host, port, wait_client_s
+        self.status_path: Path | None = None
+        self.ready = False
+        self.url = None
+
+    @classmethod
+    def from_args(cls, args) -> "LiveLauncher | None":
+        if not getattr(args, "live", False):
+            return None
+        from nrv_sim.errors import InputError
+        host, port = check_endpoint(args.live_host, args.live_port)
+        if not args.live_wait_client >= 0:
+            raise InputError(None, "--live-wait-client", args.live_wait_client, "must be >= 0")
+        return cls(host, port, float(args.live_wait_client))
+
+    def __bool__(self) -> bool:
+        return True
+
+    def argv(self, py: str, log_dir: Path) -> list[str]:
+        self.status_path = Path(log_dir) / "live_status.json"
+        return [py, "-m", "nrv_sim.live_node", "--host", self.host, "--port", str(self.port),
+                "--status-file", str(self.status_path)]
+
+    def wait_ready(self, proc, sim_argv: list[str]) -> None:
+        """Wait (bounded) until the live node serves and is subscribed; then count it among the
+        simulator's start subscribers; optionally wait for a Foxglove client."""
+        t0 = time.monotonic()
+        st = None
+        while time.monotonic() - t0 < READY_TIMEOUT_S:
+            if proc.poll() is not None:
+                break
+            st = read_status(self.status_path)
+            if st and st.get("ready"):
+                break
+            time.sleep(0.05)
+        if not (st and st.get("ready")) or proc.poll() is not None:
+            why = f"exited with {proc.poll()}" if proc.poll() is not None else f"not ready after {READY_TIMEOUT_S:g} s"
+            print(f"nrv fly: the live server {why}: flying without it\n{proc.tail(5)}", file=sys.stderr, flush=True)
+            return
+        self.ready, self.url = True, st["url"]
+        i = sim_argv.index("--wait-for-subscribers")
+        sim_argv[i + 1] = str(int(sim_argv[i + 1]) + 1)
+        note = "" if is_loopback(self.host) else " (not loopback: reachable from the network)"
+        print(f"nrv fly: live view on {self.url}{note} (Foxglove: open connection, Foxglove WebSocket)",
+              file=sys.stderr, flush=True)
+        if self.wait_client_s > 0:
+            want = set(st.get("channels") or [])
+            print(f"nrv fly: waiting up to {self.wait_client_s:g} s for a Foxglove client on {self.url}",
+                  file=sys.stderr, flush=True)
+            t1 = time.monotonic()
+            while time.monotonic() - t1 < self.wait_client_s and proc.poll() is None:
+                st = read_status(self.status_path) or {}
+                if want and want <= set(st.get("subscribed") or []):
+                    break
+                time.sleep(0.05)
+            else:
+                print("nrv fly: no Foxglove client subscribed: flying anyway", file=sys.stderr, flush=True)
+
+    def report(self, proc) -> dict:
+        out = {"url": self.url, "served": self.ready}
+        if proc is not None:
+            rc = proc.p.returncode
+            st = read_status(self.status_path) if self.status_path else None
+            out["exit_code"] = rc
+            # stopped by nrv fly at the end: 0; anything else is the live server's own death
+            out["died_during_flight"] = bool(self.ready and rc not in (0, None))
+            if st:
+                out["clients_seen"] = st.get("clients_seen")
+            if out["died_during_flight"]:
+                print(f"nrv fly: the live server died during the flight (exit {rc}); the flight went on without it",
+                      file=sys.stderr, flush=True)
+        return out

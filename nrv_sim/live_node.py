@@ -1,0 +1,205 @@
+"""ROS 2 live node: every project topic + /clock served to Foxglove over its WebSocket protocol.
+
+``ros2 run nrv_sim live [--port 8765] [--host 127.0.0.1]`` or
+``python -m nrv_sim.live_node ...``; ``nrv fly --live`` starts it with the flight.
+
+Connect the Foxglove app to ws://127.0.0.1:8765 (docs/foxglove/nrv_layout.json is the NRV
+layout). A thin node over :class:`nrv_sim.live_server.LiveServer`:
+
+- subscribes with ``raw=True`` to the contract topics of docs/ros_interfaces.md + /clock and to
+  every other ``/nrv/...`` topic that appears (heartbeats), and hands the CDR bytes, untouched,
+  to the channel of that topic (ros2msg schema = the full definition text the bags carry);
+- message time = the sim time of the sample (header.stamp; /clock: its value; unstamped: the
+  node's sim clock), the recorder's log_time rule; /clock also sets the server time;
+- never holds the flight back: the high-rate streams (/clock, /nrv/vehicle_state) are
+  subscribed **best effort** with a deep queue, so the simulator's reliable writers never wait
+  for this node's acknowledgements (a hung or killed live node cannot fill their history), and
+  the latched topics (events, summary, status, commands, settings: a few messages, keep_last)
+  reliable + transient_local so a late start still gets them. Each Foxglove client has its
+  own bounded queue in the SDK: a slow client loses its oldest data, nobody waits for it.
+
+Bad --port/--host, or a port in use: one line, exit 2. SIGINT/SIGTERM: stop, print counts.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from rclpy.node import Node
+
+from nrv_sim import ros_common as rc
+from nrv_sim.analysis_topics import HEARTBEAT_PREFIX, HEARTBEAT_TYPE, PROJECT_PREFIX, TOPICS, stamp_ns
+from nrv_sim.errors import InputError
+from nrv_sim.live_server import (DEFAULT_BACKLOG, DEFAULT_HOST, DEFAULT_PORT, LiveServer, check_host, check_port,
+                                 is_loopback)
+
+NODE_NAME = "nrv_live"
+STREAM_DEPTH = 10000   # reader queue of the best-effort streams (~5 s of the 1 kHz state + clock stream)
+DRAIN_MAX = 200        # messages taken per executor callback
+
+
+def live_qos(qos: dict):
+    """The live node's subscription QoS for a contract QoS dict: keep_all streams become best
+    effort with a deep queue (never back-pressure the publisher); latched topics stay reliable +
+    transient_local with their depth; the rest as offered."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    if qos.get("history") == "keep_all" or qos.get("reliability") == "best_effort":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
+                          reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(1, int(qos.get("depth", 10) or 1)),
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if qos.get("durability") == "transient_local"
+                                  else DurabilityPolicy.VOLATILE))
+
+
+def _import_type(type_name: str):
+    import importlib
+    pkg, ns, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+
+
+class LiveNode(Node):
+    """Feeds one LiveServer with the raw messages of every project topic."""
+
+    def __init__(self, server: LiveServer, discover: bool = True):
+        from rclpy.clock import Clock, ClockType
+        from rclpy.parameter import Parameter
+        super().__init__(NODE_NAME, parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        self.server = server
+        self._subs: dict[str, object] = {}
+        self.received: dict[str, int] = {}
+        self.first_wall: float | None = None
+        self.last_wall: float | None = None
+        for name, (typ, qos, stamped) in TOPICS.items():
+            self._subscribe(name, typ, qos, stamped)
+        if discover:
+            self.create_timer(0.5, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _subscribe(self, topic: str, typ: str, qos: dict, stamped: bool) -> None:
+        self.server.add_topic(topic, typ)
+        self.received[topic] = 0
+        self._subs[topic] = self.create_subscription(_import_type(typ), topic, self._callback(topic, stamped),
+                                                     live_qos(qos), raw=True)
+
+    def _callback(self, topic: str, stamped: bool):
+        publish, clock = self.server.publish, self.get_clock()
+        is_clock = topic == rc.T_CLOCK
+        last = [0]
+
+        def one(data: bytes) -> None:
+            t = stamp_ns(data) if stamped else None
+            if t is None:
+                t = clock.now().nanoseconds or last[0]
+            last[0] = t
+            publish(topic, data, t)
+            if is_clock:
+                self.server.broadcast_time(t)
+            self.received[topic] += 1
+
+        def cb(data: bytes) -> None:
+            """This message, then the ones already queued on the subscription (the executor's
+            per-callback cost would cap this node near a few thousand messages/s)."""
+            now = time.monotonic()
+            if self.first_wall is None:
+                self.first_wall = now
+            one(data)
+            sub = self._subs.get(topic)
+            if sub is not None:
+                h = sub.handle
+                for _ in range(DRAIN_MAX):
+                    try:
+                        with h:
+                            got = h.take_message(sub.msg_type, True)
+                    except Exception:  # noqa: BLE001 - internal API differs: the executor delivers the rest
+                        break
+                    if got is None:
+                        break
+                    one(got[0] if isinstance(got, tuple) else got)
+            self.last_wall = time.monotonic()
+        return cb
+
+    def _discover(self) -> None:
+        try:
+            names = self.get_topic_names_and_types()
+        except Exception:  # noqa: BLE001 - context going down
+            return
+        for name, types in names:
+            if name in self._subs or not name.startswith(PROJECT_PREFIX) or len(types) != 1:
+                continue
+            typ = types[0]
+            heartbeat = name.startswith(HEARTBEAT_PREFIX)
+            qos = ({"history": "keep_last", "depth": 10, "reliability": "best_effort", "durability": "volatile"}
+                   if heartbeat or typ == HEARTBEAT_TYPE else
+                   {"history": "keep_last", "depth": 10, "reliability": "reliable", "durability": "volatile"})
+            try:
+                self._subscribe(name, typ, qos, stamped=typ.startswith("nrv_msgs/") and not heartbeat)
+                self.get_logger().info(f"serving {name} [{typ}]")
+            except Exception as err:  # noqa: BLE001 - unknown type: not served, say so once
+                self.get_logger().warning(f"not serving {name}: {err}")
+                self._subs[name] = None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="live", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--host", default=DEFAULT_HOST, help=f"address to listen on (default {DEFAULT_HOST}: loopback only)")
+    ap.add_argument("--port", default=str(DEFAULT_PORT), help=f"TCP port (default {DEFAULT_PORT}; 0 = any free port)")
+    ap.add_argument("--backlog", type=int, default=DEFAULT_BACKLOG,
+                    help=f"messages queued per client before its oldest are dropped (default {DEFAULT_BACKLOG})")
+    ap.add_argument("--status-file", default=None, metavar="FILE",
+                    help="keep a JSON status here (url, ready, channels, subscribed topics); nrv fly reads it")
+    ap.add_argument("--no-discover", action="store_true", help="serve only the contract topics + /clock")
+    return ap
+
+
+def main(argv=None) -> int:
+    user, _full = rc.split_ros_args(argv)
+    args = build_parser().parse_args(user)
+    try:
+        check_host(args.host, "--host")
+        check_port(args.port, "--port")
+        if args.backlog < 1:
+            raise InputError(None, "--backlog", args.backlog, "must be >= 1")
+    except InputError as err:
+        print(f"live: error: {err}", file=sys.stderr)
+        return 2
+    args = rc.init_node_process(argv, build_parser(), "nrv_sim.live_node")
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    try:
+        server = LiveServer(args.host, int(args.port), name="nrv live (flight)", backlog=args.backlog,
+                            status_file=args.status_file)
+    except InputError as err:
+        print(f"live: error: {str(err).replace('--live-port', '--port')}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    node = ex = None
+    t0 = time.monotonic()
+    try:
+        node = LiveNode(server, discover=not args.no_discover)
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        server.mark_ready()
+        where = "" if is_loopback(args.host) else " (NOT loopback: reachable from the network)"
+        print(f"live: serving {len(node.received)} topics on {server.url}{where} "
+              f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})", flush=True)
+        ex.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        server.stop()
+        rc.teardown(node, ex)
+    if node is not None:
+        n = sum(node.received.values())
+        span = (node.last_wall - node.first_wall) if node.first_wall and node.last_wall else 0.0
+        for t, k in node.received.items():
+            print(f"live: {t}: {k}", flush=True)
+        rate = f", {n / span:,.0f} msgs/s while the flight streamed ({span:.2f} s)" if span > 0 else ""
+        print(f"live: {n} messages received and served ({len(server.clients_seen)} client(s) seen) in {time.monotonic() - t0:.1f} s{rate}",
+              flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(rc.main_entry(main))
