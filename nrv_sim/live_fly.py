@@ -110,3 +110,56 @@ class LiveLauncher:
                 print(f"nrv fly: the live server died during the flight (exit {rc}); the flight went on without it",
                       file=sys.stderr, flush=True)
         return out
+
+
+# ----------------------------------------------------------------------------- nrv replay --live
+REPLAY_DRAIN_S = 1.0   # keep serving this long after the last message (clients empty their queues)
+
+
+def add_replay_live_options(ap) -> None:
+    g = ap.add_argument_group("live view (Foxglove WebSocket)")
+    g.add_argument("--live", action="store_true",
+                   help=f"also stream the bag to Foxglove with the same timing (ws://{DEFAULT_HOST}:{DEFAULT_PORT})")
+    g.add_argument("--live-port", default=str(DEFAULT_PORT), help=f"port of the live server (default {DEFAULT_PORT})")
+    g.add_argument("--live-host", default=DEFAULT_HOST,
+                   help=f"address of the live server (default {DEFAULT_HOST}; loopback unless you say otherwise)")
+
+
+class ReplayLive:
+    """The live server of ``nrv replay --live``: one channel per replayed topic with the schema
+    text stored in the bag, fed the recorded bytes at their playback instants."""
+
+    def __init__(self, args, reader, topics: list[str]):
+        from nrv_sim.live_server import LiveServer
+        host, port = check_endpoint(args.live_host, args.live_port)
+        self.server = LiveServer(host, port, name=f"nrv live (replay {Path(str(reader.path)).name})")
+        for t in topics:
+            info = reader.topic_info[t]
+            self.server.add_topic(t, info.type, info.definition or None,
+                                  metadata={"topic_type_hash": info.type_hash} if info.type_hash else None)
+        if getattr(args, "clock", None) is not None and not self.server.has_topic("/clock"):
+            info = reader.topic_info.get("/clock")
+            self.server.add_topic("/clock", "rosgraph_msgs/msg/Clock", info.definition if info else None)
+        self.loops = 0
+        if not args.quiet:
+            print(f"replay: live view on {self.server.url}", flush=True)
+
+    def publish(self, topic: str, data: bytes, log_ns: int) -> None:
+        self.server.publish(topic, data, log_ns)
+        if topic == "/clock":
+            self.server.broadcast_time(log_ns)
+
+    def publish_clock(self, clock_msg, ns: int) -> None:
+        from rclpy.serialization import serialize_message
+        self.publish("/clock", serialize_message(clock_msg), ns)
+
+    def new_loop(self) -> None:
+        """--loop: time jumps back, so tell the clients to start over."""
+        self.loops += 1
+        if self.loops > 1:
+            self.server.server.clear_session()
+
+    def close(self, drain: bool = True) -> None:
+        if drain:
+            time.sleep(REPLAY_DRAIN_S)
+        self.server.stop()

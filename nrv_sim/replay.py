@@ -64,6 +64,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--wait-subscribers", action="store_true",
                     help="wait (max 30 s) until every publisher (except /clock) has a subscriber before playing")
     ap.add_argument("--quiet", "-q", action="store_true")
+    from nrv_sim.live_fly import add_replay_live_options
+    add_replay_live_options(ap)     # --live, --live-port, --live-host
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -117,6 +119,10 @@ def cmd_replay(args) -> int:
     if not topics and args.clock is None:
         raise BagError(args.bag, "nothing to replay (no topics)")
     classes = {t: _import_type(reader.types[t], args.bag) for t in topics}
+    live = None
+    if getattr(args, "live", False):
+        from nrv_sim.live_fly import ReplayLive
+        live = ReplayLive(args, reader, topics)   # bad/in-use port: one line, exit 2
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -171,7 +177,9 @@ def cmd_replay(args) -> int:
         if not args.quiet:
             print(f"replay: {reader.path} ({', '.join(topics)}) at rate {args.rate:g}", flush=True)
         while not stop.is_set():
-            _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, sent)
+            if live:
+                live.new_loop()
+            _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, sent, live)
             if not args.loop:
                 break
         from rclpy.duration import Duration
@@ -182,13 +190,15 @@ def cmd_replay(args) -> int:
             signal.signal(s, h)
         node.destroy_node()
         rclpy.try_shutdown()
+        if live:
+            live.close(drain=not stop.is_set())
     if not args.quiet:
         for t, n in sent.items():
             print(f"replay: {t}: {n}", flush=True)
     return 0
 
 
-def _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, sent) -> None:
+def _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, sent, live=None) -> None:
     rate = args.rate
     clock_dt = None if clock_pub is None else 1.0 / args.clock
     from rosgraph_msgs.msg import Clock
@@ -204,6 +214,8 @@ def _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, 
         t = bag_time_at(now)
         c.clock.sec, c.clock.nanosec = divmod(t, 1_000_000_000)
         clock_pub.publish(c)
+        if live:
+            live.publish_clock(c, t)
 
     for topic, log_ns, data in reader.messages(topics=topics, start_ns=begin, end_ns=end):
         target = wall0 + pause_total + (log_ns - begin) / 1e9 / rate
@@ -227,6 +239,8 @@ def _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, 
                 break
             time.sleep(d if d < 0.05 else 0.05)
         pubs[topic].publish(data)
+        if live:
+            live.publish(topic, data, log_ns)
         sent[topic] += 1
     if clock_pub is not None and not stop.is_set():
         publish_clock(time.monotonic())
