@@ -1,6 +1,7 @@
 """``nrv analyze BAG [BAG2] [--out DIR]``: the post-flight data package of a recorded flight.
 
-Writes ``DIR/report.md`` and PNG plots (timeseries, C_A flight check = the paper's Fig. 1
+Writes ``DIR/report.md``, ``DIR/report.html`` (self-contained: figures embedded, see
+nrv_sim/report_html.py) and PNG plots (timeseries, C_A flight check = the paper's Fig. 1
 on its abscissa, deployment window; with two bags both overlaid and a differences table).
 
 Messages are read with ``mcap`` and decoded with ``rosbags`` from the embedded ros2msg
@@ -533,6 +534,8 @@ def analyze(bags: list[str], out: Path) -> Path:
     tmp = rep.with_name("report.md.tmp")
     tmp.write_text("\n".join(L), encoding="utf-8")
     tmp.replace(rep)
+    from nrv_sim.report_html import write_html
+    write_html(L, out, flights)   # report.html beside it: self-contained (figures embedded)
     return rep
 
 
@@ -549,7 +552,7 @@ def cmd_analyze(args) -> int:
         if not Path(b).exists():
             raise BagError(b, "no such file or directory")
     rep = analyze(bags, out)
-    print(f"nrv analyze: wrote {rep} (+ {len(list(out.glob('*.png')))} plots)")
+    print(f"nrv analyze: wrote {rep} (+ {len(list(out.glob('*.png')))} plots) and {out / 'report.html'}")
     return 0
 
 
