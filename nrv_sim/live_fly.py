@@ -132,14 +132,18 @@ class ReplayLive:
     def __init__(self, args, reader, topics: list[str]):
         from nrv_sim.live_server import LiveServer
         host, port = check_endpoint(args.live_host, args.live_port)
-        self.server = LiveServer(host, port, name=f"nrv live (replay {Path(str(reader.path)).name})")
+        self.server = LiveServer(host, port, name=f"nrv live (replay {Path(str(reader.path)).name})", start=False)
+        from nrv_sim.replay import replay_qos
         for t in topics:
             info = reader.topic_info[t]
+            q = replay_qos(reader.qos[t])
             self.server.add_topic(t, info.type, info.definition or None,
-                                  metadata={"topic_type_hash": info.type_hash} if info.type_hash else None)
+                                  metadata={"topic_type_hash": info.type_hash} if info.type_hash else None,
+                                  latched_depth=int(q.get("depth") or 1) if q.get("durability") == "transient_local" else 0)
         if getattr(args, "clock", None) is not None and not self.server.has_topic("/clock"):
             info = reader.topic_info.get("/clock")
             self.server.add_topic("/clock", "rosgraph_msgs/msg/Clock", info.definition if info else None)
+        self.server.start()   # after the channels (see LiveServer.start)
         self.loops = 0
         if not args.quiet:
             print(f"replay: live view on {self.server.url}", flush=True)

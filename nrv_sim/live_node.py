@@ -78,7 +78,8 @@ class LiveNode(Node):
             self.create_timer(0.5, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _subscribe(self, topic: str, typ: str, qos: dict, stamped: bool) -> None:
-        self.server.add_topic(topic, typ)
+        latched = qos.get("durability") == "transient_local"
+        self.server.add_topic(topic, typ, latched_depth=int(qos.get("depth") or 1) if latched else 0)
         self.received[topic] = 0
         self._subs[topic] = self.create_subscription(_import_type(typ), topic, self._callback(topic, stamped),
                                                      live_qos(qos), raw=True)
@@ -169,15 +170,16 @@ def main(argv=None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     try:
         server = LiveServer(args.host, int(args.port), name="nrv live (flight)", backlog=args.backlog,
-                            status_file=args.status_file)
+                            status_file=args.status_file, start=False)
+        node = LiveNode(server, discover=not args.no_discover)   # the contract channels, then listen
+        server.start()
     except InputError as err:
         print(f"live: error: {str(err).replace('--live-port', '--port')}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
-    node = ex = None
+    ex = None
     t0 = time.monotonic()
     try:
-        node = LiveNode(server, discover=not args.no_discover)
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         server.mark_ready()

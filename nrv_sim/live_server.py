@@ -21,6 +21,7 @@ subprotocol ``foxglove.sdk.v1`` and answers HTTP 400 to a client offering only
 """
 from __future__ import annotations
 
+import collections
 import ipaddress
 import json
 import os
@@ -116,26 +117,40 @@ class LiveServer:
     """
 
     def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, name: str = "nrv live",
-                 backlog: int = DEFAULT_BACKLOG, status_file: str | os.PathLike | None = None):
+                 backlog: int = DEFAULT_BACKLOG, status_file: str | os.PathLike | None = None,
+                 start: bool = True):
         import foxglove
-        from foxglove.websocket import Capability
         self.host = check_host(host)
-        port = check_port(port)
+        self._port, self._name, self._backlog = check_port(port), name, int(backlog)
+        self.server = None
+        self.port = None
         self._lock = threading.Lock()
         self._file_lock = threading.Lock()
         self._channels: dict[str, object] = {}
         self._types: dict[str, str] = {}
         self.sent: dict[str, int] = {}
         self._subs: dict[str, set[int]] = {}
+        self._latched: dict[str, collections.deque] = {}
         self.clients_seen: set[int] = set()
         self.ready = False
         self.status_file = Path(status_file) if status_file else None
         self.ctx = foxglove.Context()
+        if start:
+            self.start()
+
+    def start(self) -> None:
+        """Start listening. Add the topics known up front first: foxglove-sdk 0.30.3 was seen to
+        answer "Unknown channel ID" to a client that connected while channels were being added
+        (the advertisement reached the client before the channel did), so the fixed channels
+        exist before the first client can connect."""
+        from foxglove import start_server
+        from foxglove.websocket import Capability
+        port = self._port
         try:
-            self.server = foxglove.start_server(
-                name=name, host=self.host, port=port, capabilities=[Capability.Time],
+            self.server = start_server(
+                name=self._name, host=self.host, port=port, capabilities=[Capability.Time],
                 server_listener=_Listener(self), supported_encodings=["cdr"], context=self.ctx,
-                message_backlog_size=int(backlog))
+                message_backlog_size=self._backlog)
         except Exception as err:  # noqa: BLE001 - the SDK raises a RuntimeError-like error
             msg = str(err).splitlines()[0] if str(err) else type(err).__name__
             if "in use" in msg.lower() or "98" in msg:
@@ -152,9 +167,13 @@ class LiveServer:
 
     # -- channels / messages -------------------------------------------------------------
     def add_topic(self, topic: str, type_name: str, definition: str | None = None,
-                  metadata: dict[str, str] | None = None) -> None:
+                  metadata: dict[str, str] | None = None, latched_depth: int = 0) -> None:
         """Advertise a channel for a ROS topic (idempotent). Raises BagError (an InputError)
-        when no definition is given and the type's .msg files are not found."""
+        when no definition is given and the type's .msg files are not found.
+
+        ``latched_depth`` > 0 (transient_local topics): the last that many messages are kept
+        and logged again when a client subscribes, so a client that connects mid-flight still
+        gets the settings, status, events (clients already subscribed see them once more)."""
         import foxglove
         from nrv_sim.bagio import msg_definition_text, normalize_type_name
         if topic in self._channels:
@@ -169,6 +188,8 @@ class LiveServer:
             self._channels[topic] = ch
             self._types[topic] = full
             self.sent.setdefault(topic, 0)
+            if latched_depth > 0:
+                self._latched[topic] = collections.deque(maxlen=int(latched_depth))
         self._write_status()
 
     def has_topic(self, topic: str) -> bool:
@@ -177,11 +198,17 @@ class LiveServer:
     def publish(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """Hand one CDR message to every subscribed client's queue (never blocks on a client)."""
         ch = self._channels[topic]
-        ch.log(bytes(data), log_time=int(log_time_ns))
+        data = bytes(data)
+        ch.log(data, log_time=int(log_time_ns))
         self.sent[topic] += 1
+        keep = self._latched.get(topic)
+        if keep is not None:
+            with self._lock:
+                keep.append((data, int(log_time_ns)))
 
     def broadcast_time(self, ns: int) -> None:
-        self.server.broadcast_time(int(ns))
+        if self.server is not None:
+            self.server.broadcast_time(int(ns))
 
     # -- subscriptions / status ----------------------------------------------------------
     def _on_sub(self, client_id: int, topic: str, on: bool) -> None:
@@ -190,6 +217,10 @@ class LiveServer:
             (s.add if on else s.discard)(client_id)
             if on:
                 self.clients_seen.add(client_id)
+            again = list(self._latched.get(topic) or ()) if on else []
+        if again:   # not from the SDK's callback thread
+            ch = self._channels[topic]
+            threading.Thread(target=lambda: [ch.log(d, log_time=t) for d, t in again], daemon=True).start()
         self._write_status()
 
     def mark_ready(self) -> None:
@@ -208,7 +239,7 @@ class LiveServer:
                     "clients_seen": len(self.clients_seen), "sent": dict(self.sent)}
 
     def _write_status(self) -> None:
-        if self.status_file is None:
+        if self.status_file is None or self.server is None:
             return
         with self._file_lock:   # the SDK calls the listener from several threads: newest state last
             try:
@@ -219,6 +250,8 @@ class LiveServer:
                 pass   # a status file is a convenience; the server goes on
 
     def stop(self) -> None:
+        if self.server is None:
+            return
         try:
             self.server.stop()
         except Exception:  # noqa: BLE001 - stopping anyway

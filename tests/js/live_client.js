@@ -37,7 +37,7 @@ const result = {
   url,
   subprotocol: null,
   serverInfo: null,
-  channels: {},        // topic -> {id, schemaName, encoding, schemaEncoding, schemaLength}
+  channels: {},        // topic -> {id, schemaName, encoding, schemaEncoding, schema}
   counts: {},          // topic -> messages received
   decodeErrors: {},    // topic -> count
   firstError: null,
@@ -47,12 +47,15 @@ const result = {
   serverTimes: 0,
   lastServerTimeNs: null,
   messages: 0,
+  stateGaps: 0,        // breaks in /nrv/vehicle_state seq
+  firstGaps: [],       // [last seq before, seq after, timestamp]
   bytes: 0,
   connectedAt: null,
   firstMessageAt: null,
   lastMessageAt: null,
   closedBy: null,
   errors: [],
+  statusMessages: [],  // the server's status messages (warnings/errors), first 20
 };
 const byId = new Map();    // channel id -> {topic, reader}
 const subs = new Map();    // subscription id -> channel id
@@ -104,11 +107,12 @@ function connect(t0) {
     const client = new FoxgloveClient({ ws });
     client.on("error", (err) => result.errors.push(String(err && err.message ? err.message : err)));
     client.on("serverInfo", (info) => { result.serverInfo = info; });
+    client.on("status", (st) => { if (result.statusMessages.length < 20) result.statusMessages.push(st); });
     client.on("advertise", (channels) => {
       for (const ch of channels) {
         result.channels[ch.topic] = {
           id: ch.id, schemaName: ch.schemaName, encoding: ch.encoding,
-          schemaEncoding: ch.schemaEncoding, schemaLength: ch.schema.length,
+          schemaEncoding: ch.schemaEncoding, schema: ch.schema,
         };
         let reader = null;
         try {
@@ -120,6 +124,7 @@ function connect(t0) {
         result.counts[ch.topic] = result.counts[ch.topic] || 0;
         subs.set(client.subscribe(ch.id), ch.id);
       }
+      process.stderr.write(`subscribed ${subs.size}\n`);   // progress for the test driver
     });
     client.on("time", (ev) => { result.serverTimes += 1; result.lastServerTimeNs = String(ev.timestamp); });
     client.on("message", ({ subscriptionId, timestamp, data }) => {
@@ -135,7 +140,17 @@ function connect(t0) {
       result.lastTimeNs[ch.topic] = String(timestamp);
       try {
         const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
-        result.last[ch.topic] = ch.reader.readMessage(bytes);
+        const m = ch.reader.readMessage(bytes);
+        result.last[ch.topic] = m;
+        if (ch.topic === "/nrv/vehicle_state" && m && m.seq !== undefined) {
+          // gaps in the state sequence (uint64: a BigInt) = states the live server never got
+          const seq = Number(m.seq);
+          if (ch.lastSeq !== undefined && seq !== ch.lastSeq + 1) {
+            result.stateGaps += 1;
+            if (result.firstGaps.length < 10) result.firstGaps.push([ch.lastSeq, seq, String(timestamp)]);
+          }
+          ch.lastSeq = seq;
+        }
       } catch (err) {
         result.decodeErrors[ch.topic] = (result.decodeErrors[ch.topic] || 0) + 1;
         if (!result.firstError) result.firstError = `${ch.topic}: ${err.message}`;

@@ -1,0 +1,253 @@
+"""Live view (issue 15): `nrv fly --live` / `nrv replay --live` checked with a real client of the
+Foxglove WebSocket protocol (Foxglove's own @foxglove/ws-protocol client under Node.js, decoding
+every message with @foxglove/rosmsg2-serialization against the advertised schema), a client
+that never reads, the live server's death during a flight, and bad ports.
+
+Skipped with the reason when Node.js / the pinned npm packages are absent (CI installs them:
+scripts/install_test_tools.sh from .ci/run).
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from live_tools import finish_js_client, free_port, never_reading_client, node_missing, start_js_client
+from nrv_sim.analyze import Flight
+from nrv_sim.bagio import BagReader
+
+ROOT = Path(__file__).resolve().parents[1]
+BAG = ROOT / "bags" / "default_flight"
+CONTRACT = ("/clock", "/nrv/vehicle_state", "/nrv/flight_event", "/nrv/flight_summary", "/nrv/timer_status",
+            "/nrv/timer_command", "/nrv/timer_settings")
+needs_node = pytest.mark.skipif(node_missing() is not None, reason=node_missing() or "")
+
+
+def _fly(tmp: Path, port: int, *extra: str, env: dict | None = None) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--live", "--live-port",
+                             str(port), "--bag", str(tmp / "bag"), "--log-dir", str(tmp / "logs"), *extra],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _done(p: subprocess.Popen, timeout: float = 240) -> dict:
+    out, err = p.communicate(timeout=timeout)
+    assert p.returncode == 0, err[-3000:]
+    return json.loads(out)
+
+
+def _events(summary: dict) -> list[tuple[str, float]]:
+    return [(e["name"], round(e["t_s"], 9)) for e in summary["events"]]
+
+
+def _other_domain_env() -> tuple[dict, object]:
+    import conftest
+    dom, lock = conftest._claim_domain_id()
+    return {**os.environ, "ROS_DOMAIN_ID": str(dom)}, lock
+
+
+LATCHED = ("/nrv/flight_event", "/nrv/flight_summary", "/nrv/timer_status", "/nrv/timer_command",
+           "/nrv/timer_settings")
+
+
+def _live_counts(log: Path) -> dict:
+    out = {}
+    for ln in log.read_text().splitlines():
+        if ln.startswith("live: /"):
+            t, n = ln[len("live: "):].rsplit(": ", 1)
+            out[t] = int(n)
+    return out
+
+
+def _last_decoded(r: BagReader, topic: str, js: dict) -> dict:
+    """The bag's last message on a topic, decoded by rosbags from the bag's schema text, as the
+    JS client's plain JSON would show it (field names as in the .msg)."""
+    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(r.topic_info[topic].definition, r.types[topic]))
+    data = list(r.messages(topic))[-1][2]
+    m = store.deserialize_cdr(data, r.types[topic])
+    return {k: getattr(m, k) for k in js["last"][topic]}
+
+
+def _check_client_against_bag(js: dict, bag: Path) -> BagReader:
+    r = BagReader(bag)
+    assert js["subprotocol"] == "foxglove.sdk.v1", js["subprotocol"]
+    assert not js["errors"], js["errors"]
+    assert not js["decodeErrors"], (js["decodeErrors"], js["firstError"])
+    for t in CONTRACT:
+        ch = js["channels"][t]
+        assert ch["encoding"] == "cdr" and ch["schemaEncoding"] == "ros2msg", ch
+        assert ch["schemaName"] == r.types[t]
+        assert ch["schema"] == r.topic_info[t].definition, f"{t}: advertised schema text differs from the bag's"
+    return r
+
+
+@needs_node
+def test_fly_live_real_foxglove_client(tmp_path):
+    """Subscribed to every channel before the flight (--live-wait-client): every message arrives
+    and decodes; counts equal the bag's and the summary's; the last state equals the bag's."""
+    port = free_port()
+    out = tmp_path / "client.json"
+    client = start_js_client(f"ws://127.0.0.1:{port}", out)
+    summary = _done(_fly(tmp_path, port, "--live-wait-client", "90"))
+    js = finish_js_client(client, out)
+    assert summary["ros"]["live"]["served"] and not summary["ros"]["live"]["died_during_flight"]
+    assert summary["ros"]["live"]["clients_seen"] >= 1
+    r = _check_client_against_bag(js, tmp_path / "bag")
+    n_states = summary["ros"]["states_published"]
+    assert r.counts["/nrv/vehicle_state"] == n_states
+    # the WebSocket path loses nothing: the client got every message the live node received
+    live_counts = _live_counts(tmp_path / "logs" / "live.log")
+    for t in CONTRACT:
+        assert js["counts"][t] >= live_counts[t] if t in LATCHED else js["counts"][t] == live_counts[t], (t, js["counts"][t], live_counts[t])
+    # the events (published during the flight) all arrive; latched topics: the last message is the bag's
+    assert js["counts"]["/nrv/flight_event"] == r.counts["/nrv/flight_event"]
+    assert js["counts"]["/nrv/flight_summary"] == 1
+    # DDS -> live node is best effort by design (never holds the flight back): lossless unless the
+    # machine is overloaded (then the loss is counted and bounded here, and reported)
+    lost = n_states - js["counts"]["/nrv/vehicle_state"]
+    print(f"live view: {js['counts']['/nrv/vehicle_state']}/{n_states} states ({lost} lost in DDS, "
+          f"{js['stateGaps']} gaps), load average {os.getloadavg()[0]:.1f}, {js['messagesPerS'] or 0:.0f} msgs/s")
+    if os.getloadavg()[0] <= (os.cpu_count() or 2):
+        assert lost == 0, f"{lost} states lost on a machine that is not overloaded: gaps {js['firstGaps']}"
+    else:
+        assert lost <= 0.25 * n_states, f"{lost} of {n_states} states lost: gaps {js['firstGaps']}"
+    last = js["last"]["/nrv/vehicle_state"]
+    fl = Flight(str(tmp_path / "bag"))
+    i = int(np.nonzero(fl.s["t_s"] == last["t_s"])[0][0])   # the last state the client got, in the bag
+    assert last["altitude_m"] == fl.s["altitude_m"][i] and last["velocity_mps"] == fl.s["velocity_mps"][i]
+    if lost == 0:
+        assert last["seq"] == n_states and last["phase"] == 4
+        assert last["t_s"] == pytest.approx(summary["touchdown"]["t_s"], abs=1e-9) and i == len(fl.s["t_s"]) - 1
+    # the summary message the client decoded is the flight summary nrv fly printed
+    sj = json.loads(js["last"]["/nrv/flight_summary"]["json"])
+    assert _events(sj) == _events(summary) and sj["touchdown"] == summary["touchdown"]
+    assert js["last"]["/nrv/timer_status"]["t_cd_fire_s"] == pytest.approx(
+        [e["t_s"] for e in summary["events"] if e["name"] == "chute_deploy"][0], abs=1e-3)
+    assert js["last"]["/nrv/timer_settings"] == _last_decoded(r, "/nrv/timer_settings", js)
+    # message time = sim time (the bag's log_time), and /clock drives the server time
+    assert int(js["lastTimeNs"]["/nrv/vehicle_state"]) == int(round(last["t_s"] * 1e9))
+    assert js["serverTimes"] == js["counts"]["/clock"]
+    if lost == 0:
+        assert int(js["lastServerTimeNs"]) == r.end_ns
+
+
+@needs_node
+def test_replay_live_real_foxglove_client(tmp_path):
+    """nrv replay BAG --live: every recorded message, in order, with its recorded time."""
+    port = free_port()
+    out = tmp_path / "client.json"
+    client = start_js_client(f"ws://127.0.0.1:{port}", out)
+    p = subprocess.Popen([sys.executable, "-m", "nrv_sim.replay", str(BAG), "--rate", "40", "--start-paused",
+                          "--live", "--live-port", str(port)], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    # paused until the client is subscribed to every channel (SIGUSR1 resumes)
+    r = BagReader(BAG)
+    assert "paused" in p.stdout.readline() + p.stdout.readline()
+    while True:
+        line = client.stderr.readline()
+        assert line, "the Node client ended before subscribing"
+        if line.startswith("subscribed") and int(line.split()[1]) >= len(r.topics):
+            break
+    time.sleep(0.3)   # the subscribe request is on its way to the server
+    p.send_signal(signal.SIGUSR1)
+    o, e = p.communicate(timeout=120)
+    assert p.returncode == 0, e
+    js = finish_js_client(client, out)
+    _check_client_against_bag(js, BAG)
+    for t in r.topics:
+        assert js["counts"][t] == r.counts[t], (t, js["counts"][t], r.counts[t])
+    fl = Flight(str(BAG))
+    last = js["last"]["/nrv/vehicle_state"]
+    assert last["t_s"] == fl.s["t_s"][-1] and last["altitude_m"] == fl.s["altitude_m"][-1]
+    assert int(js["firstTimeNs"]["/nrv/vehicle_state"]) >= r.start_ns
+    assert int(js["lastTimeNs"]["/nrv/vehicle_state"]) <= r.end_ns
+    # recorded timing at rate 40: the bag's sim span / 40 (plus the client's view of it)
+    span_s = (r.end_ns - r.start_ns) / 1e9 / 40
+    assert js["receiveSpanS"] == pytest.approx(span_s, rel=0.25)
+
+
+def test_never_reading_client_changes_neither_events_nor_wall_time(tmp_path):
+    """Two flights at once (separate ROS domains, same load): one with a WebSocket client that
+    subscribes to everything and never reads. Same events; flight wall time within 10 %."""
+    env2, lock = _other_domain_env()
+    try:
+        p_base, p_slow = free_port(), free_port()
+        (tmp_path / "base").mkdir()
+        (tmp_path / "slow").mkdir()
+        slow = _fly(tmp_path / "slow", p_slow, "--live-wait-client", "90", env=env2)
+        sock = never_reading_client(p_slow, want_topics=len(CONTRACT))
+        base = _fly(tmp_path / "base", p_base)
+        s_base, s_slow = _done(base), _done(slow)
+        sock.close()
+    finally:
+        if lock is not None:
+            lock.close()
+    assert s_slow["ros"]["live"]["clients_seen"] == 1
+    assert _events(s_slow) == _events(s_base)
+    assert s_slow["ros"]["states_published"] == s_base["ros"]["states_published"]
+    w_b, w_s = s_base["ros"]["flight_wall_s"], s_slow["ros"]["flight_wall_s"]
+    assert w_s <= 1.10 * w_b, f"flight wall {w_s:.2f} s with a never-reading client vs {w_b:.2f} s without"
+    # the bag of the slow-client flight is complete (the recorder was not held back either)
+    assert BagReader(tmp_path / "slow" / "bag").counts["/nrv/vehicle_state"] == s_slow["ros"]["states_published"]
+
+
+def test_live_server_death_is_survived(tmp_path):
+    """SIGKILL of the live node mid-flight: the flight goes on to touchdown, no fault, exit 0,
+    the bag complete, the death reported."""
+    port = free_port()
+    p = _fly(tmp_path, port)
+    sim_log, status = tmp_path / "logs" / "sim.log", tmp_path / "logs" / "live_status.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and p.poll() is None:
+        if sim_log.is_file() and "armed" in sim_log.read_text(errors="replace"):
+            break
+        time.sleep(0.05)
+    pid = json.loads(status.read_text())["pid"]
+    os.kill(pid, signal.SIGKILL)
+    s = _done(p)
+    assert not s["fault"] and s["touchdown"]["t_s"] > 200
+    assert s["ros"]["live"]["died_during_flight"] and s["ros"]["live"]["exit_code"] == -9
+    assert BagReader(tmp_path / "bag").counts["/nrv/vehicle_state"] == s["ros"]["states_published"]
+
+
+def _one_line_exit_2(r: subprocess.CompletedProcess, *words: str) -> None:
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+@pytest.mark.parametrize("port,word", [("70000", "0..65535"), ("abc", "not a port"), ("-1", "not a port")])
+def test_bad_live_port_one_line(port, word):
+    for argv in (["-m", "nrv_sim.nrv_cli", "fly", "--live", "--live-port", port],
+                 ["-m", "nrv_sim.nrv_cli", "replay", str(BAG), "--live", "--live-port", port]):
+        r = subprocess.run([sys.executable, *argv], cwd=ROOT, capture_output=True, text=True, timeout=60)
+        _one_line_exit_2(r, "--live-port", word)
+    r = subprocess.run([sys.executable, "-m", "nrv_sim.live_node", "--port", port], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    _one_line_exit_2(r, "--port", word)
+
+
+def test_port_in_use_one_line():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = str(s.getsockname()[1])
+        for argv in (["-m", "nrv_sim.nrv_cli", "fly", "--live", "--live-port", port],
+                     ["-m", "nrv_sim.nrv_cli", "replay", str(BAG), "--live", "--live-port", port],
+                     ["-m", "nrv_sim.live_node", "--port", port]):
+            r = subprocess.run([sys.executable, *argv], cwd=ROOT, capture_output=True, text=True, timeout=60)
+            _one_line_exit_2(r, "port in use", port)
+    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--live", "--live-host", "no.such.host.invalid"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    _one_line_exit_2(r, "--live-host")
