@@ -10,7 +10,8 @@ layout). A thin node over :class:`nrv_sim.live_server.LiveServer`:
   every other ``/nrv/...`` topic that appears (heartbeats), and hands the CDR bytes, untouched,
   to the channel of that topic (ros2msg schema = the full definition text the bags carry);
 - message time = the sim time of the sample (header.stamp; /clock: its value; unstamped: the
-  node's sim clock), the recorder's log_time rule; /clock also sets the server time;
+  node's sim clock), the recorder's log_time rule; the latest /clock is also the server time
+  (broadcast at most 20 times per wall second, and once more when the clock stops);
 - never holds the flight back: the high-rate streams (/clock, /nrv/vehicle_state) are
   subscribed **best effort** with a deep queue, so the simulator's reliable writers never wait
   for this node's acknowledgements (a hung or killed live node cannot fill their history), and
@@ -38,6 +39,7 @@ from nrv_sim.live_server import (DEFAULT_BACKLOG, DEFAULT_HOST, DEFAULT_PORT, Li
 NODE_NAME = "nrv_live"
 STREAM_DEPTH = 10000   # reader queue of the best-effort streams (~5 s of the 1 kHz state + clock stream)
 DRAIN_MAX = 200        # messages taken per executor callback
+TIME_PERIOD_S = 0.05   # server-time broadcasts at most 20 per wall second
 
 
 def live_qos(qos: dict):
@@ -74,8 +76,20 @@ class LiveNode(Node):
         self.last_wall: float | None = None
         for name, (typ, qos, stamped) in TOPICS.items():
             self._subscribe(name, typ, qos, stamped)
+        self._clock_ns, self._time_sent_ns, self._time_sent_wall = None, None, 0.0
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(2 * TIME_PERIOD_S, lambda: self._broadcast_time(time.monotonic(), only_new=True), clock=wall)
         if discover:
-            self.create_timer(0.5, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(0.5, self._discover, clock=wall)
+
+    def _broadcast_time(self, now: float, only_new: bool = False) -> None:
+        """The server time (Foxglove's "current time") = the latest /clock, at most every
+        TIME_PERIOD_S of wall time (the timer sends the last one when the clock stops)."""
+        t = self._clock_ns
+        if t is None or (only_new and t == self._time_sent_ns):
+            return
+        self.server.broadcast_time(t)
+        self._time_sent_ns, self._time_sent_wall = t, now
 
     def _subscribe(self, topic: str, typ: str, qos: dict, stamped: bool) -> None:
         latched = qos.get("durability") == "transient_local"
@@ -96,7 +110,10 @@ class LiveNode(Node):
             last[0] = t
             publish(topic, data, t)
             if is_clock:
-                self.server.broadcast_time(t)
+                self._clock_ns = t
+                now = time.monotonic()
+                if now - self._time_sent_wall >= TIME_PERIOD_S:
+                    self._broadcast_time(now)
             self.received[topic] += 1
 
         def cb(data: bytes) -> None:

@@ -135,7 +135,7 @@ def test_fly_live_real_foxglove_client(tmp_path):
     assert js["last"]["/nrv/timer_settings"] == _last_decoded(r, "/nrv/timer_settings", js)
     # message time = sim time (the bag's log_time), and /clock drives the server time
     assert int(js["lastTimeNs"]["/nrv/vehicle_state"]) == int(round(last["t_s"] * 1e9))
-    assert js["serverTimes"] == js["counts"]["/clock"]
+    assert 1 <= js["serverTimes"] <= js["counts"]["/clock"]
     if lost == 0:
         assert int(js["lastServerTimeNs"]) == r.end_ns
 
@@ -201,10 +201,10 @@ def test_never_reading_client_changes_neither_events_nor_wall_time(tmp_path):
 
 
 def test_live_server_death_is_survived(tmp_path):
-    """SIGKILL of the live node mid-flight: the flight goes on to touchdown, no fault, exit 0,
-    the bag complete, the death reported."""
+    """SIGKILL of the live node at arming: the flight goes on (separation, chute: the exchanges
+    with the timer) to its end, no fault, exit 0, the bag complete, the death reported."""
     port = free_port()
-    p = _fly(tmp_path, port)
+    p = _fly(tmp_path, port, "--stop", "chute")
     sim_log, status = tmp_path / "logs" / "sim.log", tmp_path / "logs" / "live_status.json"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and p.poll() is None:
@@ -214,7 +214,7 @@ def test_live_server_death_is_survived(tmp_path):
     pid = json.loads(status.read_text())["pid"]
     os.kill(pid, signal.SIGKILL)
     s = _done(p)
-    assert not s["fault"] and s["touchdown"]["t_s"] > 200
+    assert not s["fault"] and [e["name"] for e in s["events"]][-1] == "chute_deploy"
     assert s["ros"]["live"]["died_during_flight"] and s["ros"]["live"]["exit_code"] == -9
     assert BagReader(tmp_path / "bag").counts["/nrv/vehicle_state"] == s["ros"]["states_published"]
 
