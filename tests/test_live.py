@@ -251,3 +251,29 @@ def test_port_in_use_one_line():
     r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--live", "--live-host", "no.such.host.invalid"],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)
     _one_line_exit_2(r, "--live-host")
+
+
+def test_foxglove_layout_refers_to_real_topics_and_fields():
+    """docs/foxglove/nrv_layout.json: every plotted path is a contract topic's field (from the
+    installed .msg definitions, as the live server advertises them) or an output of its script."""
+    import re
+    from nrv_sim.analysis_topics import TOPICS
+    from nrv_sim.bagio import msg_definition_text
+    lay = json.loads((ROOT / "docs" / "foxglove" / "nrv_layout.json").read_text())
+    script = lay["userNodes"]["nrv_units"]["sourceCode"]
+    out_topic = re.search(r'output = "([^"]+)"', script).group(1)
+    out_fields = set(re.findall(r"(\w+): number", script))
+    panels = set(re.findall(r'"(\w+![\w]+)"', json.dumps(lay["layout"])))
+    assert panels == set(lay["configById"]), "layout tree and panel configs differ"
+    paths = [p["value"] for c in lay["configById"].values() for p in c.get("paths", [])]
+    paths += [c["topicPath"] for c in lay["configById"].values() if "topicPath" in c]
+    assert len(paths) >= 15
+    for path in paths:
+        topic, _, field = path.partition(".")
+        if topic == out_topic:
+            assert field in out_fields, path
+            continue
+        assert topic in TOPICS, path
+        if field:
+            root = msg_definition_text(TOPICS[topic][0]).split("=" * 80)[0]
+            assert re.search(rf"^\s*\S+\s+{re.escape(field)}\b", root, re.M), path

@@ -393,7 +393,7 @@ def test_launch_file_names_installed_executables():
             kw = {k.arg: k.value.value for k in call.keywords if isinstance(k.value, ast.Constant)}
             nodes.append((kw["package"], kw["executable"]))
     assert sorted(nodes) == sorted([("nrv_timers", "timers"), ("nrv_design", "design"),
-                                    ("nrv_sim", "recorder"), ("nrv_sim", "sim")])
+                                    ("nrv_sim", "recorder"), ("nrv_sim", "sim"), ("nrv_sim", "live")])
     for pkg, exe in nodes:
         assert (INSTALL / pkg / "lib" / pkg / exe).is_file(), (pkg, exe)
     assert (INSTALL / "nrv_sim" / "share" / "nrv_sim" / "launch" / path.name).exists()

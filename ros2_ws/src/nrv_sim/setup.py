@@ -52,6 +52,7 @@ setup(
         'console_scripts': [
             'sim = nrv_sim.sim_node:main',
             'recorder = nrv_sim.recorder_node:main',
+            'live = nrv_sim.live_node:main',
         ],
     },
 )
