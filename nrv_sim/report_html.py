@@ -159,7 +159,7 @@ def plot_timeline(flights, path: Path) -> None:
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="lower left" if ax is axes[0] else "upper right")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.98, bottom=0.08, hspace=0.06)   # tight_layout: seconds
     fig.savefig(path, dpi=80)
     plt.close(fig)
 
