@@ -166,4 +166,4 @@ class ReplayLive:
     def close(self, drain: bool = True) -> None:
         if drain:
             time.sleep(REPLAY_DRAIN_S)
-        self.server.stop()
+        self.server.stop(timeout_s=2.0)

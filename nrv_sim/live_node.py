@@ -40,6 +40,7 @@ NODE_NAME = "nrv_live"
 STREAM_DEPTH = 10000   # reader queue of the best-effort streams (~5 s of the 1 kHz state + clock stream)
 DRAIN_MAX = 200        # messages taken per executor callback
 TIME_PERIOD_S = 0.05   # server-time broadcasts at most 20 per wall second
+STOP_TIMEOUT_S = 2.0   # longest wait for the WebSocket server to stop at the end
 
 
 def live_qos(qos: dict):
@@ -207,8 +208,8 @@ def main(argv=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        server.stop()
         rc.teardown(node, ex)
+    stopped = server.stop(timeout_s=STOP_TIMEOUT_S)
     if node is not None:
         n = sum(node.received.values())
         span = (node.last_wall - node.first_wall) if node.first_wall and node.last_wall else 0.0
@@ -217,6 +218,12 @@ def main(argv=None) -> int:
         rate = f", {n / span:,.0f} msgs/s while the flight streamed ({span:.2f} s)" if span > 0 else ""
         print(f"live: {n} messages received and served ({len(server.clients_seen)} client(s) seen) in {time.monotonic() - t0:.1f} s{rate}",
               flush=True)
+    if not stopped:
+        # a client that stopped reading can hold the SDK's shutdown (seen: > 5 s): leave without it
+        print(f"live: the server did not stop within {STOP_TIMEOUT_S:g} s (a client not reading?): exiting anyway",
+              file=sys.stderr, flush=True)
+        sys.stderr.flush()
+        os._exit(0)
     return 0
 
 

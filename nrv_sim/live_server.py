@@ -207,8 +207,9 @@ class LiveServer:
                 keep.append((data, int(log_time_ns)))
 
     def broadcast_time(self, ns: int) -> None:
-        if self.server is not None:
-            self.server.broadcast_time(int(ns))
+        server = self.server
+        if server is not None:
+            server.broadcast_time(int(ns))
 
     # -- subscriptions / status ----------------------------------------------------------
     def _on_sub(self, client_id: int, topic: str, on: bool) -> None:
@@ -249,13 +250,25 @@ class LiveServer:
             except OSError:
                 pass   # a status file is a convenience; the server goes on
 
-    def stop(self) -> None:
+    def stop(self, timeout_s: float | None = None) -> bool:
+        """Stop serving. With ``timeout_s``: give up waiting after that long (the SDK's stop was
+        seen to wait on a client that no longer reads) and return False; True when stopped."""
         if self.server is None:
-            return
-        try:
-            self.server.stop()
-        except Exception:  # noqa: BLE001 - stopping anyway
-            pass
+            return True
+        server, self.server = self.server, None
+
+        def run():
+            try:
+                server.stop()
+            except Exception:  # noqa: BLE001 - stopping anyway
+                pass
+        if timeout_s is None:
+            run()
+            return True
+        th = threading.Thread(target=run, name="live-stop", daemon=True)
+        th.start()
+        th.join(timeout_s)
+        return not th.is_alive()
 
 
 def read_status(path: str | os.PathLike) -> dict | None:

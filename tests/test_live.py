@@ -12,6 +12,7 @@ import json
 import os
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import time
@@ -177,27 +178,86 @@ def test_replay_live_real_foxglove_client(tmp_path):
 
 def test_never_reading_client_changes_neither_events_nor_wall_time(tmp_path):
     """Two flights at once (separate ROS domains, same load): one with a WebSocket client that
-    subscribes to everything and never reads. Same events; flight wall time within 10 %."""
+    subscribes to everything and never reads (and one that vanishes mid-flight). Same events;
+    flight wall time within 10 %."""
     env2, lock = _other_domain_env()
     try:
         p_base, p_slow = free_port(), free_port()
         (tmp_path / "base").mkdir()
         (tmp_path / "slow").mkdir()
         slow = _fly(tmp_path / "slow", p_slow, "--live-wait-client", "90", env=env2)
-        sock = never_reading_client(p_slow, want_topics=len(CONTRACT))
         base = _fly(tmp_path / "base", p_base)
+        # the slow-client flight starts once its clients are subscribed: connect them when the
+        # other flight starts, so that both fly at the same time (same machine load)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and base.poll() is None:
+            log = tmp_path / "base" / "logs" / "sim.log"
+            if log.is_file() and "start: timer settings" in log.read_text(errors="replace"):
+                break
+            time.sleep(0.02)
+        sock = never_reading_client(p_slow, want_topics=len(CONTRACT))
+        gone = never_reading_client(p_slow, want_topics=len(CONTRACT))   # vanishes mid-flight
+        sim_log = tmp_path / "slow" / "logs" / "sim.log"
+        while time.monotonic() < deadline and slow.poll() is None:
+            if sim_log.is_file() and "separation" in sim_log.read_text(errors="replace"):
+                break
+            time.sleep(0.05)
+        gone.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        gone.close()   # RST: a client that vanishes without a goodbye
         s_base, s_slow = _done(base), _done(slow)
         sock.close()
     finally:
         if lock is not None:
             lock.close()
-    assert s_slow["ros"]["live"]["clients_seen"] == 1
+    assert s_slow["ros"]["live"]["clients_seen"] == 2 and not s_slow["ros"]["live"]["died_during_flight"]
     assert _events(s_slow) == _events(s_base)
     assert s_slow["ros"]["states_published"] == s_base["ros"]["states_published"]
     w_b, w_s = s_base["ros"]["flight_wall_s"], s_slow["ros"]["flight_wall_s"]
-    assert w_s <= 1.10 * w_b, f"flight wall {w_s:.2f} s with a never-reading client vs {w_b:.2f} s without"
+    load = os.getloadavg()[0]
+    print(f"flight wall {w_s:.2f} s with a never-reading client vs {w_b:.2f} s without (load {load:.1f})")
+    # on an overloaded machine (load > cores) two flights differ by more than 10 % by themselves;
+    # test_never_reading_client_costs_the_server_nothing checks the mechanism there
+    limit = 1.10 if load <= (os.cpu_count() or 2) else 1.5
+    assert w_s <= limit * w_b, f"flight wall {w_s:.2f} s with a never-reading client vs {w_b:.2f} s without"
     # the bag of the slow-client flight is complete (the recorder was not held back either)
     assert BagReader(tmp_path / "slow" / "bag").counts["/nrv/vehicle_state"] == s_slow["ros"]["states_published"]
+
+
+def test_never_reading_client_costs_the_server_nothing():
+    """The server side alone (no ROS): a whole flight's /clock + state stream (the shipped bag,
+    twice) handed to a server whose only client subscribed to everything and never reads. No
+    call blocks (the per-client queue drops its oldest), the CPU cost stays that of logging,
+    nothing runs afterwards, and stopping does not hang the caller."""
+    import resource
+    from nrv_sim.live_server import LiveServer
+    r = BagReader(BAG)
+    msgs = list(r.messages(topics=["/clock", "/nrv/vehicle_state"])) * 2
+    s = LiveServer(port=0, start=False, backlog=1000)
+    for t in r.topics:
+        s.add_topic(t, r.types[t], r.topic_info[t].definition)
+    s.start()
+    sock = never_reading_client(s.port, want_topics=len(r.topics))
+    time.sleep(0.3)
+
+    def cpu():
+        u = resource.getrusage(resource.RUSAGE_SELF)
+        return u.ru_utime + u.ru_stime
+    c0, worst = cpu(), 0.0
+    for topic, t, data in msgs:
+        w = time.perf_counter()
+        s.publish(topic, data, t)
+        worst = max(worst, time.perf_counter() - w)
+    c1 = cpu()
+    time.sleep(1.0)
+    c2 = cpu()
+    t0 = time.monotonic()
+    s.stop(timeout_s=2.0)
+    sock.close()
+    assert s.sent["/nrv/vehicle_state"] == 2 * r.counts["/nrv/vehicle_state"]
+    assert worst < 0.2, f"a publish call took {worst:.3f} s"
+    assert c1 - c0 < 5e-5 * len(msgs) + 0.5, f"{c1 - c0:.2f} s CPU for {len(msgs)} messages"
+    assert c2 - c1 < 0.2, f"{c2 - c1:.2f} s CPU while idle after the stream"
+    assert time.monotonic() - t0 < 3.0
 
 
 def test_live_server_death_is_survived(tmp_path):
