@@ -211,6 +211,8 @@ def add_fly_parser(sub):
     fp.add_argument("--timeout-s", type=float, default=600.0, help="give up after this wall time (default 600)")
     fp.add_argument("--json", action="store_true", help="print the flight summary JSON (schema nrv-flight-summary/1 + bag + ros)")
     fp.add_argument("--verbose", action="store_true", help="print the nodes' logs at the end")
+    from .live_fly import add_live_options
+    add_live_options(fp)
     fp.set_defaults(func=cmd_fly)
     return fp
 
@@ -236,6 +238,8 @@ def cmd_fly(args) -> int:
         print(f"nrv fly: design {args.design}", file=sys.stderr, flush=True)
     if not workspace_built():
         raise InputError(None, "ros2_ws/install", None, "the ROS 2 workspace is not built: run `make setup`")
+    from .live_fly import LiveLauncher
+    args.live_launcher = LiveLauncher.from_args(args)   # --live-host/--live-port checked (in use: exit 2) before any process
     run = args.run_name or "nrv_" + _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix=f"nrv-fly-{run}-"))
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -317,7 +321,12 @@ def _supervise(args, specs, env, log_dir, summary_path, started_path, record, ba
     t0 = time.monotonic()
     outcome, code = None, EXIT_FAULT
     try:
+        live = args.live_launcher
+        if live:   # first: subscribed before the flight starts; the flight never waits on it after that
+            procs.append(Proc("live", live.argv(sys.executable, log_dir), env, log_dir / "live.log"))
         for name, argv in specs:
+            if live and name == "sim":
+                live.wait_ready(procs[0], argv)   # bounded; adds it to the sim's subscriber count if up
             procs.append(Proc(name, argv, env, log_dir / f"{name}.log"))
         (log_dir / "procs.json").write_text(json.dumps({p.name: p.p.pid for p in procs}))
         by = {p.name: p for p in procs}
@@ -340,7 +349,8 @@ def _supervise(args, specs, env, log_dir, summary_path, started_path, record, ba
                          node="sim", returncode=rc_sim, started=started)
                 break
             if not started:
-                dead = [p for p in procs if p.name != "sim" and p.p.returncode is not None and not summary_path.exists()]
+                dead = [p for p in procs if p.name not in ("sim", "live") and p.p.returncode is not None
+                        and not summary_path.exists()]
                 if dead:
                     p = dead[0]
                     if p.name == "design" and p.p.returncode in (2, 3, 4, 5):
@@ -421,6 +431,8 @@ def _supervise(args, specs, env, log_dir, summary_path, started_path, record, ba
     ros["exit_codes"] = {p.name: p.p.returncode for p in procs}
     ros["logs"] = str(log_dir)
     ros["supervisor"] = record_log["detections"]
+    if args.live_launcher:
+        ros["live"] = args.live_launcher.report(by.get("live"))
     bag_ok = True
     if record:
         rec = by.get("recorder")

@@ -1,4 +1,4 @@
-"""ros2 launch nrv_sim nrv_flight.launch.py [ca_before:=min ca_after:=max design:=FILE rate_factor:=1 record:=true ...]
+"""ros2 launch nrv_sim nrv_flight.launch.py [ca_before:=min ca_after:=max design:=FILE rate_factor:=1 record:=true live:=true ...]
 
 The NRV closed loop on a ROS 2 Jazzy install (what `nrv fly` does on the PyPI machines):
 starts the timer, design, simulator and (record:=true, the default) recorder nodes. The
@@ -43,6 +43,9 @@ ARGUMENTS = [
     ('summary_out', '', 'write the flight summary JSON here'),
     ('record', 'true', 'start the recorder (and wait for its readiness handshake)'),
     ('bag', 'bags/nrv_launch', 'bag directory of the recorder (never overwritten)'),
+    ('live', 'false', 'serve the topics to Foxglove (live node; the flight never waits on it)'),
+    ('live_port', '8765', 'port of the live server'),
+    ('live_host', '127.0.0.1', 'address of the live server (loopback unless you say otherwise)'),
 ]
 
 
@@ -97,6 +100,9 @@ def _setup(context):
 
     for node, name in list(zip(actions, ('timers', 'design', 'sim', 'recorder'))):
         actions.append(RegisterEventHandler(OnProcessExit(target_action=node, on_exit=failed(name))))
+    if v['live'].strip().lower() in ('true', '1', 'yes'):    # not watched: its death never ends the flight
+        actions.append(Node(package='nrv_sim', executable='live', name='nrv_live', output='screen',
+                            arguments=['--port', v['live_port'], '--host', v['live_host']]))
     return actions
 
 
