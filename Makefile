@@ -21,7 +21,7 @@ WS_STAMP   := $(WS)/install/.stamp
 # Everything whose change needs a new colcon build. Python modules need none: the ament_python
 # packages are symlink installs of the top-level code, and data/launch files are installed as
 # symlinks, so for those only an added/removed file matters (the directories' mtimes).
-PY_PKGS := nrv_sim nrv_timers nrv_design
+PY_PKGS := nrv_sim nrv_timers nrv_design nrv_ros nrv_bag nrv
 WS_INPUTS := $(wildcard \
   $(WS)/src/*/package.xml $(WS)/src/*/setup.py $(WS)/src/*/setup.cfg \
   $(WS)/src/*/CMakeLists.txt $(WS)/src/*/resource \
@@ -63,7 +63,7 @@ $(VENV_STAMP): requirements.txt pyproject.toml
 	@PYTHONWARNINGS=ignore $(VPY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation --config-settings editable_mode=compat -e .
 	@touch $@
 
-# The colcon workspace (nrv_msgs interfaces + the three ament_python packages).
+# The colcon workspace (nrv_msgs interfaces + the four ament_python packages).
 $(WS_STAMP): $(VENV_STAMP) $(WS_INPUTS)
 	@scripts/check_deps.sh $(PYTHON)
 	@echo "setup: colcon build in $(WS) (--symlink-install)"

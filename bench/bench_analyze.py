@@ -8,7 +8,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 with tempfile.TemporaryDirectory() as d:
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "analyze",
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "analyze",
                         str(ROOT / "bags" / "default_flight"), "--out", d], cwd=ROOT,
                        capture_output=True, text=True)
     wall = time.perf_counter() - t0

@@ -2,7 +2,7 @@
 
 Writes 200,000 messages of a ~150-byte CDR payload (std_msgs/Float64MultiArray with 16
 float64s, values varying like telemetry) round-robin over 3 topics into a rosbag2 MCAP
-bag with zstd chunks (nrv_sim.bagio.BagWriter, default 1 MiB chunks), then reads it back
+bag with zstd chunks (nrv_bag.bagio.BagWriter, default 1 MiB chunks), then reads it back
 once to check the count. Prints messages/s, MB/s and the file size; no assertions on time.
 
     python bench/bench_bag_write.py [--messages N] [--chunk-size BYTES] [--compression zstd]
@@ -19,7 +19,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nrv_sim.bagio import BagReader, BagWriter  # noqa: E402
+from nrv_bag.bagio import BagReader, BagWriter  # noqa: E402
 
 TOPICS = ("/nrv/state", "/nrv/aero", "/nrv/timers")
 N_DOUBLES = 16

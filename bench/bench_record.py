@@ -14,16 +14,16 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(60 + os.getpid() % 30))
 with tempfile.TemporaryDirectory() as d:
     bag = Path(d) / "b"
-    rec = subprocess.Popen([sys.executable, "-m", "nrv_sim.recorder_node", "--bag", str(bag)],
+    rec = subprocess.Popen([sys.executable, "-m", "nrv_sim.ros.recorder_node", "--bag", str(bag)],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rec.stdout.readline()
     rate, dur = 1000, 5.0
-    pub = subprocess.run([sys.executable, "-m", "nrv_sim.analysis_fakesim", "--synthetic", str(rate),
+    pub = subprocess.run([sys.executable, str(ROOT / "tests" / "fakesim.py"), "--synthetic", str(rate),
                           "--duration", str(dur)], cwd=ROOT, capture_output=True, text=True)
     rec.send_signal(signal.SIGINT)
     out, err = rec.communicate(timeout=30)
     published = json.loads(pub.stdout.strip().splitlines()[-1])["published"]
-    from nrv_sim.bagio import BagReader, BagWriter
+    from nrv_bag.bagio import BagReader, BagWriter
     r = BagReader(bag)
     print(f"bench_record: DDS 1 kHz state + clock for {dur:g} s: published {published}, "
           f"recorded {r.counts.get('/nrv/vehicle_state')} states / {r.counts.get('/clock')} clock "
@@ -46,11 +46,11 @@ with tempfile.TemporaryDirectory() as d:
 # can (100 Hz state in sim time, ~20,700 states + clock), the recorder must keep up
 with tempfile.TemporaryDirectory() as d:
     logs = Path(d) / "logs"
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--bag", str(Path(d) / "fly"),
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "fly", "--json", "--bag", str(Path(d) / "fly"),
                         "--log-dir", str(logs)], cwd=ROOT, capture_output=True, text=True, timeout=300)
     s = json.loads(r.stdout)
     line = [l for l in (logs / "recorder.log").read_text().splitlines() if "msgs/s" in l]
-    from nrv_sim.bagio import BagReader
+    from nrv_bag.bagio import BagReader
     counts = BagReader(Path(d) / "fly").counts
     print(f"bench_record: nrv fly (full flight, as fast as possible): {s['ros']['states_published']} states published, "
           f"{counts.get('/nrv/vehicle_state')} recorded; {line[-1].split(',', 1)[-1].strip() if line else 'rate n/a'}; "

@@ -26,7 +26,7 @@ def main():
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randrange(60, 100)))
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--no-record",
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "fly", "--json", "--no-record",
                         "--clock-tick-s", "0.001", "--state-rate-hz", "100", "--lockstep-dt-s", a.lockstep_dt_s,
                         "--ca-before", a.ca_before, "--ca-after", a.ca_after],
                        cwd=ROOT, env=env, capture_output=True, text=True)

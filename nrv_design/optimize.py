@@ -152,7 +152,7 @@ def run(args, progress):
     from nrv_sim.flight import code_version
     from nrv_sim.history import BoundSelect
 
-    from . import designfile
+    from nrv_sim import designfile
     from .inner import InnerOptions, solve_inner
     from .outer import OuterOptions, solve_outer
 
@@ -269,7 +269,7 @@ def run(args, progress):
             progress("sensitivity maps and extremal-structure map")
             from pathlib import Path as _P
 
-            from .maps import sensitivity_maps, structure_map
+            from .tools.maps import sensitivity_maps, structure_map
             sm = sensitivity_maps(m, d, args.maps)
             rows = structure_map(m, d, outpath=_P(args.maps) / "design_structure_map.png", progress=progress)
             maps = {"sensitivity": {k: v["path"] for k, v in sm.items()}, "structure": rows}
@@ -304,7 +304,7 @@ def _honest_predicted(doc, bb, q_d):
 def figures(fl, outdir):
     from pathlib import Path
 
-    from nrv_sim.plots import flight_axes, draw_flight, save
+    from nrv_sim.tools.plots import flight_axes, draw_flight, save
     Path(outdir).mkdir(parents=True, exist_ok=True)
     for lane, name, title in ((0, "design_fig3_qmax.png", "Fig. 3 analogue: C_A max before / min after separation (q max)"),
                               (1, "design_fig4_qmin.png", "Fig. 4 analogue: C_A min before / max after separation (q min)")):
@@ -415,7 +415,7 @@ def report(r) -> str:
         L.append(f"  nested active constraints: {', '.join(n_['active_constraints']) or 'none'}; SLSQP {n_['slsqp']['message']} "
                  f"({n_['slsqp']['iterations']} iterations, {n_['slsqp']['evaluations']} batched evaluations)")
     if r.get("maps"):
-        from .maps import structure_table
+        from .tools.maps import structure_table
         L.append("")
         L.append("== Extremal structure over t_cd ==")
         L.append(structure_table(r["maps"]["structure"]))

@@ -253,7 +253,7 @@ def main(argv=None):
     from .config import Initial
     ini = Initial(u.ft_to_m(100000.0), u.fps_to_mps(19104.0), u.deg_to_rad(-27.55))
     if args.calibrate:
-        from .calibrate import calibrate
+        from .tools.calibrate import calibrate
         params = calibrate(params, vehicle, ini, args.params)
     full, nose, info = build_tables(params["parameters"], vehicle, ini)
     write_tables(full, nose, args.out_dir)

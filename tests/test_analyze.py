@@ -14,7 +14,7 @@ BAG = ROOT / "bags" / "default_flight"
 
 
 def run(*args, timeout=60):
-    return subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "analyze", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "nrv.cli", "analyze", *map(str, args)],
                           cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
@@ -62,7 +62,7 @@ def test_bad_input_one_line_exit_2(tmp_path, kind):
             w.start(profile="", library="t")
             w.finish()
     elif kind == "no_state":
-        from nrv_sim.bagio import BagWriter
+        from nrv_bag.bagio import BagWriter
         p = tmp_path / "nostate"
         with BagWriter(p) as w:
             w.add_topic("/chatter", "std_msgs/msg/String")

@@ -1,4 +1,4 @@
-"""nrv_sim.bagio: rosbag2 (Jazzy) MCAP bags, checked against readers nobody here wrote.
+"""nrv_bag.bagio: rosbag2 (Jazzy) MCAP bags, checked against readers nobody here wrote.
 
 Bags written by BagWriter are read back with rosbags (AnyReader: opens the bag dir via
 metadata.yaml, parses the embedded .msg text and verifies the RIHS01 hashes against it)
@@ -36,8 +36,8 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from nrv_sim import bagio
-from nrv_sim.bagio import BagError, BagReader, BagWriter, check, salvage
+from nrv_bag import bagio
+from nrv_bag.bagio import BagError, BagReader, BagWriter, check, salvage
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -657,7 +657,7 @@ def test_salvage_corrupt_chunk_is_skipped(sample, tmp_path):
 SIGKILL_CHILD = textwrap.dedent("""
     import sys, time
     sys.path.insert(0, sys.argv[2])
-    from nrv_sim.bagio import BagWriter
+    from nrv_bag.bagio import BagWriter
     w = BagWriter(sys.argv[1], chunk_size=4096)
     w.add_topic("/nrv/status", "std_msgs/msg/String",
                 {"reliability": "reliable", "durability": "transient_local", "depth": 1})

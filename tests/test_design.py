@@ -16,7 +16,7 @@ from nrv_sim.errors import InputError
 from nrv_design.core import PAPER, Q_REF_PA, fly
 from nrv_design.inner import InnerOptions, history_from_b, solve_inner
 from nrv_design.outer import OuterOptions, solve_outer
-from nrv_design import designfile
+from nrv_sim import designfile
 from nrv_design.pontryagin import adjoint_gradient_sin2, verify
 
 ROOT = Path(__file__).resolve().parent.parent

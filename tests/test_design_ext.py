@@ -10,7 +10,7 @@ from nrv_sim.config import load_mission
 
 from nrv_design.bangbang import BBProblem, boundary_q, limit_sequence, solve_bangbang, verify_bangbang
 from nrv_design.core import Design, fly
-from nrv_design.direct import bangbang_to_fraction, evaluate, fd_gradient, solve_direct_batch
+from direct_method import bangbang_to_fraction, evaluate, fd_gradient, solve_direct_batch
 from nrv_design.history_ext import BangBang
 
 D = Design(-27.5655, 2.5501, 8.1899)        # the decomposition's optimum (G)
@@ -86,7 +86,7 @@ def test_direct_method_at_least_as_extreme_as_boundary(m, bb):
 
 
 def test_structure_map_coarse(m, tmp_path):
-    from nrv_design.maps import structure_map, structure_table
+    from nrv_design.tools.maps import structure_map, structure_table
     rows = structure_map(m, D, t_cds=(2.0, 8.0), grid=5, rounds=4, outpath=tmp_path / "s.png")
     assert (tmp_path / "s.png").stat().st_size > 1000
     assert len(rows) == 2 and "| 2.0 |" in structure_table(rows)
@@ -132,7 +132,7 @@ def test_nested_coarse_beats_decomposition_on_true_worst_case(m):
 
 
 def test_predicted_is_true_worst_case_when_bangbang_ran(m, bb, tmp_path):
-    from nrv_design import designfile
+    from nrv_sim import designfile
     from nrv_design.optimize import _honest_predicted
     qx, qn = boundary_q(m, [D])
     bs = {"q_max_psf": float(qx[0]), "q_max_pa": float(u.psf_to_pa(qx[0])), "q_min_psf": float(qn[0]),
@@ -150,5 +150,5 @@ def test_predicted_is_true_worst_case_when_bangbang_ran(m, bb, tmp_path):
     back = designfile.load_design(out, m)
     assert back["predicted"]["q_max_pa"] == pytest.approx(u.psf_to_pa(bb[0].q_psf))
     # the design node's check reads exactly these keys
-    from nrv_design.design_node import predicted_pass
+    from nrv_design.ros.design_node import predicted_pass
     assert predicted_pass(m, back["predicted"]) in (True, False)

@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def start_recorder(bag: Path, *extra: str) -> subprocess.Popen:
-    p = subprocess.Popen([sys.executable, "-m", "nrv_sim.recorder_node", "--bag", str(bag), *extra],
+    p = subprocess.Popen([sys.executable, "-m", "nrv_sim.ros.recorder_node", "--bag", str(bag), *extra],
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = p.stdout.readline()  # "recorder: recording N topics ..." once subscribed
     assert "recording" in line, (line, p.stderr.read() if p.poll() is not None else "")
@@ -36,7 +36,7 @@ def stop(p: subprocess.Popen, sig=signal.SIGINT, timeout=20) -> tuple[int, str, 
 
 
 def fakesim(*args: str, timeout=120) -> dict:
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.analysis_fakesim", *args], cwd=ROOT,
+    r = subprocess.run([sys.executable, str(ROOT / "tests" / "fakesim.py"), *args], cwd=ROOT,
                        capture_output=True, text=True, timeout=timeout)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.strip().splitlines()[-1])
@@ -103,12 +103,12 @@ def test_sigterm_finalises_attachments_and_no_overwrite(tmp_path):
         rc, out, err = stop(rec, signal.SIGTERM)
     assert rc == 0, err
     assert rosbags_counts(bag)["/nrv/vehicle_state"] == 200
-    from nrv_sim.bagio import BagReader
+    from nrv_bag.bagio import BagReader
     r = BagReader(bag)
     assert r.attachments["design/design.yaml"][1] == design.read_bytes()
     assert r.metadata["nrv_run"]["design"] == "design/design.yaml"
     before = sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in bag.iterdir())
-    again = subprocess.run([sys.executable, "-m", "nrv_sim.recorder_node", "--bag", str(bag)],
+    again = subprocess.run([sys.executable, "-m", "nrv_sim.ros.recorder_node", "--bag", str(bag)],
                            cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert again.returncode == 2
     assert "never overwritten" in again.stderr and "Traceback" not in again.stderr
@@ -126,7 +126,7 @@ def test_sigkill_then_salvage_recovers_completed_chunks(tmp_path):
         rec.send_signal(signal.SIGKILL)
         rec.communicate(timeout=20)
     assert not (bag / "metadata.yaml").exists()
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "salvage", str(bag)], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "salvage", str(bag)], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert "salvaged" in r.stdout

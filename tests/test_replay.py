@@ -1,7 +1,7 @@
 """nrv replay over real DDS: counts/QoS, and hardware-in-the-loop replay into a fresh timer node.
 
 HIL: the recorded /nrv/vehicle_state (+ /clock) of bags/default_flight is replayed into a
-fresh nrv_timers timer node (the node's own class, nrv_timers.timer_node.make_node, same
+fresh nrv_timers timer node (the node's own class, nrv_timers.ros.timer_node.make_node, same
 power-on settings as the recorded flight: 35 g / 2.5 s / 8.14 s, 1 ms tick); its
 /nrv/timer_status and /nrv/timer_command are recorded by the recorder node and compared with
 the arming/separation/chute times in the original bag: equal within the 1 ms resolution.
@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from rosbags.highlevel import AnyReader
 
-from nrv_sim.analyze import Flight
+from nrv_sim.tools.analyze import Flight
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "default_flight"
@@ -28,7 +28,7 @@ BAG = ROOT / "bags" / "default_flight"
 TIMER = """
 import sys, rclpy
 from rclpy.executors import SingleThreadedExecutor, ExternalShutdownException
-from nrv_timers.timer_node import build_parser, make_node
+from nrv_timers.ros.timer_node import build_parser, make_node
 rclpy.init()
 node = make_node(build_parser().parse_args([]))
 ex = SingleThreadedExecutor(); ex.add_node(node)
@@ -41,7 +41,7 @@ except (KeyboardInterrupt, ExternalShutdownException):
 
 
 def _recorder(bag: Path, *topics: str) -> subprocess.Popen:
-    p = subprocess.Popen([sys.executable, "-m", "nrv_sim.recorder_node", "--bag", str(bag),
+    p = subprocess.Popen([sys.executable, "-m", "nrv_sim.ros.recorder_node", "--bag", str(bag),
                           "--no-discover", "--topics", *topics], cwd=ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert "recording" in p.stdout.readline()
@@ -49,7 +49,7 @@ def _recorder(bag: Path, *topics: str) -> subprocess.Popen:
 
 
 def _replay(*args: str, timeout=120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "nrv_sim.replay", *args], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "nrv_sim.ros.replay", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -93,7 +93,7 @@ def test_replay_counts_timing_and_latched_qos(tmp_path, default_bag):
     assert wall > 30 / 15 * 0.9  # paced on log_time, not as fast as possible
     # the replayed stream is the recorded one, byte for byte in content
     again = Flight(str(out)) if False else None  # (no vehicle attachment needed below)
-    from nrv_sim.bagio import BagReader
+    from nrv_bag.bagio import BagReader
     a = [d for _t, _l, d in BagReader(default_bag).messages("/nrv/vehicle_state")][:n_expected]
     b = [d for _t, _l, d in BagReader(out).messages("/nrv/vehicle_state")]
     assert [x[4:] for x in a] == [x[4:] for x in b]
@@ -134,7 +134,7 @@ def test_hil_replay_into_fresh_timer_reproduces_event_times(tmp_path, default_ba
         _stop(timer)
     from mcap.reader import make_reader
     from rosbags.typesys import Stores, get_typestore, get_types_from_msg
-    from nrv_sim.bagio import BagReader
+    from nrv_bag.bagio import BagReader
     br = BagReader(out)
     store = get_typestore(Stores.EMPTY)
     for t in ("/nrv/timer_status", "/nrv/timer_command"):
@@ -153,7 +153,7 @@ def test_hil_replay_into_fresh_timer_reproduces_event_times(tmp_path, default_ba
 
 
 def _count(bag: Path, topic: str) -> int:
-    from nrv_sim.bagio import BagReader
+    from nrv_bag.bagio import BagReader
     return BagReader(bag).counts.get(topic, 0)
 
 
@@ -161,7 +161,7 @@ def test_replay_start_paused_and_loop(tmp_path, default_bag):
     """--start-paused publishes nothing until SIGUSR1; --loop plays the bag again and again."""
     n_events = _count(default_bag, "/nrv/flight_event")
     assert n_events >= 5
-    args = [sys.executable, "-m", "nrv_sim.replay", str(default_bag), "--topics", "/nrv/flight_event",
+    args = [sys.executable, "-m", "nrv_sim.ros.replay", str(default_bag), "--topics", "/nrv/flight_event",
             "--rate", "100", "--start-paused", "--loop"]
     # paused, never resumed: nothing arrives
     rec = _recorder(tmp_path / "paused", "/nrv/flight_event")
@@ -196,7 +196,7 @@ def test_replay_from_the_plain_venv(default_bag):
     env = {k: v for k, v in os.environ.items()
            if k not in ("PYTHONPATH", "LD_LIBRARY_PATH", "AMENT_PREFIX_PATH", "COLCON_PREFIX_PATH",
                         "CMAKE_PREFIX_PATH", "NRV_OVERLAY_REEXEC", "_ROS_WHEELS_BOOTSTRAP_COMPLETE")}
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "replay", str(default_bag), "--topics",
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "replay", str(default_bag), "--topics",
                         "/nrv/flight_event", "--duration", "1", "--rate", "50"],
                        cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr

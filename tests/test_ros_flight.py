@@ -59,7 +59,7 @@ def nrv_fly(*args, tag=None, extra_env=None, timeout=FLY_TIMEOUT):
     env = tagged_env(tag)
     if extra_env:
         env.update(extra_env)
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--no-record", *args],
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "fly", "--json", "--no-record", *args],
                        cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
     summary = json.loads(r.stdout) if r.stdout.strip().startswith("{") else None
     return r, summary, tag
@@ -103,12 +103,12 @@ def test_settings_service_accept_refuse(ros_domain_id):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from nrv_sim import ros_common as rc
+    from nrv_ros import common as rc
     from nrv_msgs.msg import TimerSettings, TimerStatus, VehicleState
     from nrv_msgs.srv import LoadTimerSettings
 
     tag = uuid.uuid4().hex
-    timer = subprocess.Popen([sys.executable, "-m", "nrv_timers.timer_node"], cwd=ROOT, env=tagged_env(tag),
+    timer = subprocess.Popen([sys.executable, "-m", "nrv_timers.ros.timer_node"], cwd=ROOT, env=tagged_env(tag),
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -182,7 +182,7 @@ def design_doc(data_hash=None, q_min_psf=1000.0, q_max_psf=2000.0):
 def test_design_node_refuses_hash_mismatch(tmp_path):
     d = tmp_path / "design.json"
     d.write_text(json.dumps(design_doc(data_hash="0" * 64)))
-    r = subprocess.run([sys.executable, "-m", "nrv_design.design_node", "--design", str(d), "--exit-after-push",
+    r = subprocess.run([sys.executable, "-m", "nrv_design.ros.design_node", "--design", str(d), "--exit-after-push",
                         "--service-timeout-s", "2"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 3, r.stdout + r.stderr
     assert "other data" in r.stdout + r.stderr
@@ -191,11 +191,11 @@ def test_design_node_refuses_hash_mismatch(tmp_path):
 def test_design_node_refuses_failing_worst_case(tmp_path):
     d = tmp_path / "design.json"
     d.write_text(json.dumps(design_doc(q_min_psf=700.0)))       # below the 800 psf criterion
-    r = subprocess.run([sys.executable, "-m", "nrv_design.design_node", "--design", str(d), "--exit-after-push",
+    r = subprocess.run([sys.executable, "-m", "nrv_design.ros.design_node", "--design", str(d), "--exit-after-push",
                         "--service-timeout-s", "2"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 3 and "worst case" in r.stdout + r.stderr, r.stdout + r.stderr
     # with --force it is pushed (here: no timer, so the service wait times out -> 5)
-    r = subprocess.run([sys.executable, "-m", "nrv_design.design_node", "--design", str(d), "--exit-after-push",
+    r = subprocess.run([sys.executable, "-m", "nrv_design.ros.design_node", "--design", str(d), "--exit-after-push",
                         "--force", "--service-timeout-s", "1"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 5, r.stdout + r.stderr
 
@@ -288,7 +288,7 @@ def test_full_lockstep_same_result():
 
 # ----------------------------------------------------------------------------- faults and shutdown
 def _start_fly(tag, *args, log_dir):
-    return subprocess.Popen([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--no-record",
+    return subprocess.Popen([sys.executable, "-m", "nrv.cli", "fly", "--json", "--no-record",
                              "--log-dir", str(log_dir), *args], cwd=ROOT, env=tagged_env(tag),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -319,7 +319,7 @@ def test_killed_timer_node_fault(tmp_path):
     try:
         _wait_log(tmp_path / "sim.log", "start: timer settings")
         time.sleep(1.0)                                  # t ~ 1 s, before arming (6.8 s)
-        pid = _pid_of(tag, "nrv_timers.timer_node")
+        pid = _pid_of(tag, "nrv_timers.ros.timer_node")
         assert pid
         os.kill(pid, signal.SIGKILL)
         out, err = p.communicate(timeout=90)
@@ -359,7 +359,7 @@ def test_node_crash_stops_everything(tmp_path):
     p = _start_fly(tag, "--rate-factor", "1", log_dir=tmp_path)
     try:
         _wait_log(tmp_path / "sim.log", "start: timer settings")
-        os.kill(_pid_of(tag, "nrv_sim.sim_node"), signal.SIGKILL)
+        os.kill(_pid_of(tag, "nrv_sim.ros.sim_node"), signal.SIGKILL)
         p.communicate(timeout=30)
     finally:
         if p.poll() is None:
@@ -370,14 +370,14 @@ def test_node_crash_stops_everything(tmp_path):
 
 
 # ----------------------------------------------------------------------------- entry points
-@pytest.mark.parametrize("module", ["nrv_sim.sim_node", "nrv_timers.timer_node", "nrv_design.design_node"])
+@pytest.mark.parametrize("module", ["nrv_sim.ros.sim_node", "nrv_timers.ros.timer_node", "nrv_design.ros.design_node"])
 def test_python_m_help(module):
     r = subprocess.run([sys.executable, "-m", module, "--help"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "usage" in r.stdout, r.stderr
 
 
 def test_nrv_fly_bad_input_exit_2():
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--gamma0-deg", "10"], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "fly", "--gamma0-deg", "10"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.startswith("error:") and len(r.stderr.strip().splitlines()) == 1
 

@@ -22,13 +22,14 @@ ROOT = Path(__file__).resolve().parents[1]
 WS = ROOT / 'ros2_ws'
 INSTALL = WS / 'install'
 
-PY_PKGS = ('nrv_sim', 'nrv_timers', 'nrv_design')
+PY_PKGS = ('nrv_sim', 'nrv_timers', 'nrv_design', 'nrv_ros')
 ALL_PKGS = PY_PKGS + ('nrv_msgs',)
 # The executables `ros2 run <pkg> <exe>` must find (the contract of issues 2 and 5).
 EXPECTED_EXES = {
-    'nrv_sim': {'sim': 'nrv_sim.sim_node:main', 'recorder': 'nrv_sim.recorder_node:main'},
-    'nrv_timers': {'timers': 'nrv_timers.timer_node:main'},
-    'nrv_design': {'design': 'nrv_design.design_node:main'},
+    'nrv_sim': {'sim': 'nrv_sim.ros.sim_node:main', 'recorder': 'nrv_sim.ros.recorder_node:main'},
+    'nrv_timers': {'timers': 'nrv_timers.ros.timer_node:main'},
+    'nrv_design': {'design': 'nrv_design.ros.design_node:main'},
+    'nrv_ros': {},   # a library: the ROS layer the nodes share
 }
 HELP_TIMEOUT_S = 60
 
@@ -158,7 +159,8 @@ def test_package_xml_is_valid(pkg):
     else:
         assert build_type == 'ament_python'
         exec_deps = {d.name for d in p.exec_depends}
-        assert {'rclpy', 'nrv_msgs', 'std_msgs', 'rosgraph_msgs'} <= exec_deps
+        assert {'rclpy', 'nrv_msgs', 'std_msgs'} <= exec_deps
+        # every ROS/NRV package a module imports is declared (tests/test_layers.py checks all)
 
 
 @pytest.mark.parametrize('pkg', PY_PKGS)

@@ -15,8 +15,11 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- the floors below: flight physics + design-file format, timer logic, the ROS layer -->
   <exec_depend>nrv_sim</exec_depend>
   <exec_depend>nrv_timers</exec_depend>
+  <exec_depend>nrv_ros</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

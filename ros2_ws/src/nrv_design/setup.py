@@ -23,7 +23,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'design = nrv_design.design_node:main',
+            'design = nrv_design.ros.design_node:main',
         ],
     },
 )

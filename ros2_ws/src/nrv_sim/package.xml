@@ -15,9 +15,17 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <!-- floors below nrv_sim: the timer logic (flown offline) and the ROS layer of the nodes.
+       nrv_sim never imports nrv_design (no package cycle; the design file's format is nrv_sim.designfile). -->
   <exec_depend>nrv_timers</exec_depend>
+  <exec_depend>nrv_ros</exec_depend>
   <!-- Not rosdep keys, installed with pip from the repository's requirements.txt:
-       ambiance (US 1976 atmosphere), mcap + mcap-ros2-support (bag recording). -->
+       ambiance (US 1976 atmosphere), mcap + mcap-ros2-support + rosbags (the bag library nrv_bag,
+       installed by this package). -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -36,9 +36,10 @@ setup(
     name=package_name,
     version='0.1.0',
     # The top-level package plus all its subpackages (the package dir is a symlink;
-    # find_packages follows it).
+    # find_packages follows it), and the bag library nrv_bag (symlink nrv_bag -> ../../../nrv_bag:
+    # a top-level package of its own that imports nothing of the NRV; the recorder uses it).
     packages=[package_name] + sorted(
-        p for p in find_packages() if p.startswith(package_name + '.')),
+        p for p in find_packages() if p.startswith(package_name + '.')) + ['nrv_bag'],
     package_data={package_name: ['data/*', 'data/**/*']},
     data_files=data_files,
     install_requires=['setuptools'],
@@ -50,8 +51,8 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'sim = nrv_sim.sim_node:main',
-            'recorder = nrv_sim.recorder_node:main',
+            'sim = nrv_sim.ros.sim_node:main',
+            'recorder = nrv_sim.ros.recorder_node:main',
         ],
     },
 )

@@ -13,6 +13,8 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <!-- the ROS layer every node shares (timer_node: start-up, heartbeat, the contract) -->
+  <exec_depend>nrv_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

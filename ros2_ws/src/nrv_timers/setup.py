@@ -23,7 +23,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'timers = nrv_timers.timer_node:main',
+            'timers = nrv_timers.ros.timer_node:main',
         ],
     },
 )

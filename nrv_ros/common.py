@@ -136,7 +136,7 @@ def workspace_built() -> bool:
     return (WS_INSTALL / "nrv_msgs").is_dir()
 
 
-def invoked_module(default: str = "nrv_sim.nrv_cli") -> str:
+def invoked_module(default: str = "nrv.cli") -> str:
     """The module this process runs as (``python -m X`` -> X); a console script (``nrv``) -> default."""
     spec = getattr(sys.modules.get("__main__"), "__spec__", None)
     return spec.name if spec is not None and spec.name else default

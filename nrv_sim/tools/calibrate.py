@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import units as u
+from nrv_sim import units as u
 
 #: the paper's numbers at its design point
 PAPER_CASES = (  # (before, after, q_psf, tolerance used in the tests)
@@ -44,9 +44,9 @@ CALIBRATED = tuple(BOUNDS)
 
 def fly_paper_cases(mission, rtol=1e-9):
     """q (Pa) and altitude (m) at chute deployment for the four paper cases, one batch."""
-    from .batch import Flight
-    from .flight import make_timer
-    from .history import BoundSelect
+    from nrv_sim.batch import Flight
+    from nrv_sim.flight import make_timer
+    from nrv_sim.history import BoundSelect
     n = len(PAPER_CASES)
     timer = make_timer(mission, n, threshold_g=PAPER_DESIGN["threshold_g"], t_sep_s=PAPER_DESIGN["t_sep_s"],
                        t_cd_s=PAPER_DESIGN["t_cd_s"])
@@ -58,8 +58,8 @@ def fly_paper_cases(mission, rtol=1e-9):
 
 
 def _mission_with(params, tmpdir):
-    from .aero_buildup import build_tables, write_tables
-    from .config import DATA_DIR, Initial, load_mission, load_vehicle
+    from nrv_sim.aero_buildup import build_tables, write_tables
+    from nrv_sim.config import DATA_DIR, Initial, load_mission, load_vehicle
     vehicle = load_vehicle(DATA_DIR / "vehicle_nrv.yaml")
     ini = Initial(u.ft_to_m(100000.0), u.fps_to_mps(19104.0), u.deg_to_rad(-27.55))
     full, nose, _ = build_tables(params, vehicle, ini)

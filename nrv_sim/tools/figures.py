@@ -1,4 +1,4 @@
-"""Documentation figures: ``python -m nrv_sim.figures [--out docs/figures]``.
+"""Documentation figures: ``python -m nrv_sim.tools.figures [--out docs/figures]``.
 
 - aero_full_vehicle.png: C_A nominal and bounds against M/sqrt(Re per ft) (the paper's Fig. 1 analogue)
 - aero_nose.png: nose-section C_A and bounds against Mach (Fig. 2 analogue)
@@ -13,13 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import units as u
-from .calibrate import PAPER_CASES, PAPER_DESIGN
-from .config import load_mission
-from .flight import fly
-from .plots import plt, save
+from nrv_sim import units as u
+from nrv_sim.tools.calibrate import PAPER_CASES, PAPER_DESIGN
+from nrv_sim.config import load_mission
+from nrv_sim.flight import fly
+from nrv_sim.tools.plots import plt, save
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def aero_figures(m, out: Path):
@@ -86,7 +86,7 @@ def paper_cases_figure(m, out: Path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m nrv_sim.figures", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m nrv_sim.tools.figures", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "docs" / "figures"))
     a = ap.parse_args(argv)
     out = Path(a.out)
@@ -94,7 +94,7 @@ def main(argv=None):
     m = load_mission()
     aero_figures(m, out)
     paper_cases_figure(m, out)
-    from .plots import plot_flight
+    from nrv_sim.tools.plots import plot_flight
     plot_flight(fly(m), out / "flight_nominal.png")
     print(f"figures written to {out}")
     return 0

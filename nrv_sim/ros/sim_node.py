@@ -1,4 +1,4 @@
-"""ROS 2 simulator node (``ros2 run nrv_sim sim`` / ``python -m nrv_sim.sim_node``).
+"""ROS 2 simulator node (``ros2 run nrv_sim sim`` / ``python -m nrv_sim.ros.sim_node``).
 
 Flies :class:`nrv_sim.batch.Flight` (n = 1) with the onboard timer running in ANOTHER process
 (the timer node), and is the only ``/clock`` publisher. The timer is reached through
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nrv_sim import ros_common as rc
+from nrv_ros import common as rc
 from nrv_sim.errors import InputError
 
 NODE_NAME = "sim"
@@ -57,7 +57,7 @@ class Interrupted(Exception):
 
 # ----------------------------------------------------------------------------- arguments
 def build_parser() -> argparse.ArgumentParser:
-    from nrv_sim.cli import add_flight_options
+    from nrv_sim.tools.cli import add_flight_options
     ap = argparse.ArgumentParser(
         prog="sim", description="NRV simulator node: flies the nrv_sim physics with the timer node in the loop "
         "(event-driven co-simulation over DDS, see docs/ros_interfaces.md). Every option is also a ROS parameter "
@@ -507,7 +507,7 @@ def make_node(args):
         def run(self) -> dict:
             from nrv_sim import units as u
             from nrv_sim.batch import Flight
-            from nrv_sim.cli import build_flight_inputs
+            from nrv_sim.tools.cli import build_flight_inputs
             from nrv_sim.flight import flight_settings, summarize
             from nrv_sim.history import BoundSelect
             o = self.opts
@@ -593,7 +593,7 @@ def write_json_atomic(path, obj):
 
 
 def main(argv=None) -> int:
-    args = rc.init_node_process(argv, build_parser(), "nrv_sim.sim_node")
+    args = rc.init_node_process(argv, build_parser(), "nrv_sim.ros.sim_node")
     import rclpy
     node = None
     code = 0

@@ -1,4 +1,4 @@
-"""``nrv``: the project's command line (console script ``nrv = nrv_sim.nrv_cli:main``).
+"""``nrv``: the project's command line (console script ``nrv = nrv.cli:main``).
 
 Subcommands:
   fly       closed-loop flight over ROS 2: design, timer, simulator (and recorder) nodes as
@@ -14,7 +14,7 @@ creates the subparser and sets ``func=cmd_<name>`` with ``set_defaults``, and ap
 ``nrv_sim.errors.InputError`` for bad input (one line on stderr, exit 2).
 
 ``nrv fly`` works from the activated venv without sourcing anything: the children get the
-environment ``. scripts/env.sh`` would give (``nrv_sim.ros_common.project_env``). Every child
+environment ``. scripts/env.sh`` would give (``nrv_ros.common.project_env``). Every child
 runs in its own process group; SIGINT/SIGTERM to ``nrv`` and the end of the flight stop them
 all (SIGINT, then SIGTERM, then SIGKILL), and no process is left behind when a node crashes.
 
@@ -36,7 +36,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .errors import InputError, run_cli
+from nrv_sim.errors import InputError, run_cli
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -121,7 +121,7 @@ class _Signalled(Exception):
 
 # ----------------------------------------------------------------------------- nrv fly
 def add_fly_parser(sub):
-    from .cli import add_flight_options
+    from nrv_sim.tools.cli import add_flight_options
     fp = sub.add_parser("fly", help="closed-loop flight over ROS 2 (design, timer, simulator and recorder nodes)",
                         description="Fly the NRV closed loop over ROS 2: starts the design, timer and simulator nodes "
                                     "(and the recorder) as separate processes, waits for touchdown, stops them and prints "
@@ -135,7 +135,7 @@ def add_fly_parser(sub):
     fp.add_argument("--rate-factor", type=float, default=0.0, help="pacing: 0 = as fast as possible (default), 1 = real time")
     fp.add_argument("--lockstep-dt-s", type=float, default=0.0, help="full lockstep with this frame (e.g. 0.001); default event-driven")
     fp.add_argument("--state-rate-hz", type=float, default=100.0, help="vehicle state rate in sim time (default 100)")
-    fp.add_argument("--state-mode", choices=("interpolate", "exact"), default="interpolate", help="see `python -m nrv_sim.sim_node --help`")
+    fp.add_argument("--state-mode", choices=("interpolate", "exact"), default="interpolate", help="see `python -m nrv_sim.ros.sim_node --help`")
     fp.add_argument("--stop", choices=("touchdown", "chute", "separation"), default="touchdown", help="end of the run (default touchdown)")
     fp.add_argument("--clock-tick-s", type=float, default=0.001, help="timer resolution (default 0.001 s)")
     fp.add_argument("--no-record", action="store_true", help="do not start the recorder")
@@ -159,8 +159,8 @@ def _flag_args(args, names):
 
 
 def cmd_fly(args) -> int:
-    from .cli import build_flight_inputs, format_report
-    from .ros_common import project_env, workspace_built
+    from nrv_sim.tools.cli import build_flight_inputs, format_report
+    from nrv_ros.common import project_env, workspace_built
     build_flight_inputs(args)   # validate everything before starting any process (InputError -> exit 2)
     for name in ("rate_factor", "lockstep_dt_s"):
         if not getattr(args, name) >= 0:
@@ -185,17 +185,17 @@ def cmd_fly(args) -> int:
     env = project_env()
     py = sys.executable
     common = _flag_args(args, ("mission", "aero_full", "aero_nose", "chute"))
-    record = not args.no_record and importlib.util.find_spec("nrv_sim.recorder_node") is not None
+    record = not args.no_record and importlib.util.find_spec("nrv_sim.ros.recorder_node") is not None
     bag = Path(args.bag) if args.bag else REPO / "bags" / run
 
-    specs = [("timers", [py, "-m", "nrv_timers.timer_node", "--clock-tick-s", str(args.clock_tick_s)])]
-    design = [py, "-m", "nrv_design.design_node", *common, "--clock-tick-s", str(args.clock_tick_s),
+    specs = [("timers", [py, "-m", "nrv_timers.ros.timer_node", "--clock-tick-s", str(args.clock_tick_s)])]
+    design = [py, "-m", "nrv_design.ros.design_node", *common, "--clock-tick-s", str(args.clock_tick_s),
               *_flag_args(args, ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg", "design"))]
     if args.force:
         design.append("--force")
     specs.append(("design", design))
     if record:
-        rec = [py, "-m", "nrv_sim.recorder_node", "--bag", str(bag), "--run-name", run, "--exit-when-complete"]
+        rec = [py, "-m", "nrv_sim.ros.recorder_node", "--bag", str(bag), "--run-name", run, "--exit-when-complete"]
         if args.mission:
             rec += ["--mission", args.mission]
         if args.design:
@@ -209,7 +209,7 @@ def cmd_fly(args) -> int:
                 args.gamma0_deg = float(g)
         except (OSError, ValueError, AttributeError):
             pass
-    sim = [py, "-m", "nrv_sim.sim_node", *common,
+    sim = [py, "-m", "nrv_sim.ros.sim_node", *common,
            *_flag_args(args, ("ca_before", "ca_after", "ca_history", "gamma0_deg", "density_scale")),
            "--rate-factor", str(args.rate_factor), "--lockstep-dt-s", str(args.lockstep_dt_s),
            "--state-rate-hz", str(args.state_rate_hz), "--state-mode", args.state_mode, "--stop", args.stop,
@@ -311,7 +311,7 @@ def cmd_fly(args) -> int:
 
 # ----------------------------------------------------------------------------- main
 def add_bag_parsers(sub):
-    from nrv_sim import analysis_cli
+    from nrv import analysis_cli
     analysis_cli.add_subcommands(sub)      # replay, analyze, salvage, check
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import struct
 
-from nrv_sim import ros_common as rc
+from nrv_ros import common as rc
 
 KEEP_ALL_RELIABLE = {"history": "keep_all", "depth": 0, "reliability": "reliable",
                      "durability": "volatile"}
@@ -21,7 +21,7 @@ BEST_EFFORT = {"history": "keep_last", "depth": 10, "reliability": "best_effort"
                "durability": "volatile"}
 
 #: topic -> (type, QoS dict as bagio.qos_profile takes it, stamped in sim time); the names and
-#: depths are the contract's (nrv_sim.ros_common, docs/ros_interfaces.md)
+#: depths are the contract's (nrv_ros.common, docs/ros_interfaces.md)
 TOPICS: dict[str, tuple[str, dict, bool]] = {
     rc.T_CLOCK: ("rosgraph_msgs/msg/Clock", KEEP_ALL_RELIABLE, True),
     rc.T_STATE: ("nrv_msgs/msg/VehicleState", KEEP_ALL_RELIABLE, True),

@@ -1,4 +1,4 @@
-"""ROS 2 timer node (``ros2 run nrv_timers timers`` / ``python -m nrv_timers.timer_node``).
+"""ROS 2 timer node (``ros2 run nrv_timers timers`` / ``python -m nrv_timers.ros.timer_node``).
 
 A thin wrapper of :class:`nrv_timers.core.TimerBank` (n = 1), as the onboard timer would run
 on its own hardware. Its only inputs are, from each ``/nrv/vehicle_state``: the sensed axial
@@ -20,7 +20,7 @@ import argparse
 import math
 import sys
 
-from nrv_sim import ros_common as rc
+from nrv_ros import common as rc
 from nrv_timers.core import COMMAND_KINDS, HardwareModel, SettingsError, TimerBank, TimerSettings, TimerState
 
 NODE_NAME = "timers"
@@ -212,7 +212,7 @@ def spin_node(node) -> int:
 
 
 def main(argv=None) -> int:
-    args = rc.init_node_process(argv, build_parser(), "nrv_timers.timer_node")
+    args = rc.init_node_process(argv, build_parser(), "nrv_timers.ros.timer_node")
     import rclpy
     try:
         node = make_node(args)

@@ -77,7 +77,7 @@ __all__ = [
 ]
 
 BAGIO_VERSION = "1.0"
-LIBRARY = f"nrv_sim.bagio/{BAGIO_VERSION} ({_MCAP_LIBRARY})"
+LIBRARY = f"nrv_bag.bagio/{BAGIO_VERSION} ({_MCAP_LIBRARY})"
 METADATA_VERSION = 9
 ROS_DISTRO = "jazzy"
 MCAP_MAGIC = b"\x89MCAP0\r\n"

@@ -1,4 +1,4 @@
-"""ROS 2 design node (``ros2 run nrv_design design`` / ``python -m nrv_design.design_node``).
+"""ROS 2 design node (``ros2 run nrv_design design`` / ``python -m nrv_design.ros.design_node``).
 
 Gets the timer settings of the flight, checks them, pushes them into the timer node through
 ``/nrv/load_timer_settings`` (``call_async``), reports the response and publishes what was
@@ -6,7 +6,7 @@ pushed on the latched ``/nrv/timer_settings`` (the simulator starts when the tim
 exactly that).
 
 Where the settings come from (first that applies):
-1. ``--design FILE``: a design file, schema ``nrv-design/1`` (``nrv_design.designfile.load_design``;
+1. ``--design FILE``: a design file, schema ``nrv-design/1`` (``nrv_sim.designfile.load_design``;
    timer settings, predicted worst-case q range and deployment heights, provenance data hash).
    A design made with other data (its data hash differs from the mission's) is refused.
 2. ``--optimize``: runs the optimiser (``python -m nrv_design.optimize``) -- when available.
@@ -31,7 +31,7 @@ import sys
 import time
 from pathlib import Path
 
-from nrv_sim import ros_common as rc
+from nrv_ros import common as rc
 from nrv_sim.errors import InputError
 
 NODE_NAME = "design"
@@ -94,7 +94,7 @@ def load_design_settings(path: str, mission) -> dict:
     p = Path(path)
     if not p.is_file():
         raise InputError(path, None, None, "no such design file")
-    from nrv_design.designfile import load_design
+    from nrv_sim.designfile import load_design
     try:
         doc = load_design(path, mission)     # schema nrv-design/1; refuses other data (hash)
     except InputError as e:
@@ -232,7 +232,7 @@ def push(args, s: dict) -> int:
 
 
 def main(argv=None) -> int:
-    args = rc.init_node_process(argv, build_parser(), "nrv_design.design_node")
+    args = rc.init_node_process(argv, build_parser(), "nrv_design.ros.design_node")
     import rclpy
     import rclpy.logging
     logger = rclpy.logging.get_logger(NODE_NAME)

@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from nrv_sim import units as u
-from nrv_sim.bagio import BagError, BagReader
+from nrv_bag.bagio import BagError, BagReader
 from nrv_sim.errors import InputError
 
 STATE = "/nrv/vehicle_state"

@@ -7,7 +7,7 @@
   publisher of the topic's type (``Publisher.publish(bytes)`` = rcl publish_serialized).
 - Timing: messages go out in log_time order at wall time
   ``t0 + (log_time - start) / rate`` (log_time is the recorded sim time, see
-  nrv_sim/recorder_node.py).
+  nrv_sim/ros/recorder_node.py).
 - QoS: the recorded offers (``offered_qos_profiles``): reliable if every offer was,
   transient_local ("latched") if every offer was, keep_all or keep_last with the
   recorded depth, exactly as ``ros2 bag play`` adapts them.
@@ -28,7 +28,7 @@ import sys
 import threading
 import time
 
-from nrv_sim.bagio import BagError, BagReader
+from nrv_bag.bagio import BagError, BagReader
 from nrv_sim.errors import InputError
 
 
@@ -76,7 +76,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def _import_type(type_name: str, bag):
-    from nrv_sim.recorder_node import _import_type as imp
+    from nrv_sim.ros.recorder_node import _import_type as imp
     try:
         return imp(type_name)
     except BagError:
@@ -102,7 +102,7 @@ def cmd_replay(args) -> int:
     _check(args)
     reader = BagReader(args.bag)
     if any(t.startswith("nrv_msgs/") for t in reader.types.values()):
-        from nrv_sim import ros_common as rc
+        from nrv_ros import common as rc
         rc.default_ros_env()
         rc.ensure_overlay()      # the project's message types: re-exec with the workspace environment
     topics = list(reader.topics)
@@ -121,8 +121,8 @@ def cmd_replay(args) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from nrv_sim.analysis_topics import KEEP_ALL_RELIABLE
-    from nrv_sim.recorder_node import _rclpy_qos
+    from nrv_ros.topics import KEEP_ALL_RELIABLE
+    from nrv_sim.ros.recorder_node import _rclpy_qos
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     paused = threading.Event()

@@ -1,6 +1,6 @@
 """A stand-in publisher of the simulator's topics, for recorder tests and benchmarks.
 
-NOT the simulator (that is nrv_sim/sim_node.py, closed loop with the timer node). This
+NOT the simulator (that is nrv_sim/ros/sim_node.py, closed loop with the timer node). This
 process publishes, over real DDS with the contract QoS, either
 
 - ``--synthetic HZ``: VehicleState + /clock at HZ (wall-paced, sim time = k/HZ) for
@@ -25,7 +25,7 @@ import numpy as np
 
 
 def _qos(q):
-    from nrv_sim.recorder_node import _rclpy_qos
+    from nrv_sim.ros.recorder_node import _rclpy_qos
     return _rclpy_qos(q)
 
 
@@ -39,7 +39,7 @@ class Pub:
     def __init__(self, node, topics):
         import importlib
 
-        from nrv_sim.analysis_topics import TOPICS
+        from nrv_ros.topics import TOPICS
         self.pubs, self.counts, self.types = {}, {}, {}
         for name in topics:
             typ, qos, _ = TOPICS[name]
@@ -138,7 +138,7 @@ def flight_samples(state_hz: float, mission_path=None, **fly_kw):
 def flight(node, state_hz: float, speed: float, mission_path=None) -> dict:
     from rosgraph_msgs.msg import Clock
 
-    from nrv_sim.analysis_topics import TOPICS
+    from nrv_ros.topics import TOPICS
     from nrv_sim.batch import PHASE_NAMES
     mission, res, tt, st = flight_samples(state_hz, mission_path)
     s = res.summary
@@ -225,7 +225,7 @@ def flight(node, state_hz: float, speed: float, mission_path=None) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="nrv_sim.analysis_fakesim", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="tests/fakesim.py", description=__doc__.split("\n\n")[0])
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--synthetic", type=float, metavar="HZ")
     g.add_argument("--flight", action="store_true")

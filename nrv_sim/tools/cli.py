@@ -13,8 +13,8 @@ import math
 import os
 from pathlib import Path
 
-from . import units as u
-from .errors import InputError, run_cli
+from nrv_sim import units as u
+from nrv_sim.errors import InputError, run_cli
 
 CA_CHOICES = ("nominal", "min", "max")
 
@@ -65,8 +65,8 @@ def hardware_from_args(args):
 
 def build_flight_inputs(args):
     """Validate the shared options; returns (mission, kwargs for flight.fly). Raises InputError."""
-    from .config import DEFAULT_MISSION, load_mission
-    from .history import load_tabulated
+    from nrv_sim.config import DEFAULT_MISSION, load_mission
+    from nrv_sim.history import load_tabulated
     for name in ("gamma0_deg", "t_sep_s", "t_cd_s", "threshold_g", "density_scale"):
         v = getattr(args, name)
         if v is not None and not math.isfinite(v):
@@ -117,7 +117,7 @@ TRAJ_COLUMNS = ("t_s", "altitude_m", "altitude_ft", "velocity_mps", "velocity_fp
 
 
 def trajectory_rows(tr):
-    from .batch import PHASE_NAMES
+    from nrv_sim.batch import PHASE_NAMES
     n = tr["t_s"].size
     for i in range(n):
         yield (f"{tr['t_s'][i]:.9f}", f"{tr['altitude_m'][i]:.4f}", f"{u.m_to_ft(tr['altitude_m'][i]):.3f}",
@@ -162,7 +162,7 @@ def format_report(s: dict) -> str:
 
 
 def cmd_fly(args) -> int:
-    from .flight import fly
+    from nrv_sim.flight import fly
     mission, kw = build_flight_inputs(args)
     for p in (args.csv, args.plot):
         if p and not Path(p).resolve().parent.is_dir():
@@ -172,7 +172,7 @@ def cmd_fly(args) -> int:
     if args.csv:
         write_csv_atomic(args.csv, TRAJ_COLUMNS, trajectory_rows(res.trajectory()))
     if args.plot:
-        from .plots import plot_flight
+        from nrv_sim.tools.plots import plot_flight
         plot_flight(res, args.plot)
     if args.json:
         print(json.dumps(s, indent=2))

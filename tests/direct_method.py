@@ -20,8 +20,8 @@ from scipy.optimize import minimize
 from nrv_sim import units as u
 from nrv_sim.history import PiecewiseFraction
 
-from .core import Q_REF_PA, Design, fly
-from .pontryagin import adjoint_gradient_pwf, costates
+from nrv_design.core import Q_REF_PA, Design, fly
+from nrv_design.pontryagin import adjoint_gradient_pwf, costates
 
 
 @dataclass
@@ -79,7 +79,7 @@ def solve_direct(m, design: Design, sense: str, n_intervals=120, t_end_s=None, f
     """L-BFGS-B on the interval fractions with the adjoint gradient."""
     t0 = time.perf_counter()
     if t_end_s is None:
-        from .bangbang import arming_times
+        from nrv_design.bangbang import arming_times
         _, ta_min = arming_times(m, [design])
         t_end_s = float(ta_min[0]) + design.t_sep_s + design.t_cd_s + 1.0
     edges = np.linspace(0.0, t_end_s, n_intervals + 1)
@@ -112,7 +112,7 @@ def solve_direct_batch(m, designs, senses, n_intervals=120, maxiter=60, rtol=1e-
                        progress=None):
     """Several direct problems (design, sense) at once: one scipy L-BFGS-B per problem, run in
     lockstep threads; every round the pending evaluations of all problems are lanes of ONE batch."""
-    from .bangbang import arming_times
+    from nrv_design.bangbang import arming_times
     t0 = time.perf_counter()
     P = len(designs)
     _, ta_min = arming_times(m, designs)
@@ -191,7 +191,7 @@ def solve_direct_batch(m, designs, senses, n_intervals=120, maxiter=60, rtol=1e-
 
 def _evaluate_many(m, designs, edges_list, X, senses, rtol, max_step_s, grad=True):
     """J, gradient, event times for problems with their own design and edges (one batch)."""
-    from .history_ext import stack
+    from nrv_design.history_ext import stack
     hs = [PiecewiseFraction(e, x[None]) for e, x in zip(edges_list, X)]
     hist = stack(hs)
     n = len(hs)

@@ -1,7 +1,7 @@
 """Bag subcommands for ``nrv``: replay, analyze, salvage, check.
 
 ``add_subcommands(sub)`` registers all four on the ``nrv`` command's subparsers
-(nrv_sim/nrv_cli.py): ``nrv {replay,analyze,salvage,check} ...``. Every command: a bad
+(nrv/cli.py): ``nrv {replay,analyze,salvage,check} ...``. Every command: a bad
 input is one line on stderr, exit status 2, no traceback (nrv_cli.main handles it).
 """
 from __future__ import annotations
@@ -10,7 +10,7 @@ import argparse
 
 
 def cmd_salvage(args) -> int:
-    from nrv_sim.bagio import salvage
+    from nrv_bag.bagio import salvage
     rep = salvage(args.bag, args.out)
     print(rep)
     for p in rep.problems:
@@ -19,7 +19,7 @@ def cmd_salvage(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from nrv_sim.bagio import check
+    from nrv_bag.bagio import check
     rep = check(args.bag)
     print(rep)
     return 0 if rep.valid else 1
@@ -43,7 +43,8 @@ def add_check_parser(sub) -> argparse.ArgumentParser:
 
 
 def add_subcommands(sub) -> None:
-    from nrv_sim import analyze, replay
+    from nrv_sim.ros import replay
+    from nrv_sim.tools import analyze
     replay.add_parser(sub)
     analyze.add_parser(sub)
     add_salvage_parser(sub)

@@ -10,8 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from . import units as u  # noqa: E402
-from .errors import InputError  # noqa: E402
+from nrv_sim import units as u  # noqa: E402
+from nrv_sim.errors import InputError  # noqa: E402
 
 EVENT_STYLE = {"armed": ("tab:orange", "arm"), "peak_q": ("tab:gray", "peak q"), "separation": ("tab:red", "sep"),
                "chute_deploy": ("tab:green", "chute"), "drogue_full_open": ("tab:olive", "drogue open"),

@@ -1,7 +1,7 @@
 """ROS 2 recorder node: every project topic + /clock into a rosbag2 (Jazzy) MCAP bag.
 
 ``ros2 run nrv_sim recorder --bag bags/NAME`` or
-``python -m nrv_sim.recorder_node --bag bags/NAME [--topics T ...] [--design FILE]
+``python -m nrv_sim.ros.recorder_node --bag bags/NAME [--topics T ...] [--design FILE]
 [--attach FILE ...] [--mission FILE]``
 
 - Subscribes with ``raw=True`` (the CDR bytes exactly as rclpy receives them; nothing is
@@ -16,7 +16,7 @@
   last /clock sample the recorder happened to have processed, which depends on thread
   scheduling; the stamp is exact and deterministic, so replay reproduces the original
   sim-time sequence. publish_time = the stamp as well.
-- Written with :class:`nrv_sim.bagio.BagWriter` (zstd chunks; the chunk in progress is
+- Written with :class:`nrv_bag.bagio.BagWriter` (zstd chunks; the chunk in progress is
   closed every ``--flush-interval`` s, so a SIGKILL loses at most that much: run
   ``nrv salvage BAG``). Attachments: the mission file set (mission, vehicle, aero
   tables, chute) and ``--design`` / ``--attach`` files. Metadata records ``nrv_run``
@@ -38,10 +38,10 @@ import threading
 import time
 from pathlib import Path
 
-from nrv_sim.ros_common import T_STATE as STATE_TOPIC, T_SUMMARY as SUMMARY_TOPIC  # noqa: E402
-from nrv_sim.analysis_topics import (HEARTBEAT_PREFIX, PROJECT_PREFIX, TOPICS,
+from nrv_ros.common import T_STATE as STATE_TOPIC, T_SUMMARY as SUMMARY_TOPIC  # noqa: E402
+from nrv_ros.topics import (HEARTBEAT_PREFIX, PROJECT_PREFIX, TOPICS,
                                      stamp_ns)
-from nrv_sim.bagio import BagError, BagWriter, normalize_type_name
+from nrv_bag.bagio import BagError, BagWriter, normalize_type_name
 from nrv_sim.errors import InputError
 
 RECORDER_VERSION = "1.0"
@@ -306,7 +306,7 @@ def run(args) -> int:
     att, meta = _attachments(args)
     run_name = args.run_name or bag.resolve().name
     meta.update({"run_name": run_name, "code_version": code_version(),
-                 "recorder": f"nrv_sim.recorder_node/{RECORDER_VERSION}",
+                 "recorder": f"nrv_sim.ros.recorder_node/{RECORDER_VERSION}",
                  "started_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
                  "log_time": "sim time: header.stamp (Clock: its value); unstamped: sim clock at receipt"})
     custom = {"run_name": run_name, "code_version": meta["code_version"], "data_hash": meta["data_hash"]}

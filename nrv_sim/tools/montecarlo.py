@@ -1,0 +1,253 @@
+"""Monte Carlo dispersion analysis: ``python -m nrv_sim.montecarlo``.
+
+Flies N dispersed trajectories of one design as lanes of one vectorised batch and reports
+the distribution of the dynamic pressure and altitude at chute deployment (and, with
+``--to-touchdown``, the touchdown speed) with the probability of failing each recovery
+criterion and its 95 % confidence interval (Wilson score).
+
+Dispersions (1-sigma, normal unless said; each can be set to 0):
+- C_A before and after separation: a constant fraction f of the way from C_A_min to C_A_max
+  per segment, f ~ uniform(0, 1) independently for the two segments (the C_A band is the
+  paper's uncertainty; the band itself still depends on Mach and Reynolds number);
+- atmospheric density scale (``--density-sigma``), vehicle mass scale (``--mass-sigma``),
+  entry speed (``--v0-sigma-fps``), entry angle (``--gamma0-sigma-deg``);
+- timer hardware: clock drift (``--clock-sigma-ppm``) and g-switch threshold offset
+  (``--threshold-sigma-g``).
+Samples are drawn from ``numpy.random.default_rng(seed)`` in a fixed order: the same seed
+gives the same samples and the same answer.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from nrv_sim import units as u
+from nrv_sim.errors import InputError, run_cli
+
+DEFAULTS = {"density_sigma": 0.03, "mass_sigma": 0.01, "v0_sigma_fps": 30.0, "gamma0_sigma_deg": 0.1,
+            "clock_sigma_ppm": 100.0, "threshold_sigma_g": 0.5}
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion k/n."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, mid - half), min(1.0, mid + half))
+
+
+def draw(n: int, seed: int, sig: dict, gamma0_deg: float, v0_mps: float) -> dict:
+    """The dispersed inputs of n lanes (SI), in a fixed draw order."""
+    rng = np.random.default_rng(seed)
+    z = rng.standard_normal((6, n))
+    f = rng.random((2, n))
+    return {
+        "f_before": f[0], "f_after": f[1],
+        "density_scale": np.clip(1.0 + sig["density_sigma"] * z[0], 0.5, 1.5),
+        "mass_scale": np.clip(1.0 + sig["mass_sigma"] * z[1], 0.8, 1.2),
+        "velocity0_mps": v0_mps + u.fps_to_mps(sig["v0_sigma_fps"]) * z[2],
+        "gamma0_deg": np.minimum(gamma0_deg + sig["gamma0_sigma_deg"] * z[3], -1.0),
+        "clock_drift_ppm": sig["clock_sigma_ppm"] * z[4],
+        "threshold_offset_g": sig["threshold_sigma_g"] * z[5],
+    }
+
+
+def fly_dispersed(mission, n: int, seed: int, sig: dict, *, threshold_g, t_sep_s, t_cd_s, gamma0_deg,
+                  to_touchdown=False, rtol=1e-8):
+    """Fly the n dispersed lanes as one batch; returns (inputs, Flight)."""
+    from nrv_timers.core import HardwareModel
+    from nrv_sim.batch import Flight
+    from nrv_sim.flight import make_timer
+    from nrv_sim.history import Sin2Poly
+    x = draw(n, seed, sig, gamma0_deg, mission.initial.velocity_mps)
+    hw = [HardwareModel(clock_drift_ppm=float(d), threshold_offset_g=float(o))
+          for d, o in zip(x["clock_drift_ppm"], x["threshold_offset_g"])]
+    timer = make_timer(mission, n, threshold_g=threshold_g, t_sep_s=t_sep_s, t_cd_s=t_cd_s, hardware=hw)
+    # C_A = Cmin + (Cmax - Cmin) sin^2 p with a constant p per segment: sin^2 p = f
+    hist = Sin2Poly(np.arcsin(np.sqrt(x["f_before"]))[:, None], np.arcsin(np.sqrt(x["f_after"]))[:, None])
+    fl = Flight(mission, n, timer=timer, history=hist, gamma0_rad=u.deg_to_rad(x["gamma0_deg"]),
+                velocity0_mps=x["velocity0_mps"], density_scale=x["density_scale"], mass_scale=x["mass_scale"],
+                stop="touchdown" if to_touchdown else "chute", rtol=rtol)
+    fl.run()
+    return x, fl
+
+
+def _stats(v: np.ndarray) -> dict:
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"n": 0}
+    p = np.percentile(v, [0.135, 1, 50, 99, 99.865])
+    return {"n": int(v.size), "mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0,
+            "min": float(v.min()), "p0.135": float(p[0]), "p1": float(p[1]), "median": float(p[2]),
+            "p99": float(p[3]), "p99.865": float(p[4]), "max": float(v.max())}
+
+
+def analyse(mission, x: dict, fl, to_touchdown: bool) -> dict:
+    c = mission.criteria
+    n = fl.n
+    dep = np.isfinite(fl.ev_t["chute_deploy"])
+    q = np.where(dep, fl.ev_state["chute_deploy"]["q_pa"], np.nan)
+    h = np.where(dep, fl.ev_state["chute_deploy"]["altitude_m"] - c.ground_altitude_m, np.nan)
+    fails = {
+        "no_deployment": ~dep,
+        "q_below_window": dep & (q < c.q_deploy_min_pa),
+        "q_above_window": dep & (q > c.q_deploy_max_pa),
+        "deployment_below_floor": dep & (h < c.deploy_altitude_min_m),
+    }
+    out = {"q_deploy_psf": _stats(u.pa_to_psf(q)), "h_deploy_ft": _stats(u.m_to_ft(h))}
+    if to_touchdown:
+        td = np.isfinite(fl.ev_t["touchdown"])
+        v = np.where(td, fl.ev_state["touchdown"]["velocity_mps"], np.nan)
+        fails["touchdown_too_fast"] = ~td | (v > c.touchdown_speed_max_mps)
+        out["touchdown_fps"] = _stats(u.mps_to_fps(v))
+    fails["any"] = np.logical_or.reduce(list(fails.values()))
+    out["failure_probability"] = {k: {"count": int(m.sum()), "p": float(m.mean()),
+                                      "ci95": list(wilson(int(m.sum()), n))} for k, m in fails.items()}
+    return out, q, h
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog="python -m nrv_sim.montecarlo", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n", type=int, default=2000, help="number of dispersed trajectories (default 2000)")
+    ap.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    ap.add_argument("--mission", default=None, help="mission file (default: the paper's NRV)")
+    ap.add_argument("--design", default=None, metavar="FILE", help="design file (nrv-design/1) whose timer settings and gamma0 to fly")
+    ap.add_argument("--threshold-g", type=float, default=None, help="g-switch threshold, g (default: mission / design)")
+    ap.add_argument("--t-sep-s", type=float, default=None, help="separation timer, s after arming")
+    ap.add_argument("--t-cd-s", type=float, default=None, help="chute timer, s after separation")
+    ap.add_argument("--gamma0-deg", type=float, default=None, help="nominal entry angle, deg")
+    for k, v in DEFAULTS.items():
+        ap.add_argument("--" + k.replace("_", "-"), type=float, default=v, help=f"1-sigma (default {v:g})")
+    ap.add_argument("--to-touchdown", action="store_true", help="fly every lane to touchdown (touchdown speed statistics; slower)")
+    ap.add_argument("--json", action="store_true", help="print the result as JSON (schema nrv-montecarlo/1)")
+    ap.add_argument("--csv", default=None, metavar="PATH", help="write every sample (inputs and outcome) as CSV")
+    ap.add_argument("--plot", default=None, metavar="PATH", help="write a PNG: q at deployment histogram and q-h scatter with the window")
+    return ap
+
+
+def _settings(args, mission):
+    s = {"threshold_g": mission.timer.threshold_g, "t_sep_s": mission.timer.t_sep_s, "t_cd_s": mission.timer.t_cd_s,
+         "gamma0_deg": u.rad_to_deg(mission.initial.flight_path_angle_rad), "design": None}
+    if args.design:
+        from nrv_sim.designfile import load_design
+        d = load_design(args.design, mission)
+        s.update({k: float(d["timer"][k]) for k in ("threshold_g", "t_sep_s", "t_cd_s")})
+        s["gamma0_deg"] = float(d["gamma0_deg"])
+        s["design"] = str(args.design)
+    for k in ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg"):
+        if getattr(args, k) is not None:
+            s[k] = float(getattr(args, k))
+    return s
+
+
+def _check(args):
+    if not 1 <= args.n <= 1_000_000:
+        raise InputError(None, "--n", args.n, "must be within 1..1000000")
+    for k in DEFAULTS:
+        v = getattr(args, k)
+        if not (math.isfinite(v) and v >= 0):
+            raise InputError(None, "--" + k.replace("_", "-"), v, "must be a finite sigma >= 0")
+    if args.gamma0_deg is not None and not (-90 < args.gamma0_deg < 0):
+        raise InputError(None, "--gamma0-deg", args.gamma0_deg, "entry angle must point downward (-90 < gamma0 < 0)")
+    for p in (args.csv, args.plot):
+        if p and not Path(p).resolve().parent.is_dir():
+            raise InputError(p, None, None, "output directory does not exist")
+
+
+def run(args) -> int:
+    import time
+    from nrv_timers.core import SettingsError
+    from nrv_sim.config import DEFAULT_MISSION, load_mission
+    from nrv_sim.flight import code_version
+    _check(args)
+    mission = load_mission(args.mission or DEFAULT_MISSION)
+    s = _settings(args, mission)
+    sig = {k: float(getattr(args, k)) for k in DEFAULTS}
+    t0 = time.perf_counter()
+    try:
+        x, fl = fly_dispersed(mission, args.n, args.seed, sig, threshold_g=s["threshold_g"], t_sep_s=s["t_sep_s"],
+                              t_cd_s=s["t_cd_s"], gamma0_deg=s["gamma0_deg"], to_touchdown=args.to_touchdown)
+    except SettingsError as e:
+        raise InputError(None, "timer " + e.field, e.value, e.reason) from None
+    wall = time.perf_counter() - t0
+    res, q, h = analyse(mission, x, fl, args.to_touchdown)
+    doc = {"schema": "nrv-montecarlo/1", "n": args.n, "seed": args.seed, "settings": s, "sigmas": sig,
+           "ca": "constant fraction per segment, uniform(0, 1) between C_A_min and C_A_max", **res,
+           "wall_s": wall, "trajectories_per_s": args.n / wall,
+           "provenance": {"code_version": code_version(), "hashes": mission.hashes(), "data_hash": mission.data_hash(),
+                          "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}}
+    if args.csv:
+        from nrv_sim.tools.cli import write_csv_atomic
+        cols = list(x)
+        rows = ([f"{x[c][i]:.9g}" for c in cols] + [f"{u.pa_to_psf(q[i]):.4f}", f"{u.m_to_ft(h[i]):.2f}"]
+                for i in range(args.n))
+        write_csv_atomic(args.csv, cols + ["q_deploy_psf", "h_deploy_ft"], rows)
+    if args.plot:
+        _plot(mission, q, h, doc, args.plot)
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        print(report(doc))
+    return 0
+
+
+def report(doc: dict) -> str:
+    s = doc["settings"]
+    L = [f"Monte Carlo: {doc['n']} dispersed flights (seed {doc['seed']}) of threshold {s['threshold_g']:g} g, "
+         f"t_sep {s['t_sep_s']:g} s, t_cd {s['t_cd_s']:g} s, gamma0 {s['gamma0_deg']:.3f} deg"
+         + (f" (design {s['design']})" if s["design"] else ""),
+         "dispersions (1-sigma): " + ", ".join(f"{k} {v:g}" for k, v in doc["sigmas"].items()) + "; C_A: " + doc["ca"], ""]
+    for key, label, unit in (("q_deploy_psf", "q at deployment", "psf"), ("h_deploy_ft", "deployment altitude", "ft"),
+                             ("touchdown_fps", "touchdown speed", "ft/s")):
+        st = doc.get(key)
+        if not st or not st.get("n"):
+            continue
+        L.append(f"{label:<20} mean {st['mean']:9.1f}  std {st['std']:8.1f}  min {st['min']:9.1f}  "
+                 f"p1 {st['p1']:9.1f}  median {st['median']:9.1f}  p99 {st['p99']:9.1f}  max {st['max']:9.1f} {unit}")
+    L.append("")
+    L.append("probability of failing (95 % confidence interval):")
+    for k, v in doc["failure_probability"].items():
+        L.append(f"  {k:<24} {v['count']:6d}  {100 * v['p']:6.2f} %  [{100 * v['ci95'][0]:.2f}, {100 * v['ci95'][1]:.2f}] %")
+    L.append(f"\n{doc['trajectories_per_s']:.0f} trajectories/s ({doc['wall_s']:.2f} s wall)")
+    return "\n".join(L)
+
+
+def _plot(mission, q, h, doc, path):
+    from nrv_sim.tools.plots import plt, save
+    c = mission.criteria
+    qp, hf = u.pa_to_psf(q), u.m_to_ft(h)
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
+    axs[0].hist(qp[np.isfinite(qp)], bins=60, color="C0")
+    for v in (c.q_deploy_min_pa, c.q_deploy_max_pa):
+        axs[0].axvline(u.pa_to_psf(v), color="C3", ls="--")
+    axs[0].set_xlabel("q at chute deployment [psf]")
+    axs[0].set_ylabel("flights")
+    axs[1].scatter(qp, hf, s=3, alpha=0.5)
+    axs[1].axvspan(u.pa_to_psf(c.q_deploy_min_pa), u.pa_to_psf(c.q_deploy_max_pa), color="g", alpha=0.08)
+    axs[1].axhline(u.m_to_ft(c.deploy_altitude_min_m), color="C3", ls="--")
+    axs[1].set_xlabel("q at chute deployment [psf]")
+    axs[1].set_ylabel("deployment altitude above ground [ft]")
+    p = doc["failure_probability"]["any"]
+    fig.suptitle(f"{doc['n']} dispersed flights: P(fail) = {100 * p['p']:.2f} % "
+                 f"[{100 * p['ci95'][0]:.2f}, {100 * p['ci95'][1]:.2f}]", fontsize=10)
+    for ax in axs:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save(fig, path)
+
+
+def main(argv=None) -> int:
+    return run_cli(run, build_parser().parse_args(argv), prog="nrv_sim.montecarlo")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
