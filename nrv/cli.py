@@ -121,7 +121,7 @@ class _Signalled(Exception):
 
 # ----------------------------------------------------------------------------- nrv fly
 def add_fly_parser(sub):
-    from nrv_sim.tools.cli import add_flight_options
+    from nrv_sim.options import add_flight_options
     fp = sub.add_parser("fly", help="closed-loop flight over ROS 2 (design, timer, simulator and recorder nodes)",
                         description="Fly the NRV closed loop over ROS 2: starts the design, timer and simulator nodes "
                                     "(and the recorder) as separate processes, waits for touchdown, stops them and prints "
@@ -159,7 +159,8 @@ def _flag_args(args, names):
 
 
 def cmd_fly(args) -> int:
-    from nrv_sim.tools.cli import build_flight_inputs, format_report
+    from nrv_sim.options import build_flight_inputs
+    from nrv_sim.tools.cli import format_report
     from nrv_ros.common import project_env, workspace_built
     build_flight_inputs(args)   # validate everything before starting any process (InputError -> exit 2)
     for name in ("rate_factor", "lockstep_dt_s"):

@@ -57,7 +57,7 @@ from mcap.stream_reader import breakup_chunk
 from mcap.writer import LIBRARY_IDENTIFIER as _MCAP_LIBRARY
 from mcap.writer import CompressionType, IndexType, Writer
 
-from nrv_sim.errors import InputError
+from nrv_bag.errors import BagError
 
 __all__ = [
     "BagError",
@@ -85,14 +85,6 @@ _FOOTER_RECORD_SIZE = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summar
 _SEPARATOR = "=" * 80
 _MAX_RECURSION_DEPTH = 50  # ROSBAG2_CPP_LOCAL_MESSAGE_DEFINITION_SOURCE_MAX_RECURSION_DEPTH
 _INT64_MAX = 9223372036854775807
-
-
-class BagError(InputError):
-    """A bag/MCAP file problem. ``str(err)`` is one line: ``<file>: <what is wrong>``."""
-
-    def __init__(self, path: Any, reason: str):
-        self.path = str(path) if path is not None else None
-        super().__init__(self.path, None, None, reason)
 
 
 # ---------------------------------------------------------------------------------------

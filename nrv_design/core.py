@@ -10,6 +10,7 @@ import numpy as np
 from nrv_sim import units as u
 from nrv_sim.batch import Flight
 from nrv_sim.flight import make_timer
+from nrv_sim.paper import PAPER_DESIGN
 
 Q_REF_PA = u.psf_to_pa(1000.0)       # objective scale of the inner problems
 Q_D_PSF = 2000.0                     # the paper's desired q at deployment
@@ -26,7 +27,7 @@ class Design:
         return {k: float(v) for k, v in asdict(self).items()}
 
 
-PAPER = Design(-27.55, 2.5, 8.14, 35.0)
+PAPER = Design(**PAPER_DESIGN)   # the paper's design point (nrv_sim.paper, the one source)
 
 
 class Stats:

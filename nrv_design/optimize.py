@@ -18,12 +18,11 @@ import time
 
 from nrv_sim import units as u
 from nrv_sim.errors import InputError, run_cli
+from nrv_sim.paper import PAPER_TABLE3  # the paper's Table 3 (one source: nrv_sim.paper)
 
 from .core import PAPER, Design, Progress, Stats, Timer
 
 MULTISTARTS = ((-25.0, 4.8, 6.5), (-29.5, 2.4, 9.0))
-PAPER_TABLE3 = {"gamma0_deg": -27.55, "t_sep_s": 2.5, "t_cd_s": 8.14, "q_max_psf": 2460.0, "q_min_psf": 730.0,
-                "h_deploy_ft": 6000.0}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -441,6 +440,9 @@ def design_file_for(mission_path=None, out="out/design.json") -> str:
 
 
 def _optimize(args) -> int:
+    if args.figures or args.maps:
+        from nrv_sim.tools.plots import use_file_backend   # the command chooses the backend
+        use_file_backend()
     _check(args)
     progress = Progress(enabled=not args.quiet)
     r = run(args, progress)

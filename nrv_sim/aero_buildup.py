@@ -3,7 +3,7 @@
 The paper's Figs. 1 and 2 are not available, so the tables are built from
 engineering methods (physics-references.md section 3) and their free
 parameters calibrated, inside physically plausible ranges, so that the paper's
-reported results come out at the paper's design point (see ``calibrate``).
+reported results come out at the paper's design point (``nrv_sim.tools.calibrate``).
 
 C_A = C_A,pressure + C_A,friction + C_A,base, at zero incidence, on the
 reference area S of the stage:
@@ -30,16 +30,16 @@ transition (72.3 kft, C_A_max) and late transition (58.7 kft, C_A_min); the nomi
 uses the predicted 65.5 kft. After separation the nose-section table is tabulated
 against Mach (Fig. 2) with its own band.
 
-Run ``python -m nrv_sim.aero_buildup`` to rebuild the tables from
-``data/aero_buildup.yaml``; ``--calibrate`` re-fits the calibrated parameters first.
+Run ``python -m nrv_sim.tools.buildup`` to rebuild the tables from
+``data/aero_buildup.yaml``; ``--calibrate`` re-fits the calibrated parameters first. This module
+is the build-up only (a pure core); the command and the calibration (which flies the build-up's
+tables) sit on the tool floor, so the two no longer import each other.
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -204,6 +204,9 @@ def build_tables(params: dict, vehicle, initial, iterations=8):
     band_n = nose_band(mach, pn)
     n_min = n_nom * (1 - band_n)
     n_max = n_nom * (1 + band_n)
+    # The stamp keeps the name the shipped tables were built under: a rebuild reproduces them byte
+    # for byte, so their hashes (every design file's data_hash) stay. The command is now
+    # ``python -m nrv_sim.tools.buildup``.
     stamp = {"generator": "python -m nrv_sim.aero_buildup", "params_sha256": _sha(params)}
     full = AeroTable("full_vehicle", "m_over_sqrt_re_per_ft", grid, f_min, f_nom, f_max, header={
         "provenance": [
@@ -240,27 +243,3 @@ def write_tables(full: AeroTable, nose: AeroTable, out_dir=DATA_DIR):
         tmp = out_dir / (name + ".tmp")
         tmp.write_text(tab.to_csv_text())
         tmp.replace(out_dir / name)
-
-
-def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m nrv_sim.aero_buildup", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--params", default=str(PARAMS_FILE), help="build-up parameter file (YAML)")
-    ap.add_argument("--out-dir", default=str(DATA_DIR), help="where to write aero_full_vehicle.csv and aero_nose.csv")
-    ap.add_argument("--calibrate", action="store_true", help="re-fit the calibrated parameters to the paper's results first")
-    args = ap.parse_args(argv)
-    params = load_params(args.params)
-    vehicle = load_vehicle(DATA_DIR / "vehicle_nrv.yaml")
-    from .config import Initial
-    ini = Initial(u.ft_to_m(100000.0), u.fps_to_mps(19104.0), u.deg_to_rad(-27.55))
-    if args.calibrate:
-        from .tools.calibrate import calibrate
-        params = calibrate(params, vehicle, ini, args.params)
-    full, nose, info = build_tables(params["parameters"], vehicle, ini)
-    write_tables(full, nose, args.out_dir)
-    print(f"wrote {args.out_dir}/aero_full_vehicle.csv ({full.x.size} rows) and aero_nose.csv ({nose.x.size} rows); "
-          f"fixed point in {info['iterations']} iterations")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,8 @@
 """User-facing input errors: one line naming the file, the field and the value."""
 from __future__ import annotations
 
+from nrv_bag.errors import BagError
+
 
 class InputError(Exception):
     """Bad user input (data file, configuration, command-line value).
@@ -23,6 +25,11 @@ class InputError(Exception):
         super().__init__(": ".join(parts))
 
 
+#: what a command reports as one line + exit status 2: bad input, and a bad bag (the bag
+#: library's own error type; it knows nothing of this package)
+USER_ERRORS = (InputError, BagError)
+
+
 def run_cli(command, args, prog: str = "") -> int:
     """Run a CLI command ``command(args) -> exit status``: bad input (InputError) is one line on
     stderr and exit status 2, Ctrl-C is exit status 130; never a traceback for either."""
@@ -30,7 +37,7 @@ def run_cli(command, args, prog: str = "") -> int:
     prefix = f"{prog}: " if prog else ""
     try:
         return int(command(args) or 0)
-    except InputError as e:
+    except USER_ERRORS as e:
         print(f"{prefix}error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -286,7 +286,7 @@ def test_mcap_ros2_decodes_from_embedded_schemas(sample):
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         header = reader.get_header()
-        assert header.profile == "ros2" and "nrv_sim" in header.library
+        assert header.profile == "ros2" and "nrv_bag" in header.library
         summary = reader.get_summary()
         assert summary.statistics.message_count == len(msgs)
         assert summary.statistics.chunk_count > 3  # 4 KiB chunks

@@ -54,7 +54,7 @@ def test_seeded_and_within_the_worst_case():
     assert np.array_equal(a, b)
     # with only the C_A band dispersed, every q lies inside the paper-structure extremes
     # (constant fractions per segment are admissible histories of the inner problem)
-    from nrv_sim.tools.calibrate import fly_paper_cases
+    from nrv_sim.paper import fly_paper_cases
     q_ext, _, _ = fly_paper_cases(m, rtol=1e-8)
     assert np.all(a <= q_ext[2] * (1 + 1e-6)) and np.all(a >= q_ext[3] * (1 - 1e-6))
 

@@ -15,7 +15,7 @@ import pytest
 from nrv_sim import units as u
 from nrv_sim.aero import AeroTable
 from nrv_sim.batch import Flight
-from nrv_sim.tools.calibrate import PAPER_CASES, PAPER_DEPLOY_ALTITUDE_FT, fly_paper_cases
+from nrv_sim.paper import PAPER_CASES, PAPER_DEPLOY_ALTITUDE_FT, fly_paper_cases
 from nrv_sim.config import load_mission
 from nrv_sim.flight import fly, make_timer
 from nrv_sim.history import BoundSelect, PiecewiseFraction, Sin2Poly, Tabulated

@@ -137,6 +137,19 @@ def predict_corners(mission, settings: dict, gamma0_deg, tick_s: float) -> dict:
     return {"all_pass": all(c["all_pass"] for c in cases), "cases": cases}
 
 
+def run_optimizer(mission_path, out) -> str:
+    """Run the default optimisation as its command does (``python -m nrv_design.optimize --quiet``,
+    a child process: a node does not import a tool) and return the design file it wrote."""
+    import subprocess
+    argv = [sys.executable, "-m", "nrv_design.optimize", "--quiet", "--out", str(out)]
+    argv += ["--mission", str(mission_path)] if mission_path else []
+    r = subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if r.returncode != 0:
+        last = (r.stderr.strip().splitlines() or [f"exit status {r.returncode}"])[-1]
+        raise InputError(None, "--optimize", None, f"the optimiser failed: {last}")
+    return str(out)
+
+
 def resolve(args):
     """(settings dict, check report or None). Raises InputError / DesignRefused."""
     from nrv_sim.config import DEFAULT_MISSION, load_mission
@@ -148,8 +161,7 @@ def resolve(args):
     if args.design:
         s = load_design_settings(args.design, mission)
     elif args.optimize:
-        from nrv_design.optimize import design_file_for
-        path = design_file_for(args.mission, args.optimize_out)   # the default optimisation, as the CLI runs it
+        path = run_optimizer(args.mission, args.optimize_out)     # the default optimisation, as the CLI runs it
         print(f"design: the optimiser wrote {path}", file=sys.stderr, flush=True)
         s = load_design_settings(path, mission)
     else:

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 
 from nrv_sim import units as u
@@ -38,9 +39,6 @@ def grid_q(m, designs, rtol=1e-7):
 def sensitivity_maps(m, opt: Design, outdir, n=15, window=(800.0, 2400.0), tsep_range=(2.3, 4.5),
                      tcd_range=(3.0, 14.0), g0_range=(-30.0, -25.0)):
     """Write design_sensitivity_tsep_tcd.png and design_sensitivity_gamma0_tcd.png into outdir."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     out = {}
     tcd = np.linspace(*tcd_range, n)
     for name, xs, xlabel, mk in (
@@ -115,9 +113,6 @@ def structure_map(m, opt: Design, t_cds=(0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0,
 
 
 def _plot_structure(rows, opt, outpath):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     t = np.array([r["t_cd_s"] for r in rows])
     g = lambda k: np.array([r[k] for r in rows], float)  # noqa: E731
     fig, axs = plt.subplots(3, 1, figsize=(8, 9.5), sharex=True)

@@ -42,7 +42,7 @@ from nrv_ros.common import T_STATE as STATE_TOPIC, T_SUMMARY as SUMMARY_TOPIC  #
 from nrv_ros.topics import (HEARTBEAT_PREFIX, PROJECT_PREFIX, TOPICS,
                                      stamp_ns)
 from nrv_bag.bagio import BagError, BagWriter, normalize_type_name
-from nrv_sim.errors import InputError
+from nrv_sim.errors import USER_ERRORS, InputError
 
 RECORDER_VERSION = "1.0"
 _MEDIA = {".yaml": "application/yaml", ".yml": "application/yaml", ".json": "application/json",
@@ -405,7 +405,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         return run(args)
-    except InputError as err:
+    except USER_ERRORS as err:
         print(f"recorder: {err}", file=sys.stderr)
         return 2
 

@@ -29,7 +29,7 @@ import threading
 import time
 
 from nrv_bag.bagio import BagError, BagReader
-from nrv_sim.errors import InputError
+from nrv_sim.errors import USER_ERRORS, InputError
 
 
 def replay_qos(offers: list[dict]) -> dict:
@@ -238,7 +238,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         return cmd_replay(args)
-    except InputError as err:
+    except USER_ERRORS as err:
         print(f"nrv replay: {err}", file=sys.stderr)
         return 2
 

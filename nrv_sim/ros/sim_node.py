@@ -57,7 +57,7 @@ class Interrupted(Exception):
 
 # ----------------------------------------------------------------------------- arguments
 def build_parser() -> argparse.ArgumentParser:
-    from nrv_sim.tools.cli import add_flight_options
+    from nrv_sim.options import add_flight_options
     ap = argparse.ArgumentParser(
         prog="sim", description="NRV simulator node: flies the nrv_sim physics with the timer node in the loop "
         "(event-driven co-simulation over DDS, see docs/ros_interfaces.md). Every option is also a ROS parameter "
@@ -507,7 +507,7 @@ def make_node(args):
         def run(self) -> dict:
             from nrv_sim import units as u
             from nrv_sim.batch import Flight
-            from nrv_sim.tools.cli import build_flight_inputs
+            from nrv_sim.options import build_flight_inputs
             from nrv_sim.flight import flight_settings, summarize
             from nrv_sim.history import BoundSelect
             o = self.opts

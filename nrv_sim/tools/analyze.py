@@ -25,7 +25,7 @@ import yaml
 
 from nrv_sim import units as u
 from nrv_bag.bagio import BagError, BagReader
-from nrv_sim.errors import InputError
+from nrv_sim.errors import USER_ERRORS
 
 STATE = "/nrv/vehicle_state"
 STATE_FIELDS = ("t_s", "altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m", "mach",
@@ -512,8 +512,6 @@ def compare(a: Flight, b: Flight) -> list[str]:
 def analyze(bags: list[str], out: Path) -> Path:
     t0 = time.perf_counter()
     flights = [Flight(b) for b in bags]
-    import matplotlib
-    matplotlib.use("Agg")
     out.mkdir(parents=True, exist_ok=True)
     plot_timeseries(flights, out / "timeseries.png")
     t_sep = max((f.events().get("chute_deploy", {"t_s": 30.0})["t_s"] for f in flights))
@@ -543,6 +541,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def cmd_analyze(args) -> int:
+    from nrv_sim.tools.plots import use_file_backend
+    use_file_backend()          # PNG files only (a command entry point: nrv analyze)
     bags = [args.bag] + ([args.bag2] if args.bag2 else [])
     out = Path(args.out) if args.out else Path(str(Path(args.bag)).rstrip("/") + "_report")
     for b in bags:
@@ -568,7 +568,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         return cmd_analyze(args)
-    except InputError as err:
+    except USER_ERRORS as err:
         print(f"nrv analyze: {err}", file=sys.stderr)
         return 2
 

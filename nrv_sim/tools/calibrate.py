@@ -15,18 +15,12 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from nrv_sim import units as u
-
-#: the paper's numbers at its design point
-PAPER_CASES = (  # (before, after, q_psf, tolerance used in the tests)
-    ("min", "min", 1920.0, 0.05),
-    ("max", "max", 1060.0, 0.10),
-    ("max", "min", 2460.0, 0.05),
-    ("min", "max", 730.0, 0.10),
-)
-PAPER_DEPLOY_ALTITUDE_FT = 6000.0
-PAPER_DESIGN = {"gamma0_deg": -27.55, "threshold_g": 35.0, "t_sep_s": 2.5, "t_cd_s": 8.14}
+from nrv_sim.aero_buildup import build_tables, write_tables
+from nrv_sim.config import DATA_DIR, load_mission, load_vehicle
+from nrv_sim.paper import PAPER_CASES, PAPER_DEPLOY_ALTITUDE_FT, fly_paper_cases, paper_initial
 
 #: (section, key): plausible range
 BOUNDS = {
@@ -42,27 +36,9 @@ BOUNDS = {
 CALIBRATED = tuple(BOUNDS)
 
 
-def fly_paper_cases(mission, rtol=1e-9):
-    """q (Pa) and altitude (m) at chute deployment for the four paper cases, one batch."""
-    from nrv_sim.batch import Flight
-    from nrv_sim.flight import make_timer
-    from nrv_sim.history import BoundSelect
-    n = len(PAPER_CASES)
-    timer = make_timer(mission, n, threshold_g=PAPER_DESIGN["threshold_g"], t_sep_s=PAPER_DESIGN["t_sep_s"],
-                       t_cd_s=PAPER_DESIGN["t_cd_s"])
-    hist = BoundSelect([c[0] for c in PAPER_CASES], [c[1] for c in PAPER_CASES])
-    fl = Flight(mission, n, timer=timer, history=hist, gamma0_rad=u.deg_to_rad(PAPER_DESIGN["gamma0_deg"]),
-                stop="chute", rtol=rtol).run()
-    st = fl.ev_state["chute_deploy"]
-    return st["q_pa"].copy(), st["altitude_m"].copy(), fl
-
-
 def _mission_with(params, tmpdir):
-    from nrv_sim.aero_buildup import build_tables, write_tables
-    from nrv_sim.config import DATA_DIR, Initial, load_mission, load_vehicle
     vehicle = load_vehicle(DATA_DIR / "vehicle_nrv.yaml")
-    ini = Initial(u.ft_to_m(100000.0), u.fps_to_mps(19104.0), u.deg_to_rad(-27.55))
-    full, nose, _ = build_tables(params, vehicle, ini)
+    full, nose, _ = build_tables(params, vehicle, paper_initial())
     write_tables(full, nose, tmpdir)
     return load_mission(aero_full=Path(tmpdir) / "aero_full_vehicle.csv", aero_nose=Path(tmpdir) / "aero_nose.csv")
 
@@ -78,7 +54,6 @@ def residuals(params):
 
 
 def calibrate(doc: dict, vehicle, initial, path=None, verbose=True) -> dict:
-    from scipy.optimize import least_squares
     p0 = doc["parameters"]
     x0 = np.array([p0[s][k] for s, k in CALIBRATED])
     lo = np.array([BOUNDS[c][0] for c in CALIBRATED])

@@ -9,86 +9,12 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 from pathlib import Path
 
 from nrv_sim import units as u
 from nrv_sim.errors import InputError, run_cli
-
-CA_CHOICES = ("nominal", "min", "max")
-
-
-def add_flight_options(ap: argparse.ArgumentParser):
-    """Options shared by ``python -m nrv_sim fly`` and ``nrv fly``."""
-    ap.add_argument("--mission", default=None, help="mission file (YAML; default: the paper's NRV, nrv_sim/data/mission_nrv.yaml)")
-    ap.add_argument("--aero-full", default=None, metavar="CSV", help="your own full-vehicle C_A table (same format as nrv_sim/data/aero_full_vehicle.csv)")
-    ap.add_argument("--aero-nose", default=None, metavar="CSV", help="your own nose-section C_A table (format of nrv_sim/data/aero_nose.csv)")
-    ap.add_argument("--chute", default=None, metavar="YAML", help="parachute file (format of nrv_sim/data/chute_nrv.yaml)")
-    ap.add_argument("--ca-before", choices=CA_CHOICES, default="nominal", help="C_A before separation: nominal, C_A_min or C_A_max (default nominal)")
-    ap.add_argument("--ca-after", choices=CA_CHOICES, default="nominal", help="C_A after separation (default nominal)")
-    ap.add_argument("--ca-history", default=None, metavar="CSV",
-                    help="time-tabulated C_A history (columns t_s,ca or t_s,ca_fraction; t from the start at 100 kft); overrides --ca-before/--ca-after")
-    ap.add_argument("--gamma0-deg", type=float, default=None, help="initial flight-path angle, deg, negative = down (default: mission file, -27.55)")
-    ap.add_argument("--t-sep-s", type=float, default=None, help="separation timer, s after the g-switch arms (default 2.5)")
-    ap.add_argument("--t-cd-s", type=float, default=None, help="chute timer, s after separation (default 8.14)")
-    ap.add_argument("--threshold-g", type=float, default=None, help="g-switch arming threshold, g (default 35)")
-    ap.add_argument("--density-scale", type=float, default=1.0, help="multiply the standard-atmosphere density (dispersion), default 1")
-    hw = ap.add_argument_group("timer hardware realism (all off by default: the paper's ideal timers)")
-    hw.add_argument("--timer-tick-s", type=float, default=0.0, help="timer clock resolution, s (e.g. 0.001); commands fire on the next tick edge")
-    hw.add_argument("--timer-drift-ppm", type=float, default=0.0, help="timer clock drift, ppm (positive = fast clock, fires early)")
-    hw.add_argument("--threshold-offset-g", type=float, default=0.0, help="g-switch closing level minus the nominal threshold, g (tolerance)")
-    hw.add_argument("--gswitch-dwell-s", type=float, default=0.0, help="A_x must stay at or above the level this long before the switch latches, s")
-    hw.add_argument("--accel-rate-hz", type=float, default=0.0, help="sample the accelerometer at this rate (0 = continuous analog g-switch)")
-    hw.add_argument("--accel-noise-g", type=float, default=0.0, help="accelerometer noise, 1-sigma per sample, g (needs --accel-rate-hz)")
-    hw.add_argument("--accel-bias-g", type=float, default=0.0, help="accelerometer bias, g")
-    hw.add_argument("--seed", type=int, default=0, help="noise seed (deterministic)")
-
-
-def hardware_from_args(args):
-    """HardwareModel from the options above; InputError naming the option when invalid."""
-    from nrv_timers.core import HardwareModel, SettingsError, validate_hardware
-    names = {"clock_tick_s": "--timer-tick-s", "clock_drift_ppm": "--timer-drift-ppm",
-             "threshold_offset_g": "--threshold-offset-g", "dwell_s": "--gswitch-dwell-s",
-             "sample_rate_hz": "--accel-rate-hz", "noise_sigma_g": "--accel-noise-g", "bias_g": "--accel-bias-g",
-             "seed": "--seed"}
-    hw = HardwareModel(clock_tick_s=args.timer_tick_s, clock_drift_ppm=args.timer_drift_ppm,
-                       threshold_offset_g=args.threshold_offset_g, dwell_s=args.gswitch_dwell_s,
-                       sample_rate_hz=args.accel_rate_hz, noise_sigma_g=args.accel_noise_g,
-                       bias_g=args.accel_bias_g, seed=args.seed)
-    try:
-        validate_hardware(hw)
-    except SettingsError as e:
-        raise InputError(None, names.get(e.field, e.field), e.value, e.reason) from None
-    return hw
-
-
-def build_flight_inputs(args):
-    """Validate the shared options; returns (mission, kwargs for flight.fly). Raises InputError."""
-    from nrv_sim.config import DEFAULT_MISSION, load_mission
-    from nrv_sim.history import load_tabulated
-    for name in ("gamma0_deg", "t_sep_s", "t_cd_s", "threshold_g", "density_scale"):
-        v = getattr(args, name)
-        if v is not None and not math.isfinite(v):
-            raise InputError(None, "--" + name.replace("_", "-"), v, "not finite")
-    if args.gamma0_deg is not None and not (-90.0 < args.gamma0_deg < 0.0):
-        raise InputError(None, "--gamma0-deg", args.gamma0_deg, "entry angle must point downward (-90 < gamma0 < 0)")
-    if args.t_sep_s is not None and args.t_sep_s < 0:
-        raise InputError(None, "--t-sep-s", args.t_sep_s, "must be >= 0")
-    if args.t_cd_s is not None and args.t_cd_s <= 0:
-        raise InputError(None, "--t-cd-s", args.t_cd_s, "must be > 0")
-    if args.threshold_g is not None and args.threshold_g <= 0:
-        raise InputError(None, "--threshold-g", args.threshold_g, "must be > 0")
-    if not (0.2 <= args.density_scale <= 5.0):
-        raise InputError(None, "--density-scale", args.density_scale, "out of range [0.2, 5]")
-    mission = load_mission(args.mission or DEFAULT_MISSION, aero_full=args.aero_full, aero_nose=args.aero_nose, chute=args.chute)
-    kw = dict(ca_before=args.ca_before, ca_after=args.ca_after, gamma0_deg=args.gamma0_deg,
-              t_sep_s=args.t_sep_s, t_cd_s=args.t_cd_s, threshold_g=args.threshold_g,
-              density_scale=args.density_scale, hardware=hardware_from_args(args))
-    if args.ca_history:
-        kw["history"] = load_tabulated(args.ca_history)
-    return mission, kw
-
+from nrv_sim.options import add_flight_options, build_flight_inputs
 
 def _timer_errors(fn):
     from nrv_timers.core import SettingsError
@@ -172,7 +98,8 @@ def cmd_fly(args) -> int:
     if args.csv:
         write_csv_atomic(args.csv, TRAJ_COLUMNS, trajectory_rows(res.trajectory()))
     if args.plot:
-        from nrv_sim.tools.plots import plot_flight
+        from nrv_sim.tools.plots import plot_flight, use_file_backend  # matplotlib only when plotting
+        use_file_backend()
         plot_flight(res, args.plot)
     if args.json:
         print(json.dumps(s, indent=2))

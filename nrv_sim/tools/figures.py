@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from nrv_sim import units as u
-from nrv_sim.tools.calibrate import PAPER_CASES, PAPER_DESIGN
+from nrv_sim.paper import PAPER_CASES, PAPER_DESIGN
 from nrv_sim.config import load_mission
 from nrv_sim.flight import fly
-from nrv_sim.tools.plots import plt, save
+from nrv_sim.tools.plots import plot_flight, plt, save, use_file_backend
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -89,12 +89,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m nrv_sim.tools.figures", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "docs" / "figures"))
     a = ap.parse_args(argv)
+    use_file_backend()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     m = load_mission()
     aero_figures(m, out)
     paper_cases_figure(m, out)
-    from nrv_sim.tools.plots import plot_flight
     plot_flight(fly(m), out / "flight_nominal.png")
     print(f"figures written to {out}")
     return 0

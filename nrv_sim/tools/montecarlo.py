@@ -192,6 +192,8 @@ def run(args) -> int:
                 for i in range(args.n))
         write_csv_atomic(args.csv, cols + ["q_deploy_psf", "h_deploy_ft"], rows)
     if args.plot:
+        from nrv_sim.tools.plots import use_file_backend  # matplotlib only when plotting
+        use_file_backend()
         _plot(mission, q, h, doc, args.plot)
     if args.json:
         print(json.dumps(doc, indent=2))

@@ -1,17 +1,22 @@
-"""PNG plots of flights (matplotlib, Agg backend)."""
+"""PNG plots of flights (matplotlib). Importing this module leaves the backend alone: the command
+entry points choose it (:func:`use_file_backend`)."""
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
 import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from nrv_sim import units as u
+from nrv_sim.errors import InputError
 
-from nrv_sim import units as u  # noqa: E402
-from nrv_sim.errors import InputError  # noqa: E402
+def use_file_backend() -> None:
+    """The non-interactive Agg backend (PNG files): called by the commands that write plots
+    (``python -m nrv_sim fly``, the Monte Carlo, the figures, ``nrv analyze``, the optimiser)."""
+    matplotlib.use("Agg")
+
 
 EVENT_STYLE = {"armed": ("tab:orange", "arm"), "peak_q": ("tab:gray", "peak q"), "separation": ("tab:red", "sep"),
                "chute_deploy": ("tab:green", "chute"), "drogue_full_open": ("tab:olive", "drogue open"),

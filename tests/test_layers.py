@@ -1,0 +1,255 @@
+"""The import rule (docs/ARCHITECTURE.md, "Floors"): read from the source, every import counted.
+
+Every module of the project's Python packages is parsed and every ``import`` / ``from ... import``
+in it is collected with ``ast.walk`` -- function-local (lazy) imports included, so a lazy import
+cannot hide an edge of the graph. Then:
+
+- floor 0 (pure cores: flight physics, timer logic, design mathematics, bag library) imports
+  neither rclpy nor a ROS message package, nor argparse, nor matplotlib, nor a module of a higher
+  floor; ``nrv_timers.core`` and ``nrv_bag`` import nothing of this project at all;
+- floor 1 (the ROS layer: nodes, the contract, start-up, heartbeats) is the only importer of rclpy
+  and of the ROS message packages; it imports no tool;
+- floor 2 (the tools) may import anything below, but not rclpy directly;
+- the packages form a DAG with exactly the allowed edges, and package.xml declares every ROS
+  package and every NRV package a package's modules import (and no NRV package cycle);
+- no module sets the matplotlib backend at import time (only command entry points do).
+"""
+from __future__ import annotations
+
+import ast
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("nrv_bag", "nrv_timers", "nrv_ros", "nrv_sim", "nrv_design", "nrv")
+
+CORE, ROS, TOOLS = 0, 1, 2
+FLOOR_NAME = {CORE: "core", ROS: "ROS layer", TOOLS: "tools"}
+
+#: modules at a package's root that are NOT on its floor-0 core: the user-facing `python -m`
+#: command paths that stay where users type them (docs/ARCHITECTURE.md)
+ROOT_TOOLS = {"nrv_sim.__main__", "nrv_sim.montecarlo", "nrv_design.optimize"}
+
+#: allowed package -> package imports (the DAG; the arrows of the floor diagram)
+ALLOWED_PACKAGE_DEPS = {
+    "nrv_bag": set(),
+    "nrv_ros": set(),
+    "nrv_timers": {"nrv_ros"},
+    "nrv_sim": {"nrv_timers", "nrv_ros", "nrv_bag"},
+    "nrv_design": {"nrv_sim", "nrv_timers", "nrv_ros"},
+    "nrv": {"nrv_sim", "nrv_design", "nrv_timers", "nrv_ros", "nrv_bag"},
+}
+#: ament package -> the top-level Python packages it installs (nrv is installed by pip only)
+AMENT_INSTALLS = {"nrv_timers": ("nrv_timers",), "nrv_ros": ("nrv_ros",),
+                  "nrv_sim": ("nrv_sim", "nrv_bag"), "nrv_design": ("nrv_design",)}
+#: imported top-level module -> its rosdep key, for everything package.xml must declare
+ROSDEP = {"rclpy": "rclpy", "nrv_msgs": "nrv_msgs", "std_msgs": "std_msgs",
+          "builtin_interfaces": "builtin_interfaces", "rosgraph_msgs": "rosgraph_msgs",
+          "launch": "launch", "launch_ros": "launch_ros", "ament_index_python": "ament_index_python",
+          "numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
+          "matplotlib": "python3-matplotlib"}
+ROS_RUNTIME = {"rclpy", "nrv_msgs", "std_msgs", "builtin_interfaces", "rosgraph_msgs", "launch",
+               "launch_ros", "ament_index_python"}
+NOT_IN_CORE = ROS_RUNTIME | {"argparse", "matplotlib"}
+
+
+def module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def all_modules() -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for p in sorted((ROOT / pkg).rglob("*.py")):
+            if "__pycache__" in p.parts:
+                continue
+            out[module_name(p)] = p
+    return out
+
+
+MODULES = all_modules()
+
+
+def floor_of(mod: str) -> int:
+    parts = mod.split(".")
+    if mod.startswith("nrv_sim.launch"):
+        return ROS                       # the launch file (launch_ros)
+    if parts[0] == "nrv" or mod in ROOT_TOOLS or "tools" in parts[1:]:
+        return TOOLS
+    if parts[0] == "nrv_ros" or "ros" in parts[1:]:
+        return ROS
+    return CORE
+
+
+def imports_of(mod: str, path: Path) -> list[tuple[str, int]]:
+    """(absolute imported module, line) for every import statement anywhere in the module."""
+    tree = ast.parse(path.read_text(), str(path))
+    is_pkg = path.name == "__init__.py"
+    base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(a.name, node.lineno) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                b = base[:len(base) - (node.level - 1)]
+                target = ".".join(b + ([node.module] if node.module else []))
+            else:
+                target = node.module
+            out.append((target, node.lineno))
+            # "from pkg import submodule": the submodule is the edge
+            for a in node.names:
+                if f"{target}.{a.name}" in MODULES:
+                    out.append((f"{target}.{a.name}", node.lineno))
+    return out
+
+
+GRAPH = {m: imports_of(m, p) for m, p in MODULES.items()}
+
+
+def test_every_module_is_parsed():
+    assert len(MODULES) > 50
+    assert "nrv_sim.batch" in MODULES and "nrv_sim.ros.sim_node" in MODULES
+
+
+@pytest.mark.parametrize("mod", sorted(MODULES))
+def test_import_rule(mod):
+    floor = floor_of(mod)
+    bad = []
+    for target, line in GRAPH[mod]:
+        top = target.split(".")[0]
+        where = f"{MODULES[mod].relative_to(ROOT)}:{line}: imports {target}"
+        if floor == CORE and top in NOT_IN_CORE:
+            bad.append(f"{where} (a pure core never imports {top})")
+        if floor == TOOLS and top in ROS_RUNTIME:
+            bad.append(f"{where} (a tool reaches ROS through the ROS layer only)")
+        if target in MODULES or top in PACKAGES:
+            if target in MODULES and floor_of(target) > floor:
+                bad.append(f"{where} ({FLOOR_NAME[floor]} imports {FLOOR_NAME[floor_of(target)]})")
+            pkg = mod.split(".")[0]
+            if top != pkg and top not in ALLOWED_PACKAGE_DEPS[pkg]:
+                bad.append(f"{where} (package {pkg} may not depend on {top})")
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("mod", ["nrv_timers.core"] + sorted(m for m in MODULES if m.startswith("nrv_bag")))
+def test_leaf_cores_import_nothing_of_ours(mod):
+    ours = [t for t, _ in GRAPH[mod] if t.split(".")[0] in PACKAGES and t.split(".")[0] != mod.split(".")[0]]
+    ours += [t for t, _ in GRAPH[mod] if mod == "nrv_timers.core" and t.startswith("nrv_timers")]
+    assert not ours, f"{mod} imports {ours}"
+
+
+def package_graph() -> dict[str, set[str]]:
+    g = {p: set() for p in PACKAGES}
+    for mod, edges in GRAPH.items():
+        for target, _ in edges:
+            top = target.split(".")[0]
+            if top in PACKAGES and top != mod.split(".")[0]:
+                g[mod.split(".")[0]].add(top)
+    return g
+
+
+def _acyclic(g: dict[str, set[str]]) -> list[str] | None:
+    """A cycle (list of nodes) if the graph has one, else None."""
+    state: dict[str, int] = {}
+
+    def visit(n, path):
+        state[n] = 1
+        for m in sorted(g.get(n, ())):
+            if state.get(m) == 1:
+                return path + [n, m]
+            if m not in state:
+                c = visit(m, path + [n])
+                if c:
+                    return c
+        state[n] = 2
+        return None
+
+    for n in sorted(g):
+        if n not in state:
+            c = visit(n, [])
+            if c:
+                return c
+    return None
+
+
+def test_no_package_cycle_in_the_imports():
+    g = package_graph()
+    assert _acyclic(g) is None, _acyclic(g)
+    for pkg, deps in g.items():
+        assert deps <= ALLOWED_PACKAGE_DEPS[pkg], (pkg, deps - ALLOWED_PACKAGE_DEPS[pkg])
+
+
+def exec_depends(ament_pkg: str) -> set[str]:
+    tree = ET.parse(ROOT / "ros2_ws" / "src" / ament_pkg / "package.xml")
+    return {e.text.strip() for tag in ("exec_depend", "depend") for e in tree.getroot().iter(tag)}
+
+
+@pytest.mark.parametrize("ament_pkg", sorted(AMENT_INSTALLS))
+def test_package_xml_declares_every_real_dependency(ament_pkg):
+    need = set()
+    for mod, edges in GRAPH.items():
+        if mod.split(".")[0] not in AMENT_INSTALLS[ament_pkg]:
+            continue
+        for target, _ in edges:
+            top = target.split(".")[0]
+            if top in ROSDEP:
+                need.add(ROSDEP[top])
+            elif top in PACKAGES and top not in AMENT_INSTALLS[ament_pkg]:
+                need.add(next(a for a, pys in AMENT_INSTALLS.items() if top in pys))
+    missing = need - exec_depends(ament_pkg)
+    assert not missing, f"ros2_ws/src/{ament_pkg}/package.xml lacks exec_depend {sorted(missing)}"
+
+
+def test_no_package_cycle_in_package_xml():
+    g = {p: {d for d in exec_depends(p) if d in AMENT_INSTALLS} for p in AMENT_INSTALLS}
+    assert _acyclic(g) is None, _acyclic(g)
+
+
+def test_no_module_sets_the_matplotlib_backend_at_import():
+    """``matplotlib.use`` only inside functions (the command entry points), never at module level."""
+    bad = []
+    for mod, path in MODULES.items():
+        tree = ast.parse(path.read_text())
+        for node in tree.body:
+            for sub in ast.walk(node) if not isinstance(node, (ast.FunctionDef, ast.ClassDef)) else ():
+                if (isinstance(sub, ast.Call) and isinstance(sub.func, ast.Attribute) and sub.func.attr == "use"
+                        and getattr(sub.func.value, "id", None) == "matplotlib"):
+                    bad.append(f"{path.relative_to(ROOT)}:{sub.lineno}")
+    assert not bad, bad
+
+
+def test_importing_the_plot_modules_keeps_the_backend():
+    code = ("import matplotlib; matplotlib.use('svg'); import nrv_sim.tools.plots, nrv_design.tools.maps, "
+            "nrv_sim.tools.analyze; print(matplotlib.get_backend())")
+    import subprocess
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "svg"
+
+
+def test_the_copies_of_the_paper_design_point_agree():
+    """nrv_sim.paper is the one source; the two copies the floors cannot import it into agree."""
+    import yaml
+
+    from nrv_sim import paper
+    from nrv_sim.config import DEFAULT_MISSION
+    from nrv_timers.core import TimerSettings
+    d = paper.PAPER_DESIGN
+    doc = yaml.safe_load(DEFAULT_MISSION.read_text())
+    assert doc["initial"]["flight_path_angle_deg"] == d["gamma0_deg"]
+    assert doc["initial"]["altitude_ft"] == paper.PAPER_ENTRY["altitude_ft"]
+    assert doc["initial"]["velocity_fps"] == paper.PAPER_ENTRY["velocity_fps"]
+    assert {k: doc["timer"][k] for k in ("threshold_g", "t_sep_s", "t_cd_s")} == {
+        k: d[k] for k in ("threshold_g", "t_sep_s", "t_cd_s")}
+    ts = TimerSettings()
+    assert (ts.threshold_g, ts.t_sep_s, ts.t_cd_s) == (d["threshold_g"], d["t_sep_s"], d["t_cd_s"])
+    from nrv_design.core import PAPER
+    assert PAPER.as_dict() == {k: float(v) for k, v in d.items()}
