@@ -32,6 +32,11 @@ def read_yaml(path) -> tuple[dict, bytes]:
         raise InputError(path, None, None, "file not found") from None
     except OSError as e:
         raise InputError(path, None, None, f"cannot read ({e.strerror})") from None
+    return parse_yaml(raw, path), raw
+
+
+def parse_yaml(raw: bytes, path) -> dict:
+    """A YAML mapping from the bytes of a file (``path`` names it in errors)."""
     try:
         doc = yaml.safe_load(raw.decode("utf-8"))
     except (UnicodeDecodeError, yaml.YAMLError) as e:
@@ -39,7 +44,7 @@ def read_yaml(path) -> tuple[dict, bytes]:
         raise InputError(path, None, None, f"not valid YAML ({msg})") from None
     if not isinstance(doc, dict):
         raise InputError(path, None, None, "expected a YAML mapping at the top level")
-    return doc, raw
+    return doc
 
 
 class Section:
@@ -165,6 +170,15 @@ def _stage(sec: Section) -> Stage:
 
 def load_vehicle(path) -> Vehicle:
     doc, raw = read_yaml(path)
+    return _vehicle(doc, raw, path)
+
+
+def parse_vehicle(raw: bytes, path) -> Vehicle:
+    """A vehicle file from its bytes (e.g. embedded in a bag); ``path`` names it in errors."""
+    return _vehicle(parse_yaml(raw, path), raw, path)
+
+
+def _vehicle(doc: dict, raw: bytes, path) -> Vehicle:
     sec = Section(doc, path)
     _check_format(sec, "nrv-vehicle/1")
     name = sec.text("name")
@@ -303,6 +317,27 @@ def _rel(base: Path, p: str) -> Path:
     return q if q.is_absolute() else (base.parent / q)
 
 
+def _criteria(cr: Section, path) -> Criteria:
+    criteria = Criteria(
+        q_deploy_min_pa=u.psf_to_pa(cr.number("q_deploy_min_psf", lo=0)),
+        q_deploy_max_pa=u.psf_to_pa(cr.number("q_deploy_max_psf", lo=0, lo_open=True)),
+        deploy_altitude_min_m=u.ft_to_m(cr.number("deploy_altitude_min_ft", lo=0)),
+        touchdown_speed_max_mps=u.fps_to_mps(cr.number("touchdown_speed_max_fps", lo=0, lo_open=True)),
+        ground_altitude_m=u.ft_to_m(cr.number("ground_altitude_ft", lo=-1000, hi=20000, default=0.0)),
+    )
+    cr.finish()
+    if criteria.q_deploy_min_pa >= criteria.q_deploy_max_pa:
+        raise InputError(path, "criteria.q_deploy_min_psf", u.pa_to_psf(criteria.q_deploy_min_pa),
+                         "must be below criteria.q_deploy_max_psf")
+    return criteria
+
+
+def parse_mission_criteria(raw: bytes, path) -> Criteria:
+    """Only the ``criteria`` of a mission file, from its bytes (a bag's embedded mission file;
+    the referenced data files need not exist). Validated as :func:`load_mission` does."""
+    return _criteria(Section(parse_yaml(raw, path), path).sub("criteria"), path)
+
+
 def load_mission(path=DEFAULT_MISSION, *, aero_full=None, aero_nose=None, chute=None, vehicle=None) -> Mission:
     """Load a mission file and the files it references (relative to it).
 
@@ -335,18 +370,7 @@ def load_mission(path=DEFAULT_MISSION, *, aero_full=None, aero_nose=None, chute=
                           tm.number("t_sep_s", lo=0, hi=600),
                           tm.number("t_cd_s", lo=0, lo_open=True, hi=600))
     tm.finish()
-    cr = sec.sub("criteria")
-    criteria = Criteria(
-        q_deploy_min_pa=u.psf_to_pa(cr.number("q_deploy_min_psf", lo=0)),
-        q_deploy_max_pa=u.psf_to_pa(cr.number("q_deploy_max_psf", lo=0, lo_open=True)),
-        deploy_altitude_min_m=u.ft_to_m(cr.number("deploy_altitude_min_ft", lo=0)),
-        touchdown_speed_max_mps=u.fps_to_mps(cr.number("touchdown_speed_max_fps", lo=0, lo_open=True)),
-        ground_altitude_m=u.ft_to_m(cr.number("ground_altitude_ft", lo=-1000, hi=20000, default=0.0)),
-    )
-    cr.finish()
-    if criteria.q_deploy_min_pa >= criteria.q_deploy_max_pa:
-        raise InputError(path, "criteria.q_deploy_min_psf", u.pa_to_psf(criteria.q_deploy_min_pa),
-                         "must be below criteria.q_deploy_max_psf")
+    criteria = _criteria(sec.sub("criteria"), path)
     it = sec.sub("integration", required=False)
     if it is None:
         it = Section({}, path, "integration.")

@@ -19,6 +19,7 @@ import numpy as np
 from . import units as u
 from .batch import PHASE_NAMES, Flight
 from .config import Mission
+from .criteria import criteria_check
 from .history import BoundSelect, History
 
 SCHEMA = "nrv-flight-summary/1"
@@ -91,23 +92,6 @@ class FlightResult:
 
     def trajectory(self) -> dict:
         return self.flight.trajectory(0)
-
-
-def criteria_check(mission: Mission, q_deploy_pa, h_deploy_m, v_touchdown_mps, deployed: bool, landed: bool) -> dict:
-    c = mission.criteria
-    g = c.ground_altitude_m
-    q_ok = bool(deployed and c.q_deploy_min_pa <= q_deploy_pa <= c.q_deploy_max_pa)
-    h_ok = bool(deployed and (h_deploy_m - g) >= c.deploy_altitude_min_m)
-    v_ok = bool(landed and deployed and v_touchdown_mps <= c.touchdown_speed_max_mps)
-    return {
-        "q_at_deployment": {"pass": q_ok, "value_psf": u.pa_to_psf(q_deploy_pa) if deployed else None,
-                            "min_psf": u.pa_to_psf(c.q_deploy_min_pa), "max_psf": u.pa_to_psf(c.q_deploy_max_pa)},
-        "deployment_altitude": {"pass": h_ok, "value_ft": u.m_to_ft(h_deploy_m - g) if deployed else None,
-                                "min_ft": u.m_to_ft(c.deploy_altitude_min_m), "above": "ground"},
-        "touchdown_speed": {"pass": v_ok, "value_fps": u.mps_to_fps(v_touchdown_mps) if landed else None,
-                            "max_fps": u.mps_to_fps(c.touchdown_speed_max_mps)},
-        "all_pass": q_ok and h_ok and v_ok,
-    }
 
 
 def opening_loads(fl: Flight, mission: Mission, lane: int) -> dict:

@@ -116,7 +116,8 @@ def predict_corners(mission, settings: dict, gamma0_deg, tick_s: float) -> dict:
     import numpy as np
     from nrv_sim import units as u
     from nrv_sim.batch import Flight
-    from nrv_sim.flight import criteria_check, make_timer
+    from nrv_sim.criteria import criteria_check
+    from nrv_sim.flight import make_timer
     from nrv_sim.history import BoundSelect
     from nrv_timers.core import HardwareModel
     n = len(CORNERS)

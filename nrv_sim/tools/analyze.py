@@ -25,7 +25,9 @@ import yaml
 
 from nrv_sim import units as u
 from nrv_bag.bagio import BagError, BagReader
-from nrv_sim.errors import USER_ERRORS
+from nrv_sim.config import DATA_DIR, DEFAULT_MISSION, parse_mission_criteria, parse_vehicle
+from nrv_sim.criteria import evaluate
+from nrv_sim.errors import USER_ERRORS, InputError
 
 STATE = "/nrv/vehicle_state"
 STATE_FIELDS = ("t_s", "altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m", "mach",
@@ -33,9 +35,6 @@ STATE_FIELDS = ("t_s", "altitude_m", "velocity_mps", "flight_path_angle_rad", "d
 PHASES = ("full_vehicle", "nose", "drogue", "main", "landed")
 EVENT_ORDER = ("arm", "armed", "separation", "chute_deploy", "drogue_line_stretch", "drogue_full_open",
                "main_line_stretch", "main_full_open", "touchdown")
-DEFAULT_CRITERIA = {"q_deploy_min_psf": 800.0, "q_deploy_max_psf": 2400.0,
-                    "deploy_altitude_min_ft": 1500.0, "touchdown_speed_max_fps": 35.0,
-                    "ground_altitude_ft": 0.0}
 
 
 # ----------------------------------------------------------------------------- loading
@@ -130,36 +129,37 @@ class Flight:
         if vdata is None:
             vname, vdata = self._attachment("config/", "vehicle")
         if vdata is None:
-            from nrv_sim.config import DATA_DIR
             vname = str(DATA_DIR / "vehicle_nrv.yaml")
             vdata = Path(vname).read_bytes()
             self.notes.append("no vehicle file in the bag: packaged default vehicle_nrv.yaml used")
         self.vehicle_source = vname
         try:
-            v = yaml.safe_load(vdata)
-            self.stage = {
-                0: (u.lb_to_kg(float(v["full_vehicle"]["weight_lb"])) * u.G0_MPS2,
-                    u.ft2_to_m2(float(v["full_vehicle"]["reference_area_ft2"]))),
-                1: (u.lb_to_kg(float(v["nose_section"]["weight_lb"])) * u.G0_MPS2,
-                    u.ft2_to_m2(float(v["nose_section"]["reference_area_ft2"]))),
-            }
-            self.vehicle_name = str(v.get("name", "?"))
-        except Exception as err:  # noqa: BLE001
+            v = parse_vehicle(vdata, vname)          # the vehicle file's one parser (nrv_sim.config)
+        except InputError as err:
             raise BagError(self.bag, f"embedded vehicle file {vname} unreadable: {err}") from None
+        self.stage = {0: (v.full.mass_kg * u.G0_MPS2, v.full.reference_area_m2),
+                      1: (v.nose.mass_kg * u.G0_MPS2, v.nose.reference_area_m2)}
+        self.vehicle_name = v.name
         mname = self.run.get("config.mission")
         mdata = self.attachments.get(mname, (None, None))[1] if mname else None
         if mdata is None:
             mname, mdata = self._attachment("config/", "mission")
-        self.criteria = dict(DEFAULT_CRITERIA)
+        # the packaged mission's criteria are the paper's (the default when the bag has none)
+        self.criteria_si = parse_mission_criteria(DEFAULT_MISSION.read_bytes(), DEFAULT_MISSION)
         self.mission_source = mname or "(none in bag: paper defaults)"
         if mdata is not None:
             try:
-                c = (yaml.safe_load(mdata) or {}).get("criteria") or {}
-                self.criteria.update({k: float(c[k]) for k in DEFAULT_CRITERIA if k in c})
-            except Exception:  # noqa: BLE001
+                self.criteria_si = parse_mission_criteria(mdata, mname)
+            except InputError:
                 self.notes.append(f"criteria in {mname} unreadable: defaults used")
         else:
             self.notes.append("no mission file in the bag: the paper's criteria used")
+        c = self.criteria_si
+        self.criteria = {"q_deploy_min_psf": u.pa_to_psf(c.q_deploy_min_pa),
+                         "q_deploy_max_psf": u.pa_to_psf(c.q_deploy_max_pa),
+                         "deploy_altitude_min_ft": u.m_to_ft(c.deploy_altitude_min_m),
+                         "touchdown_speed_max_fps": u.mps_to_fps(c.touchdown_speed_max_mps),
+                         "ground_altitude_ft": u.m_to_ft(c.ground_altitude_m)}
         # design (predicted q window) from the design attachment
         self.design_name, self.design = None, None
         dname = self.run.get("design")
@@ -277,24 +277,25 @@ def criteria(fl: Flight) -> list[dict]:
     c = fl.criteria
     rows = []
     dep = ev.get("chute_deploy")
+    td = ev.get("touchdown")
+    e = evaluate(fl.criteria_si, dep["q_pa"] if dep else math.nan, dep["altitude_m"] if dep else math.nan,
+                 td["velocity_mps"] if td else math.nan, dep is not None, td is not None)
     q = u.pa_to_psf(dep["q_pa"]) if dep else None
     h = u.m_to_ft(dep["altitude_m"]) - c["ground_altitude_ft"] if dep else None
     rows.append({"criterion": "q at deployment", "value": q, "unit": "psf",
-                 "limit": f"{c['q_deploy_min_psf']:g} .. {c['q_deploy_max_psf']:g}",
-                 "pass": dep is not None and c["q_deploy_min_psf"] <= q <= c["q_deploy_max_psf"]})
+                 "limit": f"{c['q_deploy_min_psf']:g} .. {c['q_deploy_max_psf']:g}", "pass": bool(e.q_pass)})
     rows.append({"criterion": "deployment altitude (above ground)", "value": h, "unit": "ft",
-                 "limit": f">= {c['deploy_altitude_min_ft']:g}",
-                 "pass": dep is not None and h >= c["deploy_altitude_min_ft"]})
+                 "limit": f">= {c['deploy_altitude_min_ft']:g}", "pass": bool(e.h_pass)})
     if fl.q_pred is not None:
         lo, hi = fl.q_pred
         rows.append({"criterion": "q at deployment within the design's prediction", "value": q,
                      "unit": "psf", "limit": f"{lo:.0f} .. {hi:.0f}",
                      "pass": dep is not None and lo <= q <= hi})
-    td = ev.get("touchdown")
     v = u.mps_to_fps(td["velocity_mps"]) if td else None
+    # the touchdown criterion of a recording: landed under the limit (a bag can hold a landing
+    # without a recorded chute command, so deployment is not required here as it is in v_pass)
     rows.append({"criterion": "touchdown speed", "value": v, "unit": "fps",
-                 "limit": f"<= {c['touchdown_speed_max_fps']:g}",
-                 "pass": td is not None and v <= c["touchdown_speed_max_fps"]})
+                 "limit": f"<= {c['touchdown_speed_max_fps']:g}", "pass": bool(e.landed & ~e.v_above)})
     return rows
 
 

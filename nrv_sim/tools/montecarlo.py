@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from nrv_sim import units as u
+from nrv_sim.criteria import evaluate
 from nrv_sim.errors import InputError, run_cli
 
 DEFAULTS = {"density_sigma": 0.03, "mass_sigma": 0.01, "v0_sigma_fps": 30.0, "gamma0_sigma_deg": 0.1,
@@ -97,19 +98,13 @@ def analyse(mission, x: dict, fl, to_touchdown: bool) -> dict:
     dep = np.isfinite(fl.ev_t["chute_deploy"])
     q = np.where(dep, fl.ev_state["chute_deploy"]["q_pa"], np.nan)
     h = np.where(dep, fl.ev_state["chute_deploy"]["altitude_m"] - c.ground_altitude_m, np.nan)
-    fails = {
-        "no_deployment": ~dep,
-        "q_below_window": dep & (q < c.q_deploy_min_pa),
-        "q_above_window": dep & (q > c.q_deploy_max_pa),
-        "deployment_below_floor": dep & (h < c.deploy_altitude_min_m),
-    }
+    td = np.isfinite(fl.ev_t["touchdown"]) if to_touchdown else np.zeros(n, bool)
+    v = np.where(td, fl.ev_state["touchdown"]["velocity_mps"], np.nan) if to_touchdown else np.full(n, np.nan)
+    fails = evaluate(c, fl.ev_state["chute_deploy"]["q_pa"], fl.ev_state["chute_deploy"]["altitude_m"],
+                     v, dep, td).failures(touchdown=to_touchdown)
     out = {"q_deploy_psf": _stats(u.pa_to_psf(q)), "h_deploy_ft": _stats(u.m_to_ft(h))}
     if to_touchdown:
-        td = np.isfinite(fl.ev_t["touchdown"])
-        v = np.where(td, fl.ev_state["touchdown"]["velocity_mps"], np.nan)
-        fails["touchdown_too_fast"] = ~td | (v > c.touchdown_speed_max_mps)
         out["touchdown_fps"] = _stats(u.mps_to_fps(v))
-    fails["any"] = np.logical_or.reduce(list(fails.values()))
     out["failure_probability"] = {k: {"count": int(m.sum()), "p": float(m.mean()),
                                       "ci95": list(wilson(int(m.sum()), n))} for k, m in fails.items()}
     return out, q, h
