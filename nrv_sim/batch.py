@@ -30,7 +30,6 @@ chute command), 3 main canopy (from main line stretch), 4 landed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -76,11 +75,6 @@ EVENT_NAMES = ("start", "armed", "peak_q", "separation", "chute_deploy", "drogue
                "drogue_full_open", "main_line_stretch", "main_full_open", "touchdown", "timeout")
 STATE_FIELDS = ("altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m", "mach",
                 "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max", "phase")
-
-
-@dataclass
-class Result:
-    """Per-lane results of a batch (arrays of shape (n,)); see ``Flight``."""
 
 
 class Flight:

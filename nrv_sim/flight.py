@@ -3,18 +3,20 @@
 ``fly(...)`` flies one offline trajectory (the timer logic in the loop) and
 returns a :class:`FlightResult` with the recorded trajectory, the event table,
 the deployment state, the touchdown speed and the recovery criteria.
-``fly_cases(...)`` flies many lanes at once (vectorised) and returns the arrays
-the optimiser needs.
+Many lanes at once: :class:`nrv_sim.batch.Flight` with :func:`make_timer` (the optimiser's
+``nrv_design.core.fly``, the Monte Carlo, the paper cases).
 """
 from __future__ import annotations
 
 import datetime as _dt
 import math
 import subprocess
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from nrv_timers.core import HardwareModel, TimerBank, TimerSettings
 
 from . import units as u
 from .batch import PHASE_NAMES, Flight
@@ -43,15 +45,13 @@ def code_version() -> str:
 
 
 def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None, design_id=""):
-    from nrv_timers.core import HardwareModel, TimerBank, TimerSettings
+    """A TimerBank of n lanes: per-lane settings (scalars broadcast), the mission's defaults for
+    any left None, ideal hardware unless given."""
     td = mission.timer
     th = np.broadcast_to(np.asarray(td.threshold_g if threshold_g is None else threshold_g, float), (n,))
     ts = np.broadcast_to(np.asarray(td.t_sep_s if t_sep_s is None else t_sep_s, float), (n,))
     tc = np.broadcast_to(np.asarray(td.t_cd_s if t_cd_s is None else t_cd_s, float), (n,))
-    if th.ptp() == 0 and ts.ptp() == 0 and tc.ptp() == 0 if hasattr(th, "ptp") else False:
-        settings = TimerSettings(float(th[0]), float(ts[0]), float(tc[0]), design_id)
-    else:
-        settings = [TimerSettings(float(a), float(b), float(c), design_id) for a, b, c in zip(th, ts, tc)]
+    settings = [TimerSettings(float(a), float(b), float(c), design_id) for a, b, c in zip(th, ts, tc)]
     return TimerBank(n, settings, hardware if hardware is not None else HardwareModel())
 
 
@@ -169,8 +169,6 @@ def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: 
 
 
 def _hardware_dict(hw) -> dict:
-    from dataclasses import asdict
-    from nrv_timers.core import HardwareModel
     return asdict(hw if hw is not None else HardwareModel())
 
 

@@ -172,9 +172,6 @@ def resolve(args):
              "t_cd_s": td.t_cd_s if args.t_cd_s is None else args.t_cd_s,
              "design_id": "mission-defaults" if all(getattr(args, k) is None for k in ("threshold_g", "t_sep_s", "t_cd_s")) else "command-line",
              "data_hash": mission.data_hash(), "predicted_pass": None}
-        for k in ("threshold_g", "t_sep_s", "t_cd_s"):
-            if args.design and getattr(args, k) is not None:
-                s[k] = getattr(args, k)
     if args.design_id:
         s["design_id"] = args.design_id
     s["data_hash"] = s.get("data_hash") or mission.data_hash()
