@@ -165,6 +165,8 @@ class Flight:
         self.timer_events: list = []
         self.late_commands_s = np.zeros(n)
         self.max_ax = {PH_FULL: np.zeros(n), PH_NOSE: np.zeros(n), PH_DROGUE: np.zeros(n), PH_MAIN: np.zeros(n)}
+        # the canopy's own share of A_x under each chute (A_x minus the nose body's drag)
+        self.max_ax_canopy = {PH_DROGUE: np.zeros(n), PH_MAIN: np.zeros(n)}
         self.max_q = np.zeros(n)
         self.n_steps = 0
         self.n_rhs_lanes = 0
@@ -447,6 +449,12 @@ class Flight:
             m = self.phase[idx] == ph
             if m.any():
                 arr[idx[m]] = np.maximum(arr[idx[m]], aux["ax_g"][m])
+        for ph, arr in self.max_ax_canopy.items():
+            m = self.phase[idx] == ph
+            if m.any():
+                j = idx[m]
+                body_g = aux["q_pa"][m] * self.area[j] * aux["ca"][m] / self.mass[j] / G0
+                arr[j] = np.maximum(arr[j], aux["ax_g"][m] - body_g)
         self.max_q[idx] = np.maximum(self.max_q[idx], aux["q_pa"])
         if self.record:
             self._record(idx, aux)

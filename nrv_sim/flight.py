@@ -19,7 +19,7 @@ import numpy as np
 from nrv_timers.core import HardwareModel, TimerBank, TimerSettings
 
 from . import units as u
-from .batch import PHASE_NAMES, Flight
+from .batch import PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE, PHASE_NAMES, Flight
 from .config import Mission
 from .criteria import criteria_check
 from .history import BoundSelect, History
@@ -94,21 +94,64 @@ class FlightResult:
         return self.flight.trajectory(0)
 
 
+#: phase -> the event that starts it (None: flown from the start)
+PHASE_START = {PH_FULL: None, PH_NOSE: "separation", PH_DROGUE: "drogue_line_stretch", PH_MAIN: "main_line_stretch"}
+
+
+def _peaks(fl: Flight, lane: int) -> tuple[dict, dict]:
+    """Per phase: the largest total A_x and (under a canopy) the canopy's own share, in g of the
+    weight of the mass flying in that phase. The integrator's per-step maxima plus the event
+    states (the jettison's A_x is an event state: the nose section's drag on its own mass)."""
+    total = {ph: float(a[lane]) for ph, a in fl.max_ax.items()}
+    canopy = {ph: float(a[lane]) for ph, a in fl.max_ax_canopy.items()}
+    for e in fl.events_of(lane):
+        ph = int(e["phase"])
+        if ph in total:
+            total[ph] = max(total[ph], e["ax_g"])
+        if ph in canopy:
+            body_g = e["q_pa"] * fl.s_nose * e["ca"] / (fl.m_nose[lane] * u.G0_MPS2)
+            canopy[ph] = max(canopy[ph], e["ax_g"] - body_g)
+    return total, canopy
+
+
 def opening_loads(fl: Flight, mission: Mission, lane: int) -> dict:
-    """Opening loads: the peak A_x flown through each inflation (point-mass trajectory, filling-time
-    law) and Knacke's estimate F = (C_D S)_0 q_s C_x (X1 = 1) at line stretch, in g of the nose section."""
+    """Opening loads under each canopy, in g of the nose section's weight: ``*_peak_g`` the largest
+    TOTAL A_x (canopy plus the nose body's drag; point-mass trajectory, filling-time law),
+    ``*_canopy_peak_g`` the canopy's own force, and Knacke's estimate of that canopy force
+    F = (C_D S)_0 q_s C_x (X1 = 1) at line stretch."""
     out = {}
     ch = mission.chute
     w = fl.m_nose[lane] * u.G0_MPS2
-    for key, canopy, ph, ev in (("drogue", ch.drogue, 2, "drogue_line_stretch"), ("main", ch.main, 3, "main_line_stretch")):
+    _, canopy_peak = _peaks(fl, lane)
+    for key, canopy, ph, ev in (("drogue", ch.drogue, PH_DROGUE, "drogue_line_stretch"),
+                                ("main", ch.main, PH_MAIN, "main_line_stretch")):
         if canopy is None or not np.isfinite(fl.ev_t[ev][lane]):
             out[f"{key}_peak_g"] = None
             out[f"{key}_knacke_infinite_mass_g"] = None
+            out[f"{key}_canopy_peak_g"] = None
             continue
         q_s = float(fl.ev_state[ev]["q_pa"][lane])
         out[f"{key}_peak_g"] = float(fl.max_ax[ph][lane])
         out[f"{key}_knacke_infinite_mass_g"] = canopy.drag_area_m2 * q_s * canopy.opening_force_factor / w
         out[f"{key}_line_stretch_q_psf"] = u.pa_to_psf(q_s)
+        out[f"{key}_canopy_peak_g"] = canopy_peak[ph]
+    return out
+
+
+def phase_loads(fl: Flight, lane: int) -> dict:
+    """The summary's ``loads``: per phase the largest axial load factor A_x [g] of the body that
+    flies in it (full vehicle; nose section alone after the jettison; nose section under the
+    drogue, then under the main), ``null`` for a phase not reached; under a canopy also the
+    canopy's own share (``canopy_peak_ax_g``; the rest is the nose body's drag)."""
+    total, canopy = _peaks(fl, lane)
+    out = {}
+    for ph, start in PHASE_START.items():
+        flown = start is None or np.isfinite(fl.ev_t[start][lane])
+        d = {"body": "full vehicle" if ph == PH_FULL else "nose section",
+             "peak_ax_g": total[ph] if flown else None}
+        if ph in canopy:
+            d["canopy_peak_ax_g"] = canopy[ph] if flown else None
+        out[PHASE_NAMES[ph]] = d
     return out
 
 
@@ -149,6 +192,7 @@ def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: 
         "touchdown": ({"t_s": td["t_s"], "speed_fps": td["velocity_fps"], "speed_mps": td["velocity_mps"],
                        "downrange_ft": u.m_to_ft(td["downrange_m"])} if td else None),
         "opening_load": opening,
+        "loads": phase_loads(fl, lane),
         "criteria": crit,
         "late_command_s": float(fl.late_commands_s[lane]),
         "fault": False,          # the closed loop reports node faults here (nrv fly)

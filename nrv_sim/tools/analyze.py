@@ -244,7 +244,8 @@ class Flight:
         out = {}
         for ph, name in ((2, "drogue"), (3, "main")):
             m = s["phase"] == ph
-            out[f"{name}_peak_g"] = float(np.max(np.abs(s["ax_g"][m]))) if m.any() else None
+            # the telemetry's A_x is the total (canopy + nose body drag), as the summary's *_peak_g
+            out[f"{name}_peak_g (telemetry, total A_x)"] = float(np.max(np.abs(s["ax_g"][m]))) if m.any() else None
         sj = (self.summary_json or {}).get("opening_load") or {}
         for k, v in sj.items():
             out[f"summary_{k}"] = v

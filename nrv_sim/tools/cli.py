@@ -69,11 +69,19 @@ def format_report(s: dict) -> str:
                    f"{x['flight_path_angle_deg']:>8.2f}{x['mach']:>8.3f}{x['q_psf']:>10.1f}{x['ax_g']:>9.2f}{x['ca']:>8.4f}")
     out.append("")
     if s.get("arming_to_peak_q_s") is not None:
-        out.append(f"peak q {s['peak_q']['q_psf']:.0f} psf at t = {s['peak_q']['t_s']:.3f} s, {s['arming_to_peak_q_s']:.3f} s after arming; peak A_x {s['peak_ax_g']:.1f} g")
+        out.append(f"peak q {s['peak_q']['q_psf']:.0f} psf at t = {s['peak_q']['t_s']:.3f} s, {s['arming_to_peak_q_s']:.3f} s after arming")
+    out.append("loads, peak A_x per phase [g of the flying body's weight]:")
     ol = s["opening_load"]
-    if ol.get("drogue_peak_g") is not None:
-        out.append(f"opening load (trajectory peak / Knacke infinite-mass bound C_x q_s (C_D S)_0): drogue {ol['drogue_peak_g']:.1f} g / {ol['drogue_knacke_infinite_mass_g']:.1f} g"
-                   + (f", main {ol['main_peak_g']:.1f} g / {ol['main_knacke_infinite_mass_g']:.1f} g" if ol.get("main_peak_g") is not None else ""))
+    for ph, d in (s.get("loads") or {}).items():
+        if d["peak_ax_g"] is None:
+            continue
+        line = f"  {ph:<13}{d['body']:<14}{d['peak_ax_g']:7.1f} g total"
+        if d.get("canopy_peak_ax_g") is not None:
+            line += f"; canopy alone {d['canopy_peak_ax_g']:.1f} g"
+            kn = ol.get(f"{ph}_knacke_infinite_mass_g")
+            if kn is not None:
+                line += f" (Knacke infinite-mass estimate of the canopy force {kn:.1f} g)"
+        out.append(line)
     out.append("recovery criteria:")
     c = s["criteria"]
     q, h, v = c["q_at_deployment"], c["deployment_altitude"], c["touchdown_speed"]
