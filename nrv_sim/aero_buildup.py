@@ -44,11 +44,12 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from scipy.integrate import solve_ivp
 
 from . import units as u
 from .aero import AeroTable
 from .atmosphere import Atmosphere, us1962
-from .config import DATA_DIR, Stage, load_vehicle
+from .config import DATA_DIR, Stage
 
 GAMMA = 1.4
 PARAMS_FILE = DATA_DIR / "aero_buildup.yaml"
@@ -133,7 +134,6 @@ def turbulent_fraction(altitude_m, transition_ft, width_ft):
 def nominal_trajectory(veh_stage: Stage, table_x, table_ca, initial, n=4000):
     """Full-vehicle nominal trajectory (no separation) on C_A(M/sqrt(Re)) from 100 kft down to
     a low Mach number; returns arrays (altitude_m, mach, re_per_m, T) along it."""
-    from scipy.integrate import solve_ivp
     atm = Atmosphere()
     m, S = veh_stage.mass_kg, veh_stage.reference_area_m2
 

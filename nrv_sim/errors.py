@@ -1,6 +1,8 @@
 """User-facing input errors: one line naming the file, the field and the value."""
 from __future__ import annotations
 
+import sys
+
 from nrv_bag.errors import BagError
 
 
@@ -33,7 +35,6 @@ USER_ERRORS = (InputError, BagError)
 def run_cli(command, args, prog: str = "") -> int:
     """Run a CLI command ``command(args) -> exit status``: bad input (InputError) is one line on
     stderr and exit status 2, Ctrl-C is exit status 130; never a traceback for either."""
-    import sys
     prefix = f"{prog}: " if prog else ""
     try:
         return int(command(args) or 0)

@@ -12,6 +12,7 @@ import datetime as _dt
 import math
 import subprocess
 from dataclasses import asdict, dataclass, field
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,6 @@ def code_version() -> str:
     except (OSError, subprocess.SubprocessError):
         pass
     try:
-        from importlib.metadata import version
         return "nrv " + version("nrv")
     except Exception:  # noqa: BLE001 - metadata may be missing
         return "unknown"

@@ -19,6 +19,7 @@ import numpy as np
 from nrv_sim import units as u
 from nrv_sim.history import BoundSelect
 
+from nrv_design.bangbang import BBProblem, solve_bangbang, verify_bangbang
 from nrv_design.core import Design, fly
 
 
@@ -82,7 +83,6 @@ def sensitivity_maps(m, opt: Design, outdir, n=15, window=(800.0, 2400.0), tsep_
 def structure_map(m, opt: Design, t_cds=(0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0), grid=7,
                   rounds=8, outpath=None, progress=None):
     """Inner problems over t_cd (bang-bang switch times, batched) and their Pontryagin checks."""
-    from nrv_design.bangbang import BBProblem, solve_bangbang, verify_bangbang
     designs = [replace(opt, t_cd_s=float(c)) for c in t_cds]
     probs = [BBProblem(d, s) for d in designs for s in ("max", "min")]
     res = solve_bangbang(m, probs, grid=grid, rounds=rounds, progress=progress)

@@ -13,11 +13,13 @@ import os
 from pathlib import Path
 
 from nrv_sim import units as u
+from nrv_sim.batch import PHASE_NAMES
 from nrv_sim.errors import InputError, run_cli
+from nrv_sim.flight import fly
 from nrv_sim.options import add_flight_options, build_flight_inputs
+from nrv_timers.core import SettingsError
 
 def _timer_errors(fn):
-    from nrv_timers.core import SettingsError
     try:
         return fn()
     except SettingsError as e:
@@ -43,7 +45,6 @@ TRAJ_COLUMNS = ("t_s", "altitude_m", "altitude_ft", "velocity_mps", "velocity_fp
 
 
 def trajectory_rows(tr):
-    from nrv_sim.batch import PHASE_NAMES
     n = tr["t_s"].size
     for i in range(n):
         yield (f"{tr['t_s'][i]:.9f}", f"{tr['altitude_m'][i]:.4f}", f"{u.m_to_ft(tr['altitude_m'][i]):.3f}",
@@ -96,7 +97,6 @@ def format_report(s: dict) -> str:
 
 
 def cmd_fly(args) -> int:
-    from nrv_sim.flight import fly
     mission, kw = build_flight_inputs(args)
     for p in (args.csv, args.plot):
         if p and not Path(p).resolve().parent.is_dir():

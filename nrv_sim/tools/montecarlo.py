@@ -23,13 +23,21 @@ import datetime as _dt
 import json
 import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
 from nrv_sim import units as u
+from nrv_sim.batch import Flight
+from nrv_sim.config import DEFAULT_MISSION, load_mission
 from nrv_sim.criteria import evaluate
+from nrv_sim.designfile import load_design
 from nrv_sim.errors import InputError, run_cli
+from nrv_sim.flight import code_version, make_timer
+from nrv_sim.history import Sin2Poly
+from nrv_sim.tools.cli import write_csv_atomic
+from nrv_timers.core import HardwareModel, SettingsError
 
 DEFAULTS = {"density_sigma": 0.03, "mass_sigma": 0.01, "v0_sigma_fps": 30.0, "gamma0_sigma_deg": 0.1,
             "clock_sigma_ppm": 100.0, "threshold_sigma_g": 0.5}
@@ -65,10 +73,6 @@ def draw(n: int, seed: int, sig: dict, gamma0_deg: float, v0_mps: float) -> dict
 def fly_dispersed(mission, n: int, seed: int, sig: dict, *, threshold_g, t_sep_s, t_cd_s, gamma0_deg,
                   to_touchdown=False, rtol=1e-8):
     """Fly the n dispersed lanes as one batch; returns (inputs, Flight)."""
-    from nrv_timers.core import HardwareModel
-    from nrv_sim.batch import Flight
-    from nrv_sim.flight import make_timer
-    from nrv_sim.history import Sin2Poly
     x = draw(n, seed, sig, gamma0_deg, mission.initial.velocity_mps)
     hw = [HardwareModel(clock_drift_ppm=float(d), threshold_offset_g=float(o))
           for d, o in zip(x["clock_drift_ppm"], x["threshold_offset_g"])]
@@ -133,7 +137,6 @@ def _settings(args, mission):
     s = {"threshold_g": mission.timer.threshold_g, "t_sep_s": mission.timer.t_sep_s, "t_cd_s": mission.timer.t_cd_s,
          "gamma0_deg": u.rad_to_deg(mission.initial.flight_path_angle_rad), "design": None}
     if args.design:
-        from nrv_sim.designfile import load_design
         d = load_design(args.design, mission)
         s.update({k: float(d["timer"][k]) for k in ("threshold_g", "t_sep_s", "t_cd_s")})
         s["gamma0_deg"] = float(d["gamma0_deg"])
@@ -159,10 +162,6 @@ def _check(args):
 
 
 def run(args) -> int:
-    import time
-    from nrv_timers.core import SettingsError
-    from nrv_sim.config import DEFAULT_MISSION, load_mission
-    from nrv_sim.flight import code_version
     _check(args)
     mission = load_mission(args.mission or DEFAULT_MISSION)
     s = _settings(args, mission)
@@ -181,7 +180,6 @@ def run(args) -> int:
            "provenance": {"code_version": code_version(), "hashes": mission.hashes(), "data_hash": mission.data_hash(),
                           "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}}
     if args.csv:
-        from nrv_sim.tools.cli import write_csv_atomic
         cols = list(x)
         rows = ([f"{x[c][i]:.9g}" for c in cols] + [f"{u.pa_to_psf(q[i]):.4f}", f"{u.m_to_ft(h[i]):.2f}"]
                 for i in range(args.n))
