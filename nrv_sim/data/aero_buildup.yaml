@@ -1,6 +1,6 @@
 # Parameters of the engineering build-up of the C_A tables (nrv_sim/aero_buildup.py).
 # Geometry comes from vehicle_nrv.yaml. Values marked "calibrated" are fitted by
-# `python -m nrv_sim.aero_buildup --calibrate` to the paper's four check cases at the
+# `python -m nrv_sim.tools.buildup --calibrate` to the paper's four check cases at the
 # paper's design point, inside the plausible ranges given beside them.
 format: nrv-aero-buildup/1
 parameters:
