@@ -12,7 +12,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from nrv_design.certify import DEFAULT_SIZE, search_worst_case  # noqa: E402
+from nrv_design.search import DEFAULT_SIZE, search_worst_case  # noqa: E402
 from nrv_design.core import Design  # noqa: E402
 from nrv_sim.config import DEFAULT_MISSION, load_mission  # noqa: E402
 

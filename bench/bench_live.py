@@ -34,7 +34,7 @@ def fly(tmp: Path, env: dict, live: bool) -> dict:
     extra = ["--live", "--live-port", str(port), "--live-wait-client", "60"] if live else []
     client = start_js_client(f"ws://127.0.0.1:{port}", tmp / "client.json") if live else None
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--state-rate-hz", "100",
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "fly", "--json", "--state-rate-hz", "100",
                         "--bag", str(tmp / "bag"), "--log-dir", str(tmp / "logs"), *extra],
                        cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     wall = time.perf_counter() - t0

@@ -7,7 +7,7 @@ so all numbers are on one footing):
   bang_bang  switch-time extremals (``bangbang.solve_bangbang``);
   ocp        the multi-phase optimal-control problem with the A_x <= threshold path constraint
              (``ocp.solve_inner_ocp``, CasADi + IPOPT);
-  search     the independent adversary (``certify.search_worst_case``): random admissible
+  search     the independent adversary (``search.search_worst_case``): random admissible
              histories of several families + local refinement, seeded with the optimiser's answer.
 
 certified = the most extreme of all. The optimiser (ocp) fails certification when the search beats
@@ -118,7 +118,7 @@ def corner_adversary(c: dict) -> dict:
 def certification_candidates(m, design: Design, have: dict, args, progress=None) -> dict:
     """The optimal-control optimum at the design (unless the method already solved it there) and
     the independent search, seeded with every history the other methods found."""
-    from .certify import build, search_worst_case
+    from .search import build, search_worst_case
     from .nested_certified import ocp_adversary
     from .ocp import solve_both
     out = {}

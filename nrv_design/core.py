@@ -10,6 +10,7 @@ import numpy as np
 from nrv_sim import units as u
 from nrv_sim.batch import Flight
 from nrv_sim.flight import make_timer
+from nrv_sim.paper import PAPER_DESIGN
 
 Q_REF_PA = u.psf_to_pa(1000.0)       # objective scale of the inner problems
 Q_D_PSF = 2000.0                     # the paper's desired q at deployment
@@ -26,7 +27,7 @@ class Design:
         return {k: float(v) for k, v in asdict(self).items()}
 
 
-PAPER = Design(-27.55, 2.5, 8.14, 35.0)
+PAPER = Design(**PAPER_DESIGN)   # the paper's design point (nrv_sim.paper, the one source)
 
 
 class Stats:
@@ -123,3 +124,13 @@ def classify_fraction(tr, t_end=None):
         out["frac_" + name] = float((fm * dt).sum() / tot)
         out[name] = "max" if on_max >= 0.95 else "min" if on_min >= 0.95 else "mixed"
     return out
+
+
+def provenance(m, args) -> dict:
+    """What a design file records of how it was made: data hashes, code version, options."""
+    import datetime as _dt
+    from nrv_sim.flight import code_version
+    return {"hashes": m.hashes(), "data_hash": m.data_hash(), "code_version": code_version(),
+            "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(args).items()},
+            "mission_file": m.path}

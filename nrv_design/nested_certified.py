@@ -226,9 +226,9 @@ def ocp_inner(m, corners=None, starts=("riding",)):
 def solve_certified_design(m, args, progress):
     """``optimize --method certified``: SLSQP on the certified inner optimum (optimal control) from
     the paper's design point (or --gamma0-deg/--t-sep-s/--t-cd-s); result dict for optimize.run."""
-    from .optimize import _provenance
+    from .core import provenance as _provenance
     from .outer import OuterOptions
-    from .designfile import SCHEMA
+    from nrv_sim.designfile import SCHEMA
     unc = {"density": args.density_unc, "mass": args.mass_unc, "v0": u.fps_to_mps(args.v0_unc_fps),
            "gamma0": args.gamma0_unc_deg, "clock_ppm": args.clock_ppm, "threshold_g": args.threshold_unc_g}
     corners = {k: v for k, v in unc.items() if v} or None

@@ -18,13 +18,13 @@ from pathlib import Path
 
 from nrv_sim import units as u
 from nrv_sim.config import check_entry_angle
-from nrv_sim.errors import ArgumentParser, InputError, run_cli
+from nrv_sim.errors import InputError, run_cli
+from nrv_ros.args import ArgumentParser
+from nrv_sim.paper import PAPER_TABLE3  # the paper's Table 3 (one source: nrv_sim.paper)
 
 from .core import PAPER, Design, Progress, Stats, Timer
 
 MULTISTARTS = ((-25.0, 4.8, 6.5), (-29.5, 2.4, 9.0))
-PAPER_TABLE3 = {"gamma0_deg": -27.55, "t_sep_s": 2.5, "t_cd_s": 8.14, "q_max_psf": 2460.0, "q_min_psf": 730.0,
-                "h_deploy_ft": 6000.0}
 
 
 def build_parser():
@@ -198,7 +198,7 @@ def run(args, progress):
     """The whole run: the method's design, its certification, the design file (written once)."""
     from nrv_sim.config import DEFAULT_MISSION, load_mission
 
-    from . import designfile
+    from nrv_sim import designfile
 
     t_start = time.perf_counter()
     Stats.reset()
@@ -255,7 +255,7 @@ def _run_paper(args, m, progress):
     """The paper's decomposition (structure fixed), Table 2/3; extras on request."""
     from nrv_sim.history import BoundSelect
 
-    from . import designfile
+    from nrv_sim import designfile
     from .inner import InnerOptions, solve_inner
     from .outer import OuterOptions, solve_outer
 
@@ -364,7 +364,7 @@ def _run_paper(args, m, progress):
             progress("sensitivity maps and extremal-structure map")
             from pathlib import Path as _P
 
-            from .maps import sensitivity_maps, structure_map
+            from .tools.maps import sensitivity_maps, structure_map
             sm = sensitivity_maps(m, d, args.maps)
             rows = structure_map(m, d, outpath=_P(args.maps) / "design_structure_map.png", progress=progress)
             maps = {"sensitivity": {k: v["path"] for k, v in sm.items()}, "structure": rows}
@@ -380,11 +380,8 @@ def _run_certified(args, m, progress):
 
 
 def _provenance(m, args):
-    from nrv_sim.flight import code_version
-    return {"hashes": m.hashes(), "data_hash": m.data_hash(), "code_version": code_version(),
-            "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(args).items()},
-            "mission_file": m.path}
+    from .core import provenance
+    return provenance(m, args)
 
 
 def _honest_predicted(doc, bb, q_d):
@@ -412,7 +409,7 @@ def _honest_predicted(doc, bb, q_d):
 def figures(fl, outdir):
     from pathlib import Path
 
-    from nrv_sim.plots import flight_axes, draw_flight, save
+    from nrv_sim.tools.plots import flight_axes, draw_flight, save
     Path(outdir).mkdir(parents=True, exist_ok=True)
     for lane, name, title in ((0, "design_fig3_qmax.png", "Fig. 3 analogue: C_A max before / min after separation (q max)"),
                               (1, "design_fig4_qmin.png", "Fig. 4 analogue: C_A min before / max after separation (q min)")):
@@ -597,7 +594,7 @@ def _paper_report(r) -> str:
         L.append(f"  nested active constraints: {', '.join(n_['active_constraints']) or 'none'}; SLSQP {n_['slsqp']['message']} "
                  f"({n_['slsqp']['iterations']} iterations, {n_['slsqp']['evaluations']} batched evaluations)")
     if r.get("maps"):
-        from .maps import structure_table
+        from .tools.maps import structure_table
         L.append("")
         L.append("== Extremal structure over t_cd ==")
         L.append(structure_table(r["maps"]["structure"]))
@@ -619,6 +616,9 @@ def design_file_for(mission_path=None, out="out/design.json") -> str:
 
 
 def _optimize(args) -> int:
+    if args.figures or args.maps:
+        from nrv_sim.tools.plots import use_file_backend   # the command chooses the backend
+        use_file_backend()
     _check(args)
     progress = Progress(enabled=not args.quiet)
     r = run(args, progress)

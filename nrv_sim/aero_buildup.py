@@ -3,7 +3,7 @@
 The paper's Figs. 1 and 2 are not available, so the tables are built from
 engineering methods (physics-references.md section 3) and their free
 parameters calibrated, inside physically plausible ranges, so that the paper's
-reported results come out at the paper's design point (see ``calibrate``).
+reported results come out at the paper's design point (``nrv_sim.tools.calibrate``).
 
 C_A = C_A,pressure + C_A,friction + C_A,base, at zero incidence, on the
 reference area S of the stage:
@@ -30,23 +30,26 @@ transition (72.3 kft, C_A_max) and late transition (58.7 kft, C_A_min); the nomi
 uses the predicted 65.5 kft. After separation the nose-section table is tabulated
 against Mach (Fig. 2) with its own band.
 
-Run ``python -m nrv_sim.aero_buildup`` to rebuild the tables from
-``data/aero_buildup.yaml``; ``--calibrate`` re-fits the calibrated parameters first.
+Run ``python -m nrv_sim.tools.buildup`` to rebuild the tables from
+``data/aero_buildup.yaml``; ``--calibrate`` re-fits the calibrated parameters first. This module
+is the build-up only (a pure core); the command and the calibration (which flies the build-up's
+tables) sit on the tool floor, so the two no longer import each other.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
+import yaml
+from scipy.integrate import solve_ivp
 
 from . import units as u
 from .aero import AeroTable
 from .atmosphere import Atmosphere, us1962
-from .config import DATA_DIR, Stage, load_vehicle
+from .config import DATA_DIR, Stage
 
 GAMMA = 1.4
 PARAMS_FILE = DATA_DIR / "aero_buildup.yaml"
@@ -131,7 +134,6 @@ def turbulent_fraction(altitude_m, transition_ft, width_ft):
 def nominal_trajectory(veh_stage: Stage, table_x, table_ca, initial, n=4000):
     """Full-vehicle nominal trajectory (no separation) on C_A(M/sqrt(Re)) from 100 kft down to
     a low Mach number; returns arrays (altitude_m, mach, re_per_m, T) along it."""
-    from scipy.integrate import solve_ivp
     atm = Atmosphere()
     m, S = veh_stage.mass_kg, veh_stage.reference_area_m2
 
@@ -202,6 +204,9 @@ def build_tables(params: dict, vehicle, initial, iterations=8):
     band_n = nose_band(mach, pn)
     n_min = n_nom * (1 - band_n)
     n_max = n_nom * (1 + band_n)
+    # The stamp keeps the name the shipped tables were built under: a rebuild reproduces them byte
+    # for byte, so their hashes (every design file's data_hash) stay. The command is now
+    # ``python -m nrv_sim.tools.buildup``.
     stamp = {"generator": "python -m nrv_sim.aero_buildup", "params_sha256": _sha(params)}
     full = AeroTable("full_vehicle", "m_over_sqrt_re_per_ft", grid, f_min, f_nom, f_max, header={
         "provenance": [
@@ -239,33 +244,3 @@ def write_tables(full: AeroTable, nose: AeroTable, out_dir=DATA_DIR):
         for tab, name in ((full, "aero_full_vehicle.csv"), (nose, "aero_nose.csv")):
             out.add(out_dir / name, "--out-dir").write_text(tab.to_csv_text())
 
-
-def main(argv=None):
-    from .errors import ArgumentParser, run_cli
-    ap = ArgumentParser(prog="python -m nrv_sim.aero_buildup", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--params", default=str(PARAMS_FILE), help="build-up parameter file (YAML)")
-    ap.add_argument("--out-dir", default=str(DATA_DIR), help="where to write aero_full_vehicle.csv and aero_nose.csv")
-    ap.add_argument("--calibrate", action="store_true", help="re-fit the calibrated parameters to the paper's results first")
-    return run_cli(_run, ap.parse_args(argv), prog="nrv_sim.aero_buildup")
-
-
-def _run(args) -> int:
-    from .outputs import check_target
-    for name in ("aero_full_vehicle.csv", "aero_nose.csv"):     # before any work
-        check_target(Path(args.out_dir) / name, "--out-dir")
-    params = load_params(args.params)
-    vehicle = load_vehicle(DATA_DIR / "vehicle_nrv.yaml")
-    from .config import Initial
-    ini = Initial(u.ft_to_m(100000.0), u.fps_to_mps(19104.0), u.deg_to_rad(-27.55))
-    if args.calibrate:
-        from .calibrate import calibrate
-        params = calibrate(params, vehicle, ini, args.params)
-    full, nose, info = build_tables(params["parameters"], vehicle, ini)
-    write_tables(full, nose, args.out_dir)
-    print(f"wrote {args.out_dir}/aero_full_vehicle.csv ({full.x.size} rows) and aero_nose.csv ({nose.x.size} rows); "
-          f"fixed point in {info['iterations']} iterations")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -66,6 +66,11 @@ def read_yaml(path) -> tuple[dict, bytes]:
     from .inputs import read_input
     path = Path(path)
     raw = read_input(path, MAX_CONFIG_BYTES, "configuration file")
+    return parse_yaml(raw, path), raw
+
+
+def parse_yaml(raw: bytes, path) -> dict:
+    """A YAML mapping from the bytes of a file (``path`` names it in errors)."""
     too_deep = f"nested too deeply (more than {MAX_YAML_DEPTH} levels)"
     try:
         doc = yaml.safe_load(raw.decode("utf-8"))
@@ -78,7 +83,7 @@ def read_yaml(path) -> tuple[dict, bytes]:
         raise InputError(path, None, None, too_deep)
     if not isinstance(doc, dict):
         raise InputError(path, None, None, "expected a YAML mapping at the top level")
-    return doc, raw
+    return doc
 
 
 class Section:
@@ -204,6 +209,15 @@ def _stage(sec: Section) -> Stage:
 
 def load_vehicle(path) -> Vehicle:
     doc, raw = read_yaml(path)
+    return _vehicle(doc, raw, path)
+
+
+def parse_vehicle(raw: bytes, path) -> Vehicle:
+    """A vehicle file from its bytes (e.g. embedded in a bag); ``path`` names it in errors."""
+    return _vehicle(parse_yaml(raw, path), raw, path)
+
+
+def _vehicle(doc: dict, raw: bytes, path) -> Vehicle:
     sec = Section(doc, path)
     _check_format(sec, "nrv-vehicle/1")
     name = sec.text("name")
@@ -342,6 +356,27 @@ def _rel(base: Path, p: str) -> Path:
     return q if q.is_absolute() else (base.parent / q)
 
 
+def _criteria(cr: Section, path) -> Criteria:
+    criteria = Criteria(
+        q_deploy_min_pa=u.psf_to_pa(cr.number("q_deploy_min_psf", lo=0)),
+        q_deploy_max_pa=u.psf_to_pa(cr.number("q_deploy_max_psf", lo=0, lo_open=True)),
+        deploy_altitude_min_m=u.ft_to_m(cr.number("deploy_altitude_min_ft", lo=0)),
+        touchdown_speed_max_mps=u.fps_to_mps(cr.number("touchdown_speed_max_fps", lo=0, lo_open=True)),
+        ground_altitude_m=u.ft_to_m(cr.number("ground_altitude_ft", lo=-1000, hi=20000, default=0.0)),
+    )
+    cr.finish()
+    if criteria.q_deploy_min_pa >= criteria.q_deploy_max_pa:
+        raise InputError(path, "criteria.q_deploy_min_psf", u.pa_to_psf(criteria.q_deploy_min_pa),
+                         "must be below criteria.q_deploy_max_psf")
+    return criteria
+
+
+def parse_mission_criteria(raw: bytes, path) -> Criteria:
+    """Only the ``criteria`` of a mission file, from its bytes (a bag's embedded mission file;
+    the referenced data files need not exist). Validated as :func:`load_mission` does."""
+    return _criteria(Section(parse_yaml(raw, path), path).sub("criteria"), path)
+
+
 def load_mission(path=DEFAULT_MISSION, *, aero_full=None, aero_nose=None, chute=None, vehicle=None) -> Mission:
     """Load a mission file and the files it references (relative to it).
 
@@ -373,22 +408,11 @@ def load_mission(path=DEFAULT_MISSION, *, aero_full=None, aero_nose=None, chute=
                           tm.number("t_sep_s", lo=lim.t_sep_s[0], hi=lim.t_sep_s[1]),
                           tm.number("t_cd_s", lo=lim.t_cd_s[0], hi=lim.t_cd_s[1]))
     tm.finish()
-    cr = sec.sub("criteria")
-    criteria = Criteria(
-        q_deploy_min_pa=u.psf_to_pa(cr.number("q_deploy_min_psf", lo=0)),
-        q_deploy_max_pa=u.psf_to_pa(cr.number("q_deploy_max_psf", lo=0, lo_open=True)),
-        deploy_altitude_min_m=u.ft_to_m(cr.number("deploy_altitude_min_ft", lo=0)),
-        touchdown_speed_max_mps=u.fps_to_mps(cr.number("touchdown_speed_max_fps", lo=0, lo_open=True)),
-        ground_altitude_m=u.ft_to_m(cr.number("ground_altitude_ft", lo=-1000, hi=20000, default=0.0)),
-    )
-    cr.finish()
+    criteria = _criteria(sec.sub("criteria"), path)
     if criteria.ground_altitude_m >= initial.altitude_m:
         raise InputError(path, "criteria.ground_altitude_ft", u.m_to_ft(criteria.ground_altitude_m),
                          f"the ground must be below the start altitude (initial.altitude_ft = "
                          f"{u.m_to_ft(initial.altitude_m):g})")
-    if criteria.q_deploy_min_pa >= criteria.q_deploy_max_pa:
-        raise InputError(path, "criteria.q_deploy_min_psf", u.pa_to_psf(criteria.q_deploy_min_pa),
-                         "must be below criteria.q_deploy_max_psf")
     it = sec.sub("integration", required=False)
     if it is None:
         it = Section({}, path, "integration.")

@@ -3,22 +3,26 @@
 ``fly(...)`` flies one offline trajectory (the timer logic in the loop) and
 returns a :class:`FlightResult` with the recorded trajectory, the event table,
 the deployment state, the touchdown speed and the recovery criteria.
-``fly_cases(...)`` flies many lanes at once (vectorised) and returns the arrays
-the optimiser needs.
+Many lanes at once: :class:`nrv_sim.batch.Flight` with :func:`make_timer` (the optimiser's
+``nrv_design.core.fly``, the Monte Carlo, the paper cases).
 """
 from __future__ import annotations
 
 import datetime as _dt
 import math
 import subprocess
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
 
+from nrv_timers.core import HardwareModel, TimerBank, TimerSettings
+
 from . import units as u
-from .batch import PHASE_NAMES, Flight
+from .batch import PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE, PHASE_NAMES, Flight
 from .config import Mission
+from .criteria import criteria_check
 from .history import BoundSelect, History
 
 SCHEMA = "nrv-flight-summary/1"
@@ -35,22 +39,19 @@ def code_version() -> str:
     except (OSError, subprocess.SubprocessError):
         pass
     try:
-        from importlib.metadata import version
         return "nrv " + version("nrv")
     except Exception:  # noqa: BLE001 - metadata may be missing
         return "unknown"
 
 
 def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None, design_id=""):
-    from nrv_timers.core import HardwareModel, TimerBank, TimerSettings
+    """A TimerBank of n lanes: per-lane settings (scalars broadcast), the mission's defaults for
+    any left None, ideal hardware unless given."""
     td = mission.timer
     th = np.broadcast_to(np.asarray(td.threshold_g if threshold_g is None else threshold_g, float), (n,))
     ts = np.broadcast_to(np.asarray(td.t_sep_s if t_sep_s is None else t_sep_s, float), (n,))
     tc = np.broadcast_to(np.asarray(td.t_cd_s if t_cd_s is None else t_cd_s, float), (n,))
-    if th.ptp() == 0 and ts.ptp() == 0 and tc.ptp() == 0 if hasattr(th, "ptp") else False:
-        settings = TimerSettings(float(th[0]), float(ts[0]), float(tc[0]), design_id)
-    else:
-        settings = [TimerSettings(float(a), float(b), float(c), design_id) for a, b, c in zip(th, ts, tc)]
+    settings = [TimerSettings(float(a), float(b), float(c), design_id) for a, b, c in zip(th, ts, tc)]
     return TimerBank(n, settings, hardware if hardware is not None else HardwareModel())
 
 
@@ -93,38 +94,64 @@ class FlightResult:
         return self.flight.trajectory(0)
 
 
-def criteria_check(mission: Mission, q_deploy_pa, h_deploy_m, v_touchdown_mps, deployed: bool, landed: bool) -> dict:
-    c = mission.criteria
-    g = c.ground_altitude_m
-    q_ok = bool(deployed and c.q_deploy_min_pa <= q_deploy_pa <= c.q_deploy_max_pa)
-    h_ok = bool(deployed and (h_deploy_m - g) >= c.deploy_altitude_min_m)
-    v_ok = bool(landed and deployed and v_touchdown_mps <= c.touchdown_speed_max_mps)
-    return {
-        "q_at_deployment": {"pass": q_ok, "value_psf": u.pa_to_psf(q_deploy_pa) if deployed else None,
-                            "min_psf": u.pa_to_psf(c.q_deploy_min_pa), "max_psf": u.pa_to_psf(c.q_deploy_max_pa)},
-        "deployment_altitude": {"pass": h_ok, "value_ft": u.m_to_ft(h_deploy_m - g) if deployed else None,
-                                "min_ft": u.m_to_ft(c.deploy_altitude_min_m), "above": "ground"},
-        "touchdown_speed": {"pass": v_ok, "value_fps": u.mps_to_fps(v_touchdown_mps) if landed else None,
-                            "max_fps": u.mps_to_fps(c.touchdown_speed_max_mps)},
-        "all_pass": q_ok and h_ok and v_ok,
-    }
+#: phase -> the event that starts it (None: flown from the start)
+PHASE_START = {PH_FULL: None, PH_NOSE: "separation", PH_DROGUE: "drogue_line_stretch", PH_MAIN: "main_line_stretch"}
+
+
+def _peaks(fl: Flight, lane: int) -> tuple[dict, dict]:
+    """Per phase: the largest total A_x and (under a canopy) the canopy's own share, in g of the
+    weight of the mass flying in that phase. The integrator's per-step maxima plus the event
+    states (the jettison's A_x is an event state: the nose section's drag on its own mass)."""
+    total = {ph: float(a[lane]) for ph, a in fl.max_ax.items()}
+    canopy = {ph: float(a[lane]) for ph, a in fl.max_ax_canopy.items()}
+    for e in fl.events_of(lane):
+        ph = int(e["phase"])
+        if ph in total:
+            total[ph] = max(total[ph], e["ax_g"])
+        if ph in canopy:
+            body_g = e["q_pa"] * fl.s_nose * e["ca"] / (fl.m_nose[lane] * u.G0_MPS2)
+            canopy[ph] = max(canopy[ph], e["ax_g"] - body_g)
+    return total, canopy
 
 
 def opening_loads(fl: Flight, mission: Mission, lane: int) -> dict:
-    """Opening loads: the peak A_x flown through each inflation (point-mass trajectory, filling-time
-    law) and Knacke's estimate F = (C_D S)_0 q_s C_x (X1 = 1) at line stretch, in g of the nose section."""
+    """Opening loads under each canopy, in g of the nose section's weight: ``*_peak_g`` the largest
+    TOTAL A_x (canopy plus the nose body's drag; point-mass trajectory, filling-time law),
+    ``*_canopy_peak_g`` the canopy's own force, and Knacke's estimate of that canopy force
+    F = (C_D S)_0 q_s C_x (X1 = 1) at line stretch."""
     out = {}
     ch = mission.chute
     w = fl.m_nose[lane] * u.G0_MPS2
-    for key, canopy, ph, ev in (("drogue", ch.drogue, 2, "drogue_line_stretch"), ("main", ch.main, 3, "main_line_stretch")):
+    _, canopy_peak = _peaks(fl, lane)
+    for key, canopy, ph, ev in (("drogue", ch.drogue, PH_DROGUE, "drogue_line_stretch"),
+                                ("main", ch.main, PH_MAIN, "main_line_stretch")):
         if canopy is None or not np.isfinite(fl.ev_t[ev][lane]):
             out[f"{key}_peak_g"] = None
             out[f"{key}_knacke_infinite_mass_g"] = None
+            out[f"{key}_canopy_peak_g"] = None
             continue
         q_s = float(fl.ev_state[ev]["q_pa"][lane])
         out[f"{key}_peak_g"] = float(fl.max_ax[ph][lane])
         out[f"{key}_knacke_infinite_mass_g"] = canopy.drag_area_m2 * q_s * canopy.opening_force_factor / w
         out[f"{key}_line_stretch_q_psf"] = u.pa_to_psf(q_s)
+        out[f"{key}_canopy_peak_g"] = canopy_peak[ph]
+    return out
+
+
+def phase_loads(fl: Flight, lane: int) -> dict:
+    """The summary's ``loads``: per phase the largest axial load factor A_x [g] of the body that
+    flies in it (full vehicle; nose section alone after the jettison; nose section under the
+    drogue, then under the main), ``null`` for a phase not reached; under a canopy also the
+    canopy's own share (``canopy_peak_ax_g``; the rest is the nose body's drag)."""
+    total, canopy = _peaks(fl, lane)
+    out = {}
+    for ph, start in PHASE_START.items():
+        flown = start is None or np.isfinite(fl.ev_t[start][lane])
+        d = {"body": "full vehicle" if ph == PH_FULL else "nose section",
+             "peak_ax_g": total[ph] if flown else None}
+        if ph in canopy:
+            d["canopy_peak_ax_g"] = canopy[ph] if flown else None
+        out[PHASE_NAMES[ph]] = d
     return out
 
 
@@ -165,6 +192,7 @@ def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: 
         "touchdown": ({"t_s": td["t_s"], "speed_fps": td["velocity_fps"], "speed_mps": td["velocity_mps"],
                        "downrange_ft": u.m_to_ft(td["downrange_m"])} if td else None),
         "opening_load": opening,
+        "loads": phase_loads(fl, lane),
         "criteria": crit,
         "late_command_s": float(fl.late_commands_s[lane]),
         "fault": False,          # the closed loop reports node faults here (nrv fly)
@@ -185,8 +213,6 @@ def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: 
 
 
 def _hardware_dict(hw) -> dict:
-    from dataclasses import asdict
-    from nrv_timers.core import HardwareModel
     return asdict(hw if hw is not None else HardwareModel())
 
 

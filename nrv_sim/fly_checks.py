@@ -77,7 +77,7 @@ def resolve_paths(args, cwd=None) -> None:
 def check_design(path, mission, gamma0_deg=None) -> dict:
     """The design file by the design loader's rules, against the mission's data, and its entry
     angle by the one rule (nrv_sim.config.check_entry_angle)."""
-    from nrv_design.designfile import load_design
+    from nrv_sim.designfile import load_design
     from .config import check_entry_angle
     p = Path(path)
     if p.is_dir():

@@ -119,7 +119,7 @@ def test_bad_step_tables_one_line(tmp_path, text, words):
 
 @pytest.fixture(scope="module")
 def small_search(mission):
-    from nrv_design.certify import search_worst_case
+    from nrv_design.search import search_worst_case
     d = Design(-27.57, 2.55, 8.19)
     a = search_worst_case(mission, d, size=60, seed=3, refine_iters=1, refine_top=1)
     b = search_worst_case(mission, d, size=60, seed=3, refine_iters=1, refine_top=1)
@@ -137,7 +137,7 @@ def test_search_is_deterministic(small_search):
 
 
 def test_worst_case_csv_reproduces_with_the_cli(small_search, tmp_path):
-    from nrv_design.certify import export_tables
+    from nrv_design.search import export_tables
     res = export_tables(small_search[0], tmp_path)
     for s in ("max", "min"):
         ex = getattr(res, s)
@@ -152,7 +152,7 @@ def test_worst_case_csv_reproduces_with_the_cli(small_search, tmp_path):
 
 def test_search_refines_an_injected_history(mission):
     """seeds_histories: the caller's candidate is flown and refined; the answer is never worse."""
-    from nrv_design.certify import search_worst_case
+    from nrv_design.search import search_worst_case
     seed = RideThreshold(armed=([1.5], [0.0, 1.0]), sep=((), [1.0]))
     q_seed = _q(fly(mission, seed, **DECOMP))
     r = search_worst_case(mission, Design(-27.57, 2.55, 8.19), sense="min", size=40, seed=1, refine_iters=1,
@@ -175,7 +175,7 @@ def test_certify_cli_errors(tmp_path):
 def test_certify_cli_design_file_json_and_tables(tmp_path, mission):
     """--design FILE (nrv-design/1) with --json and --out: the schema, the design read from the
     file, both step tables written."""
-    from nrv_design.designfile import write_design
+    from nrv_sim.designfile import write_design
     doc = {"schema": "nrv-design/1", "timer": {"threshold_g": 35.0, "t_sep_s": 3.42, "t_cd_s": 7.79},
            "gamma0_deg": -27.73, "G": 2.05e6,
            "predicted": {"q_max_psf": 2237.7, "q_min_psf": 588.0, "q_max_pa": u.psf_to_pa(2237.7),
@@ -196,7 +196,7 @@ def test_certify_cli_design_file_json_and_tables(tmp_path, mission):
 def test_search_with_corners(mission):
     """Corners (here density +/-10 %, threshold +/-1 g): lanes draw vertices, the best candidates are
     swept over every vertex; the worst case names its vertex and widens the nominal range."""
-    from nrv_design.certify import cli_args, search_worst_case
+    from nrv_design.search import cli_args, search_worst_case
     d = Design(-27.57, 2.55, 8.19)
     r = search_worst_case(mission, d, size=60, seed=4, refine_iters=1, corners={"density": 0.1, "threshold_g": 1.0})
     assert set(r.min.corner) == {"density", "threshold_g"} and set(r.max.corner) == {"density", "threshold_g"}

@@ -41,7 +41,7 @@ class Fly:
         self.tag = uuid.uuid4().hex
         self.log = tmp / "logs"
         self.bag = tmp / "bag"
-        argv = [sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--rate-factor", str(rate),
+        argv = [sys.executable, "-m", "nrv.cli", "fly", "--json", "--rate-factor", str(rate),
                 "--log-dir", str(self.log), *args]
         argv += ["--bag", str(self.bag)] if record else ["--no-record"]
         if run_name:
@@ -117,9 +117,9 @@ def same_flight_as_offline(s):
 
 def salvageable(bag: Path, tmp: Path) -> int:
     """`nrv salvage` recovers the bag; returns the number of vehicle states recovered."""
-    from nrv_sim.bagio import check
+    from nrv_bag.bagio import check
     out = tmp / "salvaged"
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "salvage", str(bag), "--out", str(out)], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "salvage", str(bag), "--out", str(out)], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     rep = check(out)
@@ -271,7 +271,7 @@ def test_same_run_name_second_refused(tmp_path, ros_domain_id):
     bag_env = {"ROS_DOMAIN_ID": str((ros_domain_id % 100) + 101)}   # another domain (102..201)
     a = Fly(tmp_path, rate=RATE)
     a.wait_log("start: timer settings")
-    argv = [sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--bag", str(a.bag), "--log-dir", str(tmp_path / "b")]
+    argv = [sys.executable, "-m", "nrv.cli", "fly", "--json", "--bag", str(a.bag), "--log-dir", str(tmp_path / "b")]
     r = subprocess.run(argv, cwd=ROOT, env={**tagged_env(a.tag), **bag_env}, capture_output=True, text=True, timeout=120)
     assert r.returncode == 5 and "bag" in r.stderr and "refused" in r.stderr, r.stderr[-3000:]
     assert a.finish() == 0, a.err[-3000:]

@@ -171,8 +171,8 @@ import os  # noqa: E402
 BAG = ROOT / "bags" / "default_flight"
 #: the commands' entry points, run in-process (fast; the checks come before any work or node);
 #: "nrv-subprocess" runs `nrv` as its own process (replay may re-execute itself for ROS)
-COMMANDS = {"sim": "nrv_sim.cli", "nrv": "nrv_sim.nrv_cli", "mc": "nrv_sim.montecarlo",
-            "buildup": "nrv_sim.aero_buildup", "figures": "nrv_sim.figures", "nrv-subprocess": None}
+COMMANDS = {"sim": "nrv_sim.tools.cli", "nrv": "nrv.cli", "mc": "nrv_sim.montecarlo",
+            "buildup": "nrv_sim.tools.buildup", "figures": "nrv_sim.tools.figures", "nrv-subprocess": None}
 
 
 def _mission(tmp: Path, old: str, new: str) -> str:
@@ -215,7 +215,7 @@ def _flipped_bag(tmp):
 
 
 def _foreign_bag(tmp):
-    from nrv_sim.bagio import BagWriter
+    from nrv_bag.bagio import BagWriter
     with BagWriter(tmp / "foreign") as w:
         w.add_topic("/nrv/vehicle_state", "std_msgs/msg/String")
         w.write("/nrv/vehicle_state", b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", 1)
@@ -342,7 +342,7 @@ def _snapshot(d: Path) -> dict:
 def _run(cmd, argv, cwd, monkeypatch, capsys):
     """(exit status, stdout, stderr) of one command run in ``cwd``."""
     if COMMANDS[cmd] is None:
-        r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", *argv], capture_output=True, text=True,
+        r = subprocess.run([sys.executable, "-m", "nrv.cli", *argv], capture_output=True, text=True,
                            cwd=cwd, timeout=60, env={**os.environ, "PYTHONPATH": str(ROOT)})
         err = "\n".join(ln for ln in r.stderr.splitlines() if "RTPS_TRANSPORT_SHM" not in ln)  # DDS noise
         return r.returncode, r.stdout, err

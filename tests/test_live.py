@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from live_tools import finish_js_client, free_port, never_reading_client, node_missing, start_js_client
-from nrv_sim.analyze import Flight
-from nrv_sim.bagio import BagReader
+from nrv_sim.tools.analyze import Flight
+from nrv_bag.bagio import BagReader
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "default_flight"
@@ -33,7 +33,7 @@ needs_node = pytest.mark.skipif(node_missing() is not None, reason=node_missing(
 
 
 def _fly(tmp: Path, port: int, *extra: str, env: dict | None = None) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--json", "--live", "--live-port",
+    return subprocess.Popen([sys.executable, "-m", "nrv.cli", "fly", "--json", "--live", "--live-port",
                              str(port), "--bag", str(tmp / "bag"), "--log-dir", str(tmp / "logs"), *extra],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
@@ -147,7 +147,7 @@ def test_replay_live_real_foxglove_client(tmp_path):
     port = free_port()
     out = tmp_path / "client.json"
     client = start_js_client(f"ws://127.0.0.1:{port}", out)
-    p = subprocess.Popen([sys.executable, "-m", "nrv_sim.replay", str(BAG), "--rate", "40", "--start-paused",
+    p = subprocess.Popen([sys.executable, "-m", "nrv_sim.ros.replay", str(BAG), "--rate", "40", "--start-paused",
                           "--live", "--live-port", str(port)], cwd=ROOT, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     # paused until the client is subscribed to every channel (SIGUSR1 resumes)
@@ -229,7 +229,7 @@ def test_never_reading_client_costs_the_server_nothing():
     call blocks (the per-client queue drops its oldest), the CPU cost stays that of logging,
     nothing runs afterwards, and stopping does not hang the caller."""
     import resource
-    from nrv_sim.live_server import LiveServer
+    from nrv_sim.ros.live_server import LiveServer
     r = BagReader(BAG)
     msgs = list(r.messages(topics=["/clock", "/nrv/vehicle_state"])) * 2
     s = LiveServer(port=0, start=False, backlog=1000)
@@ -289,11 +289,11 @@ def _one_line_exit_2(r: subprocess.CompletedProcess, *words: str) -> None:
 
 @pytest.mark.parametrize("port,word", [("70000", "0..65535"), ("abc", "not a port"), ("-1", "not a port")])
 def test_bad_live_port_one_line(port, word):
-    for argv in (["-m", "nrv_sim.nrv_cli", "fly", "--live", "--live-port", port],
-                 ["-m", "nrv_sim.nrv_cli", "replay", str(BAG), "--live", "--live-port", port]):
+    for argv in (["-m", "nrv.cli", "fly", "--live", "--live-port", port],
+                 ["-m", "nrv.cli", "replay", str(BAG), "--live", "--live-port", port]):
         r = subprocess.run([sys.executable, *argv], cwd=ROOT, capture_output=True, text=True, timeout=60)
         _one_line_exit_2(r, "--live-port", word)
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.live_node", "--port", port], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "nrv_sim.ros.live_node", "--port", port], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     _one_line_exit_2(r, "--port", word)
 
@@ -303,12 +303,12 @@ def test_port_in_use_one_line():
         s.bind(("127.0.0.1", 0))
         s.listen(1)
         port = str(s.getsockname()[1])
-        for argv in (["-m", "nrv_sim.nrv_cli", "fly", "--live", "--live-port", port],
-                     ["-m", "nrv_sim.nrv_cli", "replay", str(BAG), "--live", "--live-port", port],
-                     ["-m", "nrv_sim.live_node", "--port", port]):
+        for argv in (["-m", "nrv.cli", "fly", "--live", "--live-port", port],
+                     ["-m", "nrv.cli", "replay", str(BAG), "--live", "--live-port", port],
+                     ["-m", "nrv_sim.ros.live_node", "--port", port]):
             r = subprocess.run([sys.executable, *argv], cwd=ROOT, capture_output=True, text=True, timeout=60)
             _one_line_exit_2(r, "port in use", port)
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "fly", "--live", "--live-host", "no.such.host.invalid"],
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "fly", "--live", "--live-host", "no.such.host.invalid"],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)
     _one_line_exit_2(r, "--live-host")
 
@@ -317,8 +317,8 @@ def test_foxglove_layout_refers_to_real_topics_and_fields():
     """docs/foxglove/nrv_layout.json: every plotted path is a contract topic's field (from the
     installed .msg definitions, as the live server advertises them) or an output of its script."""
     import re
-    from nrv_sim.analysis_topics import TOPICS
-    from nrv_sim.bagio import msg_definition_text
+    from nrv_ros.topics import TOPICS
+    from nrv_bag.bagio import msg_definition_text
     lay = json.loads((ROOT / "docs" / "foxglove" / "nrv_layout.json").read_text())
     script = lay["userNodes"]["nrv_units"]["sourceCode"]
     out_topic = re.search(r'output = "([^"]+)"', script).group(1)

@@ -147,6 +147,7 @@ def test_bad_input_is_one_line_error(m, capsys):
         ocp.solve_inner_ocp(m, DECOMP, "sideways")
     with pytest.raises(InputError):
         ocp.solve_inner_ocp(m, DECOMP, "min", corners={"densty": 0.1})
-    assert ocp.main(["--t-sep-s", "-1", "--sense", "min"]) == 2
+    from nrv_design.tools.ocp_cli import main as ocp_main
+    assert ocp_main(["--t-sep-s", "-1", "--sense", "min"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "t_sep_s" in err[0]

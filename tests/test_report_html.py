@@ -23,7 +23,7 @@ BAG = ROOT / "bags" / "default_flight"
 @pytest.fixture(scope="module")
 def report(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("html") / "rep"
-    r = subprocess.run([sys.executable, "-m", "nrv_sim.nrv_cli", "analyze", str(BAG), str(BAG), "--out", str(out)],
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "analyze", str(BAG), str(BAG), "--out", str(out)],
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "report.html" in r.stdout

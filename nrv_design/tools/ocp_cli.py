@@ -1,0 +1,63 @@
+"""``python -m nrv_design.tools.ocp_cli``: the optimal-control inner problems (nrv_design.ocp) as
+a command: q_max / q_min at a design, step-table CSVs of the optimal histories, JSON."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from nrv_sim import units as u
+from nrv_sim.errors import InputError
+
+from nrv_design import ocp as _ocp
+from nrv_design.core import Design
+from nrv_design.ocp import _summary, solve_inner_ocp, write_step_csv
+
+
+def main(argv=None) -> int:
+    import json
+    from nrv_sim.config import DEFAULT_MISSION, load_mission
+    from nrv_sim.errors import run_cli
+    from nrv_ros.args import ArgumentParser
+
+    ap = ArgumentParser(prog="python -m nrv_design.tools.ocp_cli", description=_ocp.__doc__.splitlines()[0])
+    ap.add_argument("--mission", default=str(DEFAULT_MISSION))
+    ap.add_argument("--gamma0-deg", type=float, default=-27.55)
+    ap.add_argument("--t-sep-s", type=float, default=2.5)
+    ap.add_argument("--t-cd-s", type=float, default=8.14)
+    ap.add_argument("--threshold-g", type=float, default=35.0)
+    ap.add_argument("--sense", choices=("max", "min", "both"), default="both")
+    ap.add_argument("--density-unc", type=float, default=0.0)
+    ap.add_argument("--mass-unc", type=float, default=0.0)
+    ap.add_argument("--v0-unc-fps", type=float, default=0.0)
+    ap.add_argument("--gamma0-unc-deg", type=float, default=0.0)
+    ap.add_argument("--clock-ppm", type=float, default=0.0)
+    ap.add_argument("--threshold-unc-g", type=float, default=0.0)
+    ap.add_argument("--smooth-compare", action="store_true", help="also solve on smooth B-spline tables and re-fly")
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--csv-out", default=None, help="directory for ocp_q_max.csv / ocp_q_min.csv (step tables)")
+
+    def run(a):
+        m = load_mission(a.mission)
+        d = Design(a.gamma0_deg, a.t_sep_s, a.t_cd_s, a.threshold_g)
+        unc = {"density": a.density_unc, "mass": a.mass_unc, "v0": u.fps_to_mps(a.v0_unc_fps),
+               "gamma0": a.gamma0_unc_deg, "clock_ppm": a.clock_ppm, "threshold_g": a.threshold_unc_g}
+        unc = {k: v for k, v in unc.items() if v}
+        senses = ("max", "min") if a.sense == "both" else (a.sense,)
+        if a.csv_out and not Path(a.csv_out).is_dir():
+            raise InputError(None, "--csv-out", a.csv_out, "not a directory")
+        out = {s: solve_inner_ocp(m, d, s, corners=unc, smooth_compare=a.smooth_compare) for s in senses}
+        if a.csv_out:
+            dd = Path(a.csv_out)
+            for s, r in out.items():
+                write_step_csv(dd / f"ocp_q_{s}.csv", r)
+        if a.json:
+            print(json.dumps({"schema": "nrv-ocp-result/1", **{s: r.as_dict() for s, r in out.items()}}, indent=1))
+        else:
+            for r in out.values():
+                print(_summary(r))
+        return 0
+
+    return run_cli(run, ap.parse_args(argv), prog="nrv_design.tools.ocp_cli")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,444 @@
+"""ROS 2 recorder node: every project topic + /clock into a rosbag2 (Jazzy) MCAP bag.
+
+``ros2 run nrv_sim recorder --bag bags/NAME`` or
+``python -m nrv_sim.ros.recorder_node --bag bags/NAME [--topics T ...] [--design FILE]
+[--attach FILE ...] [--mission FILE]``
+
+- Subscribes with ``raw=True`` (the CDR bytes exactly as rclpy receives them; nothing is
+  deserialised) to the contract topics of docs/ros_interfaces.md with QoS matching the
+  publishers (keep_all reliable for /clock and the state stream, so nothing is dropped;
+  transient_local for the latched topics), plus any other ``/nrv/...`` topic that
+  appears (heartbeats), with QoS adapted to the publishers' offers.
+- log_time: the *sim time the sample is about*. For stamped messages (every project
+  message whose first field is a std_msgs/Header, and /clock itself) that is the stamp,
+  read straight from the CDR bytes; for the rest (timer settings, heartbeats) the node's
+  sim clock at receipt (use_sim_time). Rationale: under sim time, "receipt time" is the
+  last /clock sample the recorder happened to have processed, which depends on thread
+  scheduling; the stamp is exact and deterministic, so replay reproduces the original
+  sim-time sequence. publish_time = the stamp as well.
+- Written with :class:`nrv_bag.bagio.BagWriter` (zstd chunks; the chunk in progress is
+  closed every ``--flush-interval`` s, so a SIGKILL loses at most that much: run
+  ``nrv salvage BAG``). Attachments: the mission file set (mission, vehicle, aero
+  tables, chute) and ``--design`` / ``--attach`` files. Metadata records ``nrv_run``
+  (run name, code version, config/data hashes, attachment hashes, start time) and, on
+  close, ``nrv_counts`` (messages per topic).
+- SIGINT / SIGTERM: drain what DDS already delivered, finalise the bag, print the counts.
+- An existing non-empty bag directory is never overwritten (one line, exit 2).
+- Heartbeat ``/nrv/heartbeat/recorder`` with ``ready`` once subscribed (the simulator's
+  readiness handshake, ``wait_for_recorder``); ``exit`` when it stops on purpose.
+- Exit status: 0 the bag is complete: it holds every state and clock sample the recorded
+  flight summary announces (with ``--exit-when-complete``, what ``nrv fly``, the launch file and
+  the README use: a summary is required; without it, a recording with no summary is not
+  judged); 1 incomplete (samples missing: the start was missed or the stream was cut; or,
+  with ``--exit-when-complete``, no summary was recorded) or a DDS error; 2 bad input / the
+  bag exists.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import hashlib
+import importlib
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from rclpy.node import Node
+
+from nrv_ros import common as rc
+from nrv_ros.common import T_STATE as STATE_TOPIC, T_SUMMARY as SUMMARY_TOPIC  # noqa: E402
+from nrv_ros.topics import (HEARTBEAT_PREFIX, PROJECT_PREFIX, TOPICS,
+                                     stamp_ns)
+from nrv_bag.bagio import BagError, BagWriter, normalize_type_name
+from nrv_sim.errors import USER_ERRORS, InputError
+
+RECORDER_VERSION = "1.0"
+_MEDIA = {".yaml": "application/yaml", ".yml": "application/yaml", ".json": "application/json",
+          ".csv": "text/csv", ".txt": "text/plain", ".md": "text/markdown"}
+
+
+def media_type(path: Path) -> str:
+    return _MEDIA.get(path.suffix.lower(), "application/octet-stream")
+
+
+def mission_files(mission_path: str | os.PathLike | None) -> tuple[dict, dict]:
+    """({attachment name: (media, bytes)}, {key: value} for nrv_run) of a mission file set."""
+    from nrv_sim.config import DEFAULT_MISSION, load_mission
+    mission = load_mission(mission_path or DEFAULT_MISSION)
+    mp = Path(mission.path)
+    import yaml
+    doc = yaml.safe_load(mp.read_text(encoding="utf-8"))
+    files = {"mission": mp}
+    for k, rel in (doc.get("files") or {}).items():
+        p = Path(rel)
+        files[k] = p if p.is_absolute() else mp.parent / p
+    att, meta = {}, {"mission_file": str(mp), "data_hash": mission.data_hash()}
+    for role, p in files.items():
+        data = p.read_bytes()
+        name = f"config/{p.name}"
+        att[name] = (media_type(p), data)
+        meta[f"config.{role}"] = name
+    for k, v in mission.hashes().items():
+        meta[f"hash.{k}"] = v
+    return att, meta
+
+
+def _import_type(type_name: str):
+    pkg, ns, name = normalize_type_name(type_name).split("/")
+    try:
+        return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+    except (ImportError, AttributeError):
+        raise BagError(type_name, "unknown message type (package not built/sourced?)") from None
+
+
+_rclpy_qos = rc.rclpy_qos     # (the name replay and the test fakes import)
+
+
+def _offer_dict(qos) -> dict:
+    """A publisher's offered rclpy QoSProfile as a bagio QoS dict."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+    return {
+        "history": "keep_all" if qos.history == HistoryPolicy.KEEP_ALL else "keep_last",
+        "depth": int(qos.depth),
+        "reliability": ("best_effort" if qos.reliability == ReliabilityPolicy.BEST_EFFORT
+                        else "reliable"),
+        "durability": ("transient_local" if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                       else "volatile"),
+    }
+
+
+class Recorder(Node):
+    """The recorder node writing into one BagWriter: subscriptions created up front (the
+    contract's topics, :data:`nrv_ros.common.TOPICS`), others discovered; a heartbeat
+    ``/nrv/heartbeat/recorder`` that says ``ready`` once every subscription exists (the
+    simulator's readiness handshake, ``wait_for_recorder``)."""
+
+    def __init__(self, writer: BagWriter, topics: list[str] | None, discover: bool, run_name: str = ""):
+        from rclpy.parameter import Parameter
+        super().__init__("nrv_recorder", parameter_overrides=[
+            Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        self.node = self
+        self.writer = writer
+        self._subs = {}
+        self._stamped: dict[str, bool] = {}
+        self._lock = threading.Lock()
+        self.last_msg_wall = time.monotonic()
+        self.last_stream_wall = self.last_msg_wall
+        self.last_log_ns = 0
+        self.stopping = False
+        self.write_errors = 0
+        self.expected: dict[str, int] | None = None
+        self.first_msg_wall: float | None = None
+        self.only = set(topics) if topics else None
+        for name, (typ, qos, stamped) in TOPICS.items():
+            if self.only is None or name in self.only:
+                self._subscribe(name, typ, qos, stamped)
+        self.discover = discover
+        if discover:
+            from rclpy.clock import Clock, ClockType
+            self.node.create_timer(0.5, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._discover()
+        self.run_name = run_name
+        self.hb = rc.Heartbeat(self, "recorder", info=lambda: "ready" + (f" run={self.run_name}" if self.run_name else ""))
+
+    def _subscribe(self, name: str, typ: str, qos: dict, stamped: bool, offered=None) -> None:
+        cls = _import_type(typ)
+        self.writer.add_topic(name, typ, offered if offered else qos)
+        self._stamped[name] = stamped
+        cb = self._make_callback(name, stamped)
+        self._subs[name] = self.node.create_subscription(cls, name, cb, _rclpy_qos(qos), raw=True)
+
+    def _expect_from_summary(self, data: bytes) -> None:
+        """The flight summary (the simulator's last message) says how many states and clock
+        samples were published: the recorder is complete once it has them all."""
+        import json
+        from rclpy.serialization import deserialize_message
+        try:
+            from nrv_msgs.msg import FlightSummary
+            ros = json.loads(deserialize_message(data, FlightSummary).json).get("ros") or {}
+            n = int(ros["states_published"])
+        except Exception:  # noqa: BLE001 - a summary without the count: nothing to wait for
+            return
+        self.expected = {t: n for t in (STATE_TOPIC, rc.T_CLOCK) if t in self._subs}
+
+    def complete(self) -> bool:
+        """True once the summary arrived and every state / clock sample it announced is written."""
+        if self.expected is None:
+            return False
+        counts = self.writer.counts
+        return all(counts.get(t, 0) >= n for t, n in self.expected.items())
+
+    DRAIN_MAX = 200   # messages taken per executor callback (see cb)
+
+    def _make_callback(self, topic: str, stamped: bool):
+        write = self.writer.write
+        clock = self.node.get_clock()
+        stream = topic in (STATE_TOPIC, rc.T_CLOCK)
+
+        def one(data: bytes) -> bool:
+            if topic == SUMMARY_TOPIC:
+                self._expect_from_summary(data)
+            t = stamp_ns(data) if stamped else None
+            if t is None:
+                t = clock.now().nanoseconds or self.last_log_ns
+            try:
+                write(topic, data, t, t)
+            except ValueError:  # writer closed under us (shutdown race)
+                self.write_errors += 1
+                return False
+            self.last_log_ns = t
+            now = time.monotonic()
+            self.last_msg_wall = now
+            if stream:
+                self.last_stream_wall = now
+            if self.first_msg_wall is None:
+                self.first_msg_wall = now
+            return True
+
+        def cb(data: bytes) -> None:
+            """Write this message, then take the ones already queued on the same subscription
+            directly (same order; avoids the executor's per-callback cost, which caps rclpy
+            near a few thousand messages/s)."""
+            if self.stopping and self.writer.closed:
+                return
+            if not one(data):
+                return
+            sub = self._subs.get(topic)
+            if sub is None:
+                return
+            h = sub.handle
+            for _ in range(self.DRAIN_MAX):
+                try:
+                    with h:
+                        got = h.take_message(sub.msg_type, True)
+                except Exception:  # noqa: BLE001 - internal API differs: the executor delivers the rest
+                    return
+                if got is None or not one(got[0] if isinstance(got, tuple) else got):
+                    return
+        return cb
+
+    def _discover(self) -> None:
+        try:
+            names = self.node.get_topic_names_and_types()
+        except Exception:  # noqa: BLE001 - context going down
+            return
+        for name, types in names:
+            if name in self._subs or not name.startswith(PROJECT_PREFIX) or len(types) != 1:
+                continue
+            if name == HEARTBEAT_PREFIX + "recorder":      # our own (the handshake), not flight data
+                continue
+            if self.only is not None and name not in self.only:
+                continue
+            typ = types[0]
+            try:
+                infos = self.node.get_publishers_info_by_topic(name)
+            except Exception:  # noqa: BLE001
+                infos = []
+            offers = [_offer_dict(i.qos_profile) for i in infos]
+            if not offers:
+                continue
+            qos = {"history": "keep_last", "depth": max(o["depth"] for o in offers) or 10,
+                   "reliability": ("reliable" if all(o["reliability"] == "reliable" for o in offers)
+                                   else "best_effort"),
+                   "durability": ("transient_local" if all(o["durability"] == "transient_local"
+                                                           for o in offers) else "volatile")}
+            stamped = typ.startswith("nrv_msgs/") and not name.startswith(HEARTBEAT_PREFIX)
+            try:
+                self._subscribe(name, typ, qos, stamped, offered=offers)
+                self.node.get_logger().info(f"recording {name} [{typ}]")
+            except (BagError, ValueError) as err:
+                self.node.get_logger().warning(f"not recording {name}: {err}")
+                self._subs[name] = None
+
+
+def _make_executor():
+    # SingleThreadedExecutor by default: rclpy 7.1.6's experimental EventsExecutor was
+    # seen to spin without ever running the raw callbacks here (and starving the main
+    # thread); opt in with NRV_RECORDER_EXECUTOR=events.
+    if os.environ.get("NRV_RECORDER_EXECUTOR", "single") != "events":
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    except Exception:  # noqa: BLE001 - fall back to the standard executor
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--bag", default=None, help="bag directory to create (default bags/nrv_<UTC time>); "
+                    "never overwritten")
+    ap.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
+                    help="record only these topics (default: every project topic + /clock)")
+    ap.add_argument("--mission", default=None, help="mission file whose file set is embedded "
+                    "(default: nrv_sim/data/mission_nrv.yaml)")
+    ap.add_argument("--design", default=None, metavar="FILE", help="design file to embed (attachment design/<name>)")
+    ap.add_argument("--attach", nargs="+", default=[], metavar="FILE", help="more files to embed")
+    ap.add_argument("--run-name", default=None, help="run name stored in the bag (default: the bag's name)")
+    ap.add_argument("--flush-interval", type=float, default=1.0,
+                    help="close the chunk in progress every S wall seconds (bounds SIGKILL loss; default 1)")
+    ap.add_argument("--fsync", action="store_true", help="fsync every chunk (survives power loss)")
+    ap.add_argument("--no-discover", action="store_true", help="do not add other /nrv/ topics as they appear")
+    ap.add_argument("--exit-when-complete", action="store_true",
+                    help="finish by itself once the flight summary arrived and every state and clock sample it "
+                         "announces is recorded (what nrv fly uses)")
+
+
+def _attachments(args) -> tuple[dict, dict]:
+    att, meta = mission_files(args.mission)
+    for role, files in (("design", [args.design] if args.design else []), ("files", args.attach)):
+        for f in files:
+            p = Path(f)
+            try:
+                data = p.read_bytes()
+            except OSError as err:
+                raise InputError(p, None, None, f"cannot read: {err.strerror or err}") from None
+            name = f"{role}/{p.name}"
+            att[name] = (media_type(p), data)
+            if role == "design":
+                meta["design"] = name
+                meta["design_file"] = str(p)
+    for name, (_m, data) in att.items():
+        meta[f"sha256.{name}"] = hashlib.sha256(data).hexdigest()
+    return att, meta
+
+
+def run(args) -> int:
+    from nrv_sim.flight import code_version
+    bag = Path(args.bag) if args.bag else Path("bags") / _dt.datetime.now(
+        _dt.timezone.utc).strftime("nrv_%Y%m%dT%H%M%SZ")
+    if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):
+        raise BagError(bag, "exists; a bag is never overwritten (choose another --bag)")
+    if not args.flush_interval > 0:
+        raise InputError(None, "--flush-interval", args.flush_interval, "must be > 0")
+    att, meta = _attachments(args)
+    run_name = args.run_name or bag.resolve().name
+    meta.update({"run_name": run_name, "code_version": code_version(),
+                 "recorder": f"nrv_sim.ros.recorder_node/{RECORDER_VERSION}",
+                 "started_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                 "log_time": "sim time: header.stamp (Clock: its value); unstamped: sim clock at receipt"})
+    custom = {"run_name": run_name, "code_version": meta["code_version"], "data_hash": meta["data_hash"]}
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    stop = threading.Event()
+    rc.die_with_parent()
+    rc.default_ros_env()
+    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+    writer = BagWriter(bag, attachments=att, metadata={"nrv_run": meta}, custom_data=custom,
+                       fsync=args.fsync)
+    signals = []
+
+    def on_signal(signum, _frame):
+        signals.append(signum)
+        if len(signals) > 1:  # second signal: stop draining at once
+            rec.last_msg_wall = 0.0
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    rec = None
+    executor = _make_executor()
+    spin_error = []
+    complete = False
+    try:
+        rec = Recorder(writer, args.topics, not args.no_discover, run_name)
+        executor.add_node(rec.node)
+
+        def spin():
+            try:
+                executor.spin()
+            except Exception as err:  # noqa: BLE001 - reported below
+                if not stop.is_set():
+                    spin_error.append(err)
+                    stop.set()
+
+        th = threading.Thread(target=spin, name="recorder-spin", daemon=True)
+        th.start()
+        print(f"recorder: recording {len(rec._subs)} topics to {bag} "
+              f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})", flush=True)
+        last_flush = time.monotonic()
+        while not stop.wait(0.05):
+            now = time.monotonic()
+            if now - last_flush >= args.flush_interval:
+                writer.flush()
+                last_flush = now
+            if args.exit_when_complete and rec.complete():
+                print("recorder: the flight summary arrived and every state it announced is recorded", flush=True)
+                break
+            if args.exit_when_complete and rec.expected is not None and now - rec.last_stream_wall > 5.0:
+                break      # the summary is here, the stream has ended, and samples are missing
+        # drain: keep taking what DDS delivers: until the summary's counts are complete (while
+        # messages keep coming), or else until 0.3 s of silence (max 5 s)
+        t_stop = time.monotonic()
+        while len(signals) < 2 and th.is_alive() and not rec.complete():
+            quiet = time.monotonic() - rec.last_msg_wall
+            if rec.expected is None and (quiet > 0.3 or time.monotonic() - t_stop > 5.0):
+                break
+            if rec.expected is not None and time.monotonic() - rec.last_stream_wall > 5.0:
+                print(f"recorder: WARNING: incomplete: expected {rec.expected}, have "
+                      f"{ {t: writer.counts.get(t, 0) for t in rec.expected} }", file=sys.stderr, flush=True)
+                break
+            time.sleep(0.05)
+        complete = rec.complete()
+        rec.hb.goodbye()
+        rec.stopping = True
+        try:
+            executor.shutdown(timeout_sec=1.0)
+        except Exception:  # noqa: BLE001
+            pass
+        rclpy.try_shutdown()
+        th.join(timeout=2.0)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        counts = writer.counts
+        if not writer.closed:
+            try:
+                writer.add_metadata("nrv_counts", {t: str(n) for t, n in counts.items()})
+            except ValueError:
+                pass
+            writer.close()
+        rclpy.try_shutdown()
+    for t, n in counts.items():
+        print(f"recorder: {t}: {n}", flush=True)
+    span = (rec.last_msg_wall - rec.first_msg_wall) if rec is not None and rec.first_msg_wall is not None else 0.0
+    rate = f", {sum(counts.values()) / span:,.0f} msgs/s while recording ({span:.2f} s wall)" if span > 0 else ""
+    print(f"recorder: {sum(counts.values())} messages in {bag}{rate}", flush=True)
+    if spin_error:
+        print(f"recorder: error: {spin_error[0]}", file=sys.stderr)
+        return 1
+    # incomplete: the summary is in and samples are missing, or (recording a flight,
+    # --exit-when-complete) the flight's summary never came
+    if not complete and (rec is None or SUMMARY_TOPIC in rec._subs) and (
+            args.exit_when_complete or (rec is not None and rec.expected is not None)):
+        if rec is None or rec.expected is None:
+            why = "no flight summary was recorded (the flight did not end while recording)"
+        else:
+            why = (f"the flight summary announces {rec.expected}, the bag has "
+                   f"{ {t: counts.get(t, 0) for t in rec.expected} } (the recording missed part of the flight)")
+        print(f"recorder: INCOMPLETE bag {bag}: {why}", file=sys.stderr, flush=True)
+        return 1
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="recorder", description=__doc__.split("\n\n")[0])
+    add_arguments(ap)
+    # ros2 run passes --ros-args ...; ignore them
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--ros-args" in argv:
+        argv = argv[:argv.index("--ros-args")]
+    args = ap.parse_args(argv)
+    try:
+        return run(args)
+    except USER_ERRORS as err:
+        print(f"recorder: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
