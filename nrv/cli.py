@@ -195,8 +195,11 @@ def add_fly_parser(sub):
     add_flight_options(fp)
     fp.add_argument("--design", default=None, metavar="FILE", help="design file for the design node (default: the mission's "
                     "timer settings, or --threshold-g/--t-sep-s/--t-cd-s)")
-    fp.add_argument("--optimize", action="store_true", help="run the optimiser first (the default run of "
-                    "python -m nrv_design.optimize, ~7 s; writes out/design.json) and fly its design")
+    fp.add_argument("--optimize", action="store_true", help="run the optimiser first (python -m nrv_design.optimize "
+                    "--method M; writes out/design.json) and fly its design")
+    fp.add_argument("--optimize-method", choices=("certified", "paper"), default="certified",
+                    help="the optimiser's method for --optimize (default certified: minutes; paper: the paper's "
+                         "decomposition, then certified, ~1 min)")
     fp.add_argument("--force", action="store_true", help="let the design node push a design whose predicted worst case fails")
     fp.add_argument("--rate-factor", type=float, default=0.0, help="pacing: 0 = as fast as possible (default), 1 = real time")
     fp.add_argument("--lockstep-dt-s", type=float, default=0.0, help="full lockstep with this frame (e.g. 0.001); default event-driven")
@@ -234,7 +237,7 @@ def cmd_fly(args) -> int:
     if args.optimize:
         from nrv_design.optimize import design_file_for
         print("nrv fly: running the optimiser (python -m nrv_design.optimize) ...", file=sys.stderr, flush=True)
-        args.design = design_file_for(args.mission, REPO / "out" / "design.json")
+        args.design = design_file_for(args.mission, REPO / "out" / "design.json", method=args.optimize_method)
         print(f"nrv fly: design {args.design}", file=sys.stderr, flush=True)
     if not workspace_built():
         raise InputError(None, "ros2_ws/install", None, "the ROS 2 workspace is not built: run `make setup`")

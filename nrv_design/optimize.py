@@ -8,7 +8,6 @@ file (out/design.json). ``--json`` prints a machine-readable result (docs/design
 """
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import math
 import os
@@ -606,10 +605,10 @@ def _t2(inner):
     return table2(inner)
 
 
-def design_file_for(mission_path=None, out="out/design.json") -> str:
-    """Run the default optimisation (exactly ``python -m nrv_design.optimize --quiet``) and return
-    the path of the design file it wrote (what the design node pushes with ``--optimize``)."""
-    argv = ["--quiet", "--out", str(out)] + (["--mission", str(mission_path)] if mission_path else [])
+def design_file_for(mission_path=None, out="out/design.json", method="certified") -> str:
+    """Run the optimisation (exactly ``python -m nrv_design.optimize --quiet --method METHOD``) and
+    return the path of the design file it wrote (what ``nrv fly --optimize`` flies)."""
+    argv = ["--quiet", "--method", method, "--out", str(out)] + (["--mission", str(mission_path)] if mission_path else [])
     args = build_parser().parse_args(argv)
     _check(args)
     return str(run(args, Progress(enabled=False))["path"])

@@ -223,9 +223,10 @@ def test_design_node_refuses_forged_prediction(tmp_path):
 def test_nrv_fly_optimize_flies_the_optimisers_design(tmp_path):
     """nrv fly --optimize: the optimiser's design (out/design.json) is pushed and flown; its
     predicted worst case fails the 800 psf floor with our tables, so it is refused without --force."""
-    r, s, tag = nrv_fly("--optimize", "--stop", "chute")
+    r, s, tag = nrv_fly("--optimize", "--optimize-method", "paper", "--stop", "chute")
     assert r.returncode == 3 and "REFUSED" in r.stderr, r.stderr[-2000:]
-    r, s, tag = nrv_fly("--optimize", "--force", "--stop", "chute")
+    # the file the optimiser wrote, pushed with --force (the optimiser is not run twice)
+    r, s, tag = nrv_fly("--design", str(ROOT / "out" / "design.json"), "--force", "--stop", "chute")
     assert r.returncode == 0, r.stderr[-3000:]
     design = json.loads((ROOT / "out" / "design.json").read_text())
     assert s["settings"]["t_sep_s"] == pytest.approx(design["timer"]["t_sep_s"], abs=1e-12)

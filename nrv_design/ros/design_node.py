@@ -52,8 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--aero-nose", default=None, metavar="CSV")
     ap.add_argument("--chute", default=None, metavar="YAML")
     ap.add_argument("--design", default=None, metavar="FILE", help="design file to push")
-    ap.add_argument("--optimize", action="store_true", help="run the optimiser (the default run of python -m nrv_design.optimize, "
-                    "~7 s) and push its design")
+    ap.add_argument("--optimize", action="store_true", help="run the optimiser (python -m nrv_design.optimize "
+                    "--method M) and push its design")
+    ap.add_argument("--optimize-method", choices=("certified", "paper"), default="certified",
+                    help="the optimiser's method for --optimize (default certified)")
     ap.add_argument("--optimize-out", default="out/design.json", metavar="FILE",
                     help="where --optimize writes its design file (default out/design.json)")
     ap.add_argument("--threshold-g", type=float, default=None)
@@ -151,11 +153,11 @@ def predict_corners(mission, settings: dict, gamma0_deg, tick_s: float) -> dict:
     return {"all_pass": all(c["all_pass"] for c in cases), "cases": cases}
 
 
-def run_optimizer(mission_path, out) -> str:
+def run_optimizer(mission_path, out, method="certified") -> str:
     """Run the default optimisation as its command does (``python -m nrv_design.optimize --quiet``,
     a child process: a node does not import a tool) and return the design file it wrote."""
     import subprocess
-    argv = [sys.executable, "-m", "nrv_design.optimize", "--quiet", "--out", str(out)]
+    argv = [sys.executable, "-m", "nrv_design.optimize", "--quiet", "--method", method, "--out", str(out)]
     argv += ["--mission", str(mission_path)] if mission_path else []
     r = subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     if r.returncode != 0:
@@ -175,7 +177,7 @@ def resolve(args):
     if args.design:
         s = load_design_settings(args.design, mission)
     elif args.optimize:
-        path = run_optimizer(args.mission, args.optimize_out)     # the default optimisation, as the CLI runs it
+        path = run_optimizer(args.mission, args.optimize_out, args.optimize_method)     # the default optimisation, as the CLI runs it
         print(f"design: the optimiser wrote {path}", file=sys.stderr, flush=True)
         s = load_design_settings(path, mission)
     else:
