@@ -12,7 +12,8 @@ import numpy as np
 
 from nrv_sim.history import BoundSelect, PhaseFraction, PiecewiseFraction, RideThreshold
 
-from nrv_design import designfile, worstcase
+from nrv_design import worstcase
+from nrv_sim import designfile
 from nrv_design.core import PAPER
 from nrv_design.history_ext import BangBang
 
