@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nrv_sim.history import CODES, MAX, MIN, NOM, BoundSelect, History, PiecewiseFraction, Sin2Poly  # noqa: F401
+from nrv_sim.history import CODES, MAX, MIN, NOM, BoundSelect, History, LaneBlocks, PiecewiseFraction, Sin2Poly  # noqa: F401
 
 
 class Stacked(History):
@@ -42,7 +42,14 @@ def _sel(a, sel):
 
 
 def stack(histories):
-    return histories[0] if len(histories) == 1 else Stacked(histories)
+    """One batched history, lane k = histories[k] (each a one-lane history). Rules that see the
+    flight (``wants_context``) are dispatched by :class:`nrv_sim.history.LaneBlocks`, which hands
+    each its lanes' context."""
+    if len(histories) == 1:
+        return histories[0]
+    if any(getattr(h, "wants_context", False) for h in histories):
+        return LaneBlocks(histories, [1] * len(histories))
+    return Stacked(histories)
 
 
 class BangBang(History):

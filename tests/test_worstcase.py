@@ -132,3 +132,13 @@ def test_adversary_parameters_are_flown_and_checked(m):
         worstcase.check_adversary({"density_scale": 7.0})
     with pytest.raises(InputError, match="unknown"):
         worstcase.check_adversary({"wind": 1.0})
+
+
+def test_refly_mixes_rules_that_see_the_flight_with_plain_histories(m):
+    """A riding rule (wants the flight's context) and plain histories in one re-flight batch
+    give the same q as each flown alone."""
+    hs = [BoundSelect("min", "max"), RideThreshold(armed=((1.8,), (0.0, 1.0)), sep=((), (1.0,)))]
+    both = worstcase.refly(m, PAPER, hs)
+    alone = [worstcase.refly(m, PAPER, [h])[0] for h in hs]
+    for b, a in zip(both, alone):
+        assert b["q_pa"] == pytest.approx(a["q_pa"], rel=1e-9)
