@@ -4,7 +4,6 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -19,9 +18,7 @@ def run(*args, timeout=60):
 
 
 def test_report_single_bag(tmp_path):
-    t0 = time.monotonic()
     r = run(BAG, "--out", tmp_path / "rep")
-    wall = time.monotonic() - t0
     assert r.returncode == 0, r.stderr
     md = (tmp_path / "rep" / "report.md").read_text()
     for png in ("timeseries.png", "timeseries_entry.png", "ca_flight_check.png", "deployment.png"):
@@ -33,7 +30,7 @@ def test_report_single_bag(tmp_path):
         assert s in md, s
     # the telemetry C_A reconstruction agrees with the simulator's C_A (same W, S)
     assert "| full vehicle | M/sqrt(Re per ft) |" in md and "100.0 %" in md
-    assert wall < 15  # bench/bench_analyze.py measures the < 5 s target on an idle machine
+    # speed: bench/bench_analyze.py measures the < 5 s target (no timed assertion on a shared machine)
 
 
 def test_two_bags_compared(tmp_path):
