@@ -134,10 +134,12 @@ def certification_candidates(m, design: Design, have: dict, args, progress=None)
         out["_ocp_results"] = r
         out["_ocp_s"] = time.perf_counter() - t0
     seeds = [h for per in list(have.values()) + [out.get("ocp", {})] for lst in per.values() for h, _, _ in lst]
+    from .search import DEFAULT_SIZE
+    kw = {"size": DEFAULT_SIZE if args.search_size is None else args.search_size}
     if progress:
-        progress(f"certification: independent worst-case search (size {args.search_size}, seed {args.search_seed})")
+        progress(f"certification: independent worst-case search (size {kw['size']}, seed {args.search_seed}, "
+                 f"{len(seeds)} seed histories)")
     t0 = time.perf_counter()
-    kw = {} if args.search_size is None else {"size": args.search_size}
     sr = search_worst_case(m, design, sense="both", seed=args.search_seed, corners=corners, seeds_histories=seeds, **kw)
     out["search"] = {s: [(build([sr.best(s)]), corner_adversary(getattr(sr, s).corner),
                           {"family": getattr(sr, s).family})] for s in ("max", "min")}
