@@ -57,6 +57,8 @@ from .history_ext import BangBang
 SCHEMA = "nrv-certify/1"
 FAMILIES = ("pwc", "bang", "smooth", "ride")
 DEFAULT_SIZE = 800
+#: candidates with more refinable coordinates than this are flown, not refined
+MAX_REFINE_COORDS = 60
 KP = KA = KS = 4                    # switch slots per phase in the sampled families
 TABLE_DT_S = 0.002                  # dense-output sampling of a worst case's step table
 ARM_LAG_S = 1e-5                    # a step table's jump at arming is written this long after it
@@ -582,7 +584,10 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
                 if not any(c is x for x in st):
                     st.append(c)
         st += [c for c in seeds if c.kind != "fixed"]
-        starts[s] = st
+        # a history with many switch times (an optimal-control answer on its grid) is flown as
+        # given but not refined coordinate by coordinate (the compass search would cost
+        # thousands of lanes per iteration)
+        starts[s] = [c for c in st if len(_coords(c)) <= MAX_REFINE_COORDS]
     refined = refine(pb, starts, refine_iters, progress)
     lap("refine")
     best, gains = {}, {}

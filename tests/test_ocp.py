@@ -151,3 +151,25 @@ def test_bad_input_is_one_line_error(m, capsys):
     assert ocp_main(["--t-sep-s", "-1", "--sense", "min"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "t_sep_s" in err[0]
+
+
+def test_search_does_not_beat_the_optimiser(m, r_min, r_max):
+    """Certification at the decomposition design: the independent search (small size here; the
+    full size runs in bench/bench_certify.py), seeded with the OCP optima, beats neither by more
+    than 0.1 % (a search result beyond that is a failure of the optimiser), and the certified
+    value (the more extreme) is what the design file would carry, re-flown."""
+    from nrv_design import certified as C
+    from nrv_design.search import build, search_worst_case
+    sr = search_worst_case(m, DECOMP, size=240, seed=3, seeds_histories=[r_max.history(), r_min.history()])
+    cands = {"ocp": {"max": [(r_max.history(), {}, {})], "min": [(r_min.history(), {}, {})]},
+             "search": {s: [(build([sr.best(s)]), {}, {})] for s in ("max", "min")},
+             "boundary": C.boundary_candidates()}
+    cert = C.certify_at(m, DECOMP, cands)
+    assert set(cert.margin_pct) == {"max", "min"}
+    assert not any(cert.optimiser_beaten.values()), cert.margin_pct
+    # the certified value is at least as extreme as every method's
+    for meth, per in cert.by_method.items():
+        assert cert.worst["max"].q_psf >= per["max"]["q_psf"] - 1e-9
+        assert cert.worst["min"].q_psf <= per["min"]["q_psf"] + 1e-9
+    # and beyond the paper structure and bang-bang by the known margins (docs/design.md)
+    assert cert.worst["min"].q_psf < 645.0 < 659.0 and cert.worst["max"].q_psf > 2585.0
