@@ -92,7 +92,7 @@ def check_design(path, mission, gamma0_deg=None) -> dict:
 
 def validate_fly_args(args) -> None:
     """Everything ``nrv fly`` takes, before any process starts. Raises InputError."""
-    from .cli import build_flight_inputs
+    from nrv_sim.options import build_flight_inputs
     from .outputs import check_output_dir
     resolve_paths(args)
     mission, _ = build_flight_inputs(args)
