@@ -136,6 +136,10 @@ def build_parser():
     ap.add_argument("--json", action="store_true", help="print the result as JSON (schema nrv-montecarlo/1)")
     ap.add_argument("--csv", default=None, metavar="PATH", help="write every sample (inputs and outcome) as CSV")
     ap.add_argument("--plot", default=None, metavar="PATH", help="write a PNG: q at deployment histogram and q-h scatter with the window")
+    # --- campaign (issue 14): chunked runs on Dask, nrv_sim/campaign -------------------------
+    from .campaign import cli as campaign_cli
+    campaign_cli.add_options(ap)
+    # --- end campaign -------------------------------------------------------------------------
     return ap
 
 
@@ -198,6 +202,10 @@ def run(args) -> int:
     from .flight import code_version
     from .outputs import Outputs
     _check(args)
+    # --- campaign (issue 14) ---
+    from .campaign import cli as campaign_cli
+    campaign_cli.check(args, DEFAULTS)
+    # --- end campaign ---
     out = Outputs()          # outputs checked before any work, committed together at the end
     csv_tmp = out.add(args.csv, "--csv") if args.csv is not None else None
     plot_tmp = out.add(args.plot, "--plot", suffix=".png") if args.plot is not None else None
@@ -209,6 +217,16 @@ def run(args) -> int:
     if sig["threshold_sigma_g"] > s["threshold_g"] / 6:
         raise InputError(None, "--threshold-sigma-g", sig["threshold_sigma_g"],
                          f"must be <= a sixth of the threshold ({s['threshold_g'] / 6:g} g)")
+    # --- campaign (issue 14): same checks above, then the chunked run; same --json keys -------
+    if campaign_cli.wanted(args):
+        with out:
+            doc = campaign_cli.run(args, mission, s, sig, SIGMA_MAX, plot_tmp=plot_tmp)
+        doc = {"schema": "nrv-montecarlo/1", **doc,
+               "provenance": {"code_version": code_version(), "hashes": mission.hashes(), "data_hash": mission.data_hash(),
+                              "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}}
+        print(json.dumps(doc, indent=2) if args.json else report(doc))
+        return 0
+    # --- end campaign ---
     t0 = time.perf_counter()
     try:
         x, fl = fly_dispersed(mission, args.n, args.seed, sig, threshold_g=s["threshold_g"], t_sep_s=s["t_sep_s"],

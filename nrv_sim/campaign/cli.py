@@ -1,0 +1,191 @@
+"""The campaign options of ``python -m nrv_sim.montecarlo`` (tool layer: progress bar, plot).
+
+``add_options(parser)`` adds them; ``wanted(args)`` says whether the run is a campaign (any of
+the options given); ``check(args)`` refuses bad values before any work; ``run(...)`` runs the
+Monte Carlo or the subset simulation on the chosen runner and returns the ``--json`` document
+(the in-memory Monte Carlo's keys, plus ``campaign`` and ``dispersions``).
+"""
+from __future__ import annotations
+
+import math
+import re
+import sys
+import time
+
+import numpy as np
+
+from ..errors import InputError
+from . import dispersions as dsp
+from . import mc
+
+DEFAULT_CHUNK = 20_000
+MAX_WORKERS = 256
+_SCHED_RE = re.compile(r"^(tcp|tls|inproc|ws|wss|ucx)://[^\s/]+(:\d{1,5})?/?$")
+
+
+def add_options(ap):
+    g = ap.add_argument_group("campaigns (chunks on Dask; any of these options makes the run a campaign)")
+    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the chunks on an existing Dask cluster (a `dask scheduler` and its workers)")
+    g.add_argument("--workers", type=int, default=None, help="workers of the embedded LocalCluster (default: the cores)")
+    g.add_argument("--no-cluster", action="store_true", help="run the chunks in this process (no Dask)")
+    g.add_argument("--chunk-size", type=int, default=None,
+                   help=f"flights per chunk, a multiple of {mc.BLOCK} (default {DEFAULT_CHUNK}, or N rounded up)")
+    g.add_argument("--parquet", default=None, metavar="DIR",
+                   help="write every flight (inputs and outcome) as Parquet, one file per chunk, in DIR")
+    g.add_argument("--resume", action="store_true", help="continue the campaign in --parquet DIR from its chunk files")
+    g.add_argument("--method", choices=("mc", "subset"), default=None,
+                   help="mc: plain Monte Carlo of N flights (default); subset: subset simulation "
+                        "(Au & Beck 2001) per criterion, N flights per level")
+    g.add_argument("--dispersions", default=None, metavar="YAML",
+                   help="dispersion model file (nrv-dispersions/1; default nrv_sim/data/dispersions_nrv.yaml)")
+    g.add_argument("--progress", action="store_true", help="progress bar on stderr even when it is not a terminal")
+
+
+def wanted(args) -> bool:
+    return any(getattr(args, k, None) not in (None, False) for k in
+               ("scheduler", "workers", "no_cluster", "chunk_size", "parquet", "resume", "method", "dispersions"))
+
+
+def check(args, defaults: dict):
+    """Campaign options, before any work (InputError naming the option)."""
+    if not wanted(args):
+        return
+    if args.csv is not None:
+        raise InputError(None, "--csv", args.csv, "not with a campaign: per-flight results go to --parquet DIR")
+    if args.scheduler is not None and not _SCHED_RE.match(args.scheduler):
+        raise InputError(None, "--scheduler", args.scheduler, "must be a Dask address like tcp://127.0.0.1:8786")
+    if sum([args.scheduler is not None, args.workers is not None, bool(args.no_cluster)]) > 1:
+        raise InputError(None, "--scheduler/--workers/--no-cluster", None, "give at most one of them")
+    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
+        raise InputError(None, "--workers", args.workers, f"must be within 1..{MAX_WORKERS}")
+    if args.chunk_size is not None and (args.chunk_size < mc.BLOCK or args.chunk_size % mc.BLOCK
+                                        or args.chunk_size > 1_000_000):
+        raise InputError(None, "--chunk-size", args.chunk_size,
+                         f"must be a multiple of {mc.BLOCK} within {mc.BLOCK}..1000000")
+    if args.resume and args.parquet is None:
+        raise InputError(None, "--resume", None, "needs --parquet DIR (the chunk files to continue from)")
+    if (args.method or "mc") == "subset":
+        if args.parquet is not None:
+            raise InputError(None, "--parquet", args.parquet, "not with --method subset (plain Monte Carlo only)")
+        if args.n < 100:
+            raise InputError(None, "--n", args.n, "must be >= 100 with --method subset (flights per level)")
+    if args.dispersions is not None:
+        changed = [k for k, v in defaults.items() if getattr(args, k) != v]
+        if changed:
+            raise InputError(None, "--" + changed[0].replace("_", "-"), getattr(args, changed[0]),
+                             "give the sigmas in the --dispersions file or as options, not both")
+    if args.parquet is not None:
+        from ..outputs import check_output_dir
+        check_output_dir(args.parquet, "--parquet")
+
+
+def _progress(args, total):
+    from tqdm import tqdm
+    return tqdm(total=total, unit="flight", unit_scale=True, file=sys.stderr, dynamic_ncols=True,
+                disable=False if args.progress else None, desc="flights", smoothing=0.1)
+
+
+def model_of(args, sig: dict, sigma_max: dict) -> dict:
+    if args.dispersions is not None:
+        return dsp.load_model(args.dispersions, sigma_max)
+    return dsp.with_sigmas(dsp.load_model(None, sigma_max), sig)
+
+
+def run(args, mission, settings: dict, sig: dict, sigma_max: dict, plot_tmp=None) -> dict:
+    from .runner import runner
+    model = model_of(args, sig, sigma_max)
+    method = args.method or "mc"
+    chunk = args.chunk_size or (min(DEFAULT_CHUNK, -(-args.n // mc.BLOCK) * mc.BLOCK) if method == "mc" else 2000)
+    sets = {k: float(settings[k]) for k in ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg")}
+    spec = mc.Spec(mission, sets, model, args.n, args.seed, chunk, to_touchdown=args.to_touchdown,
+                   parquet_dir=args.parquet, resume=bool(args.resume))
+    if args.parquet is not None:
+        prepare = mc.prepare_dir(spec)
+    t0 = time.perf_counter()
+    with runner(args.scheduler, args.workers, args.no_cluster) as r:
+        t_ready = time.perf_counter()
+        if method == "mc":
+            with _progress(args, spec.n) as bar:
+                st, info = mc.run_campaign(spec, r, progress=bar.update)
+            res = mc.report_dict(spec, st)
+            flights = st.n
+            conv = st.convergence()
+            sus = None
+        else:
+            res, flights, sus, st = _subset(args, spec, r)
+            conv = None
+            info = {"chunks": None, "chunks_resumed": 0}
+        wall = time.perf_counter() - t0
+        camp = {"method": method, "runner": r.name, "workers": r.workers, "chunk_size": chunk,
+                "block": mc.BLOCK, "flights": flights, "startup_s": t_ready - t0, **info,
+                "parquet": args.parquet, "digest": spec.digest()}
+    if args.parquet is not None:
+        camp["chunk_files_before"] = prepare
+    if sus is not None:
+        camp["subset"] = sus
+    doc = {"n": flights, "seed": args.seed, "settings": settings, "sigmas": dict(model["sigmas"]),
+           "ca": dsp.describe_ca(model), **res, "wall_s": wall, "trajectories_per_s": flights / wall if wall > 0 else 0.0,
+           "campaign": camp,
+           "dispersions": {"file": str(args.dispersions or dsp.DEFAULT_FILE), "model": model["ca"]["model"],
+                           "correlation": model["correlation"]}}
+    if plot_tmp is not None:
+        from .figure import convergence_figure
+        convergence_figure(mission, settings, doc, conv, st, plot_tmp)
+    return doc
+
+
+def _subset(args, spec, r):
+    """Subset simulation per criterion; level 0 (plain Monte Carlo of N flights) shared."""
+    from ..rare import subset_simulation
+    from .stats import CampaignStats
+    d = dsp.dim(spec.model)
+    crit = [k for k in mc.criteria_names(spec.to_touchdown) if k != "no_deployment"]
+    flown = [0]
+    bar = _progress(args, None)
+
+    def evaluate_all(U):
+        parts = [U[i:i + spec.chunk_size] for i in range(0, len(U), spec.chunk_size)]
+        out = [None] * len(parts)
+        for i, res in r.map(eval_chunk, [(spec, p) for p in parts]):
+            out[i] = res
+        flown[0] += len(U)
+        bar.update(len(U))
+        return {k: np.concatenate([o[k] for o in out]) for k in out[0]}
+
+    ss = np.random.SeedSequence(spec.seed)
+    s0, *s_crit = ss.spawn(1 + len(crit))
+    U0 = np.random.default_rng(s0).standard_normal((spec.n, d))
+    y0 = evaluate_all(U0)
+    st = CampaignStats(mc.criteria_names(spec.to_touchdown), mc.quantity_names(spec.to_touchdown))
+    from .. import units as u
+    vals = {"q_deploy_psf": u.pa_to_psf(y0["q_deploy_pa"]), "h_deploy_ft": u.m_to_ft(y0["h_deploy_m"])}
+    if spec.to_touchdown:
+        vals["touchdown_fps"] = u.mps_to_fps(y0["v_touchdown_mps"])
+    fails0 = {k: int((y0["m_" + k] > 0).sum()) if k != "no_deployment" else int((~y0["deployed"]).sum())
+              for k in mc.criteria_names(spec.to_touchdown)}
+    st.add_chunk(0, spec.n, fails0, vals)
+    res = mc.report_dict(spec, st)
+    sus = {}
+    for k, sk in zip(crit, s_crit):
+        out = subset_simulation(lambda U, k=k: evaluate_all(U)["m_" + k], d, spec.n, seed=int(sk.generate_state(1)[0]),
+                                first=(U0, y0["m_" + k]))
+        fp = res["failure_probability"][k]
+        fp.update({"method": "subset", "count": out["levels"][-1].get("count", fp["count"]), "p": out["p"],
+                   "ci95": out["ci95"], "cov": out["cov"], "flights": spec.n + out["flights"],
+                   "levels": len(out["levels"])})
+        sus[k] = {key: out[key] for key in ("p", "cov", "ci95", "flights", "n_per_level", "p0", "rho")}
+        sus[k]["levels"] = [{a: b for a, b in lv.items()} for lv in out["levels"]]
+    res["failure_probability"]["no_deployment"]["method"] = "mc (level 0: no continuous margin)"
+    bar.close()
+    return res, flown[0], sus, st
+
+
+def eval_chunk(job) -> dict:
+    """Task of subset simulation: fly the rows U of one chunk; margins and deployment values."""
+    spec, U = job
+    t = mc.fly_u(spec.mission, spec.settings, spec.model, U, spec.to_touchdown, spec.rtol)
+    m = mc.margins(spec.mission, t)
+    out = {"m_" + k: v for k, v in m.items()}
+    out.update({k: t[k] for k in ("deployed", "q_deploy_pa", "h_deploy_m") + (("v_touchdown_mps",) if spec.to_touchdown else ())})
+    return out

@@ -1,0 +1,113 @@
+"""Where the chunks run: in this process, on an embedded Dask LocalCluster, or on an existing
+Dask cluster (``tcp://HOST:PORT``). One interface, :meth:`Runner.map`, for every campaign (Monte
+Carlo chunks, subset-simulation batches, design-map grids): ``map(fn, items)`` yields
+``(index, result)`` as results arrive; ``fn(item)`` must be a pure, importable function, so a
+chunk lost with its worker simply runs again (Dask reschedules it) and the results do not
+depend on which worker ran what. Memory stays bounded: at most ``window`` tasks are in flight.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+from typing import Callable, Iterable, Iterator
+
+from ..errors import InputError
+
+
+class InProcess:
+    name = "in-process"
+    workers = 1
+
+    def map(self, fn: Callable, items: Iterable, window: int | None = None) -> Iterator:
+        for i, it in enumerate(items):
+            yield i, fn(it)
+
+    def close(self):
+        pass
+
+
+class DaskRunner:
+    """A dask.distributed client: embedded LocalCluster (loopback, no dashboard) or an existing one."""
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None, timeout_s: float = 60.0):
+        import dask
+        from distributed import Client, LocalCluster
+        self.cluster = None
+        # keep Dask's own config/temp files out of the user's home and the repository
+        dask.config.set({"distributed.worker.daemon": False, "distributed.admin.tick.limit": "30s",
+                         "distributed.scheduler.allowed-failures": 5})
+        try:
+            if scheduler:
+                self.client = Client(scheduler, timeout=timeout_s)
+                self.name = f"dask {scheduler}"
+            else:
+                n = workers or max(1, os.cpu_count() or 1)
+                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                            dashboard_address=None, silence_logs=40, memory_limit=0)
+                self.client = Client(self.cluster, timeout=timeout_s)
+                self.name = f"dask LocalCluster ({n} workers)"
+        except (OSError, TimeoutError) as e:
+            self.close()
+            raise InputError(None, "--scheduler" if scheduler else "--workers", scheduler or workers,
+                             f"cannot reach a Dask cluster ({' '.join(str(e).split())[:160]})") from None
+        self.workers = max(1, len(self.client.scheduler_info()["workers"]))
+
+    def map(self, fn: Callable, items: Iterable, window: int | None = None, key_prefix: str = "nrv-chunk") -> Iterator:
+        import secrets
+        from distributed import as_completed
+        items = list(items)
+        key_prefix = f"{key_prefix}-{secrets.token_hex(4)}"
+        window = window or max(2, 2 * self._nworkers())
+        futs = {}
+        ac = as_completed()
+        nxt = 0
+        try:
+            while nxt < len(items) and len(futs) < window:
+                f = self.client.submit(fn, items[nxt], key=f"{key_prefix}-{nxt}", pure=False, retries=2)
+                futs[f.key] = (nxt, f)
+                ac.add(f)
+                nxt += 1
+            for f in ac:
+                i, _ = futs.pop(f.key)
+                res = f.result()
+                f.release()
+                if nxt < len(items):
+                    g = self.client.submit(fn, items[nxt], key=f"{key_prefix}-{nxt}", pure=False, retries=2)
+                    futs[g.key] = (nxt, g)
+                    ac.add(g)
+                    nxt += 1
+                yield i, res
+        finally:
+            if futs:
+                with contextlib.suppress(Exception):
+                    self.client.cancel([f for _, f in futs.values()])
+
+    def _nworkers(self) -> int:
+        with contextlib.suppress(Exception):
+            return max(1, len(self.client.scheduler_info()["workers"]))
+        return self.workers
+
+    def close(self):
+        c, cl = getattr(self, "client", None), self.cluster
+        self.client, self.cluster = None, None
+        if c is not None:
+            with contextlib.suppress(Exception):
+                c.close(timeout=20)
+        if cl is not None:
+            with contextlib.suppress(Exception):
+                cl.close(timeout=20)
+
+
+def make_runner(scheduler: str | None = None, workers: int | None = None, no_cluster: bool = False):
+    if no_cluster:
+        return InProcess()
+    return DaskRunner(scheduler, workers)
+
+
+@contextlib.contextmanager
+def runner(scheduler=None, workers=None, no_cluster=False):
+    r = make_runner(scheduler, workers, no_cluster)
+    try:
+        yield r
+    finally:
+        r.close()
