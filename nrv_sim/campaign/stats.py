@@ -78,19 +78,27 @@ class Hist:
         self.counts += o.counts
         return self
 
-    def quantile(self, pct: float) -> float:
-        """Percentile (numpy's 'linear' rank (n-1) p) located in the histogram, linear within a bin."""
-        r = pct / 100.0 * (self.n - 1)
-        cum = np.cumsum(self.counts)
-        j = int(np.searchsorted(cum, r, side="right"))   # bin holding the order statistic of rank r
-        before = cum[j - 1] if j > 0 else 0
+    def _order_stat(self, k: int, cum) -> float:
+        """The k-th smallest value (0-based), to the bin width: its bin, evenly spaced inside it."""
+        j = int(np.searchsorted(cum, k, side="right"))
         if j == 0:
             return self.min
-        if j == self.nb + 1:
+        if j >= self.nb + 1:
             return self.max
-        lo = self.lo + (j - 1) * self.w
-        v = lo + self.w * (r - before + 0.5) / self.counts[j]
+        before = cum[j - 1]
+        v = self.lo + (j - 1) * self.w + self.w * (k - before + 0.5) / self.counts[j]
         return float(min(max(v, self.min), self.max))
+
+    def quantile(self, pct: float) -> float:
+        """Percentile with numpy's 'linear' rule (rank (n-1) p between two order statistics), the
+        order statistics located in the histogram: within one bin width of the exact value."""
+        r = pct / 100.0 * (self.n - 1)
+        k = int(math.floor(r))
+        cum = np.cumsum(self.counts)
+        a = self._order_stat(k, cum)
+        if r == k or k + 1 >= self.n:
+            return a
+        return a + (r - k) * (self._order_stat(k + 1, cum) - a)
 
     def summary(self) -> dict:
         """The in-memory Monte Carlo's statistics dict (same keys)."""
