@@ -9,7 +9,7 @@ same bit for bit (exact merge, :mod:`.stats`).
 
 Per-flight results can be written as one Parquet file per chunk (``chunk-000012.parquet``, written
 by the worker that flew it, atomically) in a directory that reads as one dataset
-(``pyarrow.dataset.dataset(DIR)``), with ``campaign.json`` naming the campaign; ``resume``
+(``pyarrow.dataset.dataset(DIR)``), with ``_campaign.json`` naming the campaign; ``resume``
 re-reads the chunk files already there instead of flying them again (same numbers). Pure
 module: no rclpy, no matplotlib.
 """
@@ -219,18 +219,18 @@ def _stats_from_dict(d: dict, criteria, quantities) -> CampaignStats:
 
 
 def prepare_dir(spec: Spec) -> int:
-    """Create/check the Parquet directory and its campaign.json; the number of chunk files there."""
+    """Create/check the Parquet directory and its _campaign.json; the number of chunk files there."""
     from ..outputs import check_output_dir, write_text
     d = check_output_dir(spec.parquet_dir, "--parquet")
-    man = d / "campaign.json"
+    man = d / "_campaign.json"
     have = [p for p in d.iterdir() if CHUNK_RE.match(p.name)] if d.is_dir() else []
     if spec.resume:
         if not man.is_file():
-            raise InputError(None, "--resume", str(d), "no campaign.json there: nothing to resume")
+            raise InputError(None, "--resume", str(d), "no _campaign.json there: nothing to resume")
         try:
             old = json.loads(man.read_text())
         except (OSError, ValueError):
-            raise InputError(None, "--resume", str(man), "unreadable campaign.json") from None
+            raise InputError(None, "--resume", str(man), "unreadable _campaign.json") from None
         if old.get("digest") != spec.digest():
             raise InputError(None, "--resume", str(d), "holds another campaign (design, dispersions, n, seed, "
                              "chunk size or mission differ)")
