@@ -224,7 +224,7 @@ def run(args) -> int:
         doc = {"schema": "nrv-montecarlo/1", **doc,
                "provenance": {"code_version": code_version(), "hashes": mission.hashes(), "data_hash": mission.data_hash(),
                               "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}}
-        print(json.dumps(doc, indent=2) if args.json else report(doc))
+        print(json.dumps(doc, indent=2) if args.json else report(doc) + campaign_cli.report_lines(doc))
         return 0
     # --- end campaign ---
     t0 = time.perf_counter()

@@ -254,3 +254,14 @@ def test_ca_only_campaign_stays_inside_the_c_a_extremes():
     h = st.h["q_deploy_psf"]
     assert h.n == 1000 and qmin * (1 - 1e-6) <= h.min and h.max <= qmax * (1 + 1e-6)
     assert h.max - h.min > 0.5 * (qmax - qmin)            # the band is really explored
+
+
+def test_design_map_in_chunks_is_the_one_batch_map():
+    from nrv_design.core import Design
+    from nrv_design.maps import grid_q
+    from nrv_sim.campaign.maps import grid_q_on
+    m = load_mission()
+    designs = [Design(-27.55, 2.5, t, 35.0) for t in (6.0, 8.14, 10.0)]
+    q, h = grid_q_on(InProcess(), m, designs, chunk=2)
+    q1, h1 = grid_q(m, designs)
+    assert q.shape == (3, 4) and np.allclose(q, q1, rtol=1e-9) and np.allclose(h, h1, rtol=1e-9)

@@ -135,6 +135,19 @@ def run(args, mission, settings: dict, sig: dict, sigma_max: dict, plot_tmp=None
     return doc
 
 
+def report_lines(doc: dict) -> str:
+    """The campaign's lines after the in-memory Monte Carlo's text report."""
+    c = doc["campaign"]
+    L = [f"campaign: {c['method']} on {c['runner']}, {c['flights']} flights"
+         + (f" in {c['chunks']} chunks of {c['chunk_size']}" if c.get("chunks") else "")
+         + (f" ({c['chunks_resumed']} read back from {c['parquet']})" if c.get("chunks_resumed") else "")
+         + f"; cluster start {c['startup_s']:.1f} s; quantiles to the histogram bin (q 0.5 psf, h 2 ft)"]
+    for k, v in (c.get("subset") or {}).items():
+        L.append(f"  subset simulation {k:<24} p {v['p']:.3g}  c.o.v. {v['cov']:.2f}  95 % [{v['ci95'][0]:.3g}, "
+                 f"{v['ci95'][1]:.3g}]  ({len(v['levels'])} levels)")
+    return "\n" + "\n".join(L)
+
+
 def _subset(args, spec, r):
     """Subset simulation per criterion; level 0 (plain Monte Carlo of N flights) shared."""
     from ..rare import subset_simulation
