@@ -74,8 +74,14 @@ def main(argv=None):
               + ("" if same is None else f"  same statistics as the first: {same}"), flush=True)
 
     if "nocluster" not in skip:
+        c0 = time.process_time()
         st, w = timed(spec, InProcess())
+        cpu = time.process_time() - c0
         record("no-cluster", st, w)
+        out["no-cluster"]["cpu_s"] = cpu
+        out["no-cluster"]["flights_per_cpu_s"] = a.n / cpu
+        print(f"{'':<22} {a.n / cpu:9.0f} flights per CPU second (the per-core rate, independent of other load)",
+              flush=True)
     for k in (1, 2):
         if f"local{k}" in skip:
             continue
