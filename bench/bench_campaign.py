@@ -36,8 +36,9 @@ def _port():
 def timed(spec, runner):
     from nrv_sim.campaign import mc
     t0 = time.perf_counter()
-    st, _ = mc.run_campaign(spec, runner)
+    st, info = mc.run_campaign(spec, runner)
     w = time.perf_counter() - t0
+    timed.info = info
     return st, w
 
 
@@ -68,9 +69,12 @@ def main(argv=None):
         same = None if ref is None else (s == ref)
         if ref is None:
             ref = s
+        fc = timed.info["flights_per_task_cpu_s"]
         out[name] = {"wall_s": wall, "startup_s": startup, "flights_per_s": a.n / wall, "same_statistics": same,
-                     "p_any": s["failure_probability"]["any"]["p"]}
-        print(f"{name:<22} {a.n / wall:9.0f} flights/s  ({wall:7.1f} s run, {startup:5.1f} s cluster start)"
+                     "p_any": s["failure_probability"]["any"]["p"], "flights_per_task_cpu_s": fc,
+                     "load_avg": os.getloadavg()[0]}
+        print(f"{name:<22} {a.n / wall:9.0f} flights/s  ({wall:7.1f} s run, {startup:5.1f} s cluster start; "
+              f"{fc:.0f} flights per task CPU second; load {os.getloadavg()[0]:.1f})"
               + ("" if same is None else f"  same statistics as the first: {same}"), flush=True)
 
     if "nocluster" not in skip:

@@ -184,7 +184,8 @@ def _subset(args, spec, r):
         out = subset_simulation(lambda U, k=k: evaluate_all(U)["m_" + k], d, spec.n, seed=int(sk.generate_state(1)[0]),
                                 first=(U0, y0["m_" + k]))
         fp = res["failure_probability"][k]
-        fp.update({"method": "subset", "count": out["levels"][-1].get("count", fp["count"]), "p": out["p"],
+        fp.update({"method": "subset", "count_level0": fp["count"], "count_last_level": out["levels"][-1].get("count"),
+                   "p": out["p"],
                    "ci95": out["ci95"], "cov": out["cov"], "flights": spec.n + out["flights"],
                    "levels": len(out["levels"])})
         sus[k] = {key: out[key] for key in ("p", "cov", "ci95", "flights", "n_per_level", "p0", "rho")}

@@ -50,7 +50,8 @@ def convergence_figure(mission, settings, doc, conv, st, path):
     ax.legend(fontsize=7)
     ax = axs[1]
     h = st.h["q_deploy_psf"]
-    group = max(1, int(round(10.0 / h.w)))
+    span = (h.max - h.min) if h.n > 1 else 100.0
+    group = max(1, int(round(max(span / 80.0, 5.0) / h.w)))     # ~80 bars over the occupied range
     inner = h.counts[1:-1]
     nb = len(inner) // group
     cnt = inner[:nb * group].reshape(nb, group).sum(axis=1)
@@ -64,7 +65,7 @@ def convergence_figure(mission, settings, doc, conv, st, path):
     qmin, qmax = certified_q_psf(mission, settings)
     ax.axvspan(qmin, qmax, color="g", alpha=0.08, label=f"C_A extremes [{qmin:.0f}, {qmax:.0f}] psf")
     ax.set_xlabel("q at chute deployment [psf]")
-    ax.set_ylabel("flights per 10 psf")
+    ax.set_ylabel(f"flights per {group * h.w:g} psf")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.suptitle(f"{doc['campaign']['method']} campaign, {doc['n']} flights ({doc['campaign']['runner']}): "

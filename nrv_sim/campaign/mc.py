@@ -189,7 +189,9 @@ def _read_parquet(path: Path, a: int, b: int) -> dict | None:
 def run_chunk(job) -> dict:
     """The task: (spec, chunk index) -> its statistics (a small dict). Pure: a re-run gives the
     same result; with resume, an existing chunk file is read instead of flown."""
+    import time
     spec, i = job
+    c0 = time.process_time()
     a, b = spec.chunk_range(i)
     t = None
     resumed = False
@@ -201,7 +203,8 @@ def run_chunk(job) -> dict:
         if spec.parquet_dir:
             _write_parquet(chunk_path(spec, i), t, a)
     st = chunk_stats(spec, i, t)
-    return {"index": i, "n": b - a, "resumed": resumed, "stats": _stats_to_dict(st)}
+    return {"index": i, "n": b - a, "resumed": resumed, "stats": _stats_to_dict(st),
+            "cpu_s": time.process_time() - c0}
 
 
 def _stats_to_dict(st: CampaignStats) -> dict:
@@ -247,13 +250,18 @@ def run_campaign(spec: Spec, runner, progress=None) -> tuple[CampaignStats, dict
     is called as chunks arrive (the CLI's progress bar)."""
     crit, qty = criteria_names(spec.to_touchdown), quantity_names(spec.to_touchdown)
     total = CampaignStats(crit, qty)
-    resumed = 0
+    resumed, cpu, flown = 0, 0.0, 0
     for _, r in runner.map(run_chunk, ((spec, i) for i in range(spec.n_chunks))):
         total.merge(_stats_from_dict(r["stats"], crit, qty))
         resumed += int(r["resumed"])
+        if not r["resumed"]:
+            cpu += r["cpu_s"]
+            flown += r["n"]
         if progress:
             progress(r["n"])
-    return total, {"chunks": spec.n_chunks, "chunks_resumed": resumed}
+    # the per-core rate: flights per CPU second inside the tasks (independent of other load)
+    return total, {"chunks": spec.n_chunks, "chunks_resumed": resumed, "task_cpu_s": cpu,
+                   "flights_per_task_cpu_s": flown / cpu if cpu > 0 else None}
 
 
 def report_dict(spec: Spec, st: CampaignStats) -> dict:
