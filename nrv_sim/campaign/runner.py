@@ -33,8 +33,8 @@ class DaskRunner:
         import dask
         from distributed import Client, LocalCluster
         self.cluster = None
-        # keep Dask's own config/temp files out of the user's home and the repository
-        dask.config.set({"distributed.worker.daemon": False, "distributed.admin.tick.limit": "30s",
+        # a loaded machine makes the event loop tick late: no warnings for that; a chunk may be retried
+        dask.config.set({"distributed.admin.tick.limit": "30s",
                          "distributed.scheduler.allowed-failures": 5})
         try:
             if scheduler:
@@ -42,8 +42,19 @@ class DaskRunner:
                 self.name = f"dask {scheduler}"
             else:
                 n = workers or max(1, os.cpu_count() or 1)
-                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                            dashboard_address=None, silence_logs=40, memory_limit=0)
+                # The worker processes start with SIGINT ignored (inherited through exec): a terminal's
+                # Ctrl-C reaches the whole process group, and only this client shall handle it (cancel,
+                # close the cluster, exit 130) instead of every worker printing a traceback.
+                import signal
+                import threading
+                main = threading.current_thread() is threading.main_thread()
+                old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+                try:
+                    self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                                dashboard_address=None, silence_logs=40, memory_limit=0)
+                finally:
+                    if main:
+                        signal.signal(signal.SIGINT, old)
                 self.client = Client(self.cluster, timeout=timeout_s)
                 self.name = f"dask LocalCluster ({n} workers)"
         except (OSError, TimeoutError) as e:
