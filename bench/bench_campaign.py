@@ -102,13 +102,18 @@ def main(argv=None):
         out["scaling_efficiency_1_to_2"] = eff
         print(f"scaling efficiency 1 -> 2 workers: {100 * eff:.0f} %", flush=True)
     if "external" not in skip:
+        import tempfile
+        from nrv_sim.campaign.runner import WORKER_DASK_CONFIG
         port = _port()
         addr = f"tcp://127.0.0.1:{port}"
+        cfg = tempfile.mkdtemp(prefix="nrv-dask-")
+        Path(cfg, "nrv.yaml").write_text(WORKER_DASK_CONFIG)
+        env = dict(os.environ, DASK_CONFIG=cfg)
         procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                                   "--port", str(port), "--no-dashboard"], cwd=ROOT,
+                                   "--port", str(port), "--no-dashboard"], cwd=ROOT, env=env,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
         procs += [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nthreads", "1",
-                                    "--host", "127.0.0.1", "--no-dashboard", "--memory-limit", "0"], cwd=ROOT,
+                                    "--host", "127.0.0.1", "--no-dashboard", "--memory-limit", "0"], cwd=ROOT, env=env,
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(2)]
         try:
             t0 = time.perf_counter()
@@ -131,6 +136,8 @@ def main(argv=None):
                     p.wait(timeout=30)
                 except subprocess.TimeoutExpired:
                     p.kill()
+            import shutil
+            shutil.rmtree(cfg, ignore_errors=True)
     if "subset" not in skip:
         from nrv_sim.campaign.cli import eval_chunk
         from nrv_sim.rare import subset_simulation

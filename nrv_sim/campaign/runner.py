@@ -34,7 +34,12 @@ class DaskRunner:
         from distributed import Client, LocalCluster
         self.cluster = None
         # a loaded machine makes the event loop tick late: no warnings for that; a chunk may be retried
-        dask.config.set({"distributed.admin.tick.limit": "30s",
+        # MALLOC_TRIM_THRESHOLD_ (Dask sets 65536 in its workers) also switches off glibc's dynamic mmap
+        # threshold: every large numpy temporary is then mmapped and faulted in again; measured 20 %
+        # slower flights (bench/bench_campaign.py). Unset for the embedded workers; see docs/campaigns.md
+        # for external ones (WORKER_DASK_CONFIG).
+        dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                         "distributed.admin.tick.limit": "30s",
                          "distributed.scheduler.allowed-failures": 5})
         try:
             if scheduler:
@@ -107,6 +112,14 @@ class DaskRunner:
         if cl is not None:
             with contextlib.suppress(Exception):
                 cl.close(timeout=20)
+
+
+#: Dask configuration for the project's external workers (a YAML file in a DASK_CONFIG directory)
+WORKER_DASK_CONFIG = """distributed:
+  nanny:
+    pre-spawn-environ:
+      MALLOC_TRIM_THRESHOLD_: null
+"""
 
 
 def make_runner(scheduler: str | None = None, workers: int | None = None, no_cluster: bool = False):
