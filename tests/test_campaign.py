@@ -188,8 +188,11 @@ def test_external_cluster_and_a_killed_worker_change_nothing(baseline, tmp_path)
 def test_resume_after_ctrl_c_gives_the_uninterrupted_result(baseline, tmp_path):
     out = tmp_path / "pq"
     args = ["--n", str(N), "--chunk-size", str(CHUNK), "--no-cluster", "--json", "--parquet", str(out)]
+    # as from a terminal: SIGINT at its default (a Dask client in this process may have left it ignored,
+    # and an ignored SIGINT is inherited through exec)
     p = subprocess.Popen([sys.executable, "-m", "nrv_sim.montecarlo", *args], cwd=ROOT, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+                         stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         t_end = time.monotonic() + 300
         while time.monotonic() < t_end and p.poll() is None and not list(out.glob("chunk-*.parquet")):
@@ -201,7 +204,7 @@ def test_resume_after_ctrl_c_gives_the_uninterrupted_result(baseline, tmp_path):
         if p.poll() is None:
             p.kill()
             p.wait(timeout=10)
-    assert p.returncode == 130 and "interrupted" in se and so == ""
+    assert p.returncode == 130 and "interrupted" in se and so == "", (p.returncode, se[-600:], so[-300:])
     done = sorted(out.glob("chunk-*.parquet"))
     assert 1 <= len(done) < N // CHUNK
     r = _cli(*args)

@@ -95,16 +95,28 @@ def model_of(args, sig: dict, sigma_max: dict) -> dict:
 def run(args, mission, settings: dict, sig: dict, sigma_max: dict, plot_tmp=None) -> dict:
     from .runner import runner
     model = model_of(args, sig, sigma_max)
+    if args.dispersions is not None:      # the CLI's sigma rules, for the file's sigmas
+        from .. import units as u
+        ms = model["sigmas"]
+        v0_fps = u.mps_to_fps(mission.initial.velocity_mps)
+        if ms["v0_sigma_fps"] > v0_fps / 6:
+            raise InputError(args.dispersions, "sigmas.v0_sigma_fps", ms["v0_sigma_fps"],
+                             f"must be <= a sixth of the entry speed ({v0_fps / 6:.0f} ft/s)")
+        if ms["threshold_sigma_g"] > settings["threshold_g"] / 6:
+            raise InputError(args.dispersions, "sigmas.threshold_sigma_g", ms["threshold_sigma_g"],
+                             f"must be <= a sixth of the threshold ({settings['threshold_g'] / 6:g} g)")
     method = args.method or "mc"
     chunk = args.chunk_size or (min(DEFAULT_CHUNK, -(-args.n // mc.BLOCK) * mc.BLOCK) if method == "mc" else 2000)
     sets = {k: float(settings[k]) for k in ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg")}
     spec = mc.Spec(mission, sets, model, args.n, args.seed, chunk, to_touchdown=args.to_touchdown,
                    parquet_dir=args.parquet, resume=bool(args.resume))
     if args.parquet is not None:
-        prepare = mc.prepare_dir(spec)
+        mc.check_dir(spec)                # refuse a wrong directory before starting a cluster
     t0 = time.perf_counter()
     with runner(args.scheduler, args.workers, args.no_cluster) as r:
         t_ready = time.perf_counter()
+        if args.parquet is not None:      # written once the cluster is up (nothing when it cannot start)
+            prepare = mc.prepare_dir(spec)
         if method == "mc":
             with _progress(args, spec.n) as bar:
                 st, info = mc.run_campaign(spec, r, progress=bar.update)

@@ -221,7 +221,12 @@ def _stats_from_dict(d: dict, criteria, quantities) -> CampaignStats:
     return st
 
 
-def prepare_dir(spec: Spec) -> int:
+def check_dir(spec: Spec) -> None:
+    """The checks of :func:`prepare_dir`, writing nothing (before the cluster starts)."""
+    prepare_dir(spec, write=False)
+
+
+def prepare_dir(spec: Spec, write: bool = True) -> int:
     """Create/check the Parquet directory and its _campaign.json; the number of chunk files there."""
     from ..outputs import check_output_dir, write_text
     d = check_output_dir(spec.parquet_dir, "--parquet")
@@ -240,6 +245,8 @@ def prepare_dir(spec: Spec) -> int:
         return len(have)
     if have or man.exists():
         raise InputError(None, "--parquet", str(d), "already holds a campaign (use --resume, or an empty directory)")
+    if not write:
+        return 0
     d.mkdir(exist_ok=True)
     write_text(man, json.dumps({"digest": spec.digest(), **spec.ident()}, indent=2) + "\n", "--parquet")
     return 0
