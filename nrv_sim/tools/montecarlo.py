@@ -36,6 +36,7 @@ from nrv_ros.args import ArgumentParser
 from nrv_sim.flight import code_version, make_timer
 from nrv_sim.history import Sin2Poly
 from nrv_sim.outputs import Outputs
+from nrv_sim.tools.campaign import cli as campaign_cli
 from nrv_sim.tools.cli import write_csv
 from nrv_timers.core import HardwareModel, SettingsError, TimerSettings, validate_settings
 
@@ -137,6 +138,7 @@ def build_parser():
     ap.add_argument("--json", action="store_true", help="print the result as JSON (schema nrv-montecarlo/1)")
     ap.add_argument("--csv", default=None, metavar="PATH", help="write every sample (inputs and outcome) as CSV")
     ap.add_argument("--plot", default=None, metavar="PATH", help="write a PNG: q at deployment histogram and q-h scatter with the window")
+    campaign_cli.add_options(ap)      # issue 14: chunked campaigns on Dask (nrv_sim/tools/campaign)
     return ap
 
 
@@ -190,6 +192,7 @@ def _check_timer(s):
 
 def run(args) -> int:
     _check(args)
+    campaign_cli.check(args, DEFAULTS)
     out = Outputs()          # outputs checked before any work, committed together at the end
     csv_tmp = out.add(args.csv, "--csv") if args.csv is not None else None
     plot_tmp = out.add(args.plot, "--plot", suffix=".png") if args.plot is not None else None
@@ -201,6 +204,14 @@ def run(args) -> int:
     if sig["threshold_sigma_g"] > s["threshold_g"] / 6:
         raise InputError(None, "--threshold-sigma-g", sig["threshold_sigma_g"],
                          f"must be <= a sixth of the threshold ({s['threshold_g'] / 6:g} g)")
+    if campaign_cli.wanted(args):     # the chunked run (same checks above; same --json keys)
+        with out:
+            doc = campaign_cli.run(args, mission, s, sig, SIGMA_MAX, plot_tmp=plot_tmp)
+        doc = {"schema": "nrv-montecarlo/1", **doc,
+               "provenance": {"code_version": code_version(), "hashes": mission.hashes(), "data_hash": mission.data_hash(),
+                              "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}}
+        print(json.dumps(doc, indent=2) if args.json else report(doc) + campaign_cli.report_lines(doc))
+        return 0
     t0 = time.perf_counter()
     try:
         x, fl = fly_dispersed(mission, args.n, args.seed, sig, threshold_g=s["threshold_g"], t_sep_s=s["t_sep_s"],
