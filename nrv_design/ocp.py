@@ -53,6 +53,7 @@ import casadi as ca
 import numpy as np
 
 from nrv_sim import units as u
+from nrv_sim.designfile import jsonable
 from nrv_sim.errors import InputError
 from nrv_sim.history import BoundSelect, History, PiecewiseFraction, Sin2Poly
 
@@ -122,21 +123,7 @@ class OcpResult:
         d = {k: v for k, v in asdict(self).items() if k not in ("w", "lam_x", "lam_g", "options")}
         d["t_s"] = [float(x) for x in self.t_s]
         d["ca_fraction"] = [float(x) for x in self.ca_fraction]
-        return _jsonable(d)
-
-
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, (np.floating, float)):
-        return float(v) if math.isfinite(v) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
+        return jsonable(d)
 
 
 # ----------------------------------------------------------------------------- the NLP

@@ -46,6 +46,7 @@ import numpy as np
 
 from nrv_sim import units as u
 from nrv_sim.batch import Flight
+from nrv_sim.designfile import jsonable
 from nrv_sim.errors import InputError, run_cli
 from nrv_sim.flight import code_version, make_timer
 from nrv_sim.history import (BoundSelect, LaneBlocks, PhaseFraction, PiecewiseFraction, RIDE_MARGIN_G, Sin2Poly,
@@ -471,24 +472,7 @@ class CertifyResult:
 
     def to_dict(self):
         d = {k: v for k, v in asdict(self).items()}
-        return _clean(d)
-
-
-def _clean(v):
-    if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _clean(v.tolist())
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        return v if math.isfinite(v) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    return v
+        return jsonable(d)
 
 
 # ----------------------------------------------------------------------------- the search

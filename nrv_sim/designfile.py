@@ -19,14 +19,16 @@ SCHEMA = "nrv-design/1"
 DEFAULT_PATH = Path("out/design.json")
 
 
-def _clean(v):
+def jsonable(v):
+    """A value as strict JSON takes it: numpy scalars and arrays to Python, non-finite floats to
+    None, keys to str (the one converter of the design file, the certification and OCP results)."""
     import numpy as np
     if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
+        return {str(k): jsonable(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
+        return [jsonable(x) for x in v]
     if isinstance(v, np.ndarray):
-        return _clean(v.tolist())
+        return jsonable(v.tolist())
     if isinstance(v, (np.floating, float)):
         v = float(v)
         return v if math.isfinite(v) else None
@@ -41,7 +43,7 @@ def write_design(doc: dict, path=DEFAULT_PATH) -> Path:
     """Write atomically (temp file in the same directory + fsync + rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(_clean(doc), indent=2, allow_nan=False) + "\n"
+    text = json.dumps(jsonable(doc), indent=2, allow_nan=False) + "\n"
     write_text(path, text)      # nrv_sim.outputs: temp file + fsync + rename, only over a regular file
     return path
 
