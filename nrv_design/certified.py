@@ -122,8 +122,8 @@ def certification_candidates(m, design: Design, have: dict, args, progress=None)
     from .nested_certified import ocp_adversary
     from .ocp import solve_both
     out = {}
-    unc = {"density": args.density_unc, "mass": args.mass_unc, "v0": u.fps_to_mps(args.v0_unc_fps),
-           "gamma0": args.gamma0_unc_deg, "clock_ppm": args.clock_ppm, "threshold_g": args.threshold_unc_g}
+    from nrv_design.outer import uncertainty_from_options
+    unc = uncertainty_from_options(args)
     corners = {k: v for k, v in unc.items() if v} or None
     if "ocp" not in have:
         if progress:

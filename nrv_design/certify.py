@@ -12,6 +12,7 @@ from nrv_sim.errors import InputError, run_cli
 from nrv_ros.args import ArgumentParser
 
 from nrv_design.core import Design
+from nrv_design.outer import uncertainty_from_options
 from nrv_design.search import *  # noqa: F401,F403 - the core's names, as before the split
 from nrv_design.search import DEFAULT_SIZE, FAMILIES, export_tables, format_report, search_worst_case
 
@@ -74,8 +75,7 @@ def cmd(args) -> int:
         raise InputError("command line", "--size", args.size, f"must be in [{len(FAMILIES)}, 1000000]")
     if args.refine_iters < 0 or args.refine_top < 1:
         raise InputError("command line", "--refine-iters/--refine-top", (args.refine_iters, args.refine_top), "must be >= 0 / >= 1")
-    unc = {"density": args.density_unc, "mass": args.mass_unc, "v0": u.fps_to_mps(args.v0_unc_fps),
-           "gamma0": args.gamma0_unc_deg, "clock_ppm": args.clock_ppm, "threshold_g": args.threshold_unc_g}
+    unc = uncertainty_from_options(args)
     for k, v in unc.items():
         if not (math.isfinite(v) and v >= 0):
             raise InputError("command line", k, v, "uncertainty must be finite and >= 0")

@@ -229,8 +229,8 @@ def solve_certified_design(m, args, progress):
     from .core import provenance as _provenance
     from .outer import OuterOptions
     from nrv_sim.designfile import SCHEMA
-    unc = {"density": args.density_unc, "mass": args.mass_unc, "v0": u.fps_to_mps(args.v0_unc_fps),
-           "gamma0": args.gamma0_unc_deg, "clock_ppm": args.clock_ppm, "threshold_g": args.threshold_unc_g}
+    from nrv_design.outer import uncertainty_from_options
+    unc = uncertainty_from_options(args)
     corners = {k: v for k, v in unc.items() if v} or None
     opt = OuterOptions(objective=args.objective, q_d_psf=args.q_d_psf, window_psf=tuple(args.window_psf),
                        gamma0_bounds_deg=tuple(args.gamma0_range_deg), t_cd_bounds_s=tuple(args.t_cd_range_s),

@@ -261,8 +261,8 @@ def _run_paper(args, m, progress):
     start = Design(args.gamma0_deg, args.t_sep_s, args.t_cd_s, args.threshold_g)
     iopt = InnerOptions(degree=args.degree, starts=args.starts, seed=args.seed, maxiter=args.inner_maxiter,
                         rtol=max(args.rtol, 1e-9) if args.rtol > 1e-8 else args.rtol)
-    unc = {"density": args.density_unc, "mass": args.mass_unc, "v0": u.fps_to_mps(args.v0_unc_fps),
-           "gamma0": args.gamma0_unc_deg, "clock_ppm": args.clock_ppm, "threshold_g": args.threshold_unc_g}
+    from nrv_design.outer import uncertainty_from_options
+    unc = uncertainty_from_options(args)
     oopt = OuterOptions(objective=args.objective, q_d_psf=args.q_d_psf, window_psf=tuple(args.window_psf),
                         gamma0_bounds_deg=tuple(args.gamma0_range_deg), t_cd_bounds_s=tuple(args.t_cd_range_s),
                         h_min_ft=args.h_min_ft, threshold_g=args.threshold_g, rtol=args.rtol,

@@ -68,6 +68,14 @@ class OuterResult:
     extra: dict = field(default_factory=dict)
 
 
+def uncertainty_from_options(args) -> dict:
+    """The uncertainty dict (see :func:`corners`) from the options every design command shares
+    (``--density-unc``, ``--mass-unc``, ``--v0-unc-fps``, ``--gamma0-unc-deg``, ``--clock-ppm``,
+    ``--threshold-unc-g``); zero entries included."""
+    return {"density": args.density_unc, "mass": args.mass_unc, "v0": u.fps_to_mps(args.v0_unc_fps),
+            "gamma0": args.gamma0_unc_deg, "clock_ppm": args.clock_ppm, "threshold_g": args.threshold_unc_g}
+
+
 def corners(unc: dict):
     """Uncertainty corners (lane multipliers): density, mass, V0 (m/s offset), gamma0 (deg offset),
     clock ppm, threshold offset g. Each switchable; corners = the +/- combinations of the enabled ones."""
