@@ -66,7 +66,7 @@ def test_exact_merge_is_order_independent():
 
 
 def test_default_dispersion_file_is_the_montecarlo_defaults_and_bad_files_are_one_line(tmp_path):
-    from nrv_sim.montecarlo import DEFAULTS, SIGMA_MAX
+    from nrv_sim.tools.montecarlo import DEFAULTS, SIGMA_MAX
     m = dsp.load_model(None, SIGMA_MAX)
     assert m["sigmas"] == DEFAULTS and m["ca"]["model"] == "per_segment" and "assumption" in m["sources"]["mass_sigma"]
     bad = tmp_path / "d.yaml"

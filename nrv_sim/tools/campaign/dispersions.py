@@ -17,7 +17,9 @@ from nrv_sim import units as u_
 from nrv_sim.errors import InputError
 
 FORMAT = "nrv-dispersions/1"
-DEFAULT_FILE = Path(__file__).resolve().parent.parent / "data" / "dispersions_nrv.yaml"
+from nrv_sim.config import DATA_DIR
+
+DEFAULT_FILE = DATA_DIR / "dispersions_nrv.yaml"
 #: the normal dispersions, in the order of the columns of u
 NORMALS = ("density_sigma", "mass_sigma", "v0_sigma_fps", "gamma0_sigma_deg", "clock_sigma_ppm", "threshold_sigma_g")
 CA_MODELS = ("per_segment", "per_flight", "correlated_in_time")
