@@ -18,9 +18,9 @@ import numpy as np
 
 from nrv_sim import units as u
 
-#: the paper's values (nrv_sim/calibrate.py: its four C_A cases at its design point)
+#: the paper's values (nrv_sim/paper.py: its four C_A cases at its design point)
 def _paper():
-    from nrv_sim.tools.calibrate import PAPER_CASES, PAPER_DEPLOY_ALTITUDE_FT, PAPER_DESIGN
+    from nrv_sim.paper import PAPER_CASES, PAPER_DEPLOY_ALTITUDE_FT, PAPER_DESIGN
     qs = [c[2] for c in PAPER_CASES]
     return {"q_min_psf": min(qs), "q_max_psf": max(qs), "deploy_altitude_ft": PAPER_DEPLOY_ALTITUDE_FT,
             **PAPER_DESIGN}
