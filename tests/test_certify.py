@@ -179,7 +179,8 @@ def test_certify_cli_design_file_json_and_tables(tmp_path, mission):
     doc = {"schema": "nrv-design/1", "timer": {"threshold_g": 35.0, "t_sep_s": 3.42, "t_cd_s": 7.79},
            "gamma0_deg": -27.73, "G": 2.05e6,
            "predicted": {"q_max_psf": 2237.7, "q_min_psf": 588.0, "q_max_pa": u.psf_to_pa(2237.7),
-                         "q_min_pa": u.psf_to_pa(588.0)},
+                         "q_min_pa": u.psf_to_pa(588.0), "h_deploy_q_max_m": 1300.0, "h_deploy_q_min_m": 900.0,
+                         "h_deploy_q_max_ft": u.m_to_ft(1300.0), "h_deploy_q_min_ft": u.m_to_ft(900.0)},
            "provenance": {"data_hash": mission.data_hash(), "hashes": mission.hashes()}}
     f = write_design(doc, tmp_path / "design.json")
     r = subprocess.run([sys.executable, "-m", "nrv_design.certify", "--design", str(f), "--size", "40", "--seed", "2",
