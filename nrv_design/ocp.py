@@ -55,6 +55,7 @@ import numpy as np
 from nrv_sim import units as u
 from nrv_sim.designfile import jsonable
 from nrv_sim.errors import InputError
+from nrv_sim.outputs import write_text
 from nrv_sim.history import BoundSelect, History, PiecewiseFraction, Sin2Poly
 
 from .core import Design, Q_REF_PA, fly
@@ -721,9 +722,7 @@ def write_step_csv(path, res: OcpResult, merge_tol=1e-12) -> Path:
              "t_s,ca_fraction"]
     for i in keep:
         lines.append(f"{float(t[i]):.17g},{min(max(float(f[i]), 0.0), 1.0):.17g}")
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(path)
+    write_text(path, "\n".join(lines) + "\n")      # nrv_sim.outputs: only over a regular file, atomically
     return path
 
 

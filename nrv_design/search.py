@@ -48,6 +48,7 @@ from nrv_sim import units as u
 from nrv_sim.batch import Flight
 from nrv_sim.designfile import jsonable
 from nrv_sim.errors import InputError, run_cli
+from nrv_sim.outputs import write_text
 from nrv_sim.flight import code_version, make_timer
 from nrv_sim.history import (BoundSelect, LaneBlocks, PhaseFraction, PiecewiseFraction, RIDE_MARGIN_G, Sin2Poly,
                              History)
@@ -682,18 +683,11 @@ def step_table(pb: Problem, c: Candidate, dt_s=TABLE_DT_S):
 
 
 def write_step_table(path, rows, header_comment=""):
-    """Write atomically (temp file + rename); consecutive equal t_s are the jumps."""
+    """Write atomically (nrv_sim.outputs); consecutive equal t_s are the jumps."""
     path = Path(path)
     text = "".join(f"# {line}\n" for line in header_comment.splitlines())
     text += "t_s,ca_fraction\n" + "".join(f"{x!r},{y!r}\n" for x, y in rows)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        tmp.write_text(text)
-        tmp.replace(path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise InputError(path, None, None, f"cannot write ({e.strerror})") from None
-    return path
+    return write_text(path, text)      # nrv_sim.outputs: only over a regular file, atomically
 
 
 def cli_args(design: Design, corner: dict):

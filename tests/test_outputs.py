@@ -179,8 +179,8 @@ def test_every_writer_uses_the_helper():
     """No private atomic-write copies left: os.replace / tempfile.mkstemp / Path.replace
     appear only in nrv_sim/outputs.py."""
     hits = []
-    for pkg in ("nrv_sim", "nrv_design", "nrv_timers"):
-        for f in (ROOT / pkg).glob("*.py"):
+    for pkg in ("nrv", "nrv_sim", "nrv_design", "nrv_timers", "nrv_ros"):   # nrv_bag: its own (imports nothing of ours)
+        for f in (ROOT / pkg).rglob("*.py"):
             if f.name == "outputs.py":
                 continue
             text = f.read_text()

@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 from nrv_sim.errors import InputError
+from nrv_sim.outputs import write_text
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -244,10 +245,8 @@ class LiveServer:
             return
         with self._file_lock:   # the SDK calls the listener from several threads: newest state last
             try:
-                tmp = self.status_file.with_name(self.status_file.name + f".{os.getpid()}.tmp")
-                tmp.write_text(json.dumps(self.status()), encoding="utf-8")
-                tmp.replace(self.status_file)
-            except OSError:
+                write_text(self.status_file, json.dumps(self.status()))   # nrv_sim.outputs, atomically
+            except (OSError, InputError):
                 pass   # a status file is a convenience; the server goes on
 
     def stop(self, timeout_s: float | None = None) -> bool:

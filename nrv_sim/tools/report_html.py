@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from nrv_sim import units as u
+from nrv_sim.outputs import write_text
 
 #: the paper's values (nrv_sim/paper.py: its four C_A cases at its design point)
 def _paper():
@@ -217,7 +218,5 @@ def write_html(md_lines: list[str], out: Path, flights) -> Path:
            f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head>\n<body>\n"
            f'<p>{" ".join(verdicts)}</p>\n{body}\n</body></html>\n')
     path = out / "report.html"
-    tmp = path.with_name("report.html.tmp")
-    tmp.write_text(doc, encoding="utf-8")
-    tmp.replace(path)
+    write_text(path, doc)       # nrv_sim.outputs: only over a regular file, atomically
     return path
