@@ -39,6 +39,7 @@ class Fly:
 
     def __init__(self, tmp: Path, *args, rate=RATE, record=True, run_name=None, env=None):
         self.tag = uuid.uuid4().hex
+        tmp.mkdir(parents=True, exist_ok=True)     # nrv fly never creates a missing parent of --bag
         self.log = tmp / "logs"
         self.bag = tmp / "bag"
         argv = [sys.executable, "-m", "nrv.cli", "fly", "--json", "--rate-factor", str(rate),
@@ -273,7 +274,9 @@ def test_same_run_name_second_refused(tmp_path, ros_domain_id):
     a.wait_log("start: timer settings")
     argv = [sys.executable, "-m", "nrv.cli", "fly", "--json", "--bag", str(a.bag), "--log-dir", str(tmp_path / "b")]
     r = subprocess.run(argv, cwd=ROOT, env={**tagged_env(a.tag), **bag_env}, capture_output=True, text=True, timeout=120)
-    assert r.returncode == 5 and "bag" in r.stderr and "refused" in r.stderr, r.stderr[-3000:]
+    # refused with the reason: before any node (exit 2, the bag exists) or by the bag's lock (exit 5)
+    assert r.returncode in (2, 5) and "bag" in r.stderr, r.stderr[-3000:]
+    assert ("refused" in r.stderr or "already exists" in r.stderr), r.stderr[-3000:]
     assert a.finish() == 0, a.err[-3000:]
     assert a.summary["bag_complete"] is True
     a.no_process_left()

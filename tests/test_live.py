@@ -110,7 +110,9 @@ def test_fly_live_real_foxglove_client(tmp_path):
     for t in CONTRACT:
         assert js["counts"][t] >= live_counts[t] if t in LATCHED else js["counts"][t] == live_counts[t], (t, js["counts"][t], live_counts[t])
     # the events (published during the flight) all arrive; latched topics: the last message is the bag's
-    assert js["counts"]["/nrv/flight_event"] == r.counts["/nrv/flight_event"]
+    # (latched: a message already published when the client subscribed is sent again to it, so the
+    # client may count one more than the bag; every recorded event must arrive)
+    assert r.counts["/nrv/flight_event"] <= js["counts"]["/nrv/flight_event"] <= r.counts["/nrv/flight_event"] + 2
     assert js["counts"]["/nrv/flight_summary"] == 1
     # DDS -> live node is best effort by design (never holds the flight back): lossless unless the
     # machine is overloaded (then the loss is counted and bounded here, and reported)

@@ -488,7 +488,7 @@ def bag_counts(bag):
 
 @needs_ros2
 def test_ros2_pkg_executables():
-    for pkg, exes in (("nrv_sim", {"recorder", "sim"}), ("nrv_timers", {"timers"}), ("nrv_design", {"design"})):
+    for pkg, exes in (("nrv_sim", {"recorder", "sim", "live"}), ("nrv_timers", {"timers"}), ("nrv_design", {"design"})):
         code, out = ros2_run(f"ros2 pkg executables {pkg}")
         assert code == 0, out
         assert {ln.split()[1] for ln in out.splitlines() if ln.startswith(pkg + " ")} == exes, out

@@ -569,7 +569,7 @@ class SimNode(Node):
                 break
         self.flow_wait_s += time.monotonic() - t0
 
-    PUBLISH_RETRY_S = 10.0   # > the DDS profile's 2 s lease: a dead reader is dropped well before
+    PUBLISH_RETRY_S = 30.0   # >> the DDS profile's 2 s lease: a dead reader is dropped well before, even on a loaded machine
 
     def publish_reliably(self, pub, m):
         """Publish; a failure (a reliable writer's history held by a subscriber that just died)
