@@ -22,7 +22,7 @@ from scipy.optimize import minimize
 
 from nrv_sim import units as u
 
-from .core import Design, Stats, Timer
+from .core import Design, Timer
 from .outer import objective_value
 
 SCALE_PSF = 1000.0
@@ -134,7 +134,6 @@ def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> 
             active.append(f"h_deploy(q_{s}) = {opt.h_min_ft:g} ft")
         if z[1] - pts[s].delay_s < 1e-3:
             active.append(f"t_sep = arming-to-peak-q delay of the q_{s} worst case")
-    Stats.phases.setdefault("certified_outer_wall", 0.0)
     return CertifiedDesignResult(d, pts, objective_value(opt, qx, qn), (qx - qd) ** 2 + (qn - qd) ** 2, active,
                                  bool(r.success), str(r.message), int(r.nit), len(cache), trace,
                                  time.perf_counter() - t0)
