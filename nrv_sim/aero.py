@@ -20,6 +20,7 @@ Users may fly their own tables in this format.
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import math
 from dataclasses import dataclass, field
@@ -51,6 +52,11 @@ class AeroTable:
         return (np.interp(x, self.x, self.ca_min),
                 np.interp(x, self.x, self.ca_nom),
                 np.interp(x, self.x, self.ca_max))
+
+    @functools.cached_property
+    def kernel_table(self) -> np.ndarray:
+        """Rows x, ca_min, ca_nom, ca_max (4, rows) for the compiled kernel."""
+        return np.ascontiguousarray(np.vstack([self.x, self.ca_min, self.ca_nom, self.ca_max]), dtype=float)
 
     def to_csv_text(self) -> str:
         lines = ["# nrv-aero-table: 1", f"# name: {self.name}", f"# abscissa: {self.abscissa}"]

@@ -121,6 +121,7 @@ error <= |jump in d(factor)/dZ| * step_m / 4 (e.g. 2.5e-6 for a 1 %/100 m slope 
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -391,6 +392,15 @@ class Atmosphere:
         self.fingerprint = hashlib.sha256(
             json.dumps(params, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
+    def kernel_tables(self):
+        """(rows rho/a/mu (3, nodes), s0_m, 1/step, top_m, z_min_m) for the compiled kernel."""
+        kt = getattr(self, "_kernel", None)
+        if kt is None:
+            kt = (np.ascontiguousarray(np.vstack([self._rho, self._a, self._mu])), _S0_M, self._inv_step,
+                  self.top_m, Z_MIN_M)
+            self._kernel = kt
+        return kt
+
     def __repr__(self):
         return (f"Atmosphere(density_scale={self.parameters['density_scale']!r}, "
                 f"top_m={self.top_m!r}, step_m={self.step_m!r})")
@@ -434,3 +444,10 @@ class Atmosphere:
         idx1 = idx + 1
         return AtmosphereState(*(self._lerp(tab, idx, idx1, frac)
                                  for tab in (self._t, self._p, self._rho, self._a, self._mu)))
+
+
+@functools.lru_cache(maxsize=8)
+def standard(density_scale: float = 1.0) -> Atmosphere:
+    """A shared Atmosphere with a constant density scale (the tables take ~70 ms to build;
+    Atmosphere objects never change once built)."""
+    return Atmosphere(density_scale)

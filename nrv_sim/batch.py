@@ -35,8 +35,11 @@ import numpy as np
 
 from . import units as u
 from .atmosphere import Atmosphere
+from .atmosphere import standard as standard_atmosphere
 from .config import Mission
+from . import kernel as K
 from .history import BoundSelect, History, RuleContext
+from .kernel_rules import encode as encode_rule
 
 PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN, PH_LANDED = 0, 1, 2, 3, 4
 PHASE_NAMES = ("full_vehicle", "nose", "drogue", "main", "landed")
@@ -109,7 +112,7 @@ class Flight:
         self.timer = timer
         self.history = history if history is not None else BoundSelect("nominal", "nominal")
         self._ctx_rule = bool(getattr(self.history, "wants_context", False))
-        self.atm = atmosphere if atmosphere is not None else Atmosphere()
+        self.atm = atmosphere if atmosphere is not None else standard_atmosphere()
         ig = mission.integration
         self.rtol = float(rtol if rtol is not None else ig.rtol)
         self.max_step = float(max_step_s if max_step_s is not None else ig.max_step_s)
@@ -167,13 +170,16 @@ class Flight:
         self.log: list[tuple] = []   # (lane, t, name, detail)
         self.timer_events: list = []
         self.late_commands_s = np.zeros(n)
-        self.max_ax = {PH_FULL: np.zeros(n), PH_NOSE: np.zeros(n), PH_DROGUE: np.zeros(n), PH_MAIN: np.zeros(n)}
+        self._max_ax = np.zeros((4, n))
+        self.max_ax = {ph: self._max_ax[ph] for ph in (PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN)}
         # the canopy's own share of A_x under each chute (A_x minus the nose body's drag)
-        self.max_ax_canopy = {PH_DROGUE: np.zeros(n), PH_MAIN: np.zeros(n)}
+        self._max_ax_canopy = np.zeros((4, n))
+        self.max_ax_canopy = {ph: self._max_ax_canopy[ph] for ph in (PH_DROGUE, PH_MAIN)}
         self.max_q = np.zeros(n)
         self.n_steps = 0
         self.n_rhs_lanes = 0
         self.clipped_s = np.zeros(n)
+        self._setup_kernel()
         self._event(np.arange(n), "start", self.t.copy())
         if start_sync:
             self.sync_timer()
@@ -195,8 +201,179 @@ class Flight:
         fm = np.minimum(np.maximum((t - tms) / self.t_mfill[idx], 0.0), 1.0) ** self.j_m
         return np.where(t < tms, self.cds_d * fd, self.cds_m * fm)
 
+    # ----------------------------------------------------------------- the compiled kernel
+    #: output / record buffer rows per lane between two returns of the kernel
+    BUFFER_ROWS = 512
+
+    def _setup_kernel(self):
+        """Everything the compiled kernel reads, as arrays; ``self.compiled`` False when the
+        history has no encoding (a Python-only rule), the atmosphere is a Python object without
+        node tables, or a subclass changes the physics: then
+        the Python stepper below flies it (the slower documented path)."""
+        enc = None
+        if type(self).rhs is Flight.rhs and hasattr(self.atm, "kernel_tables"):
+            enc = encode_rule(self.history, self.n)
+        self.compiled = enc is not None
+        if not self.compiled:
+            return
+        self._hkind, self._hoff, self._hP = enc
+        n = self.n
+        ig = self.mission.integration
+        c = np.zeros(K.N_CONST)
+        c[K.C_RTOL], c[K.C_MAX_STEP] = self.rtol, self.max_step
+        c[K.C_ATOL0:K.C_ATOL3 + 1] = self.atol[:, 0]
+        c[K.C_G], c[K.C_GROUND] = self.g, self.ground
+        c[K.C_CDS_D], c[K.C_J_D], c[K.C_CDS_M], c[K.C_J_M] = self.cds_d, self.j_d, self.cds_m, self.j_m
+        c[K.C_OUT_DT] = self.output_dt if self.output_dt > 0 else 1.0
+        c[K.C_OUT_INTERP] = 1.0 if self.output_interp else 0.0
+        c[K.C_RECORD] = 1.0 if self.record else 0.0
+        c[K.C_ATM_FLOOR] = self.atm_floor
+        tabs = self.atm.kernel_tables()
+        c[K.C_ATM_S0], c[K.C_ATM_INV_STEP], c[K.C_ATM_TOP], c[K.C_ATM_ZMIN] = tabs[1:]
+        self._katm = tabs[0]
+        self._kconst = c
+        self._kaero = (self.mission.aero_full.kernel_table, self.mission.aero_nose.kernel_table)
+        self._direc = np.zeros(n, np.int64)
+        self._level = np.full(n, np.nan)
+        self._reason = np.zeros(n, np.int64)
+        self._t_stop = np.full(n, np.inf)
+        self._lane_steps = np.zeros(n, np.int64)
+        self._lane_rhs = np.zeros(n, np.int64)
+        rows = self.BUFFER_ROWS
+        if self.output_interp:
+            rows = max(rows, int(math.ceil(min(self.max_step, self.t_max) / self.output_dt)) + 8)
+        self._outbuf = np.zeros((n, rows if self.output_interp else 1, K.N_OUT))
+        self._out_n = np.zeros(n, np.int64)
+        self._recbuf = np.zeros((n, self.BUFFER_ROWS if self.record else 1, K.N_OUT))
+        self._rec_n = np.zeros(n, np.int64)
+        ig.rtol  # noqa: B018 - (the mission's integration block is the source of rtol/atol above)
+
+    def _watch(self):
+        """The timer's watch level and direction into the kernel's arrays."""
+        if self.timer is None:
+            return
+        level, direc = self.timer.watch_level_g()
+        self._level[:] = level
+        self._direc[:] = direc
+
+    def _kernel_aux(self, t, y, idx, need_qdot):
+        idx = np.ascontiguousarray(idx, dtype=np.int64)
+        m = idx.size
+        te = np.ascontiguousarray(np.broadcast_to(np.asarray(t, float), (m,)))
+        yy = np.ascontiguousarray(y, dtype=float).reshape(4, m)
+        dy = np.empty((4, m))
+        out = np.empty((m, K.N_AUX))
+        self._watch()
+        K.aux_at(idx, te, yy, self.phase, self.mass, self.area, self.dscale, self.t_dls, self.t_dfill, self.t_mls,
+                 self.t_mfill, self.ev_t["armed"], self.ev_t["separation"], self._level, self._hkind, self._hoff,
+                 self._hP, self._kconst, self._katm, self._kaero[0], self._kaero[1], bool(need_qdot), dy, out)
+        aux = {"q_pa": out[:, K.A_Q], "mach": out[:, K.A_MACH], "reynolds_per_m": out[:, K.A_RE],
+               "ax_g": out[:, K.A_AX], "ca": out[:, K.A_CA], "ca_min": out[:, K.A_CMIN], "ca_max": out[:, K.A_CMAX],
+               "ca_nom": out[:, K.A_CNOM]}
+        if need_qdot:
+            aux["qdot"] = out[:, K.A_QDOT]
+        self.n_rhs_lanes += m
+        return dy, aux
+
+    def _external_stop(self):
+        """Per lane: the next time only Python can handle (timer, canopy schedule, time-event
+        outputs, t_max); the rule's own breakpoints are the kernel's."""
+        tn = np.full(self.n, self.t_max) if (self.output_interp or self.output_dt <= 0) else np.minimum(self.t_out, self.t_max)
+        for arr in self.sched.values():
+            np.minimum(tn, arr, out=tn)
+        if self.timer is not None:
+            np.minimum(tn, self.timer.next_time_s(), out=tn)
+        return tn
+
+    def _run_kernel(self, t_until):
+        stalled, last = 0, None
+        c = self._kconst
+        while True:
+            idx = np.nonzero(~self.done & (self.t < t_until - TIME_TOL_S))[0]
+            if idx.size == 0:
+                return self
+            self._t_stop[:] = self._external_stop()
+            self._watch()
+            c[K.C_T_UNTIL] = t_until
+            c[K.C_GRAZE] = self.GRAZE_BAND_G
+            K.advance(idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
+                      self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
+                      self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self.ev_t["armed"],
+                      self.ev_t["separation"], self._level, self._direc, self._t_stop, self._hkind, self._hoff,
+                      self._hP, c, self._katm, self._kaero[0], self._kaero[1], self._max_ax, self._max_ax_canopy,
+                      self.max_q, self.t_out, self.out_k, self._outbuf, self._out_n, self._recbuf, self._rec_n,
+                      self._lane_steps, self._lane_rhs)
+            self.n_steps = int(self._lane_steps.max())
+            self._drain()
+            r = self._reason[idx]
+            bad = idx[r == K.R_ERROR]
+            if bad.size:
+                i = int(bad[0])
+                raise RuntimeError(f"flight kernel: lane {i} left the model at t = {self.t[i]:.6g} s "
+                                   f"(altitude {self.y[0, i]:.6g} m outside the atmosphere table or a "
+                                   "non-finite state)")
+            tl = idx[r == K.R_TIME]
+            if tl.size:
+                due = tl[self._t_stop[tl] - self.t[tl] <= TIME_TOL_S]
+                if due.size:
+                    self._time_events(due)
+                    stalled = stalled + 1 if np.array_equal(due, last) and np.array_equal(self.t[due], self._t_last) else 0
+                    last, self._t_last = due, self.t[due].copy()
+                    if stalled > 1000:
+                        i = int(due[0])
+                        raise RuntimeError(f"integrator stalled at t = {self.t[i]!r} s on lane {i}: a time event "
+                                           f"at {self._t_stop[i]!r} s is never consumed")
+            for code, name in ((K.R_GSWITCH, "gswitch"), (K.R_TOUCHDOWN, "touchdown"), (K.R_PEAK_Q, "peak_q")):
+                lanes = idx[r == code]
+                if lanes.size:
+                    self._state_event(name, lanes)
+            jl = idx[r == K.R_JUMP]
+            if jl.size:
+                level, direc = self.timer.watch_level_g()
+                self._handle_timer_events(self.timer.on_crossing(jl, self.t[jl].copy(), direc[jl].copy()))
+
+    _t_last = None
+
+    def _drain(self):
+        """Hand the kernel's buffered outputs and recorded steps to Python."""
+        if self.output_interp:
+            on = self._out_n
+            lanes = np.nonzero(on)[0]
+            if lanes.size:
+                buf = self._outbuf
+                for r in range(int(on[lanes].max())):
+                    ln = lanes[on[lanes] > r]
+                    rows = buf[ln, r]
+                    self.n_outputs += ln.size
+                    if self.on_output is not None:
+                        self.on_output(ln, rows[:, K.O_T].copy(), self._out_dict(ln, rows))
+                on[lanes] = 0
+        if self.record:
+            rn = self._rec_n
+            lanes = np.nonzero(rn)[0]
+            for i in lanes:
+                for row in self._recbuf[i, :rn[i]]:
+                    self.rows[i].append((row[K.O_T], row[K.O_H], row[K.O_V], row[K.O_GAM], row[K.O_X],
+                                         row[6 + K.A_MACH], row[6 + K.A_RE], row[6 + K.A_Q], row[6 + K.A_AX],
+                                         row[6 + K.A_CA], row[6 + K.A_CMIN], row[6 + K.A_CNOM], row[6 + K.A_CMAX],
+                                         int(row[K.O_PHASE])))
+            rn[lanes] = 0
+
+    @staticmethod
+    def _out_dict(lanes, rows):
+        o = 6
+        return {"q_pa": rows[:, o + K.A_Q].copy(), "mach": rows[:, o + K.A_MACH].copy(),
+                "reynolds_per_m": rows[:, o + K.A_RE].copy(), "ax_g": rows[:, o + K.A_AX].copy(),
+                "ca": rows[:, o + K.A_CA].copy(), "ca_min": rows[:, o + K.A_CMIN].copy(),
+                "ca_max": rows[:, o + K.A_CMAX].copy(), "ca_nom": rows[:, o + K.A_CNOM].copy(),
+                "altitude_m": rows[:, K.O_H].copy(), "velocity_mps": rows[:, K.O_V].copy(),
+                "flight_path_angle_rad": rows[:, K.O_GAM].copy(), "downrange_m": rows[:, K.O_X].copy(),
+                "phase": rows[:, K.O_PHASE].astype(np.int8)}
+
     def rhs(self, t, y, idx, need_qdot=False):
         """Derivatives (4, m) and the auxiliary quantities at (t, y) for lanes idx."""
+        if self.compiled:
+            return self._kernel_aux(t, y, idx, need_qdot)
         h, V, gam = y[0], y[1], y[2]
         rho, a, mu = self.atm.density_sound_viscosity(np.maximum(h, self.atm_floor))
         rho = rho * self.dscale[idx]
@@ -374,6 +551,12 @@ class Flight:
 
     def run(self, t_until: float = math.inf):
         """Advance every lane until it is done (or reaches ``t_until``). Returns self."""
+        if self.compiled:
+            return self._run_kernel(float(t_until))
+        return self._run_python(t_until)
+
+    def _run_python(self, t_until):
+        """The Python stepper: for rules only Python can express (no kernel encoding)."""
         stalled, last_due = 0, None
         while True:
             idx = np.nonzero(~self.done & (self.t < t_until - TIME_TOL_S))[0]

@@ -1,0 +1,129 @@
+"""C_A rules as data for the compiled kernel (:mod:`nrv_sim.kernel`).
+
+:func:`encode` turns a :mod:`nrv_sim.history` object into three arrays: a kind and an offset per
+lane into one flat float64 parameter array. Lanes that share parameters share one block (a
+tabulated history is stored once, whatever the number of lanes). The layouts, per kind:
+
+- ``K_BOUNDS`` (:class:`BoundSelect`): ``[code before, code after]`` (0 min, 1 nominal, 2 max);
+- ``K_SIN2`` (:class:`Sin2Poly`): ``[nb, a_0 .. a_nb-1, na, a_0 .. a_na-1]`` lowest order first;
+- ``K_PWF`` (:class:`PiecewiseFraction`): ``[k, edge_0 .. edge_k, f_0 .. f_k-1]``;
+- ``K_TAB`` (:class:`Tabulated`): ``[n, absolute, t_0 .. t_n-1, v_0 .. v_n-1]``;
+- ``K_PHASE`` (:class:`PhaseFraction`, :class:`RideThreshold`): ``[armed_ref, sep_ref, margin_g,
+  until_s, pre, armed, sep]`` with each segment ``[k, switch_0 .. switch_k-1, f_0 .. f_k]``;
+  armed_ref 0 = since arming, 1 = absolute; sep_ref 0 = since separation, 1 = since arming,
+  2 = absolute; margin nan = no riding.
+- :class:`LaneBlocks` concatenates the encodings of its blocks.
+
+Any other history (a user's own class, a subclass that changes ``ca``) has no encoding:
+:func:`encode` returns ``None`` and :class:`nrv_sim.batch.Flight` flies it on its slower Python
+path (documented in docs/kernel.md).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .history import BoundSelect, LaneBlocks, PhaseFraction, PiecewiseFraction, RideThreshold, Sin2Poly, Tabulated
+from .kernel import K_BOUNDS, K_PHASE, K_PWF, K_SIN2, K_TAB
+
+_ARMED_REF = {"arm": 0.0, "start": 1.0}
+_SEP_REF = {"sep": 0.0, "arm": 1.0, "start": 2.0}
+
+
+class _Blocks:
+    """Parameter blocks, deduplicated by content."""
+
+    def __init__(self):
+        self.parts: list[np.ndarray] = []
+        self.size = 0
+        self.seen: dict[bytes, int] = {}
+
+    def add(self, block) -> int:
+        b = np.ascontiguousarray(block, dtype=float)
+        key = b.tobytes()
+        off = self.seen.get(key)
+        if off is None:
+            off = self.size
+            self.parts.append(b)
+            self.size += b.size
+            self.seen[key] = off
+        return off
+
+    def array(self) -> np.ndarray:
+        return np.concatenate(self.parts) if self.parts else np.zeros(1)
+
+
+def _rows(a, n, name):
+    a = np.atleast_2d(np.asarray(a, float))
+    if a.shape[0] not in (1, n):
+        raise ValueError(f"{name}: {a.shape[0]} rows for {n} lanes")
+    return a
+
+
+def _lane_row(a, i):
+    return a[i] if a.shape[0] > 1 else a[0]
+
+
+def _seg(sw, fr):
+    return np.concatenate([[float(sw.size)], sw, fr])
+
+
+def _encode_one(h, n, blocks: _Blocks):
+    """(kind, offsets) of history h for n lanes, or None when h has no encoding."""
+    t = type(h)
+    kind_arr = None
+    offs = np.empty(n, np.int64)
+    if t is BoundSelect:
+        kind_arr = K_BOUNDS
+        b = np.broadcast_to(h.before, (n,)) if h.before.size == 1 else h.before
+        a = np.broadcast_to(h.after, (n,)) if h.after.size == 1 else h.after
+        if b.size != n or a.size != n:
+            raise ValueError(f"BoundSelect: {b.size}/{a.size} codes for {n} lanes")
+        for i in range(n):
+            offs[i] = blocks.add((float(b[i]), float(a[i])))
+    elif t is Sin2Poly:
+        kind_arr = K_SIN2
+        cb, ca = _rows(h.cb, n, "Sin2Poly before"), _rows(h.ca_, n, "Sin2Poly after")
+        for i in range(n):
+            rb, ra = _lane_row(cb, i), _lane_row(ca, i)
+            offs[i] = blocks.add(np.concatenate([[float(rb.size)], rb, [float(ra.size)], ra]))
+    elif t is PiecewiseFraction:
+        kind_arr = K_PWF
+        fr = _rows(h.frac, n, "PiecewiseFraction")
+        for i in range(n):
+            offs[i] = blocks.add(np.concatenate([[float(fr.shape[1])], h.edges, _lane_row(fr, i)]))
+    elif t is Tabulated:
+        kind_arr = K_TAB
+        offs[:] = blocks.add(np.concatenate([[float(h.t.size), 1.0 if h.absolute else 0.0], h.t, h.v]))
+    elif t in (PhaseFraction, RideThreshold):
+        kind_arr = K_PHASE
+        if h.n not in (1, n):
+            raise ValueError(f"PhaseFraction: {h.n} lanes for {n}")
+        for i in range(n):
+            j = i if h.n > 1 else 0
+            head = [_ARMED_REF[h.armed_ref], _SEP_REF[h.sep_ref], float(h.margin[j]), float(h.until[j])]
+            offs[i] = blocks.add(np.concatenate([head, _seg(h.pre[0][j], h.pre[1][j]),
+                                                 _seg(h.armed[0][j], h.armed[1][j]),
+                                                 _seg(h.sep[0][j], h.sep[1][j])]))
+    elif t is LaneBlocks:
+        if int(h.sizes.sum()) != n:
+            raise ValueError(f"LaneBlocks: {int(h.sizes.sum())} lanes for {n}")
+        kinds = np.empty(n, np.int64)
+        for k, sub in enumerate(h.h):
+            r = _encode_one(sub, int(h.sizes[k]), blocks)
+            if r is None:
+                return None
+            a, b = int(h.off[k]), int(h.off[k + 1])
+            kinds[a:b], offs[a:b] = r
+        return kinds, offs
+    else:
+        return None
+    return np.full(n, kind_arr, np.int64), offs
+
+
+def encode(history, n: int):
+    """(kind int64[n], offset int64[n], params float64[]) of ``history`` for n lanes, or None."""
+    blocks = _Blocks()
+    r = _encode_one(history, int(n), blocks)
+    if r is None:
+        return None
+    return r[0], r[1], blocks.array()
