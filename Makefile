@@ -18,6 +18,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE
 VENV_STAMP := $(VENV)/.stamp
 WS_STAMP   := $(WS)/install/.stamp
 TOOLS_STAMP := $(VENV)/.ros2-tools.stamp
+KERNEL_STAMP := $(VENV)/.kernel-cache.stamp
 
 # The real ROS 2 Jazzy command-line tools (ros2 pkg/run/topic/service/param/launch, launch,
 # launch_ros, launch_testing) as wheels, where CI has them: $NRV_ROS2_TOOLS if set, else
@@ -91,17 +92,23 @@ $(TOOLS_STAMP): $(VENV_STAMP)
 	  echo "setup: no ROS 2 tools at $(ROS2_TOOLS) (set NRV_ROS2_TOOLS): tests with ros2/launch will skip"; \
 	fi
 
-setup: $(WS_STAMP) $(TOOLS_STAMP)  ## venv + colcon build (+ ros2-tools), when needed
+# The compiled flight kernel's cache (numba cache=True, nrv_sim/__pycache__): compiled here so
+# the first run does not wait ~25 s; again when the kernel's sources change.
+$(KERNEL_STAMP): $(WS_STAMP) nrv_sim/kernel.py nrv_sim/kernel_rules.py
+	@$(IN_ENV) python -m nrv_sim.kernel_warm
+	@touch $@
+
+setup: $(WS_STAMP) $(TOOLS_STAMP) $(KERNEL_STAMP)  ## venv + colcon build (+ ros2-tools) + kernel cache, when needed
 	@echo "setup: up to date ($(VENV), $(WS)/install)"
 
 # --- jobs -----------------------------------------------------------------------------------
-run: $(WS_STAMP) $(TOOLS_STAMP)
+run: $(WS_STAMP) $(TOOLS_STAMP) $(KERNEL_STAMP)
 	@$(IN_ENV) nrv fly $(ARGS)
 
-test: $(WS_STAMP) $(TOOLS_STAMP)
+test: $(WS_STAMP) $(TOOLS_STAMP) $(KERNEL_STAMP)
 	@$(IN_ENV) python -m pytest tests -q $(ARGS)
 
-bench: $(WS_STAMP)
+bench: $(WS_STAMP) $(KERNEL_STAMP)
 	@$(IN_ENV) shopt -s nullglob; files=(bench/*.py); \
 	  if [ $${#files[@]} -eq 0 ]; then echo "bench: no bench/*.py yet"; exit 0; fi; \
 	  failed=(); for f in "$${files[@]}"; do \
@@ -109,7 +116,7 @@ bench: $(WS_STAMP)
 	  done; \
 	  if [ $${#failed[@]} -gt 0 ]; then echo "bench: FAILED: $${failed[*]}"; exit 1; fi
 
-design: $(WS_STAMP)
+design: $(WS_STAMP) $(KERNEL_STAMP)
 	@$(IN_ENV) python -m nrv_design.optimize $(ARGS)
 
 # --- cleaning -------------------------------------------------------------------------------

@@ -36,6 +36,16 @@ class Stacked(History):
     def describe(self):
         return {"kind": "stacked", "lanes": [h.describe() for h in self.h]}
 
+    def kernel_encode(self, n, enc):
+        """Lane k = the encoding of histories[k] (nrv_sim.kernel_rules)."""
+        if n != len(self.h):
+            raise ValueError(f"Stacked: {len(self.h)} histories for {n} lanes")
+        kinds, offs = np.empty(n, np.int64), np.empty(n, np.int64)
+        for k, hk in enumerate(self.h):
+            kk, oo = enc.lanes(hk, 1)
+            kinds[k], offs[k] = kk[0], oo[0]
+        return kinds, offs
+
 
 def _sel(a, sel):
     return a[sel] if np.ndim(a) else a
@@ -111,6 +121,18 @@ class BangBang(History):
                 "switch_before_s": self.sb.tolist(),
                 "codes_after": [[names[int(x)] for x in r] for r in self.ca_],
                 "switch_after_s": self.sa.tolist()}
+
+    def kernel_encode(self, n, enc):
+        """Per lane [kb, sb, cb, ka, sa, ca] (nrv_sim.kernel_rules K_BANG)."""
+        from nrv_sim.kernel_rules import K_BANG
+        if self.n not in (1, n):
+            raise ValueError(f"BangBang: {self.n} lanes for {n}")
+        offs = np.empty(n, np.int64)
+        row = lambda a, i: a[i] if a.shape[0] > 1 else a[0]  # noqa: E731
+        for i in range(n):
+            sb, cb, sa, ca = row(self.sb, i), row(self.cb, i), row(self.sa, i), row(self.ca_, i)
+            offs[i] = enc.add(np.concatenate([[sb.size], sb, cb, [sa.size], sa, ca]).astype(float))
+        return np.full(n, K_BANG, np.int64), offs
 
     def take(self, lanes):
         f = lambda a: a if a.shape[0] == 1 else a[lanes]  # noqa: E731

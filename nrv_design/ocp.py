@@ -56,7 +56,7 @@ from nrv_sim import units as u
 from nrv_sim.designfile import jsonable
 from nrv_sim.errors import InputError
 from nrv_sim.outputs import write_text
-from nrv_sim.history import BoundSelect, History, PiecewiseFraction, Sin2Poly
+from nrv_sim.history import BoundSelect, History, PhaseFraction, PiecewiseFraction, Sin2Poly
 
 from .core import Design, Q_REF_PA, fly
 from .ocp_model import Model
@@ -417,6 +417,11 @@ class _Steps(History):
 
     def describe(self):
         return {"kind": "steps", "switch_s": self.sw.tolist(), "values": self.v.tolist(), "after": self.after}
+
+    def kernel_encode(self, n, enc):
+        """The same rule as a PhaseFraction: absolute switch times before separation."""
+        steps = (self.sw, self.v)
+        return enc.lanes(PhaseFraction(steps, steps, ((), (self.after,)), armed_ref="start", n=1), n)
 
 
 # ----------------------------------------------------------------------------- solve

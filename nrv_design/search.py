@@ -160,6 +160,10 @@ class _Repeat(History):
     def describe(self):
         return self.h.describe()
 
+    def kernel_encode(self, n, enc):
+        k, o = enc.lanes(self.h, 1)
+        return np.full(n, k[0], np.int64), np.full(n, o[0], np.int64)
+
 
 def _strip(sw, f):
     """Drop +inf-padded switch times (and the unreachable fractions after them)."""

@@ -30,6 +30,8 @@ chute command), 3 main canopy (from main line stretch), 4 landed.
 from __future__ import annotations
 
 import math
+import sys
+import time
 
 import numpy as np
 
@@ -78,6 +80,19 @@ EVENT_NAMES = ("start", "armed", "peak_q", "separation", "chute_deploy", "drogue
                "drogue_full_open", "main_line_stretch", "main_full_open", "touchdown", "timeout")
 STATE_FIELDS = ("altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m", "mach",
                 "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max", "phase")
+
+
+_COMPILE_NOTED: set = set()
+
+
+def _note_compilation(step, seconds):
+    """Say once per process and entry point, on stderr, that the kernel was compiled here (its
+    cache was missing, stale or not writable)."""
+    _COMPILE_NOTED.add(step)
+    if sum(step.stats.cache_misses.values()):
+        print(f"nrv_sim: compiled the flight kernel in this process ({seconds:.1f} s): its cache "
+              f"({K.advance.stats.cache_path}) was missing, stale or not writable; `make setup` warms it",
+              file=sys.stderr)
 
 
 class Flight:
@@ -202,6 +217,8 @@ class Flight:
         return np.where(t < tms, self.cds_d * fd, self.cds_m * fm)
 
     # ----------------------------------------------------------------- the compiled kernel
+    #: fewer active lanes than this step on one thread (a parallel region costs more than it gives)
+    PARALLEL_MIN_LANES = 16
     #: output / record buffer rows per lane between two returns of the kernel
     BUFFER_ROWS = 512
 
@@ -264,7 +281,7 @@ class Flight:
         dy = np.empty((4, m))
         out = np.empty((m, K.N_AUX))
         self._watch()
-        K.aux_at(idx, te, yy, self.phase, self.mass, self.area, self.dscale, self.t_dls, self.t_dfill, self.t_mls,
+        K.call(K.aux_at, idx, te, yy, self.phase, self.mass, self.area, self.dscale, self.t_dls, self.t_dfill, self.t_mls,
                  self.t_mfill, self.ev_t["armed"], self.ev_t["separation"], self._level, self._hkind, self._hoff,
                  self._hP, self._kconst, self._katm, self._kaero[0], self._kaero[1], bool(need_qdot), dy, out)
         aux = {"q_pa": out[:, K.A_Q], "mach": out[:, K.A_MACH], "reynolds_per_m": out[:, K.A_RE],
@@ -296,13 +313,18 @@ class Flight:
             self._watch()
             c[K.C_T_UNTIL] = t_until
             c[K.C_GRAZE] = self.GRAZE_BAND_G
-            K.advance(idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
+            tk = time.perf_counter()
+            step = K.advance if idx.size >= self.PARALLEL_MIN_LANES else K.advance_serial
+            K.call(step, idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
                       self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
                       self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self.ev_t["armed"],
                       self.ev_t["separation"], self._level, self._direc, self._t_stop, self._hkind, self._hoff,
                       self._hP, c, self._katm, self._kaero[0], self._kaero[1], self._max_ax, self._max_ax_canopy,
                       self.max_q, self.t_out, self.out_k, self._outbuf, self._out_n, self._recbuf, self._rec_n,
                       self._lane_steps, self._lane_rhs)
+            self.kernel_s += time.perf_counter() - tk
+            if step not in _COMPILE_NOTED:
+                _note_compilation(step, time.perf_counter() - tk)
             self.n_steps = int(self._lane_steps.max())
             self._drain()
             r = self._reason[idx]
@@ -333,6 +355,8 @@ class Flight:
                 self._handle_timer_events(self.timer.on_crossing(jl, self.t[jl].copy(), direc[jl].copy()))
 
     _t_last = None
+    #: wall time spent inside the compiled kernel's advance() calls
+    kernel_s = 0.0
 
     def _drain(self):
         """Hand the kernel's buffered outputs and recorded steps to Python."""

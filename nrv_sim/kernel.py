@@ -13,8 +13,7 @@ number of threads), until the lane reaches something only Python may handle:
 
 What the kernel handles by itself: the step-size control, the C_A rule (compiled from
 :mod:`nrv_sim.history` objects by :mod:`nrv_sim.kernel_rules` into numbers: a kind and an
-offset per lane into one flat parameter array), its time breakpoints, the canopy filling law,
-the per-phase peak loads, the dense (interpolated) outputs and the recorded steps.
+offset per lane into one flat parameter array), its time breakpoints, the canopy filling law, the per-phase peak loads, the dense (interpolated) outputs and the recorded steps.
 
 The physics is the paper's Eq. (1) (flat Earth, point mass, plus downrange), the tabulated
 1962 standard atmosphere of :class:`nrv_sim.atmosphere.Atmosphere` (its node tables, read with
@@ -41,16 +40,14 @@ R_RUNNING, R_TIME, R_GSWITCH, R_TOUCHDOWN, R_PEAK_Q, R_JUMP, R_BUFFER, R_DONE, R
 REASONS = ("running", "time", "gswitch", "touchdown", "peak_q", "jump", "buffer", "done", "error")
 
 # history kinds (nrv_sim.kernel_rules writes them)
-K_BOUNDS, K_SIN2, K_PWF, K_TAB, K_PHASE = 0, 1, 2, 3, 4
+K_BOUNDS, K_SIN2, K_PWF, K_TAB, K_PHASE, K_BANG = 0, 1, 2, 3, 4, 5
 
 # aux vector layout (one evaluation point)
 A_Q, A_MACH, A_RE, A_AX, A_CA, A_CMIN, A_CNOM, A_CMAX, A_QDOT = range(9)
 N_AUX = 9
 
 # constants vector layout
-(C_RTOL, C_MAX_STEP, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_G, C_GROUND, C_CDS_D, C_J_D, C_CDS_M,
- C_J_M, C_OUT_DT, C_OUT_INTERP, C_RECORD, C_T_UNTIL, C_ATM_FLOOR, C_ATM_S0, C_ATM_INV_STEP,
- C_ATM_TOP, C_ATM_ZMIN, C_GRAZE) = range(22)
+(C_RTOL, C_MAX_STEP, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_G, C_GROUND, C_CDS_D, C_J_D, C_CDS_M, C_J_M, C_OUT_DT, C_OUT_INTERP, C_RECORD, C_T_UNTIL, C_ATM_FLOOR, C_ATM_S0, C_ATM_INV_STEP, C_ATM_TOP, C_ATM_ZMIN, C_GRAZE) = range(22)
 N_CONST = 22
 
 # output row layout: t, h, V, gamma, x, phase, then the aux vector
@@ -76,14 +73,7 @@ E1, E3, E4, E5, E6, E7 = 71 / 57600, -71 / 16695, 71 / 1920, -17253 / 339200, 22
 
 #: continuous extension (4th order, as scipy's RK45.P): y(t0 + x h) = y0 + h sum_i k_i sum_j P[i, j] x^(j+1)
 DENSE_P = np.array([
-    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
-    [0.0, 0.0, 0.0, 0.0],
-    [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
-    [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
-    [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
-    [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
-    [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
-])
+    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432], [0.0, 0.0, 0.0, 0.0], [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799], [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072], [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632], [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844], [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423], ])
 
 JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath=False)
 
@@ -124,8 +114,7 @@ def _bounds3(x, tab):
         else:
             hi = mid
     w = (x - tab[0, lo]) / (tab[0, hi] - tab[0, lo])
-    return (tab[1, lo] + (tab[1, hi] - tab[1, lo]) * w, tab[2, lo] + (tab[2, hi] - tab[2, lo]) * w,
-            tab[3, lo] + (tab[3, hi] - tab[3, lo]) * w)
+    return (tab[1, lo] + (tab[1, hi] - tab[1, lo]) * w, tab[2, lo] + (tab[2, hi] - tab[2, lo]) * w, tab[3, lo] + (tab[3, hi] - tab[3, lo]) * w)
 
 
 @njit(inline="always", **JIT)
@@ -149,8 +138,7 @@ def _atm(h, c, atm):
         return math.nan, math.nan, math.nan
     i = int(x)
     f = x - i
-    return (atm[0, i] + (atm[0, i + 1] - atm[0, i]) * f, atm[1, i] + (atm[1, i + 1] - atm[1, i]) * f,
-            atm[2, i] + (atm[2, i + 1] - atm[2, i]) * f)
+    return (atm[0, i] + (atm[0, i + 1] - atm[0, i]) * f, atm[1, i] + (atm[1, i + 1] - atm[1, i]) * f, atm[2, i] + (atm[2, i + 1] - atm[2, i]) * f)
 
 
 @njit(inline="always", **JIT)
@@ -252,6 +240,16 @@ def rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, c
         if absolute:
             return min(max(v, cmin), cmax)
         return cmin + (cmax - cmin) * v
+    if kind == K_BANG:
+        kb = int(P[o])
+        if sep:
+            o = o + 2 * kb + 2
+        code, _ = _seg(P, o, t)
+        if code == 0.0:
+            return cmin
+        if code == 2.0:
+            return cmax
+        return cnom
     # K_PHASE: armed_ref, sep_ref, margin, until, then the pre / armed / sep segments
     armed_ref = P[o]
     sep_ref = P[o + 1]
@@ -300,6 +298,10 @@ def rule_next(kind, o, P, t, sep, t_arm, t_sep):
             if P[ot + j] == P[ot + j - 1] and P[ot + j] > t + 1e-12:
                 return P[ot + j]
         return np.inf
+    if kind == K_BANG:
+        a, nb = _seg_next(P, o, 0.0, t)
+        b, _ = _seg_next(P, o + nb, 0.0, t)
+        return min(a, b)
     if kind != K_PHASE:
         return np.inf
     armed_ref = P[o]
@@ -325,28 +327,40 @@ def rule_next(kind, o, P, t, sep, t_arm, t_sep):
 
 
 # ---------------------------------------------------------------------------- right-hand side
+@njit(inline="always", **JIT)
+def _lane(i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff):
+    """The lane's parameters as one tuple of scalars (constant between two kernel returns)."""
+    return (float(phase[i]), mass[i], area[i], dscale[i], t_dls[i], t_dfill[i], t_mls[i], t_mfill[i], t_arm[i], t_sep[i], level[i], float(hkind[i]), float(hoff[i]))
+
+
+# lane tuple fields
+L_PHASE, L_MASS, L_AREA, L_DSCALE, L_TDLS, L_TDFILL, L_TMLS, L_TMFILL, L_TARM, L_TSEP, L_LEVEL, L_KIND, L_OFF = range(13)
+
+
 @njit(**JIT)
-def _rhs(t, h, V, gam, i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep,
-         level, hkind, hoff, P, c, atm, aero_full, aero_nose, dy, aux, need_qdot):
-    """Derivatives into dy[0:4] and the auxiliary quantities into aux[0:N_AUX] for lane i."""
+def _rhs(t, h, V, gam, lp, P, c, atm, aero_full, aero_nose, dy, aux, need_qdot):
+    """Derivatives into dy[0:4] and the auxiliary quantities into aux[0:N_AUX] for the lane lp."""
     rho0, a, mu = _atm(h, c, atm)
-    rho = rho0 * dscale[i]
+    rho = rho0 * lp[L_DSCALE]
     q = 0.5 * rho * V * V
     mach = V / a
     re_m = rho * V / mu
-    sep = phase[i] >= PH_NOSE
+    sep = lp[L_PHASE] >= PH_NOSE
     if sep:
         cmin, cnom, cmax = _bounds3(mach, aero_nose)
     else:
         cmin, cnom, cmax = _bounds3(mach / math.sqrt(re_m * FT_M), aero_full)
     # canopy drag area: Knacke's filling-time law from line stretch
-    fd = min(max((t - t_dls[i]) / t_dfill[i], 0.0), 1.0) ** c[C_J_D]
-    fm = min(max((t - t_mls[i]) / t_mfill[i], 0.0), 1.0) ** c[C_J_M]
-    chute = c[C_CDS_D] * fd if t < t_mls[i] else c[C_CDS_M] * fm
-    m = mass[i]
-    ca = rule_ca(hkind[i], hoff[i], P, t, sep, t_arm[i], t_sep[i], cmin, cnom, cmax, q, m, area[i],
-                 chute, level[i])
-    axm = q * (area[i] * ca + chute) / m
+    chute = 0.0
+    if t >= lp[L_TDLS]:
+        if t < lp[L_TMLS]:
+            chute = c[C_CDS_D] * min((t - lp[L_TDLS]) / lp[L_TDFILL], 1.0) ** c[C_J_D]
+        else:
+            chute = c[C_CDS_M] * min((t - lp[L_TMLS]) / lp[L_TMFILL], 1.0) ** c[C_J_M]
+    m = lp[L_MASS]
+    area = lp[L_AREA]
+    ca = rule_ca(int(lp[L_KIND]), int(lp[L_OFF]), P, t, sep, lp[L_TARM], lp[L_TSEP], cmin, cnom, cmax, q, m, area, chute, lp[L_LEVEL])
+    axm = q * (area * ca + chute) / m
     g = c[C_G]
     sg = math.sin(gam)
     cg = math.cos(gam)
@@ -375,34 +389,27 @@ def _rhs(t, h, V, gam, i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mf
 
 
 @njit(**JIT)
-def _dp_step(t0, y0, hh, k, ytmp, y1, err, i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill,
-             t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, aux, need_qdot):
+def _dp_step(t0, y0, hh, k, ytmp, y1, err, lp, P, c, atm, aero_full, aero_nose, aux, need_qdot):
     """One Dormand-Prince step of length hh from (t0, y0) with k[0] = f(t0, y0) given: the stages
     into k[1..6], the 5th-order result into y1, the error estimate into err, aux at the end."""
     for s in range(4):
         ytmp[s] = y0[s] + hh * A21 * k[0, s]
-    _rhs(t0 + C2 * hh, ytmp[0], ytmp[1], ytmp[2], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-         t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, k[1], aux, False)
+    _rhs(t0 + C2 * hh, ytmp[0], ytmp[1], ytmp[2], lp, P, c, atm, aero_full, aero_nose, k[1], aux, False)
     for s in range(4):
         ytmp[s] = y0[s] + hh * (A31 * k[0, s] + A32 * k[1, s])
-    _rhs(t0 + C3 * hh, ytmp[0], ytmp[1], ytmp[2], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-         t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, k[2], aux, False)
+    _rhs(t0 + C3 * hh, ytmp[0], ytmp[1], ytmp[2], lp, P, c, atm, aero_full, aero_nose, k[2], aux, False)
     for s in range(4):
         ytmp[s] = y0[s] + hh * (A41 * k[0, s] + A42 * k[1, s] + A43 * k[2, s])
-    _rhs(t0 + C4 * hh, ytmp[0], ytmp[1], ytmp[2], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-         t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, k[3], aux, False)
+    _rhs(t0 + C4 * hh, ytmp[0], ytmp[1], ytmp[2], lp, P, c, atm, aero_full, aero_nose, k[3], aux, False)
     for s in range(4):
         ytmp[s] = y0[s] + hh * (A51 * k[0, s] + A52 * k[1, s] + A53 * k[2, s] + A54 * k[3, s])
-    _rhs(t0 + C5 * hh, ytmp[0], ytmp[1], ytmp[2], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-         t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, k[4], aux, False)
+    _rhs(t0 + C5 * hh, ytmp[0], ytmp[1], ytmp[2], lp, P, c, atm, aero_full, aero_nose, k[4], aux, False)
     for s in range(4):
         ytmp[s] = y0[s] + hh * (A61 * k[0, s] + A62 * k[1, s] + A63 * k[2, s] + A64 * k[3, s] + A65 * k[4, s])
-    _rhs(t0 + hh, ytmp[0], ytmp[1], ytmp[2], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-         t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, k[5], aux, False)
+    _rhs(t0 + hh, ytmp[0], ytmp[1], ytmp[2], lp, P, c, atm, aero_full, aero_nose, k[5], aux, False)
     for s in range(4):
         y1[s] = y0[s] + hh * (A71 * k[0, s] + A73 * k[2, s] + A74 * k[3, s] + A75 * k[4, s] + A76 * k[5, s])
-    _rhs(t0 + hh, y1[0], y1[1], y1[2], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-         t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, k[6], aux, need_qdot)
+    _rhs(t0 + hh, y1[0], y1[1], y1[2], lp, P, c, atm, aero_full, aero_nose, k[6], aux, need_qdot)
     for s in range(4):
         err[s] = hh * (E1 * k[0, s] + E3 * k[2, s] + E4 * k[3, s] + E5 * k[4, s] + E6 * k[5, s] + E7 * k[6, s])
 
@@ -436,10 +443,7 @@ def _event_g(which, y, aux, lvl, ground):
 
 # ---------------------------------------------------------------------------- the lane loop
 @njit(**JIT)
-def _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale,
-                  t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop,
-                  hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q,
-                  t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """Advance lane i until it must go back to Python; returns the reason (R_*)."""
     k = np.empty((7, 4))
     kl = np.empty((7, 4))
@@ -461,6 +465,7 @@ def _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, 
     out_cap = outbuf.shape[1]
     rec_cap = recbuf.shape[1]
     t_until = c[C_T_UNTIL]
+    lp = _lane(i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff)
     while True:
         if done[i]:
             return R_DONE
@@ -479,11 +484,9 @@ def _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, 
             if direc[i] != 0:
                 for s in range(4):
                     y0[s] = y[s, i]
-                _rhs(t[i] - 1e-9, y0[0], y0[1], y0[2], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-                     t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
+                _rhs(t[i] - 1e-9, y0[0], y0[1], y0[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
                 axl = auxq[A_AX]
-                _rhs(t[i], y0[0], y0[1], y0[2], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-                     t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
+                _rhs(t[i], y0[0], y0[1], y0[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
                 n_rhs[i] += 2
                 if _crossed(axl - level[i], auxq[A_AX] - level[i], float(direc[i])):
                     return R_JUMP
@@ -502,8 +505,7 @@ def _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, 
             y0[s] = y[s, i]
         need_qdot = phase[i] == PH_FULL and not peak_found[i]
         if not k1_ok[i]:
-            _rhs(t0, y0[0], y0[1], y0[2], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill,
-                 t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, dyq, auxq, need_qdot)
+            _rhs(t0, y0[0], y0[1], y0[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, need_qdot)
             n_rhs[i] += 1
             for s in range(4):
                 k1[s, i] = dyq[s]
@@ -514,8 +516,7 @@ def _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, 
                 return R_ERROR
         for s in range(4):
             k[0, s] = k1[s, i]
-        _dp_step(t0, y0, hh, k, ytmp, y1, err, i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill,
-                 t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, aux, need_qdot)
+        _dp_step(t0, y0, hh, k, ytmp, y1, err, lp, P, c, atm, aero_full, aero_nose, aux, need_qdot)
         n_rhs[i] += 6
         n_steps[i] += 1
         acc = 0.0
@@ -550,8 +551,7 @@ def _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, 
                 for xi in range(1, 4):
                     x = 0.25 * xi
                     _dense(y0, hh, k, x, yq)
-                    _rhs(t0 + x * hh, yq[0], yq[1], yq[2], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-                         t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
+                    _rhs(t0 + x * hh, yq[0], yq[1], yq[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
                     n_rhs[i] += 1
                     gq = auxq[A_AX] - lvl
                     if d_sw * gq >= 0:
@@ -559,34 +559,32 @@ def _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, 
                         hb = x * hh
                         break
             if _crossed(g0, g1, d_sw):
-                s = _locate(R_GSWITCH, t0, y0, hb, g0, g1, k, kl, ytmp, ys, err, i, phase, mass, area, dscale,
-                            t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm,
-                            aero_full, aero_nose, auxq, n_rhs)
-                if s < s_ev:
-                    s_ev, which = s, R_GSWITCH
+                s_loc, nr = _locate(R_GSWITCH, t0, y0, hb, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
+                                    aero_nose, auxq)
+                n_rhs[i] += nr
+                if s_loc < s_ev:
+                    s_ev, which = s_loc, R_GSWITCH
         g0 = y0[0] - ground
         g1 = y1[0] - ground
         if _crossed(g0, g1, -1.0):
-            s = _locate(R_TOUCHDOWN, t0, y0, hh, g0, g1, k, kl, ytmp, ys, err, i, phase, mass, area, dscale,
-                        t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm,
-                        aero_full, aero_nose, auxq, n_rhs)
-            if s < s_ev:
-                s_ev, which = s, R_TOUCHDOWN
+            s_loc, nr = _locate(R_TOUCHDOWN, t0, y0, hh, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
+                                aero_nose, auxq)
+            n_rhs[i] += nr
+            if s_loc < s_ev:
+                s_ev, which = s_loc, R_TOUCHDOWN
         if need_qdot:
             g0 = c_qdot[i]
             g1 = aux[A_QDOT]
             if _crossed(g0, g1, -1.0):
-                s = _locate(R_PEAK_Q, t0, y0, hh, g0, g1, k, kl, ytmp, ys, err, i, phase, mass, area, dscale,
-                            t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm,
-                            aero_full, aero_nose, auxq, n_rhs)
-                if s < s_ev:
-                    s_ev, which = s, R_PEAK_Q
+                s_loc, nr = _locate(R_PEAK_Q, t0, y0, hh, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
+                                    aero_nose, auxq)
+                n_rhs[i] += nr
+                if s_loc < s_ev:
+                    s_ev, which = s_loc, R_PEAK_Q
         if which == 0:
             t1 = tn if lands else t0 + hh
             if interp:
-                _outputs(i, t0, t1, hh, y0, k, yq, dyq, auxq, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-                         t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose,
-                         t_out, out_k, outbuf, out_n, n_rhs)
+                n_rhs[i] += _outputs(i, t0, t1, hh, y0, k, yq, dyq, auxq, lp, P, c, atm, aero_full, aero_nose, t_out, out_k, outbuf, out_n)
             t[i] = t1
             for s in range(4):
                 y[s, i] = y1[s]
@@ -596,13 +594,10 @@ def _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, 
             _after_step(i, t1, y1, aux, phase, mass, area, max_ax, max_ax_canopy, max_q, record, recbuf, rec_n)
             continue
         # the step to the event
-        _dp_step(t0, y0, s_ev, kl, ytmp, ys, err, i, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-                 t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, aux, False)
+        _dp_step(t0, y0, s_ev, kl, ytmp, ys, err, lp, P, c, atm, aero_full, aero_nose, aux, False)
         n_rhs[i] += 6
         if interp:
-            _outputs(i, t0, t0 + s_ev, s_ev, y0, kl, yq, dyq, auxq, phase, mass, area, dscale, t_dls, t_dfill,
-                     t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose,
-                     t_out, out_k, outbuf, out_n, n_rhs)
+            n_rhs[i] += _outputs(i, t0, t0 + s_ev, s_ev, y0, kl, yq, dyq, auxq, lp, P, c, atm, aero_full, aero_nose, t_out, out_k, outbuf, out_n)
         t[i] = t0 + s_ev
         for s in range(4):
             y[s, i] = ys[s]
@@ -612,18 +607,18 @@ def _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, 
 
 
 @njit(**JIT)
-def _locate(which, t0, y0, hb, g0, g1, k, kl, ytmp, ys, err, i, phase, mass, area, dscale, t_dls, t_dfill,
-            t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, aux, n_rhs):
+def _locate(which, t0, y0, hb, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full, aero_nose, aux):
     """Illinois iteration on the step length s in (0, hb]: the far end of the bracket (the event
-    has happened at t0 + s)."""
+    has happened at t0 + s) and the right-hand-side evaluations spent."""
     a = 0.0
     b = hb
     fa = g0
     fb = g1
     side = 0
-    lvl = level[i]
+    lvl = lp[L_LEVEL]
     ground = c[C_GROUND]
     need_qdot = which == R_PEAK_Q
+    nr = 0
     for s in range(4):
         kl[0, s] = k[0, s]
     for _ in range(60):
@@ -635,9 +630,8 @@ def _locate(which, t0, y0, hb, g0, g1, k, kl, ytmp, ys, err, i, phase, mass, are
             s = 0.5 * (a + b)
         if s <= a or s >= b or not (s == s):
             s = 0.5 * (a + b)
-        _dp_step(t0, y0, s, kl, ytmp, ys, err, i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill,
-                 t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, aux, need_qdot)
-        n_rhs[i] += 6
+        _dp_step(t0, y0, s, kl, ytmp, ys, err, lp, P, c, atm, aero_full, aero_nose, aux, need_qdot)
+        nr += 6
         fs = _event_g(which, ys, aux, lvl, ground)
         if fs == 0.0:
             a = s
@@ -654,32 +648,32 @@ def _locate(which, t0, y0, hb, g0, g1, k, kl, ytmp, ys, err, i, phase, mass, are
             if side == -1:
                 fa *= 0.5
             side = -1
-    return b
+    return b, nr
 
 
 @njit(**JIT)
-def _outputs(i, t0, t1, hh, y0, k, yq, dyq, auxq, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill,
-             t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, t_out, out_k, outbuf, out_n, n_rhs):
+def _outputs(i, t0, t1, hh, y0, k, yq, dyq, auxq, lp, P, c, atm, aero_full, aero_nose, t_out, out_k, outbuf, out_n):
     """Outputs due in (t0, t1] from the step's continuous extension, in time order."""
     dt = c[C_OUT_DT]
     cap = outbuf.shape[1]
+    nr = 0
     while t_out[i] <= t1 + TIME_TOL_S and out_n[i] < cap:
         tq = min(out_k[i] * dt, t1)
         x = (tq - t0) / hh if hh > 0 else 1.0
         _dense(y0, hh, k, x, yq)
-        _rhs(tq, yq[0], yq[1], yq[2], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill,
-             t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
-        n_rhs[i] += 1
+        _rhs(tq, yq[0], yq[1], yq[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
+        nr += 1
         r = out_n[i]
         outbuf[i, r, O_T] = tq
         for s in range(4):
             outbuf[i, r, O_H + s] = yq[s]
-        outbuf[i, r, O_PHASE] = phase[i]
+        outbuf[i, r, O_PHASE] = lp[L_PHASE]
         for a in range(N_AUX):
             outbuf[i, r, 6 + a] = auxq[a]
         out_n[i] = r + 1
         out_k[i] += 1
         t_out[i] = out_k[i] * dt
+    return nr
 
 
 @njit(**JIT)
@@ -708,33 +702,69 @@ def _after_step(i, t1, y1, aux, phase, mass, area, max_ax, max_ax_canopy, max_q,
 
 
 @njit(parallel=True, **JIT)
-def advance(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale,
-            t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop,
-            hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q,
-            t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def advance(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """Advance the lanes ``idx`` (in parallel) until each must go back to Python; ``reason[i]``
     says why (R_*)."""
     for j in prange(idx.shape[0]):
         i = idx[j]
-        reason[i] = _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area,
-                                  dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level,
-                                  direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax,
-                                  max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n,
-                                  n_steps, n_rhs)
+        reason[i] = _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
 
 
 @njit(**JIT)
-def aux_at(idx, t_eval, y, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level,
-           hkind, hoff, P, c, atm, aero_full, aero_nose, need_qdot, dy_out, out):
+def advance_serial(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+    """:func:`advance` on one thread (small batches: no thread start-up; the same result)."""
+    for j in range(idx.shape[0]):
+        i = idx[j]
+        reason[i] = _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
+
+
+
+@njit(**JIT)
+def aux_at(idx, t_eval, y, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, need_qdot, dy_out, out):
     """Derivatives and auxiliary quantities of lanes idx at (t_eval[j], y[:, j]) into dy_out[:, j]
     and out[j, :] (y holds the states of the lanes idx, in that order)."""
     dy = np.empty(4)
     aux = np.empty(N_AUX)
     for j in range(idx.shape[0]):
-        i = idx[j]
-        _rhs(t_eval[j], y[0, j], y[1, j], y[2, j], i, phase, mass, area, dscale, t_dls, t_dfill, t_mls,
-             t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, dy, aux, need_qdot)
+        lp = _lane(idx[j], phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff)
+        _rhs(t_eval[j], y[0, j], y[1, j], y[2, j], lp, P, c, atm, aero_full, aero_nose, dy, aux, need_qdot)
         for s in range(4):
             dy_out[s, j] = dy[s]
         for a in range(N_AUX):
             out[j, a] = aux[a]
+
+
+#: the compiled entry points Python calls (kernel_warm compiles them; Flight notes a compilation)
+DISPATCHERS = (advance, advance_serial, aux_at)
+
+_CACHE_BROKEN: list = []
+
+
+def call(entry, *args):
+    """Call a compiled entry point; an unreadable cache (truncated or foreign files) is not an
+    error: say so once on stderr, drop the cache of every kernel function and compile."""
+    try:
+        return entry(*args)
+    except Exception as e:  # noqa: BLE001 - numba's cache loader raises whatever unpickling raises
+        if _CACHE_BROKEN or not _is_cache_error(e):
+            raise
+        _CACHE_BROKEN.append(e)
+        import sys
+        from numba.core.caching import NullCache
+        from numba.core.registry import CPUDispatcher
+        print(f"nrv_sim: the flight kernel's cache ({entry.stats.cache_path}) is unreadable "
+              f"({type(e).__name__}: {e}); compiling without it", file=sys.stderr)
+        for v in globals().values():
+            if isinstance(v, CPUDispatcher):
+                v._cache = NullCache()
+        return entry(*args)
+
+
+def _is_cache_error(e) -> bool:
+    import pickle
+    tb = e.__traceback__
+    while tb is not None:
+        if tb.tb_frame.f_code.co_filename.endswith("caching.py"):
+            return True
+        tb = tb.tb_next
+    return isinstance(e, (pickle.UnpicklingError, EOFError))

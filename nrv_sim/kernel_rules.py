@@ -12,7 +12,14 @@ tabulated history is stored once, whatever the number of lanes). The layouts, pe
   until_s, pre, armed, sep]`` with each segment ``[k, switch_0 .. switch_k-1, f_0 .. f_k]``;
   armed_ref 0 = since arming, 1 = absolute; sep_ref 0 = since separation, 1 = since arming,
   2 = absolute; margin nan = no riding.
+- ``K_BANG`` (bang-bang on the bounds with absolute switch times, e.g.
+  ``nrv_design.history_ext.BangBang``): ``[kb, sb_0 .. sb_kb-1, cb_0 .. cb_kb, ka, sa.., ca..]``;
 - :class:`LaneBlocks` concatenates the encodings of its blocks.
+
+A history class defined elsewhere gives itself an encoding with a method
+``kernel_encode(self, n, enc)`` defined on the class itself (not inherited), returning
+``(kinds int64[n], offsets int64[n])`` built with ``enc.add(block) -> offset`` and
+``enc.lanes(sub_history, m) -> (kinds, offsets)`` (see ``nrv_design.history_ext``).
 
 Any other history (a user's own class, a subclass that changes ``ca``) has no encoding:
 :func:`encode` returns ``None`` and :class:`nrv_sim.batch.Flight` flies it on its slower Python
@@ -23,14 +30,18 @@ from __future__ import annotations
 import numpy as np
 
 from .history import BoundSelect, LaneBlocks, PhaseFraction, PiecewiseFraction, RideThreshold, Sin2Poly, Tabulated
-from .kernel import K_BOUNDS, K_PHASE, K_PWF, K_SIN2, K_TAB
+from .kernel import K_BANG, K_BOUNDS, K_PHASE, K_PWF, K_SIN2, K_TAB  # noqa: F401 - K_BANG for kernel_encode users
 
 _ARMED_REF = {"arm": 0.0, "start": 1.0}
 _SEP_REF = {"sep": 0.0, "arm": 1.0, "start": 2.0}
 
 
+class NoEncoding(Exception):
+    """The history (or one of its parts) has no kernel encoding."""
+
+
 class _Blocks:
-    """Parameter blocks, deduplicated by content."""
+    """Parameter blocks, deduplicated by content; ``lanes`` encodes a (sub-)history."""
 
     def __init__(self):
         self.parts: list[np.ndarray] = []
@@ -47,6 +58,12 @@ class _Blocks:
             self.size += b.size
             self.seen[key] = off
         return off
+
+    def lanes(self, h, n):
+        r = _encode_one(h, int(n), self)
+        if r is None:
+            raise NoEncoding(type(h).__name__)
+        return r
 
     def array(self) -> np.ndarray:
         return np.concatenate(self.parts) if self.parts else np.zeros(1)
@@ -116,7 +133,14 @@ def _encode_one(h, n, blocks: _Blocks):
             kinds[a:b], offs[a:b] = r
         return kinds, offs
     else:
-        return None
+        own = type(h).__dict__.get("kernel_encode")
+        if own is None:
+            return None
+        try:
+            kinds, offs = own(h, n, blocks)
+        except NoEncoding:
+            return None
+        return np.asarray(kinds, np.int64), np.asarray(offs, np.int64)
     return np.full(n, kind_arr, np.int64), offs
 
 

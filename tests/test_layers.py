@@ -49,7 +49,7 @@ AMENT_INSTALLS = {"nrv_timers": ("nrv_timers",), "nrv_ros": ("nrv_ros",),
 ROSDEP = {"rclpy": "rclpy", "nrv_msgs": "nrv_msgs", "std_msgs": "std_msgs",
           "builtin_interfaces": "builtin_interfaces", "rosgraph_msgs": "rosgraph_msgs",
           "launch": "launch", "launch_ros": "launch_ros", "ament_index_python": "ament_index_python",
-          "numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
+          "numpy": "python3-numpy", "scipy": "python3-scipy", "numba": "python3-numba", "yaml": "python3-yaml",
           "matplotlib": "python3-matplotlib"}
 ROS_RUNTIME = {"rclpy", "nrv_msgs", "std_msgs", "builtin_interfaces", "rosgraph_msgs", "launch",
                "launch_ros", "ament_index_python"}

@@ -1,0 +1,42 @@
+"""Compile the flight kernel into its cache: ``python -m nrv_sim.kernel_warm`` (run by ``make``).
+
+Flies a few lanes through every compiled entry point (the serial and the parallel stepper, the
+auxiliary evaluation), so the first real run after set-up loads the machine code from the cache
+(numba ``cache=True``: the ``__pycache__`` beside nrv_sim/kernel.py, or numba's user-wide cache
+when that is not writable) instead of compiling for ~25 s. Prints what it did, one line.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+
+def warm() -> dict:
+    from . import kernel as K
+    from .batch import Flight
+    from .config import load_mission
+    from .flight import make_timer
+    from .history import BoundSelect
+    t0 = time.perf_counter()
+    m = load_mission()
+    for n in (1, Flight.PARALLEL_MIN_LANES):
+        Flight(m, n, timer=make_timer(m, n), history=BoundSelect("nominal", "nominal"), stop="chute",
+               output_dt_s=0.5, output_interpolate=True, record=True).run()
+    misses = sum(sum(d.stats.cache_misses.values()) for d in K.DISPATCHERS)
+    hits = sum(sum(d.stats.cache_hits.values()) for d in K.DISPATCHERS)
+    return {"seconds": time.perf_counter() - t0, "compiled": misses, "loaded": hits,
+            "cache": K.advance.stats.cache_path}
+
+
+def main() -> int:
+    r = warm()
+    what = f"compiled {r['compiled']} entry points" if r["compiled"] else f"loaded {r['loaded']} entry points"
+    print(f"setup: flight kernel {what} in {r['seconds']:.1f} s (cache {r['cache']})")
+    return 0
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    sys.exit(main())

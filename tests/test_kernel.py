@@ -1,0 +1,163 @@
+"""The compiled flight kernel (issue 11): accuracy against solve_ivp, the C_A rules against their
+Python definitions, threads, the Python-only path, and a missing or broken cache."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numba
+import numpy as np
+import pytest
+
+from nrv_sim import units as u
+from nrv_sim.batch import Flight
+from nrv_sim.config import load_mission
+from nrv_sim.flight import make_timer
+from nrv_sim.history import BoundSelect, PhaseFraction, PiecewiseFraction, RideThreshold, Sin2Poly, Tabulated
+from nrv_sim.kernel_rules import encode
+from nrv_sim.reference import reference_deployment
+from nrv_timers.core import HardwareModel
+
+CASES = (("max", "min"), ("min", "max"), ("nominal", "nominal"), ("min", "min"), ("max", "max"))
+
+
+@pytest.fixture(scope="module")
+def m():
+    return load_mission()
+
+
+def _lanes(n, seed):
+    rng = np.random.default_rng(seed)
+    return (rng.uniform(-30.0, -25.0, n), rng.uniform(2.3, 3.6, n), rng.uniform(6.0, 10.0, n),
+            rng.integers(0, len(CASES), n))
+
+
+def _fly(m, n, hist, g, ts, tc, rtol=1e-8, hardware=None, **kw):
+    return Flight(m, n, timer=make_timer(m, n, t_sep_s=ts, t_cd_s=tc, hardware=hardware), history=hist,
+                  gamma0_rad=np.radians(g), stop="chute", rtol=rtol, **kw).run()
+
+
+def _python(h):
+    """The same rule as a class the kernel has no encoding for (the Python stepper flies it)."""
+    cls = type("Py" + type(h).__name__, (type(h),), {})
+    obj = object.__new__(cls)
+    obj.__dict__.update(h.__dict__)
+    return obj
+
+
+def test_kernel_matches_the_solve_ivp_reference_on_random_lanes(m):
+    g, ts, tc, case = _lanes(24, seed=11)
+    hist = BoundSelect([CASES[c][0] for c in case], [CASES[c][1] for c in case])
+    fl = _fly(m, g.size, hist, g, ts, tc)
+    assert fl.compiled
+    for i in range(0, g.size, 4):
+        r = reference_deployment(m, ca_before=CASES[case[i]][0], ca_after=CASES[case[i]][1],
+                                 gamma0_rad=np.radians(g[i]), t_sep_s=ts[i], t_cd_s=tc[i], rtol=1e-10)
+        assert abs(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"][i] - r["q_pa"])) < 0.1
+        assert abs(fl.ev_t["armed"][i] - r["t_arm_s"]) < 20e-6
+
+
+def _rules(n, rng, m):
+    t_tab = np.array([0.0, 3.0, 6.0, 6.0, 9.0, 14.0, 30.0])
+    return {
+        "sin2": Sin2Poly(rng.uniform(-2, 2, (n, 3)) * [1, 0.5, 0.05], rng.uniform(-2, 2, (n, 2)) * [1, 0.3]),
+        "piecewise": PiecewiseFraction(np.array([0.0, 4.0, 7.5, 9.0, 60.0]), rng.uniform(0, 1, (n, 4))),
+        "tabulated_jumps": Tabulated(t_tab, [0.1, 0.9, 0.2, 0.8, 0.5, 0.0, 1.0], absolute=False),
+        "tabulated_abs": Tabulated([0.0, 5.0, 12.0], [0.2, 0.5, 0.3], absolute=True),
+        "phase": PhaseFraction(((rng.uniform(2, 6, (n, 1))), rng.uniform(0, 1, (n, 2))),
+                               (np.sort(rng.uniform(0, 3, (n, 2)), axis=1), rng.uniform(0, 1, (n, 3))),
+                               (rng.uniform(0, 4, (n, 1)), rng.uniform(0, 1, (n, 2)))),
+        "ride": RideThreshold(armed=(rng.uniform(1.0, 2.5, (n, 1)), np.tile([0.0, 1.0], (n, 1))),
+                              sep=((), np.ones((n, 1))), n=n),
+    }
+
+
+@pytest.mark.parametrize("name", ["sin2", "piecewise", "tabulated_jumps", "tabulated_abs", "phase", "ride"])
+def test_compiled_rules_equal_their_python_definition(m, name):
+    """Kernel (rule as data) against the Python stepper (the rule's numpy code): two
+    implementations of the rule and of the stepper, one model."""
+    n = 6
+    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    hist = _rules(n, rng, m)[name]
+    g, ts, tc, _ = _lanes(n, seed=5)
+    fk = _fly(m, n, hist, g, ts, tc, rtol=1e-10)
+    fp = _fly(m, n, _python(hist), g, ts, tc, rtol=1e-10)
+    assert fk.compiled and not fp.compiled
+    qk, qp = (u.pa_to_psf(f.ev_state["chute_deploy"]["q_pa"]) for f in (fk, fp))
+    assert np.all(np.isfinite(qk))
+    np.testing.assert_allclose(qk, qp, atol=0.02, rtol=0)
+    for ev in ("armed", "separation", "chute_deploy"):
+        np.testing.assert_allclose(fk.ev_t[ev], fp.ev_t[ev], atol=2e-6, rtol=0)
+
+
+def test_hardware_options_through_the_kernel(m):
+    n = 4
+    g, ts, tc, case = _lanes(n, seed=3)
+    hist = BoundSelect([CASES[c][0] for c in case], [CASES[c][1] for c in case])
+    hw = HardwareModel(threshold_offset_g=0.7, clock_drift_ppm=150.0, clock_tick_s=0.001, dwell_s=0.002)
+    fk = _fly(m, n, hist, g, ts, tc, rtol=1e-10, hardware=hw)
+    fp = _fly(m, n, _python(hist), g, ts, tc, rtol=1e-10, hardware=hw)
+    np.testing.assert_allclose(fk.ev_t["armed"], fp.ev_t["armed"], atol=2e-6, rtol=0)
+    np.testing.assert_allclose(u.pa_to_psf(fk.ev_state["chute_deploy"]["q_pa"]),
+                               u.pa_to_psf(fp.ev_state["chute_deploy"]["q_pa"]), atol=0.02, rtol=0)
+    # the deadlines are the timer's (tick and drift), exactly as it computed them
+    np.testing.assert_array_equal(fk.ev_t["separation"], fk.timer.t_sep_fire_s)
+
+
+def test_one_thread_equals_two_bit_for_bit(m):
+    n = 3 * Flight.PARALLEL_MIN_LANES
+    g, ts, tc, case = _lanes(n, seed=21)
+    hist = BoundSelect([CASES[c][0] for c in case], [CASES[c][1] for c in case])
+    out = []
+    for threads in (1, 2, 1):
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        fl = _fly(m, n, hist, g, ts, tc)
+        out.append((fl.ev_state["chute_deploy"]["q_pa"].copy(), fl.ev_t["armed"].copy(), fl.y.copy()))
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    for a, b in zip(out[0], out[1]):
+        np.testing.assert_array_equal(a, b)
+    # a lane's result does not depend on its batch: the serial stepper of a lane alone
+    one = _fly(m, 1, BoundSelect(*CASES[case[7]]), g[7:8], ts[7:8], tc[7:8])
+    assert one.ev_state["chute_deploy"]["q_pa"][0] == out[0][0][7]
+
+
+def test_a_python_only_rule_flies_on_the_slower_path(m):
+    class Wobble(BoundSelect):
+        """A user's own rule: C_A swings between the bounds with time."""
+
+        def ca(self, t, lanes, separated, cmin, cnom, cmax):
+            return cmin + (cmax - cmin) * 0.5 * (1 + np.sin(np.asarray(t) * 2.0))
+
+    assert encode(Wobble("nominal", "nominal"), 1) is None
+    fp = _fly(m, 1, Wobble("nominal", "nominal"), np.array([-27.5]), np.array([2.5]), np.array([8.14]))
+    assert not fp.compiled
+    # the same rule as data: sin^2(t + pi/4) = (1 + sin 2t) / 2
+    fk = _fly(m, 1, Sin2Poly([[np.pi / 4, 1.0]], [[np.pi / 4, 1.0]]), np.array([-27.5]), np.array([2.5]),
+              np.array([8.14]))
+    assert fk.compiled
+    assert abs(u.pa_to_psf(fp.ev_state["chute_deploy"]["q_pa"][0] - fk.ev_state["chute_deploy"]["q_pa"][0])) < 0.05
+
+
+def _fresh_process(env):
+    code = ("from nrv_sim.config import load_mission; from nrv_sim.flight import fly; "
+            "r = fly(load_mission(), record=False, stop='chute'); print(r.summary['deployment']['q_psf'])")
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+
+
+def test_missing_or_broken_cache_still_flies_and_says_so_once(m, tmp_path):
+    """An empty cache directory: the process compiles, says so once on stderr, flies the same
+    flight; garbage in the cache files: the same again (numba recompiles)."""
+    ref = _fresh_process(dict(os.environ))
+    assert ref.returncode == 0, ref.stderr
+    assert "compiled the flight kernel" not in ref.stderr          # make warmed the project's cache
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    r = _fresh_process(env)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == ref.stdout.strip()
+    assert r.stderr.count("compiled the flight kernel") == 1, r.stderr
+    for f in (tmp_path / "cache").rglob("*.nbi"):
+        f.write_bytes(b"not a numba index")
+    r2 = _fresh_process(env)
+    assert r2.returncode == 0, r2.stderr
+    assert r2.stdout.strip() == ref.stdout.strip()
