@@ -118,23 +118,79 @@ def split_ros_args(argv=None):
     return list(user[1:]), argv
 
 
-DDS_PROFILE = Path(__file__).resolve().parent / "data" / "dds" / "fastdds_nrv.xml"
-DDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"     # Fast DDS 2.14 (Jazzy)
+DDS_DIR = REPO / "nrv_sim" / "data" / "dds"
+DDS_PROFILE = DDS_DIR / "fastdds_nrv.xml"            # loopback only (the default)
+DDS_PROFILE_LAN = DDS_DIR / "fastdds_nrv_lan.xml"    # the user left loopback: Fast DDS's transports, 2 s lease
+DDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"   # the variable Fast DDS 2.14 (Jazzy) reads
+RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+def _same_file(a, b) -> bool:
+    try:
+        return Path(a).resolve() == Path(b).resolve()
+    except (OSError, RuntimeError, TypeError):
+        return False
+
+
+def _project_profile(path) -> bool:
+    """``path`` is one of the project's own profiles (a default, not the user's choice)."""
+    return bool(path) and (_same_file(path, DDS_PROFILE) or _same_file(path, DDS_PROFILE_LAN))
+
+
+def on_loopback(env) -> bool:
+    """The DDS settings of ``env`` keep discovery on this machine (LOCALHOST, no static peers)."""
+    return env.get(RANGE_ENV, "LOCALHOST") == "LOCALHOST" and not env.get("ROS_STATIC_PEERS")
 
 
 def dds_defaults(env) -> None:
     """The project's DDS defaults, unless the user chose otherwise: discovery on loopback
     (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and the Fast DDS participant profile
-    ``nrv_sim/data/dds/fastdds_nrv.xml`` (a dead participant is dropped after 2 s instead of
-    Fast DDS's 20 s, so a killed subscriber never blocks a reliable publisher for long)."""
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if DDS_PROFILE.is_file() and not env.get(DDS_PROFILE_ENV) and not env.get("FASTDDS_DEFAULT_PROFILES_FILE"):
-        env[DDS_PROFILE_ENV] = str(DDS_PROFILE)
+    ``nrv_sim/data/dds/fastdds_nrv.xml`` (every socket bound to 127.0.0.1; a dead participant
+    dropped after 2 s instead of Fast DDS's 20 s, so a killed subscriber never blocks a
+    reliable publisher for long). A user who leaves loopback (another range, ROS_STATIC_PEERS)
+    gets ``fastdds_nrv_lan.xml`` (Fast DDS's transports, the same lease); a profile file of the
+    user's own (FASTRTPS_DEFAULT_PROFILES_FILE) is kept as it is."""
+    env.setdefault(RANGE_ENV, "LOCALHOST")
+    current = env.get(DDS_PROFILE_ENV)
+    if current and not _project_profile(current):
+        return
+    want = DDS_PROFILE if on_loopback(env) else DDS_PROFILE_LAN
+    if want.is_file():
+        env[DDS_PROFILE_ENV] = str(want)
 
 
 def default_ros_env() -> None:
     """Set the project's DDS defaults in this process (before rclpy.init): :func:`dds_defaults`."""
     dds_defaults(os.environ)
+
+
+def rmw_range_for(env) -> str:
+    """The discovery range to hand rmw_fastrtps_cpp: LOCALHOST with the project's loopback
+    profile in effect -> SYSTEM_DEFAULT, because the profile already is LOCALHOST (unicast
+    127.0.0.1, no multicast, initial peer 127.0.0.1) with every socket bound to 127.0.0.1, while
+    rmw_fastrtps_cpp 8.4's own LOCALHOST mode adds a second UDPv4 transport without an
+    allow-list (sockets bound to 0.0.0.0 and to every interface address). Else the range as set."""
+    rng = env.get(RANGE_ENV, "LOCALHOST")
+    if on_loopback(env) and _same_file(env.get(DDS_PROFILE_ENV, ""), DDS_PROFILE):
+        return "SYSTEM_DEFAULT"
+    return rng
+
+
+def rclpy_init(**kw):
+    """``rclpy.init(**kw)`` with the project's DDS defaults (:func:`default_ros_env`) and the
+    discovery range of :func:`rmw_range_for`; the process environment is given back unchanged
+    after the init (rcl reads the range once, there), so children still see LOCALHOST."""
+    import rclpy
+    default_ros_env()
+    before = os.environ.get(RANGE_ENV)
+    os.environ[RANGE_ENV] = rmw_range_for(os.environ)
+    try:
+        rclpy.init(**kw)
+    finally:
+        if before is None:
+            os.environ.pop(RANGE_ENV, None)
+        else:
+            os.environ[RANGE_ENV] = before
 
 
 # --- child processes (nrv fly) -------------------------------------------------------------------
@@ -399,8 +455,7 @@ def init_node_process(argv, parser, module: str):
     die_with_parent()
     default_ros_env()
     ensure_overlay(module)
-    import rclpy
-    rclpy.init(args=full)
+    rclpy_init(args=full)
     return args
 
 

@@ -3,7 +3,10 @@
 # - activates the project venv (.venv) without the activate script's prompt changes,
 # - puts the venv (where the ROS 2 Jazzy wheels live) on AMENT_PREFIX_PATH/CMAKE_PREFIX_PATH,
 # - sources the colcon workspace overlay ros2_ws/install/setup.bash if it was built,
-# - keeps DDS on loopback unless the caller chose otherwise (ROS_AUTOMATIC_DISCOVERY_RANGE).
+# - keeps DDS on loopback unless the caller chose otherwise: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+#   and the Fast DDS profile nrv_sim/data/dds/fastdds_nrv.xml (FASTRTPS_DEFAULT_PROFILES_FILE: every
+#   socket bound to 127.0.0.1); another range or ROS_STATIC_PEERS -> fastdds_nrv_lan.xml; a profile
+#   of your own is kept (docs/ros.md, "DDS on loopback").
 # Safe to source more than once; does not fail under `set -u`.
 
 _nrv_root="$(cd "$(dirname "${BASH_SOURCE[0]:-$0}")/.." && pwd)"
@@ -26,6 +29,14 @@ _nrv_prepend AMENT_PREFIX_PATH "$VIRTUAL_ENV"
 _nrv_prepend CMAKE_PREFIX_PATH "$VIRTUAL_ENV"
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+case "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" in
+  ""|"$_nrv_root/nrv_sim/data/dds/fastdds_nrv.xml"|"$_nrv_root/nrv_sim/data/dds/fastdds_nrv_lan.xml")
+    if [ "$ROS_AUTOMATIC_DISCOVERY_RANGE" = LOCALHOST ] && [ -z "${ROS_STATIC_PEERS:-}" ]; then
+      export FASTRTPS_DEFAULT_PROFILES_FILE="$_nrv_root/nrv_sim/data/dds/fastdds_nrv.xml"
+    else
+      export FASTRTPS_DEFAULT_PROFILES_FILE="$_nrv_root/nrv_sim/data/dds/fastdds_nrv_lan.xml"
+    fi ;;
+esac
 
 # the real ROS 2 tools' interface package (make setup installs them when ros2-tools is found)
 if [ -f "$VIRTUAL_ENV/opt/ros2-tools/local_setup.bash" ]; then

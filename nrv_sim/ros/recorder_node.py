@@ -327,8 +327,7 @@ def run(args) -> int:
     from rclpy.signals import SignalHandlerOptions
     stop = threading.Event()
     rc.die_with_parent()
-    rc.default_ros_env()
-    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+    rc.rclpy_init(args=None, signal_handler_options=SignalHandlerOptions.NO)   # DDS on loopback (docs/ros.md)
     writer = BagWriter(bag, attachments=att, metadata={"nrv_run": meta}, custom_data=custom,
                        fsync=args.fsync)
     signals = []

@@ -136,7 +136,8 @@ def cmd_replay(args) -> int:
 
     from nrv_ros.topics import KEEP_ALL_RELIABLE
     from nrv_sim.ros.recorder_node import _rclpy_qos
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    from nrv_ros import common as rc
+    rc.rclpy_init(signal_handler_options=SignalHandlerOptions.NO)   # DDS on loopback (docs/ros.md)
     stop = threading.Event()
     paused = threading.Event()
     if args.start_paused:

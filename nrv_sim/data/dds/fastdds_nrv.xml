@@ -1,17 +1,48 @@
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- Fast DDS participant defaults for the NRV nodes (nrv fly sets FASTDDS_DEFAULT_PROFILES_FILE
-     to this file unless the user set one). A participant that stops announcing itself (its
-     process died) is dropped after 2 s, so a reliable writer is never held up by a dead
-     reader for longer than that (Fast DDS's default is 20 s). -->
+<!-- Fast DDS 2.14 participant defaults for the NRV nodes: loopback only (docs/ros.md, "DDS on loopback").
+     Loaded through FASTRTPS_DEFAULT_PROFILES_FILE (scripts/env.sh, nrv fly, every node: unless the user set
+     one) as the default participant profile; ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST is what selects it.
+     - Transports: only these two (useBuiltinTransports false): UDPv4 restricted to 127.0.0.1 (every UDP
+       socket, receiving and sending, is bound to 127.0.0.1) and shared memory (no socket).
+     - Discovery: unicast on 127.0.0.1 only, no multicast locator; peers found at 127.0.0.1 (initial peer,
+       participant ids 0..31 probed, as rmw_fastrtps's own LOCALHOST mode does).
+     - A participant that stops announcing itself (its process died) is dropped after 2 s, so a reliable
+       writer is never held up by a dead reader for longer than that (Fast DDS's default is 20 s).
+     rmw_fastrtps_cpp 8.4's LOCALHOST mode adds a UDPv4 transport of its own without an allow-list
+     (bound to 0.0.0.0 and to every interface's address); the NRV nodes therefore create their
+     participant with the range left to this profile (nrv_ros.common.rclpy_init). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>nrv_udp_loopback</transport_id>
+        <type>UDPv4</type>
+        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+        <maxInitialPeersRange>32</maxInitialPeersRange>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>nrv_shm</transport_id>
+        <type>SHM</type>
+      </transport_descriptor>
+    </transport_descriptors>
     <participant profile_name="nrv_participant" is_default_profile="true">
       <rtps>
+        <userTransports>
+          <transport_id>nrv_udp_loopback</transport_id>
+          <transport_id>nrv_shm</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
           <discovery_config>
             <leaseDuration><sec>2</sec><nanosec>0</nanosec></leaseDuration>
             <leaseAnnouncement><sec>0</sec><nanosec>400000000</nanosec></leaseAnnouncement>
           </discovery_config>
+          <metatrafficUnicastLocatorList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </initialPeersList>
         </builtin>
       </rtps>
     </participant>
