@@ -249,6 +249,7 @@ def cmd_fly(args) -> int:
     summary_path = log_dir / "summary.json"
     started_path = log_dir / "started.json"
     env = project_env()
+    env.setdefault("NRV_RUN_ID", f"{run}-{os.getpid()}")   # carried by every message; other runs' refused (docs/ros.md)
     py = sys.executable
     common = _flag_args(args, ("mission", "aero_full", "aero_nose", "chute"))
     record = not args.no_record and importlib.util.find_spec("nrv_sim.ros.recorder_node") is not None

@@ -272,18 +272,80 @@ def ensure_overlay(module: str | None = None) -> None:
     os.execve(sys.executable, [sys.executable, "-m", module] + sys.argv[1:], env)
 
 
+# --- run identity ----------------------------------------------------------------------------------
+RUN_ID_ENV = "NRV_RUN_ID"        # set by `nrv fly` for its children (the run name + its pid)
+RUN_ID_TAG = "run_id="           # header.frame_id of every stamped NRV message, a heartbeat token
+
+
+def env_run_id() -> str:
+    """This process's run id from the environment ('' when none was given)."""
+    return os.environ.get(RUN_ID_ENV, "").strip()
+
+
+def run_tag(run_id: str) -> str:
+    """The frame_id / heartbeat token that carries a run id ('' for no id)."""
+    return f"{RUN_ID_TAG}{run_id}" if run_id else ""
+
+
+def run_of(frame_id: str) -> str:
+    """The run id a header.frame_id (or heartbeat frame_id) carries; '' = untagged."""
+    for part in (frame_id or "").split():
+        if part.startswith(RUN_ID_TAG):
+            return part[len(RUN_ID_TAG):]
+    return ""
+
+
+class RunGuard:
+    """Refuses messages of another run: a message whose frame_id carries a run id other than
+    this node's is not acted on, and the node says so in one warning line per foreign run id.
+    Untagged messages (no ``run_id=``: hand-made tools, older nodes) are accepted.
+    ``adopt``: a node without a run id of its own takes the first one it meets (the timer
+    follows the first simulator it hears) and refuses every other from then on."""
+
+    def __init__(self, node, run_id: str = "", adopt: bool = False):
+        self.node = node
+        self.run_id = run_id or ""
+        self.adopt = adopt
+        self.refused: dict[str, int] = {}
+
+    def tag(self) -> str:
+        return run_tag(self.run_id)
+
+    def foreign(self, frame_id: str, what: str) -> bool:
+        """True when the message (its header.frame_id) belongs to another run: refuse it."""
+        other = run_of(frame_id)
+        if not other or other == self.run_id:
+            return False
+        if not self.run_id and self.adopt:
+            self.run_id = other
+            self.node.get_logger().info(f"run id {other!r} adopted from the first {what}")
+            return False
+        if not self.run_id:
+            return False
+        n = self.refused.get(other, 0)
+        self.refused[other] = n + 1
+        if n == 0:
+            self.node.get_logger().warning(
+                f"REFUSED {what} of another run: run_id {other!r} (this run: {self.run_id!r}); not acted on, "
+                f"nor any further message of that run (two runs on ROS_DOMAIN_ID "
+                f"{os.environ.get('ROS_DOMAIN_ID', '0')}: give each its own)")
+        return True
+
+
 class Heartbeat:
     """2 Hz wall-clock heartbeat publisher on /nrv/heartbeat/<name> plus a watcher of others'.
 
-    frame_id = ``<name>#<n>[ <info>]``; a node that stops cleanly sends ``<name>#<n> exit``
-    (:meth:`goodbye`), so its watchers can tell a clean exit from a death (silence).
+    frame_id = ``<name>#<n>[ <info>][ run_id=<id>]``; a node that stops cleanly sends
+    ``<name>#<n> exit[ run_id=<id>]`` (:meth:`goodbye`), so its watchers can tell a clean exit
+    from a death (silence). A beat of another run (:class:`RunGuard`) is refused: a node of the
+    same name in another run is no sign of life of this run's node.
     A watcher judges silence only while it is itself being scheduled: when its own beat timer
     was held up (a blocking publish, CPU starvation), the ages are not trusted again until a
     full heartbeat period has passed (:meth:`silent`), so a busy watcher never mistakes its
     own stall for a dead peer.
     """
 
-    def __init__(self, node, name: str, info=None):
+    def __init__(self, node, name: str, info=None, guard: RunGuard | None = None):
         import time
         from rclpy.clock import Clock, ClockType
         from std_msgs.msg import Header
@@ -299,6 +361,7 @@ class Heartbeat:
         self.left: set[str] = set()        # peers that said goodbye
         self.seq = 0
         self.info = info   # callable -> str appended to frame_id (e.g. the timer's "seq=<last input>")
+        self.guard = guard if guard is not None else RunGuard(node, env_run_id())   # run_id token; foreign beats ignored
         self._last_beat = time.monotonic()
         self.trust_from = 0.0
 
@@ -309,8 +372,12 @@ class Heartbeat:
             self.trust_from = now + HEARTBEAT_PERIOD_S + 0.1
         self._last_beat = now
         self.seq += 1
-        fid = f"{self.name}#{self.seq}" + (f" {self.info()}" if self.info else "")
+        fid = self._frame_id(self.info() if self.info else "")
         self.pub.publish(self._Header(stamp=self.node.get_clock().now().to_msg(), frame_id=fid))
+
+    def _frame_id(self, info: str) -> str:
+        """``<name>#<n>[ <info>][ run_id=<id>]``."""
+        return " ".join(p for p in (f"{self.name}#{self.seq}", info, self.guard.tag()) if p)
 
     def goodbye(self):
         """Tell the watchers that this node stops on purpose (best effort, sent 3 times)."""
@@ -318,7 +385,7 @@ class Heartbeat:
             for _ in range(3):
                 self.seq += 1
                 self.pub.publish(self._Header(stamp=self.node.get_clock().now().to_msg(),
-                                              frame_id=f"{self.name}#{self.seq} exit"))
+                                              frame_id=self._frame_id("exit")))
         except Exception:  # noqa: BLE001 - the context may already be shut down
             pass
 
@@ -326,12 +393,14 @@ class Heartbeat:
         import time
 
         def cb(msg, other=other):
+            if self.guard.foreign(msg.frame_id, f"heartbeat of {other!r}"):
+                return          # another run's node of that name: not a sign of life of ours
             now = time.monotonic()
             self.last_seen[other] = now
             self.first_seen.setdefault(other, now)
             info = msg.frame_id.split(" ", 1)[1] if " " in msg.frame_id else ""
             self.last_info[other] = info
-            if info == "exit":
+            if "exit" in info.split():
                 self.left.add(other)
             if callback:
                 callback(other, msg)

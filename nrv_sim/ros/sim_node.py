@@ -19,7 +19,11 @@ So the result does not depend on DDS latency or CPU load: the timer sees exactly
 the offline TimerBank would see, at the same sim times. Faults: if the timer's heartbeat stops
 (or an exchange is not acknowledged in time) the simulator logs it, records a ``fault`` event
 and flies on without the timer (no separation or chute command any more) to touchdown, and
-reports that outcome (``fault: true``). Protocol: docs/ros_interfaces.md; usage: docs/ros.md.
+reports that outcome (``fault: true``). Run identity: the run id (``run_id`` / ``--run-id``, else
+``NRV_RUN_ID`` from ``nrv fly``, else one made up here) is in the header.frame_id (``run_id=<id>``)
+of every state, event and summary; a timer status or command, or a heartbeat, of another run
+is refused with one warning line naming that run (:class:`nrv_ros.common.RunGuard`).
+Protocol: docs/ros_interfaces.md; usage: docs/ros.md.
 """
 from __future__ import annotations
 
@@ -91,6 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--exchange-timeout-s", type=float, default=5.0, help="fault when the (heartbeating) timer makes no progress for this wall time while the simulator waits for it (default 5; a dead timer is detected by its heartbeat within heartbeat_timeout_s)")
     ap.add_argument("--heartbeat-timeout-s", type=float, default=rc.HEARTBEAT_TIMEOUT_S, help=f"fault when the timer's heartbeat is silent this long (default {rc.HEARTBEAT_TIMEOUT_S})")
     ap.add_argument("--linger-s", type=float, default=0.5, help="keep serving the latched summary this long after the end (default 0.5 s)")
+    ap.add_argument("--run-id", default=None, help="this run's identity, carried by every message (default $NRV_RUN_ID, "
+                    "set by nrv fly; else sim-<pid>-<unix time>): another run's timer messages are refused")
     return ap
 
 
@@ -101,7 +107,7 @@ PARAMS = {
     "state_rate_hz": float, "lockstep_dt_s": float, "stop": str, "summary_out": str, "wait_for_design": bool,
     "wait_for_subscribers": int, "start_timeout_s": float, "exchange_timeout_s": float,
     "heartbeat_timeout_s": float, "linger_s": float, "state_mode": str, "wait_for_recorder": bool,
-    "started_out": str,
+    "started_out": str, "run_id": str,
 }
 
 
@@ -263,6 +269,7 @@ class SimNode(Node):
         self.wall0 = time.monotonic()
         self.opts = apply_parameters(self, args if args is not None else build_parser().parse_args([]))
         self.VehicleState, self.FlightEvent, self.FlightSummary = VehicleState, FlightEvent, FlightSummary
+        self.guard = rc.RunGuard(self, own_run_id(self.opts.run_id))
         self.pub_clock = self.create_publisher(Clock, rc.T_CLOCK, rc.qos(rc.T_CLOCK))
         self.pub_state = self.create_publisher(VehicleState, rc.T_STATE, rc.qos(rc.T_STATE))
         self.pub_event = self.create_publisher(FlightEvent, rc.T_EVENT, rc.qos(rc.T_EVENT))
@@ -274,7 +281,7 @@ class SimNode(Node):
         self.sub_status = self.create_subscription(TimerStatus, rc.T_STATUS, self._on_status, rc.qos(rc.T_STATUS))
         self.sub_command = self.create_subscription(TimerCommand, rc.T_COMMAND, self._on_command, rc.qos(rc.T_COMMAND))
         self.create_subscription(TimerSettings, rc.T_SETTINGS, self._on_settings, rc.qos(rc.T_SETTINGS))
-        self.hb = rc.Heartbeat(self, NODE_NAME)
+        self.hb = rc.Heartbeat(self, NODE_NAME, guard=self.guard)
         for peer in self.PEERS:
             self.hb.watch(peer, self._on_beat)
         self.progress_seq, self.progress_wall = 0, time.monotonic()
@@ -289,6 +296,7 @@ class SimNode(Node):
         self.phase_cur, self.phase_t0 = "startup", self.wall0
         self.clock_msg = Clock()
         self.state_msg = VehicleState()
+        self.state_msg.header.frame_id = self.guard.tag()
         self.timer = None
         self.flow_wait_s = 0.0
         self.last_check = 0.0
@@ -322,12 +330,16 @@ class SimNode(Node):
         self._notify()
 
     def _on_status(self, m):
+        if self.guard.foreign(m.header.frame_id, f"timer status (seq {m.seq})"):
+            return
         self._progress(int(m.last_input_seq))
         if self.status is None or m.seq >= self.status.seq or m.last_input_seq >= self.status.last_input_seq:
             self.status = m
         self._notify()
 
     def _on_command(self, m):
+        if self.guard.foreign(m.header.frame_id, f"timer command #{m.seq} (t_fire {m.t_fire_s:g} s)"):
+            return
         self.commands.setdefault(int(m.seq), m)
         self._notify()
 
@@ -637,6 +649,7 @@ class SimNode(Node):
             self.n_logged += 1
             e = self.FlightEvent()
             e.header.stamp = rc.stamp_of(t)
+            e.header.frame_id = self.guard.tag()
             e.name, e.t_s, e.detail = name, float(t), str(detail)
             e.altitude_m, e.velocity_mps, e.q_pa, e.mach = (_sc(st[k]) for k in ("altitude_m", "velocity_mps", "q_pa", "mach"))
             self.publish_reliably(self.pub_event, e)
@@ -731,7 +744,8 @@ class SimNode(Node):
                "publish_dropped": self.publish_dropped,
                "rate_factor": o.rate_factor, "state_rate_hz": o.state_rate_hz, "lockstep_dt_s": o.lockstep_dt_s,
                "timer": {"clock_tick_s": st.clock_tick_s, "design_id": s0.design_id, "design_hash": s0.design_hash},
-               "ros_domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)}
+               "ros_domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0") or 0), "run_id": self.guard.run_id,
+               "refused_other_runs": dict(self.guard.refused)}
         return summarize(fl, mission, 0, settings, hist.describe(),
                          extra={"fault": bool(self.faults), "faults": self.faults, "ros": ros})
 
@@ -751,6 +765,7 @@ class SimNode(Node):
     def publish_summary(self, summary: dict):
         m = self.FlightSummary()
         m.header.stamp = rc.stamp_of(float(self.fl.t[0]) if self.fl is not None else 0.0)
+        m.header.frame_id = self.guard.tag()
         m.json = json.dumps(summary)
         m.touchdown = summary.get("touchdown") is not None
         m.fault = bool(summary.get("fault"))
@@ -775,6 +790,11 @@ class SimNode(Node):
         self.wait_delivered()
         self.stop_event.wait(self.opts.linger_s)
         return 0
+
+
+def own_run_id(given) -> str:
+    """The simulator's run id: the parameter, else $NRV_RUN_ID (nrv fly), else sim-<pid>-<unix time>."""
+    return (given or "").strip() or rc.env_run_id() or f"sim-{os.getpid()}-{int(time.time())}"
 
 
 def write_json_atomic(path, obj):

@@ -12,6 +12,11 @@ latched ``/nrv/timer_status``, which also acknowledges every exchange state
 (``last_input_seq``) and announces when the outputs can next change (``next_wakeup_s``) and
 the level the comparator must watch. Serves ``/nrv/load_timer_settings``: invalid settings and
 any change after arming are refused with the reason; every decision is logged.
+
+Run identity: the node's run id (``run_id`` parameter / ``--run-id``, else ``NRV_RUN_ID``, which
+``nrv fly`` sets; else adopted from the first simulator state that carries one) is in the
+header.frame_id (``run_id=<id>``) of everything it publishes; a vehicle state of another run is
+refused with one warning line naming that run and never acted on (:class:`nrv_ros.common.RunGuard`).
 Protocol: docs/ros_interfaces.md; parameters: docs/ros.md.
 """
 from __future__ import annotations
@@ -40,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--threshold-g", type=float, default=None, help=f"power-on g-switch threshold, g (default {d.threshold_g:g})")
     ap.add_argument("--t-sep-s", type=float, default=None, help=f"power-on separation delay, s (default {d.t_sep_s:g})")
     ap.add_argument("--t-cd-s", type=float, default=None, help=f"power-on chute delay, s (default {d.t_cd_s:g})")
+    ap.add_argument("--run-id", default=None, help="this run's identity (default $NRV_RUN_ID, set by nrv fly; else the "
+                    "first simulator's): vehicle states of another run are refused")
     return ap
 
 
@@ -66,7 +73,9 @@ class TimerNode(Node):
             "threshold_g": (float, float(pick(args.threshold_g, d.threshold_g))),
             "t_sep_s": (float, float(pick(args.t_sep_s, d.t_sep_s))),
             "t_cd_s": (float, float(pick(args.t_cd_s, d.t_cd_s))),
+            "run_id": (str, pick(getattr(args, "run_id", None), rc.env_run_id())),
         })
+        self.guard = rc.RunGuard(self, p["run_id"].strip(), adopt=True)
         self.VehicleState, self.TimerSettingsMsg = VehicleState, TimerSettingsMsg
         self.hw = HardwareModel(clock_tick_s=p["clock_tick_s"])
         s0 = TimerSettings(p["threshold_g"], p["t_sep_s"], p["t_cd_s"], "power-on")
@@ -84,10 +93,10 @@ class TimerNode(Node):
         self.next_wakeup = float(self.bank.next_time_s()[0])
         self.sub_state = self.create_subscription(VehicleState, rc.T_STATE, self.on_state_batch, rc.qos(rc.T_STATE))
         self.srv = self.create_service(LoadTimerSettings, rc.S_LOAD, self.on_load)
-        self.hb = rc.Heartbeat(self, NODE_NAME, info=lambda: f"seq={self.last_seq}")
+        self.hb = rc.Heartbeat(self, NODE_NAME, info=lambda: f"seq={self.last_seq}", guard=self.guard)
         self.get_logger().info(
             f"timer ready: tick {self.hw.clock_tick_s:g} s, power-on settings threshold {s0.threshold_g:g} g, "
-            f"t_sep {s0.t_sep_s:g} s, t_cd {s0.t_cd_s:g} s")
+            f"t_sep {s0.t_sep_s:g} s, t_cd {s0.t_cd_s:g} s; run id {self.guard.run_id or '(from the simulator)'!r}")
         self.publish_status()
 
     def _to_msg(self, s: TimerSettings, design_hash: str):
@@ -100,6 +109,7 @@ class TimerNode(Node):
         self.status_seq += 1
         m = self.TimerStatus()
         m.header.stamp = rc.stamp_of(self.last_t if math.isfinite(self.last_t) else 0.0)
+        m.header.frame_id = self.guard.tag()
         m.state = int(b.state[0])
         m.locked = bool(b.locked()[0])
         m.t_arm_s = _f(b.t_arm_s[0])
@@ -136,6 +146,8 @@ class TimerNode(Node):
             self.on_state(got[0] if isinstance(got, tuple) else got)
 
     def on_state(self, msg):
+        if self.guard.foreign(msg.header.frame_id, f"vehicle state (seq {msg.seq}, t={float(msg.t_s):g} s)"):
+            return
         if msg.seq <= self.last_seq:
             self.get_logger().warning(f"ignoring vehicle state seq {msg.seq} (already at {self.last_seq})")
             return
@@ -164,6 +176,7 @@ class TimerNode(Node):
             if e.kind in COMMAND_KINDS:
                 c = self.TimerCommand()
                 c.header.stamp = rc.stamp_of(e.t_s)
+                c.header.frame_id = self.guard.tag()
                 c.command = self.TimerCommand.SEPARATION if e.kind == "separation" else self.TimerCommand.CHUTE_DEPLOY
                 c.t_fire_s = float(e.t_s)
                 self.n_commands += 1
