@@ -45,11 +45,22 @@ def _claim_domain_id() -> tuple[int, object]:
     return DOMAIN_ID_MIN + start, None
 
 
+def _set_dds_profile(mp) -> None:
+    """The project's Fast DDS profile (every socket on 127.0.0.1, docs/ros.md) for everything
+    the tests start, as scripts/env.sh sets it, unless the user chose a profile."""
+    from nrv_ros.common import DDS_PROFILE_ENV, dds_defaults
+    env = dict(os.environ)
+    dds_defaults(env)
+    if env.get(DDS_PROFILE_ENV) and env[DDS_PROFILE_ENV] != os.environ.get(DDS_PROFILE_ENV):
+        mp.setenv(DDS_PROFILE_ENV, env[DDS_PROFILE_ENV])
+
+
 @pytest.fixture(scope='session', autouse=True)
 def ros_domain_id():
     """The ROS_DOMAIN_ID of this test run (also exported to os.environ for child processes).
 
-    Also defaults ROS_AUTOMATIC_DISCOVERY_RANGE to LOCALHOST unless the user set it.
+    Also defaults ROS_AUTOMATIC_DISCOVERY_RANGE to LOCALHOST unless the user set it, and the
+    Fast DDS profile (FASTRTPS_DEFAULT_PROFILES_FILE) as scripts/env.sh does.
     Set NRV_TEST_ROS_DOMAIN_ID to force a particular id.
     """
     forced = os.environ.get('NRV_TEST_ROS_DOMAIN_ID')
@@ -62,6 +73,7 @@ def ros_domain_id():
         mp.setenv('ROS_DOMAIN_ID', str(domain_id))
         if not os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE'):
             mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        _set_dds_profile(mp)
         try:
             yield domain_id
         finally:

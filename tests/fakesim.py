@@ -235,7 +235,8 @@ def main(argv=None) -> int:
     ap.add_argument("--mission", default=None)
     args = ap.parse_args(argv)
     import rclpy
-    rclpy.init()
+    from nrv_ros.common import rclpy_init
+    rclpy_init()          # DDS on loopback, as the nodes (docs/ros.md)
     node = rclpy.create_node("nrv_fakesim")
     try:
         if args.synthetic:

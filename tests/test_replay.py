@@ -29,7 +29,8 @@ TIMER = """
 import sys, rclpy
 from rclpy.executors import SingleThreadedExecutor, ExternalShutdownException
 from nrv_timers.ros.timer_node import TimerNode
-rclpy.init()
+from nrv_ros.common import rclpy_init
+rclpy_init()
 node = TimerNode()
 ex = SingleThreadedExecutor(); ex.add_node(node)
 print("timer up", flush=True)

@@ -111,7 +111,7 @@ def test_settings_service_accept_refuse(ros_domain_id):
     timer = subprocess.Popen([sys.executable, "-m", "nrv_timers.ros.timer_node"], cwd=ROOT, env=tagged_env(tag),
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    rc.rclpy_init(context=ctx)       # DDS on loopback, as the nodes
     try:
         node = Node("test_client", context=ctx)
         ex = SingleThreadedExecutor(context=ctx)
@@ -626,8 +626,9 @@ def test_nodes_build_and_work_in_process(ros_domain_id):
     from nrv_msgs.srv import LoadTimerSettings
     from nrv_sim.ros.sim_node import SimNode
     from nrv_timers.ros.timer_node import TimerNode
+    from nrv_ros import common as rc
     ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    rc.rclpy_init(context=ctx)       # DDS on loopback, as the nodes
     try:
         sim = SimNode(context=ctx, parameter_overrides=[Parameter("rate_factor", value=1),
                                                         Parameter("state_rate_hz", value=50)])
