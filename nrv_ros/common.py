@@ -304,7 +304,7 @@ class RunGuard:
 
     def __init__(self, node, run_id: str = "", adopt: bool = False):
         self.node = node
-        self.run_id = run_id or ""
+        self.run_id = "_".join((run_id or "").split())    # one token (a run name may hold spaces)
         self.adopt = adopt
         self.refused: dict[str, int] = {}
 

@@ -29,6 +29,15 @@ def test_run_tags():
     assert rc.run_of("") == "" and rc.run_of("nrv") == "" and rc.run_of("recorder#2 ready run=x") == ""
 
 
+def test_run_id_with_spaces_is_one_token():
+    class _N:
+        def get_logger(self):
+            raise AssertionError("nothing to say")
+    g = rc.RunGuard(_N(), " my run-7 ")
+    assert g.run_id == "my_run-7" and rc.run_of(g.tag()) == "my_run-7"
+    assert not g.foreign("timers#1 seq=0 " + g.tag(), "heartbeat")
+
+
 # ----------------------------------------------------------------------------- helpers
 class _Probe:
     """A participant of this test process: publishes forged vehicle states, watches the timer's status."""
