@@ -118,23 +118,79 @@ def split_ros_args(argv=None):
     return list(user[1:]), argv
 
 
-DDS_PROFILE = Path(__file__).resolve().parent / "data" / "dds" / "fastdds_nrv.xml"
-DDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"     # Fast DDS 2.14 (Jazzy)
+DDS_DIR = REPO / "nrv_sim" / "data" / "dds"
+DDS_PROFILE = DDS_DIR / "fastdds_nrv.xml"            # loopback only (the default)
+DDS_PROFILE_LAN = DDS_DIR / "fastdds_nrv_lan.xml"    # the user left loopback: Fast DDS's transports, 2 s lease
+DDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"   # the variable Fast DDS 2.14 (Jazzy) reads
+RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+def _same_file(a, b) -> bool:
+    try:
+        return Path(a).resolve() == Path(b).resolve()
+    except (OSError, RuntimeError, TypeError):
+        return False
+
+
+def _project_profile(path) -> bool:
+    """``path`` is one of the project's own profiles (a default, not the user's choice)."""
+    return bool(path) and (_same_file(path, DDS_PROFILE) or _same_file(path, DDS_PROFILE_LAN))
+
+
+def on_loopback(env) -> bool:
+    """The DDS settings of ``env`` keep discovery on this machine (LOCALHOST, no static peers)."""
+    return env.get(RANGE_ENV, "LOCALHOST") == "LOCALHOST" and not env.get("ROS_STATIC_PEERS")
 
 
 def dds_defaults(env) -> None:
     """The project's DDS defaults, unless the user chose otherwise: discovery on loopback
     (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and the Fast DDS participant profile
-    ``nrv_sim/data/dds/fastdds_nrv.xml`` (a dead participant is dropped after 2 s instead of
-    Fast DDS's 20 s, so a killed subscriber never blocks a reliable publisher for long)."""
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if DDS_PROFILE.is_file() and not env.get(DDS_PROFILE_ENV) and not env.get("FASTDDS_DEFAULT_PROFILES_FILE"):
-        env[DDS_PROFILE_ENV] = str(DDS_PROFILE)
+    ``nrv_sim/data/dds/fastdds_nrv.xml`` (every socket bound to 127.0.0.1; a dead participant
+    dropped after 2 s instead of Fast DDS's 20 s, so a killed subscriber never blocks a
+    reliable publisher for long). A user who leaves loopback (another range, ROS_STATIC_PEERS)
+    gets ``fastdds_nrv_lan.xml`` (Fast DDS's transports, the same lease); a profile file of the
+    user's own (FASTRTPS_DEFAULT_PROFILES_FILE) is kept as it is."""
+    env.setdefault(RANGE_ENV, "LOCALHOST")
+    current = env.get(DDS_PROFILE_ENV)
+    if current and not _project_profile(current):
+        return
+    want = DDS_PROFILE if on_loopback(env) else DDS_PROFILE_LAN
+    if want.is_file():
+        env[DDS_PROFILE_ENV] = str(want)
 
 
 def default_ros_env() -> None:
     """Set the project's DDS defaults in this process (before rclpy.init): :func:`dds_defaults`."""
     dds_defaults(os.environ)
+
+
+def rmw_range_for(env) -> str:
+    """The discovery range to hand rmw_fastrtps_cpp: LOCALHOST with the project's loopback
+    profile in effect -> SYSTEM_DEFAULT, because the profile already is LOCALHOST (unicast
+    127.0.0.1, no multicast, initial peer 127.0.0.1) with every socket bound to 127.0.0.1, while
+    rmw_fastrtps_cpp 8.4's own LOCALHOST mode adds a second UDPv4 transport without an
+    allow-list (sockets bound to 0.0.0.0 and to every interface address). Else the range as set."""
+    rng = env.get(RANGE_ENV, "LOCALHOST")
+    if on_loopback(env) and _same_file(env.get(DDS_PROFILE_ENV, ""), DDS_PROFILE):
+        return "SYSTEM_DEFAULT"
+    return rng
+
+
+def rclpy_init(**kw):
+    """``rclpy.init(**kw)`` with the project's DDS defaults (:func:`default_ros_env`) and the
+    discovery range of :func:`rmw_range_for`; the process environment is given back unchanged
+    after the init (rcl reads the range once, there), so children still see LOCALHOST."""
+    import rclpy
+    default_ros_env()
+    before = os.environ.get(RANGE_ENV)
+    os.environ[RANGE_ENV] = rmw_range_for(os.environ)
+    try:
+        rclpy.init(**kw)
+    finally:
+        if before is None:
+            os.environ.pop(RANGE_ENV, None)
+        else:
+            os.environ[RANGE_ENV] = before
 
 
 # --- child processes (nrv fly) -------------------------------------------------------------------
@@ -216,18 +272,80 @@ def ensure_overlay(module: str | None = None) -> None:
     os.execve(sys.executable, [sys.executable, "-m", module] + sys.argv[1:], env)
 
 
+# --- run identity ----------------------------------------------------------------------------------
+RUN_ID_ENV = "NRV_RUN_ID"        # set by `nrv fly` for its children (the run name + its pid)
+RUN_ID_TAG = "run_id="           # header.frame_id of every stamped NRV message, a heartbeat token
+
+
+def env_run_id() -> str:
+    """This process's run id from the environment ('' when none was given)."""
+    return os.environ.get(RUN_ID_ENV, "").strip()
+
+
+def run_tag(run_id: str) -> str:
+    """The frame_id / heartbeat token that carries a run id ('' for no id)."""
+    return f"{RUN_ID_TAG}{run_id}" if run_id else ""
+
+
+def run_of(frame_id: str) -> str:
+    """The run id a header.frame_id (or heartbeat frame_id) carries; '' = untagged."""
+    for part in (frame_id or "").split():
+        if part.startswith(RUN_ID_TAG):
+            return part[len(RUN_ID_TAG):]
+    return ""
+
+
+class RunGuard:
+    """Refuses messages of another run: a message whose frame_id carries a run id other than
+    this node's is not acted on, and the node says so in one warning line per foreign run id.
+    Untagged messages (no ``run_id=``: hand-made tools, older nodes) are accepted.
+    ``adopt``: a node without a run id of its own takes the first one it meets (the timer
+    follows the first simulator it hears) and refuses every other from then on."""
+
+    def __init__(self, node, run_id: str = "", adopt: bool = False):
+        self.node = node
+        self.run_id = "_".join((run_id or "").split())    # one token (a run name may hold spaces)
+        self.adopt = adopt
+        self.refused: dict[str, int] = {}
+
+    def tag(self) -> str:
+        return run_tag(self.run_id)
+
+    def foreign(self, frame_id: str, what: str) -> bool:
+        """True when the message (its header.frame_id) belongs to another run: refuse it."""
+        other = run_of(frame_id)
+        if not other or other == self.run_id:
+            return False
+        if not self.run_id and self.adopt:
+            self.run_id = other
+            self.node.get_logger().info(f"run id {other!r} adopted from the first {what}")
+            return False
+        if not self.run_id:
+            return False
+        n = self.refused.get(other, 0)
+        self.refused[other] = n + 1
+        if n == 0:
+            self.node.get_logger().warning(
+                f"REFUSED {what} of another run: run_id {other!r} (this run: {self.run_id!r}); not acted on, "
+                f"nor any further message of that run (two runs on ROS_DOMAIN_ID "
+                f"{os.environ.get('ROS_DOMAIN_ID', '0')}: give each its own)")
+        return True
+
+
 class Heartbeat:
     """2 Hz wall-clock heartbeat publisher on /nrv/heartbeat/<name> plus a watcher of others'.
 
-    frame_id = ``<name>#<n>[ <info>]``; a node that stops cleanly sends ``<name>#<n> exit``
-    (:meth:`goodbye`), so its watchers can tell a clean exit from a death (silence).
+    frame_id = ``<name>#<n>[ <info>][ run_id=<id>]``; a node that stops cleanly sends
+    ``<name>#<n> exit[ run_id=<id>]`` (:meth:`goodbye`), so its watchers can tell a clean exit
+    from a death (silence). A beat of another run (:class:`RunGuard`) is refused: a node of the
+    same name in another run is no sign of life of this run's node.
     A watcher judges silence only while it is itself being scheduled: when its own beat timer
     was held up (a blocking publish, CPU starvation), the ages are not trusted again until a
     full heartbeat period has passed (:meth:`silent`), so a busy watcher never mistakes its
     own stall for a dead peer.
     """
 
-    def __init__(self, node, name: str, info=None):
+    def __init__(self, node, name: str, info=None, guard: RunGuard | None = None):
         import time
         from rclpy.clock import Clock, ClockType
         from std_msgs.msg import Header
@@ -243,6 +361,7 @@ class Heartbeat:
         self.left: set[str] = set()        # peers that said goodbye
         self.seq = 0
         self.info = info   # callable -> str appended to frame_id (e.g. the timer's "seq=<last input>")
+        self.guard = guard if guard is not None else RunGuard(node, env_run_id())   # run_id token; foreign beats ignored
         self._last_beat = time.monotonic()
         self.trust_from = 0.0
 
@@ -253,8 +372,12 @@ class Heartbeat:
             self.trust_from = now + HEARTBEAT_PERIOD_S + 0.1
         self._last_beat = now
         self.seq += 1
-        fid = f"{self.name}#{self.seq}" + (f" {self.info()}" if self.info else "")
+        fid = self._frame_id(self.info() if self.info else "")
         self.pub.publish(self._Header(stamp=self.node.get_clock().now().to_msg(), frame_id=fid))
+
+    def _frame_id(self, info: str) -> str:
+        """``<name>#<n>[ <info>][ run_id=<id>]``."""
+        return " ".join(p for p in (f"{self.name}#{self.seq}", info, self.guard.tag()) if p)
 
     def goodbye(self):
         """Tell the watchers that this node stops on purpose (best effort, sent 3 times)."""
@@ -262,7 +385,7 @@ class Heartbeat:
             for _ in range(3):
                 self.seq += 1
                 self.pub.publish(self._Header(stamp=self.node.get_clock().now().to_msg(),
-                                              frame_id=f"{self.name}#{self.seq} exit"))
+                                              frame_id=self._frame_id("exit")))
         except Exception:  # noqa: BLE001 - the context may already be shut down
             pass
 
@@ -270,12 +393,14 @@ class Heartbeat:
         import time
 
         def cb(msg, other=other):
+            if self.guard.foreign(msg.frame_id, f"heartbeat of {other!r}"):
+                return          # another run's node of that name: not a sign of life of ours
             now = time.monotonic()
             self.last_seen[other] = now
             self.first_seen.setdefault(other, now)
             info = msg.frame_id.split(" ", 1)[1] if " " in msg.frame_id else ""
             self.last_info[other] = info
-            if info == "exit":
+            if "exit" in info.split():
                 self.left.add(other)
             if callback:
                 callback(other, msg)
@@ -399,8 +524,7 @@ def init_node_process(argv, parser, module: str):
     die_with_parent()
     default_ros_env()
     ensure_overlay(module)
-    import rclpy
-    rclpy.init(args=full)
+    rclpy_init(args=full)
     return args
 
 
