@@ -101,15 +101,21 @@ def main(argv=None):
     for n in a.python_sizes:
         fl, dt, dr = batch(m, n, a.rtol, python=True)
         print(f"{n:>7} {'-':>7} {n / dt:>9.1f} {n / dr:>9.1f} {1e3 * dt / n:>8.3f}")
-    # one trajectory to touchdown, 100 Hz interpolated output
-    outs = []
+    # one trajectory to touchdown, 100 Hz interpolated output: as arrays, and through a callback
     t0 = time.perf_counter()
     for _ in range(20):
         fl = Flight(m, 1, timer=make_timer(m, 1), history=BoundSelect("nominal", "nominal"), output_dt_s=0.01,
-                    output_interpolate=True, on_output=lambda lanes_, t, aux: outs.append(t[0])).run()
+                    output_interpolate=True).run()
     dt = (time.perf_counter() - t0) / 20
-    print(f"one trajectory to touchdown ({fl.t[0]:.1f} s) with 100 Hz output ({len(outs) // 20} states): "
-          f"{1e3 * dt:.2f} ms (goal < 20 ms)")
+    print(f"one trajectory to touchdown ({fl.t[0]:.1f} s) with 100 Hz output ({fl.output_table()['t_s'].size} "
+          f"states as arrays): {1e3 * dt:.2f} ms (goal < 20 ms)")
+    outs = []
+    t0 = time.perf_counter()
+    for _ in range(5):
+        fl = Flight(m, 1, timer=make_timer(m, 1), history=BoundSelect("nominal", "nominal"), output_dt_s=0.01,
+                    output_interpolate=True, on_output=lambda lanes_, t, aux: outs.append(t[0])).run()
+    dt = (time.perf_counter() - t0) / 5
+    print(f"  the same with a Python callback per state (the simulator node's path): {1e3 * dt:.1f} ms")
     t0 = time.perf_counter()
     for _ in range(5):
         fly(m)

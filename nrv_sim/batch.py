@@ -263,6 +263,7 @@ class Flight:
         self._out_n = np.zeros(n, np.int64)
         self._recbuf = np.zeros((n, self.BUFFER_ROWS if self.record else 1, K.N_OUT))
         self._rec_n = np.zeros(n, np.int64)
+        self._out_store: dict = {}
         ig.rtol  # noqa: B018 - (the mission's integration block is the source of rtol/atol above)
 
     def _watch(self):
@@ -276,8 +277,9 @@ class Flight:
     def _kernel_aux(self, t, y, idx, need_qdot):
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         m = idx.size
-        te = np.ascontiguousarray(np.broadcast_to(np.asarray(t, float), (m,)))
-        yy = np.ascontiguousarray(y, dtype=float).reshape(4, m)
+        # fresh writable C arrays (a read-only one would be another compiled signature)
+        te = np.array(np.broadcast_to(np.asarray(t, float), (m,)), dtype=float)
+        yy = np.array(y, dtype=float).reshape(4, m)
         dy = np.empty((4, m))
         out = np.empty((m, K.N_AUX))
         self._watch()
@@ -363,15 +365,19 @@ class Flight:
         if self.output_interp:
             on = self._out_n
             lanes = np.nonzero(on)[0]
-            if lanes.size:
+            if lanes.size and self.on_output is None:
+                # no callback: keep the states (output_table) as arrays, one block per drain
+                for i in lanes:
+                    self._out_store.setdefault(int(i), []).append(self._outbuf[i, :on[i]].copy())
+                self.n_outputs += int(on[lanes].sum())
+            elif lanes.size:
                 buf = self._outbuf
                 for r in range(int(on[lanes].max())):
                     ln = lanes[on[lanes] > r]
                     rows = buf[ln, r]
                     self.n_outputs += ln.size
-                    if self.on_output is not None:
-                        self.on_output(ln, rows[:, K.O_T].copy(), self._out_dict(ln, rows))
-                on[lanes] = 0
+                    self.on_output(ln, rows[:, K.O_T].copy(), self._out_dict(ln, rows))
+            on[lanes] = 0
         if self.record:
             rn = self._rec_n
             lanes = np.nonzero(rn)[0]
@@ -382,6 +388,15 @@ class Flight:
                                          row[6 + K.A_CA], row[6 + K.A_CMIN], row[6 + K.A_CNOM], row[6 + K.A_CMAX],
                                          int(row[K.O_PHASE])))
             rn[lanes] = 0
+
+    def output_table(self, lane=0) -> dict:
+        """The interpolated output states of one lane (``output_dt_s`` with ``output_interpolate``
+        and no ``on_output`` callback) as a dict of arrays: t_s, the state, the aux quantities."""
+        blocks = self._out_store.get(int(lane), []) if self.compiled else []
+        rows = np.concatenate(blocks) if blocks else np.zeros((0, K.N_OUT))
+        out = self._out_dict(None, rows)
+        out["t_s"] = rows[:, K.O_T].copy()
+        return out
 
     @staticmethod
     def _out_dict(lanes, rows):
