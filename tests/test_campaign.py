@@ -118,11 +118,11 @@ def baseline(tmp_path_factory):
     return d
 
 
-def test_embedded_cluster_gives_the_same_numbers(baseline):
-    r = _cli("--n", str(N), "--chunk-size", str(CHUNK), "--workers", "2", "--json")
+def test_embedded_cluster_is_the_default_and_gives_the_same_numbers(baseline):
+    r = _cli("--n", str(N), "--chunk-size", str(CHUNK), "--json")       # no runner option: the default
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    assert d["campaign"]["runner"].startswith("dask LocalCluster") and d["campaign"]["workers"] == 2
+    assert d["campaign"]["runner"].startswith("dask LocalCluster") and d["campaign"]["workers"] == os.cpu_count()
     assert _stats(d) == _stats(baseline)
 
 

@@ -248,7 +248,7 @@ CASES = [
     ("csv_missing_dir", "sim", ["fly", "--csv", "nope/t.csv"], ["--csv", "output directory does not exist"], None),
     ("csv_parent_is_file", "sim", ["fly", "--csv", "a.csv/t.csv"], ["--csv", "not a directory"], _existing),
     ("plot_not_png", "sim", ["fly", "--plot", "x.jpg"], ["--plot", "x.jpg", ".png"], None),
-    ("mc_plot_dir", "mc", ["--n", "10", "--csv", "new.csv", "--plot", "DIR"], ["--plot", "DIR"], _existing),
+    ("mc_plot_dir", "mc", ["--n", "10", "--no-cluster", "--plot", "DIR"], ["--plot", "DIR"], _existing),
     ("buildup_out_dir_file", "buildup", ["--out-dir", "a.csv"], ["--out-dir", "a.csv"], _existing),
     ("analyze_out_into_bag", "nrv", ["analyze", "{B}", "--out", "{B}"], ["--out", "is a bag folder"], _flipped_bag),
     ("figures_out_file", "figures", ["--out", "a.csv"], ["--out", "a.csv", "not a directory"], _existing),

@@ -71,18 +71,24 @@ def _cli(*args):
                           cwd=ROOT, timeout=300)
 
 
-def test_cli_json_csv_plot(tmp_path):
-    c, p = tmp_path / "mc.csv", tmp_path / "mc.png"
-    r = _cli("--n", "300", "--json", "--csv", str(c), "--plot", str(p))
+def test_cli_json_parquet_plot(tmp_path):
+    """The command is a campaign (here in-process): --json keeps its keys, per-flight results go to
+    --parquet, --csv is refused with one line naming --parquet and writes nothing."""
+    c, p, pq = tmp_path / "mc.csv", tmp_path / "mc.png", tmp_path / "pq"
+    r = _cli("--n", "300", "--no-cluster", "--json", "--parquet", str(pq), "--plot", str(p))
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    assert d["schema"] == "nrv-montecarlo/1" and d["n"] == 300
+    assert d["schema"] == "nrv-montecarlo/1" and d["n"] == 300 and d["campaign"]["runner"] == "in-process"
     assert d["q_deploy_psf"]["n"] == 300 and d["q_deploy_psf"]["min"] <= d["q_deploy_psf"]["median"] <= d["q_deploy_psf"]["max"]
     fp = d["failure_probability"]
     assert fp["any"]["count"] >= max(v["count"] for k, v in fp.items() if k != "any")
     assert len(d["provenance"]["data_hash"]) == 64
-    assert len(c.read_text().splitlines()) == 301
+    import pyarrow.dataset as ds
+    assert ds.dataset(str(pq)).to_table(columns=["flight"]).num_rows == 300
     assert p.read_bytes()[:4] == b"\x89PNG"
+    r = _cli("--n", "300", "--no-cluster", "--csv", str(c))
+    assert r.returncode == 2 and "--csv" in r.stderr and "--parquet" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not c.exists()
 
 
 @pytest.mark.parametrize("args, words", [(["--n", "0"], "--n"), (["--density-sigma", "-1"], "--density-sigma"),

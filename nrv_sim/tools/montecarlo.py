@@ -1,11 +1,15 @@
 """Monte Carlo dispersion analysis: ``python -m nrv_sim.montecarlo``.
 
-Flies N dispersed trajectories of one design as lanes of one vectorised batch and reports
-the distribution of the dynamic pressure and altitude at chute deployment (and, with
-``--to-touchdown``, the touchdown speed) with the probability of failing each recovery
-criterion and its 95 % confidence interval (Wilson score).
+Flies N dispersed trajectories of one design and reports the distribution of the dynamic
+pressure and altitude at chute deployment (and, with ``--to-touchdown``, the touchdown speed)
+with the probability of failing each recovery criterion and its 95 % confidence interval
+(Wilson score). Every run is a campaign (nrv_sim/tools/campaign, docs/campaigns.md): the
+flights run in chunks (default: on an embedded Dask LocalCluster of one worker per core,
+loopback only; ``--no-cluster`` in this process; ``--scheduler`` an existing cluster), the
+statistics are merged exactly as the chunks arrive and nothing of size N is held here;
+per-flight results go to ``--parquet DIR`` (``--csv`` is refused).
 
-Dispersions (1-sigma, normal unless said; each can be set to 0):
+Dispersions (1-sigma, normal unless said; each can be set to 0; or a ``--dispersions`` file):
 - C_A before and after separation: a constant fraction f of the way from C_A_min to C_A_max
   per segment, f ~ uniform(0, 1) independently for the two segments (the C_A band is the
   paper's uncertainty; the band itself still depends on Mach and Reynolds number);
@@ -13,8 +17,11 @@ Dispersions (1-sigma, normal unless said; each can be set to 0):
   entry speed (``--v0-sigma-fps``), entry angle (``--gamma0-sigma-deg``);
 - timer hardware: clock drift (``--clock-sigma-ppm``) and g-switch threshold offset
   (``--threshold-sigma-g``).
-Samples are drawn from ``numpy.random.default_rng(seed)`` in a fixed order: the same seed
-gives the same samples and the same answer.
+Flight i draws its standard normals from ``SeedSequence(seed, spawn_key=(i // 1000,))``: the
+same seed gives the same samples and the same answer on any runner and any number of workers.
+
+``fly_dispersed`` (one in-memory batch, ``numpy.random.default_rng(seed)``) stays as a library
+function for the tests that check a lane against the single flight.
 """
 from __future__ import annotations
 
@@ -22,14 +29,12 @@ import datetime as _dt
 import json
 import math
 import sys
-import time
 
 import numpy as np
 
 from nrv_sim import units as u
 from nrv_sim.batch import Flight
 from nrv_sim.config import DEFAULT_MISSION, check_entry_angle, load_mission
-from nrv_sim.criteria import evaluate
 from nrv_sim.designfile import load_design
 from nrv_sim.errors import InputError, run_cli
 from nrv_ros.args import ArgumentParser
@@ -37,7 +42,6 @@ from nrv_sim.flight import code_version, make_timer
 from nrv_sim.history import Sin2Poly
 from nrv_sim.outputs import Outputs
 from nrv_sim.tools.campaign import cli as campaign_cli
-from nrv_sim.tools.cli import write_csv
 from nrv_timers.core import HardwareModel, SettingsError, TimerSettings, validate_settings
 
 DEFAULTS = {"density_sigma": 0.03, "mass_sigma": 0.01, "v0_sigma_fps": 30.0, "gamma0_sigma_deg": 0.1,
@@ -93,34 +97,6 @@ def fly_dispersed(mission, n: int, seed: int, sig: dict, *, threshold_g, t_sep_s
     return x, fl
 
 
-def _stats(v: np.ndarray) -> dict:
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return {"n": 0}
-    p = np.percentile(v, [0.135, 1, 50, 99, 99.865])
-    return {"n": int(v.size), "mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0,
-            "min": float(v.min()), "p0.135": float(p[0]), "p1": float(p[1]), "median": float(p[2]),
-            "p99": float(p[3]), "p99.865": float(p[4]), "max": float(v.max())}
-
-
-def analyse(mission, x: dict, fl, to_touchdown: bool) -> dict:
-    c = mission.criteria
-    n = fl.n
-    dep = np.isfinite(fl.ev_t["chute_deploy"])
-    q = np.where(dep, fl.ev_state["chute_deploy"]["q_pa"], np.nan)
-    h = np.where(dep, fl.ev_state["chute_deploy"]["altitude_m"] - c.ground_altitude_m, np.nan)
-    td = np.isfinite(fl.ev_t["touchdown"]) if to_touchdown else np.zeros(n, bool)
-    v = np.where(td, fl.ev_state["touchdown"]["velocity_mps"], np.nan) if to_touchdown else np.full(n, np.nan)
-    fails = evaluate(c, fl.ev_state["chute_deploy"]["q_pa"], fl.ev_state["chute_deploy"]["altitude_m"],
-                     v, dep, td).failures(touchdown=to_touchdown)
-    out = {"q_deploy_psf": _stats(u.pa_to_psf(q)), "h_deploy_ft": _stats(u.m_to_ft(h))}
-    if to_touchdown:
-        out["touchdown_fps"] = _stats(u.mps_to_fps(v))
-    out["failure_probability"] = {k: {"count": int(m.sum()), "p": float(m.mean()),
-                                      "ci95": list(wilson(int(m.sum()), n))} for k, m in fails.items()}
-    return out, q, h
-
-
 def build_parser():
     ap = ArgumentParser(prog="python -m nrv_sim.montecarlo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=2000, help="number of dispersed trajectories (default 2000)")
@@ -136,8 +112,10 @@ def build_parser():
                         help=f"1-sigma (default {v:g}; 0 .. {SIGMA_MAX[k]:g})")
     ap.add_argument("--to-touchdown", action="store_true", help="fly every lane to touchdown (touchdown speed statistics; slower)")
     ap.add_argument("--json", action="store_true", help="print the result as JSON (schema nrv-montecarlo/1)")
-    ap.add_argument("--csv", default=None, metavar="PATH", help="write every sample (inputs and outcome) as CSV")
-    ap.add_argument("--plot", default=None, metavar="PATH", help="write a PNG: q at deployment histogram and q-h scatter with the window")
+    ap.add_argument("--csv", default=None, metavar="PATH",
+                    help="refused: the flights run in chunks; per-flight results go to --parquet DIR")
+    ap.add_argument("--plot", default=None, metavar="PATH",
+                    help="write a PNG: P(fail) against the flights flown, and q at deployment's histogram with the window")
     campaign_cli.add_options(ap)      # issue 14: chunked campaigns on Dask (nrv_sim/tools/campaign)
     return ap
 
@@ -194,7 +172,6 @@ def run(args) -> int:
     _check(args)
     campaign_cli.check(args, DEFAULTS)
     out = Outputs()          # outputs checked before any work, committed together at the end
-    csv_tmp = out.add(args.csv, "--csv") if args.csv is not None else None
     plot_tmp = out.add(args.plot, "--plot", suffix=".png") if args.plot is not None else None
     mission = load_mission(args.mission or DEFAULT_MISSION)
     _check_v0_sigma(args, mission)
@@ -204,44 +181,12 @@ def run(args) -> int:
     if sig["threshold_sigma_g"] > s["threshold_g"] / 6:
         raise InputError(None, "--threshold-sigma-g", sig["threshold_sigma_g"],
                          f"must be <= a sixth of the threshold ({s['threshold_g'] / 6:g} g)")
-    if campaign_cli.wanted(args):     # the chunked run (same checks above; same --json keys)
-        with out:
-            doc = campaign_cli.run(args, mission, s, sig, SIGMA_MAX, plot_tmp=plot_tmp)
-        doc = {"schema": "nrv-montecarlo/1", **doc,
-               "provenance": {"code_version": code_version(), "hashes": mission.hashes(), "data_hash": mission.data_hash(),
-                              "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}}
-        print(json.dumps(doc, indent=2) if args.json else report(doc) + campaign_cli.report_lines(doc))
-        return 0
-    t0 = time.perf_counter()
-    try:
-        x, fl = fly_dispersed(mission, args.n, args.seed, sig, threshold_g=s["threshold_g"], t_sep_s=s["t_sep_s"],
-                              t_cd_s=s["t_cd_s"], gamma0_deg=s["gamma0_deg"], to_touchdown=args.to_touchdown)
-    except SettingsError as e:
-        raise InputError(None, "timer " + e.field, e.value, e.reason) from None
-    wall = time.perf_counter() - t0
-    res, q, h = analyse(mission, x, fl, args.to_touchdown)
-    doc = {"schema": "nrv-montecarlo/1", "n": args.n, "seed": args.seed, "settings": s, "sigmas": sig,
-           "ca": "constant fraction per segment, uniform(0, 1) between C_A_min and C_A_max", **res,
-           "wall_s": wall, "trajectories_per_s": args.n / wall,
+    with out:                         # the chunked campaign; --plot committed only when it completes
+        doc = campaign_cli.run(args, mission, s, sig, SIGMA_MAX, plot_tmp=plot_tmp)
+    doc = {"schema": "nrv-montecarlo/1", **doc,
            "provenance": {"code_version": code_version(), "hashes": mission.hashes(), "data_hash": mission.data_hash(),
                           "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}}
-    with out:
-        if csv_tmp:
-            cols = list(x)
-            rows = ([f"{x[c][i]:.9g}" for c in cols] + [f"{u.pa_to_psf(q[i]):.4f}", f"{u.m_to_ft(h[i]):.2f}"]
-                    for i in range(args.n))
-            try:
-                write_csv(csv_tmp, cols + ["q_deploy_psf", "h_deploy_ft"], rows)
-            except OSError as e:
-                raise InputError(None, "--csv", args.csv, f"cannot write ({e.strerror})") from None
-        if plot_tmp:
-            from nrv_sim.tools.plots import use_file_backend  # matplotlib only when plotting
-            use_file_backend()
-            _plot(mission, q, h, doc, plot_tmp)
-    if args.json:
-        print(json.dumps(doc, indent=2))
-    else:
-        print(report(doc))
+    print(json.dumps(doc, indent=2) if args.json else report(doc) + campaign_cli.report_lines(doc))
     return 0
 
 
@@ -264,30 +209,6 @@ def report(doc: dict) -> str:
         L.append(f"  {k:<24} {v['count']:6d}  {100 * v['p']:6.2f} %  [{100 * v['ci95'][0]:.2f}, {100 * v['ci95'][1]:.2f}] %")
     L.append(f"\n{doc['trajectories_per_s']:.0f} trajectories/s ({doc['wall_s']:.2f} s wall)")
     return "\n".join(L)
-
-
-def _plot(mission, q, h, doc, path):
-    from nrv_sim.tools.plots import plt, save
-    c = mission.criteria
-    qp, hf = u.pa_to_psf(q), u.m_to_ft(h)
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
-    axs[0].hist(qp[np.isfinite(qp)], bins=60, color="C0")
-    for v in (c.q_deploy_min_pa, c.q_deploy_max_pa):
-        axs[0].axvline(u.pa_to_psf(v), color="C3", ls="--")
-    axs[0].set_xlabel("q at chute deployment [psf]")
-    axs[0].set_ylabel("flights")
-    axs[1].scatter(qp, hf, s=3, alpha=0.5)
-    axs[1].axvspan(u.pa_to_psf(c.q_deploy_min_pa), u.pa_to_psf(c.q_deploy_max_pa), color="g", alpha=0.08)
-    axs[1].axhline(u.m_to_ft(c.deploy_altitude_min_m), color="C3", ls="--")
-    axs[1].set_xlabel("q at chute deployment [psf]")
-    axs[1].set_ylabel("deployment altitude above ground [ft]")
-    p = doc["failure_probability"]["any"]
-    fig.suptitle(f"{doc['n']} dispersed flights: P(fail) = {100 * p['p']:.2f} % "
-                 f"[{100 * p['ci95'][0]:.2f}, {100 * p['ci95'][1]:.2f}]", fontsize=10)
-    for ax in axs:
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    save(fig, path)
 
 
 def main(argv=None) -> int:

@@ -1,14 +1,15 @@
 """The campaign options of ``python -m nrv_sim.montecarlo`` (tool layer: progress bar, plot).
 
-``add_options(parser)`` adds them; ``wanted(args)`` says whether the run is a campaign (any of
-the options given); ``check(args)`` refuses bad values before any work; ``run(...)`` runs the
-Monte Carlo or the subset simulation on the chosen runner and returns the ``--json`` document
-(the in-memory Monte Carlo's keys, plus ``campaign`` and ``dispersions``).
+Every run of the command is a campaign (chunks of flights, statistics merged exactly as the
+chunks arrive; nothing of size N in this process). ``add_options(parser)`` adds the options;
+``check(args)`` refuses bad values before any work; ``run(...)`` runs the Monte Carlo or the
+subset simulation on the chosen runner (default: an embedded Dask LocalCluster on this
+machine's cores, loopback only; ``--no-cluster`` in this process) and returns the ``--json``
+document (the former in-memory Monte Carlo's keys, plus ``campaign`` and ``dispersions``).
 """
 from __future__ import annotations
 
 import math
-import re
 import sys
 import time
 
@@ -17,20 +18,21 @@ import numpy as np
 from nrv_sim.errors import InputError
 from . import dispersions as dsp
 from . import mc
+from .runner import MAX_WORKERS, add_runner_options, check_runner_options  # noqa: F401 - MAX_WORKERS re-exported
 
 DEFAULT_CHUNK = 20_000
-MAX_WORKERS = 256
-_SCHED_RE = re.compile(r"^(tcp|tls|inproc|ws|wss|ucx)://[^\s/]+(:\d{1,5})?/?$")
+#: a default chunk size splits N into at least this many chunks (so the workers share a small N);
+#: it never depends on the number of workers (the numbers do not either)
+MIN_CHUNKS = 4
+DEFAULT_RUNNER = "an embedded Dask LocalCluster of one worker per core (loopback only)"
 
 
 def add_options(ap):
-    g = ap.add_argument_group("campaigns (chunks on Dask; any of these options makes the run a campaign)")
-    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                   help="run the chunks on an existing Dask cluster (a `dask scheduler` and its workers)")
-    g.add_argument("--workers", type=int, default=None, help="workers of the embedded LocalCluster (default: the cores)")
-    g.add_argument("--no-cluster", action="store_true", help="run the chunks in this process (no Dask)")
+    g = ap.add_argument_group("campaigns (chunks of flights on Dask)")
+    add_runner_options(g, DEFAULT_RUNNER)
     g.add_argument("--chunk-size", type=int, default=None,
-                   help=f"flights per chunk, a multiple of {mc.BLOCK} (default {DEFAULT_CHUNK}, or N rounded up)")
+                   help=f"flights per chunk, a multiple of {mc.BLOCK} (default: N / {MIN_CHUNKS} rounded up to "
+                        f"{mc.BLOCK}, at most {DEFAULT_CHUNK})")
     g.add_argument("--parquet", default=None, metavar="DIR",
                    help="write every flight (inputs and outcome) as Parquet, one file per chunk, in DIR")
     g.add_argument("--resume", action="store_true", help="continue the campaign in --parquet DIR from its chunk files")
@@ -42,23 +44,19 @@ def add_options(ap):
     g.add_argument("--progress", action="store_true", help="progress bar on stderr even when it is not a terminal")
 
 
-def wanted(args) -> bool:
-    return any(getattr(args, k, None) not in (None, False) for k in
-               ("scheduler", "workers", "no_cluster", "chunk_size", "parquet", "resume", "method", "dispersions"))
+def default_chunk(n: int) -> int:
+    """Flights per chunk when --chunk-size is not given: N / MIN_CHUNKS in whole blocks, at most
+    DEFAULT_CHUNK (a function of N only)."""
+    per = -(-n // MIN_CHUNKS)
+    return min(DEFAULT_CHUNK, max(mc.BLOCK, -(-per // mc.BLOCK) * mc.BLOCK))
 
 
 def check(args, defaults: dict):
     """Campaign options, before any work (InputError naming the option)."""
-    if not wanted(args):
-        return
     if args.csv is not None:
-        raise InputError(None, "--csv", args.csv, "not with a campaign: per-flight results go to --parquet DIR")
-    if args.scheduler is not None and not _SCHED_RE.match(args.scheduler):
-        raise InputError(None, "--scheduler", args.scheduler, "must be a Dask address like tcp://127.0.0.1:8786")
-    if sum([args.scheduler is not None, args.workers is not None, bool(args.no_cluster)]) > 1:
-        raise InputError(None, "--scheduler/--workers/--no-cluster", None, "give at most one of them")
-    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
-        raise InputError(None, "--workers", args.workers, f"must be within 1..{MAX_WORKERS}")
+        raise InputError(None, "--csv", args.csv, "no longer written (the flights run in chunks): "
+                         "per-flight results go to --parquet DIR")
+    check_runner_options(args)
     if args.chunk_size is not None and (args.chunk_size < mc.BLOCK or args.chunk_size % mc.BLOCK
                                         or args.chunk_size > 1_000_000):
         raise InputError(None, "--chunk-size", args.chunk_size,
@@ -93,7 +91,7 @@ def model_of(args, sig: dict, sigma_max: dict) -> dict:
 
 
 def run(args, mission, settings: dict, sig: dict, sigma_max: dict, plot_tmp=None) -> dict:
-    from .runner import runner
+    from .runner import runner_from_options
     model = model_of(args, sig, sigma_max)
     if args.dispersions is not None:      # the CLI's sigma rules, for the file's sigmas
         from nrv_sim import units as u
@@ -106,14 +104,14 @@ def run(args, mission, settings: dict, sig: dict, sigma_max: dict, plot_tmp=None
             raise InputError(args.dispersions, "sigmas.threshold_sigma_g", ms["threshold_sigma_g"],
                              f"must be <= a sixth of the threshold ({settings['threshold_g'] / 6:g} g)")
     method = args.method or "mc"
-    chunk = args.chunk_size or (min(DEFAULT_CHUNK, -(-args.n // mc.BLOCK) * mc.BLOCK) if method == "mc" else 2000)
+    chunk = args.chunk_size or (default_chunk(args.n) if method == "mc" else 2000)
     sets = {k: float(settings[k]) for k in ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg")}
     spec = mc.Spec(mission, sets, model, args.n, args.seed, chunk, to_touchdown=args.to_touchdown,
                    parquet_dir=args.parquet, resume=bool(args.resume))
     if args.parquet is not None:
         mc.check_dir(spec)                # refuse a wrong directory before starting a cluster
     t0 = time.perf_counter()
-    with runner(args.scheduler, args.workers, args.no_cluster) as r:
+    with runner_from_options(args, "cluster") as r:
         t_ready = time.perf_counter()
         if args.parquet is not None:      # written once the cluster is up (nothing when it cannot start)
             prepare = mc.prepare_dir(spec)

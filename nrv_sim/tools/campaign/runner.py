@@ -9,9 +9,43 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 from typing import Callable, Iterable, Iterator
 
 from nrv_sim.errors import InputError
+
+MAX_WORKERS = 256
+_SCHED_RE = re.compile(r"^(tcp|tls|inproc|ws|wss|ucx)://[^\s/]+(:\d{1,5})?/?$")
+
+
+def add_runner_options(g, default: str):
+    """``--scheduler``, ``--workers``, ``--no-cluster`` on the parser or group ``g`` (every command
+    that runs chunks: ``python -m nrv_sim.montecarlo``, ``python -m nrv_design.certify``);
+    ``default`` (help text) says what runs when none of them is given."""
+    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the chunks on an existing Dask cluster (a `dask scheduler` and its workers)")
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="run the chunks on an embedded Dask LocalCluster (loopback) of N worker processes")
+    g.add_argument("--no-cluster", action="store_true", help="run the chunks in this process (no Dask)")
+    g.description = ((g.description + "; ") if getattr(g, "description", None) else "") + f"default: {default}"
+
+
+def check_runner_options(args):
+    """The three options, before any work (InputError naming the option)."""
+    if args.scheduler is not None and not _SCHED_RE.match(args.scheduler):
+        raise InputError(None, "--scheduler", args.scheduler, "must be a Dask address like tcp://127.0.0.1:8786")
+    if sum([args.scheduler is not None, args.workers is not None, bool(args.no_cluster)]) > 1:
+        raise InputError(None, "--scheduler/--workers/--no-cluster", None, "give at most one of them")
+    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
+        raise InputError(None, "--workers", args.workers, f"must be within 1..{MAX_WORKERS}")
+
+
+def runner_from_options(args, default: str = "cluster"):
+    """The runner (a context manager) the options ask for; with none of them, ``default``:
+    "cluster" (the embedded LocalCluster on the cores) or "in-process"."""
+    none_given = args.scheduler is None and args.workers is None and not args.no_cluster
+    in_process = bool(args.no_cluster) or (none_given and default == "in-process")
+    return runner(args.scheduler, args.workers, in_process)
 
 
 class InProcess:
