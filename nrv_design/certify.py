@@ -14,7 +14,13 @@ from nrv_ros.args import ArgumentParser
 from nrv_design.core import Design
 from nrv_design.outer import uncertainty_from_options
 from nrv_design.search import *  # noqa: F401,F403 - the core's names, as before the split
-from nrv_design.search import DEFAULT_SIZE, FAMILIES, export_tables, format_report, search_worst_case
+from nrv_design.search import DEFAULT_SIZE, FAMILIES, SAMPLE_CHUNK, export_tables, format_report, search_worst_case
+from nrv_sim.tools.campaign.runner import add_runner_options, check_runner_options, runner_from_options
+
+#: the default runner: the default --size is one chunk, which no cluster can share out, and an
+#: embedded cluster's start (1-2 s, 7-15 s on a loaded machine) is as long as the whole search
+DEFAULT_RUNNER = ("in this process (fastest for the default --size: one chunk; give --workers N or "
+                  "--scheduler for large sizes)")
 
 
 def build_parser():
@@ -39,6 +45,11 @@ def build_parser():
     g.add_argument("--gamma0-unc-deg", type=float, default=0.0, help="entry angle +/- [deg]")
     g.add_argument("--clock-ppm", type=float, default=0.0, help="timer clock drift +/- [ppm]")
     g.add_argument("--threshold-unc-g", type=float, default=0.0, help="g-switch threshold offset +/- [g]")
+    r = p.add_argument_group("where the sampled histories fly (chunks as in python -m nrv_sim.montecarlo)")
+    add_runner_options(r, DEFAULT_RUNNER)
+    r.add_argument("--chunk-size", type=int, default=SAMPLE_CHUNK,
+                   help=f"sampled histories per chunk (default {SAMPLE_CHUNK}); the result depends on it, "
+                        "not on the runner or the number of workers")
     p.add_argument("--out", default=None, metavar="CSVDIR", help="write worst_q_max.csv / worst_q_min.csv step tables here")
     p.add_argument("--json", action="store_true", help="print the result (nrv-certify/1) as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -81,14 +92,18 @@ def cmd(args) -> int:
             raise InputError("command line", k, v, "uncertainty must be finite and >= 0")
     if args.density_unc >= 0.5 or args.mass_unc >= 0.5:
         raise InputError("command line", "--density-unc/--mass-unc", max(args.density_unc, args.mass_unc), "must be < 0.5")
+    if not 1 <= args.chunk_size <= 10 ** 6:
+        raise InputError("command line", "--chunk-size", args.chunk_size, "must be in [1, 1000000]")
+    check_runner_options(args)
     if args.out and not Path(args.out).is_dir():
         raise InputError(args.out, None, None, "output directory does not exist")
     mission = load_mission(args.mission or DEFAULT_MISSION)
     design = _design_from_args(args, mission)
     prog = None if args.quiet else (lambda msg: print(f"certify: {msg}", file=sys.stderr))
-    res = search_worst_case(mission, design, sense=args.sense, size=args.size, seed=args.seed,
-                            corners={k: v for k, v in unc.items() if v} or None, refine_top=args.refine_top,
-                            refine_iters=args.refine_iters, progress=prog)
+    with runner_from_options(args, "in-process") as r:
+        res = search_worst_case(mission, design, sense=args.sense, size=args.size, seed=args.seed,
+                                corners={k: v for k, v in unc.items() if v} or None, refine_top=args.refine_top,
+                                refine_iters=args.refine_iters, progress=prog, runner=r, chunk=args.chunk_size)
     if args.out:
         export_tables(res, args.out, prog)
     if args.json:

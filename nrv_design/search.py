@@ -80,6 +80,7 @@ class Candidate:
     t_arm_s: float = math.nan
     t_sep_s: float = math.nan
     t_cd_s: float = math.nan
+    order: int = -1                 # lane index among the sampled histories (-1: not sampled)
 
     @property
     def q_psf(self):
@@ -211,9 +212,16 @@ class Problem:
 
 def fly_candidates(pb: Problem, cands, rtol=None, peak_q=False) -> None:
     """Fly the candidates as one batch to chute deployment; fills q/h/event times in place."""
-    from nrv_timers.core import HardwareModel
     if not cands:
         return
+    _fly_batch(pb, cands, rtol, peak_q)
+    Stats.trajectories += len(cands)
+    Stats.batches += 1
+
+
+def _fly_batch(pb: Problem, cands, rtol=None, peak_q=False) -> None:
+    """fly_candidates without the process-wide counters (``Stats``)."""
+    from nrv_timers.core import HardwareModel
     # one block per history shape (stable order; the results go back to the candidate objects)
     cands = sorted(cands, key=lambda c: str(_shape_key(c)))
     n = len(cands)
@@ -232,8 +240,6 @@ def fly_candidates(pb: Problem, cands, rtol=None, peak_q=False) -> None:
     fl = Flight(m, n, timer=timer, history=build(cands), gamma0_rad=u.deg_to_rad(g0), velocity0_mps=v0,
                 density_scale=ds, mass_scale=ms, stop="chute", rtol=pb.rtol if rtol is None else rtol, peak_q=peak_q)
     fl.run()
-    Stats.trajectories += n
-    Stats.batches += 1
     q = fl.ev_state["chute_deploy"]["q_pa"]
     h = fl.ev_state["chute_deploy"]["altitude_m"] - m.criteria.ground_altitude_m
     for i, c in enumerate(cands):
@@ -320,6 +326,150 @@ def sample_family(rng, family, n, pb: Problem, win, corner_idx):
         sep = (_times_rel(rng, ks, d.t_cd_s), fs)
         out.append(Candidate("pf", family, pf_params(pre, arm, sep, margin, until), ci))
     return out
+
+
+# ----------------------------------------------------------------------------- chunks of the sampling
+#: sampled lanes per chunk (one batch each) unless the caller says otherwise
+SAMPLE_CHUNK = 2000
+SHARES = {"pwc": 0.3, "bang": 0.25, "smooth": 0.15, "ride": 0.3}
+
+
+def family_counts(size: int) -> dict:
+    """Sampled lanes per family (the lanes are numbered family after family, in FAMILIES order)."""
+    counts = {f: max(1, int(round(size * SHARES[f]))) for f in FAMILIES}
+    counts["pwc"] += size - sum(counts.values())
+    return counts
+
+
+def chunk_segments(size: int, chunk: int, k: int) -> list:
+    """(family, lanes) of chunk k: the families its lane range [k chunk, (k + 1) chunk) crosses."""
+    lo, hi = k * chunk, min(size, (k + 1) * chunk)
+    out, a = [], 0
+    for f, n in family_counts(size).items():
+        s, e = max(a, lo), min(a + n, hi)
+        if e > s:
+            out.append((f, e - s))
+        a += n
+    return out
+
+
+@dataclass
+class SampleJob:
+    """Everything one sampling chunk needs (sent to a worker): the chunk's candidates are a pure
+    function of (problem, arming window, seed, index, size, chunk)."""
+    pb: Problem
+    win: tuple
+    seed: int
+    index: int
+    size: int
+    chunk: int
+    keep: int                          # candidates kept per sense (besides the best of each family)
+    senses: tuple
+
+    def rng(self):
+        """Chunk 0 draws from ``default_rng(seed)`` (a search of one chunk is the one-batch search of
+        before), chunk k >= 1 from ``SeedSequence(seed, spawn_key=(k,))``."""
+        return np.random.default_rng(self.seed if self.index == 0 else np.random.SeedSequence(self.seed, spawn_key=(self.index,)))
+
+
+def draw_chunk(job: SampleJob) -> list:
+    rng = job.rng()
+    cands = []
+    for f, n in chunk_segments(job.size, job.chunk, job.index):
+        ci = rng.integers(0, len(job.pb.corners), n)
+        cands += sample_family(rng, f, n, job.pb, job.win, ci)
+    return cands
+
+
+def sample_chunk(job: SampleJob) -> dict:
+    """The task: draw and fly one chunk; its summary (small, independent of the chunk size)."""
+    c0 = time.process_time()
+    cands = draw_chunk(job)
+    out = summarise(job.pb, cands, job.index * job.chunk, job.keep, job.senses)
+    out["index"], out["cpu_s"] = job.index, time.process_time() - c0
+    return out
+
+
+def summarise(pb: Problem, cands: list, order0: int, keep: int, senses: tuple) -> dict:
+    """Fly one batch of sampled candidates (lane numbers from order0); per family the q extremes
+    and finite count (in Pa), and the candidates any later phase may select: the best ``keep``
+    per sense and the best of each family per sense."""
+    _fly_batch(pb, cands)
+    for i, c in enumerate(cands):
+        c.order = order0 + i
+    fam = {}
+    for f in FAMILIES:
+        qs = np.array([c.q_pa for c in cands if c.family == f])
+        qs = qs[np.isfinite(qs)]
+        if qs.size:
+            fam[f] = [float(qs.max()), float(qs.min()), int(qs.size)]
+    return {"n": len(cands), "families": fam, "kept": select_kept(cands, keep, senses)}
+
+
+def _rank(sense, within):
+    """Finite candidates, best first; ties in the order of ``within`` (the stable sort of before)."""
+    ok = [c for c in within if math.isfinite(c.q_pa)]
+    ok.sort(key=lambda c: -c.q_pa if sense == "max" else c.q_pa)
+    return ok
+
+
+def select_kept(cands: list, keep: int, senses: tuple) -> list:
+    """The candidates of ``cands`` (sorted by lane number) that are among the best ``keep`` of a
+    sense or the best of their family: selecting again from the union of two such sets is the
+    selection from the union of the originals, so chunks merge in any order."""
+    cands = sorted(cands, key=lambda c: c.order)
+    ids = set()
+    for sn in senses:
+        ids.update(c.order for c in _rank(sn, cands)[:keep])
+        for f in FAMILIES:
+            ids.update(c.order for c in _rank(sn, [c for c in cands if c.family == f])[:1])
+    return [c for c in cands if c.order in ids]
+
+
+class SampleMerge:
+    """The client's side of the sampling: merged family extremes, kept candidates, counters."""
+
+    def __init__(self, keep: int, senses: tuple):
+        self.keep, self.senses = keep, senses
+        self.fam: dict = {}
+        self.kept: list = []
+        self.n = self.batches = 0
+        self.task_cpu_s = 0.0
+
+    def add(self, part: dict) -> None:
+        self.n += part["n"]
+        self.batches += 1
+        self.task_cpu_s += part.get("cpu_s", 0.0)
+        for f, (hi, lo, k) in part["families"].items():
+            o = self.fam.get(f)
+            self.fam[f] = [hi, lo, k] if o is None else [max(o[0], hi), min(o[1], lo), o[2] + k]
+        self.kept = select_kept(self.kept + part["kept"], self.keep, self.senses)
+
+
+def run_sampling(pb: Problem, win, seed: int, size: int, chunk: int | None, keep: int, senses: tuple,
+                 runner=None, progress=None) -> SampleMerge:
+    """The sampling phase. ``runner`` None (the in-process library call, e.g. nrv_design.optimize):
+    one random stream ``default_rng(seed)`` for all lanes, flown in batches of SAMPLE_CHUNK, as
+    before. A runner (nrv_sim.tools.campaign.runner: in-process, embedded LocalCluster or an existing
+    Dask cluster): chunks of ``chunk`` lanes, each a pure task (:func:`sample_chunk`); any runner
+    and any order give the same result bit for bit. Both are the same for size <= chunk."""
+    merged = SampleMerge(keep, senses)
+    chunk = int(chunk or SAMPLE_CHUNK)
+    if runner is None:
+        rng = np.random.default_rng(seed)
+        cands = []
+        for f, n in family_counts(size).items():
+            ci = rng.integers(0, len(pb.corners), n)
+            cands += sample_family(rng, f, n, pb, win, ci)
+        for i in range(0, len(cands), SAMPLE_CHUNK):
+            merged.add(summarise(pb, cands[i:i + SAMPLE_CHUNK], i, keep, senses))
+        return merged
+    jobs = [SampleJob(pb, tuple(win), int(seed), k, size, chunk, keep, senses) for k in range(-(-size // chunk))]
+    for _, part in runner.map(sample_chunk, jobs):
+        merged.add(part)
+        if progress and len(jobs) > 1:
+            progress(f"sampled {merged.n}/{size} histories ({merged.batches}/{len(jobs)} chunks)")
+    return merged
 
 
 # ----------------------------------------------------------------------------- refinement
@@ -467,25 +617,35 @@ class CertifyResult:
     phase_cpu_s: dict = field(default_factory=dict)
     cpu_s: float = 0.0
     provenance: dict = field(default_factory=dict)
+    runner: dict | None = None      # where the sampling chunks ran (None: the in-process library call)
 
     def best(self, sense) -> Candidate:
         return self._best[sense]
 
     def to_dict(self):
         d = {k: v for k, v in asdict(self).items()}
+        if d["runner"] is None:
+            del d["runner"]
         return jsonable(d)
 
 
 # ----------------------------------------------------------------------------- the search
 def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZE, seed=0, corners=None,
-                      seeds_histories=None, refine_top=2, refine_iters=3, rtol=1e-7, progress=None) -> CertifyResult:
+                      seeds_histories=None, refine_top=2, refine_iters=3, rtol=1e-7, progress=None,
+                      runner=None, chunk=None) -> CertifyResult:
     """Random admissible histories (``size`` lanes, families ``FAMILIES``), then a batched compass
     refinement (``refine_iters`` rounds) of the best ``refine_top`` per sense, the best riding and
     the best bang-bang candidate, and the injected ``seeds_histories`` (Histories of one lane, see
     ``candidate_from_history``; they are flown, and refined when they have a parametric form).
 
     corners: None, or the uncertainty dict of nrv_design.outer.OuterOptions.uncertainty
-    (density, mass, v0 [m/s], gamma0 [deg], clock_ppm, threshold_g); every vertex is a corner."""
+    (density, mass, v0 [m/s], gamma0 [deg], clock_ppm, threshold_g); every vertex is a corner.
+
+    runner / chunk: where the sampled lanes fly (:func:`run_sampling`): None, in this process as
+    one random stream (the library default, what nrv_design.optimize uses); or a runner of
+    ``nrv_sim.tools.campaign.runner`` with chunks of ``chunk`` lanes (default SAMPLE_CHUNK), the
+    same result on every runner. The reference, corner-sweep, refinement and verification
+    batches (a few hundred lanes) fly here."""
     from .outer import corners as corner_list
     if sense not in ("both", "max", "min"):
         raise ValueError(f"sense={sense!r}")
@@ -503,7 +663,6 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
         phases[name] = phases.get(name, 0.0) + w - clock[0]
         cpu[name] = cpu.get(name, 0.0) + c - clock[1]
         clock[:] = [w, c]
-    rng = np.random.default_rng(seed)
     C = corner_list(corners or {})
     pb = Problem(mission, design, C, rtol)
 
@@ -518,29 +677,28 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
                 "t_arm_s": {"ca_max": refs[0].t_arm_s, "ca_min": refs[1].t_arm_s}}
     lap("reference")
 
-    # sampling
-    shares = {"pwc": 0.3, "bang": 0.25, "smooth": 0.15, "ride": 0.3}
-    counts = {f: max(1, int(round(size * shares[f]))) for f in FAMILIES}
-    counts["pwc"] += size - sum(counts.values())
-    cands = []
-    for f in FAMILIES:
-        ci = rng.integers(0, len(C), counts[f])
-        cands += sample_family(rng, f, counts[f], pb, win, ci)
+    # sampling: the bulk of the lanes, in chunks on the runner; only the candidates a later phase
+    # can select come back (nothing of size `size` is kept here)
+    sm = run_sampling(pb, win, seed, size, chunk, max(refine_top, 2), senses, runner, progress)
+    Stats.trajectories += sm.n
+    Stats.batches += sm.batches
+    cands = sm.kept
     seeds = [candidate_from_history(h) for h in (seeds_histories or [])]
-    chunk = 2000
-    for i in range(0, len(cands), chunk):
-        fly_candidates(pb, cands[i:i + chunk])
     fly_candidates(pb, seeds)
     lap("sample")
     if progress:
-        progress(f"sampled {len(cands)} histories")
+        progress(f"sampled {sm.n} histories")
     pool = cands + seeds + refs[2:]
     fam = {}
-    for f in FAMILIES + (("seed",) if seeds else ()):
-        qs = np.array([c.q_pa for c in pool if c.family == f])
+    for f in FAMILIES:
+        hi, lo, k = sm.fam.get(f, (None, None, 0))
+        fam[f] = {"q_max_psf": float(u.pa_to_psf(hi)) if k else None,
+                  "q_min_psf": float(u.pa_to_psf(lo)) if k else None, "n": int(k)}
+    if seeds:
+        qs = np.array([c.q_pa for c in seeds])
         qs = qs[np.isfinite(qs)]
-        fam[f] = {"q_max_psf": float(u.pa_to_psf(qs.max())) if qs.size else None,
-                  "q_min_psf": float(u.pa_to_psf(qs.min())) if qs.size else None, "n": int(qs.size)}
+        fam["seed"] = {"q_max_psf": float(u.pa_to_psf(qs.max())) if qs.size else None,
+                       "q_min_psf": float(u.pa_to_psf(qs.min())) if qs.size else None, "n": int(qs.size)}
 
     def top(sense, k, within):
         ok = [c for c in within if math.isfinite(c.q_pa)]
@@ -599,7 +757,11 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
                         provenance=_provenance(mission, {"size": size, "seed": seed, "sense": sense,
                                                          "corners": corners or {}, "refine_top": refine_top,
                                                          "refine_iters": refine_iters, "rtol": rtol,
-                                                         "rtol_final": mission.integration.rtol}))
+                                                         "rtol_final": mission.integration.rtol,
+                                                         **({"chunk": int(chunk or SAMPLE_CHUNK)} if runner else {})}))
+    if runner is not None:
+        res.runner = {"name": runner.name, "workers": runner.workers, "chunk_size": int(chunk or SAMPLE_CHUNK),
+                      "chunks": sm.batches, "task_cpu_s": sm.task_cpu_s}
     res._best = best
     res._problem = pb
     return res

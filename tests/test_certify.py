@@ -167,7 +167,8 @@ def test_certify_cli_errors(tmp_path):
                               cwd=ROOT, timeout=120)
     for args, words in ((("--size", "2"), "--size"), (("--design", str(tmp_path / "none.json")), "design file not found"),
                         (("--out", str(tmp_path / "nodir")), "output directory does not exist"),
-                        (("--t-cd-s", "-1"), "--t-cd-s")):
+                        (("--t-cd-s", "-1"), "--t-cd-s"), (("--workers", "2", "--no-cluster"), "at most one"),
+                        (("--scheduler", "http://x"), "--scheduler"), (("--chunk-size", "0"), "--chunk-size")):
         r = run(*args)
         assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
@@ -206,3 +207,41 @@ def test_search_with_corners(mission):
     a = cli_args(d, r.min.corner)
     assert "--density-scale" in a and "--threshold-offset-g" in a
     assert cli_args(d, {"mass": 0.02}) is None
+
+
+# --- the sampling in chunks on the campaigns' runners (issue 14) ---------------------------------
+
+VOLATILE = ("wall_s", "phase_s", "phase_cpu_s", "cpu_s", "provenance", "runner")
+
+
+def _numbers(d: dict) -> dict:
+    return {k: v for k, v in d.items() if k not in VOLATILE}
+
+
+def test_search_in_chunks_of_one_is_the_one_stream_search(mission, small_search):
+    """A search that fits one chunk gives on a runner what the library call without one gives
+    (nrv_design.optimize's): the same candidates, the same numbers, bit for bit."""
+    from nrv_design.search import search_worst_case
+    from nrv_sim.tools.campaign.runner import InProcess
+    r = search_worst_case(mission, Design(-27.57, 2.55, 8.19), size=60, seed=3, refine_iters=1, refine_top=1,
+                          runner=InProcess())
+    a = small_search[1].to_dict()          # [0] gets its step tables written by another test
+    d = r.to_dict()
+    assert "runner" not in a and d["runner"]["name"] == "in-process" and d["runner"]["chunks"] == 1
+    assert _numbers(d) == _numbers(a)
+
+
+def test_certify_on_the_embedded_cluster_is_the_in_process_search_bit_for_bit():
+    """4 chunks of 50 histories: --no-cluster and an embedded LocalCluster of 2 workers agree in
+    every number and every history of the JSON (chunk results merge in any arrival order)."""
+    args = ["--size", "200", "--chunk-size", "50", "--refine-iters", "1", "--seed", "5", "--json", "--quiet"]
+    out = {}
+    for how in (["--no-cluster"], ["--workers", "2"]):
+        r = subprocess.run([sys.executable, "-m", "nrv_design.certify", *args, *how], capture_output=True, text=True,
+                           cwd=ROOT, timeout=600)
+        assert r.returncode == 0, r.stderr
+        out[how[0]] = json.loads(r.stdout)
+    a, b = out["--no-cluster"], out["--workers"]
+    assert a["runner"]["name"] == "in-process" and b["runner"]["name"].startswith("dask LocalCluster")
+    assert a["runner"]["chunks"] == b["runner"]["chunks"] == 4 and a["trajectories"] == b["trajectories"]
+    assert _numbers(a) == _numbers(b)
