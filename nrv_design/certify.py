@@ -12,7 +12,7 @@ from nrv_sim.errors import InputError, run_cli
 from nrv_ros.args import ArgumentParser
 
 from nrv_design.core import Design
-from nrv_design.outer import uncertainty_from_options
+from nrv_design.outer import add_uncertainty_options, uncertainty_from_options
 from nrv_design.search import *  # noqa: F401,F403 - the core's names, as before the split
 from nrv_design.search import DEFAULT_SIZE, FAMILIES, SAMPLE_CHUNK, export_tables, format_report, search_worst_case
 from nrv_sim.tools.campaign.runner import add_runner_options, check_runner_options, runner_from_options
@@ -39,12 +39,7 @@ def build_parser():
     p.add_argument("--refine-iters", type=int, default=3, help="compass-search iterations (default 3)")
     p.add_argument("--refine-top", type=int, default=2, help="best candidates refined per sense, besides the best ride and bang-bang ones (default 2)")
     g = p.add_argument_group("uncertainty corners (meaning as in python -m nrv_design.optimize)")
-    g.add_argument("--density-unc", type=float, default=0.0, help="density scale +/- fraction")
-    g.add_argument("--mass-unc", type=float, default=0.0, help="mass scale +/- fraction")
-    g.add_argument("--v0-unc-fps", type=float, default=0.0, help="entry speed +/- [ft/s]")
-    g.add_argument("--gamma0-unc-deg", type=float, default=0.0, help="entry angle +/- [deg]")
-    g.add_argument("--clock-ppm", type=float, default=0.0, help="timer clock drift +/- [ppm]")
-    g.add_argument("--threshold-unc-g", type=float, default=0.0, help="g-switch threshold offset +/- [g]")
+    add_uncertainty_options(g)
     r = p.add_argument_group("where the sampled histories fly (chunks as in python -m nrv_sim.montecarlo)")
     add_runner_options(r, DEFAULT_RUNNER)
     r.add_argument("--chunk-size", type=int, default=SAMPLE_CHUNK,

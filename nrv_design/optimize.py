@@ -22,6 +22,7 @@ from nrv_ros.args import ArgumentParser
 from nrv_sim.paper import PAPER_TABLE3  # the paper's Table 3 (one source: nrv_sim.paper)
 
 from .core import PAPER, Design, Progress, Stats, Timer
+from .outer import add_uncertainty_options
 
 MULTISTARTS = ((-25.0, 4.8, 6.5), (-29.5, 2.4, 9.0))
 
@@ -88,12 +89,7 @@ def build_parser():
     g.add_argument("--skip-initial-inner", action="store_true",
                    help="do not solve the inner problems at the starting design (only at the optimum)")
     g = p.add_argument_group("extra uncertainties in the worst case (corners combined with the C_A extremals)")
-    g.add_argument("--density-unc", type=float, default=0.0, help="density scale +/- fraction (e.g. 0.1)")
-    g.add_argument("--mass-unc", type=float, default=0.0, help="mass scale +/- fraction")
-    g.add_argument("--v0-unc-fps", type=float, default=0.0, help="entry speed +/- [ft/s]")
-    g.add_argument("--gamma0-unc-deg", type=float, default=0.0, help="entry angle dispersion +/- [deg]")
-    g.add_argument("--clock-ppm", type=float, default=0.0, help="timer clock tolerance +/- [ppm]")
-    g.add_argument("--threshold-unc-g", type=float, default=0.0, help="g-switch threshold tolerance +/- [g]")
+    add_uncertainty_options(g)
     g = p.add_argument_group("verification and outputs")
     g.add_argument("--no-verify", action="store_true", help="skip the Pontryagin check")
     g.add_argument("--out", default="out/design.json", help="design file (default out/design.json)")

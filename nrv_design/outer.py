@@ -68,6 +68,23 @@ class OuterResult:
     extra: dict = field(default_factory=dict)
 
 
+#: (option, help) of the uncertainty corners every design command takes
+UNCERTAINTY_OPTIONS = (("--density-unc", "density scale +/- fraction (e.g. 0.1)"),
+                       ("--mass-unc", "mass scale +/- fraction"),
+                       ("--v0-unc-fps", "entry speed +/- [ft/s]"),
+                       ("--gamma0-unc-deg", "entry angle dispersion +/- [deg]"),
+                       ("--clock-ppm", "timer clock tolerance +/- [ppm]"),
+                       ("--threshold-unc-g", "g-switch threshold tolerance +/- [g]"))
+
+
+def add_uncertainty_options(ap) -> None:
+    """Declare the six uncertainty options (floats, default 0 = off) on ``ap``, an argparse parser
+    or argument group (no argparse import here: the commands own their parsers);
+    :func:`uncertainty_from_options` reads them back."""
+    for name, text in UNCERTAINTY_OPTIONS:
+        ap.add_argument(name, type=float, default=0.0, help=text)
+
+
 def uncertainty_from_options(args) -> dict:
     """The uncertainty dict (see :func:`corners`) from the options every design command shares
     (``--density-unc``, ``--mass-unc``, ``--v0-unc-fps``, ``--gamma0-unc-deg``, ``--clock-ppm``,

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from nrv_sim import units as u
 from nrv_sim.errors import InputError
 
 from nrv_design import ocp as _ocp
 from nrv_design.core import Design
+from nrv_design.outer import add_uncertainty_options, uncertainty_from_options
 from nrv_design.ocp import _summary, solve_inner_ocp, write_step_csv
 
 
@@ -25,12 +25,7 @@ def main(argv=None) -> int:
     ap.add_argument("--t-cd-s", type=float, default=8.14)
     ap.add_argument("--threshold-g", type=float, default=35.0)
     ap.add_argument("--sense", choices=("max", "min", "both"), default="both")
-    ap.add_argument("--density-unc", type=float, default=0.0)
-    ap.add_argument("--mass-unc", type=float, default=0.0)
-    ap.add_argument("--v0-unc-fps", type=float, default=0.0)
-    ap.add_argument("--gamma0-unc-deg", type=float, default=0.0)
-    ap.add_argument("--clock-ppm", type=float, default=0.0)
-    ap.add_argument("--threshold-unc-g", type=float, default=0.0)
+    add_uncertainty_options(ap)
     ap.add_argument("--smooth-compare", action="store_true", help="also solve on smooth B-spline tables and re-fly")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--csv-out", default=None, help="directory for ocp_q_max.csv / ocp_q_min.csv (step tables)")
@@ -38,9 +33,7 @@ def main(argv=None) -> int:
     def run(a):
         m = load_mission(a.mission)
         d = Design(a.gamma0_deg, a.t_sep_s, a.t_cd_s, a.threshold_g)
-        unc = {"density": a.density_unc, "mass": a.mass_unc, "v0": u.fps_to_mps(a.v0_unc_fps),
-               "gamma0": a.gamma0_unc_deg, "clock_ppm": a.clock_ppm, "threshold_g": a.threshold_unc_g}
-        unc = {k: v for k, v in unc.items() if v}
+        unc = {k: v for k, v in uncertainty_from_options(a).items() if v}
         senses = ("max", "min") if a.sense == "both" else (a.sense,)
         if a.csv_out and not Path(a.csv_out).is_dir():
             raise InputError(None, "--csv-out", a.csv_out, "not a directory")
