@@ -185,19 +185,35 @@ def test_external_cluster_and_a_killed_worker_change_nothing(baseline, tmp_path)
         _stop(procs)
 
 
+def _as_from_a_terminal():
+    """preexec_fn: the campaign gets SIGINT as a terminal's foreground job does, at its default
+    disposition AND unblocked. Both are inherited through fork and exec: pytest started as a
+    background job of a non-interactive shell (`make test &`, `(...) &`, nohup scripts) has SIGINT
+    ignored (POSIX), and a launcher's thread may have it blocked; the campaign then never sees
+    the Ctrl-C, finishes and exits 0 (the old flake: resetting the disposition alone missed the mask)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _sigint_state(pid) -> dict:
+    """SIGINT's bit in the process's ignored / blocked / caught masks (Linux /proc)."""
+    st = dict(line.split(":\t", 1) for line in Path(f"/proc/{pid}/status").read_text().splitlines() if ":\t" in line)
+    bit = 1 << (signal.SIGINT - 1)
+    return {k: bool(int(st[k], 16) & bit) for k in ("SigIgn", "SigBlk", "SigCgt")}
+
+
 def test_resume_after_ctrl_c_gives_the_uninterrupted_result(baseline, tmp_path):
     out = tmp_path / "pq"
     args = ["--n", str(N), "--chunk-size", str(CHUNK), "--no-cluster", "--json", "--parquet", str(out)]
-    # as from a terminal: SIGINT at its default (a Dask client in this process may have left it ignored,
-    # and an ignored SIGINT is inherited through exec)
     p = subprocess.Popen([sys.executable, "-m", "nrv_sim.montecarlo", *args], cwd=ROOT, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True,
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                         stderr=subprocess.PIPE, text=True, preexec_fn=_as_from_a_terminal)
     try:
         t_end = time.monotonic() + 300
         while time.monotonic() < t_end and p.poll() is None and not list(out.glob("chunk-*.parquet")):
             time.sleep(0.05)
         assert p.poll() is None, "campaign ended before the interrupt: no test"
+        # the campaign (Python's handler installed) will see the signal: caught, neither ignored nor blocked
+        assert _sigint_state(p.pid) == {"SigIgn": False, "SigBlk": False, "SigCgt": True}
         p.send_signal(signal.SIGINT)
         so, se = p.communicate(timeout=120)
     finally:
