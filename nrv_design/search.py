@@ -23,7 +23,9 @@ Families (``FAMILIES``; t in s since the start at 100 kft, arming = the g-switch
 
 Refinement: batched compass search on the switch times and fractions of the best candidates of
 each sense (all perturbations of all candidates are lanes of one batch per iteration; step
-halved on failure). Deterministic for a seed (numpy default_rng).
+halved on failure). Deterministic for a seed (numpy default_rng). With a ``runner`` the sampled
+histories fly in chunks, each a pure task (:func:`sample_chunk`), the same result on any runner
+(:func:`run_sampling`; docs/campaigns.md).
 
 The step table written for a worst case samples the flown fraction from the integrator's dense
 output (2 ms) between the history's jumps, and writes every jump (arming, separation, schedule
