@@ -19,7 +19,7 @@ import pytest
 
 from nrv_sim.tools.campaign import dispersions as dsp
 from nrv_sim.tools.campaign import mc
-from nrv_sim.tools.campaign.runner import InProcess
+from nrv_sim.tools.campaign.runner import InProcess, cores
 from nrv_sim.tools.campaign.stats import Hist, msum
 from nrv_sim.config import load_mission
 from nrv_sim.errors import InputError
@@ -122,7 +122,7 @@ def test_embedded_cluster_is_the_default_and_gives_the_same_numbers(baseline):
     r = _cli("--n", str(N), "--chunk-size", str(CHUNK), "--json")       # no runner option: the default
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    assert d["campaign"]["runner"].startswith("dask LocalCluster") and d["campaign"]["workers"] == os.cpu_count()
+    assert d["campaign"]["runner"].startswith("dask LocalCluster") and d["campaign"]["workers"] == cores()
     assert _stats(d) == _stats(baseline)
 
 

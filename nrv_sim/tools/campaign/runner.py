@@ -18,6 +18,15 @@ MAX_WORKERS = 256
 _SCHED_RE = re.compile(r"^(tcp|tls|inproc|ws|wss|ucx)://[^\s/]+(:\d{1,5})?/?$")
 
 
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity; os.cpu_count() where that is unknown):
+    the embedded cluster's default number of workers."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
 def add_runner_options(g, default: str):
     """``--scheduler``, ``--workers``, ``--no-cluster`` on the parser or group ``g`` (every command
     that runs chunks: ``python -m nrv_sim.montecarlo``, ``python -m nrv_design.certify``);
@@ -80,7 +89,7 @@ class DaskRunner:
                 self.client = Client(scheduler, timeout=timeout_s)
                 self.name = f"dask {scheduler}"
             else:
-                n = workers or max(1, os.cpu_count() or 1)
+                n = workers or cores()
                 # The worker processes start with SIGINT ignored (inherited through exec): a terminal's
                 # Ctrl-C reaches the whole process group, and only this client shall handle it (cancel,
                 # close the cluster, exit 130) instead of every worker printing a traceback.
