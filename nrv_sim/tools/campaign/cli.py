@@ -9,7 +9,6 @@ document (the former in-memory Monte Carlo's keys, plus ``campaign`` and ``dispe
 """
 from __future__ import annotations
 
-import math
 import sys
 import time
 
@@ -18,7 +17,7 @@ import numpy as np
 from nrv_sim.errors import InputError
 from . import dispersions as dsp
 from . import mc
-from .runner import MAX_WORKERS, add_runner_options, check_runner_options  # noqa: F401 - MAX_WORKERS re-exported
+from .runner import add_runner_options, check_runner_options
 
 DEFAULT_CHUNK = 20_000
 #: a default chunk size splits N into at least this many chunks (so the workers share a small N);
