@@ -1,7 +1,7 @@
 """Trajectories per second, 100 kft -> chute deployment with exact events (issue 3).
 
 Flies a batch of designs (entry angle, timers and C_A case differ per lane) with the
-vectorised integrator, and a sample of the same trajectories one at a time with scipy's
+flight integrator (the compiled kernel; bench_kernel.py has the full set of figures), and a sample of the same trajectories one at a time with scipy's
 solve_ivp (DOP853, rtol 1e-10) as the accuracy reference, in one run. Prints figures;
 asserts nothing about time (shared, noisy machines).
 """

@@ -136,8 +136,9 @@ def main(argv=None):
     dq, darm = np.abs(dq), np.abs(darm)
     print(f"vs solve_ivp DOP853 rtol 1e-10 ({k} lanes, {k / tref:.1f} traj/s): q at deployment max |dq| "
           f"{dq.max():.4f} psf (goal < 0.1), arming max |dt| {darm.max() * 1e6:.3f} us (goal < 20)")
-    pf, _, _ = batch(m, min(n, 1000), a.rtol, python=True)
     kk = min(n, 1000)
+    fl, _, _ = batch(m, kk, a.rtol)
+    pf, _, _ = batch(m, kk, a.rtol, python=True)
     dqp = np.abs(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"][:kk] - pf.ev_state["chute_deploy"]["q_pa"]))
     dap = np.abs(fl.ev_t["armed"][:kk] - pf.ev_t["armed"])
     print(f"kernel vs Python stepper ({kk} lanes): max |dq| {dqp.max():.4f} psf, max |d t_arm| {dap.max() * 1e6:.3f} us")

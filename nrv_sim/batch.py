@@ -1,4 +1,13 @@
-"""Vectorised flight integrator with exact events.
+"""The flight integrator with exact events: the Python face of the compiled kernel.
+
+Every flight whose C_A rule and atmosphere have a kernel encoding (all of this project's; see
+:mod:`nrv_sim.kernel_rules`) is stepped by the compiled kernel :mod:`nrv_sim.kernel` (numba,
+one Dormand-Prince sequence per lane, lanes in parallel); this class holds the lanes' arrays,
+calls the kernel, and handles in Python what the kernel hands back: the timer (its watch level,
+deadlines and samples), the jettison, the chute command, the canopy schedule, the event table,
+outputs and recorded steps. A rule only Python can express is stepped by the Python stepper
+below (``_run_python``, numpy vectorised over lanes; the same method and events), the slower
+documented path (docs/kernel.md); ``Flight.compiled`` says which path a flight takes.
 
 Integrates the paper's Eq. (1) (flat Earth, point mass; plus downrange)
 
