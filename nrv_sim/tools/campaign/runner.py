@@ -81,7 +81,11 @@ class DaskRunner:
         # threshold: every large numpy temporary is then mmapped and faulted in again; measured 20 %
         # slower flights (bench/bench_campaign.py). Unset for the embedded workers; see docs/campaigns.md
         # for external ones (WORKER_DASK_CONFIG).
+        # One core per worker process (threads_per_worker=1): the flight kernel's own threads
+        # (numba prange, OpenMP) would oversubscribe the cores two workers already use.
         dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                         "distributed.nanny.pre-spawn-environ.NUMBA_NUM_THREADS": "1",
+                         "distributed.nanny.pre-spawn-environ.OMP_NUM_THREADS": "1",
                          "distributed.admin.tick.limit": "30s",
                          "distributed.scheduler.allowed-failures": 5})
         try:
@@ -162,6 +166,8 @@ WORKER_DASK_CONFIG = """distributed:
   nanny:
     pre-spawn-environ:
       MALLOC_TRIM_THRESHOLD_: null
+      NUMBA_NUM_THREADS: "1"
+      OMP_NUM_THREADS: "1"
 """
 
 
