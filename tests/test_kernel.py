@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import zlib
 
 import numba
 import numpy as np
@@ -78,7 +79,7 @@ def test_compiled_rules_equal_their_python_definition(m, name):
     """Kernel (rule as data) against the Python stepper (the rule's numpy code): two
     implementations of the rule and of the stepper, one model."""
     n = 6
-    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))      # str hash() is salted per process
     hist = _rules(n, rng, m)[name]
     g, ts, tc, _ = _lanes(n, seed=5)
     fk = _fly(m, n, hist, g, ts, tc, rtol=1e-10)
@@ -87,8 +88,10 @@ def test_compiled_rules_equal_their_python_definition(m, name):
     qk, qp = (u.pa_to_psf(f.ev_state["chute_deploy"]["q_pa"]) for f in (fk, fp))
     assert np.all(np.isfinite(qk))
     np.testing.assert_allclose(qk, qp, atol=0.02, rtol=0)
+    # event times within the issue's arming tolerance (a rule that makes A_x cross 35 g at a
+    # shallow slope turns last-digit state differences into microseconds)
     for ev in ("armed", "separation", "chute_deploy"):
-        np.testing.assert_allclose(fk.ev_t[ev], fp.ev_t[ev], atol=2e-6, rtol=0)
+        np.testing.assert_allclose(fk.ev_t[ev], fp.ev_t[ev], atol=20e-6, rtol=0)
 
 
 def test_hardware_options_through_the_kernel(m):
