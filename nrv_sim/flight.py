@@ -51,7 +51,9 @@ def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=
     th = np.broadcast_to(np.asarray(td.threshold_g if threshold_g is None else threshold_g, float), (n,))
     ts = np.broadcast_to(np.asarray(td.t_sep_s if t_sep_s is None else t_sep_s, float), (n,))
     tc = np.broadcast_to(np.asarray(td.t_cd_s if t_cd_s is None else t_cd_s, float), (n,))
-    settings = [TimerSettings(float(a), float(b), float(c), design_id) for a, b, c in zip(th, ts, tc)]
+    one: dict = {}          # lanes with equal settings share one object (validated once)
+    settings = [one.get((a, b, c)) or one.setdefault((a, b, c), TimerSettings(a, b, c, design_id))
+                for a, b, c in zip(th.tolist(), ts.tolist(), tc.tolist())]
     return TimerBank(n, settings, hardware if hardware is not None else HardwareModel())
 
 

@@ -385,8 +385,12 @@ class TimerBank:
 
         s_list = self._per_lane(settings, TimerSettings, "settings")
         h_list = self._per_lane(hw, HardwareModel, "hw")
-        # validate everything before building anything
+        # validate everything before building anything (an object shared by many lanes once)
+        checked: set = set()
         for i, (s, h) in enumerate(zip(s_list, h_list)):
+            if (id(s), id(h)) in checked:
+                continue
+            checked.add((id(s), id(h)))
             try:
                 validate_settings(s, limits)
                 validate_hardware(h)
@@ -459,8 +463,10 @@ class TimerBank:
             self._noise_buf[j] = r.standard_normal(self._noise_B)
         self._noise_base = np.zeros(noisy.size, dtype=np.int64)
 
+        detail: dict = {}
         self.events: list[TimerEvent] = [
-            TimerEvent(i, math.nan, "settings_accepted", self._settings_detail(s)) for i, s in enumerate(s_list)
+            TimerEvent(i, math.nan, "settings_accepted", detail.get(id(s)) or detail.setdefault(id(s), self._settings_detail(s)))
+            for i, s in enumerate(s_list)
         ]
 
     # ------------------------------------------------------------------ construction helpers
