@@ -313,7 +313,13 @@ class RunGuard:
 
     def foreign(self, frame_id: str, what: str) -> bool:
         """True when the message (its header.frame_id) belongs to another run: refuse it."""
-        other = run_of(frame_id)
+        return self.foreign_run(run_of(frame_id), what)
+
+    def foreign_run(self, run_id: str, what: str, log: bool = True) -> bool:
+        """True when a message that carries the bare run id ``run_id`` (a ``run_id`` field, e.g.
+        nrv_msgs/TimerSettings; '' = untagged) belongs to another run: refuse it. Adoption and
+        the count per foreign run as :meth:`foreign`; ``log=False``: the caller says so itself."""
+        other = "_".join((run_id or "").split())
         if not other or other == self.run_id:
             return False
         if not self.run_id and self.adopt:
@@ -324,7 +330,7 @@ class RunGuard:
             return False
         n = self.refused.get(other, 0)
         self.refused[other] = n + 1
-        if n == 0:
+        if n == 0 and log:
             self.node.get_logger().warning(
                 f"REFUSED {what} of another run: run_id {other!r} (this run: {self.run_id!r}); not acted on, "
                 f"nor any further message of that run (two runs on ROS_DOMAIN_ID "

@@ -578,9 +578,10 @@ def test_ros2_launch_fails_when_a_node_fails(tmp_path):
 @needs_ros2
 def test_ros2_param_and_service_calls_on_the_timer():
     """`ros2 param set` with an integer for a float; `ros2 service call` of the settings
-    service: accepted, refused (invalid), and refused once armed (locked)."""
+    service: accepted, refused (invalid; settings tagged with another run's id), and refused once
+    armed (locked)."""
     tag = uuid.uuid4().hex
-    timers = ros2_sh("ros2 run nrv_timers timers --ros-args -p clock_tick_s:=0", tag)
+    timers = ros2_sh("ros2 run nrv_timers timers --ros-args -p clock_tick_s:=0 -p run_id:=run_A-1", tag)
     try:
         t0 = time.monotonic()
         while True:
@@ -598,6 +599,9 @@ def test_ros2_param_and_service_calls_on_the_timer():
         assert code == 0 and "accepted=True" in out, out
         code, out = ros2_run(srv + " \"{settings: {threshold_g: 30.0, t_sep_s: 2.0, t_cd_s: 0.0, design_id: bad}}\"", tag)
         assert code == 0 and "accepted=False" in out and "t_cd_s" in out, out
+        code, out = ros2_run(srv + " \"{settings: {threshold_g: 30.0, t_sep_s: 2.0, t_cd_s: 8.0, design_id: B, "
+                                   "run_id: run_B-2}}\"", tag)     # another run's settings (run isolation)
+        assert code == 0 and "accepted=False" in out and "run_B-2" in out and "run_A-1" in out, out
         code, out = ros2_run("ros2 topic pub --once -w 1 /nrv/vehicle_state nrv_msgs/msg/VehicleState "
                              "\"{t_s: 1.0, seq: 1, exchange: true, gswitch_closed: true, ax_g: 31.0}\"", tag)
         assert code == 0, out

@@ -198,3 +198,163 @@ def test_simulator_refuses_another_runs_timer(ctx):
         other.destroy_node()
     finally:
         sim.destroy_node()
+
+
+# ----------------------------------------------------------------------------- the settings path
+def _settings(run_id: str = "", design_id: str = "d", th: float = 30.0):
+    from nrv_msgs.msg import TimerSettings
+    return TimerSettings(threshold_g=th, t_sep_s=2.0, t_cd_s=8.0, design_id=design_id, design_hash="", run_id=run_id)
+
+
+def test_timer_node_refuses_another_runs_settings_through_the_service():
+    """The timer of run A (a process, as nrv fly starts it) refuses run B's settings through
+    /nrv/load_timer_settings: accepted = false, the reason names both runs, one warning line per
+    request; untagged settings (``ros2 service call`` by hand) and run A's own are accepted."""
+    from nrv_msgs.srv import LoadTimerSettings
+    env = rc.project_env()
+    env["NRV_RUN_ID"] = "run_A-1"
+    proc = subprocess.Popen([sys.executable, "-m", "nrv_timers.ros.timer_node"], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    probe = None
+    try:
+        probe = _Probe()
+        cli = probe.node.create_client(LoadTimerSettings, rc.S_LOAD)
+        assert probe.spin_until(cli.service_is_ready, 60), "no settings service"
+
+        def call(settings):
+            fut = cli.call_async(LoadTimerSettings.Request(settings=settings))
+            assert probe.spin_until(fut.done, 20), "no response"
+            return fut.result()
+
+        r = call(_settings("run_B-2", "B's design", 40.0))
+        assert not r.accepted
+        assert "run_id 'run_B-2'" in r.reason and "'run_A-1'" in r.reason, r.reason
+        assert probe.spin_until(lambda: probe.status is not None, 30)
+        assert probe.status.settings_version == 0 and probe.status.settings.design_id == "power-on"
+        r = call(_settings("", "by hand", 30.0))                   # untagged: accepted
+        assert r.accepted, r.reason
+        assert probe.spin_until(lambda: probe.status.settings_version == 1, 20)
+        assert probe.status.settings.design_id == "by hand" and probe.status.settings.run_id == ""
+        r = call(_settings("run_B-2", "B again", 40.0))            # refused again: said again
+        assert not r.accepted and "run_B-2" in r.reason
+        r = call(_settings("run_A-1", "A's design", 31.0))         # this run's own: accepted
+        assert r.accepted, r.reason
+        assert probe.spin_until(lambda: probe.status.settings_version == 2, 20)
+        assert probe.status.settings.design_id == "A's design" and probe.status.settings.run_id == "run_A-1"
+        assert probe.status.settings.threshold_g == 31.0
+    finally:
+        if probe is not None:
+            probe.close()
+        out = _stop(proc)
+    refused = [ln for ln in out.splitlines() if "REFUSED" in ln]
+    assert len(refused) == 2, out                                 # one line per refused request
+    for ln, design in zip(refused, ("B's design", "B again")):
+        assert "WARN" in ln and repr(design) in ln, ln
+        assert "run_id 'run_B-2'" in ln and "this timer's run: 'run_A-1'" in ln, ln
+    assert sum("ACCEPTED" in ln for ln in out.splitlines()) == 2, out
+
+
+def test_timer_without_run_id_adopts_the_first_tagged_settings(ctx, monkeypatch):
+    from nrv_msgs.srv import LoadTimerSettings
+    from nrv_timers.ros.timer_node import TimerNode
+    monkeypatch.delenv("NRV_RUN_ID", raising=False)
+    tm = TimerNode(context=ctx)
+    try:
+        def load(s):
+            return tm.on_load(LoadTimerSettings.Request(settings=s), LoadTimerSettings.Response())
+        assert load(_settings("", "hand")).accepted and tm.guard.run_id == ""
+        assert load(_settings("first", "one")).accepted and tm.guard.run_id == "first"
+        assert tm.settings_msg.run_id == "first"
+        r = load(_settings("second", "two", 40.0))
+        assert not r.accepted and "'second'" in r.reason and "'first'" in r.reason
+        assert tm.settings_msg.design_id == "one" and tm.settings_version == 2 and tm.guard.refused == {"second": 1}
+    finally:
+        tm.destroy_node()
+
+
+def test_simulator_refuses_another_runs_settings_on_the_topic(ctx):
+    """/nrv/timer_settings of another run (its run_id field) is not what the simulator of run A
+    waits for; run A's and untagged settings are. Through DDS (latched), then directly."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from nrv_msgs.msg import TimerSettings
+    from nrv_sim.ros.sim_node import SimNode
+    sim = SimNode(context=ctx, parameter_overrides=[Parameter("run_id", value="run_A-1")])
+    other = rclpy.create_node("forger", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    try:
+        pub = other.create_publisher(TimerSettings, rc.T_SETTINGS, rc.qos(rc.T_SETTINGS))
+        ex.add_node(sim)
+        ex.add_node(other)
+        pub.publish(_settings("run_B-2", "B's design", 40.0))
+        t0 = time.monotonic()
+        while not sim.guard.refused and time.monotonic() - t0 < 10.0:
+            ex.spin_once(timeout_sec=0.05)
+        assert sim.guard.refused == {"run_B-2": 1} and sim.settings is None
+        pub.publish(_settings("run_A-1", "A's design", 31.0))
+        t0 = time.monotonic()
+        while sim.settings is None and time.monotonic() - t0 < 10.0:
+            ex.spin_once(timeout_sec=0.05)
+        assert sim.settings is not None and sim.settings.design_id == "A's design" and sim.settings.run_id == "run_A-1"
+        sim._on_settings(_settings("run_B-2", "B again"))
+        assert sim.settings.design_id == "A's design" and sim.guard.refused == {"run_B-2": 2}
+        sim._on_settings(_settings("", "untagged"))
+        assert sim.settings.design_id == "untagged"
+    finally:
+        ex.shutdown()
+        other.destroy_node()
+        sim.destroy_node()
+
+
+def _design_settings(design_id: str, th: float = 30.0) -> dict:
+    return {"threshold_g": th, "t_sep_s": 2.0, "t_cd_s": 8.0, "design_id": design_id, "data_hash": "h"}
+
+
+def test_design_node_tags_its_settings(ctx, monkeypatch):
+    """The design node takes its run id as the others do (``run_id`` parameter, else NRV_RUN_ID)
+    and puts it in the settings it pushes and publishes and in its heartbeat; a timer of another
+    run refuses them (exit 4), the timer of its own run loads them."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from nrv_msgs.msg import TimerSettings
+    from nrv_design.ros.design_node import DesignNode
+    from nrv_timers.ros.timer_node import TimerNode
+    monkeypatch.delenv("NRV_RUN_ID", raising=False)
+    d = DesignNode(_design_settings("none"), context=ctx)
+    assert d.msg.run_id == "" and d.guard.run_id == ""            # no run id: untagged
+    d.destroy_node()
+    d = DesignNode(_design_settings("p"), context=ctx, parameter_overrides=[Parameter("run_id", value="run P-3")])
+    assert d.msg.run_id == "run_P-3" and d.hb._frame_id("pushed").endswith("run_id=run_P-3")
+    d.destroy_node()
+    monkeypatch.setenv("NRV_RUN_ID", "run_B-2")
+    tm = TimerNode(context=ctx, parameter_overrides=[Parameter("run_id", value="run_A-1")])
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(tm)
+    got = []
+    try:
+        b = DesignNode(_design_settings("B's design", 40.0), service_timeout_s=20.0, context=ctx)   # run B (env)
+        assert b.msg.run_id == "run_B-2" and b.hb.guard is b.guard
+        ex.add_node(b)
+        ex.spin_until_future_complete(b.done, timeout_sec=30)
+        assert b.done.done() and b.done.result() == 4 and not b.pushed
+        assert tm.settings_version == 0 and tm.settings_msg.design_id == "power-on"
+        ex.remove_node(b)
+        b.destroy_node()
+        tm.create_subscription(TimerSettings, rc.T_SETTINGS, got.append, rc.qos(rc.T_SETTINGS))
+        a = DesignNode(_design_settings("A's design", 31.0), service_timeout_s=20.0, exit_after_push=True,
+                       run_id="run_A-1", context=ctx)
+        ex.add_node(a)
+        ex.spin_until_future_complete(a.done, timeout_sec=30)
+        assert a.done.done() and a.done.result() == 0 and a.pushed
+        assert tm.settings_version == 1 and tm.settings_msg.design_id == "A's design"
+        assert tm.settings_msg.run_id == "run_A-1"
+        t0 = time.monotonic()
+        while not got and time.monotonic() - t0 < 10:
+            ex.spin_once(timeout_sec=0.05)
+        assert got and got[-1].run_id == "run_A-1" and got[-1].design_id == "A's design"
+        ex.remove_node(a)
+        a.destroy_node()
+    finally:
+        ex.shutdown()
+        tm.destroy_node()

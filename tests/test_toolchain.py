@@ -244,7 +244,7 @@ MSG_FIELDS = {
         'gswitch_closed': 'boolean', 'seq': 'uint64', 'exchange': 'boolean'},
     'TimerSettings': {
         'threshold_g': 'double', 't_sep_s': 'double', 't_cd_s': 'double',
-        'design_id': 'string', 'design_hash': 'string'},
+        'design_id': 'string', 'design_hash': 'string', 'run_id': 'string'},
     'TimerStatus': {
         'header': 'std_msgs/Header', 'state': 'uint8', 'locked': 'boolean',
         't_arm_s': 'double', 't_sep_fire_s': 'double', 't_cd_fire_s': 'double',

@@ -19,6 +19,11 @@ by hand (3.) are pushed as given (they are the experiment) unless ``--check-corn
 paper's settings fail the min/max and max/min corners (q 752 / 2474 psf), which is the point
 of the worst-case design.
 
+Run identity: the node's run id (``run_id`` parameter / ``--run-id``, else ``NRV_RUN_ID``, which
+``nrv fly`` sets; else none) is in the settings it pushes and publishes (``TimerSettings.run_id``)
+and in its heartbeat (``run_id=<id>``); a timer of another run refuses the settings (exit 4, the
+timer's reason names both runs). Without a run id the settings are untagged (accepted by any timer).
+
 Exit status: 0 after a clean shutdown following an accepted push (or ``--exit-after-push``);
 2 bad input; 3 design refused by this node (criteria / data hash); 4 refused by the timer node;
 5 timer service not available in time.
@@ -72,6 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--force", action="store_true", help="push even when the predicted worst case violates the criteria")
     ap.add_argument("--service-timeout-s", type=float, default=60.0, help="wait this long for the timer's service (default 60)")
     ap.add_argument("--exit-after-push", action="store_true", help="exit once the settings were accepted (default: keep serving the latched settings)")
+    ap.add_argument("--run-id", default=None, help="this run's identity, carried by the settings (default $NRV_RUN_ID, "
+                    "set by nrv fly; else none: untagged settings): a timer of another run refuses them")
     return ap
 
 
@@ -216,9 +223,12 @@ class DesignNode(Node):
     timer): wait for the service, ``call_async``, check the response, publish. :attr:`done`
     completes with the exit status when the push failed (4 refused, 5 no service) or, with
     ``exit_after_push``, after it succeeded; otherwise the node keeps spinning until shut down.
-    The settings come from :func:`resolve` (a plain function: no ROS)."""
+    The settings come from :func:`resolve` (a plain function: no ROS). ``run_id`` (None: the
+    ``run_id`` parameter's default is ``NRV_RUN_ID``) tags the settings (``TimerSettings.run_id``)
+    and the heartbeat."""
 
-    def __init__(self, settings: dict, service_timeout_s: float = 60.0, exit_after_push: bool = False, **node_kw):
+    def __init__(self, settings: dict, service_timeout_s: float = 60.0, exit_after_push: bool = False,
+                 run_id: str | None = None, **node_kw):
         from rclpy.clock import Clock, ClockType
         from rclpy.task import Future
         from nrv_msgs.msg import TimerSettings
@@ -228,10 +238,12 @@ class DesignNode(Node):
         self.service_timeout_s = float(service_timeout_s)
         self.exit_after_push = bool(exit_after_push)
         self.LoadTimerSettings = LoadTimerSettings
+        p = rc.declare_parameters(self, {"run_id": (str, rc.env_run_id() if run_id is None else run_id)})
+        self.guard = rc.RunGuard(self, p["run_id"].strip())
         self.msg = TimerSettings(threshold_g=float(settings["threshold_g"]), t_sep_s=float(settings["t_sep_s"]),
                                  t_cd_s=float(settings["t_cd_s"]), design_id=str(settings["design_id"]),
-                                 design_hash=str(settings["data_hash"] or ""))
-        self.hb = rc.Heartbeat(self, NODE_NAME, info=lambda: "pushed" if self.pushed else "")
+                                 design_hash=str(settings["data_hash"] or ""), run_id=self.guard.run_id)
+        self.hb = rc.Heartbeat(self, NODE_NAME, info=lambda: "pushed" if self.pushed else "", guard=self.guard)
         self.pub = self.create_publisher(TimerSettings, rc.T_SETTINGS, rc.qos(rc.T_SETTINGS))
         self.cli = self.create_client(LoadTimerSettings, rc.S_LOAD)
         self.done = Future()
@@ -315,7 +327,7 @@ def main(argv=None) -> int:
         s, code = check_and_report(args, rclpy.logging.get_logger(NODE_NAME))
         if s is None:
             return code
-        node = DesignNode(s, args.service_timeout_s, args.exit_after_push)
+        node = DesignNode(s, args.service_timeout_s, args.exit_after_push, run_id=args.run_id)
         ex.add_node(node)
         ex.spin_until_future_complete(node.done)
         return node.done.result() if node.done.done() else 0

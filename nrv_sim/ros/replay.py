@@ -126,6 +126,13 @@ def cmd_replay(args) -> int:
     if not topics and args.clock is None:
         raise BagError(args.bag, "nothing to replay (no topics)")
     classes = {t: _import_type(reader.types[t], args.bag) for t in topics}
+    from nrv_bag.bagio import type_hash
+    for t in topics:     # recorded with an older definition (e.g. TimerSettings before run_id): say so
+        rec, here = reader.type_hashes.get(t, ""), type_hash(reader.types[t])
+        if rec and here and rec != here:
+            print(f"nrv replay: warning: {t} was recorded with another definition of {reader.types[t]} "
+                  f"(type hash {rec[7:19]}..., here {here[7:19]}...): replayed as recorded, which subscribers "
+                  "built with the current definition cannot decode", file=sys.stderr, flush=True)
     live = None
     if getattr(args, "live", False):
         from nrv_sim.ros.live_fly import ReplayLive

@@ -21,8 +21,8 @@ the offline TimerBank would see, at the same sim times. Faults: if the timer's h
 and flies on without the timer (no separation or chute command any more) to touchdown, and
 reports that outcome (``fault: true``). Run identity: the run id (``run_id`` / ``--run-id``, else
 ``NRV_RUN_ID`` from ``nrv fly``, else one made up here) is in the header.frame_id (``run_id=<id>``)
-of every state, event and summary; a timer status or command, or a heartbeat, of another run
-is refused with one warning line naming that run (:class:`nrv_ros.common.RunGuard`).
+of every state, event and summary; a timer status or command, the design's settings on
+``/nrv/timer_settings`` (their ``run_id`` field), or a heartbeat, of another run is refused with one warning line naming that run (:class:`nrv_ros.common.RunGuard`).
 Protocol: docs/ros_interfaces.md; usage: docs/ros.md.
 """
 from __future__ import annotations
@@ -344,6 +344,9 @@ class SimNode(Node):
         self._notify()
 
     def _on_settings(self, m):
+        # the design's settings of another run (TimerSettings.run_id) are not waited for
+        if self.guard.foreign_run(m.run_id, f"timer settings (design {m.design_id!r}) on {rc.T_SETTINGS}"):
+            return
         self.settings = m
         self._notify()
 

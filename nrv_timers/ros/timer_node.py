@@ -17,12 +17,17 @@ Run identity: the node's run id (``run_id`` parameter / ``--run-id``, else ``NRV
 ``nrv fly`` sets; else adopted from the first simulator state that carries one) is in the
 header.frame_id (``run_id=<id>``) of everything it publishes; a vehicle state of another run is
 refused with one warning line naming that run and never acted on (:class:`nrv_ros.common.RunGuard`).
+Settings loads carry the run they are for (``TimerSettings.run_id``, filled by the design node):
+settings of another run are refused (``accepted = false``, the reason names both run ids, one
+warning line per request); untagged settings (``ros2 service call`` by hand) are accepted; a
+timer without a run id adopts the id of the first tagged settings or state it meets.
 Protocol: docs/ros_interfaces.md; parameters: docs/ros.md.
 """
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 
 from rclpy.node import Node
@@ -99,9 +104,9 @@ class TimerNode(Node):
             f"t_sep {s0.t_sep_s:g} s, t_cd {s0.t_cd_s:g} s; run id {self.guard.run_id or '(from the simulator)'!r}")
         self.publish_status()
 
-    def _to_msg(self, s: TimerSettings, design_hash: str):
+    def _to_msg(self, s: TimerSettings, design_hash: str, run_id: str = ""):
         return self.TimerSettingsMsg(threshold_g=float(s.threshold_g), t_sep_s=float(s.t_sep_s), t_cd_s=float(s.t_cd_s),
-                                     design_id=s.design_id, design_hash=design_hash)
+                                     design_id=s.design_id, design_hash=design_hash, run_id=run_id)
 
     def publish_status(self):
         b = self.bank
@@ -189,6 +194,14 @@ class TimerNode(Node):
 
     def on_load(self, req, resp):
         s = req.settings
+        run = "_".join(s.run_id.split())
+        if self.guard.foreign_run(run, f"settings load request (design {s.design_id!r})", log=False):
+            reason = (f"settings of another run: run_id {run!r} (this timer's run: {self.guard.run_id!r}); not loaded "
+                      f"(two runs on ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}: give each its own)")
+            self.get_logger().warning(f"settings REFUSED (design {s.design_id!r}): {reason}")
+            resp.accepted = False
+            resp.reason = reason
+            return resp
         new = TimerSettings(s.threshold_g, s.t_sep_s, s.t_cd_s, s.design_id)
         try:
             ok, reason = self.bank.load(0, new, self.last_t)
@@ -197,10 +210,11 @@ class TimerNode(Node):
         if ok:
             self.settings_version += 1
             self.next_wakeup = float(self.bank.next_time_s()[0])
-            self.settings_msg = self._to_msg(new, s.design_hash)
+            self.settings_msg = self._to_msg(new, s.design_hash, run)
             self.get_logger().info(
                 f"settings ACCEPTED (version {self.settings_version}): threshold {new.threshold_g:g} g, "
-                f"t_sep {new.t_sep_s:g} s, t_cd {new.t_cd_s:g} s, design {new.design_id!r} hash {s.design_hash[:12]!r}")
+                f"t_sep {new.t_sep_s:g} s, t_cd {new.t_cd_s:g} s, design {new.design_id!r} hash {s.design_hash[:12]!r}, "
+                + (f"run_id {run!r}" if run else "untagged"))
             self.publish_status()
         else:
             st = TimerState(int(self.bank.state[0])).name
