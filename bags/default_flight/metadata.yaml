@@ -2,7 +2,7 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 207286434630
+    nanoseconds: 207286416943
   starting_time:
     nanoseconds_since_epoch: 0
   message_count: 20832
@@ -115,8 +115,8 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_f60964ab8e3178dcb1d6f1bf88cbd32eee5ca4216ddd3aa6a3323afed666a836
-      message_count: 57
+        type_description_hash: RIHS01_3acb25738873db10c8d897b8990efa7f528e284ffbeeadbe74e2bb6094a0bbb0
+      message_count: 53
     - topic_metadata:
         name: /nrv/timer_command
         type: nrv_msgs/msg/TimerCommand
@@ -159,7 +159,7 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_4f7b0b328604f8fcc191035748afcef54a31c9e8e0feceea477c3a5ff7a54e8a
+        type_description_hash: RIHS01_eb0fedab01a492d555882fe935c4ee5363bd35f469562daa332b95da9f833f14
       message_count: 1
     - topic_metadata:
         name: /nrv/heartbeat/design
@@ -182,7 +182,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01
-      message_count: 8
+      message_count: 10
     - topic_metadata:
         name: /nrv/heartbeat/sim
         type: std_msgs/msg/Header
@@ -226,7 +226,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01
-      message_count: 7
+      message_count: 9
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -236,10 +236,10 @@ rosbag2_bagfile_information:
       starting_time:
         nanoseconds_since_epoch: 0
       duration:
-        nanoseconds: 207286434630
+        nanoseconds: 207286416943
       message_count: 20832
   custom_data:
     run_name: default_flight
-    code_version: "4066a5d75e67-dirty"
+    code_version: "0149c37f6143"
     data_hash: d4e29265ed7d79a6269ea92bb90cc78eef8a20f8c22e28a6734810a0aed61d34
   ros_distro: jazzy

@@ -279,8 +279,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--design", default=None, metavar="FILE", help="design file to embed (attachment design/<name>)")
     ap.add_argument("--attach", nargs="+", default=[], metavar="FILE", help="more files to embed")
     ap.add_argument("--run-name", default=None, help="run name stored in the bag (default: the bag's name)")
-    ap.add_argument("--flush-interval", type=float, default=1.0,
-                    help="close the chunk in progress every S wall seconds (bounds SIGKILL loss; default 1)")
+    ap.add_argument("--flush-interval", type=float, default=0.25,
+                    help="close the chunk in progress every S wall seconds (bounds SIGKILL loss; default 0.25)")
     ap.add_argument("--fsync", action="store_true", help="fsync every chunk (survives power loss)")
     ap.add_argument("--no-discover", action="store_true", help="do not add other /nrv/ topics as they appear")
     ap.add_argument("--exit-when-complete", action="store_true",
