@@ -41,6 +41,9 @@ STREAM_DEPTH = 10000   # reader queue of the best-effort streams (~5 s of the 1 
 DRAIN_MAX = 200        # messages taken per executor callback
 TIME_PERIOD_S = 0.05   # server-time broadcasts at most 20 per wall second
 STOP_TIMEOUT_S = 2.0   # longest wait for the WebSocket server to stop at the end
+#: with a client connected: the grace time before the server stops, so that the messages handed
+#: to the SDK just before the end (the last status, the summary) leave its send queue
+SEND_GRACE_S = 0.5
 
 
 def live_qos(qos: dict):
@@ -209,6 +212,8 @@ def main(argv=None) -> int:
         pass
     finally:
         rc.teardown(node, ex)
+    if server.clients_seen:
+        time.sleep(SEND_GRACE_S)
     stopped = server.stop(timeout_s=STOP_TIMEOUT_S)
     if node is not None:
         n = sum(node.received.values())
