@@ -244,7 +244,6 @@ class Flight:
             return
         self._hkind, self._hoff, self._hP = enc
         n = self.n
-        ig = self.mission.integration
         c = np.zeros(K.N_CONST)
         c[K.C_RTOL], c[K.C_MAX_STEP] = self.rtol, self.max_step
         c[K.C_ATOL0:K.C_ATOL3 + 1] = self.atol[:, 0]
@@ -273,7 +272,6 @@ class Flight:
         self._recbuf = np.zeros((n, self.BUFFER_ROWS if self.record else 1, K.N_OUT))
         self._rec_n = np.zeros(n, np.int64)
         self._out_store: dict = {}
-        ig.rtol  # noqa: B018 - (the mission's integration block is the source of rtol/atol above)
 
     def _watch(self):
         """The timer's watch level and direction into the kernel's arrays."""
@@ -314,7 +312,7 @@ class Flight:
         return tn
 
     def _run_kernel(self, t_until):
-        stalled, last = 0, None
+        stalled, last, last_t = 0, None, None
         c = self._kconst
         while True:
             idx = np.nonzero(~self.done & (self.t < t_until - TIME_TOL_S))[0]
@@ -350,8 +348,8 @@ class Flight:
                 due = tl[self._t_stop[tl] - self.t[tl] <= TIME_TOL_S]
                 if due.size:
                     self._time_events(due)
-                    stalled = stalled + 1 if np.array_equal(due, last) and np.array_equal(self.t[due], self._t_last) else 0
-                    last, self._t_last = due, self.t[due].copy()
+                    stalled = stalled + 1 if np.array_equal(due, last) and np.array_equal(self.t[due], last_t) else 0
+                    last, last_t = due, self.t[due].copy()
                     if stalled > 1000:
                         i = int(due[0])
                         raise RuntimeError(f"integrator stalled at t = {self.t[i]!r} s on lane {i}: a time event "
@@ -365,7 +363,6 @@ class Flight:
                 level, direc = self.timer.watch_level_g()
                 self._handle_timer_events(self.timer.on_crossing(jl, self.t[jl].copy(), direc[jl].copy()))
 
-    _t_last = None
     #: wall time spent inside the compiled kernel's advance() calls
     kernel_s = 0.0
 

@@ -183,6 +183,21 @@ def _seg_next(P, o, ref, t):
     return out, 2 * k + 2
 
 
+@njit(inline="always", **JIT)
+def _phase_segment(P, o, sep, t_arm, t_sep):
+    """K_PHASE at P[o] (armed_ref, sep_ref, margin, until, then the pre / armed / sep segments):
+    (offset of the active segment, its reference time, before arming?, margin, until)."""
+    armed_ref, sep_ref, margin, until = P[o], P[o + 1], P[o + 2], P[o + 3]
+    op = o + 4
+    oa = op + 2 * int(P[op]) + 2
+    os_ = oa + 2 * int(P[oa]) + 2
+    if sep:
+        return os_, (t_sep if sep_ref == 0.0 else (t_arm if sep_ref == 1.0 else 0.0)), False, margin, until
+    if t_arm == t_arm:
+        return oa, (t_arm if armed_ref == 0.0 else 0.0), False, margin, until
+    return op, 0.0, True, margin, until
+
+
 @njit(**JIT)
 def rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, chute, level):
     """C_A of one lane's rule at one evaluation point."""
@@ -250,35 +265,14 @@ def rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, c
         if code == 2.0:
             return cmax
         return cnom
-    # K_PHASE: armed_ref, sep_ref, margin, until, then the pre / armed / sep segments
-    armed_ref = P[o]
-    sep_ref = P[o + 1]
-    margin = P[o + 2]
-    until = P[o + 3]
-    op = o + 4
-    _, npre = _seg(P, op, 0.0)
-    oa = op + npre
-    _, narm = _seg(P, oa, 0.0)
-    os_ = oa + narm
-    armed = (t_arm == t_arm) and not sep
-    if sep:
-        if sep_ref == 0.0:
-            tau = t - t_sep
-        elif sep_ref == 1.0:
-            tau = t - t_arm
-        else:
-            tau = t
-        f, _ = _seg(P, os_, tau)
-    elif armed:
-        tau = t - t_arm if armed_ref == 0.0 else t
-        f, _ = _seg(P, oa, tau)
-    else:
-        f, _ = _seg(P, op, t)
-        if margin == margin and t < until:
-            lvl = level - margin
-            ca_lvl = (lvl * G0_MPS2 * mass / q - chute) / area
-            fr = (ca_lvl - cmin) / max(cmax - cmin, 1e-300)
-            f = min(max(min(f, fr), 0.0), 1.0)
+    # K_PHASE: the active segment (pre / armed / sep) and its reference time
+    so, ref, pre, margin, until = _phase_segment(P, o, sep, t_arm, t_sep)
+    f, _ = _seg(P, so, t - ref)
+    if pre and margin == margin and t < until:
+        lvl = level - margin
+        ca_lvl = (lvl * G0_MPS2 * mass / q - chute) / area
+        fr = (ca_lvl - cmin) / max(cmax - cmin, 1e-300)
+        f = min(max(min(f, fr), 0.0), 1.0)
     return cmin + (cmax - cmin) * f
 
 
@@ -304,25 +298,10 @@ def rule_next(kind, o, P, t, sep, t_arm, t_sep):
         return min(a, b)
     if kind != K_PHASE:
         return np.inf
-    armed_ref = P[o]
-    sep_ref = P[o + 1]
-    margin = P[o + 2]
-    until = P[o + 3]
-    op = o + 4
-    _, npre = _seg(P, op, 0.0)
-    oa = op + npre
-    _, narm = _seg(P, oa, 0.0)
-    os_ = oa + narm
-    armed = (t_arm == t_arm) and not sep
-    if sep:
-        ref = t_sep if sep_ref == 0.0 else (t_arm if sep_ref == 1.0 else 0.0)
-        out, _ = _seg_next(P, os_, ref, t)
-    elif armed:
-        out, _ = _seg_next(P, oa, t_arm if armed_ref == 0.0 else 0.0, t)
-    else:
-        out, _ = _seg_next(P, op, 0.0, t)
-        if margin == margin and until > t + 1e-12:
-            out = min(out, until)
+    so, ref, pre, margin, until = _phase_segment(P, o, sep, t_arm, t_sep)
+    out, _ = _seg_next(P, so, ref, t)
+    if pre and margin == margin and until > t + 1e-12:
+        out = min(out, until)
     return out
 
 
