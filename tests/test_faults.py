@@ -71,6 +71,20 @@ class Fly:
             time.sleep(0.02)
         raise AssertionError(f"{text!r} not in {path}")
 
+    def wait_states_on_disk(self, timeout=30):
+        """Until the bag being written holds vehicle states in a finished chunk."""
+        from nrv_bag.bagio import check
+        from nrv_bag.errors import BagError
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            try:
+                if check(self.bag).messages.get("/nrv/vehicle_state", 0) > 0:
+                    return
+            except (BagError, OSError, ValueError):
+                pass    # not there yet, or caught mid-write
+            time.sleep(0.02)
+        raise AssertionError(f"no vehicle state on disk in {self.bag} after {timeout} s")
+
     def kill(self, node: str, sig=signal.SIGKILL) -> float:
         os.kill(self.pid(node), sig)
         return time.time()
@@ -128,11 +142,14 @@ def salvageable(bag: Path, tmp: Path) -> int:
     return rep.messages.get("/nrv/vehicle_state", 0)
 
 
-def the_fault(s, node):
+def the_fault(s, node, t_kill):
+    """The fault entry of ``node``, detected within DETECT_S of our kill (``t_kill``, unix s: the
+    simulator stamps the detection with the same clock). The time since the dead node's last
+    heartbeat is not the bound: on a loaded machine that beat may have come late, before the kill."""
     fs = [f for f in s["faults"] if f["node"] == node]
     assert fs, s["faults"]
     f = fs[0]
-    assert f["wall_since_last_heartbeat_s"] <= DETECT_S, f
+    assert 0.0 < f["detected_unix_s"] - t_kill <= DETECT_S, (f["detected_unix_s"] - t_kill, f)
     assert any(e["name"] == "fault" and node in e["detail"] for e in s["events"]), s["events"]
     return f
 
@@ -144,17 +161,20 @@ def test_recorder_killed_in_flight(tmp_path, when):
     fault is reported (exit 1), the bag is salvageable."""
     f = Fly(tmp_path)
     f.wait_log(f": {when} ")
-    f.kill("recorder")
+    # the recorder writes a chunk every 0.25 s and may lag the stream on a loaded machine: kill it
+    # once its file holds some vehicle states (else there is nothing to salvage, by design)
+    f.wait_states_on_disk()
+    t_kill = f.kill("recorder")
     assert f.finish() == 1, f.err[-3000:]
     s = f.summary
     assert s and s["touchdown"] is not None and s["bag_complete"] is False
-    fault = the_fault(s, "recorder")
+    fault = the_fault(s, "recorder", t_kill)
     assert fault["affects_flight"] is False and "salvage" in fault["effect"]
     same_flight_as_offline(s)
     assert "INCOMPLETE" in f.err
     assert salvageable(f.bag, tmp_path) > 0
     f.no_process_left()
-    print(f"recorder killed after {when}: detected {fault['wall_since_last_heartbeat_s']} s after its last heartbeat")
+    print(f"recorder killed after {when}: detected {fault['detected_unix_s'] - t_kill:.3f} s after the kill ({fault['wall_since_last_heartbeat_s']} s after its last heartbeat)")
 
 
 def test_recorder_killed_at_startup(tmp_path):
@@ -174,15 +194,15 @@ def test_timer_killed_under_the_canopy(tmp_path):
     """The timer's job is done: the flight ends normally (same as offline) with the fault noted."""
     f = Fly(tmp_path)
     f.wait_log(": main_full_open ")
-    f.kill("timers")
+    t_kill = f.kill("timers")
     assert f.finish() == 1, f.err[-3000:]
     s = f.summary
-    fault = the_fault(s, "timers")
+    fault = the_fault(s, "timers", t_kill)
     assert fault["affects_flight"] is False and "work was done" in fault["effect"]
     same_flight_as_offline(s)
     assert s["bag_complete"] is True
     f.no_process_left()
-    print(f"timer killed under the canopy: detected {fault['wall_since_last_heartbeat_s']} s after its last heartbeat")
+    print(f"timer killed under the canopy: detected {fault['detected_unix_s'] - t_kill:.3f} s after the kill ({fault['wall_since_last_heartbeat_s']} s after its last heartbeat)")
 
 
 # ----------------------------------------------------------------------------- design
@@ -190,15 +210,15 @@ def test_design_killed_after_the_push(tmp_path):
     """Once its settings are loaded the design node is not needed: the flight is unchanged."""
     f = Fly(tmp_path)
     f.wait_log(": armed ")
-    f.kill("design")
+    t_kill = f.kill("design")
     assert f.finish() == 1, f.err[-3000:]
     s = f.summary
-    fault = the_fault(s, "design")
+    fault = the_fault(s, "design", t_kill)
     assert fault["affects_flight"] is False
     same_flight_as_offline(s)
     assert s["bag_complete"] is True
     f.no_process_left()
-    print(f"design killed in flight: detected {fault['wall_since_last_heartbeat_s']} s after its last heartbeat")
+    print(f"design killed in flight: detected {fault['detected_unix_s'] - t_kill:.3f} s after the kill ({fault['wall_since_last_heartbeat_s']} s after its last heartbeat)")
 
 
 def test_design_killed_before_the_push(tmp_path):
@@ -261,7 +281,7 @@ def test_two_runs_on_one_domain_second_refused(tmp_path):
     assert a.finish() == 0, a.err[-3000:]
     s = a.summary
     assert s["fault"] is False and s["bag_complete"] is True
-    assert s["ros"]["states_published"] == 20733
+    assert s["ros"]["states_published"] == 20734   # 100 Hz grid to 207.28 s + the touchdown state
     same_flight_as_offline(s)
     a.no_process_left()
     b.no_process_left()

@@ -343,6 +343,7 @@ def test_killed_timer_node_fault(tmp_path):
         pid = _pid_of(tag, "nrv_timers.ros.timer_node")
         assert pid
         os.kill(pid, signal.SIGKILL)
+        t_kill = time.time()
         out, err = p.communicate(timeout=90)
     finally:
         if p.poll() is None:
@@ -351,7 +352,7 @@ def test_killed_timer_node_fault(tmp_path):
     s = json.loads(out)
     assert s["fault"] is True and s["faults"]
     f = s["faults"][0]
-    assert f["wall_since_last_heartbeat_s"] <= 2.0, f
+    assert 0.0 < f["detected_unix_s"] - t_kill <= 2.0, (f["detected_unix_s"] - t_kill, f)
     assert "timer" in f["reason"]
     assert ev(s, "fault") is not None
     assert ev(s, "armed") is None and ev(s, "chute_deploy") is None   # flew on without the timer

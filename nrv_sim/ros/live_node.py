@@ -43,7 +43,7 @@ TIME_PERIOD_S = 0.05   # server-time broadcasts at most 20 per wall second
 STOP_TIMEOUT_S = 2.0   # longest wait for the WebSocket server to stop at the end
 #: with a client connected: the grace time before the server stops, so that the messages handed
 #: to the SDK just before the end (the last status, the summary) leave its send queue
-SEND_GRACE_S = 0.5
+SEND_GRACE_S = 1.0
 
 
 def live_qos(qos: dict):

@@ -392,16 +392,21 @@ def run(args) -> int:
         rclpy.try_shutdown()
         th.join(timeout=2.0)
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        counts = writer.counts
-        if not writer.closed:
-            try:
-                writer.add_metadata("nrv_counts", {t: str(n) for t, n in counts.items()})
-            except ValueError:
-                pass
-            writer.close()
-        rclpy.try_shutdown()
+        # the bag is closed with our handlers still in place: a SIGINT or SIGTERM now (launch's
+        # shutdown arriving while the recorder ends by itself) is noted, never a KeyboardInterrupt
+        # in the middle of writing the summary section
+        try:
+            counts = writer.counts
+            if not writer.closed:
+                try:
+                    writer.add_metadata("nrv_counts", {t: str(n) for t, n in counts.items()})
+                except ValueError:
+                    pass
+                writer.close()
+            rclpy.try_shutdown()
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
     for t, n in counts.items():
         print(f"recorder: {t}: {n}", flush=True)
     span = (rec.last_msg_wall - rec.first_msg_wall) if rec is not None and rec.first_msg_wall is not None else 0.0

@@ -287,6 +287,7 @@ class SimNode(Node):
         self.progress_seq, self.progress_wall = 0, time.monotonic()
         self.seq = 0
         self.states = 0
+        self.last_state_t = None    # sim time of the last VehicleState published
         self.faults: list[dict] = []
         self.lost_peers: set[str] = set()
         self.fl = None
@@ -532,6 +533,7 @@ class SimNode(Node):
         if self.opts.rate_factor > 0:
             self.pace(t)
         self.seq += 1
+        self.last_state_t = float(t)
         stamp = rc.stamp_of(t)
         self.clock_msg.clock = stamp
         self.publish_reliably(self.pub_clock, self.clock_msg)
@@ -666,7 +668,8 @@ class SimNode(Node):
         phase = self.phase_cur
         self.faults.append({"t_s": t, "node": node, "phase": phase, "reason": reason, "effect": effect,
                             "affects_flight": bool(affects_flight),
-                            "wall_since_last_heartbeat_s": round(wall, 3)})
+                            "wall_since_last_heartbeat_s": round(wall, 3),
+                            "detected_unix_s": round(time.time(), 3)})
         self.get_logger().error(f"FAULT at t={t:.6f} s ({phase}): {reason}; effect: {effect}")
         if affects_flight and node == TIMER_NODE:
             self.opts.rate_factor = 0.0      # flying on without the timer: as fast as possible, to touchdown
@@ -728,6 +731,10 @@ class SimNode(Node):
             self._log_fault(t, reason)
         self.publish_new_events()
         fl.run()
+        if self.last_state_t is None or float(fl.t[0]) > self.last_state_t:
+            # the stream ends with the flight's end state (touchdown, phase landed), which is
+            # rarely on the state-rate grid: a post-flight reader finds the landing in the bag
+            self.publish_state(float(fl.t[0]), exchange=False, comparator=self.timer.closed)
         self.check_peers(float(fl.t[0]))
         self.publish_new_events()
         self._phase_clock()

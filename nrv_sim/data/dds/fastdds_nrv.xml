@@ -23,6 +23,8 @@
       <transport_descriptor>
         <transport_id>nrv_shm</transport_id>
         <type>SHM</type>
+        <segment_size>4194304</segment_size>
+        <port_queue_capacity>8192</port_queue_capacity>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="nrv_participant" is_default_profile="true">
