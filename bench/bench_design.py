@@ -72,6 +72,12 @@ def main():
     print(f"default run: {wall:.2f} s wall, {Stats.trajectories} trajectories in {Stats.batches} batches")
     for k, v in Stats.phases.items():
         print(f"  {k:18s} {v:6.2f} s")
+    import json
+    doc = json.load(open("/tmp/nrv_bench_design.json"))
+    pr, dd = doc["predicted"], doc["timer"]
+    print(f"  design gamma0 {doc['gamma0_deg']:.3f} deg, t_sep {dd['t_sep_s']:.3f} s, t_cd {dd['t_cd_s']:.3f} s; certified "
+          f"q {pr['q_min_psf']:.1f}..{pr['q_max_psf']:.1f} psf, lowest deployment {pr.get('h_deploy_min_ft', float('nan')):.1f} ft "
+          f"({pr.get('h_deploy_min_source')}); {'ABOVE' if pr.get('h_deploy_min_ft', 0) >= 1500 else 'BELOW'} the 1500 ft floor")
     # 1. one sin^2 stencil (13 histories)
     b = np.array([0.9, 0.3, -0.2, 0.7, 0.2, 0.1])
     B = np.vstack([b] + [b + 2e-3 * e for e in np.eye(6)] + [b - 2e-3 * e for e in np.eye(6)])

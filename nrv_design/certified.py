@@ -12,6 +12,10 @@ so all numbers are on one footing):
 
 certified = the most extreme of all. The optimiser (ocp) fails certification when the search beats
 it by more than ``FAIL_PCT`` (0.1 %): reported as ``optimiser_beaten``.
+
+Senses: "max" / "min" of q at deployment, and "hmin", the lowest deployment altitude over the same
+admissible histories (the second recovery criterion: the chute opens above 1500 ft). For hmin the
+optimiser fails when the search deploys more than ``FAIL_FT`` lower.
 """
 from __future__ import annotations
 
@@ -25,7 +29,9 @@ from . import worstcase
 from .core import Design
 
 FAIL_PCT = 0.1
+FAIL_FT = 5.0
 BOUNDARY = {"max": ("max", "min"), "min": ("min", "max")}
+SENSES = ("max", "min", "hmin")
 
 
 @dataclass
@@ -43,12 +49,18 @@ class Certification:
         return {"design": self.design.as_dict(),
                 "certified": {s: {"q_psf": w.q_psf, "altitude_ft": u.m_to_ft(w.altitude_m), "source": w.source}
                               for s, w in self.worst.items()},
+                "fail_pct": FAIL_PCT, "fail_hmin_ft": FAIL_FT,
                 "by_method": self.by_method, "optimiser_beaten": self.optimiser_beaten,
                 "margin_pct": self.margin_pct, "phase_s": self.phase_s, **self.extra}
 
 
 def _more_extreme(sense, a, b):
     return a > b if sense == "max" else a < b
+
+
+def _value(sense, r) -> float:
+    """What a sense judges a re-flight by: q at deployment [Pa], or (hmin) the altitude [m]."""
+    return r["altitude_m"] if sense == "hmin" else r["q_pa"]
 
 
 def certify_at(m, design: Design, candidates: dict, *, progress=None) -> Certification:
@@ -67,19 +79,19 @@ def certify_at(m, design: Design, candidates: dict, *, progress=None) -> Certifi
         if q != q:          # never deployed: not a candidate
             continue
         cur = recs.get((meth, s))
-        if cur is None or _more_extreme(s, q, cur[1]["q_pa"]):
+        if cur is None or _more_extreme(s, _value(s, r), _value(s, cur[1])):
             recs[(meth, s)] = ((h, adv, ex), r)
     for (meth, s), ((h, adv, ex), r) in recs.items():
         by_method.setdefault(meth, {})[s] = {"q_psf": r["q_psf"], "altitude_ft": u.m_to_ft(r["altitude_m"]),
                                               "events_s": r["events_s"], **({"adversary": adv} if adv else {})}
-        if s not in best or _more_extreme(s, r["q_pa"], best[s][1]["q_pa"]):
+        if s not in best or _more_extreme(s, _value(s, r), _value(s, best[s][1])):
             best[s] = (meth, r, h, adv, ex)
     worst = {}
     for s, (meth, r, h, adv, ex) in best.items():
         spec = worstcase.one_lane_spec(h)
         # the file must rebuild exactly what was flown
         again = worstcase.refly(m, design, [worstcase.history_from_spec(spec, "certification")], [adv])[0]
-        if again["q_pa"] != r["q_pa"]:
+        if again["q_pa"] != r["q_pa"] or again["altitude_m"] != r["altitude_m"]:
             raise RuntimeError(f"certification: the {meth} q_{s} history does not survive its spec "
                                f"({u.pa_to_psf(again['q_pa']):.4f} vs {r['q_psf']:.4f} psf)")
         worst[s] = worstcase.WorstCase(s, r["q_pa"], r["altitude_m"], spec, adv, meth, r["events_s"], ex)
@@ -91,11 +103,20 @@ def certify_at(m, design: Design, candidates: dict, *, progress=None) -> Certifi
             d = (f["q_psf"] - o["q_psf"]) / o["q_psf"] * 100.0
             margin[s] = d if s == "max" else -d
             beaten[s] = margin[s] > FAIL_PCT
+    o = by_method.get("ocp", {}).get("hmin")
+    f = by_method.get("search", {}).get("hmin")
+    if o and f:
+        margin["hmin_ft"] = o["altitude_ft"] - f["altitude_ft"]      # > 0: the search deploys lower
+        beaten["hmin"] = margin["hmin_ft"] > FAIL_FT
     return Certification(design, worst, by_method, beaten, margin, {"refly": time.perf_counter() - t0}, len(flat))
 
 
 def boundary_candidates(adversaries=({},)):
-    return {s: [(BoundSelect(*BOUNDARY[s]), dict(a), {}) for a in adversaries] for s in ("max", "min")}
+    out = {s: [(BoundSelect(*BOUNDARY[s]), dict(a), {}) for a in adversaries] for s in ("max", "min")}
+    # the lowest deployment on the bounds: the least drag throughout (also every other bound pair)
+    out["hmin"] = [(BoundSelect(b, c), dict(a), {}) for a in adversaries
+                   for b, c in (("min", "min"), ("min", "max"), ("max", "min"), ("max", "max"))]
+    return out
 
 
 def bangbang_candidates(m, design: Design, progress=None):
@@ -133,6 +154,17 @@ def certification_candidates(m, design: Design, have: dict, args, progress=None)
         out["ocp"] = {s: [(r[s].history(), ocp_adversary(r[s].adversary), {})] for s in ("max", "min")}
         out["_ocp_results"] = r
         out["_ocp_s"] = time.perf_counter() - t0
+    if "hmin" not in have.get("ocp", {}) and "hmin" not in out.get("ocp", {}):
+        # the lowest deployment altitude, as its own optimal-control problem (warm from the q_max
+        # optimum when there is one at this design: the same riding arc, the least drag after)
+        from .ocp import solve_inner_ocp
+        if progress:
+            progress("certification: optimal-control problem of the lowest deployment altitude")
+        t0 = time.perf_counter()
+        rh = solve_inner_ocp(m, design, "hmin", corners=corners, refly=False, starts=tuple(args.ocp_starts))
+        out.setdefault("ocp", {})["hmin"] = [(rh.history(), ocp_adversary(rh.adversary), {})]
+        out["_ocp_hmin_result"] = rh
+        out["_ocp_hmin_s"] = time.perf_counter() - t0
     seeds = [h for per in list(have.values()) + [out.get("ocp", {})] for lst in per.values() for h, _, _ in lst]
     from .search import DEFAULT_SIZE
     kw = {"size": DEFAULT_SIZE if args.search_size is None else args.search_size}
@@ -140,9 +172,9 @@ def certification_candidates(m, design: Design, have: dict, args, progress=None)
         progress(f"certification: independent worst-case search (size {kw['size']}, seed {args.search_seed}, "
                  f"{len(seeds)} seed histories)")
     t0 = time.perf_counter()
-    sr = search_worst_case(m, design, sense="both", seed=args.search_seed, corners=corners, seeds_histories=seeds, **kw)
+    sr = search_worst_case(m, design, sense="all", seed=args.search_seed, corners=corners, seeds_histories=seeds, **kw)
     out["search"] = {s: [(build([sr.best(s)]), corner_adversary(getattr(sr, s).corner),
-                          {"family": getattr(sr, s).family})] for s in ("max", "min")}
+                          {"family": getattr(sr, s).family})] for s in SENSES}
     out["_search_result"] = sr
     out["_search_s"] = time.perf_counter() - t0
     return out

@@ -35,7 +35,8 @@ def build_parser():
     p.add_argument("--mission", default=None, help="mission file (default: the paper's NRV)")
     p.add_argument("--size", type=int, default=DEFAULT_SIZE, help=f"random histories (default {DEFAULT_SIZE}, ~2-3 s)")
     p.add_argument("--seed", type=int, default=0, help="random seed (deterministic; default 0)")
-    p.add_argument("--sense", choices=("both", "max", "min"), default="both")
+    p.add_argument("--sense", choices=("both", "all", "max", "min", "hmin"), default="both",
+                   help="both: max and min of q at deployment (default); hmin: the lowest deployment altitude; all: the three")
     p.add_argument("--refine-iters", type=int, default=3, help="compass-search iterations (default 3)")
     p.add_argument("--refine-top", type=int, default=2, help="best candidates refined per sense, besides the best ride and bang-bang ones (default 2)")
     g = p.add_argument_group("uncertainty corners (meaning as in python -m nrv_design.optimize)")

@@ -2,7 +2,8 @@
 
 Outer problem over z = (gamma0_deg, t_sep_s, t_cd_s) (threshold fixed): the objective of
 ``outer.objective_value`` (G by default) of the inner worst cases q_max(z), q_min(z), subject to
-    h_deploy(z) - h_min >= 0            for both worst-case histories,
+    h_deploy(z) - h_min >= 0            for both worst-case histories and for the lowest deployment
+                                        over all admissible histories (the inner "hmin" problem),
     t_sep - delay(z) >= 0               separation after peak q on both worst-case histories,
     gamma0, t_cd within their bounds.
 The inner worst cases are solved at every outer iterate (warm-started from the previous iterate)
@@ -26,6 +27,8 @@ from .core import Design, Timer
 from .outer import objective_value
 
 SCALE_PSF = 1000.0
+MAX_RUNS = 8            # SLSQP runs (restarts from the best feasible iterate)
+RESTART_TOL = 1e-4      # a run that improves the best feasible objective by less (relative) ends them
 
 
 @dataclass
@@ -55,17 +58,20 @@ class CertifiedDesignResult:
     evaluations: int
     trace: list
     wall_s: float
+    runs: list = field(default_factory=list)      # per SLSQP run: start, iterations, message, best objective
 
 
 def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> CertifiedDesignResult:
     """SLSQP over z with the inner optimum re-solved (warm) at every new z.
 
-    ``inner_fn(design, warm) -> {"max": InnerPoint, "min": InnerPoint}``; ``opt`` an
+    ``inner_fn(design, warm) -> {"max": InnerPoint, "min": InnerPoint[, "hmin": InnerPoint]}``
+    (hmin: the lowest deployment over the admissible histories, its altitude constrained); ``opt`` an
     ``outer.OuterOptions`` (objective, q_d, window, bounds, h_min_ft, maxiter)."""
     t0 = time.perf_counter()
     cache, trace = {}, []
     warm = {"w": None}
     h_min_m = u.ft_to_m(opt.h_min_ft) + m.criteria.ground_altitude_m
+    hm_m = u.ft_to_m(opt.hmin_margin_ft)
     qd = opt.q_d_psf
 
     def ev(z):
@@ -78,7 +84,8 @@ def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> 
             qx, qn = u.pa_to_psf(pts["max"].q_pa), u.pa_to_psf(pts["min"].q_pa)
             trace.append({"z": [float(x) for x in z], "q_max_psf": qx, "q_min_psf": qn,
                           "G": (qx - qd) ** 2 + (qn - qd) ** 2,
-                          "h_ft": [u.m_to_ft(pts[s].altitude_m) for s in ("max", "min")]})
+                          "h_ft": [u.m_to_ft(pts[s].altitude_m) for s in ("max", "min")],
+                          **({"h_min_ft": u.m_to_ft(pts["hmin"].altitude_m)} if "hmin" in pts else {})})
             if progress:
                 progress(f"certified outer: gamma0 {z[0]:.3f} t_sep {z[1]:.3f} t_cd {z[2]:.3f} -> "
                          f"q {qn:.1f}..{qx:.1f} psf")
@@ -105,22 +112,50 @@ def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> 
         return -((gn if qn - lo_w <= hi_w - qx else -gx)) / SCALE_PSF      # margin (maximised)
 
     cons = []
-    for s in ("max", "min"):
-        cons.append({"type": "ineq", "fun": lambda z, s=s: (ev(z)[s].altitude_m - h_min_m) / 100.0,
+    senses = tuple(ev(np.array([start.gamma0_deg, start.t_sep_s, start.t_cd_s], float)))
+    # with the lowest deployment over ALL admissible histories (hmin) constrained, the q-extremal
+    # histories' altitudes are above it by definition: their constraints are implied, and their
+    # z-derivatives (central differences of a fixed history in time) are not trustworthy where a
+    # history rides the g-switch threshold (a changed gamma0 closes the switch early: seen,
+    # dh/dgamma0 = -47,600 m/deg on the q_min history, which held every SLSQP step to 0.0145 deg)
+    for s in (("hmin",) if "hmin" in senses else senses):
+        cons.append({"type": "ineq", "fun": lambda z, s=s: (ev(z)[s].altitude_m - h_min_m - (hm_m if s == "hmin" else 0.0)) / 100.0,
                      "jac": lambda z, s=s: np.asarray(ev(z)[s].dh_dz, float) / 100.0})
+    for s in ("max", "min"):
         cons.append({"type": "ineq", "fun": lambda z, s=s: z[1] - ev(z)[s].delay_s,
                      "jac": lambda z, s=s: np.array([0.0, 1.0, 0.0])})
     bounds = [opt.gamma0_bounds_deg, opt.t_sep_bounds_s, opt.t_cd_bounds_s]
     z0 = np.array([start.gamma0_deg, start.t_sep_s, start.t_cd_s], float)
+    key = lambda t: objective_value(opt, t["q_max_psf"], t["q_min_psf"])  # noqa: E731
+    pick = max if opt.objective == "margin" else min
+
+    def best_feasible():
+        feas = [t for t in trace if _feasible(t, cache, h_min_m, hm_m)]
+        return pick(feas, key=key) if feas else None
+
+    # SLSQP runs of opt.maxiter iterations, each restarted from the best feasible iterate so far
+    # with a fresh quasi-Newton Hessian (seen: after its first long step onto the altitude
+    # constraint, one run creeps along it by ~0.015 deg per iteration), until a run improves the
+    # best feasible objective by less than RESTART_TOL (relative) or MAX_RUNS runs
+    runs, nit, r = [], 0, None
     with Timer("certified_outer"):
-        r = minimize(fun, z0, jac=jac, method="SLSQP", bounds=bounds, constraints=cons,
-                     options={"maxiter": opt.maxiter, "ftol": 1e-9})
+        for k in range(MAX_RUNS):
+            b0 = best_feasible()
+            zk = z0 if b0 is None else np.array(b0["z"])
+            r = minimize(fun, zk, jac=jac, method="SLSQP", bounds=bounds, constraints=cons,
+                         options={"maxiter": opt.maxiter, "ftol": 1e-9})
+            nit += int(r.nit)
+            b1 = best_feasible()
+            runs.append({"start": [float(x) for x in zk], "iterations": int(r.nit), "message": str(r.message),
+                         "best_objective": None if b1 is None else key(b1)})
+            if b1 is None or (b0 is not None and abs(key(b1) - key(b0)) <= RESTART_TOL * max(abs(key(b0)), 1e-12)):
+                break
+            if r.success and b1 is not None and np.allclose(b1["z"], r.x, atol=1e-6):
+                break           # converged on a feasible point: a restart would stand still
     z = np.clip(r.x, [b[0] for b in bounds], [b[1] for b in bounds])
     # the answer is the best FEASIBLE point seen (SLSQP's last iterate may not be)
-    feas = [t for t in trace if _feasible(t, cache, h_min_m)]
-    if feas:
-        key = lambda t: objective_value(opt, t["q_max_psf"], t["q_min_psf"])  # noqa: E731
-        best = (max if opt.objective == "margin" else min)(feas, key=key)
+    best = best_feasible()
+    if best is not None:
         z = np.array(best["z"])
     pts = ev(z)
     d = Design(float(z[0]), float(z[1]), float(z[2]), opt.threshold_g)
@@ -129,20 +164,23 @@ def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> 
     lo, hi = opt.gamma0_bounds_deg
     if abs(z[0] - lo) < 1e-6 or abs(z[0] - hi) < 1e-6:
         active.append(f"gamma0 = {z[0]:g} deg (bound)")
+    if "hmin" in pts and pts["hmin"].altitude_m - h_min_m - hm_m < 1.0:
+        active.append(f"lowest deployment (all admissible histories) = {opt.h_min_ft:g} ft + {opt.hmin_margin_ft:g} ft margin")
     for s in ("max", "min"):
         if pts[s].altitude_m - h_min_m < 1.0:
             active.append(f"h_deploy(q_{s}) = {opt.h_min_ft:g} ft")
         if z[1] - pts[s].delay_s < 1e-3:
             active.append(f"t_sep = arming-to-peak-q delay of the q_{s} worst case")
     return CertifiedDesignResult(d, pts, objective_value(opt, qx, qn), (qx - qd) ** 2 + (qn - qd) ** 2, active,
-                                 bool(r.success), str(r.message), int(r.nit), len(cache), trace,
-                                 time.perf_counter() - t0)
+                                 bool(r.success), str(r.message), nit, len(cache), trace,
+                                 time.perf_counter() - t0, runs)
 
 
-def _feasible(t, cache, h_min_m):
+def _feasible(t, cache, h_min_m, hmin_margin_m=0.0):
     k = tuple(np.round(np.asarray(t["z"], float), 10))
     p = cache[k]
-    return all(p[s].altitude_m - h_min_m >= -0.5 and t["z"][1] - p[s].delay_s >= -1e-3 for s in ("max", "min"))
+    return (all(p[s].altitude_m - h_min_m >= -0.5 and t["z"][1] - p[s].delay_s >= -1e-3 for s in ("max", "min"))
+            and ("hmin" not in p or p["hmin"].altitude_m - h_min_m - hmin_margin_m >= -0.5))
 
 
 STEP = np.array([0.01, 0.005, 0.005])          # central-difference steps (deg, s, s)
@@ -199,24 +237,34 @@ def ocp_adversary(adv: dict) -> dict:
     return out
 
 
-def ocp_inner(m, corners=None, starts=("riding",)):
-    """Inner solver of the certified outer problem: both OCPs (warm-started from the previous
-    iterate), q* and its envelope sensitivity from the OCP; h, its derivative and the peak-q delay
-    from the exact-event re-flight of the optimal control (``fixed_history_points``)."""
-    from .ocp import solve_both
+def ocp_inner(m, corners=None, starts=("riding",), altitude=True):
+    """Inner solver of the certified outer problem: the OCPs (warm-started from the previous
+    iterate): q_max, q_min and (``altitude``) the lowest deployment altitude "hmin"; q* (h*) and
+    its envelope sensitivity from the OCP; h, its derivative (q senses) and the peak-q delay from
+    the exact-event re-flight of the optimal control (``fixed_history_points``)."""
+    from .ocp import solve_inner_ocp
+    senses = ("max", "min", "hmin") if altitude else ("max", "min")
 
     def inner(d, warm):
         kw = {} if warm else {"starts": tuple(starts)}
-        r = solve_both(m, d, corners=corners, warm=warm, refly=False, **kw)
-        items = [(s, r[s].history(), ocp_adversary(r[s].adversary)) for s in ("max", "min")]
+        r = {s: solve_inner_ocp(m, d, s, corners=corners, warm=(warm or {}).get(s), refly=False, **kw)
+             for s in senses}
+        items = [(s, r[s].history(), ocp_adversary(r[s].adversary)) for s in senses]
         pts = fixed_history_points(m, d, items)
         out = {}
         for p in pts:
             sn = r[p.sense].sensitivity
-            p.dq_dz = u.psf_to_pa(np.array([sn["dq_dgamma0_psf_per_deg"], sn["dq_dt_sep_psf_per_s"],
-                                            sn["dq_dt_cd_psf_per_s"]]))
+            if p.sense == "hmin":
+                # the optimum's own envelope sensitivity dh*/dz (the altitude is its objective)
+                p.dh_dz = u.ft_to_m(np.array([sn["dh_dgamma0_ft_per_deg"], sn["dh_dt_sep_ft_per_s"],
+                                              sn["dh_dt_cd_ft_per_s"]]))
+                p.dq_dz = np.full(3, np.nan)
+                p.extra = {"ocp_h_ft": r[p.sense].h_ft, "kkt": r[p.sense].kkt}
+            else:
+                p.dq_dz = u.psf_to_pa(np.array([sn["dq_dgamma0_psf_per_deg"], sn["dq_dt_sep_psf_per_s"],
+                                                sn["dq_dt_cd_psf_per_s"]]))
+                p.extra = {"ocp_q_psf": r[p.sense].q_psf, "kkt": r[p.sense].kkt}
             p.warm = r[p.sense]
-            p.extra = {"ocp_q_psf": r[p.sense].q_psf, "kkt": r[p.sense].kkt}
             out[p.sense] = p
         return out
     return inner
@@ -233,33 +281,35 @@ def solve_certified_design(m, args, progress):
     corners = {k: v for k, v in unc.items() if v} or None
     opt = OuterOptions(objective=args.objective, q_d_psf=args.q_d_psf, window_psf=tuple(args.window_psf),
                        gamma0_bounds_deg=tuple(args.gamma0_range_deg), t_cd_bounds_s=tuple(args.t_cd_range_s),
-                       h_min_ft=args.h_min_ft, threshold_g=args.threshold_g, maxiter=args.certified_maxiter)
+                       h_min_ft=args.h_min_ft, threshold_g=args.threshold_g, maxiter=args.certified_maxiter,
+                       hmin_margin_ft=args.hmin_margin_ft)
     start = Design(args.gamma0_deg, args.t_sep_s, args.t_cd_s, args.threshold_g)
     progress("certified design: optimal-control inner problems at every outer iterate")
     r = solve_outer_certified(m, start, ocp_inner(m, corners, args.ocp_starts), opt=opt, progress=progress)
     d = r.design
     qx, qn = (u.pa_to_psf(r.points[s].q_pa) for s in ("max", "min"))
-    ocp_res = {s: r.points[s].warm for s in ("max", "min")}
+    ocp_res = {s: r.points[s].warm for s in r.points}
     summary = {"design": d.as_dict(), "q_max_psf": qx, "q_min_psf": qn, "G": r.G, "objective_value": r.value,
                "h_deploy_q_max_ft": u.m_to_ft(r.points["max"].altitude_m),
                "h_deploy_q_min_ft": u.m_to_ft(r.points["min"].altitude_m),
+               **({"h_deploy_min_ft": u.m_to_ft(r.points["hmin"].altitude_m)} if "hmin" in r.points else {}),
                "active_constraints": r.active, "corners": corners or {},
                "slsqp": {"success": r.success, "message": r.message, "iterations": r.iterations,
-                         "inner_solves": r.evaluations},
-               "ocp": {s: _ocp_summary(ocp_res[s]) for s in ("max", "min")},
+                         "inner_solves": r.evaluations, "runs": r.runs},
+               "ocp": {s: _ocp_summary(ocp_res[s]) for s in ocp_res},
                "trace": r.trace}
     doc = {"schema": SCHEMA, "method": "certified",
            "timer": {"threshold_g": d.threshold_g, "t_sep_s": d.t_sep_s, "t_cd_s": d.t_cd_s},
            "gamma0_deg": d.gamma0_deg, "objective": args.objective, "G": r.G,
            "active_constraints": r.active, "verification": {"certified_outer": summary},
            "provenance": _provenance(m, args)}
-    cands = {"ocp": {s: [(r.points[s].history, r.points[s].adversary, {})] for s in ("max", "min")}}
+    cands = {"ocp": {s: [(r.points[s].history, r.points[s].adversary, {})] for s in r.points}}
     return {"doc": doc, "design": d, "candidates": cands, "ocp": ocp_res, "method_summary": summary,
             "certified_outer": r}
 
 
 def _ocp_summary(o) -> dict:
-    return {"q_psf": o.q_psf, "t_arm_s": o.t_arm_s, "t_sep_s": o.t_sep_s, "t_deploy_s": o.t_deploy_s,
+    return {"q_psf": o.q_psf, "h_deploy_ft": o.h_ft, "t_arm_s": o.t_arm_s, "t_sep_s": o.t_sep_s, "t_deploy_s": o.t_deploy_s,
             "constrained_arc_s": o.constrained_arc_s, "arming_multiplier": o.arming_multiplier,
             "kkt": o.kkt, "agreement": o.agreement, "sensitivity": o.sensitivity, "adversary": o.adversary,
             "solve_s": o.solve_s}

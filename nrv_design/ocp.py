@@ -2,7 +2,8 @@
 
 For a design (gamma0, t_sep, t_cd, threshold) the adversary chooses the band fraction f(t) in
 [0, 1], C_A = C_A_min(s) + f (C_A_max(s) - C_A_min(s)), to maximise or minimise q at chute
-deployment. Three phases, state continuity at their boundaries (x = h, V, gamma):
+deployment (senses "max", "min"), or to minimise the altitude at chute deployment (sense "hmin":
+the worst case of the second recovery criterion, the chute opening above 1500 ft). Three phases, state continuity at their boundaries (x = h, V, gamma):
 
 1. start (100 kft) -> arming, free duration, full vehicle: path constraint
    A_x <= threshold - margin_g at every node of the phase (with the control of the interval on
@@ -62,6 +63,8 @@ from .core import Design, Q_REF_PA, fly
 from .ocp_model import Model
 
 ADV_KEYS = ("density", "mass", "v0", "gamma0", "clock_ppm", "threshold_g")
+SENSES = ("max", "min", "hmin")     # max / min of q at deployment; min of the deployment altitude
+H_REF_M = 1000.0                    # objective scale of the altitude sense
 X_SCALE = np.array([1e4, 1e3, 1.0])
 PHASE_NAMES = ("phase1_before_arming", "phase2_armed_to_separation", "phase3_separation_to_deployment")
 
@@ -116,6 +119,11 @@ class OcpResult:
     lam_x: np.ndarray | None = None
     lam_g: np.ndarray | None = None
     options: OcpOptions | None = None
+    altitude_m: float = math.nan     # at chute deployment (the objective of sense "hmin")
+
+    @property
+    def h_ft(self) -> float:
+        return u.m_to_ft(self.altitude_m)
 
     def history(self) -> PiecewiseFraction:
         return PiecewiseFraction(self.t_s, self.ca_fraction[:-1])
@@ -130,7 +138,8 @@ class OcpResult:
 # ----------------------------------------------------------------------------- the NLP
 class _Nlp:
     """The discretised OCP for one mission, table interpolation and grid (both senses: the sense
-    is a parameter). Parameters p = (gamma0_rad, t_sep_s, t_cd_s, threshold_g, sign)."""
+    is a parameter). Parameters p = (gamma0_rad, t_sep_s, t_cd_s, threshold_g, q weight, h weight):
+    objective = q weight * q_deploy / Q_REF_PA + h weight * h_deploy / H_REF_M (:func:`_pvec`)."""
 
     def __init__(self, mission, opt: OcpOptions, interp: str):
         t0 = time.perf_counter()
@@ -146,7 +155,7 @@ class _Nlp:
         T1 = ca.MX.sym("T1")
         tau = ca.MX.sym("tau")
         adv = ca.MX.sym("adv", 6)
-        p = ca.MX.sym("p", 5)
+        p = ca.MX.sym("p", 6)
         ds, dv, dg, ppm, dth = adv[0], adv[2], adv[3], adv[4], adv[5]
         prm = adv[0:2]
         thr = p[3] + dth
@@ -197,7 +206,7 @@ class _Nlp:
         ubg.append(0.0)
         kinds.append("arm")
         qN = M.f_q(X[0, N], X[1, N], ds)
-        f = p[4] * qN / Q_REF_PA
+        f = p[4] * qN / Q_REF_PA + p[5] * X[0, N] / H_REF_M
         w = ca.vertcat(ca.vec(Xs), ca.vec(U), T1, tau, adv)
         self.nx = 3 * (N + 1)
         self.iU = slice(self.nx, self.nx + N)
@@ -302,6 +311,10 @@ def _design(design) -> Design:
 
 def _riding(m, d: Design, sense):
     from .ocp_starts import fly_riding
+    if sense == "hmin":      # ride the threshold, then the least drag to deployment
+        return fly_riding(m, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
+                          hold_s=1.8, f_after_arm=0.0, f_late=0.0, f_after_sep=0.0, record=True, max_step_s=0.05,
+                          rtol=1e-8)
     fl = fly_riding(m, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
                     hold_s=1.8, f_after_arm=0.0 if sense == "min" else 1.0, f_late=1.0 if sense == "min" else 0.0,
                     f_after_sep=1.0 if sense == "min" else 0.0, record=True, max_step_s=0.05, rtol=1e-8)
@@ -312,8 +325,12 @@ def _start_histories(m, d: Design, sense, names, seed=0):
     """[(name, History or flight)] for the requested start families."""
     out = []
     rng = np.random.default_rng(seed)
+    hsense = sense
+    sense = _qsense(sense)
     for nm in names:
-        if nm == "paper":
+        if nm == "paper" and hsense == "hmin":
+            out.append((nm, BoundSelect("min", "min")))     # the least drag throughout
+        elif nm == "paper":
             out.append((nm, BoundSelect(*(("max", "min") if sense == "max" else ("min", "max")))))
         elif nm == "sin2":
             # a mixed sin^2 history (Eq. 2), the paper's shape family: p = a0 + a1 t (+ after)
@@ -364,7 +381,7 @@ def _guess(nlp: _Nlp, m, d: Design, sense, start, adv0, p, t_arms):
         return nlp.simulate(levels[idx], T1, tau, adv0, p)
     if h == "bangbang":
         # the bang-bang structures of nrv_design.bangbang with rough switch times
-        if sense == "max":
+        if _qsense(sense) == "max":
             t1, t2 = t_arm_max - 0.3, t_arm_max + 1.8
             hist = _Steps([t1, t2], [0.0, 1.0, 0.0], after=0.0)
         else:
@@ -446,7 +463,15 @@ def _run(nlp: _Nlp, w0, p, lbw, ubw, lam_x=None, lam_g=None):
 
 
 def _pvec(d: Design, sense):
-    return np.array([math.radians(d.gamma0_deg), d.t_sep_s, d.t_cd_s, d.threshold_g, 1.0 if sense == "min" else -1.0])
+    wq = {"min": 1.0, "max": -1.0, "hmin": 0.0}[sense]
+    wh = 1.0 if sense == "hmin" else 0.0
+    return np.array([math.radians(d.gamma0_deg), d.t_sep_s, d.t_cd_s, d.threshold_g, wq, wh])
+
+
+def _qsense(sense):
+    """The q sense whose start histories serve ``sense`` (hmin: the least drag, as for q_max
+    before arming: the vehicle arms low and falls fast)."""
+    return "max" if sense == "hmin" else sense
 
 
 def solve_inner_ocp(mission, design, sense: str, *, corners: dict | None = None, starts=DEFAULT_STARTS,
@@ -458,8 +483,8 @@ def solve_inner_ocp(mission, design, sense: str, *, corners: dict | None = None,
     The OCP is solved on the tabulated (linear) tables, the model of ``nrv_sim.aero``;
     ``smooth_compare`` also solves it on smooth B-spline tables (warm-started from the tabulated
     optimum) and re-flies that control: ``result.smooth``. Returns an :class:`OcpResult`."""
-    if sense not in ("max", "min"):
-        raise InputError(None, "sense", sense, "must be 'max' or 'min'")
+    if sense not in SENSES:
+        raise InputError(None, "sense", sense, "must be 'max', 'min' or 'hmin'")
     d = _design(design)
     for k in ("t_sep_s", "t_cd_s", "threshold_g"):
         v = getattr(d, k)
@@ -484,7 +509,7 @@ def solve_inner_ocp(mission, design, sense: str, *, corners: dict | None = None,
         if not kkt["success"]:
             sol, kkt = _run(nl_t, w0, p, lbw, ubw)
         times["solve_warm"] = time.perf_counter() - t1
-        start_log.append({"name": "warm", "q_psf": _qpsf(sol, sense), "status": kkt["return_status"],
+        start_log.append({"name": "warm", _vkey(sense): _qpsf(sol, sense), "status": kkt["return_status"],
                           "iterations": kkt["iterations"]})
     else:
         t1 = time.perf_counter()
@@ -497,7 +522,7 @@ def solve_inner_ocp(mission, design, sense: str, *, corners: dict | None = None,
         for nm, w0 in guesses:
             sol, kkt = _run(nl_t, np.clip(w0, lbw, ubw), p, lbw, ubw)
             q = _qpsf(sol, sense)
-            start_log.append({"name": nm, "q_psf": q, "status": kkt["return_status"],
+            start_log.append({"name": nm, _vkey(sense): q, "status": kkt["return_status"],
                               "iterations": kkt["iterations"]})
             ok = kkt["success"] or kkt["return_status"] == "Solved_To_Acceptable_Level"
             if ok and (best is None or float(sol["f"]) < float(best[0]["f"])):
@@ -506,6 +531,8 @@ def solve_inner_ocp(mission, design, sense: str, *, corners: dict | None = None,
             raise RuntimeError(f"OCP ({sense}): no start converged: {start_log}")
         times["solve_starts"] = time.perf_counter() - t1
         sol, kkt, _ = best
+    if smooth_compare and sense == "hmin":
+        raise InputError(None, "smooth_compare", True, "is for the q senses ('max', 'min'), not 'hmin'")
     if smooth_compare:
         # the same OCP on smooth (B-spline) tables, started from the tabulated optimum
         t1 = time.perf_counter()
@@ -541,8 +568,15 @@ def solve_both(mission, design, *, corners=None, warm: dict | None = None, **kw)
 
 
 def _qpsf(sol, sense):
+    """The objective in report units: q [psf] for the q senses, the deployment altitude [ft] for hmin."""
     J = float(sol["f"])
+    if sense == "hmin":
+        return u.m_to_ft(J * H_REF_M)
     return u.pa_to_psf(J * Q_REF_PA * (1.0 if sense == "min" else -1.0))
+
+
+def _vkey(sense):
+    return "h_ft" if sense == "hmin" else "q_psf"
 
 
 SNAP = 1e-6
@@ -616,10 +650,17 @@ def _extract(nlp: _Nlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
     lam = -lam_g[idef] / X_SCALE            # (N, 3): costate at the END node of interval k (left limit)
     agreement = _agreement(nlp, X, Uv, lam, dts, tk, act, rows, prm, lam_x[nlp.iU])
     # envelope theorem: dJ*/dp = lam_p (CasADi: lam_p = -dL/dp? checked by the FD test): q = sgn J Q_REF
-    dq = -sgn * lam_p * Q_REF_PA
-    sens = {"dq_dgamma0_psf_per_deg": u.pa_to_psf(dq[0]) * math.pi / 180.0,
-            "dq_dt_sep_psf_per_s": u.pa_to_psf(dq[1]), "dq_dt_cd_psf_per_s": u.pa_to_psf(dq[2]),
-            "dq_dthreshold_psf_per_g": u.pa_to_psf(dq[3])}
+    if sense == "hmin":
+        # h* = J* H_REF_M: dh*/dp = -lam_p H_REF_M
+        dh = -lam_p * H_REF_M
+        sens = {"dh_dgamma0_ft_per_deg": u.m_to_ft(dh[0]) * math.pi / 180.0,
+                "dh_dt_sep_ft_per_s": u.m_to_ft(dh[1]), "dh_dt_cd_ft_per_s": u.m_to_ft(dh[2]),
+                "dh_dthreshold_ft_per_g": u.m_to_ft(dh[3])}
+    else:
+        dq = -sgn * lam_p * Q_REF_PA
+        sens = {"dq_dgamma0_psf_per_deg": u.pa_to_psf(dq[0]) * math.pi / 180.0,
+                "dq_dt_sep_psf_per_s": u.pa_to_psf(dq[1]), "dq_dt_cd_psf_per_s": u.pa_to_psf(dq[2]),
+                "dq_dthreshold_psf_per_g": u.pa_to_psf(dq[3])}
     advd = {"density_scale": adv[0], "mass_scale": adv[1], "dv0_mps": adv[2], "dgamma0_deg": math.degrees(adv[3]),
             "clock_drift_ppm": adv[4], "threshold_offset_g": adv[5]}
     Uv = _snap(Uv)
@@ -632,7 +673,7 @@ def _extract(nlp: _Nlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
                      t_arm_s=float(tk[i_arm]), t_sep_s=float(tk[i_sep]), t_deploy_s=float(tk[N]), states=states,
                      constrained_arc_s=arcs, path_multipliers=path_mult, arming_multiplier=arm_mult, kkt=kkt,
                      agreement=agreement, sensitivity=sens, solve_s={}, refly={}, grid=grid, w=w, lam_x=lam_x,
-                     lam_g=lam_g)
+                     lam_g=lam_g, altitude_m=float(X[N, 0]))
 
 
 def _agreement(nlp, X, Uv, lam, dts, tk, act_rows, rows, prm, zU, eps=1e-3):
@@ -700,13 +741,17 @@ def _refly(m, d: Design, nlp: _Nlp, sol, sense, corners=None) -> dict:
              threshold_g=d.threshold_g, rtol=1e-9, hardware=hw, density_scale=float(adv[0]),
              mass_scale=float(adv[1]), velocity0_mps=m.initial.velocity_mps + float(adv[2]), n=1)
     q = u.pa_to_psf(float(fl.ev_state["chute_deploy"]["q_pa"][0]))
-    q_ocp = _qpsf(sol, sense)
+    h_ocp = float(w[nlp.nx - 3] * X_SCALE[0])          # altitude at the last node
+    q_ocp = (u.pa_to_psf(float(nlp.f_q(h_ocp, float(w[nlp.nx - 2] * X_SCALE[1]), float(adv[0]))))
+             if sense == "hmin" else _qpsf(sol, sense))
     n1, o = nlp.n1, nlp.opt
     t_arm_ocp = float(tk[n1 + 1])
     t_arm = float(fl.ev_t["armed"][0])
     return {"q_psf": q, "q_pa": u.psf_to_pa(q), "gap_psf": q - q_ocp, "t_arm_s": t_arm, "dt_arm_s": t_arm - t_arm_ocp,
             "t_sep_s": float(fl.ev_t["separation"][0]), "t_deploy_s": float(fl.ev_t["chute_deploy"][0]),
             "h_deploy_m": float(fl.ev_state["chute_deploy"]["altitude_m"][0]),
+            "h_ft": u.m_to_ft(float(fl.ev_state["chute_deploy"]["altitude_m"][0])),
+            "gap_ft": u.m_to_ft(float(fl.ev_state["chute_deploy"]["altitude_m"][0]) - h_ocp),
             "max_ax_full_vehicle_g": float(fl.max_ax[0][0])}
 
 
@@ -720,7 +765,7 @@ def write_step_csv(path, res: OcpResult, merge_tol=1e-12) -> Path:
     lines = ["# nrv-ca-steps: 1",
              "# interpolation: previous (ca_fraction holds on [t_s(i), t_s(i+1)); a jump at every row's t_s;"
              " the last row closes the table and holds on)",
-             f"# source: nrv_design.ocp sense={res.sense} q_psf={res.q_psf:.6f}",
+             f"# source: nrv_design.ocp sense={res.sense} q_psf={res.q_psf:.6f} h_deploy_ft={res.h_ft:.3f}",
              f"# design: gamma0_deg={res.design['gamma0_deg']:.6g} t_sep_s={res.design['t_sep_s']:.6g}"
              f" t_cd_s={res.design['t_cd_s']:.6g} threshold_g={res.design['threshold_g']:.6g}",
              f"# events_s: arming={res.t_arm_s:.12g} separation={res.t_sep_s:.12g} deployment={res.t_deploy_s:.12g}",
@@ -758,8 +803,13 @@ def read_step_csv(path) -> PiecewiseFraction:
 
 # ----------------------------------------------------------------------------- CLI
 def _summary(r: OcpResult) -> str:
-    L = [f"q_{r.sense} = {r.q_psf:.3f} psf (OCP, tabulated tables); re-fly {r.refly.get('q_psf', float('nan')):.3f} psf "
-         f"(gap {r.refly.get('gap_psf', float('nan')):+.4f} psf); smooth-table optimum {r.smooth.get('q_psf', float('nan')):.3f}",
+    if r.sense == "hmin":
+        head = (f"h_min = {r.h_ft:.2f} ft at deployment (OCP, tabulated tables; q there {r.q_psf:.1f} psf); re-fly "
+                f"{r.refly.get('h_ft', float('nan')):.2f} ft (gap {r.refly.get('gap_ft', float('nan')):+.3f} ft)")
+    else:
+        head = (f"q_{r.sense} = {r.q_psf:.3f} psf (OCP, tabulated tables); re-fly {r.refly.get('q_psf', float('nan')):.3f} psf "
+                f"(gap {r.refly.get('gap_psf', float('nan')):+.4f} psf); smooth-table optimum {r.smooth.get('q_psf', float('nan')):.3f}")
+    L = [head,
          f"  arming {r.t_arm_s:.4f} s (re-fly {r.refly.get('t_arm_s', float('nan')):.6f}), separation {r.t_sep_s:.4f} s,"
          f" deployment {r.t_deploy_s:.4f} s",
          f"  constrained arc A_x = threshold - margin: {r.constrained_arc_s}",
@@ -767,5 +817,5 @@ def _summary(r: OcpResult) -> str:
          "  " + ", ".join(f"{k} {v:.3f}" for k, v in r.agreement.items() if k.startswith("agreement")),
          "  " + ", ".join(f"{k} {v:.3f}" for k, v in r.sensitivity.items()),
          "  time [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in r.solve_s.items()),
-         "  starts: " + ", ".join(f"{s['name']} {s['q_psf']:.2f}" for s in r.starts)]
+         "  starts: " + ", ".join(f"{s['name']} {s[_vkey(r.sense)]:.2f}" for s in r.starts)]
     return "\n".join(L)

@@ -69,6 +69,10 @@ def build_parser():
     g.add_argument("--t-cd-range-s", type=float, nargs=2, default=(0.5, 30.0), metavar=("LO", "HI"),
                    help="bounds on t_cd [s] (default 0.5 30)")
     g.add_argument("--h-min-ft", type=float, default=1500.0, help="minimum deployment altitude [ft] (default 1500)")
+    g.add_argument("--hmin-margin-ft", type=float, default=10.0,
+                   help="--method certified: the optimal-control lowest deployment over all admissible histories must "
+                        "clear --h-min-ft by this much (default 10 ft: the independent search finds up to ~4 ft lower, "
+                        "the OCP's discretisation gap), so the certified value stays above the floor")
     g.add_argument("--outer-maxiter", type=int, default=40, help="SLSQP iterations (default 40)")
     g.add_argument("--multistart", action="store_true",
                    help="also start the outer SLSQP at gamma0 = -25 deg (t_sep 4.8, t_cd 6.5 s) and -29.5 deg "
@@ -126,7 +130,7 @@ def _check(args):
         bad("--starts/--inner-maxiter/--outer-maxiter", (args.starts, args.inner_maxiter, args.outer_maxiter), "must be >= 0 / >= 1")
     if not (1e-12 <= args.rtol <= 1e-3):
         bad("--rtol", args.rtol, "must be in [1e-12, 1e-3]")
-    for k in ("q_d_psf", "h_min_ft"):
+    for k in ("q_d_psf", "h_min_ft", "hmin_margin_ft"):
         v = getattr(args, k)
         if not (math.isfinite(v) and v >= 0):
             bad("--" + k.replace("_", "-"), v, "must be finite and >= 0")
@@ -226,7 +230,8 @@ def _certify(args, m, res, progress):
     if not args.no_certify:
         more = C.certification_candidates(m, d, cands, args, progress)
         extra = {k: more.pop(k) for k in list(more) if k.startswith("_")}
-        cands.update(more)
+        for meth, per in more.items():          # merged per sense (the method may have solved some)
+            cands.setdefault(meth, {}).update(per)
     cert = C.certify_at(m, d, cands, progress=progress)
     cert.phase_s.update({k[1:]: v for k, v in extra.items() if k.endswith("_s")})
     res["certification_extra"] = extra
@@ -236,7 +241,8 @@ def _certify(args, m, res, progress):
         + ", ".join(methods) + ", re-flown by the exact-event integrator"
     doc = res["doc"]
     method_pred = doc.get("predicted")
-    doc["predicted"] = predicted_block(m, cert.worst["max"], cert.worst["min"], args.q_d_psf, source)
+    doc["predicted"] = predicted_block(m, cert.worst["max"], cert.worst["min"], args.q_d_psf, source,
+                                       cert.worst.get("hmin"))
     doc["predicted"]["certified"] = certified
     if method_pred is not None:
         doc["predicted"]["method_prediction"] = method_pred
@@ -424,6 +430,7 @@ def json_summary(r) -> dict:
         "threshold_g": doc["timer"]["threshold_g"], "objective": doc["objective"],
         "q_max_psf": p["q_max_psf"], "q_min_psf": p["q_min_psf"],
         "h_deploy_q_max_ft": p["h_deploy_q_max_ft"], "h_deploy_q_min_ft": p["h_deploy_q_min_ft"],
+        "h_deploy_min_ft": p.get("h_deploy_min_ft"), "h_deploy_min_source": p.get("h_deploy_min_source"),
         "G": p["G"], "all_pass": p["all_pass"], "certified": p["certified"], "predicted_source": p["source"],
         "worst_case_sources": {s: w["source"] for s, w in doc["worst_case"].items()},
         "certification": doc["certification"],
@@ -482,9 +489,12 @@ def _certified_report(r) -> str:
              f"t_cd {d['t_cd_s']:.3f} s after separation")
     L.append(f"  optimal-control worst case: q {s['q_min_psf']:.1f}..{s['q_max_psf']:.1f} psf, G {s['G']:.4g} psf^2; "
              f"deployment {s['h_deploy_q_max_ft']:.0f} / {s['h_deploy_q_min_ft']:.0f} ft")
+    if s.get("h_deploy_min_ft") is not None:
+        L.append(f"  lowest deployment over the admissible histories (optimal control): {s['h_deploy_min_ft']:.1f} ft")
     L.append("  active constraints: " + (", ".join(s["active_constraints"]) or "none"))
     sl = s["slsqp"]
-    L.append(f"  SLSQP: {sl['message']} ({sl['iterations']} iterations, {sl['inner_solves']} inner solves)")
+    L.append(f"  SLSQP: {sl['message']} ({sl['iterations']} iterations in {len(sl.get('runs') or [1])} run(s), "
+             f"each restarted from the best feasible iterate; {sl['inner_solves']} inner solves)")
     for sense in ("max", "min"):
         o = s["ocp"][sense]
         arc = ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in o["constrained_arc_s"]) or "none"
@@ -502,19 +512,29 @@ def certification_report(r) -> str:
     d = c["design"]
     L = [f"== Worst case of the chosen design (gamma0 {d['gamma0_deg']:.3f} deg, t_sep {d['t_sep_s']:.3f} s, "
          f"t_cd {d['t_cd_s']:.3f} s): every method's histories re-flown =="]
-    L.append(f"  {'method':12s} {'q_max [psf]':>12s} {'h [ft]':>8s} {'q_min [psf]':>12s} {'h [ft]':>8s}")
+    L.append(f"  {'method':12s} {'q_max [psf]':>12s} {'h [ft]':>8s} {'q_min [psf]':>12s} {'h [ft]':>8s} {'h_min [ft]':>11s}")
     for meth, per in c["by_method"].items():
-        mx, mn = per.get("max"), per.get("min")
+        mx, mn, hm = per.get("max"), per.get("min"), per.get("hmin")
         L.append(f"  {meth:12s} " + (f"{mx['q_psf']:12.1f} {mx['altitude_ft']:8.0f} " if mx else f"{'-':>12s} {'-':>8s} ")
-                 + (f"{mn['q_psf']:12.1f} {mn['altitude_ft']:8.0f}" if mn else f"{'-':>12s} {'-':>8s}"))
+                 + (f"{mn['q_psf']:12.1f} {mn['altitude_ft']:8.0f}" if mn else f"{'-':>12s} {'-':>8s}")
+                 + (f" {hm['altitude_ft']:11.1f}" if hm else f" {'-':>11s}"))
     cc = c["certified"]
+    hm = cc.get("hmin")
     L.append(f"  {'CERTIFIED' if p['certified'] else 'worst found':12s} {cc['max']['q_psf']:12.1f} {cc['max']['altitude_ft']:8.0f} "
-             f"{cc['min']['q_psf']:12.1f} {cc['min']['altitude_ft']:8.0f}   (from: max {cc['max']['source']}, "
-             f"min {cc['min']['source']})")
+             f"{cc['min']['q_psf']:12.1f} {cc['min']['altitude_ft']:8.0f}" + (f" {hm['altitude_ft']:11.1f}" if hm else "")
+             + f"   (from: max {cc['max']['source']}, min {cc['min']['source']}"
+             + (f", h_min {hm['source']})" if hm else ")"))
     for s_ in ("max", "min"):
         if s_ in c["margin_pct"]:
             L.append(f"  search vs optimiser, q_{s_}: {c['margin_pct'][s_]:+.3f} % in the adverse sense"
                      + ("  ** OPTIMISER BEATEN (> 0.1 %) **" if c["optimiser_beaten"][s_] else " (optimiser holds)"))
+    if "hmin_ft" in c["margin_pct"]:
+        L.append(f"  search vs optimiser, h_min: {c['margin_pct']['hmin_ft']:+.2f} ft lower"
+                 + (f"  ** OPTIMISER BEATEN (> {c.get('fail_hmin_ft', 5):g} ft) **" if c["optimiser_beaten"]["hmin"]
+                    else " (optimiser holds)"))
+    if p.get("h_deploy_min_ft") is not None:
+        L.append(f"  lowest deployment altitude over the admissible histories: {p['h_deploy_min_ft']:.1f} ft "
+                 f"({p['h_deploy_min_source']}; the floor: 1500 ft above ground)")
     lo, hi = p["q_window_psf"]
     L.append(f"  criteria (q in {lo:g}-{hi:g} psf, deployment >= 1500 ft above ground) for the worst case: "
              f"{'PASS' if p['all_pass'] else 'FAIL'}")

@@ -412,10 +412,18 @@ def summarise(pb: Problem, cands: list, order0: int, keep: int, senses: tuple) -
     return {"n": len(cands), "families": fam, "kept": select_kept(cands, keep, senses)}
 
 
+SENSES = ("max", "min", "hmin")     # max / min of q at deployment; min of the deployment altitude
+
+
+def _val(sense, c) -> float:
+    """What a sense judges a flown candidate by: q at deployment [Pa], or (hmin) its altitude [m]."""
+    return c.h_m if sense == "hmin" else c.q_pa
+
+
 def _rank(sense, within):
     """Finite candidates, best first; ties in the order of ``within`` (the stable sort of before)."""
-    ok = [c for c in within if math.isfinite(c.q_pa)]
-    ok.sort(key=lambda c: -c.q_pa if sense == "max" else c.q_pa)
+    ok = [c for c in within if math.isfinite(_val(sense, c))]
+    ok.sort(key=lambda c: -_val(sense, c) if sense == "max" else _val(sense, c))
     return ok
 
 
@@ -563,9 +571,9 @@ def refine(pb: Problem, starts: dict, iters: int, progress=None):
         best, won = {}, {}
         for t, (k, j) in zip(trial, owner):
             sense = state[k][0]
-            if _better(sense, t.q_pa, state[k][1].q_pa):
+            if _better(sense, _val(sense, t), _val(sense, state[k][1])):
                 won.setdefault(k, set()).add(j)
-                if k not in best or _better(sense, t.q_pa, best[k][0].q_pa):
+                if k not in best or _better(sense, _val(sense, t), _val(sense, best[k][0])):
                     best[k] = (t, j)
         for k, s in enumerate(state):
             tried = {j for kk, j in owner if kk == k}
@@ -624,6 +632,8 @@ class CertifyResult:
     cpu_s: float = 0.0
     provenance: dict = field(default_factory=dict)
     runner: dict | None = None      # where the sampling chunks ran (None: the in-process library call)
+    h_min_ft: float | None = None   # sense "hmin"/"all": the lowest deployment altitude found
+    hmin: Extreme | None = None
 
     def best(self, sense) -> Candidate:
         return self._best[sense]
@@ -653,9 +663,9 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
     same result on every runner. The reference, corner-sweep, refinement and verification
     batches (a few hundred lanes) fly here."""
     from .outer import corners as corner_list
-    if sense not in ("both", "max", "min"):
+    if sense not in ("both", "all") + SENSES:
         raise ValueError(f"sense={sense!r}")
-    senses = ("max", "min") if sense == "both" else (sense,)
+    senses = {"both": ("max", "min"), "all": SENSES}.get(sense, (sense,))
     size = int(size)
     if size < len(FAMILIES):
         raise ValueError("size: need at least one lane per family")
@@ -694,7 +704,7 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
     lap("sample")
     if progress:
         progress(f"sampled {sm.n} histories")
-    pool = cands + seeds + refs[2:]
+    pool = cands + seeds + refs[2:] + (refs[1:2] if "hmin" in senses else [])   # hmin: C_A min throughout too
     fam = {}
     for f in FAMILIES:
         hi, lo, k = sm.fam.get(f, (None, None, 0))
@@ -707,9 +717,7 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
                        "q_min_psf": float(u.pa_to_psf(qs.min())) if qs.size else None, "n": int(qs.size)}
 
     def top(sense, k, within):
-        ok = [c for c in within if math.isfinite(c.q_pa)]
-        ok.sort(key=lambda c: -c.q_pa if sense == "max" else c.q_pa)
-        return ok[:k]
+        return _rank(sense, within)[:k]
 
     sampled_best = {s: top(s, 1, pool)[0] for s in senses}
     # corner sweep of the best candidates
@@ -743,7 +751,9 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
     for s in senses:
         allc = pool + refined[s]
         best[s] = top(s, 1, allc)[0]
-        gains[s] = best[s].q_psf - sampled_best[s].q_psf
+        # q senses: psf gained; hmin: ft lowered
+        gains[s] = (float(u.m_to_ft(sampled_best[s].h_m - best[s].h_m)) if s == "hmin"
+                    else best[s].q_psf - sampled_best[s].q_psf)
 
     # the extremes re-flown at the mission's integration tolerance (what python -m nrv_sim fly uses)
     fine = [Candidate(best[s].kind, best[s].family, best[s].p, best[s].corner) for s in senses]
@@ -765,6 +775,8 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
                                                          "refine_iters": refine_iters, "rtol": rtol,
                                                          "rtol_final": mission.integration.rtol,
                                                          **({"chunk": int(chunk or SAMPLE_CHUNK)} if runner else {})}))
+    if "hmin" in ext:
+        res.hmin, res.h_min_ft = ext["hmin"], ext["hmin"].h_deploy_ft
     if runner is not None:
         res.runner = {"name": runner.name, "workers": runner.workers, "chunk_size": int(chunk or SAMPLE_CHUNK),
                       "chunks": sm.batches, "task_cpu_s": sm.task_cpu_s}
@@ -926,6 +938,11 @@ def format_report(res: CertifyResult) -> str:
                    + (f", corner {ex.corner}" if ex.corner else ""))
         if ex.csv:
             out.append(f"  step table {ex.csv}: re-flown q {ex.table_q_psf:.2f} psf (gap {ex.table_gap_psf:+.3f} psf)")
+    if res.hmin is not None:
+        ex = res.hmin
+        out.append(f"h_min: {ex.h_deploy_ft:.1f} ft at deployment ({ex.family}; refinement "
+                   f"{res.refined_gain_psf['hmin']:+.1f} ft lower), q there {ex.q_psf:.1f} psf, arming {ex.t_arm_s:.4f} s"
+                   + (f", corner {ex.corner}" if ex.corner else ""))
     out.append("families (sampled): " + "; ".join(f"{k} {v['q_min_psf']:.1f}-{v['q_max_psf']:.1f}"
                                                    for k, v in res.families.items() if v["n"]))
     out.append(f"{res.trajectories} trajectories in {res.batches} batches, {res.wall_s:.2f} s wall ("

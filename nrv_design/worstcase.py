@@ -3,7 +3,8 @@ at chute deployment, as data a design file carries, and their re-flight.
 
 A :class:`WorstCase` is what the design stands on: "this admissible C_A history (and these
 bounded adversary parameters) gives q = q_pa at deployment with these timer settings". It is
-stored in the design file (``worst_case.max`` / ``worst_case.min``); :func:`refly` flies it again
+stored in the design file (``worst_case.max`` / ``worst_case.min``, and ``worst_case.hmin``, the
+lowest deployment altitude, in certified designs); :func:`refly` flies it again
 with the exact-event integrator and :func:`verify_design` checks that the file's ``predicted``
 block is what the histories really give (an edited or forged prediction is refused with the
 reason).
@@ -46,7 +47,7 @@ ADVERSARY_LIMITS = {            # physical ranges a design file may ask for
 
 @dataclass
 class WorstCase:
-    sense: str                        # "max" or "min"
+    sense: str                        # "max" or "min" (q at deployment), "hmin" (lowest deployment)
     q_pa: float                       # q at chute deployment
     altitude_m: float                 # deployment altitude (above sea level)
     history: dict                     # a history spec (see history_from_spec)
@@ -247,21 +248,33 @@ def parse_worst_case(d, where, sense) -> tuple[History, dict, dict]:
     return h, adv, d
 
 
-def predicted_block(mission, wc_max: WorstCase, wc_min: WorstCase, q_d_psf: float, source: str) -> dict:
-    """The design file's ``predicted``: the worst case the histories give and whether it meets the criteria."""
+def predicted_block(mission, wc_max: WorstCase, wc_min: WorstCase, q_d_psf: float, source: str,
+                    wc_hmin: WorstCase | None = None) -> dict:
+    """The design file's ``predicted``: the worst case the histories give and whether it meets the
+    criteria. ``wc_hmin``: the lowest-deployment history (certified designs): the altitude
+    criterion is judged on the lowest of the three (``h_deploy_min_*``)."""
     from nrv_sim.flight import criteria_check
     c = mission.criteria
     ok_max = criteria_check(mission, wc_max.q_pa, wc_max.altitude_m, 0.0, True, True)
     ok_min = criteria_check(mission, wc_min.q_pa, wc_min.altitude_m, 0.0, True, True)
     qx, qn = wc_max.q_psf, wc_min.q_psf
+    h_low = min(w.altitude_m for w in (wc_max, wc_min, wc_hmin) if w is not None)
+    ok_low = criteria_check(mission, wc_max.q_pa, h_low, 0.0, True, True)["deployment_altitude"]["pass"]
+    extra = {}
+    if wc_hmin is not None:
+        extra = {"h_deploy_min_ft": u.m_to_ft(h_low), "h_deploy_min_m": h_low,
+                 "h_deploy_min_source": wc_hmin.source if h_low == wc_hmin.altitude_m else
+                 ("q_max worst case" if h_low == wc_max.altitude_m else "q_min worst case")}
     return {"source": source,
             "q_max_psf": qx, "q_max_pa": wc_max.q_pa, "q_min_psf": qn, "q_min_pa": wc_min.q_pa,
             "h_deploy_q_max_ft": u.m_to_ft(wc_max.altitude_m), "h_deploy_q_max_m": wc_max.altitude_m,
             "h_deploy_q_min_ft": u.m_to_ft(wc_min.altitude_m), "h_deploy_q_min_m": wc_min.altitude_m,
             "G": (qx - q_d_psf) ** 2 + (qn - q_d_psf) ** 2,
             "q_window_psf": [u.pa_to_psf(c.q_deploy_min_pa), u.pa_to_psf(c.q_deploy_max_pa)],
+            **extra,
             "all_pass": bool(ok_max["q_at_deployment"]["pass"] and ok_max["deployment_altitude"]["pass"]
-                             and ok_min["q_at_deployment"]["pass"] and ok_min["deployment_altitude"]["pass"])}
+                             and ok_min["q_at_deployment"]["pass"] and ok_min["deployment_altitude"]["pass"]
+                             and ok_low)}
 
 
 def verify_design(mission, doc: dict, where="design file", tol_psf=REFLY_TOL_PSF) -> dict:
@@ -275,11 +288,21 @@ def verify_design(mission, doc: dict, where="design file", tol_psf=REFLY_TOL_PSF
                          "missing: the design file carries no worst-case histories to verify (re-run the optimiser)")
     design = Design(float(doc["gamma0_deg"]), float(doc["timer"]["t_sep_s"]), float(doc["timer"]["t_cd_s"]),
                     float(doc["timer"]["threshold_g"]))
-    parsed = {s: parse_worst_case(wcs.get(s), where, s) for s in SENSES}
-    flown = refly(mission, design, [parsed[s][0] for s in SENSES], [parsed[s][1] for s in SENSES])
+    senses = SENSES + (("hmin",) if "hmin" in wcs else ())
+    parsed = {s: parse_worst_case(wcs.get(s), where, s) for s in senses}
+    flown = refly(mission, design, [parsed[s][0] for s in senses], [parsed[s][1] for s in senses])
     pred = doc["predicted"]
     out = {}
-    for s, r in zip(SENSES, flown):
+    for s, r in zip(senses, flown):
+        if s == "hmin":
+            if not math.isfinite(r["altitude_m"]):
+                raise InputError(where, "worst_case.hmin", None, "the history never deploys the chute when re-flown")
+            rec = float(parsed[s][2]["altitude_m"])
+            if abs(r["altitude_m"] - rec) > 1.0:
+                raise InputError(where, "worst_case.hmin.altitude_m", rec,
+                                 f"re-flown history deploys at {r['altitude_m']:.1f} m, the file says {rec:.1f} m")
+            out[s] = {"altitude_m": r["altitude_m"], "recorded_altitude_m": rec, "reflown_psf": r["q_psf"]}
+            continue
         if not math.isfinite(r["q_pa"]):
             raise InputError(where, f"worst_case.{s}", None, "the history never deploys the chute when re-flown")
         rec = float(parsed[s][2]["q_pa"])
@@ -300,8 +323,19 @@ def verify_design(mission, doc: dict, where="design file", tol_psf=REFLY_TOL_PSF
                              f"the worst-case history re-flown deploys at {r['altitude_m']:.1f} m: edited or forged prediction")
         out[s] = {"recorded_psf": u.pa_to_psf(rec), "reflown_psf": r["q_psf"], "diff_psf": d_pred,
                   "altitude_m": r["altitude_m"]}
-    wc_objs = {s: WorstCase(s, f["q_pa"], f["altitude_m"], {}) for s, f in zip(SENSES, flown)}
-    truth = predicted_block(mission, wc_objs["max"], wc_objs["min"], 0.0, "")["all_pass"]
+    wc_objs = {s: WorstCase(s, f["q_pa"], f["altitude_m"], {}) for s, f in zip(senses, flown)}
+    blk = predicted_block(mission, wc_objs["max"], wc_objs["min"], 0.0, "", wc_objs.get("hmin"))
+    if "hmin" in wc_objs:
+        said = pred.get("h_deploy_min_m")
+        if isinstance(said, bool) or not isinstance(said, (int, float)) or not math.isfinite(said):
+            raise InputError(where, "predicted.h_deploy_min_m", said,
+                             "missing or not a number (the file carries worst_case.hmin)")
+        if abs(blk["h_deploy_min_m"] - said) > 1.0:
+            raise InputError(where, "predicted.h_deploy_min_m", said,
+                             f"the worst-case histories re-flown deploy no lower than {blk['h_deploy_min_m']:.1f} m: "
+                             "edited or forged prediction")
+        out["h_deploy_min_m"] = blk["h_deploy_min_m"]
+    truth = blk["all_pass"]
     if "all_pass" in pred and pred["all_pass"] is not truth:
         raise InputError(where, "predicted.all_pass", pred["all_pass"],
                          f"the re-flown worst case {'meets' if truth else 'violates'} the criteria: edited or forged")

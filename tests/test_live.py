@@ -67,6 +67,15 @@ def _live_counts(log: Path) -> dict:
     return out
 
 
+def _live_counts_subscribed(log: Path) -> dict:
+    """Per topic, what the live node handed over while a client was subscribed to it."""
+    key = "live: handed over while a client was subscribed: "
+    for ln in log.read_text().splitlines():
+        if ln.startswith(key):
+            return {t: int(n) for t, n in (x.rsplit(" ", 1) for x in ln[len(key):].split(", ") if x)}
+    raise AssertionError(f"no '{key}' line in {log}")
+
+
 def _last_decoded(r: BagReader, topic: str, js: dict) -> dict:
     """The bag's last message on a topic, decoded by rosbags from the bag's schema text, as the
     JS client's plain JSON would show it (field names as in the .msg)."""
@@ -107,8 +116,15 @@ def test_fly_live_real_foxglove_client(tmp_path):
     assert r.counts["/nrv/vehicle_state"] == n_states
     # the WebSocket path loses nothing: the client got every message the live node received
     live_counts = _live_counts(tmp_path / "logs" / "live.log")
+    while_sub = _live_counts_subscribed(tmp_path / "logs" / "live.log")
     for t in CONTRACT:
-        assert js["counts"][t] >= live_counts[t] if t in LATCHED else js["counts"][t] == live_counts[t], (t, js["counts"][t], live_counts[t])
+        # streams: subscribed before the flight, every message; latched topics: every message
+        # handed over while the client was subscribed, plus the re-sent last `depth` of those
+        # before (a latched status published twice before the client subscribed arrives once)
+        if t in LATCHED:
+            assert js["counts"][t] >= while_sub[t], (t, js["counts"][t], while_sub[t], live_counts[t])
+        else:
+            assert js["counts"][t] == live_counts[t], (t, js["counts"][t], live_counts[t])
     # the events (published during the flight) all arrive; latched topics: the last message is the bag's
     # (latched: a message already published when the client subscribed is sent again to it, so the
     # client may count one more than the bag; every recorded event must arrive)

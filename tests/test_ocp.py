@@ -173,3 +173,46 @@ def test_search_does_not_beat_the_optimiser(m, r_min, r_max):
         assert cert.worst["min"].q_psf <= per["min"]["q_psf"] + 1e-9
     # and beyond the paper structure and bang-bang by the known margins (docs/design.md)
     assert cert.worst["min"].q_psf < 645.0 < 659.0 and cert.worst["max"].q_psf > 2585.0
+
+
+@pytest.fixture(scope="module")
+def r_hmin(m):
+    return ocp.solve_inner_ocp(m, DECOMP, "hmin", starts=("riding",))
+
+
+def test_lowest_deployment_ocp(m, r_hmin, r_min, r_max):
+    """sense "hmin": the lowest deployment altitude over the admissible histories. The exact-event
+    re-flight deploys where the OCP says (within 1 ft); it is lower than every bound pair's
+    deployment and than both q-extremal optima's; it rides the g-switch threshold before arming
+    (the most drag the switch allows, so the vehicle is slow and low when it arms)."""
+    r = r_hmin
+    assert r.kkt["success"] and r.kkt["inf_pr"] < 1e-8, r.kkt
+    assert abs(r.refly["gap_ft"]) < 1.0, r.refly
+    assert abs(r.refly["dt_arm_s"]) < 1e-3 and r.refly["t_arm_s"] > r.t_arm_s - 1e-3, r.refly
+    fl = fly(m, BoundSelect(["min", "min", "max", "max"], ["min", "max", "min", "max"]), n=4, rtol=1e-9,
+             **{k: getattr(DECOMP, k) for k in ("gamma0_deg", "t_sep_s", "t_cd_s", "threshold_g")})
+    h_bounds = u.m_to_ft(fl.ev_state["chute_deploy"]["altitude_m"])
+    assert r.refly["h_ft"] < h_bounds.min() - 100.0, (r.refly["h_ft"], h_bounds)
+    assert r.refly["h_ft"] < u.m_to_ft(min(r_min.refly["h_deploy_m"], r_max.refly["h_deploy_m"]))
+    arc = sum(b - a for a, b in r.constrained_arc_s)
+    assert arc > 0.5 and all(b <= r.t_arm_s + 1e-6 for _, b in r.constrained_arc_s), r.constrained_arc_s
+    # the envelope sensitivity dh*/dt_sep against a finite difference of re-solved optima
+    dt = 0.02
+    hp = ocp.solve_inner_ocp(m, dataclasses.replace(DECOMP, t_sep_s=DECOMP.t_sep_s + dt), "hmin", warm=r, refly=False)
+    hm = ocp.solve_inner_ocp(m, dataclasses.replace(DECOMP, t_sep_s=DECOMP.t_sep_s - dt), "hmin", warm=r, refly=False)
+    fd = (hp.h_ft - hm.h_ft) / (2 * dt)
+    assert r.sensitivity["dh_dt_sep_ft_per_s"] == pytest.approx(fd, rel=0.02), (r.sensitivity, fd)
+
+
+def test_search_does_not_undercut_the_lowest_deployment(m, r_hmin):
+    """The independent search (small size), sense hmin, does not deploy lower than the OCP by more
+    than certified.FAIL_FT; the certification keeps the lower of the two."""
+    from nrv_design import certified as C
+    from nrv_design.search import build, search_worst_case
+    sr = search_worst_case(m, DECOMP, sense="hmin", size=240, seed=3, seeds_histories=[r_hmin.history()])
+    cands = {"ocp": {"hmin": [(r_hmin.history(), {}, {})]}, "search": {"hmin": [(build([sr.best("hmin")]), {}, {})]},
+             "boundary": C.boundary_candidates()}
+    cert = C.certify_at(m, DECOMP, cands)
+    assert not cert.optimiser_beaten["hmin"], cert.margin_pct
+    assert cert.worst["hmin"].altitude_m <= u.ft_to_m(min(per["hmin"]["altitude_ft"] for per in cert.by_method.values())) + 1e-6
+    assert cert.by_method["boundary"]["hmin"]["altitude_ft"] > cert.by_method["ocp"]["hmin"]["altitude_ft"] + 100.0

@@ -142,3 +142,48 @@ def test_refly_mixes_rules_that_see_the_flight_with_plain_histories(m):
     alone = [worstcase.refly(m, PAPER, [h])[0] for h in hs]
     for b, a in zip(both, alone):
         assert b["q_pa"] == pytest.approx(a["q_pa"], rel=1e-9)
+
+
+# ----------------------------------------------------------------------------- the lowest deployment
+@pytest.fixture(scope="module")
+def doc_low(m):
+    """A design whose q-extremal histories deploy above 1500 ft while C_A min throughout deploys
+    far lower (t_sep 3.516 s: the last session's certified design): the altitude criterion is
+    judged on the lowest of the three."""
+    from nrv_design.core import Design
+    d = Design(-27.805, 3.516, 7.572, 35.0)
+    wmax = worstcase.record(m, d, "max", BoundSelect("max", "min"), source="boundary")
+    wmin = worstcase.record(m, d, "min", BoundSelect("min", "max"), source="boundary")
+    wlow = worstcase.record(m, d, "hmin", BoundSelect("min", "min"), source="boundary")
+    pred = worstcase.predicted_block(m, wmax, wmin, 2000.0, "boundary", wlow)
+    return {"schema": designfile.SCHEMA, "timer": {"threshold_g": 35.0, "t_sep_s": d.t_sep_s, "t_cd_s": d.t_cd_s},
+            "gamma0_deg": d.gamma0_deg, "predicted": pred,
+            "worst_case": {"max": wmax.to_dict(), "min": wmin.to_dict(), "hmin": wlow.to_dict()},
+            "G": 1.0, "provenance": {"data_hash": m.data_hash(), "hashes": m.hashes()}}
+
+
+def test_lowest_deployment_decides_the_altitude_criterion(m, doc_low):
+    p = doc_low["predicted"]
+    assert u.m_to_ft(doc_low["worst_case"]["max"]["altitude_m"]) > 1500.0
+    assert u.m_to_ft(doc_low["worst_case"]["min"]["altitude_m"]) > 1500.0
+    assert p["h_deploy_min_ft"] == pytest.approx(558.5, abs=1.0)     # C_A min throughout (README table)
+    assert p["h_deploy_min_source"] == "boundary"
+    assert p["all_pass"] is False
+    r = worstcase.verify_design(m, doc_low, "d.json")
+    assert r["h_deploy_min_m"] == pytest.approx(p["h_deploy_min_m"], abs=1e-6) and r["all_pass"] is False
+
+
+@pytest.mark.parametrize("where,field,value,match", [
+    ("predicted", "h_deploy_min_m", 500.0, "predicted.h_deploy_min_m"),
+    ("hmin", "altitude_m", 500.0, "worst_case.hmin.altitude_m"),
+])
+def test_edited_lowest_deployment_refused(m, doc_low, where, field, value, match):
+    d = copy.deepcopy(doc_low)
+    (d["predicted"] if where == "predicted" else d["worst_case"]["hmin"])[field] += value
+    with pytest.raises(InputError, match=match) as e:
+        worstcase.verify_design(m, d, "d.json")
+    assert "\n" not in str(e.value)
+    d = copy.deepcopy(doc_low)
+    del d["predicted"]["h_deploy_min_m"]
+    with pytest.raises(InputError, match="predicted.h_deploy_min_m"):
+        worstcase.verify_design(m, d, "d.json")

@@ -95,7 +95,7 @@ def predicted_pass(mission, pred: dict):
         ok &= float(pred["q_min_pa"]) >= c.q_deploy_min_pa
     if pred.get("q_max_pa") is not None:
         ok &= float(pred["q_max_pa"]) <= c.q_deploy_max_pa
-    for k in ("h_deploy_q_max_m", "h_deploy_q_min_m"):
+    for k in ("h_deploy_q_max_m", "h_deploy_q_min_m", "h_deploy_min_m"):
         if pred.get(k) is not None:
             ok &= float(pred[k]) - c.ground_altitude_m >= c.deploy_altitude_min_m
     return bool(ok)

@@ -24,24 +24,25 @@ def main(argv=None) -> int:
     ap.add_argument("--t-sep-s", type=float, default=2.5)
     ap.add_argument("--t-cd-s", type=float, default=8.14)
     ap.add_argument("--threshold-g", type=float, default=35.0)
-    ap.add_argument("--sense", choices=("max", "min", "both"), default="both")
+    ap.add_argument("--sense", choices=("max", "min", "hmin", "both", "all"), default="both",
+                    help="max / min of q at deployment, hmin: the lowest deployment altitude; both: max and min (default); all: the three")
     add_uncertainty_options(ap)
     ap.add_argument("--smooth-compare", action="store_true", help="also solve on smooth B-spline tables and re-fly")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--csv-out", default=None, help="directory for ocp_q_max.csv / ocp_q_min.csv (step tables)")
+    ap.add_argument("--csv-out", default=None, help="directory for ocp_q_max.csv / ocp_q_min.csv / ocp_h_min.csv (step tables)")
 
     def run(a):
         m = load_mission(a.mission)
         d = Design(a.gamma0_deg, a.t_sep_s, a.t_cd_s, a.threshold_g)
         unc = {k: v for k, v in uncertainty_from_options(a).items() if v}
-        senses = ("max", "min") if a.sense == "both" else (a.sense,)
+        senses = {"both": ("max", "min"), "all": ("max", "min", "hmin")}.get(a.sense, (a.sense,))
         if a.csv_out and not Path(a.csv_out).is_dir():
             raise InputError(None, "--csv-out", a.csv_out, "not a directory")
-        out = {s: solve_inner_ocp(m, d, s, corners=unc, smooth_compare=a.smooth_compare) for s in senses}
+        out = {s: solve_inner_ocp(m, d, s, corners=unc, smooth_compare=a.smooth_compare and s != "hmin") for s in senses}
         if a.csv_out:
             dd = Path(a.csv_out)
             for s, r in out.items():
-                write_step_csv(dd / f"ocp_q_{s}.csv", r)
+                write_step_csv(dd / ("ocp_h_min.csv" if s == "hmin" else f"ocp_q_{s}.csv"), r)
         if a.json:
             print(json.dumps({"schema": "nrv-ocp-result/1", **{s: r.as_dict() for s, r in out.items()}}, indent=1))
         else:

@@ -220,6 +220,8 @@ def main(argv=None) -> int:
         span = (node.last_wall - node.first_wall) if node.first_wall and node.last_wall else 0.0
         for t, k in node.received.items():
             print(f"live: {t}: {k}", flush=True)
+        print("live: handed over while a client was subscribed: "
+              + ", ".join(f"{t} {k}" for t, k in server.sent_subscribed.items()), flush=True)
         rate = f", {n / span:,.0f} msgs/s while the flight streamed ({span:.2f} s)" if span > 0 else ""
         print(f"live: {n} messages received and served ({len(server.clients_seen)} client(s) seen) in {time.monotonic() - t0:.1f} s{rate}",
               flush=True)

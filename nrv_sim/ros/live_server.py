@@ -130,6 +130,9 @@ class LiveServer:
         self._channels: dict[str, object] = {}
         self._types: dict[str, str] = {}
         self.sent: dict[str, int] = {}
+        #: per topic, the messages handed over while a client was subscribed to it (a client that
+        #: subscribes later gets only the last `depth` of a latched topic, as a DDS late joiner)
+        self.sent_subscribed: dict[str, int] = {}
         self._subs: dict[str, set[int]] = {}
         self._latched: dict[str, collections.deque] = {}
         self.clients_seen: set[int] = set()
@@ -189,6 +192,7 @@ class LiveServer:
             self._channels[topic] = ch
             self._types[topic] = full
             self.sent.setdefault(topic, 0)
+            self.sent_subscribed.setdefault(topic, 0)
             if latched_depth > 0:
                 self._latched[topic] = collections.deque(maxlen=int(latched_depth))
         self._write_status()
@@ -203,8 +207,10 @@ class LiveServer:
         ch.log(data, log_time=int(log_time_ns))
         self.sent[topic] += 1
         keep = self._latched.get(topic)
-        if keep is not None:
-            with self._lock:
+        with self._lock:
+            if self._subs.get(topic):
+                self.sent_subscribed[topic] += 1
+            if keep is not None:
                 keep.append((data, int(log_time_ns)))
 
     def broadcast_time(self, ns: int) -> None:
