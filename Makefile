@@ -19,6 +19,7 @@ VENV_STAMP := $(VENV)/.stamp
 WS_STAMP   := $(WS)/install/.stamp
 TOOLS_STAMP := $(VENV)/.ros2-tools.stamp
 KERNEL_STAMP := $(VENV)/.kernel-cache.stamp
+OCP_STAMP := $(VENV)/.ocp-nlp.stamp
 
 # The real ROS 2 Jazzy command-line tools (ros2 pkg/run/topic/service/param/launch, launch,
 # launch_ros, launch_testing) as wheels, where CI has them: $NRV_ROS2_TOOLS if set, else
@@ -98,17 +99,24 @@ $(KERNEL_STAMP): $(WS_STAMP) nrv_sim/kernel.py nrv_sim/kernel_rules.py
 	@$(IN_ENV) python -m nrv_sim.kernel_warm
 	@touch $@
 
-setup: $(WS_STAMP) $(TOOLS_STAMP) $(KERNEL_STAMP)  ## venv + colcon build (+ ros2-tools) + kernel cache, when needed
+# The optimal-control NLP as a compiled library (nrv_design/ocp_build.py: CasADi's generated C,
+# gcc -O1, ~1.5-3 min once; nrv_design/__pycache__/ocp): again when the model or the data change.
+# Without a C compiler it says so and the solves stay on CasADi's virtual machine.
+$(OCP_STAMP): $(WS_STAMP) nrv_design/ocp.py nrv_design/ocp_model.py nrv_design/ocp_build.py $(wildcard nrv_sim/data/*.yaml nrv_sim/data/*.csv)
+	@$(IN_ENV) python -m nrv_design.ocp_build
+	@touch $@
+
+setup: $(WS_STAMP) $(TOOLS_STAMP) $(KERNEL_STAMP) $(OCP_STAMP)  ## venv + colcon build (+ ros2-tools) + kernel cache + OCP library, when needed
 	@echo "setup: up to date ($(VENV), $(WS)/install)"
 
 # --- jobs -----------------------------------------------------------------------------------
 run: $(WS_STAMP) $(TOOLS_STAMP) $(KERNEL_STAMP)
 	@$(IN_ENV) nrv fly $(ARGS)
 
-test: $(WS_STAMP) $(TOOLS_STAMP) $(KERNEL_STAMP)
+test: $(WS_STAMP) $(TOOLS_STAMP) $(KERNEL_STAMP) $(OCP_STAMP)
 	@$(IN_ENV) python -m pytest tests -q $(ARGS)
 
-bench: $(WS_STAMP) $(KERNEL_STAMP)
+bench: $(WS_STAMP) $(KERNEL_STAMP) $(OCP_STAMP)
 	@$(IN_ENV) shopt -s nullglob; files=(bench/*.py); \
 	  if [ $${#files[@]} -eq 0 ]; then echo "bench: no bench/*.py yet"; exit 0; fi; \
 	  failed=(); for f in "$${files[@]}"; do \
@@ -116,7 +124,7 @@ bench: $(WS_STAMP) $(KERNEL_STAMP)
 	  done; \
 	  if [ $${#failed[@]} -gt 0 ]; then echo "bench: FAILED: $${failed[*]}"; exit 1; fi
 
-design: $(WS_STAMP) $(KERNEL_STAMP)
+design: $(WS_STAMP) $(KERNEL_STAMP) $(OCP_STAMP)
 	@$(IN_ENV) python -m nrv_design.optimize $(ARGS)
 
 # --- cleaning -------------------------------------------------------------------------------

@@ -32,6 +32,21 @@ def main():
         print(f"warm {s} at {d1}: q = {r.q_psf:.3f} psf, {r.kkt['iterations']} iterations; "
               + ", ".join(f"{k} {v:.2f} s" for k, v in r.solve_s.items()))
     print(f"warm, both senses (no re-fly): {t_warm:.2f} s wall")
+    # one certified inner solve as nrv_design.optimize does it: the three optimal-control problems
+    # (q_max, q_min, lowest deployment) from the riding start, then the independent search at its
+    # default size seeded with them
+    from nrv_design.search import DEFAULT_SIZE, search_worst_case
+    t0 = time.perf_counter()
+    r3 = {s: ocp.solve_inner_ocp(m, d0, s, starts=("riding",), refly=False) for s in ("max", "min", "hmin")}
+    t_ocp = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sr = search_worst_case(m, d0, sense="all", seeds_histories=[r.history() for r in r3.values()])
+    t_search = time.perf_counter() - t0
+    lib = ocp._nlp(m, ocp.OcpOptions(), "linear").library
+    print(f"certified inner solve: OCP q_max {r3['max'].q_psf:.2f} / q_min {r3['min'].q_psf:.2f} psf / lowest "
+          f"deployment {r3['hmin'].h_ft:.1f} ft in {t_ocp:.2f} s + search (size {DEFAULT_SIZE}: {sr.q_max_psf:.2f} / "
+          f"{sr.q_min_psf:.2f} psf / {sr.h_min_ft:.1f} ft) {t_search:.2f} s = {t_ocp + t_search:.2f} s wall "
+          f"(goal 5 s; NLP {'compiled: ' + lib if lib else 'on the CasADi virtual machine'})")
 
 
 if __name__ == "__main__":

@@ -141,7 +141,7 @@ class _Nlp:
     is a parameter). Parameters p = (gamma0_rad, t_sep_s, t_cd_s, threshold_g, q weight, h weight):
     objective = q weight * q_deploy / Q_REF_PA + h weight * h_deploy / H_REF_M (:func:`_pvec`)."""
 
-    def __init__(self, mission, opt: OcpOptions, interp: str):
+    def __init__(self, mission, opt: OcpOptions, interp: str, compiled: bool = True):
         t0 = time.perf_counter()
         self.mission, self.opt, self.interp = mission, opt, interp
         M = Model(mission, interp)
@@ -220,6 +220,18 @@ class _Nlp:
         self.base = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": o.tol,
                      "ipopt.max_iter": o.max_iter, "ipopt.sb": "yes", "ipopt.acceptable_tol": 1e-7}
         self.solver = ca.nlpsol("ocp", "ipopt", self.nlp, self.base)
+        #: the NLP functions as compiled machine code (nrv_design.ocp_build), when built
+        self.library = None
+        if compiled:
+            from . import ocp_build
+            if ocp_build.enabled():
+                lib = ocp_build.library_path(ocp_build.nlp_key(mission, opt.key(), interp))
+                if lib.is_file():
+                    self.library = str(lib)
+                    self.solver = ca.nlpsol("ocp", "ipopt", self.library, self.base)
+                elif interp == "linear":
+                    ocp_build.note_once(f"the OCP NLP is not compiled ({lib.name} missing: `python -m nrv_design.ocp_build` "
+                                        "or `make setup` builds it); solving on CasADi's virtual machine, 3-4x slower")
         self._warm = None
         self.f_dt = ca.Function("dts", [w, p], [ca.vertcat(*dts)])
         self.f_ax = {c: M.f_aux[c] for c in ("full", "nose")}
@@ -230,7 +242,7 @@ class _Nlp:
     @property
     def solver_warm(self):
         if self._warm is None:
-            self._warm = ca.nlpsol("ocp_w", "ipopt", self.nlp, {**self.base, "ipopt.warm_start_init_point": "yes",
+            self._warm = ca.nlpsol("ocp_w", "ipopt", self.library or self.nlp, {**self.base, "ipopt.warm_start_init_point": "yes",
                                                                 "ipopt.warm_start_bound_push": 1e-9,
                                                                 "ipopt.warm_start_bound_frac": 1e-9,
                                                                 "ipopt.warm_start_slack_bound_push": 1e-9,

@@ -216,3 +216,30 @@ def test_search_does_not_undercut_the_lowest_deployment(m, r_hmin):
     assert not cert.optimiser_beaten["hmin"], cert.margin_pct
     assert cert.worst["hmin"].altitude_m <= u.ft_to_m(min(per["hmin"]["altitude_ft"] for per in cert.by_method.values())) + 1e-6
     assert cert.by_method["boundary"]["hmin"]["altitude_ft"] > cert.by_method["ocp"]["hmin"]["altitude_ft"] + 100.0
+
+
+def test_compiled_nlp_is_the_same_nlp(m, r_max, tmp_path):
+    """The NLP compiled to machine code (nrv_design.ocp_build, built by make) gives the same
+    optimum, to the last bit, as CasADi's virtual machine on the same graph; without the library
+    (an empty cache directory) a solve says so once on stderr and still solves."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from nrv_design import ocp_build
+    nl = ocp._nlp(m, ocp.OcpOptions(), "linear")
+    if ocp_build.compiler() is not None:
+        assert nl.library is not None, "make setup builds the OCP library where a C compiler exists"
+    d = DECOMP
+    code = ("import json, sys; from nrv_design import ocp; from nrv_design.core import Design; "
+            "from nrv_sim.config import load_mission; m = load_mission(); "
+            f"r = ocp.solve_inner_ocp(m, Design({d.gamma0_deg!r}, {d.t_sep_s!r}, {d.t_cd_s!r}, {d.threshold_g!r}), "
+            "'max', starts=('paper', 'bangbang'), refly=False); "
+            "print(json.dumps({'q': r.q_psf, 'lib': ocp._nlp(m, ocp.OcpOptions(), 'linear').library}))")
+    env = {**os.environ, "NRV_OCP_CACHE": str(tmp_path / "empty")}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    assert p.returncode == 0, p.stderr
+    got = json.loads(p.stdout.strip().splitlines()[-1])
+    assert got["lib"] is None
+    assert p.stderr.count("the OCP NLP is not compiled") == 1, p.stderr
+    assert got["q"] == r_max.q_psf          # bit for bit: the same expression graph

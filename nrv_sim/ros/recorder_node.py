@@ -385,6 +385,10 @@ def run(args) -> int:
         complete = rec.complete()
         rec.hb.goodbye()
         rec.stopping = True
+        # from here an exception in the spin thread is the shutdown's doing (seen: rclpy's
+        # executor meeting the destroyed context, "'NoneType' object has no attribute 'handle'"),
+        # not a recording error
+        stop.set()
         try:
             executor.shutdown(timeout_sec=1.0)
         except Exception:  # noqa: BLE001
