@@ -187,3 +187,20 @@ def test_edited_lowest_deployment_refused(m, doc_low, where, field, value, match
     del d["predicted"]["h_deploy_min_m"]
     with pytest.raises(InputError, match="predicted.h_deploy_min_m"):
         worstcase.verify_design(m, d, "d.json")
+
+
+def test_worst_case_figure(m, doc_low, tmp_path, capsys):
+    """python -m nrv_design.tools.worst_figures: re-flies the file's three histories and draws them;
+    a missing design file is one line, exit 2."""
+    from nrv_design.tools import worst_figures as W
+    p = designfile.write_design(doc_low, tmp_path / "d.json")
+    png = tmp_path / "w.png"
+    assert W.main(["--design", str(p), "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    out = capsys.readouterr().out
+    assert "lowest deployment" in out and "h 558" in out
+    assert W.main(["--design", str(tmp_path / "nope.json"), "--out", str(png)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nope.json" in err[0]
+    tr = {"t_s": np.array([0.0, 1.0, 2.0, 3.0, 4.0]), "ax_g": np.array([30.0, 34.995, 34.999, 34.999, 40.0])}
+    assert W.riding_arcs(tr, 3.5, 35.0) == [(1.0, 4.0)]
