@@ -243,3 +243,22 @@ def test_compiled_nlp_is_the_same_nlp(m, r_max, tmp_path):
     assert got["lib"] is None
     assert p.stderr.count("the OCP NLP is not compiled") == 1, p.stderr
     assert got["q"] == r_max.q_psf          # bit for bit: the same expression graph
+
+
+@pytest.mark.parametrize("design", [Design(-27.55, 2.5, 8.14, 35.0), Design(-25.828, 3.321, 7.890, 35.0)],
+                         ids=["paper_point", "certified_design"])
+def test_search_does_not_beat_the_optimiser_at_the_projects_designs(m, design):
+    """At the paper's point and at the certified design (README): the three optimal-control
+    problems from the optimiser's default start, and the independent search (small size; full
+    size in bench/bench_certify.py) seeded with them; the search beats none of them beyond the
+    tolerance (0.1 % in q, 5 ft in the lowest deployment)."""
+    from nrv_design import certified as C
+    from nrv_design.search import build, search_worst_case
+    r = {s: ocp.solve_inner_ocp(m, design, s, starts=("riding",), refly=False) for s in ("max", "min", "hmin")}
+    sr = search_worst_case(m, design, sense="all", size=240, seed=5, seeds_histories=[x.history() for x in r.values()])
+    cands = {"ocp": {s: [(x.history(), {}, {})] for s, x in r.items()},
+             "search": {s: [(build([sr.best(s)]), {}, {})] for s in ("max", "min", "hmin")},
+             "boundary": C.boundary_candidates()}
+    cert = C.certify_at(m, design, cands)
+    assert set(cert.optimiser_beaten) == {"max", "min", "hmin"}
+    assert not any(cert.optimiser_beaten.values()), cert.margin_pct
