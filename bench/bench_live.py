@@ -26,23 +26,36 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
-from live_tools import finish_js_client, free_port, node_missing, start_js_client  # noqa: E402
+from live_tools import finish_js_client, free_port, never_reading_client, node_missing, start_js_client  # noqa: E402
 
 
-def fly(tmp: Path, env: dict, live: bool) -> dict:
+def fly(tmp: Path, env: dict, live: bool, never_reading: bool = False) -> dict:
+    """One flight; live: with the live server and one client (the decoding Node.js client, or
+    with ``never_reading`` a client that subscribes to every channel and then never reads)."""
     port = free_port()
     extra = ["--live", "--live-port", str(port), "--live-wait-client", "60"] if live else []
-    client = start_js_client(f"ws://127.0.0.1:{port}", tmp / "client.json") if live else None
+    client = start_js_client(f"ws://127.0.0.1:{port}", tmp / "client.json") if live and not never_reading else None
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "nrv.cli", "fly", "--json", "--state-rate-hz", "100",
-                        "--bag", str(tmp / "bag"), "--log-dir", str(tmp / "logs"), *extra],
-                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    p = subprocess.Popen([sys.executable, "-m", "nrv.cli", "fly", "--json", "--state-rate-hz", "100",
+                          "--bag", str(tmp / "bag"), "--log-dir", str(tmp / "logs"), *extra],
+                         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sock = None
+    if live and never_reading:
+        from nrv_ros.topics import TOPICS
+        sock = never_reading_client(port, want_topics=len(TOPICS))
+    o, e = p.communicate(timeout=600)
+    r = subprocess.CompletedProcess(p.args, p.returncode, o, e)
+    if sock is not None:
+        sock.close()
     wall = time.perf_counter() - t0
     if r.returncode != 0:
         raise SystemExit(f"nrv fly failed ({r.returncode}):\n{r.stderr[-2000:]}")
     s = json.loads(r.stdout)
-    out = {"flight_wall_s": s["ros"]["flight_wall_s"], "nrv_fly_wall_s": wall, "states": s["ros"]["states_published"]}
-    if live:
+    out = {"flight_wall_s": s["ros"]["flight_wall_s"], "nrv_fly_wall_s": wall, "states": s["ros"]["states_published"],
+           "events": [(ev["name"], ev["t_s"]) for ev in s["events"]]}
+    if live and never_reading:
+        out.update(messages=0, msgs_per_s=0.0, states_received=out["states"])
+    elif live:
         js = finish_js_client(client, tmp / "client.json")
         out.update(messages=js["messages"], msgs_per_s=js["messagesPerS"] or 0.0,
                    states_received=js["counts"].get("/nrv/vehicle_state", 0))
@@ -53,6 +66,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--never-reading", action="store_true",
+                    help="the client subscribes to every channel and never reads (issue 15: events unchanged, "
+                         "wall time within 10 %%)")
     a = ap.parse_args()
     why = node_missing()
     if why:
@@ -68,10 +84,12 @@ def main():
             for live in (False, True) if i % 2 == 0 else (True, False):
                 tmp = Path(d) / f"{i}_{'live' if live else 'base'}"
                 tmp.mkdir()
-                pair["live" if live else "base"] = fly(tmp, env, live)
+                pair["live" if live else "base"] = fly(tmp, env, live, a.never_reading)
             pair["load"] = os.getloadavg()[0]
             rows.append(pair)
             b, lv = pair["base"], pair["live"]
+            if a.never_reading:
+                print(f"pair {i + 1}: events {'identical' if b['events'] == lv['events'] else 'DIFFER'} with a never-reading client")
             print(f"pair {i + 1}: flight {b['flight_wall_s']:.2f} s -> {lv['flight_wall_s']:.2f} s with --live "
                   f"({100 * (lv['flight_wall_s'] / b['flight_wall_s'] - 1):+.1f} %); nrv fly {b['nrv_fly_wall_s']:.2f} s"
                   f" -> {lv['nrv_fly_wall_s']:.2f} s; client {lv['messages']} msgs, {lv['msgs_per_s']:.0f} msgs/s; "
@@ -92,7 +110,7 @@ def main():
           f"{res['nrv_fly_wall_s_base']:.2f} -> {res['nrv_fly_wall_s_live']:.2f} s ({res['nrv_fly_overhead_pct']:+.1f} %); "
           f"served {res['msgs_per_s_served']:.0f} msgs/s to one client ({res['messages_served']:.0f} messages), "
           f"states lost {res['states_lost']:.0f}; load average {res['load_average']:.1f} on {res['cores']} cores "
-          f"(goal: < 10 %)")
+          f"(goal: < 10 %)" + ("; the client never read" if a.never_reading else ""))
     return 0
 
 
