@@ -10,8 +10,9 @@ and gives the same iterates (the code is the same expression graph).
 One library per NLP: the cache key hashes the mission data (the tables are constants of the
 graph), the entry state, the grid options, the interpolation, the model source files and the
 CasADi version, so a changed table or model can never load a stale library. Cache directory:
-``$NRV_OCP_CACHE`` or ``nrv_design/__pycache__/ocp`` beside this file. Written atomically (a
-temporary file renamed), so a killed build leaves nothing a solver would load.
+``$NRV_OCP_CACHE`` or ``nrv_design/__pycache__/ocp`` beside this file. Written atomically
+(``nrv_sim.outputs``: a temporary file committed by rename), so a killed build leaves nothing a
+solver would load.
 
 Without a compiler, or when the build fails, the solver stays on CasADi's virtual machine (the
 same answers, slower) and this says so once. ``NRV_OCP_COMPILED=0`` disables loading.
@@ -43,7 +44,7 @@ def nlp_key(mission, opt_key, interp: str) -> str:
     for part in (mission.data_hash(), repr(mission.initial), repr(opt_key), interp, ca.__version__, " ".join(CFLAGS)):
         h.update(str(part).encode())
         h.update(b"\0")
-    for f in ("ocp.py", "ocp_model.py", "ocp_build.py"):
+    for f in ("ocp.py", "ocp_model.py"):      # the graph's sources (CFLAGS above: the build's)
         h.update((HERE / f).read_bytes())
     return h.hexdigest()[:20]
 
@@ -84,13 +85,18 @@ def build(solver, key: str) -> Path:
             solver.generate_dependencies("ocp_nlp.c")
         finally:
             os.chdir(old)
-        part = out.parent / f".{out.name}.{os.getpid()}.part"
-        r = subprocess.run([cc, *CFLAGS, str(Path(tmp) / "ocp_nlp.c"), "-o", str(part), "-lm"],
-                           capture_output=True, text=True)
-        if r.returncode != 0:
-            part.unlink(missing_ok=True)
-            raise RuntimeError(f"{cc} failed: {(r.stderr or r.stdout).strip().splitlines()[-1:]}")
-        os.replace(part, out)
+        from nrv_sim.errors import InputError
+        from nrv_sim.outputs import write_with
+
+        def compile_to(part):
+            r = subprocess.run([cc, *CFLAGS, str(Path(tmp) / "ocp_nlp.c"), "-o", str(part), "-lm"],
+                               capture_output=True, text=True)
+            if r.returncode != 0:
+                raise RuntimeError(f"{cc} failed: {(r.stderr or r.stdout).strip().splitlines()[-1:]}")
+        try:
+            write_with(out, compile_to, "OCP NLP library")     # nrv_sim.outputs: atomically
+        except InputError as e:
+            raise RuntimeError(str(e)) from None
     return out
 
 
