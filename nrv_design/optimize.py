@@ -71,8 +71,8 @@ def build_parser():
     g.add_argument("--h-min-ft", type=float, default=1500.0, help="minimum deployment altitude [ft] (default 1500)")
     g.add_argument("--hmin-margin-ft", type=float, default=10.0,
                    help="--method certified: the optimal-control lowest deployment over all admissible histories must "
-                        "clear --h-min-ft by this much (default 10 ft: the independent search finds up to ~4 ft lower, "
-                        "the OCP's discretisation gap), so the certified value stays above the floor")
+                        "clear --h-min-ft by this much (default 10 ft: the independent search found up to 4.5 ft lower, "
+                        "its cause not established), so the certified value stays above the floor")
     g.add_argument("--outer-maxiter", type=int, default=40, help="SLSQP iterations (default 40)")
     g.add_argument("--multistart", action="store_true",
                    help="also start the outer SLSQP at gamma0 = -25 deg (t_sep 4.8, t_cd 6.5 s) and -29.5 deg "

@@ -41,8 +41,8 @@ class OuterOptions:
     t_cd_bounds_s: tuple = (0.5, 30.0)
     h_min_ft: float = 1500.0
     #: certified design: the optimal-control lowest deployment must clear h_min_ft by this much,
-    #: so that the certified value (the search may find a few ft lower: the OCP's discretisation
-    #: gap on the riding arc, 4.3 ft seen) stays above the floor
+    #: so that the certified value (the search may find a few ft lower than the OCP: 4.5 ft
+    #: seen, cause not established) stays above the floor
     hmin_margin_ft: float = 0.0
     threshold_g: float = 35.0
     rtol: float = 1e-7
