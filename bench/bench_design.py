@@ -66,14 +66,16 @@ def main():
     t_all = time.perf_counter()
     m = load_mission()
     t = time.perf_counter()
-    optimize.run(optimize.build_parser().parse_args(["--out", "/tmp/nrv_bench_design.json"]),
+    design_file = "/tmp/nrv_bench_design.json"
+    optimize.run(optimize.build_parser().parse_args(["--out", design_file]),
                  optimize.Progress(enabled=False))
     wall = time.perf_counter() - t
     print(f"default run: {wall:.2f} s wall, {Stats.trajectories} trajectories in {Stats.batches} batches")
     for k, v in Stats.phases.items():
         print(f"  {k:18s} {v:6.2f} s")
     import json
-    doc = json.load(open("/tmp/nrv_bench_design.json"))
+    with open(design_file) as f:
+        doc = json.load(f)
     pr, dd = doc["predicted"], doc["timer"]
     print(f"  design gamma0 {doc['gamma0_deg']:.3f} deg, t_sep {dd['t_sep_s']:.3f} s, t_cd {dd['t_cd_s']:.3f} s; certified "
           f"q {pr['q_min_psf']:.1f}..{pr['q_max_psf']:.1f} psf, lowest deployment {pr.get('h_deploy_min_ft', float('nan')):.1f} ft "

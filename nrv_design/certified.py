@@ -26,12 +26,11 @@ from nrv_sim import units as u
 from nrv_sim.history import BoundSelect
 
 from . import worstcase
-from .core import Design
+from .core import SENSES, Design
 
 FAIL_PCT = 0.1
 FAIL_FT = 5.0
 BOUNDARY = {"max": ("max", "min"), "min": ("min", "max")}
-SENSES = ("max", "min", "hmin")
 
 
 @dataclass
@@ -155,8 +154,8 @@ def certification_candidates(m, design: Design, have: dict, args, progress=None)
         out["_ocp_results"] = r
         out["_ocp_s"] = time.perf_counter() - t0
     if "hmin" not in have.get("ocp", {}) and "hmin" not in out.get("ocp", {}):
-        # the lowest deployment altitude, as its own optimal-control problem (warm from the q_max
-        # optimum when there is one at this design: the same riding arc, the least drag after)
+        # the lowest deployment altitude, as its own optimal-control problem (cold, from the
+        # method's OCP starts)
         from .ocp import solve_inner_ocp
         if progress:
             progress("certification: optimal-control problem of the lowest deployment altitude")

@@ -14,6 +14,9 @@ from nrv_sim.paper import PAPER_DESIGN
 
 Q_REF_PA = u.psf_to_pa(1000.0)       # objective scale of the inner problems
 Q_D_PSF = 2000.0                     # the paper's desired q at deployment
+#: the worst-case senses of the inner problems: max / min of q at deployment, and the lowest
+#: deployment altitude (the second recovery criterion)
+SENSES = ("max", "min", "hmin")
 
 
 @dataclass

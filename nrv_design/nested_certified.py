@@ -111,8 +111,9 @@ def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> 
             return (gx if qx - qd >= qd - qn else -gn) / SCALE_PSF
         return -((gn if qn - lo_w <= hi_w - qx else -gx)) / SCALE_PSF      # margin (maximised)
 
+    z0 = np.array([start.gamma0_deg, start.t_sep_s, start.t_cd_s], float)
     cons = []
-    senses = tuple(ev(np.array([start.gamma0_deg, start.t_sep_s, start.t_cd_s], float)))
+    senses = tuple(ev(z0))
     # with the lowest deployment over ALL admissible histories (hmin) constrained, the q-extremal
     # histories' altitudes are above it by definition: their constraints are implied, and their
     # z-derivatives (central differences of a fixed history in time) are not trustworthy where a
@@ -125,7 +126,6 @@ def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> 
         cons.append({"type": "ineq", "fun": lambda z, s=s: z[1] - ev(z)[s].delay_s,
                      "jac": lambda z, s=s: np.array([0.0, 1.0, 0.0])})
     bounds = [opt.gamma0_bounds_deg, opt.t_sep_bounds_s, opt.t_cd_bounds_s]
-    z0 = np.array([start.gamma0_deg, start.t_sep_s, start.t_cd_s], float)
     key = lambda t: objective_value(opt, t["q_max_psf"], t["q_min_psf"])  # noqa: E731
     pick = max if opt.objective == "margin" else min
 

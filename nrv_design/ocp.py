@@ -59,11 +59,10 @@ from nrv_sim.errors import InputError
 from nrv_sim.outputs import write_text
 from nrv_sim.history import BoundSelect, History, PhaseFraction, PiecewiseFraction, Sin2Poly
 
-from .core import Design, Q_REF_PA, fly
+from .core import SENSES, Design, Q_REF_PA, fly
 from .ocp_model import Model
 
 ADV_KEYS = ("density", "mass", "v0", "gamma0", "clock_ppm", "threshold_g")
-SENSES = ("max", "min", "hmin")     # max / min of q at deployment; min of the deployment altitude
 H_REF_M = 1000.0                    # objective scale of the altitude sense
 X_SCALE = np.array([1e4, 1e3, 1.0])
 PHASE_NAMES = ("phase1_before_arming", "phase2_armed_to_separation", "phase3_separation_to_deployment")
@@ -219,7 +218,6 @@ class _Nlp:
         self.nlp = {"x": w, "p": p, "f": f, "g": G}
         self.base = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": o.tol,
                      "ipopt.max_iter": o.max_iter, "ipopt.sb": "yes", "ipopt.acceptable_tol": 1e-7}
-        self.solver = ca.nlpsol("ocp", "ipopt", self.nlp, self.base)
         #: the NLP functions as compiled machine code (nrv_design.ocp_build), when built
         self.library = None
         if compiled:
@@ -228,10 +226,10 @@ class _Nlp:
                 lib = ocp_build.library_path(ocp_build.nlp_key(mission, opt.key(), interp))
                 if lib.is_file():
                     self.library = str(lib)
-                    self.solver = ca.nlpsol("ocp", "ipopt", self.library, self.base)
                 elif interp == "linear":
                     ocp_build.note_once(f"the OCP NLP is not compiled ({lib.name} missing: `python -m nrv_design.ocp_build` "
                                         "or `make setup` builds it); solving on CasADi's virtual machine, 3-4x slower")
+        self.solver = ca.nlpsol("ocp", "ipopt", self.library or self.nlp, self.base)
         self._warm = None
         self.f_dt = ca.Function("dts", [w, p], [ca.vertcat(*dts)])
         self.f_ax = {c: M.f_aux[c] for c in ("full", "nose")}
@@ -321,16 +319,17 @@ def _design(design) -> Design:
     return Design(*design)
 
 
+#: the riding start's band fractions (after arming, late, after separation) per sense; hmin:
+#: ride the threshold, then the least drag to deployment
+_RIDING_FRACTIONS = {"max": (1.0, 0.0, 0.0), "min": (0.0, 1.0, 1.0), "hmin": (0.0, 0.0, 0.0)}
+
+
 def _riding(m, d: Design, sense):
     from .ocp_starts import fly_riding
-    if sense == "hmin":      # ride the threshold, then the least drag to deployment
-        return fly_riding(m, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
-                          hold_s=1.8, f_after_arm=0.0, f_late=0.0, f_after_sep=0.0, record=True, max_step_s=0.05,
-                          rtol=1e-8)
-    fl = fly_riding(m, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
-                    hold_s=1.8, f_after_arm=0.0 if sense == "min" else 1.0, f_late=1.0 if sense == "min" else 0.0,
-                    f_after_sep=1.0 if sense == "min" else 0.0, record=True, max_step_s=0.05, rtol=1e-8)
-    return fl
+    f_arm, f_late, f_sep = _RIDING_FRACTIONS[sense]
+    return fly_riding(m, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
+                      hold_s=1.8, f_after_arm=f_arm, f_late=f_late, f_after_sep=f_sep, record=True, max_step_s=0.05,
+                      rtol=1e-8)
 
 
 def _start_histories(m, d: Design, sense, names, seed=0):

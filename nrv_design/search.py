@@ -55,7 +55,7 @@ from nrv_sim.flight import code_version, make_timer
 from nrv_sim.history import (BoundSelect, LaneBlocks, PhaseFraction, PiecewiseFraction, RIDE_MARGIN_G, Sin2Poly,
                              History)
 
-from .core import Design, Stats
+from .core import SENSES, Design, Stats
 from .history_ext import BangBang
 
 SCHEMA = "nrv-certify/1"
@@ -410,9 +410,6 @@ def summarise(pb: Problem, cands: list, order0: int, keep: int, senses: tuple) -
         if qs.size:
             fam[f] = [float(qs.max()), float(qs.min()), int(qs.size)]
     return {"n": len(cands), "families": fam, "kept": select_kept(cands, keep, senses)}
-
-
-SENSES = ("max", "min", "hmin")     # max / min of q at deployment; min of the deployment altitude
 
 
 def _val(sense, c) -> float:

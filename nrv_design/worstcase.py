@@ -255,11 +255,11 @@ def predicted_block(mission, wc_max: WorstCase, wc_min: WorstCase, q_d_psf: floa
     criterion is judged on the lowest of the three (``h_deploy_min_*``)."""
     from nrv_sim.flight import criteria_check
     c = mission.criteria
-    ok_max = criteria_check(mission, wc_max.q_pa, wc_max.altitude_m, 0.0, True, True)
-    ok_min = criteria_check(mission, wc_min.q_pa, wc_min.altitude_m, 0.0, True, True)
-    qx, qn = wc_max.q_psf, wc_min.q_psf
+    # q on each q-extremal history; the altitude on the lowest of all the histories (it bounds the others)
     h_low = min(w.altitude_m for w in (wc_max, wc_min, wc_hmin) if w is not None)
-    ok_low = criteria_check(mission, wc_max.q_pa, h_low, 0.0, True, True)["deployment_altitude"]["pass"]
+    ok_max = criteria_check(mission, wc_max.q_pa, h_low, 0.0, True, True)
+    ok_min = criteria_check(mission, wc_min.q_pa, h_low, 0.0, True, True)
+    qx, qn = wc_max.q_psf, wc_min.q_psf
     extra = {}
     if wc_hmin is not None:
         extra = {"h_deploy_min_ft": u.m_to_ft(h_low), "h_deploy_min_m": h_low,
@@ -272,9 +272,8 @@ def predicted_block(mission, wc_max: WorstCase, wc_min: WorstCase, q_d_psf: floa
             "G": (qx - q_d_psf) ** 2 + (qn - q_d_psf) ** 2,
             "q_window_psf": [u.pa_to_psf(c.q_deploy_min_pa), u.pa_to_psf(c.q_deploy_max_pa)],
             **extra,
-            "all_pass": bool(ok_max["q_at_deployment"]["pass"] and ok_max["deployment_altitude"]["pass"]
-                             and ok_min["q_at_deployment"]["pass"] and ok_min["deployment_altitude"]["pass"]
-                             and ok_low)}
+            "all_pass": bool(ok_max["q_at_deployment"]["pass"] and ok_min["q_at_deployment"]["pass"]
+                             and ok_max["deployment_altitude"]["pass"])}
 
 
 def verify_design(mission, doc: dict, where="design file", tol_psf=REFLY_TOL_PSF) -> dict:
