@@ -38,6 +38,8 @@ chute command), 3 main canopy (from main line stretch), 4 landed.
 """
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
 import sys
 import time
@@ -102,6 +104,25 @@ def _note_compilation(step, seconds):
         print(f"nrv_sim: compiled the flight kernel in this process ({seconds:.1f} s): its cache "
               f"({K.advance.stats.cache_path}) was missing, stale or not writable; `make setup` warms it",
               file=sys.stderr)
+
+
+@contextlib.contextmanager
+def gc_paused():
+    """Pause Python's cyclic garbage collector for the block (re-enabled after it if it was on).
+
+    A batch creates tens of thousands of short-lived objects (the timer's events, their details,
+    the event table's rows), none of them in reference cycles, so reference counting frees them
+    all; the collector's passes over the process's whole heap (numba's, numpy's, Dask's objects)
+    that these allocations trigger only cost time: measured 10-18 % of a 20,000-flight Monte
+    Carlo chunk. Process-wide, as ``gc.disable`` is; a cycle made meanwhile is collected by the
+    first pass after the block."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 class Flight:
@@ -595,10 +616,13 @@ class Flight:
                            t_sep_s=t_sep, threshold_g=thr, watch_level_g=level, **state)
 
     def run(self, t_until: float = math.inf):
-        """Advance every lane until it is done (or reaches ``t_until``). Returns self."""
-        if self.compiled:
-            return self._run_kernel(float(t_until))
-        return self._run_python(t_until)
+        """Advance every lane until it is done (or reaches ``t_until``). Returns self.
+
+        Python's cyclic garbage collector is paused meanwhile (:func:`gc_paused`)."""
+        with gc_paused():
+            if self.compiled:
+                return self._run_kernel(float(t_until))
+            return self._run_python(t_until)
 
     def _run_python(self, t_until):
         """The Python stepper: for rules only Python can express (no kernel encoding)."""

@@ -313,6 +313,52 @@ def _check_level(threshold_g: float, hw: HardwareModel) -> None:
         )
 
 
+_PLAIN_REAL = (float, int)
+
+
+def _plain_reals(objs, field: str):
+    """(values as a float array, mask of objects whose value is a plain int or float): the values
+    a vectorised check may judge; any other type is left to the one-object validator."""
+    vals = [getattr(o, field) for o in objs]
+    plain = np.fromiter((type(v) in _PLAIN_REAL for v in vals), bool, len(vals))
+    arr = np.array([v if p else math.nan for v, p in zip(vals, plain)], dtype=float)
+    return arr, plain
+
+
+def _suspects(settings: list, hardware: list, limits: SettingsLimits) -> tuple[np.ndarray, np.ndarray]:
+    """Masks of the settings and hardware objects that might fail ``validate_settings`` /
+    ``validate_hardware`` (vectorised; conservative: every object that fails is flagged, some
+    that pass may be). The flagged ones go through the one-object validators, which decide and
+    word the error, so a batch is refused exactly as one object at a time would be."""
+    bad_s = np.fromiter((type(o) is not TimerSettings or type(o.design_id) is not str for o in settings),
+                        bool, len(settings))
+    with np.errstate(invalid="ignore"):
+        for f in ("threshold_g", "t_sep_s", "t_cd_s"):
+            v, plain = _plain_reals(settings, f)
+            lo, hi = (float(x) for x in getattr(limits, f))
+            ok = plain & np.isfinite(v) & (v >= lo) & (v <= hi) & ((v > 0.0) if f != "t_sep_s" else (v >= 0.0))
+            bad_s |= ~ok
+        bad_h = np.fromiter((type(o) is not HardwareModel or type(o.seed) is not int or o.seed < 0 for o in hardware),
+                            bool, len(hardware))
+        vals = {}
+        for f in ("clock_tick_s", "clock_drift_ppm", "threshold_offset_g", "dwell_s", "sample_rate_hz",
+                  "noise_sigma_g", "bias_g"):
+            v, plain = _plain_reals(hardware, f)
+            bad_h |= ~(plain & np.isfinite(v))
+            vals[f] = v
+        for f in ("clock_tick_s", "dwell_s", "sample_rate_hz", "noise_sigma_g"):
+            bad_h |= ~(vals[f] >= 0.0)
+        bad_h |= ~(np.abs(vals["clock_drift_ppm"]) < MAX_DRIFT_PPM)
+        for f, (lo, hi) in HARDWARE_LIMITS.items():
+            v = vals[f]
+            inside = (v >= lo) & (v <= hi)
+            if f == "sample_rate_hz":
+                inside |= v == 0.0
+            bad_h |= ~inside
+        bad_h |= (vals["noise_sigma_g"] > 0.0) & (vals["sample_rate_hz"] == 0.0)
+    return bad_s, bad_h
+
+
 # ----------------------------------------------------------------------------- pure helpers
 
 
@@ -385,12 +431,27 @@ class TimerBank:
 
         s_list = self._per_lane(settings, TimerSettings, "settings")
         h_list = self._per_lane(hw, HardwareModel, "hw")
-        # validate everything before building anything (an object shared by many lanes once)
-        checked: set = set()
-        for i, (s, h) in enumerate(zip(s_list, h_list)):
-            if (id(s), id(h)) in checked:
-                continue
-            checked.add((id(s), id(h)))
+        # validate everything before building anything: each distinct object once, vectorised;
+        # the lanes that may fail (in lane order) go through the one-object checks, which raise
+        # the first lane's first error exactly as checking lane by lane would
+        # (a few lanes: each lane through them directly, cheaper than the vectorised set-up)
+        if n <= 16:
+            suspect = np.ones(n, bool)
+        else:
+            us = {id(o): o for o in s_list}
+            uh = {id(o): o for o in h_list}
+            bad_s, bad_h = _suspects(list(us.values()), list(uh.values()), limits)
+            pos_s = {k: j for j, k in enumerate(us)}
+            pos_h = {k: j for j, k in enumerate(uh)}
+            js = np.fromiter((pos_s[id(o)] for o in s_list), np.intp, n)
+            jh = np.fromiter((pos_h[id(o)] for o in h_list), np.intp, n)
+            suspect = bad_s[js] | bad_h[jh]
+            ok = np.nonzero(~suspect)[0]
+            if ok.size:        # the closing level of the lanes whose objects passed
+                lvl = np.array([float(s_list[i].threshold_g) + float(h_list[i].threshold_offset_g) for i in ok.tolist()])
+                suspect[ok[~(lvl > 0.0)]] = True
+        for i in np.nonzero(suspect)[0].tolist():
+            s, h = s_list[i], h_list[i]
             try:
                 validate_settings(s, limits)
                 validate_hardware(h)
@@ -677,8 +738,14 @@ class TimerBank:
         if idx.size:
             self._t_last[idx] = np.maximum(self._t_last[idx], t)  # lanes are unique
         self._refresh(idx)
-        ev.sort(key=lambda e: (e[0], e[1], _KIND_ORDER[e[2]]))
-        out = [TimerEvent(i, ti, k, d) for (ti, i, k, d) in ev]
+        if len(ev) > 64:   # the same stable order as the sort below, by numpy for large batches
+            order = np.lexsort((np.fromiter((_KIND_ORDER[e[2]] for e in ev), np.int64, len(ev)),
+                                np.fromiter((e[1] for e in ev), np.int64, len(ev)),
+                                np.fromiter((e[0] for e in ev), float, len(ev))))
+            out = [TimerEvent(ev[j][1], ev[j][0], ev[j][2], ev[j][3]) for j in order.tolist()]
+        else:
+            ev.sort(key=lambda e: (e[0], e[1], _KIND_ORDER[e[2]]))
+            out = [TimerEvent(i, ti, k, d) for (ti, i, k, d) in ev]
         self.events.extend(out)
         return out
 

@@ -816,6 +816,57 @@ def _dwell_ambiguous(prof, s, hw):
     return any(abs((ff - rr) - hw.dwell_s) < 3e-6 for rr in r for ff in f)
 
 
+def _lane_by_lane_error(settings, hws):
+    """The error checking each lane alone would raise first (the unvectorised rule)."""
+    for i, (s, h) in enumerate(zip(settings, hws)):
+        try:
+            TimerBank(1, s, h)
+        except SettingsError as e:
+            return SettingsError(e.field, e.value, f"{e.reason} (lane {i})")
+    return None
+
+
+@pytest.mark.parametrize("where", [0, 17, 39])
+@pytest.mark.parametrize("bad", [("settings", f, v) for f, v, _ in BAD_SETTINGS]
+                         + [("hardware", f, v) for f, v, _ in BAD_HW] + [("level", None, None)])
+def test_a_large_bank_refuses_each_bad_lane_as_one_lane_would(bad, where):
+    """Banks above 16 lanes validate their objects vectorised: the same first lane, field and
+    words as validating lane by lane, for every refused value of the one-object tests."""
+    n = 40
+    rng = np.random.default_rng(where)
+    settings = [TimerSettings(35.0 + float(rng.uniform(-1, 1)), 2.5, 8.14, "x") for _ in range(n)]
+    hws = [HardwareModel(clock_drift_ppm=float(rng.normal(0, 50))) for _ in range(n)]
+    kind, field, value = bad
+    if kind == "settings":
+        settings[where] = TimerSettings(**{**settings[where].__dict__, field: value})
+    elif kind == "hardware":
+        hws[where] = HardwareModel(**{**hws[where].__dict__, field: value})
+    else:
+        settings[where] = TimerSettings(10.0, 2.5, 8.14)
+        hws[where] = HardwareModel(threshold_offset_g=-10.0)
+    want = _lane_by_lane_error(settings, hws)
+    assert want is not None and f"(lane {where})" in str(want)
+    with pytest.raises(SettingsError) as ei:
+        TimerBank(n, settings, hws)
+    assert (ei.value.field, str(ei.value)) == (want.field, str(want))
+
+
+def test_a_large_bank_accepts_what_one_lane_accepts():
+    """numpy scalars, ints, subclasses and shared objects pass the vectorised check as they pass
+    the one-object one; the bank equals one built from plain floats."""
+    class MySettings(TimerSettings):
+        pass
+    n = 30
+    odd = [TimerSettings(np.float64(35.0), np.float32(2.5), 8, "a"), MySettings(35.0, 2.5, 8.0, "b"),
+           TimerSettings(5.0, 0.0, 0.001), TimerSettings(100.0, 60.0, 300.0)]
+    settings = [odd[i % len(odd)] for i in range(n)]
+    hws = [HardwareModel(seed=np.int64(3), clock_tick_s=np.float64(1e-3)), HardwareModel(sample_rate_hz=0),
+           HardwareModel(sample_rate_hz=10.0, noise_sigma_g=0.5, threshold_offset_g=-2.0)] * 10
+    b = TimerBank(n, settings, hws)
+    np.testing.assert_array_equal(b.threshold_g, [float(s.threshold_g) for s in settings])
+    np.testing.assert_array_equal(b.sample_rate_hz, [float(h.sample_rate_hz) for h in hws])
+
+
 def test_vectorised_lanes_match_n1_banks():
     rng = np.random.default_rng(2024)
     cases = []

@@ -93,6 +93,12 @@ def draw_u(spec: Spec, a: int, b: int) -> np.ndarray:
 
 def fly_u(mission, settings: dict, model: dict, U: np.ndarray, to_touchdown: bool = False, rtol: float = 1e-8) -> dict:
     """Fly the flights with standard normals U as one batch; the per-flight table (SI + flags)."""
+    from nrv_sim.batch import gc_paused
+    with gc_paused():
+        return _fly_u(mission, settings, model, U, to_touchdown, rtol)
+
+
+def _fly_u(mission, settings, model, U, to_touchdown, rtol):
     from nrv_timers.core import HardwareModel
     from nrv_sim.batch import Flight
     from nrv_sim.flight import make_timer
