@@ -47,12 +47,31 @@ def add_flight_options(ap):
     hw.add_argument("--seed", type=int, default=0, help="noise seed (deterministic)")
 
 
+#: the hardware model's fields (nrv_timers.core.HardwareModel) and the options that set them
+HARDWARE_OPTIONS = {"clock_tick_s": "--timer-tick-s", "clock_drift_ppm": "--timer-drift-ppm",
+                    "threshold_offset_g": "--threshold-offset-g", "dwell_s": "--gswitch-dwell-s",
+                    "sample_rate_hz": "--accel-rate-hz", "noise_sigma_g": "--accel-noise-g",
+                    "bias_g": "--accel-bias-g", "seed": "--seed"}
+
+
+def hardware_option_args(hw, fields=None, style="options") -> list:
+    """Command-line arguments that give a process the hardware model ``hw``: its non-zero
+    ``fields`` (default all) as the flight options (``style="options"``: --timer-drift-ppm ...,
+    what the simulator node takes) or as the timer node's own (``style="fields"``:
+    --clock-drift-ppm ..., the HardwareModel field names)."""
+    out = []
+    for f, opt in HARDWARE_OPTIONS.items():
+        if fields is not None and f not in fields:
+            continue
+        v = getattr(hw, f)
+        if v:
+            out += [opt if style == "options" else "--" + f.replace("_", "-"), str(v)]
+    return out
+
+
 def hardware_from_args(args):
     """HardwareModel from the options above; InputError naming the option when invalid."""
-    names = {"clock_tick_s": "--timer-tick-s", "clock_drift_ppm": "--timer-drift-ppm",
-             "threshold_offset_g": "--threshold-offset-g", "dwell_s": "--gswitch-dwell-s",
-             "sample_rate_hz": "--accel-rate-hz", "noise_sigma_g": "--accel-noise-g", "bias_g": "--accel-bias-g",
-             "seed": "--seed"}
+    names = HARDWARE_OPTIONS
     hw = HardwareModel(clock_tick_s=args.timer_tick_s, clock_drift_ppm=args.timer_drift_ppm,
                        threshold_offset_g=args.threshold_offset_g, dwell_s=args.gswitch_dwell_s,
                        sample_rate_hz=args.accel_rate_hz, noise_sigma_g=args.accel_noise_g,

@@ -262,6 +262,54 @@ def test_closed_loop_matches_offline(case):
     assert s["touchdown"]["t_s"] == pytest.approx(ref["touchdown"]["t_s"], rel=1e-9)
 
 
+#: hardware models flown closed loop and offline with the same options (nrv fly's flight options;
+#: the tick is --clock-tick-s there and TICK offline)
+HARDWARE_CASES = {
+    "continuous": (["--timer-drift-ppm", "80", "--threshold-offset-g", "0.7", "--accel-bias-g", "-0.4",
+                    "--gswitch-dwell-s", "0.004"],
+                   dict(clock_drift_ppm=80.0, threshold_offset_g=0.7, bias_g=-0.4, dwell_s=0.004)),
+    "sampled": (["--accel-rate-hz", "200", "--accel-noise-g", "0.6", "--seed", "7", "--gswitch-dwell-s", "0.01",
+                 "--timer-drift-ppm", "-150"],
+                dict(sample_rate_hz=200.0, noise_sigma_g=0.6, seed=7, dwell_s=0.01, clock_drift_ppm=-150.0)),
+}
+
+
+@pytest.mark.parametrize("case", sorted(HARDWARE_CASES))
+def test_closed_loop_flies_the_whole_hardware_model_as_offline(case):
+    """The closed loop carries the whole hardware model (drift, threshold offset, bias, dwell; a
+    sampled accelerometer with noise): the same events as the offline model with the same options,
+    and the summary records the model flown; the ideal timer's events differ (the test is not
+    vacuous)."""
+    from nrv_sim.config import load_mission
+    from nrv_sim.flight import fly
+    from nrv_timers.core import HardwareModel
+    opts, fields = HARDWARE_CASES[case]
+    hw = HardwareModel(clock_tick_s=TICK, **fields)
+    r, s, tag = nrv_fly("--stop", "chute", *opts)
+    assert r.returncode == 0, f"nrv fly failed ({r.returncode}):\n{r.stderr[-4000:]}"
+    ref = fly(load_mission(), record=False, stop="chute", hardware=hw).summary
+    ideal = fly(load_mission(), record=False, stop="chute", hardware=HardwareModel(clock_tick_s=TICK)).summary
+    assert s["fault"] is False
+    assert s["settings"]["timer_hardware"] == ref["settings"]["timer_hardware"] == {**HardwareModel().__dict__,
+                                                                                      **hw.__dict__}
+    for name in ("armed", "separation", "chute_deploy"):
+        a, b = ev(s, name), ev(ref, name)
+        assert a and b, name
+        assert a["t_s"] == pytest.approx(b["t_s"], abs=1e-9), (name, a["t_s"], b["t_s"])
+    assert s["deployment"]["q_pa"] == pytest.approx(ref["deployment"]["q_pa"], rel=1e-9)
+    assert abs(ev(s, "armed")["t_s"] - ev(ideal, "armed")["t_s"]) > 1e-4
+    if case == "sampled":
+        assert s["ros"]["exchanges"] > 100     # each accelerometer sample before arming is an exchange
+
+
+def test_nrv_fly_refuses_the_offline_tick_option():
+    r, s, _ = nrv_fly("--timer-tick-s", "0.002")
+    assert r.returncode == 2 and s is None
+    assert "--timer-tick-s" in r.stderr and "--clock-tick-s" in r.stderr and "Traceback" not in r.stderr
+    r, s, _ = nrv_fly("--accel-noise-g", "0.5")
+    assert r.returncode == 2 and "--accel-noise-g" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_determinism_two_runs_identical():
     a = fly_case("nominal", "nominal")
     r, b, _ = nrv_fly("--ca-before", "nominal", "--ca-after", "nominal")
@@ -652,6 +700,16 @@ def test_nodes_build_and_work_in_process(ros_domain_id):
         r = tm.on_load(LoadTimerSettings.Request(settings=TimerSettings(threshold_g=40.0, t_sep_s=2.0, t_cd_s=8.0,
                                                                         design_id="late")), LoadTimerSettings.Response())
         assert not r.accepted and "locked" in r.reason
+        tm.destroy_node()
+        # the whole hardware model as parameters (an integer for a float, a float for the seed)
+        tm = TimerNode(context=ctx, parameter_overrides=[
+            Parameter("sample_rate_hz", value=500), Parameter("noise_sigma_g", value=0.25),
+            Parameter("seed", value=3.0), Parameter("dwell_s", value=0.002), Parameter("bias_g", value=-0.5),
+            Parameter("threshold_offset_g", value=1), Parameter("clock_drift_ppm", value=-40.0)])
+        assert (tm.hw.sample_rate_hz, tm.hw.noise_sigma_g, tm.hw.seed, tm.hw.dwell_s, tm.hw.bias_g,
+                tm.hw.threshold_offset_g, tm.hw.clock_drift_ppm, tm.hw.clock_tick_s) == \
+            (500.0, 0.25, 3, 0.002, -0.5, 1.0, -40.0, 0.001)
+        assert float(tm.bank.next_time_s()[0]) == 0.0            # the first accelerometer sample is due
         tm.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)

@@ -28,6 +28,7 @@ Protocol: docs/ros_interfaces.md; usage: docs/ros.md.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -700,6 +701,8 @@ class SimNode(Node):
         for k in ("threshold_g", "t_sep_s", "t_cd_s"):
             if kw.get(k) is not None:
                 self.get_logger().warning(f"--{k.replace('_', '-')} ignored: the timer settings come from the timer/design nodes")
+        if kw["hardware"].clock_tick_s:
+            self.get_logger().warning("--timer-tick-s ignored: the timer node's tick (its clock_tick_s) is used")
         hist = kw.get("history") or BoundSelect(kw["ca_before"], kw["ca_after"])
         g0 = None if kw["gamma0_deg"] is None else u.deg_to_rad(kw["gamma0_deg"])
         st = self.wait_ready()
@@ -740,8 +743,10 @@ class SimNode(Node):
         self._phase_clock()
         # the summary
         s0 = st.settings if self.status is None else self.status.settings
-        from nrv_timers.core import HardwareModel
-        settings = flight_settings(fl, 0, s0, kw["density_scale"], 1.0, HardwareModel(clock_tick_s=st.clock_tick_s))
+        # the hardware model flown: the timer's tick (from its status) and the rest as this node was
+        # given it (nrv fly gives the timer node and this node the same options)
+        hardware = dataclasses.replace(kw["hardware"], clock_tick_s=float(st.clock_tick_s))
+        settings = flight_settings(fl, 0, s0, kw["density_scale"], 1.0, hardware)
         now = time.monotonic()
         self.phase_wall[self.phase_cur] += now - self.phase_t0
         self.phase_cur, self.phase_t0 = "summary", now

@@ -13,6 +13,13 @@ latched ``/nrv/timer_status``, which also acknowledges every exchange state
 the level the comparator must watch. Serves ``/nrv/load_timer_settings``: invalid settings and
 any change after arming are refused with the reason; every decision is logged.
 
+The hardware model is the whole of :class:`nrv_timers.core.HardwareModel`, one ROS parameter
+(and option) per field: ``clock_tick_s`` (default 1 ms), ``clock_drift_ppm``,
+``threshold_offset_g``, ``dwell_s``, ``sample_rate_hz``, ``noise_sigma_g``, ``bias_g``, ``seed``
+(default 0 = ideal); the bank's accelerometer model (sampling, noise, bias) is fed the true
+``ax_g`` of the states, and a sampled accelerometer's sample instants are announced as wakeups,
+so the closed loop flies the same hardware as ``python -m nrv_sim fly`` with the same options.
+
 Run identity: the node's run id (``run_id`` parameter / ``--run-id``, else ``NRV_RUN_ID``, which
 ``nrv fly`` sets; else adopted from the first simulator state that carries one) is in the
 header.frame_id (``run_id=<id>``) of everything it publishes; a vehicle state of another run is
@@ -36,6 +43,17 @@ from nrv_ros import common as rc
 from nrv_timers.core import COMMAND_KINDS, HardwareModel, SettingsError, TimerBank, TimerSettings, TimerState
 
 NODE_NAME = "timers"
+#: the hardware model's fields beyond the tick, each a ROS parameter and an option of this node
+#: (the names of nrv_timers.core.HardwareModel; all 0 = the ideal timer)
+HARDWARE_PARAMS = {
+    "clock_drift_ppm": (float, "timer clock drift, ppm (positive = fast clock, fires early; default 0)"),
+    "threshold_offset_g": (float, "g-switch closing level minus the nominal threshold, g (default 0)"),
+    "dwell_s": (float, "A_x must stay at or above the level this long before the switch latches, s (default 0)"),
+    "sample_rate_hz": (float, "sampled accelerometer rate, Hz (default 0: continuous analog g-switch)"),
+    "noise_sigma_g": (float, "accelerometer noise, 1-sigma per sample, g (needs sample_rate_hz; default 0)"),
+    "bias_g": (float, "accelerometer bias, g (default 0)"),
+    "seed": (int, "noise seed (default 0)"),
+}
 DRAIN_MAX = 100        # states taken per executor callback (the heartbeat timer still runs in between)
 PROGRESS_EVERY = 200   # states between unsolicited status messages (flow control of the simulator)
 
@@ -44,9 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
     d = TimerSettings()
     ap = argparse.ArgumentParser(
         prog="timers", description="NRV onboard timer node: g-switch + separation and chute timers over ROS 2. "
-        "ROS parameters (override with --ros-args -p name:=value): clock_tick_s, threshold_g, t_sep_s, t_cd_s "
+        "ROS parameters (override with --ros-args -p name:=value): clock_tick_s, threshold_g, t_sep_s, t_cd_s, "
+        + ", ".join(HARDWARE_PARAMS) + " "
         "(power-on settings; the design node loads the flight's settings through /nrv/load_timer_settings).")
     ap.add_argument("--clock-tick-s", type=float, default=None, help="timer resolution, s (default 0.001)")
+    hw = ap.add_argument_group("the rest of the hardware model (nrv_timers.core.HardwareModel; default ideal)")
+    for f, (typ, text) in HARDWARE_PARAMS.items():
+        hw.add_argument("--" + f.replace("_", "-"), type=typ, default=None, help=text)
     ap.add_argument("--threshold-g", type=float, default=None, help=f"power-on g-switch threshold, g (default {d.threshold_g:g})")
     ap.add_argument("--t-sep-s", type=float, default=None, help=f"power-on separation delay, s (default {d.t_sep_s:g})")
     ap.add_argument("--t-cd-s", type=float, default=None, help=f"power-on chute delay, s (default {d.t_cd_s:g})")
@@ -79,10 +101,11 @@ class TimerNode(Node):
             "t_sep_s": (float, float(pick(args.t_sep_s, d.t_sep_s))),
             "t_cd_s": (float, float(pick(args.t_cd_s, d.t_cd_s))),
             "run_id": (str, pick(getattr(args, "run_id", None), rc.env_run_id())),
+            **{f: (typ, typ(pick(getattr(args, f, None), 0))) for f, (typ, _) in HARDWARE_PARAMS.items()},
         })
         self.guard = rc.RunGuard(self, p["run_id"].strip(), adopt=True)
         self.VehicleState, self.TimerSettingsMsg = VehicleState, TimerSettingsMsg
-        self.hw = HardwareModel(clock_tick_s=p["clock_tick_s"])
+        self.hw = HardwareModel(clock_tick_s=p["clock_tick_s"], **{f: p[f] for f in HARDWARE_PARAMS})
         s0 = TimerSettings(p["threshold_g"], p["t_sep_s"], p["t_cd_s"], "power-on")
         self.bank = TimerBank(1, s0, self.hw)  # raises SettingsError on bad parameters
         self.settings_msg = self._to_msg(s0, "")
@@ -100,9 +123,14 @@ class TimerNode(Node):
         self.srv = self.create_service(LoadTimerSettings, rc.S_LOAD, self.on_load)
         self.hb = rc.Heartbeat(self, NODE_NAME, info=lambda: f"seq={self.last_seq}", guard=self.guard)
         self.get_logger().info(
-            f"timer ready: tick {self.hw.clock_tick_s:g} s, power-on settings threshold {s0.threshold_g:g} g, "
+            f"timer ready: tick {self.hw.clock_tick_s:g} s{self._hardware_text()}, power-on settings threshold {s0.threshold_g:g} g, "
             f"t_sep {s0.t_sep_s:g} s, t_cd {s0.t_cd_s:g} s; run id {self.guard.run_id or '(from the simulator)'!r}")
         self.publish_status()
+
+    def _hardware_text(self) -> str:
+        """The non-ideal hardware fields beyond the tick, for the start-up line ('' if ideal)."""
+        d = {f: getattr(self.hw, f) for f in HARDWARE_PARAMS if getattr(self.hw, f)}
+        return (", hardware " + " ".join(f"{k}={v:g}" for k, v in d.items())) if d else ""
 
     def _to_msg(self, s: TimerSettings, design_hash: str, run_id: str = ""):
         return self.TimerSettingsMsg(threshold_g=float(s.threshold_g), t_sep_s=float(s.t_sep_s), t_cd_s=float(s.t_cd_s),
