@@ -613,6 +613,27 @@ def test_ros2_launch_to_touchdown_complete_bag(tmp_path):
 
 
 @needs_ros2
+def test_ros2_launch_flies_the_hardware_model(tmp_path):
+    """The launch file's hardware arguments reach the timer node (parameters) and the simulator
+    (its summary): a sampled accelerometer with noise flies as offline."""
+    from nrv_sim.config import load_mission
+    from nrv_sim.flight import fly
+    from nrv_timers.core import HardwareModel
+    tag = uuid.uuid4().hex
+    summ = tmp_path / "summary.json"
+    code, out = ros2_run(f"ros2 launch nrv_sim nrv_flight.launch.py record:=false stop:=chute summary_out:={summ} "
+                         "sample_rate_hz:=200 noise_sigma_g:=0.6 seed:=7 dwell_s:=0.01", tag, timeout=FLY_TIMEOUT)
+    assert code == 0, out[-4000:]
+    s = json.loads(summ.read_text())
+    hw = HardwareModel(clock_tick_s=TICK, sample_rate_hz=200.0, noise_sigma_g=0.6, seed=7, dwell_s=0.01)
+    ref = fly(load_mission(), record=False, stop="chute", hardware=hw).summary
+    assert s["settings"]["timer_hardware"] == ref["settings"]["timer_hardware"]
+    for name in ("armed", "separation", "chute_deploy"):
+        assert ev(s, name)["t_s"] == pytest.approx(ev(ref, name)["t_s"], abs=1e-9), name
+    assert not procs_with_tag(tag)
+
+
+@needs_ros2
 def test_ros2_launch_fails_when_a_node_fails(tmp_path):
     """docs/ros.md's `rate_factor:=1 record:=false` form, with a design the design node refuses
     (other data): the launch shuts down and exits non-zero."""

@@ -1,4 +1,4 @@
-"""ros2 launch nrv_sim nrv_flight.launch.py [ca_before:=min ca_after:=max design:=FILE rate_factor:=1 record:=true live:=true ...]
+"""ros2 launch nrv_sim nrv_flight.launch.py [ca_before:=min ca_after:=max design:=FILE rate_factor:=1 record:=true live:=true sample_rate_hz:=200 ...]
 
 The NRV closed loop on a ROS 2 Jazzy install (what `nrv fly` does on the PyPI machines):
 starts the timer, design, simulator and (record:=true, the default) recorder nodes. The
@@ -21,6 +21,12 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+#: the hardware model beyond the tick: timer node parameter -> the simulator's option (it records
+#: the model flown in the summary; nrv fly gives both the same, as this launch does)
+HARDWARE = {'clock_drift_ppm': '--timer-drift-ppm', 'threshold_offset_g': '--threshold-offset-g',
+            'dwell_s': '--gswitch-dwell-s', 'sample_rate_hz': '--accel-rate-hz', 'noise_sigma_g': '--accel-noise-g',
+            'bias_g': '--accel-bias-g', 'seed': '--seed'}
+
 #: (name, default, description): every `nrv fly` option a launch user needs
 ARGUMENTS = [
     ('ca_before', 'nominal', 'C_A before separation: nominal|min|max'),
@@ -40,6 +46,13 @@ ARGUMENTS = [
     ('state_mode', 'interpolate', 'interpolate|exact'),
     ('stop', 'touchdown', 'end of the run: touchdown|chute|separation'),
     ('clock_tick_s', '0.001', 'timer resolution [s]'),
+    ('clock_drift_ppm', '0.0', 'timer clock drift [ppm] (hardware model)'),
+    ('threshold_offset_g', '0.0', 'g-switch closing level minus the threshold [g]'),
+    ('dwell_s', '0.0', 'g-switch dwell before it latches [s]'),
+    ('sample_rate_hz', '0.0', 'sampled accelerometer rate [Hz] (0 = continuous analog g-switch)'),
+    ('noise_sigma_g', '0.0', 'accelerometer noise per sample, 1-sigma [g] (needs sample_rate_hz)'),
+    ('bias_g', '0.0', 'accelerometer bias [g]'),
+    ('seed', '0', 'accelerometer noise seed'),
     ('summary_out', '', 'write the flight summary JSON here'),
     ('record', 'true', 'start the recorder (and wait for its readiness handshake)'),
     ('bag', 'bags/nrv_launch', 'bag directory of the recorder (never overwritten)'),
@@ -70,7 +83,11 @@ def _setup(context):
         except (OSError, ValueError, AttributeError):
             pass
     timers = Node(package='nrv_timers', executable='timers', name='timers', output='screen',
-                  parameters=[{'clock_tick_s': v['clock_tick_s']}])
+                  parameters=[{'clock_tick_s': v['clock_tick_s'], **{k: v[k] for k in HARDWARE}}])
+    hw_args = []
+    for k, opt in HARDWARE.items():
+        if v[k].strip() not in ('', '0', '0.0'):
+            hw_args += [opt, v[k]]
     design = Node(package='nrv_design', executable='design', name='design', output='screen',
                   arguments=flag('mission', 'design', 'threshold_g', 't_sep_s', 't_cd_s') + ['--clock-tick-s', v['clock_tick_s']]
                   + (['--gamma0-deg', gamma0] if gamma0 else [])
@@ -80,7 +97,8 @@ def _setup(context):
     if gamma0:
         sim_params['gamma0_deg'] = gamma0
     sim_params['wait_for_recorder'] = record
-    sim = Node(package='nrv_sim', executable='sim', name='sim', output='screen', parameters=[params, sim_params])
+    sim = Node(package='nrv_sim', executable='sim', name='sim', output='screen', parameters=[params, sim_params],
+               arguments=hw_args)
     actions = [timers, design, sim]
     if record:
         recorder = Node(package='nrv_sim', executable='recorder', name='recorder', output='screen',
