@@ -276,6 +276,41 @@ def predicted_block(mission, wc_max: WorstCase, wc_min: WorstCase, q_d_psf: floa
                              and ok_max["deployment_altitude"]["pass"])}
 
 
+def _verify_q(where, sense: str, r: dict, recorded: dict, pred: dict, tol_psf: float) -> dict:
+    """One q-extremal history re-flown (``r``) against what the file records for it and predicts."""
+    if not math.isfinite(r["q_pa"]):
+        raise InputError(where, f"worst_case.{sense}", None, "the history never deploys the chute when re-flown")
+    rec = float(recorded["q_pa"])
+    said = float(pred[f"q_{sense}_pa"])
+    d_rec = u.pa_to_psf(r["q_pa"]) - u.pa_to_psf(rec)
+    d_pred = u.pa_to_psf(r["q_pa"]) - u.pa_to_psf(said)
+    if abs(d_rec) > tol_psf:
+        raise InputError(where, f"worst_case.{sense}.q_pa", rec,
+                         f"re-flown history gives {r['q_psf']:.2f} psf, the file says {u.pa_to_psf(rec):.2f} psf "
+                         f"(tolerance {tol_psf} psf)")
+    if abs(d_pred) > tol_psf:
+        raise InputError(where, f"predicted.q_{sense}_pa", said,
+                         f"the worst-case history re-flown gives {r['q_psf']:.2f} psf, the prediction says "
+                         f"{u.pa_to_psf(said):.2f} psf (tolerance {tol_psf} psf): edited or forged prediction")
+    h_said = float(pred[f"h_deploy_q_{sense}_m"])
+    if abs(r["altitude_m"] - h_said) > 1.0:
+        raise InputError(where, f"predicted.h_deploy_q_{sense}_m", h_said,
+                         f"the worst-case history re-flown deploys at {r['altitude_m']:.1f} m: edited or forged prediction")
+    return {"recorded_psf": u.pa_to_psf(rec), "reflown_psf": r["q_psf"], "diff_psf": d_pred, "altitude_m": r["altitude_m"]}
+
+
+def _verify_hmin(where, r: dict, recorded: dict) -> dict:
+    """The lowest-deployment history re-flown (``r``) against the altitude the file records for it
+    (within 1 m; the prediction of the lowest deployment is checked on all histories together)."""
+    if not math.isfinite(r["altitude_m"]):
+        raise InputError(where, "worst_case.hmin", None, "the history never deploys the chute when re-flown")
+    rec = float(recorded["altitude_m"])
+    if abs(r["altitude_m"] - rec) > 1.0:
+        raise InputError(where, "worst_case.hmin.altitude_m", rec,
+                         f"re-flown history deploys at {r['altitude_m']:.1f} m, the file says {rec:.1f} m")
+    return {"altitude_m": r["altitude_m"], "recorded_altitude_m": rec, "reflown_psf": r["q_psf"]}
+
+
 def verify_design(mission, doc: dict, where="design file", tol_psf=REFLY_TOL_PSF) -> dict:
     """Re-fly the design file's worst-case histories; refuse (InputError) unless they reproduce its
     ``predicted`` q range within ``tol_psf`` and its ``all_pass`` is what the criteria say.
@@ -291,37 +326,8 @@ def verify_design(mission, doc: dict, where="design file", tol_psf=REFLY_TOL_PSF
     parsed = {s: parse_worst_case(wcs.get(s), where, s) for s in senses}
     flown = refly(mission, design, [parsed[s][0] for s in senses], [parsed[s][1] for s in senses])
     pred = doc["predicted"]
-    out = {}
-    for s, r in zip(senses, flown):
-        if s == "hmin":
-            if not math.isfinite(r["altitude_m"]):
-                raise InputError(where, "worst_case.hmin", None, "the history never deploys the chute when re-flown")
-            rec = float(parsed[s][2]["altitude_m"])
-            if abs(r["altitude_m"] - rec) > 1.0:
-                raise InputError(where, "worst_case.hmin.altitude_m", rec,
-                                 f"re-flown history deploys at {r['altitude_m']:.1f} m, the file says {rec:.1f} m")
-            out[s] = {"altitude_m": r["altitude_m"], "recorded_altitude_m": rec, "reflown_psf": r["q_psf"]}
-            continue
-        if not math.isfinite(r["q_pa"]):
-            raise InputError(where, f"worst_case.{s}", None, "the history never deploys the chute when re-flown")
-        rec = float(parsed[s][2]["q_pa"])
-        said = float(pred[f"q_{s}_pa"])
-        d_rec = u.pa_to_psf(r["q_pa"]) - u.pa_to_psf(rec)
-        d_pred = u.pa_to_psf(r["q_pa"]) - u.pa_to_psf(said)
-        if abs(d_rec) > tol_psf:
-            raise InputError(where, f"worst_case.{s}.q_pa", rec,
-                             f"re-flown history gives {r['q_psf']:.2f} psf, the file says {u.pa_to_psf(rec):.2f} psf "
-                             f"(tolerance {tol_psf} psf)")
-        if abs(d_pred) > tol_psf:
-            raise InputError(where, f"predicted.q_{s}_pa", said,
-                             f"the worst-case history re-flown gives {r['q_psf']:.2f} psf, the prediction says "
-                             f"{u.pa_to_psf(said):.2f} psf (tolerance {tol_psf} psf): edited or forged prediction")
-        h_said = float(pred[f"h_deploy_q_{s}_m"])
-        if abs(r["altitude_m"] - h_said) > 1.0:
-            raise InputError(where, f"predicted.h_deploy_q_{s}_m", h_said,
-                             f"the worst-case history re-flown deploys at {r['altitude_m']:.1f} m: edited or forged prediction")
-        out[s] = {"recorded_psf": u.pa_to_psf(rec), "reflown_psf": r["q_psf"], "diff_psf": d_pred,
-                  "altitude_m": r["altitude_m"]}
+    out = {s: (_verify_hmin(where, r, parsed[s][2]) if s == "hmin" else
+               _verify_q(where, s, r, parsed[s][2], pred, tol_psf)) for s, r in zip(senses, flown)}
     wc_objs = {s: WorstCase(s, f["q_pa"], f["altitude_m"], {}) for s, f in zip(senses, flown)}
     blk = predicted_block(mission, wc_objs["max"], wc_objs["min"], 0.0, "", wc_objs.get("hmin"))
     if "hmin" in wc_objs:
