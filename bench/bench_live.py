@@ -43,14 +43,13 @@ def fly(tmp: Path, env: dict, live: bool, never_reading: bool = False) -> dict:
     if live and never_reading:
         from nrv_ros.topics import TOPICS
         sock = never_reading_client(port, want_topics=len(TOPICS))
-    o, e = p.communicate(timeout=600)
-    r = subprocess.CompletedProcess(p.args, p.returncode, o, e)
+    stdout, stderr = p.communicate(timeout=600)
     if sock is not None:
         sock.close()
     wall = time.perf_counter() - t0
-    if r.returncode != 0:
-        raise SystemExit(f"nrv fly failed ({r.returncode}):\n{r.stderr[-2000:]}")
-    s = json.loads(r.stdout)
+    if p.returncode != 0:
+        raise SystemExit(f"nrv fly failed ({p.returncode}):\n{stderr[-2000:]}")
+    s = json.loads(stdout)
     out = {"flight_wall_s": s["ros"]["flight_wall_s"], "nrv_fly_wall_s": wall, "states": s["ros"]["states_published"],
            "events": [(ev["name"], ev["t_s"]) for ev in s["events"]]}
     if live and never_reading:
