@@ -1,6 +1,7 @@
 """The compiled flight kernel (issue 11): trajectories/s by batch size and threads, ns per
 right-hand-side evaluation, compile and cached-start times, one trajectory to touchdown with
-100 Hz output, accuracy against solve_ivp DOP853, and the Python stepper side by side.
+100 Hz output, accuracy against solve_ivp DOP853, and the Python-rule path (the kernel calling a
+rule's Python code back) side by side.
 
 100 kft to chute deployment, exact events, the lanes of bench_flight (entry angle, timers and
 the C_A case differ per lane). Prints figures; asserts nothing about time (shared, noisy
@@ -31,8 +32,8 @@ from bench_flight import CASES, lanes  # noqa: E402
 
 
 class PythonOnly(BoundSelect):
-    """The same rule as BoundSelect, as a Python class the kernel has no encoding for: the
-    Python stepper flies it (the side-by-side comparison)."""
+    """The same rule as BoundSelect, as a Python class the kernel has no encoding for: the kernel
+    calls it back per evaluation (the side-by-side comparison)."""
 
 
 def batch(m, n, rtol, python=False, seed=1):
@@ -70,12 +71,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sizes", type=int, nargs="*", default=[1, 10, 100, 1000, 10000])
     ap.add_argument("--rtol", type=float, default=1e-8)
-    ap.add_argument("--python-sizes", type=int, nargs="*", default=[1, 100, 1000])
+    ap.add_argument("--python-sizes", type=int, nargs="*", default=[1, 10, 100])
     ap.add_argument("--ref-sample", type=int, default=12)
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args(argv)
     if a.quick:
-        a.sizes, a.python_sizes, a.ref_sample = [1, 10, 100, 1000], [1, 100], 4
+        a.sizes, a.python_sizes, a.ref_sample = [1, 10, 100, 1000], [1, 10], 4
     m = load_mission()
     batch(m, 4, a.rtol)                       # load the compiled kernel
     print(f"compiled kernel: numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads available; "
@@ -97,7 +98,7 @@ def main(argv=None):
             print(f"{n:>7} {th:>7} {n * reps / tot:>9.0f} {n * reps / run:>9.0f} {1e3 * tot / (n * reps):>8.3f} "
                   f"{1e9 * (run / reps) * th / nrhs:>7.0f} {nrhs / n:>8.0f}")
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    print("the Python stepper (rules without a kernel encoding), same lanes:")
+    print("the Python-rule path (a rule without a kernel encoding, called back per evaluation), same lanes:")
     for n in a.python_sizes:
         fl, dt, dr = batch(m, n, a.rtol, python=True)
         print(f"{n:>7} {'-':>7} {n / dt:>9.1f} {n / dr:>9.1f} {1e3 * dt / n:>8.3f}")
@@ -136,12 +137,13 @@ def main(argv=None):
     dq, darm = np.abs(dq), np.abs(darm)
     print(f"vs solve_ivp DOP853 rtol 1e-10 ({k} lanes, {k / tref:.1f} traj/s): q at deployment max |dq| "
           f"{dq.max():.4f} psf (goal < 0.1), arming max |dt| {darm.max() * 1e6:.3f} us (goal < 20)")
-    kk = min(n, 1000)
+    kk = min(n, 100)
     fl, _, _ = batch(m, kk, a.rtol)
     pf, _, _ = batch(m, kk, a.rtol, python=True)
     dqp = np.abs(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"][:kk] - pf.ev_state["chute_deploy"]["q_pa"]))
     dap = np.abs(fl.ev_t["armed"][:kk] - pf.ev_t["armed"])
-    print(f"kernel vs Python stepper ({kk} lanes): max |dq| {dqp.max():.4f} psf, max |d t_arm| {dap.max() * 1e6:.3f} us")
+    print(f"rule as data vs the same rule in Python ({kk} lanes): max |dq| {dqp.max():.4f} psf, "
+          f"max |d t_arm| {dap.max() * 1e6:.3f} us")
 
 
 if __name__ == "__main__":

@@ -327,6 +327,24 @@ def _normalise_scale(density_scale):
     return "constant", f
 
 
+def node_tables(model, top_m: float = 150e3, step_m: float = 1.0):
+    """The compiled kernel's atmosphere tables (as :meth:`Atmosphere.kernel_tables`) of any model
+    with ``density_sound_viscosity(altitude_m) -> (rho, a, mu)`` arrays, e.g. a closed-form
+    atmosphere a validation test writes: the model evaluated at the nodes of the standard
+    table's grid (``step_m`` in s, geopotential below 90 km) and read by the kernel with the same
+    linear interpolation (relative error of an exponential profile of scale height H on 1 m
+    nodes: (1 m / H)^2 / 8, 3e-9 for H = 6.7 km)."""
+    s_top = float(_s_of_z(np.float64(top_m)))
+    n = int(math.ceil((s_top - _S0_M) / step_m)) + 2
+    s = _S0_M + step_m * np.arange(n)
+    low = s < _S_UPPER_M
+    z = np.empty(n)
+    z[low] = R0_M * s[low] / (R0_M - s[low])
+    z[~low] = s[~low] + _Z_SHIFT_M
+    rho, a, mu = (np.broadcast_to(np.asarray(v, float), (n,)) for v in model.density_sound_viscosity(z))
+    return np.ascontiguousarray(np.vstack([rho, a, mu])), _S0_M, 1.0 / step_m, float(top_m), Z_MIN_M
+
+
 class Atmosphere:
     """Fast tabulated 1962 standard atmosphere (see the module docstring).
 

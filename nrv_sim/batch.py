@@ -1,13 +1,13 @@
 """The flight integrator with exact events: the Python face of the compiled kernel.
 
-Every flight whose C_A rule and atmosphere have a kernel encoding (all of this project's; see
-:mod:`nrv_sim.kernel_rules`) is stepped by the compiled kernel :mod:`nrv_sim.kernel` (numba,
-one Dormand-Prince sequence per lane, lanes in parallel); this class holds the lanes' arrays,
-calls the kernel, and handles in Python what the kernel hands back: the timer (its watch level,
-deadlines and samples), the jettison, the chute command, the canopy schedule, the event table,
-outputs and recorded steps. A rule only Python can express is stepped by the Python stepper
-below (``_run_python``, numpy vectorised over lanes; the same method and events), the slower
-documented path (docs/kernel.md); ``Flight.compiled`` says which path a flight takes.
+Every flight is stepped by the compiled kernel :mod:`nrv_sim.kernel` (numba, one Dormand-Prince
+sequence per lane, lanes in parallel); this class holds the lanes' arrays, calls the kernel, and
+handles in Python what the kernel hands back: the timer (its watch level, deadlines and samples),
+the jettison, the chute command, the canopy schedule, the event table, outputs and recorded
+steps. The C_A rules reach the kernel as data (:mod:`nrv_sim.kernel_rules`); a rule only Python
+can express (a user's own ``History`` class) is called back by the kernel per evaluation
+(``Flight.python_rule``; one thread, the slower documented path, docs/kernel.md). There is one
+integrator and one right-hand side: the kernel's.
 
 Integrates the paper's Eq. (1) (flat Earth, point mass; plus downrange)
 
@@ -48,6 +48,7 @@ import numpy as np
 
 from . import units as u
 from .atmosphere import Atmosphere
+from .atmosphere import node_tables
 from .atmosphere import standard as standard_atmosphere
 from .config import Mission
 from . import kernel as K
@@ -60,31 +61,6 @@ G0 = u.G0_MPS2
 ROOT_TOL_S = 1e-10
 TIME_TOL_S = 1e-12
 
-# Dormand-Prince 5(4) tableau
-_C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
-_A = (
-    (),
-    (1 / 5,),
-    (3 / 40, 9 / 40),
-    (44 / 45, -56 / 15, 32 / 9),
-    (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
-    (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
-    (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
-)
-_B = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0)
-_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
-
-# continuous extension of Dormand-Prince 5(4) (4th order; as scipy's RK45.P):
-# y(t0 + x h) = y0 + h sum_i k_i sum_j P[i][j] x^(j+1)
-_P = np.array([
-    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
-    [0.0, 0.0, 0.0, 0.0],
-    [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
-    [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
-    [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
-    [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
-    [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
-])
 NEVER = 1e300          # "no such time yet" for chute times (finite: keeps the arithmetic warning-free)
 
 EVENT_NAMES = ("start", "armed", "peak_q", "separation", "chute_deploy", "drogue_line_stretch",
@@ -125,6 +101,45 @@ def gc_paused():
             gc.enable()
 
 
+class _PythonRule:
+    """A history the kernel has no encoding for, as the kernel's callback (kind K_PY): one lane's
+    C_A (``ca_one``) or next time breakpoint (``next_one``) per call, the history called with
+    one-lane arrays exactly as the Flight always called it (a context-aware history with its
+    :class:`RuleContext`)."""
+
+    def __init__(self, flight: "Flight"):
+        self.h = flight.history
+        self.ctx = bool(getattr(flight.history, "wants_context", False))
+        self.timer = flight.timer
+
+    def _threshold(self, lane):
+        return float(self.timer.threshold_g[lane]) if self.timer is not None else math.nan
+
+    def _context(self, lane, t, sep, t_arm, t_sep, level, **state):
+        one = lambda v: np.array([v], float)  # noqa: E731
+        return RuleContext(t_s=one(t), lanes=np.array([lane]), armed=np.array([t_arm == t_arm]), t_arm_s=one(t_arm),
+                           separated=np.array([bool(sep)]), t_sep_s=one(t_sep), threshold_g=one(self._threshold(lane)),
+                           watch_level_g=one(level), **{k: one(v) for k, v in state.items()})
+
+    def ca_one(self, lane, t, sep, cmin, cnom, cmax, h, V, gam, q, mach, re_m, mass, area, chute, t_arm, t_sep, level):
+        one = lambda v: np.array([v], float)  # noqa: E731
+        args = (one(t), np.array([lane]), np.array([bool(sep)]), one(cmin), one(cnom), one(cmax))
+        if self.ctx:
+            ctx = self._context(lane, t, sep, t_arm, t_sep, level, altitude_m=h, velocity_mps=V,
+                                flight_path_angle_rad=gam, q_pa=q, mach=mach, reynolds_per_m=re_m, mass_kg=mass,
+                                area_m2=area, chute_cds_m2=chute)
+            return np.asarray(self.h.ca(*args, ctx), float).reshape(-1)[0]
+        return np.asarray(self.h.ca(*args), float).reshape(-1)[0]
+
+    def next_one(self, lane, t, sep, t_arm, t_sep, level):
+        tt = np.array([t], float)
+        if self.ctx:
+            r = self.h.next_breakpoint(tt, np.array([lane]), self._context(lane, t, sep, t_arm, t_sep, level))
+        else:
+            r = self.h.next_breakpoint(tt, np.array([lane]))
+        return np.asarray(r, float).reshape(-1)[0]
+
+
 class Flight:
     """N trajectories from the mission's initial state, integrated together.
 
@@ -156,7 +171,6 @@ class Flight:
         self.g = float(gravity_mps2)   # flat-Earth constant gravity (paper); 0 for closed-form checks
         self.timer = timer
         self.history = history if history is not None else BoundSelect("nominal", "nominal")
-        self._ctx_rule = bool(getattr(self.history, "wants_context", False))
         self.atm = atmosphere if atmosphere is not None else standard_atmosphere()
         ig = mission.integration
         self.rtol = float(rtol if rtol is not None else ig.rtol)
@@ -187,7 +201,6 @@ class Flight:
         inf = lambda: np.full(n, np.inf)  # noqa: E731
         never = lambda: np.full(n, NEVER)  # noqa: E731
         self.t_dls, self.t_dfill, self.t_mls, self.t_mfill = never(), never(), never(), never()
-        self.any_chute = False
         self.fill_step = inf()
         self.sched = {"drogue_line_stretch": inf(), "drogue_full_open": inf(),
                       "main_line_stretch": inf(), "main_full_open": inf()}
@@ -236,16 +249,6 @@ class Flight:
             idx = np.arange(self.n)
             self._handle_timer_events(self.timer.sync_level(idx, self.t[idx].copy(), self._aux_at(idx)["ax_g"]))
 
-    # ----------------------------------------------------------------- physics
-    def _chute_area(self, t, idx):
-        """(C_D S)(t) of the canopies: Knacke's filling-time law from line stretch."""
-        if not self.any_chute:
-            return 0.0
-        tds, tms = self.t_dls[idx], self.t_mls[idx]
-        fd = np.minimum(np.maximum((t - tds) / self.t_dfill[idx], 0.0), 1.0) ** self.j_d
-        fm = np.minimum(np.maximum((t - tms) / self.t_mfill[idx], 0.0), 1.0) ** self.j_m
-        return np.where(t < tms, self.cds_d * fd, self.cds_m * fm)
-
     # ----------------------------------------------------------------- the compiled kernel
     #: fewer active lanes than this step on one thread (a parallel region costs more than it gives)
     PARALLEL_MIN_LANES = 16
@@ -253,16 +256,16 @@ class Flight:
     BUFFER_ROWS = 512
 
     def _setup_kernel(self):
-        """Everything the compiled kernel reads, as arrays; ``self.compiled`` False when the
-        history has no encoding (a Python-only rule), the atmosphere is a Python object without
-        node tables, or a subclass changes the physics: then
-        the Python stepper below flies it (the slower documented path)."""
-        enc = None
-        if type(self).rhs is Flight.rhs and hasattr(self.atm, "kernel_tables"):
-            enc = encode_rule(self.history, self.n)
-        self.compiled = enc is not None
-        if not self.compiled:
-            return
+        """Everything the compiled kernel reads, as arrays. A history with no encoding as data
+        (a rule only Python can express: ``self.python_rule``) gets the kernel's callback kind
+        K_PY: the kernel calls it back per evaluation (:class:`_PythonRule`), on one thread, the
+        slower documented path. An atmosphere object without node tables (a closed-form model)
+        is tabulated on the standard atmosphere's node grid (:func:`nrv_sim.atmosphere.node_tables`)."""
+        enc = encode_rule(self.history, self.n)
+        self.python_rule = enc is None
+        if enc is None:
+            enc = (np.full(self.n, K.K_PY, np.int64), np.arange(self.n, dtype=np.int64), np.zeros(1))
+        self._py = _PythonRule(self) if self.python_rule else None
         self._hkind, self._hoff, self._hP = enc
         n = self.n
         c = np.zeros(K.N_CONST)
@@ -274,7 +277,7 @@ class Flight:
         c[K.C_OUT_INTERP] = 1.0 if self.output_interp else 0.0
         c[K.C_RECORD] = 1.0 if self.record else 0.0
         c[K.C_ATM_FLOOR] = self.atm_floor
-        tabs = self.atm.kernel_tables()
+        tabs = self.atm.kernel_tables() if hasattr(self.atm, "kernel_tables") else node_tables(self.atm)
         c[K.C_ATM_S0], c[K.C_ATM_INV_STEP], c[K.C_ATM_TOP], c[K.C_ATM_ZMIN] = tabs[1:]
         self._katm = tabs[0]
         self._kconst = c
@@ -294,6 +297,13 @@ class Flight:
         self._rec_n = np.zeros(n, np.int64)
         self._out_store: dict = {}
 
+    def _kcall(self, fn, *args):
+        """A compiled entry point; with a Python rule, its callback active (this thread)."""
+        if self._py is None:
+            return K.call(fn, *args)
+        with K.python_rule(self._py):
+            return K.call(fn, *args)
+
     def _watch(self):
         """The timer's watch level and direction into the kernel's arrays."""
         if self.timer is None:
@@ -311,7 +321,7 @@ class Flight:
         dy = np.empty((4, m))
         out = np.empty((m, K.N_AUX))
         self._watch()
-        K.call(K.aux_at, idx, te, yy, self.phase, self.mass, self.area, self.dscale, self.t_dls, self.t_dfill, self.t_mls,
+        self._kcall(K.aux_at, idx, te, yy, self.phase, self.mass, self.area, self.dscale, self.t_dls, self.t_dfill, self.t_mls,
                  self.t_mfill, self.ev_t["armed"], self.ev_t["separation"], self._level, self._hkind, self._hoff,
                  self._hP, self._kconst, self._katm, self._kaero[0], self._kaero[1], bool(need_qdot), dy, out)
         aux = {"q_pa": out[:, K.A_Q], "mach": out[:, K.A_MACH], "reynolds_per_m": out[:, K.A_RE],
@@ -344,8 +354,8 @@ class Flight:
             c[K.C_T_UNTIL] = t_until
             c[K.C_GRAZE] = self.GRAZE_BAND_G
             tk = time.perf_counter()
-            step = K.advance if idx.size >= self.PARALLEL_MIN_LANES else K.advance_serial
-            K.call(step, idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
+            step = K.advance if idx.size >= self.PARALLEL_MIN_LANES and not self.python_rule else K.advance_serial
+            self._kcall(step, idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
                       self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
                       self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self.ev_t["armed"],
                       self.ev_t["separation"], self._level, self._direc, self._t_stop, self._hkind, self._hoff,
@@ -419,7 +429,7 @@ class Flight:
     def output_table(self, lane=0) -> dict:
         """The interpolated output states of one lane (``output_dt_s`` with ``output_interpolate``
         and no ``on_output`` callback) as a dict of arrays: t_s, the state, the aux quantities."""
-        blocks = self._out_store.get(int(lane), []) if self.compiled else []
+        blocks = self._out_store.get(int(lane), [])
         rows = np.concatenate(blocks) if blocks else np.zeros((0, K.N_OUT))
         out = self._out_dict(None, rows)
         out["t_s"] = rows[:, K.O_T].copy()
@@ -437,167 +447,20 @@ class Flight:
                 "phase": rows[:, K.O_PHASE].astype(np.int8)}
 
     def rhs(self, t, y, idx, need_qdot=False):
-        """Derivatives (4, m) and the auxiliary quantities at (t, y) for lanes idx."""
-        if self.compiled:
-            return self._kernel_aux(t, y, idx, need_qdot)
-        h, V, gam = y[0], y[1], y[2]
-        rho, a, mu = self.atm.density_sound_viscosity(np.maximum(h, self.atm_floor))
-        rho = rho * self.dscale[idx]
-        q = 0.5 * rho * V * V
-        mach = V / a
-        re_m = rho * V / mu
-        ph = self.phase[idx]
-        sep = ph >= PH_NOSE
-        mt = self.mission
-        if not sep.any():
-            cmin, cnom, cmax = mt.aero_full.bounds(mach / np.sqrt(re_m * u.FT_M))
-        elif sep.all():
-            cmin, cnom, cmax = mt.aero_nose.bounds(mach)
-        else:
-            a1 = mt.aero_full.bounds(mach / np.sqrt(re_m * u.FT_M))
-            a2 = mt.aero_nose.bounds(mach)
-            cmin, cnom, cmax = (np.where(sep, p2, p1) for p1, p2 in zip(a1, a2))
-        if self._ctx_rule:
-            chute = self._chute_area(t, idx)
-            ctx = self._rule_context(t, idx, sep, altitude_m=h, velocity_mps=V, flight_path_angle_rad=gam,
-                                     q_pa=q, mach=mach, reynolds_per_m=re_m, mass_kg=self.mass[idx],
-                                     area_m2=self.area[idx],
-                                     chute_cds_m2=chute if np.ndim(chute) else np.zeros(idx.shape))
-            ca = self.history.ca(t, idx, sep, cmin, cnom, cmax, ctx)
-            cds = self.area[idx] * ca + chute
-        else:
-            ca = self.history.ca(t, idx, sep, cmin, cnom, cmax)
-            cds = self.area[idx] * ca + self._chute_area(t, idx)
-        drag = q * cds
-        m = self.mass[idx]
-        axm = drag / m
-        sg, cg = np.sin(gam), np.cos(gam)
-        dV = -axm - self.g * sg
-        dh = V * sg
-        dy = np.empty((4, h.shape[0]))
-        dy[0] = dh
-        dy[1] = dV
-        dy[2] = -self.g * cg / V
-        dy[3] = V * cg
-        aux = {"q_pa": q, "mach": mach, "reynolds_per_m": re_m, "ax_g": axm / G0, "ca": ca,
-               "ca_min": cmin, "ca_max": cmax, "ca_nom": cnom}
-        if need_qdot:
-            dl = 0.5
-            r1 = self.atm.density_sound_viscosity(np.maximum(h + dl, self.atm_floor))[0]
-            r0 = self.atm.density_sound_viscosity(np.maximum(h - dl, self.atm_floor))[0]
-            dlnrho = (np.log(r1) - np.log(r0)) / (2 * dl)
-            aux["qdot"] = q * (dlnrho * dh + 2.0 * dV / V)
-        self.n_rhs_lanes += len(idx)
-        return dy, aux
+        """Derivatives (4, m) and the auxiliary quantities at (t, y) for lanes idx (the kernel's
+        right-hand side)."""
+        return self._kernel_aux(t, y, idx, need_qdot)
 
     atm_floor = -4000.0
 
     def _aux_at(self, idx, need_qdot=False):
         return self.rhs(self.t[idx], self.y[:, idx], idx, need_qdot)[1]
 
-    def _dp_step(self, t0, y0, hh, idx, k1):
-        ks = [k1]
-        for s in range(1, 7):
-            yi = y0.copy()
-            for j, a in enumerate(_A[s]):
-                if a != 0.0:
-                    yi += (hh * a) * ks[j]
-            if s == 6:
-                y1 = yi
-                k, aux = self.rhs(t0 + hh, y1, idx, need_qdot=self._need_qdot(idx))
-                ks.append(k)
-            else:
-                ks.append(self.rhs(t0 + _C[s] * hh, yi, idx)[0])
-        err = hh * sum(e * k for e, k in zip(_E, ks) if e != 0.0)
-        self._last_ks = ks
-        return y1, err, ks[6], aux
-
-    def _need_qdot(self, idx):
-        return bool(((self.phase[idx] == PH_FULL) & ~self.peak_found[idx]).any())
-
-    # ----------------------------------------------------------------- event functions
-    def _event_funcs(self, idx, y, aux):
-        """[(name, g, direction)] for the lanes idx at state y with aux."""
-        out = []
-        if self.timer is not None:
-            level, direc = self.timer.watch_level_g()
-            d = direc[idx].astype(float)
-            if d.any():
-                out.append(("gswitch", aux["ax_g"] - level[idx], d))
-        out.append(("touchdown", y[0] - self.ground, np.full(len(idx), -1.0)))
-        if "qdot" in aux:
-            act = (self.phase[idx] == PH_FULL) & ~self.peak_found[idx]
-            out.append(("peak_q", aux["qdot"], np.where(act, -1.0, 0.0)))
-        return out
-
     GRAZE_BAND_G = 1.0     # look inside a step when both ends are this close below/above the g-switch level
-
-    def _grazing(self, idx, t0, y0, hh, ks, g0, g1, d):
-        """A_x can touch the watch level inside a step with both ends on the same side (a graze,
-        e.g. a C_A history riding just below the threshold). For lanes near the level, sample the
-        step's continuous extension at x = 1/4, 1/2, 3/4; a sample across the level brackets the
-        crossing in [0, x h]. Returns (g at the bracket end, bracket length) per lane."""
-        near = (d != 0) & (d * g0 < 0) & (d * g1 < 0) & (np.minimum(np.abs(g0), np.abs(g1)) < self.GRAZE_BAND_G)
-        if not near.any():
-            return g1, hh
-        g1, hh = g1.copy(), hh.copy()
-        j = np.nonzero(near)[0]
-        level = self.timer.watch_level_g()[0][idx[j]]
-        for x in (0.25, 0.5, 0.75):
-            w = _P @ np.array([x, x * x, x ** 3, x ** 4])
-            yq = y0[:, j] + hh[j] * sum(w[i] * ks[i][:, j] for i in range(7) if i != 1)
-            gq = self.rhs(t0[j] + x * hh[j], yq, idx[j])[1]["ax_g"] - level
-            hit = (d[j] * gq >= 0) & (hh[j] == hh[j])
-            hit &= g1[j] * d[j] < 0                  # not already bracketed by an earlier sample
-            if hit.any():
-                k = j[hit]
-                g1[k] = gq[hit]
-                hh[k] = x * hh[k]
-        return g1, hh
 
     @staticmethod
     def _crossed(g0, g1, d):
         return ((d > 0) & (g0 < 0) & (g1 >= 0)) | ((d < 0) & (g0 > 0) & (g1 <= 0))
-
-    def _locate(self, name, t0, y0, k1, hh, idx, g0, g1, d):
-        """Illinois iteration on the step length s in (0, hh] for event ``name``."""
-        a = np.zeros(len(idx))
-        b = hh.copy()
-        fa, fb = g0.copy(), g1.copy()
-        side = np.zeros(len(idx))
-        for _ in range(60):
-            if np.all(b - a <= ROOT_TOL_S):
-                break
-            with np.errstate(invalid="ignore", divide="ignore"):
-                s = np.where(fb != fa, b - fb * (b - a) / (fb - fa), 0.5 * (a + b))
-            s = np.where((s <= a) | (s >= b) | ~np.isfinite(s), 0.5 * (a + b), s)
-            s = np.where(b - a <= ROOT_TOL_S, b, s)
-            ys, _, _, aux = self._dp_step(t0, y0, s, idx, k1)
-            fs = dict((nm, g) for nm, g, _ in self._event_funcs(idx, ys, aux))[name]
-            left = np.sign(fs) == np.sign(fa)           # root in (s, b]
-            a = np.where(left, s, a)
-            fa = np.where(left, fs, fa)
-            b = np.where(left, b, s)
-            fb = np.where(left, fb, fs)
-            # Illinois modification: halve the retained end's value if kept twice
-            fb = np.where(left & (side == 1), fb * 0.5, fb)
-            fa = np.where(~left & (side == -1), fa * 0.5, fa)
-            side = np.where(left, 1, -1)
-            fs_zero = fs == 0
-            a = np.where(fs_zero, s, a)
-            b = np.where(fs_zero, s, b)
-        return b   # the end on the far side of the crossing: the event has happened at t0 + b
-
-    # ----------------------------------------------------------------- main loop
-    def _next_time(self, idx):
-        tn = np.full(idx.shape, self.t_max) if self.output_interp else np.minimum(self.t_out[idx], self.t_max)
-        for arr in self.sched.values():
-            tn = np.minimum(tn, arr[idx])
-        if self.timer is not None:
-            tn = np.minimum(tn, self.timer.next_time_s()[idx])
-        if self._ctx_rule:
-            return np.minimum(tn, self.history.next_breakpoint(self.t[idx], idx, self._rule_context(self.t[idx], idx)))
-        return np.minimum(tn, self.history.next_breakpoint(self.t[idx], idx))
 
     def _rule_context(self, t, idx, sep=None, **state):
         """The read-only RuleContext of lanes idx (timer part always; state fields when given)."""
@@ -620,132 +483,7 @@ class Flight:
 
         Python's cyclic garbage collector is paused meanwhile (:func:`gc_paused`)."""
         with gc_paused():
-            if self.compiled:
-                return self._run_kernel(float(t_until))
-            return self._run_python(t_until)
-
-    def _run_python(self, t_until):
-        """The Python stepper: for rules only Python can express (no kernel encoding)."""
-        stalled, last_due = 0, None
-        while True:
-            idx = np.nonzero(~self.done & (self.t < t_until - TIME_TOL_S))[0]
-            if idx.size == 0:
-                return self
-            t0 = self.t[idx]
-            tn = np.minimum(self._next_time(idx), t_until)
-            due = tn - t0 <= TIME_TOL_S
-            if due.any():
-                self._time_events(idx[due])
-                stalled = stalled + 1 if np.array_equal(idx[due], last_due) else 0
-                last_due = idx[due]
-                if stalled > 1000:
-                    i = int(last_due[0])
-                    raise RuntimeError(f"integrator stalled at t = {self.t[i]!r} s on lane {i}: a time event "
-                                       f"at {self._next_time(np.array([i]))[0]!r} s is never consumed")
-                # the other lanes step in this same iteration (each lane's own sequence of time
-                # events and steps is unchanged: a lane never waited for another's events)
-                keep = ~due
-                if not keep.any():
-                    continue
-                idx, t0, tn = idx[keep], t0[keep], tn[keep]
-            else:
-                stalled = 0
-            hh = np.minimum(np.minimum(self.h[idx], self.max_step), tn - t0)
-            # resolve the opening-load peak: at most 1/50 of the filling time while a canopy inflates
-            hh = np.minimum(hh, self.fill_step[idx])
-            lands = hh >= tn - t0
-            hh = np.where(lands, tn - t0, hh)
-            y0 = self.y[:, idx]
-            # k1 at the step start (FSAL cache)
-            need = ~self.k1_ok[idx]
-            if need.any():
-                j = idx[need]
-                k, aux = self.rhs(self.t[j], self.y[:, j], j, need_qdot=self._need_qdot(j))
-                self.k1[:, j] = k
-                self.k1_ok[j] = True
-                self.c_ax[j] = aux["ax_g"]
-                self.c_qdot[j] = aux["qdot"] if "qdot" in aux else np.nan
-            k1 = self.k1[:, idx]
-            y1, err, k7, aux1 = self._dp_step(t0, y0, hh, idx, k1)
-            ks_step = self._last_ks
-            sc = self.atol + self.rtol * np.maximum(np.abs(y0), np.abs(y1))
-            en = np.sqrt(np.mean((err / sc) ** 2, axis=0))
-            ok = en <= 1.0
-            self.n_steps += 1
-            fac = np.clip(0.9 * np.where(en > 0, en, 1e-10) ** -0.2, 0.2, 5.0)
-            newh = hh * np.where(ok, fac, np.minimum(fac, 0.9))
-            # do not let a truncated (landing) step shrink the natural step size
-            self.h[idx] = np.where(ok & lands, np.maximum(newh, self.h[idx]), newh)
-            if not ok.any():
-                continue
-            a_idx = idx[ok]
-            t0a, y0a, y1a, hha = t0[ok], y0[:, ok], y1[:, ok], hh[ok]
-            aux1a = {k: v[ok] for k, v in aux1.items()}
-            # state events over this step
-            aux0 = {"ax_g": self.c_ax[a_idx]}          # cached at the step start (FSAL)
-            if "qdot" in aux1a:
-                aux0["qdot"] = self.c_qdot[a_idx]
-            f0 = self._event_funcs(a_idx, y0a, aux0)
-            f1 = dict((nm, (g, d)) for nm, g, d in self._event_funcs(a_idx, y1a, aux1a))
-            s_ev = np.full(a_idx.size, np.inf)
-            which = np.full(a_idx.size, "", dtype=object)
-            for nm, g0, d in f0:
-                g1, _ = f1[nm]
-                hb = hha
-                if nm == "gswitch":
-                    g1, hb = self._grazing(a_idx, t0a, y0a, hha, [k[:, ok] for k in ks_step], g0, g1, d)
-                cr = self._crossed(g0, g1, d)
-                if cr.any():
-                    j = np.nonzero(cr)[0]
-                    s = self._locate(nm, t0a[j], y0a[:, j], self.k1[:, a_idx[j]], hb[j], a_idx[j], g0[j], g1[j], d[j])
-                    better = s < s_ev[j]
-                    s_ev[j[better]] = s[better]
-                    which[j[better]] = nm
-            ev = np.isfinite(s_ev)
-            plain = ~ev
-            if self.output_interp:
-                ks_ok = [k[:, ok] for k in ks_step]
-                if plain.any():
-                    pl = np.nonzero(plain)[0]
-                    t1p = np.where(lands[ok][plain], tn[ok][plain], t0a[plain] + hha[plain])
-                    self._interp_outputs(a_idx[pl], t0a[pl], t1p, hha[pl], y0a[:, pl], [k[:, pl] for k in ks_ok])
-            if plain.any():
-                j = a_idx[plain]
-                self.t[j] = np.where(lands[ok][plain], tn[ok][plain], t0a[plain] + hha[plain])
-                self.y[:, j] = y1a[:, plain]
-                self.k1[:, j] = k7[:, ok][:, plain]
-                auxp = {k: v[plain] for k, v in aux1a.items()}
-                self.c_ax[j] = auxp["ax_g"]
-                self.c_qdot[j] = auxp["qdot"] if "qdot" in auxp else np.nan
-                self._after_step(j, auxp)
-            if ev.any():
-                j = np.nonzero(ev)[0]
-                lanes = a_idx[j]
-                ys, _, _, auxs = self._dp_step(t0a[j], y0a[:, j], s_ev[j], lanes, self.k1[:, lanes])
-                if self.output_interp:
-                    self._interp_outputs(lanes, t0a[j], t0a[j] + s_ev[j], s_ev[j], y0a[:, j], self._last_ks)
-                self.t[lanes] = t0a[j] + s_ev[j]
-                self.y[:, lanes] = ys
-                self.k1_ok[lanes] = False
-                self._after_step(lanes, auxs)
-                for nm in set(which[j]):
-                    sel = which[j] == nm
-                    self._state_event(nm, lanes[sel])
-
-    def _after_step(self, idx, aux):
-        for ph, arr in self.max_ax.items():
-            m = self.phase[idx] == ph
-            if m.any():
-                arr[idx[m]] = np.maximum(arr[idx[m]], aux["ax_g"][m])
-        for ph, arr in self.max_ax_canopy.items():
-            m = self.phase[idx] == ph
-            if m.any():
-                j = idx[m]
-                body_g = aux["q_pa"][m] * self.area[j] * aux["ca"][m] / self.mass[j] / G0
-                arr[j] = np.maximum(arr[j], aux["ax_g"][m] - body_g)
-        self.max_q[idx] = np.maximum(self.max_q[idx], aux["q_pa"])
-        if self.record:
-            self._record(idx, aux)
+            return self._run_kernel(float(t_until))
 
     def _record(self, idx, aux):
         for k, i in enumerate(idx):
@@ -844,33 +582,6 @@ class Flight:
                    phase=self.phase[lanes].copy())
         return aux
 
-    def _interp_outputs(self, lanes, t0, t1, hh, y0, ks):
-        """Outputs due in (t0, t1] from the continuous extension of this step, in time order
-        (all of a step's outputs are evaluated in one vectorised pass)."""
-        due = self.t_out[lanes] <= t1 + TIME_TOL_S
-        if not due.any():
-            return
-        j = np.nonzero(due)[0]
-        lj = lanes[j]
-        cnt = np.floor((t1[j] + TIME_TOL_S - self.t_out[lj]) / self.output_dt).astype(np.intp) + 1
-        rep = np.repeat(np.arange(j.size), cnt)                     # output rows -> position in j
-        kth = np.arange(rep.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-        tq = np.minimum((self.out_k[lj][rep] + kth) * self.output_dt, t1[j][rep])
-        jj = j[rep]
-        h = hh[jj]
-        x = np.where(h > 0, (tq - t0[jj]) / np.where(h > 0, h, 1.0), 1.0)
-        w = _P @ np.vstack([x, x * x, x ** 3, x ** 4])              # (7, rows)
-        yq = y0[:, jj] + h * sum(w[i] * ks[i][:, jj] for i in range(7) if i != 1)
-        aux = self.rhs(tq, yq, lanes[jj])[1]
-        out = self._output_aux(lanes[jj], yq, aux)
-        self.n_outputs += rep.size
-        self.out_k[lj] += cnt
-        self.t_out[lj] = self.out_k[lj] * self.output_dt
-        if self.on_output is not None:
-            for k in range(int(cnt.max())):                          # one call per output instant
-                sel = np.nonzero(kth == k)[0]
-                self.on_output(lanes[jj[sel]], tq[sel].copy(), {key: v[sel] for key, v in out.items()})
-
     def _handle_timer_events(self, events):
         """Apply the timer's events in time order, vectorised over lanes per kind."""
         if not events:
@@ -934,7 +645,6 @@ class Flight:
         t = self.t[idx]
         V = self.y[1, idx]
         if name == "drogue_line_stretch":
-            self.any_chute = True
             self.t_dls[idx] = t
             self.t_dfill[idx] = ch.drogue.fill_constant * ch.drogue.nominal_diameter_m / V
             self.sched["drogue_full_open"][idx] = t + self.t_dfill[idx]

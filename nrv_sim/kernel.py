@@ -26,9 +26,18 @@ Nothing here imports rclpy or knows about timers: the timer protocol stays in
 from __future__ import annotations
 
 import math
+import threading
+import warnings
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, objmode, prange
+from numba.core.errors import NumbaWarning
+
+# the K_PY branch's object-mode block takes the GIL when a Python rule is called back; numba says
+# so at compile time for every entry point. Python-rule flights step on the serial entry point;
+# every other lane never enters the block and runs in parallel as before.
+warnings.filterwarnings("ignore", message="Code running in object mode won't allow parallel execution",
+                        category=NumbaWarning)
 
 from .units import FT_M, G0_MPS2
 
@@ -39,8 +48,9 @@ PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN, PH_LANDED = 0, 1, 2, 3, 4
 R_RUNNING, R_TIME, R_GSWITCH, R_TOUCHDOWN, R_PEAK_Q, R_JUMP, R_BUFFER, R_DONE, R_ERROR = range(9)
 REASONS = ("running", "time", "gswitch", "touchdown", "peak_q", "jump", "buffer", "done", "error")
 
-# history kinds (nrv_sim.kernel_rules writes them)
-K_BOUNDS, K_SIN2, K_PWF, K_TAB, K_PHASE, K_BANG = 0, 1, 2, 3, 4, 5
+# history kinds (nrv_sim.kernel_rules writes them; K_PY: a rule only Python can express, called
+# back per evaluation, see python_rule)
+K_BOUNDS, K_SIN2, K_PWF, K_TAB, K_PHASE, K_BANG, K_PY = 0, 1, 2, 3, 4, 5, 6
 
 # aux vector layout (one evaluation point)
 A_Q, A_MACH, A_RE, A_AX, A_CA, A_CMIN, A_CNOM, A_CMAX, A_QDOT = range(9)
@@ -151,6 +161,38 @@ def _rho(h, c, atm):
 
 
 # ---------------------------------------------------------------------------- C_A rules
+#: the Python rule of the flight being stepped in this thread (K_PY lanes): an object with
+#: ``ca_one(lane, t, sep, cmin, cnom, cmax, h, V, gamma, q, mach, re, mass, area, chute, t_arm,
+#: t_sep, level)`` and ``next_one(lane, t, sep, t_arm, t_sep, level)`` (nrv_sim.batch gives it)
+_PY_RULE = threading.local()
+
+
+class python_rule:
+    """``with python_rule(obj):`` K_PY lanes stepped in this block call ``obj`` back (from the
+    compiled code, through numba's object mode). Only the serial entry points may step them."""
+
+    def __init__(self, obj):
+        self.obj = obj
+
+    def __enter__(self):
+        self.prev = getattr(_PY_RULE, "obj", None)
+        _PY_RULE.obj = self.obj
+        return self
+
+    def __exit__(self, *exc):
+        _PY_RULE.obj = self.prev
+        return False
+
+
+def _py_ca(lane, t, sep, cmin, cnom, cmax, h, V, gam, q, mach, re_m, mass, area, chute, t_arm, t_sep, level):
+    return float(_PY_RULE.obj.ca_one(lane, t, sep, cmin, cnom, cmax, h, V, gam, q, mach, re_m, mass, area, chute,
+                                     t_arm, t_sep, level))
+
+
+def _py_next(lane, t, sep, t_arm, t_sep, level):
+    return float(_PY_RULE.obj.next_one(lane, t, sep, t_arm, t_sep, level))
+
+
 @njit(inline="always", **JIT)
 def _polyval(P, o, deg1, t):
     """P[o .. o + deg1) lowest order first."""
@@ -199,8 +241,12 @@ def _phase_segment(P, o, sep, t_arm, t_sep):
 
 
 @njit(**JIT)
-def rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, chute, level):
-    """C_A of one lane's rule at one evaluation point."""
+def rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, chute, level, h, V, gam, mach, re_m):
+    """C_A of one lane's rule at one evaluation point (K_PY: ``o`` is the lane, the rule Python's)."""
+    if kind == K_PY:
+        with objmode(v="float64"):
+            v = _py_ca(o, t, sep, cmin, cnom, cmax, h, V, gam, q, mach, re_m, mass, area, chute, t_arm, t_sep, level)
+        return v
     if kind == K_BOUNDS:
         code = P[o + 1] if sep else P[o]
         if code == 0.0:
@@ -277,8 +323,12 @@ def rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, c
 
 
 @njit(**JIT)
-def rule_next(kind, o, P, t, sep, t_arm, t_sep):
+def rule_next(kind, o, P, t, sep, t_arm, t_sep, level):
     """The lane's next time breakpoint of its rule strictly after t (+1e-12 s), or inf."""
+    if kind == K_PY:
+        with objmode(v="float64"):
+            v = _py_next(o, t, sep, t_arm, t_sep, level)
+        return v
     if kind == K_PWF:
         k = int(P[o])
         for e in range(k + 1):
@@ -338,7 +388,8 @@ def _rhs(t, h, V, gam, lp, P, c, atm, aero_full, aero_nose, dy, aux, need_qdot):
             chute = c[C_CDS_M] * min((t - lp[L_TMLS]) / lp[L_TMFILL], 1.0) ** c[C_J_M]
     m = lp[L_MASS]
     area = lp[L_AREA]
-    ca = rule_ca(int(lp[L_KIND]), int(lp[L_OFF]), P, t, sep, lp[L_TARM], lp[L_TSEP], cmin, cnom, cmax, q, m, area, chute, lp[L_LEVEL])
+    ca = rule_ca(int(lp[L_KIND]), int(lp[L_OFF]), P, t, sep, lp[L_TARM], lp[L_TSEP], cmin, cnom, cmax, q, m, area, chute,
+                 lp[L_LEVEL], h, V, gam, mach, re_m)
     axm = q * (area * ca + chute) / m
     g = c[C_G]
     sg = math.sin(gam)
@@ -451,7 +502,7 @@ def _advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, 
         t0 = t[i]
         sep = phase[i] >= PH_NOSE
         t_ext = min(t_stop[i], t_until)
-        t_bp = rule_next(hkind[i], hoff[i], P, t0, sep, t_arm[i], t_sep[i])
+        t_bp = rule_next(hkind[i], hoff[i], P, t0, sep, t_arm[i], t_sep[i], level[i])
         tn = min(t_ext, t_bp)
         if tn - t0 <= TIME_TOL_S:
             if t_ext - t0 <= TIME_TOL_S:

@@ -40,7 +40,7 @@ def _fly(m, n, hist, g, ts, tc, rtol=1e-8, hardware=None, **kw):
 
 
 def _python(h):
-    """The same rule as a class the kernel has no encoding for (the Python stepper flies it)."""
+    """The same rule as a class the kernel has no encoding for (the kernel calls its Python code back)."""
     cls = type("Py" + type(h).__name__, (type(h),), {})
     obj = object.__new__(cls)
     obj.__dict__.update(h.__dict__)
@@ -51,7 +51,7 @@ def test_kernel_matches_the_solve_ivp_reference_on_random_lanes(m):
     g, ts, tc, case = _lanes(24, seed=11)
     hist = BoundSelect([CASES[c][0] for c in case], [CASES[c][1] for c in case])
     fl = _fly(m, g.size, hist, g, ts, tc)
-    assert fl.compiled
+    assert not fl.python_rule
     for i in range(0, g.size, 4):
         r = reference_deployment(m, ca_before=CASES[case[i]][0], ca_after=CASES[case[i]][1],
                                  gamma0_rad=np.radians(g[i]), t_sep_s=ts[i], t_cd_s=tc[i], rtol=1e-10)
@@ -76,15 +76,15 @@ def _rules(n, rng, m):
 
 @pytest.mark.parametrize("name", ["sin2", "piecewise", "tabulated_jumps", "tabulated_abs", "phase", "ride"])
 def test_compiled_rules_equal_their_python_definition(m, name):
-    """Kernel (rule as data) against the Python stepper (the rule's numpy code): two
-    implementations of the rule and of the stepper, one model."""
+    """The rule as data (compiled) against the rule's own numpy code (called back by the kernel):
+    two implementations of the rule in one integrator."""
     n = 6
     rng = np.random.default_rng(zlib.crc32(name.encode()))      # str hash() is salted per process
     hist = _rules(n, rng, m)[name]
     g, ts, tc, _ = _lanes(n, seed=5)
     fk = _fly(m, n, hist, g, ts, tc, rtol=1e-10)
     fp = _fly(m, n, _python(hist), g, ts, tc, rtol=1e-10)
-    assert fk.compiled and not fp.compiled
+    assert not fk.python_rule and fp.python_rule
     qk, qp = (u.pa_to_psf(f.ev_state["chute_deploy"]["q_pa"]) for f in (fk, fp))
     assert np.all(np.isfinite(qk))
     np.testing.assert_allclose(qk, qp, atol=0.02, rtol=0)
@@ -134,12 +134,42 @@ def test_a_python_only_rule_flies_on_the_slower_path(m):
 
     assert encode(Wobble("nominal", "nominal"), 1) is None
     fp = _fly(m, 1, Wobble("nominal", "nominal"), np.array([-27.5]), np.array([2.5]), np.array([8.14]))
-    assert not fp.compiled
+    assert fp.python_rule
     # the same rule as data: sin^2(t + pi/4) = (1 + sin 2t) / 2
     fk = _fly(m, 1, Sin2Poly([[np.pi / 4, 1.0]], [[np.pi / 4, 1.0]]), np.array([-27.5]), np.array([2.5]),
               np.array([8.14]))
-    assert fk.compiled
+    assert not fk.python_rule
     assert abs(u.pa_to_psf(fp.ev_state["chute_deploy"]["q_pa"][0] - fk.ev_state["chute_deploy"]["q_pa"][0])) < 0.05
+
+
+def test_a_python_rule_is_called_back_with_its_context_and_its_errors_surface(m):
+    """The callback path: a context-aware rule sees the state and the timer of its lane (here it
+    rides the g-switch level before arming, as RideThreshold does as data); a rule that raises
+    stops the flight with its own exception, not a crash of the compiled code."""
+    seen = []
+
+    class Ride(RideThreshold):
+        def ca(self, t, lanes, separated, cmin, cnom, cmax, ctx=None):
+            seen.append((float(ctx.altitude_m[0]), float(ctx.watch_level_g[0]), float(ctx.threshold_g[0])))
+            return super().ca(t, lanes, separated, cmin, cnom, cmax, ctx)
+
+    kw = dict(armed=(np.array([[1.5]]), np.array([[0.0, 1.0]])), sep=((), np.ones((1, 1))), n=1)
+    g, ts, tc = np.array([-27.5]), np.array([2.5]), np.array([8.14])
+    fp = _fly(m, 1, Ride(**kw), g, ts, tc, rtol=1e-10)
+    fk = _fly(m, 1, RideThreshold(**kw), g, ts, tc, rtol=1e-10)
+    assert fp.python_rule and not fk.python_rule and len(seen) > 1000
+    assert all(lvl == 35.0 and thr == 35.0 for _, lvl, thr in seen) and seen[0][0] == pytest.approx(30480.0)
+    assert abs(fp.ev_t["armed"][0] - fk.ev_t["armed"][0]) < 20e-6
+    assert abs(u.pa_to_psf(fp.ev_state["chute_deploy"]["q_pa"][0] - fk.ev_state["chute_deploy"]["q_pa"][0])) < 0.02
+
+    class Broken(BoundSelect):
+        def ca(self, t, lanes, separated, cmin, cnom, cmax):
+            if np.any(np.asarray(t) > 5.0):
+                raise ValueError("my rule cannot go past 5 s")
+            return cnom
+
+    with pytest.raises(ValueError, match="past 5 s"):
+        _fly(m, 1, Broken("nominal", "nominal"), g, ts, tc)
 
 
 def _fresh_process(env):
