@@ -113,7 +113,8 @@ class _PythonRule:
         self.timer = flight.timer
 
     def _threshold(self, lane):
-        return float(self.timer.threshold_g[lane]) if self.timer is not None else math.nan
+        thr = getattr(self.timer, "threshold_g", None)       # the timer's setting (nan without one)
+        return float(thr[lane]) if thr is not None else math.nan
 
     def _context(self, lane, t, sep, t_arm, t_sep, level, **state):
         one = lambda v: np.array([v], float)  # noqa: E731
@@ -461,22 +462,6 @@ class Flight:
     @staticmethod
     def _crossed(g0, g1, d):
         return ((d > 0) & (g0 < 0) & (g1 >= 0)) | ((d < 0) & (g0 > 0) & (g1 <= 0))
-
-    def _rule_context(self, t, idx, sep=None, **state):
-        """The read-only RuleContext of lanes idx (timer part always; state fields when given)."""
-        if sep is None:
-            sep = self.phase[idx] >= PH_NOSE
-        t_arm = self.ev_t["armed"][idx]
-        t_sep = self.ev_t["separation"][idx]
-        if self.timer is not None:
-            level = self.timer.watch_level_g()[0][idx]
-            thr = self.timer.threshold_g[idx]
-        else:
-            level = thr = np.full(idx.shape, np.nan)
-        t = np.asarray(t, float)
-        return RuleContext(t_s=t if t.shape == idx.shape else np.full(idx.shape, t), lanes=idx,
-                           armed=np.isfinite(t_arm), t_arm_s=t_arm, separated=np.asarray(sep, bool),
-                           t_sep_s=t_sep, threshold_g=thr, watch_level_g=level, **state)
 
     def run(self, t_until: float = math.inf):
         """Advance every lane until it is done (or reaches ``t_until``). Returns self.
