@@ -257,11 +257,10 @@ def cmd_fly(args) -> int:
 
     # the whole hardware model: the tick is nrv fly's --clock-tick-s, the rest the flight options
     # (the timer node flies it; the simulator records it in the summary)
-    from nrv_sim.options import HARDWARE_OPTIONS, hardware_from_args, hardware_option_args
+    from nrv_sim.options import hardware_from_args, hardware_option_args
     hw = hardware_from_args(args)
-    rest = [f for f in HARDWARE_OPTIONS if f != "clock_tick_s"]
     specs = [("timers", [py, "-m", "nrv_timers.ros.timer_node", "--clock-tick-s", str(args.clock_tick_s),
-                         *hardware_option_args(hw, rest, style="fields")])]
+                         *hardware_option_args(hw, style="fields")])]
     design = [py, "-m", "nrv_design.ros.design_node", *common, "--clock-tick-s", str(args.clock_tick_s),
               *_flag_args(args, ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg", "design"))]
     if args.force:
@@ -285,7 +284,7 @@ def cmd_fly(args) -> int:
     sim = [py, "-m", "nrv_sim.ros.sim_node", *common,
            *_flag_args(args, ("ca_before", "ca_after", "ca_history", "gamma0_deg", "density_scale")),
            "--rate-factor", str(args.rate_factor), "--lockstep-dt-s", str(args.lockstep_dt_s),
-           *hardware_option_args(hw, rest),
+           *hardware_option_args(hw),
            "--state-rate-hz", str(args.state_rate_hz), "--state-mode", args.state_mode, "--stop", args.stop,
            "--summary-out", str(summary_path), "--started-out", str(started_path),
            *(["--wait-for-recorder"] if record else []),

@@ -327,13 +327,8 @@ def _normalise_scale(density_scale):
     return "constant", f
 
 
-def node_tables(model, top_m: float = 150e3, step_m: float = 1.0):
-    """The compiled kernel's atmosphere tables (as :meth:`Atmosphere.kernel_tables`) of any model
-    with ``density_sound_viscosity(altitude_m) -> (rho, a, mu)`` arrays, e.g. a closed-form
-    atmosphere a validation test writes: the model evaluated at the nodes of the standard
-    table's grid (``step_m`` in s, geopotential below 90 km) and read by the kernel with the same
-    linear interpolation (relative error of an exponential profile of scale height H on 1 m
-    nodes: (1 m / H)^2 / 8, 3e-9 for H = 6.7 km)."""
+def _node_grid(top_m: float, step_m: float):
+    """The table's nodes up to ``top_m``: (s, below the 90 km join, the geometric altitude Z)."""
     s_top = float(_s_of_z(np.float64(top_m)))
     n = int(math.ceil((s_top - _S0_M) / step_m)) + 2
     s = _S0_M + step_m * np.arange(n)
@@ -341,7 +336,18 @@ def node_tables(model, top_m: float = 150e3, step_m: float = 1.0):
     z = np.empty(n)
     z[low] = R0_M * s[low] / (R0_M - s[low])
     z[~low] = s[~low] + _Z_SHIFT_M
-    rho, a, mu = (np.broadcast_to(np.asarray(v, float), (n,)) for v in model.density_sound_viscosity(z))
+    return s, low, z
+
+
+def node_tables(model, top_m: float = 150e3, step_m: float = 1.0):
+    """The compiled kernel's atmosphere tables (as :meth:`Atmosphere.kernel_tables`) of any model
+    with ``density_sound_viscosity(altitude_m) -> (rho, a, mu)`` arrays, e.g. a closed-form
+    atmosphere a validation test writes: the model evaluated at the nodes of the standard
+    table's grid (``step_m`` in s, geopotential below 90 km) and read by the kernel with the same
+    linear interpolation (relative error of an exponential profile of scale height H on 1 m
+    nodes: (1 m / H)^2 / 8, 3e-9 for H = 6.7 km)."""
+    _, _, z = _node_grid(top_m, step_m)
+    rho, a, mu = (np.broadcast_to(np.asarray(v, float), z.shape) for v in model.density_sound_viscosity(z))
     return np.ascontiguousarray(np.vstack([rho, a, mu])), _S0_M, 1.0 / step_m, float(top_m), Z_MIN_M
 
 
@@ -367,17 +373,12 @@ class Atmosphere:
         self.density_scale = scale
         self._inv_step = 1.0 / step_m
 
-        s_top = float(_s_of_z(np.float64(top_m)))
-        n = int(math.ceil((s_top - _S0_M) / step_m)) + 2
-        s = _S0_M + step_m * np.arange(n)
-        low = s < _S_UPPER_M
+        s, low, z_nodes = _node_grid(top_m, step_m)
+        n = s.size
         t = np.empty(n)
         p = np.empty(n)
         t[low], p[low] = _lower(s[low])          # the gap (H(90 km), 89 km) holds the
-        z_nodes = np.empty(n)                    # isothermal extension of the 79 km layer
-        z_nodes[low] = R0_M * s[low] / (R0_M - s[low])
-        z_nodes[~low] = s[~low] + _Z_SHIFT_M
-        t[~low], p[~low] = _upper(z_nodes[~low])
+        t[~low], p[~low] = _upper(z_nodes[~low])  # isothermal extension of the 79 km layer
         rho = p / (R_AIR_J_KGK * t)
         if kind == "constant":
             rho = rho * scale

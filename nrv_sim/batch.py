@@ -101,6 +101,10 @@ def gc_paused():
             gc.enable()
 
 
+def _one(v) -> np.ndarray:
+    return np.array([v], float)
+
+
 class _PythonRule:
     """A history the kernel has no encoding for, as the kernel's callback (kind K_PY): one lane's
     C_A (``ca_one``) or next time breakpoint (``next_one``) per call, the history called with
@@ -117,14 +121,12 @@ class _PythonRule:
         return float(thr[lane]) if thr is not None else math.nan
 
     def _context(self, lane, t, sep, t_arm, t_sep, level, **state):
-        one = lambda v: np.array([v], float)  # noqa: E731
-        return RuleContext(t_s=one(t), lanes=np.array([lane]), armed=np.array([t_arm == t_arm]), t_arm_s=one(t_arm),
-                           separated=np.array([bool(sep)]), t_sep_s=one(t_sep), threshold_g=one(self._threshold(lane)),
-                           watch_level_g=one(level), **{k: one(v) for k, v in state.items()})
+        return RuleContext(t_s=_one(t), lanes=np.array([lane]), armed=np.array([t_arm == t_arm]), t_arm_s=_one(t_arm),
+                           separated=np.array([bool(sep)]), t_sep_s=_one(t_sep), threshold_g=_one(self._threshold(lane)),
+                           watch_level_g=_one(level), **{k: _one(v) for k, v in state.items()})
 
     def ca_one(self, lane, t, sep, cmin, cnom, cmax, h, V, gam, q, mach, re_m, mass, area, chute, t_arm, t_sep, level):
-        one = lambda v: np.array([v], float)  # noqa: E731
-        args = (one(t), np.array([lane]), np.array([bool(sep)]), one(cmin), one(cnom), one(cmax))
+        args = (_one(t), np.array([lane]), np.array([bool(sep)]), _one(cmin), _one(cnom), _one(cmax))
         if self.ctx:
             ctx = self._context(lane, t, sep, t_arm, t_sep, level, altitude_m=h, velocity_mps=V,
                                 flight_path_angle_rad=gam, q_pa=q, mach=mach, reynolds_per_m=re_m, mass_kg=mass,
@@ -133,11 +135,10 @@ class _PythonRule:
         return np.asarray(self.h.ca(*args), float).reshape(-1)[0]
 
     def next_one(self, lane, t, sep, t_arm, t_sep, level):
-        tt = np.array([t], float)
         if self.ctx:
-            r = self.h.next_breakpoint(tt, np.array([lane]), self._context(lane, t, sep, t_arm, t_sep, level))
+            r = self.h.next_breakpoint(_one(t), np.array([lane]), self._context(lane, t, sep, t_arm, t_sep, level))
         else:
-            r = self.h.next_breakpoint(tt, np.array([lane]))
+            r = self.h.next_breakpoint(_one(t), np.array([lane]))
         return np.asarray(r, float).reshape(-1)[0]
 
 
@@ -263,10 +264,9 @@ class Flight:
         slower documented path. An atmosphere object without node tables (a closed-form model)
         is tabulated on the standard atmosphere's node grid (:func:`nrv_sim.atmosphere.node_tables`)."""
         enc = encode_rule(self.history, self.n)
-        self.python_rule = enc is None
+        self._py = None if enc is not None else _PythonRule(self)
         if enc is None:
             enc = (np.full(self.n, K.K_PY, np.int64), np.arange(self.n, dtype=np.int64), np.zeros(1))
-        self._py = _PythonRule(self) if self.python_rule else None
         self._hkind, self._hoff, self._hP = enc
         n = self.n
         c = np.zeros(K.N_CONST)
@@ -297,6 +297,9 @@ class Flight:
         self._recbuf = np.zeros((n, self.BUFFER_ROWS if self.record else 1, K.N_OUT))
         self._rec_n = np.zeros(n, np.int64)
         self._out_store: dict = {}
+
+    #: the history has no encoding as data: the kernel calls it back (one thread)
+    python_rule = property(lambda self: self._py is not None)
 
     def _kcall(self, fn, *args):
         """A compiled entry point; with a Python rule, its callback active (this thread)."""
@@ -355,7 +358,7 @@ class Flight:
             c[K.C_T_UNTIL] = t_until
             c[K.C_GRAZE] = self.GRAZE_BAND_G
             tk = time.perf_counter()
-            step = K.advance if idx.size >= self.PARALLEL_MIN_LANES and not self.python_rule else K.advance_serial
+            step = K.advance if idx.size >= self.PARALLEL_MIN_LANES and self._py is None else K.advance_serial
             self._kcall(step, idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
                       self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
                       self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self.ev_t["armed"],

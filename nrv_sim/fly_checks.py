@@ -90,17 +90,18 @@ def check_design(path, mission, gamma0_deg=None) -> dict:
     return doc
 
 
-def check_closed_loop_hardware(args) -> None:
-    """The hardware model of a closed-loop flight: the timer node's tick is ``--clock-tick-s``
-    (``--timer-tick-s`` of the offline command is refused here rather than silently dropped); the
-    whole model (tick included) must be one the timer node accepts."""
+def check_closed_loop_hardware(args, hardware) -> None:
+    """The hardware model of a closed-loop flight (``hardware``: the flight options' model): the
+    timer node's tick is ``--clock-tick-s`` (``--timer-tick-s`` of the offline command is refused
+    here rather than silently dropped); the whole model (tick included) must be one the timer node
+    accepts."""
     import dataclasses
     from nrv_timers.core import SettingsError, validate_hardware
-    from nrv_sim.options import HARDWARE_OPTIONS, hardware_from_args
+    from nrv_sim.options import HARDWARE_OPTIONS
     if args.timer_tick_s:
         raise InputError(None, "--timer-tick-s", args.timer_tick_s,
                          "nrv fly sets the timer node's tick with --clock-tick-s (default 0.001 s)")
-    hw = dataclasses.replace(hardware_from_args(args), clock_tick_s=float(args.clock_tick_s))
+    hw = dataclasses.replace(hardware, clock_tick_s=float(args.clock_tick_s))
     try:
         validate_hardware(hw)
     except SettingsError as e:
@@ -113,10 +114,10 @@ def validate_fly_args(args) -> None:
     from nrv_sim.options import build_flight_inputs
     from .outputs import check_output_dir
     resolve_paths(args)
-    mission, _ = build_flight_inputs(args)
+    mission, kw = build_flight_inputs(args)
     check_pacing(args)
     check_clock_tick(args.clock_tick_s)
-    check_closed_loop_hardware(args)
+    check_closed_loop_hardware(args, kw["hardware"])
     lo, hi = TIMEOUT_LIMITS
     if not (math.isfinite(args.timeout_s) and lo <= args.timeout_s <= hi):
         raise InputError(None, "--timeout-s", args.timeout_s, f"out of range [{lo:g}, {hi:g}] s")

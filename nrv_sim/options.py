@@ -54,24 +54,21 @@ HARDWARE_OPTIONS = {"clock_tick_s": "--timer-tick-s", "clock_drift_ppm": "--time
                     "bias_g": "--accel-bias-g", "seed": "--seed"}
 
 
-def hardware_option_args(hw, fields=None, style="options") -> list:
-    """Command-line arguments that give a process the hardware model ``hw``: its non-zero
-    ``fields`` (default all) as the flight options (``style="options"``: --timer-drift-ppm ...,
-    what the simulator node takes) or as the timer node's own (``style="fields"``:
-    --clock-drift-ppm ..., the HardwareModel field names)."""
+def hardware_option_args(hw, style="options") -> list:
+    """Command-line arguments that give another process the hardware model ``hw`` beyond its tick
+    (a closed loop carries the tick separately, ``--clock-tick-s``): the non-zero fields as the
+    flight options (``style="options"``: --timer-drift-ppm ..., what the simulator node takes) or
+    as the timer node's own (``style="fields"``: --clock-drift-ppm ..., the HardwareModel names)."""
     out = []
     for f, opt in HARDWARE_OPTIONS.items():
-        if fields is not None and f not in fields:
-            continue
         v = getattr(hw, f)
-        if v:
+        if f != "clock_tick_s" and v:
             out += [opt if style == "options" else "--" + f.replace("_", "-"), str(v)]
     return out
 
 
 def hardware_from_args(args):
     """HardwareModel from the options above; InputError naming the option when invalid."""
-    names = HARDWARE_OPTIONS
     hw = HardwareModel(clock_tick_s=args.timer_tick_s, clock_drift_ppm=args.timer_drift_ppm,
                        threshold_offset_g=args.threshold_offset_g, dwell_s=args.gswitch_dwell_s,
                        sample_rate_hz=args.accel_rate_hz, noise_sigma_g=args.accel_noise_g,
@@ -79,7 +76,7 @@ def hardware_from_args(args):
     try:
         validate_hardware(hw)
     except SettingsError as e:
-        raise InputError(None, names.get(e.field, e.field), e.value, e.reason) from None
+        raise InputError(None, HARDWARE_OPTIONS.get(e.field, e.field), e.value, e.reason) from None
     return hw
 
 

@@ -738,14 +738,8 @@ class TimerBank:
         if idx.size:
             self._t_last[idx] = np.maximum(self._t_last[idx], t)  # lanes are unique
         self._refresh(idx)
-        if len(ev) > 64:   # the same stable order as the sort below, by numpy for large batches
-            order = np.lexsort((np.fromiter((_KIND_ORDER[e[2]] for e in ev), np.int64, len(ev)),
-                                np.fromiter((e[1] for e in ev), np.int64, len(ev)),
-                                np.fromiter((e[0] for e in ev), float, len(ev))))
-            out = [TimerEvent(ev[j][1], ev[j][0], ev[j][2], ev[j][3]) for j in order.tolist()]
-        else:
-            ev.sort(key=lambda e: (e[0], e[1], _KIND_ORDER[e[2]]))
-            out = [TimerEvent(i, ti, k, d) for (ti, i, k, d) in ev]
+        ev.sort(key=lambda e: (e[0], e[1], _KIND_ORDER[e[2]]))
+        out = [TimerEvent(i, ti, k, d) for (ti, i, k, d) in ev]
         self.events.extend(out)
         return out
 

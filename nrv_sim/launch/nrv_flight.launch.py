@@ -21,11 +21,11 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from nrv_sim.options import HARDWARE_OPTIONS
+
 #: the hardware model beyond the tick: timer node parameter -> the simulator's option (it records
 #: the model flown in the summary; nrv fly gives both the same, as this launch does)
-HARDWARE = {'clock_drift_ppm': '--timer-drift-ppm', 'threshold_offset_g': '--threshold-offset-g',
-            'dwell_s': '--gswitch-dwell-s', 'sample_rate_hz': '--accel-rate-hz', 'noise_sigma_g': '--accel-noise-g',
-            'bias_g': '--accel-bias-g', 'seed': '--seed'}
+HARDWARE = {k: opt for k, opt in HARDWARE_OPTIONS.items() if k != 'clock_tick_s'}
 
 #: (name, default, description): every `nrv fly` option a launch user needs
 ARGUMENTS = [
@@ -84,10 +84,7 @@ def _setup(context):
             pass
     timers = Node(package='nrv_timers', executable='timers', name='timers', output='screen',
                   parameters=[{'clock_tick_s': v['clock_tick_s'], **{k: v[k] for k in HARDWARE}}])
-    hw_args = []
-    for k, opt in HARDWARE.items():
-        if v[k].strip() not in ('', '0', '0.0'):
-            hw_args += [opt, v[k]]
+    hw_args = [a for k, opt in HARDWARE.items() for a in (opt, v[k])]
     design = Node(package='nrv_design', executable='design', name='design', output='screen',
                   arguments=flag('mission', 'design', 'threshold_g', 't_sep_s', 't_cd_s') + ['--clock-tick-s', v['clock_tick_s']]
                   + (['--gamma0-deg', gamma0] if gamma0 else [])
