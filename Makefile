@@ -93,9 +93,9 @@ $(TOOLS_STAMP): $(VENV_STAMP)
 	  echo "setup: no ROS 2 tools at $(ROS2_TOOLS) (set NRV_ROS2_TOOLS): tests with ros2/launch will skip"; \
 	fi
 
-# The compiled flight kernel's cache (numba cache=True, nrv_sim/__pycache__): compiled here so
+# The compiled flight kernel's cache (numba cache=True, nrv_sim/kernel/__pycache__): compiled here so
 # the first run does not wait ~25 s; again when the kernel's sources change.
-$(KERNEL_STAMP): $(WS_STAMP) nrv_sim/kernel.py nrv_sim/kernel_rules.py
+$(KERNEL_STAMP): $(WS_STAMP) $(wildcard nrv_sim/kernel/*.py) nrv_sim/kernel_rules.py nrv_sim/units.py
 	@$(IN_ENV) python -m nrv_sim.kernel_warm
 	@touch $@
 

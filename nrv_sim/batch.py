@@ -52,16 +52,13 @@ from .atmosphere import node_tables
 from .atmosphere import standard as standard_atmosphere
 from .config import Mission
 from . import kernel as K
+from .kernel.layout import PH_DROGUE, PH_FULL, PH_LANDED, PH_MAIN, PH_NOSE, TIME_TOL_S  # noqa: F401 - PH_* re-exported
 from .history import BoundSelect, History, RuleContext
 from .kernel_rules import encode as encode_rule
+from .staging import CANOPY_EVENTS, Stages
 
-PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN, PH_LANDED = 0, 1, 2, 3, 4
-PHASE_NAMES = ("full_vehicle", "nose", "drogue", "main", "landed")
+PHASE_NAMES = ("full_vehicle", "nose", "drogue", "main", "landed")   # by phase code (kernel.layout PH_*)
 G0 = u.G0_MPS2
-ROOT_TOL_S = 1e-10
-TIME_TOL_S = 1e-12
-
-NEVER = 1e300          # "no such time yet" for chute times (finite: keeps the arithmetic warning-free)
 
 EVENT_NAMES = ("start", "armed", "peak_q", "separation", "chute_deploy", "drogue_line_stretch",
                "drogue_full_open", "main_line_stretch", "main_full_open", "touchdown", "timeout")
@@ -185,27 +182,17 @@ class Flight:
         self.y = np.vstack([full(altitude0_m, ini.altitude_m), full(velocity0_mps, ini.velocity_mps),
                             full(gamma0_rad, ini.flight_path_angle_rad), np.full(n, ini.downrange_m)])
         self.t = np.zeros(n)
-        self.phase = np.zeros(n, np.int8)
         self.done = np.zeros(n, bool)
         self.h = np.full(n, 1e-3)
         self.dscale = full(density_scale, 1.0)
-        ms = full(mass_scale, 1.0)
-        v = mission.vehicle
-        self.m_full, self.m_nose = v.full.mass_kg * ms, v.nose.mass_kg * ms
-        self.s_full, self.s_nose = v.full.reference_area_m2, v.nose.reference_area_m2
-        self.mass = self.m_full.copy()
-        self.area = np.full(n, self.s_full)
+        # staging (nrv_sim.staging): the configuration arrays the kernel reads, shared (same objects)
+        self.stages = st = Stages(mission, n, full(mass_scale, 1.0))
+        self.phase, self.mass, self.area = st.phase, st.mass, st.area
+        self.m_full, self.m_nose, self.s_full, self.s_nose = st.m_full, st.m_nose, st.s_full, st.s_nose
+        self.t_dls, self.t_dfill, self.t_mls, self.t_mfill = st.t_dls, st.t_dfill, st.t_mls, st.t_mfill
+        self.fill_step, self.sched = st.fill_step, st.sched
         self.ground = mission.criteria.ground_altitude_m
-        ch = mission.chute
-        self.cds_d, self.j_d = ch.drogue.drag_area_m2, ch.drogue.growth_exponent
-        self.cds_m = ch.main.drag_area_m2 if ch.main else 0.0
-        self.j_m = ch.main.growth_exponent if ch.main else 1.0
         inf = lambda: np.full(n, np.inf)  # noqa: E731
-        never = lambda: np.full(n, NEVER)  # noqa: E731
-        self.t_dls, self.t_dfill, self.t_mls, self.t_mfill = never(), never(), never(), never()
-        self.fill_step = inf()
-        self.sched = {"drogue_line_stretch": inf(), "drogue_full_open": inf(),
-                      "main_line_stretch": inf(), "main_full_open": inf()}
         self.output_dt = float(output_dt_s)
         self.on_output = on_output
         self.t_out = np.zeros(n) if self.output_dt > 0 else inf()
@@ -273,7 +260,8 @@ class Flight:
         c[K.C_RTOL], c[K.C_MAX_STEP] = self.rtol, self.max_step
         c[K.C_ATOL0:K.C_ATOL3 + 1] = self.atol[:, 0]
         c[K.C_G], c[K.C_GROUND] = self.g, self.ground
-        c[K.C_CDS_D], c[K.C_J_D], c[K.C_CDS_M], c[K.C_J_M] = self.cds_d, self.j_d, self.cds_m, self.j_m
+        st = self.stages
+        c[K.C_CDS_D], c[K.C_J_D], c[K.C_CDS_M], c[K.C_J_M] = st.cds_d, st.j_d, st.cds_m, st.j_m
         c[K.C_OUT_DT] = self.output_dt if self.output_dt > 0 else 1.0
         c[K.C_OUT_INTERP] = 1.0 if self.output_interp else 0.0
         c[K.C_RECORD] = 1.0 if self.record else 0.0
@@ -340,8 +328,7 @@ class Flight:
         """Per lane: the next time only Python can handle (timer, canopy schedule, time-event
         outputs, t_max); the rule's own breakpoints are the kernel's."""
         tn = np.full(self.n, self.t_max) if (self.output_interp or self.output_dt <= 0) else np.minimum(self.t_out, self.t_max)
-        for arr in self.sched.values():
-            np.minimum(tn, arr, out=tn)
+        self.stages.next_time_s(tn)
         if self.timer is not None:
             np.minimum(tn, self.timer.next_time_s(), out=tn)
         return tn
@@ -525,12 +512,9 @@ class Flight:
                 j = idx[due]
                 ax = self._aux_at(j)["ax_g"]
                 self._handle_timer_events(self.timer.on_time(j, self.t[j].copy(), ax))
-        for name in ("drogue_line_stretch", "drogue_full_open", "main_line_stretch", "main_full_open"):
-            arr = self.sched[name]
-            due = arr[idx] <= t + TIME_TOL_S
-            if due.any():
-                j = idx[due]
-                arr[j] = np.inf
+        for name in CANOPY_EVENTS:
+            j = self.stages.due(name, idx, t, TIME_TOL_S)
+            if j.size:
                 self._chute_event(name, j)
         due = self.t_out[idx] <= t + TIME_TOL_S
         if due.any():
@@ -599,14 +583,12 @@ class Flight:
         """Jettison of the aft section at the current time of ``lanes`` (commanded at t_fire)."""
         lanes = np.atleast_1d(np.asarray(lanes, dtype=np.intp))
         t_fire = np.broadcast_to(np.asarray(t_fire, float), lanes.shape)
-        ok = (self.phase[lanes] == PH_FULL) & ~self.done[lanes]
+        ok = self.stages.can_jettison(lanes) & ~self.done[lanes]
         lanes, t_fire = lanes[ok], t_fire[ok]
         if lanes.size == 0:
             return
         self._lateness(lanes, t_fire)
-        self.phase[lanes] = PH_NOSE
-        self.mass[lanes] = self.m_nose[lanes]
-        self.area[lanes] = self.s_nose
+        self.stages.jettison(lanes)
         self.k1_ok[lanes] = False
         self._event(lanes, "separation", self.t[lanes].copy())
         if self.stop == "separation":
@@ -616,39 +598,20 @@ class Flight:
         """Chute command: the drogue's line stretch follows after the deployment lag."""
         lanes = np.atleast_1d(np.asarray(lanes, dtype=np.intp))
         t_fire = np.broadcast_to(np.asarray(t_fire, float), lanes.shape)
-        ok = (self.phase[lanes] < PH_DROGUE) & ~self.done[lanes]
+        ok = self.stages.can_deploy(lanes) & ~self.done[lanes]
         lanes, t_fire = lanes[ok], t_fire[ok]
         if lanes.size == 0:
             return
         self._lateness(lanes, t_fire)
         self._event(lanes, "chute_deploy", self.t[lanes].copy())
-        self.phase[lanes] = PH_DROGUE
+        self.stages.chute_command(lanes, self.t[lanes])
         self.k1_ok[lanes] = False
-        self.sched["drogue_line_stretch"][lanes] = self.t[lanes] + self.mission.chute.drogue.lag_s
         if self.stop == "chute":
             self.done[lanes] = True
 
     def _chute_event(self, name, idx):
-        ch = self.mission.chute
         t = self.t[idx]
-        V = self.y[1, idx]
-        if name == "drogue_line_stretch":
-            self.t_dls[idx] = t
-            self.t_dfill[idx] = ch.drogue.fill_constant * ch.drogue.nominal_diameter_m / V
-            self.sched["drogue_full_open"][idx] = t + self.t_dfill[idx]
-            self.fill_step[idx] = self.t_dfill[idx] / 50.0
-        elif name == "drogue_full_open":
-            self.fill_step[idx] = np.inf
-            if ch.main is not None:
-                self.sched["main_line_stretch"][idx] = t + ch.main.lag_s
-        elif name == "main_line_stretch":
-            self.t_mls[idx] = t
-            self.t_mfill[idx] = ch.main.fill_constant * ch.main.nominal_diameter_m / V
-            self.sched["main_full_open"][idx] = t + self.t_mfill[idx]
-            self.fill_step[idx] = self.t_mfill[idx] / 50.0
-            self.phase[idx] = PH_MAIN
-        elif name == "main_full_open":
-            self.fill_step[idx] = np.inf
+        self.stages.canopy_event(name, idx, t, self.y[1, idx])
         self.k1_ok[idx] = False
         self._event(idx, name, t.copy())
 

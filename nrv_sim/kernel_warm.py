@@ -2,7 +2,7 @@
 
 Flies a few lanes through every compiled entry point (the serial and the parallel stepper, the
 auxiliary evaluation), so the first real run after set-up loads the machine code from the cache
-(numba ``cache=True``: the ``__pycache__`` beside nrv_sim/kernel.py, or numba's user-wide cache
+(numba ``cache=True``: the ``__pycache__`` beside nrv_sim/kernel/, or numba's user-wide cache
 when that is not writable) instead of compiling for ~25 s. Prints what it did, one line.
 """
 from __future__ import annotations

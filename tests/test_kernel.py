@@ -11,6 +11,7 @@ import numba
 import numpy as np
 import pytest
 
+from nrv_sim import kernel as K
 from nrv_sim import units as u
 from nrv_sim.batch import Flight
 from nrv_sim.config import load_mission
@@ -180,7 +181,8 @@ def _fresh_process(env):
 
 def test_missing_or_broken_cache_still_flies_and_says_so_once(m, tmp_path):
     """An empty cache directory: the process compiles, says so once on stderr, flies the same
-    flight; garbage in the cache files: the same again (numba recompiles)."""
+    flight; a cache written from other sources of a kernel unit: the same (flushed, compiled once);
+    garbage in the cache files: the same again (numba recompiles)."""
     ref = _fresh_process(dict(os.environ))
     assert ref.returncode == 0, ref.stderr
     assert "compiled the flight kernel" not in ref.stderr          # make warmed the project's cache
@@ -189,6 +191,19 @@ def test_missing_or_broken_cache_still_flies_and_says_so_once(m, tmp_path):
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == ref.stdout.strip()
     assert r.stderr.count("compiled the flight kernel") == 1, r.stderr
+    # a unit's source changed (numba itself would only notice a change of the calling function's
+    # own file): the fingerprint beside the cache differs, every unit's cache is flushed and the
+    # process compiles again, once; the next process loads what it wrote
+    (stamp,) = (tmp_path / "cache").rglob(K.STAMP_NAME)
+    assert stamp.read_text().strip() == K.sources_fingerprint()
+    stamp.write_text("0" * 64 + "\n")
+    r3 = _fresh_process(env)
+    assert r3.returncode == 0, r3.stderr
+    assert r3.stdout.strip() == ref.stdout.strip()
+    assert r3.stderr.count("compiled the flight kernel") == 1, r3.stderr
+    assert stamp.read_text().strip() == K.sources_fingerprint()
+    r4 = _fresh_process(env)
+    assert r4.returncode == 0 and "compiled the flight kernel" not in r4.stderr, r4.stderr
     for f in (tmp_path / "cache").rglob("*.nbi"):
         f.write_bytes(b"not a numba index")
     r2 = _fresh_process(env)

@@ -1,0 +1,198 @@
+"""The per-lane loop and the compiled entry points: a lane is stepped (step, error control,
+events, outputs) until it reaches something only Python may handle; :func:`advance` runs the
+selected lanes in parallel (``prange``; a lane is computed by one thread alone, so the result is the
+same bit for bit for any number of threads), :func:`advance_serial` on one thread, :func:`aux_at`
+evaluates the right-hand side at given states."""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .events import crossed, graze, locate
+from .layout import (A_AX, A_Q, A_QDOT, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_GRAZE, C_GROUND, C_MAX_STEP, C_OUT_DT,
+                     C_OUT_INTERP, C_RECORD, C_RTOL, C_T_UNTIL, JIT, N_AUX, PH_FULL, PH_NOSE, R_DONE, R_ERROR, R_GSWITCH,
+                     R_BUFFER, R_JUMP, R_PEAK_Q, R_TIME, R_TOUCHDOWN, TIME_TOL_S)
+from .outputs import after_step, dense_outputs
+from .physics import lane_params, rhs
+from .rules import rule_next
+from .step import dp_step
+from .tableau import error_norm, step_factor
+
+
+@njit(**JIT)
+def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+    """Advance lane i until it must go back to Python; returns the reason (R_*)."""
+    k = np.empty((7, 4))
+    kl = np.empty((7, 4))
+    ytmp = np.empty(4)
+    y0 = np.empty(4)
+    y1 = np.empty(4)
+    ys = np.empty(4)
+    yq = np.empty(4)
+    err = np.empty(4)
+    aux = np.empty(N_AUX)
+    auxq = np.empty(N_AUX)
+    dyq = np.empty(4)
+    atol = (c[C_ATOL0], c[C_ATOL1], c[C_ATOL2], c[C_ATOL3])
+    rtol = c[C_RTOL]
+    ground = c[C_GROUND]
+    out_dt = c[C_OUT_DT]
+    interp = c[C_OUT_INTERP] != 0.0
+    record = c[C_RECORD] != 0.0
+    out_cap = outbuf.shape[1]
+    rec_cap = recbuf.shape[1]
+    t_until = c[C_T_UNTIL]
+    lp = lane_params(i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff)
+    while True:
+        if done[i]:
+            return R_DONE
+        t0 = t[i]
+        sep = phase[i] >= PH_NOSE
+        t_ext = min(t_stop[i], t_until)
+        t_bp = rule_next(hkind[i], hoff[i], P, t0, sep, t_arm[i], t_sep[i], level[i])
+        tn = min(t_ext, t_bp)
+        if tn - t0 <= TIME_TOL_S:
+            if t_ext - t0 <= TIME_TOL_S:
+                return R_TIME
+            # a breakpoint of the rule: the step sequence restarts here; a jump of A_x through
+            # the watch level at this instant is a crossing (the timer must hear of it)
+            k1_ok[i] = False
+            t[i] = t_bp if t_bp > t0 else t0
+            if direc[i] != 0:
+                for s in range(4):
+                    y0[s] = y[s, i]
+                rhs(t[i] - 1e-9, y0[0], y0[1], y0[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
+                axl = auxq[A_AX]
+                rhs(t[i], y0[0], y0[1], y0[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
+                n_rhs[i] += 2
+                if crossed(axl - level[i], auxq[A_AX] - level[i], float(direc[i])):
+                    return R_JUMP
+            continue
+        if interp and out_n[i] + 2 + int((min(h[i], c[C_MAX_STEP]) + TIME_TOL_S) / out_dt) >= out_cap:
+            if out_n[i] > 0:
+                return R_BUFFER
+        if record and rec_n[i] + 2 >= rec_cap:
+            return R_BUFFER
+        hh = min(min(h[i], c[C_MAX_STEP]), tn - t0)
+        hh = min(hh, fill_step[i])
+        lands = hh >= tn - t0
+        if lands:
+            hh = tn - t0
+        for s in range(4):
+            y0[s] = y[s, i]
+        need_qdot = phase[i] == PH_FULL and not peak_found[i]
+        if not k1_ok[i]:
+            rhs(t0, y0[0], y0[1], y0[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, need_qdot)
+            n_rhs[i] += 1
+            for s in range(4):
+                k1[s, i] = dyq[s]
+            k1_ok[i] = True
+            c_ax[i] = auxq[A_AX]
+            c_qdot[i] = auxq[A_QDOT]
+            if not (auxq[A_Q] == auxq[A_Q]):
+                return R_ERROR
+        for s in range(4):
+            k[0, s] = k1[s, i]
+        dp_step(t0, y0, hh, k, ytmp, y1, err, lp, P, c, atm, aero_full, aero_nose, aux, need_qdot)
+        n_rhs[i] += 6
+        n_steps[i] += 1
+        en = error_norm(err, y0, y1, atol, rtol)
+        if not (en == en):
+            return R_ERROR
+        ok = en <= 1.0
+        newh = hh * step_factor(en, ok)
+        if ok and lands:
+            h[i] = max(newh, h[i])
+        else:
+            h[i] = newh
+        if not ok:
+            continue
+        # ---------------------------------------------------------- state events over the step
+        s_ev = np.inf
+        which = 0
+        d_sw = float(direc[i])
+        if d_sw != 0.0:
+            lvl = level[i]
+            g0 = c_ax[i] - lvl
+            g1 = aux[A_AX] - lvl
+            g1, hb, nr = graze(d_sw, g0, g1, hh, t0, y0, k, yq, dyq, auxq, lvl, c[C_GRAZE], lp, P, c, atm, aero_full,
+                               aero_nose)
+            n_rhs[i] += nr
+            if crossed(g0, g1, d_sw):
+                s_loc, nr = locate(R_GSWITCH, t0, y0, hb, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
+                                    aero_nose, auxq)
+                n_rhs[i] += nr
+                if s_loc < s_ev:
+                    s_ev, which = s_loc, R_GSWITCH
+        g0 = y0[0] - ground
+        g1 = y1[0] - ground
+        if crossed(g0, g1, -1.0):
+            s_loc, nr = locate(R_TOUCHDOWN, t0, y0, hh, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
+                                aero_nose, auxq)
+            n_rhs[i] += nr
+            if s_loc < s_ev:
+                s_ev, which = s_loc, R_TOUCHDOWN
+        if need_qdot:
+            g0 = c_qdot[i]
+            g1 = aux[A_QDOT]
+            if crossed(g0, g1, -1.0):
+                s_loc, nr = locate(R_PEAK_Q, t0, y0, hh, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
+                                    aero_nose, auxq)
+                n_rhs[i] += nr
+                if s_loc < s_ev:
+                    s_ev, which = s_loc, R_PEAK_Q
+        if which == 0:
+            t1 = tn if lands else t0 + hh
+            if interp:
+                n_rhs[i] += dense_outputs(i, t0, t1, hh, y0, k, yq, dyq, auxq, lp, P, c, atm, aero_full, aero_nose, t_out, out_k, outbuf, out_n)
+            t[i] = t1
+            for s in range(4):
+                y[s, i] = y1[s]
+                k1[s, i] = k[6, s]
+            c_ax[i] = aux[A_AX]
+            c_qdot[i] = aux[A_QDOT]
+            after_step(i, t1, y1, aux, phase, mass, area, max_ax, max_ax_canopy, max_q, record, recbuf, rec_n)
+            continue
+        # the step to the event
+        dp_step(t0, y0, s_ev, kl, ytmp, ys, err, lp, P, c, atm, aero_full, aero_nose, aux, False)
+        n_rhs[i] += 6
+        if interp:
+            n_rhs[i] += dense_outputs(i, t0, t0 + s_ev, s_ev, y0, kl, yq, dyq, auxq, lp, P, c, atm, aero_full, aero_nose, t_out, out_k, outbuf, out_n)
+        t[i] = t0 + s_ev
+        for s in range(4):
+            y[s, i] = ys[s]
+        k1_ok[i] = False
+        after_step(i, t[i], ys, aux, phase, mass, area, max_ax, max_ax_canopy, max_q, record, recbuf, rec_n)
+        return which
+
+
+@njit(parallel=True, **JIT)
+def advance(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+    """Advance the lanes ``idx`` (in parallel) until each must go back to Python; ``reason[i]``
+    says why (R_*)."""
+    for j in prange(idx.shape[0]):
+        i = idx[j]
+        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
+
+
+@njit(**JIT)
+def advance_serial(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+    """:func:`advance` on one thread (small batches: no thread start-up; the same result)."""
+    for j in range(idx.shape[0]):
+        i = idx[j]
+        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
+
+
+@njit(**JIT)
+def aux_at(idx, t_eval, y, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff, P, c, atm, aero_full, aero_nose, need_qdot, dy_out, out):
+    """Derivatives and auxiliary quantities of lanes idx at (t_eval[j], y[:, j]) into dy_out[:, j]
+    and out[j, :] (y holds the states of the lanes idx, in that order)."""
+    dy = np.empty(4)
+    aux = np.empty(N_AUX)
+    for j in range(idx.shape[0]):
+        lp = lane_params(idx[j], phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff)
+        rhs(t_eval[j], y[0, j], y[1, j], y[2, j], lp, P, c, atm, aero_full, aero_nose, dy, aux, need_qdot)
+        for s in range(4):
+            dy_out[s, j] = dy[s]
+        for a in range(N_AUX):
+            out[j, a] = aux[a]

@@ -1,0 +1,41 @@
+"""The kernel's numbers shared by its units: phase, return-reason and rule codes, and the layouts
+of the arrays Python and the compiled code exchange (the auxiliary vector of one evaluation point,
+the constants vector, an output row, the lane's parameter tuple). Nothing here is compiled."""
+from __future__ import annotations
+
+# ---------------------------------------------------------------------------- codes
+PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN, PH_LANDED = 0, 1, 2, 3, 4
+
+#: why a lane came back from advance()
+R_RUNNING, R_TIME, R_GSWITCH, R_TOUCHDOWN, R_PEAK_Q, R_JUMP, R_BUFFER, R_DONE, R_ERROR = range(9)
+REASONS = ("running", "time", "gswitch", "touchdown", "peak_q", "jump", "buffer", "done", "error")
+
+# history kinds (nrv_sim.kernel_rules writes them; K_PY: a rule only Python can express, called
+# back per evaluation, see rules.python_rule)
+K_BOUNDS, K_SIN2, K_PWF, K_TAB, K_PHASE, K_BANG, K_PY = 0, 1, 2, 3, 4, 5, 6
+
+# aux vector layout (one evaluation point)
+A_Q, A_MACH, A_RE, A_AX, A_CA, A_CMIN, A_CNOM, A_CMAX, A_QDOT = range(9)
+N_AUX = 9
+
+# constants vector layout
+(C_RTOL, C_MAX_STEP, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_G, C_GROUND, C_CDS_D, C_J_D, C_CDS_M, C_J_M, C_OUT_DT, C_OUT_INTERP, C_RECORD, C_T_UNTIL, C_ATM_FLOOR, C_ATM_S0, C_ATM_INV_STEP, C_ATM_TOP, C_ATM_ZMIN, C_GRAZE) = range(22)
+N_CONST = 22
+
+# output row layout: t, h, V, gamma, x, phase, then the aux vector
+O_T, O_H, O_V, O_GAM, O_X, O_PHASE = range(6)
+N_OUT = 6 + N_AUX
+
+# lane parameter tuple fields (physics.lane_params)
+L_PHASE, L_MASS, L_AREA, L_DSCALE, L_TDLS, L_TDFILL, L_TMLS, L_TMFILL, L_TARM, L_TSEP, L_LEVEL, L_KIND, L_OFF = range(13)
+
+ROOT_TOL_S = 1e-10
+TIME_TOL_S = 1e-12
+NEVER = 1e300
+# the atmosphere table's altitude coordinate: geopotential below Z_UPPER_M, shifted geometric above
+R0_M = 6_356_766.0
+Z_UPPER_M = 90_000.0
+Z_SHIFT_M = 1_000.0
+
+#: the options of every compiled function (cached on disk, no GIL, numpy's float semantics)
+JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath=False)

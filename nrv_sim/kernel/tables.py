@@ -1,0 +1,81 @@
+"""Table lookups of the right-hand side: ``np.interp`` for one value, the C_A bounds tables and
+the atmosphere's node tables (:class:`nrv_sim.atmosphere.Atmosphere`, read with the same linear
+interpolation)."""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from .layout import C_ATM_FLOOR, C_ATM_INV_STEP, C_ATM_S0, C_ATM_TOP, C_ATM_ZMIN, JIT, R0_M, Z_SHIFT_M, Z_UPPER_M
+
+
+@njit(inline="always", **JIT)
+def interp1(x, xp, fp):
+    """np.interp for one value (xp increasing; held at the ends)."""
+    n = xp.shape[0]
+    if x <= xp[0]:
+        return fp[0]
+    if x >= xp[n - 1]:
+        return fp[n - 1]
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    w = (x - xp[lo]) / (xp[hi] - xp[lo])
+    return fp[lo] + (fp[hi] - fp[lo]) * w
+
+
+@njit(inline="always", **JIT)
+def bounds3(x, tab):
+    """(ca_min, ca_nom, ca_max) at abscissa x; tab rows: x, min, nom, max."""
+    n = tab.shape[1]
+    if x <= tab[0, 0]:
+        return tab[1, 0], tab[2, 0], tab[3, 0]
+    if x >= tab[0, n - 1]:
+        return tab[1, n - 1], tab[2, n - 1], tab[3, n - 1]
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if tab[0, mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    w = (x - tab[0, lo]) / (tab[0, hi] - tab[0, lo])
+    return (tab[1, lo] + (tab[1, hi] - tab[1, lo]) * w, tab[2, lo] + (tab[2, hi] - tab[2, lo]) * w, tab[3, lo] + (tab[3, hi] - tab[3, lo]) * w)
+
+
+@njit(inline="always", **JIT)
+def atm_index(h, c):
+    """Fractional node index of altitude h in the atmosphere table (nan out of range)."""
+    z = max(h, c[C_ATM_FLOOR])
+    if z < c[C_ATM_ZMIN] or z > c[C_ATM_TOP]:
+        return math.nan
+    if z < Z_UPPER_M:
+        s = R0_M * z / (R0_M + z)
+    else:
+        s = z - Z_SHIFT_M
+    return (s - c[C_ATM_S0]) * c[C_ATM_INV_STEP]
+
+
+@njit(inline="always", **JIT)
+def atm_lookup(h, c, atm):
+    """(density, speed of sound, viscosity) at altitude h; atm rows: rho, a, mu."""
+    x = atm_index(h, c)
+    if not (x == x):
+        return math.nan, math.nan, math.nan
+    i = int(x)
+    f = x - i
+    return (atm[0, i] + (atm[0, i + 1] - atm[0, i]) * f, atm[1, i] + (atm[1, i + 1] - atm[1, i]) * f, atm[2, i] + (atm[2, i + 1] - atm[2, i]) * f)
+
+
+@njit(inline="always", **JIT)
+def density_at(h, c, atm):
+    x = atm_index(h, c)
+    if not (x == x):
+        return math.nan
+    i = int(x)
+    return atm[0, i] + (atm[0, i + 1] - atm[0, i]) * (x - i)

@@ -1,0 +1,108 @@
+"""Staging, per lane: which body flies and in what configuration (the Python side of the flight
+between kernel calls; the kernel reads these arrays as data).
+
+Phases (``nrv_sim.kernel.layout``): 0 full vehicle, 1 nose section (after the jettison of the
+aft section), 2 nose section under the drogue (from the chute command), 3 under the main canopy
+(from the main's line stretch), 4 landed.
+
+- :meth:`Stages.jettison`: the separation command drops the aft section: the nose section's mass
+  and reference area from then on (the aero tables switch with the phase, in the kernel).
+- :meth:`Stages.chute_command`: the chute command; the drogue's line stretch follows after its
+  deployment lag (``chute.drogue.lag_s``).
+- :meth:`Stages.canopy_event`: the canopy schedule: at line stretch the fill time
+  ``t_fill = n D_0 / V`` (Knacke; n the fill constant, D_0 the nominal diameter, V the speed at
+  line stretch), full open at ``t_ls + t_fill``, the main's line stretch ``lag_s`` after the
+  drogue's full open; while a canopy fills the step is limited to ``t_fill / 50``. The drag area
+  itself is the kernel's (:mod:`nrv_sim.kernel.parachute`).
+
+Every method acts on a set of lanes at once (integer index arrays) and only changes these arrays;
+the caller (:class:`nrv_sim.batch.Flight`) logs the events and restarts the lanes' step sequences.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .config import Mission
+from .kernel.layout import NEVER, PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE
+
+#: the canopy schedule's time events, in the order they happen
+CANOPY_EVENTS = ("drogue_line_stretch", "drogue_full_open", "main_line_stretch", "main_full_open")
+#: while a canopy fills, the step is at most t_fill / FILL_STEPS
+FILL_STEPS = 50.0
+
+
+class Stages:
+    """The per-lane configuration arrays of n lanes (mass scale per lane)."""
+
+    def __init__(self, mission: Mission, n: int, mass_scale):
+        v, ch = mission.vehicle, mission.chute
+        self.chute = ch
+        ms = np.broadcast_to(np.asarray(mass_scale, float), (n,)).copy()
+        self.phase = np.zeros(n, np.int8)
+        self.m_full, self.m_nose = v.full.mass_kg * ms, v.nose.mass_kg * ms
+        self.s_full, self.s_nose = v.full.reference_area_m2, v.nose.reference_area_m2
+        self.mass = self.m_full.copy()
+        self.area = np.full(n, self.s_full)
+        # the canopies' constants (the kernel's constants vector)
+        self.cds_d, self.j_d = ch.drogue.drag_area_m2, ch.drogue.growth_exponent
+        self.cds_m = ch.main.drag_area_m2 if ch.main else 0.0
+        self.j_m = ch.main.growth_exponent if ch.main else 1.0
+        # line stretch and fill time of each canopy (NEVER: not yet; finite, keeps the arithmetic
+        # warning-free), the step limit while filling, and the schedule of the next canopy events
+        never = lambda: np.full(n, NEVER)  # noqa: E731
+        self.t_dls, self.t_dfill, self.t_mls, self.t_mfill = never(), never(), never(), never()
+        self.fill_step = np.full(n, np.inf)
+        self.sched = {name: np.full(n, np.inf) for name in CANOPY_EVENTS}
+
+    def next_time_s(self, out: np.ndarray) -> np.ndarray:
+        """``out`` lowered, per lane, to the next canopy event's time (in place; returned)."""
+        for arr in self.sched.values():
+            np.minimum(out, arr, out=out)
+        return out
+
+    def can_jettison(self, lanes: np.ndarray) -> np.ndarray:
+        return self.phase[lanes] == PH_FULL
+
+    def jettison(self, lanes: np.ndarray) -> None:
+        """The aft section leaves: the nose section flies on."""
+        self.phase[lanes] = PH_NOSE
+        self.mass[lanes] = self.m_nose[lanes]
+        self.area[lanes] = self.s_nose
+
+    def can_deploy(self, lanes: np.ndarray) -> np.ndarray:
+        return self.phase[lanes] < PH_DROGUE
+
+    def chute_command(self, lanes: np.ndarray, t_s: np.ndarray) -> None:
+        """The chute command at t_s: the drogue's line stretch is scheduled after its lag."""
+        self.phase[lanes] = PH_DROGUE
+        self.sched["drogue_line_stretch"][lanes] = t_s + self.chute.drogue.lag_s
+
+    def due(self, name: str, lanes: np.ndarray, t_s: np.ndarray, tol_s: float) -> np.ndarray:
+        """The lanes (of ``lanes``) whose canopy event ``name`` is due at t_s; taken off the schedule."""
+        arr = self.sched[name]
+        j = lanes[arr[lanes] <= t_s + tol_s]
+        arr[j] = np.inf
+        return j
+
+    def canopy_event(self, name: str, lanes: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray) -> None:
+        """Apply the canopy event ``name`` at t_s (speed at that instant)."""
+        ch = self.chute
+        if name == "drogue_line_stretch":
+            self.t_dls[lanes] = t_s
+            self.t_dfill[lanes] = ch.drogue.fill_constant * ch.drogue.nominal_diameter_m / speed_mps
+            self.sched["drogue_full_open"][lanes] = t_s + self.t_dfill[lanes]
+            self.fill_step[lanes] = self.t_dfill[lanes] / FILL_STEPS
+        elif name == "drogue_full_open":
+            self.fill_step[lanes] = np.inf
+            if ch.main is not None:
+                self.sched["main_line_stretch"][lanes] = t_s + ch.main.lag_s
+        elif name == "main_line_stretch":
+            self.t_mls[lanes] = t_s
+            self.t_mfill[lanes] = ch.main.fill_constant * ch.main.nominal_diameter_m / speed_mps
+            self.sched["main_full_open"][lanes] = t_s + self.t_mfill[lanes]
+            self.fill_step[lanes] = self.t_mfill[lanes] / FILL_STEPS
+            self.phase[lanes] = PH_MAIN
+        elif name == "main_full_open":
+            self.fill_step[lanes] = np.inf
+        else:
+            raise ValueError(f"canopy event {name!r}: not one of {CANOPY_EVENTS}")
