@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from nrv_timers.core import HardwareModel, TimerBank, TimerSettings
+from nrv_timers.core import HardwareModel, TimerSettings
+from nrv_timers.onboard import TimerBank
 
 from . import units as u
 from .batch import PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE, PHASE_NAMES, Flight

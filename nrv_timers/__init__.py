@@ -1,4 +1,11 @@
-"""NRV onboard timer logic (pure numpy core; the ROS 2 node lives in ``timer_node``)."""
+"""NRV onboard chain (pure numpy cores; the ROS 2 node lives in ``ros/timer_node``):
+
+- :mod:`nrv_timers.core`: the timer logic, the flight software (``TimerLogic``), and the data
+  types every part shares (settings, hardware model, events, validation);
+- :mod:`nrv_timers.gswitch`: the g-switch and its accelerometer, hardware (``GSwitch``);
+- :mod:`nrv_timers.onboard`: the two wired together in one process (``TimerBank``), what the
+  offline simulator flies.
+"""
 
 from .core import (
     COMMAND_KINDS,
@@ -7,8 +14,8 @@ from .core import (
     HardwareModel,
     SettingsError,
     SettingsLimits,
-    TimerBank,
     TimerEvent,
+    TimerLogic,
     TimerSettings,
     TimerState,
     ideal_fire_times,
@@ -16,16 +23,20 @@ from .core import (
     validate_hardware,
     validate_settings,
 )
+from .gswitch import GSwitch
+from .onboard import TimerBank
 
 __all__ = [
     "COMMAND_KINDS",
     "EVENT_KINDS",
     "TIME_TOL_S",
+    "GSwitch",
     "HardwareModel",
     "SettingsError",
     "SettingsLimits",
     "TimerBank",
     "TimerEvent",
+    "TimerLogic",
     "TimerSettings",
     "TimerState",
     "ideal_fire_times",

@@ -117,7 +117,9 @@ __all__ = [
     "SettingsLimits",
     "SettingsError",
     "TimerEvent",
-    "TimerBank",
+    "TimerLogic",
+    "check_lanes",
+    "check_level",
     "validate_settings",
     "validate_hardware",
     "ideal_fire_times",
@@ -304,7 +306,8 @@ def validate_hardware(hw: HardwareModel) -> None:
         raise SettingsError("seed", hw.seed, "must be >= 0")
 
 
-def _check_level(threshold_g: float, hw: HardwareModel) -> None:
+def check_level(threshold_g: float, hw: HardwareModel) -> None:
+    """The switch closes at threshold_g + threshold_offset_g (sensed): refused unless > 0."""
     if not float(threshold_g) + float(hw.threshold_offset_g) > 0.0:
         raise SettingsError(
             "threshold_offset_g",
@@ -399,21 +402,129 @@ def ideal_fire_times(t_arm_s, settings: TimerSettings):
     return ts, ts + float(settings.t_cd_s)
 
 
-def _ro(a: np.ndarray) -> np.ndarray:
+def read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` (what the banks hand out of their state)."""
     v = a.view()
     v.flags.writeable = False
     return v
 
 
-def _fmt(x: float) -> str:
+def fmt12(x: float) -> str:
+    """A time or level in event details: 12 significant digits."""
     return f"{x:.12g}"
 
 
-# ----------------------------------------------------------------------------- the bank
+def per_lane(n: int, obj, cls, name: str) -> list:
+    """``obj`` (one ``cls`` for every lane, or a sequence of n) as a list of n objects."""
+    if isinstance(obj, cls):
+        return [obj] * n
+    if isinstance(obj, (str, bytes)) or not isinstance(obj, Sequence):
+        raise TypeError(f"{name}: expected {cls.__name__} or a sequence of {n}")
+    lst = list(obj)
+    if len(lst) != n:
+        raise ValueError(f"{name}: got {len(lst)} entries for n={n} lanes")
+    return lst
 
 
-class TimerBank:
-    """N independent flight timers (lanes), numpy-vectorised.  See the module docstring."""
+def check_lanes(n, settings, hw, limits: SettingsLimits) -> tuple[int, list, list]:
+    """Validate the lanes of a bank before anything is built: ``(n, settings per lane, hardware per
+    lane)``, or ``SettingsError`` naming the first failing lane's first error (as checking lane by
+    lane would), ``ValueError`` / ``TypeError`` for a bad ``n`` or a wrong number of objects."""
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral) or int(n) < 1:
+        raise ValueError(f"n={n!r}: need an integer >= 1")
+    n = int(n)
+    _check_limits(limits)
+    s_list = per_lane(n, settings, TimerSettings, "settings")
+    h_list = per_lane(n, hw, HardwareModel, "hw")
+    # each distinct object once, vectorised; the lanes that may fail (in lane order) go through the
+    # one-object checks (a few lanes: each lane through them directly, cheaper than the set-up)
+    if n <= 16:
+        suspect = np.ones(n, bool)
+    else:
+        us = {id(o): o for o in s_list}
+        uh = {id(o): o for o in h_list}
+        bad_s, bad_h = _suspects(list(us.values()), list(uh.values()), limits)
+        pos_s = {k: j for j, k in enumerate(us)}
+        pos_h = {k: j for j, k in enumerate(uh)}
+        js = np.fromiter((pos_s[id(o)] for o in s_list), np.intp, n)
+        jh = np.fromiter((pos_h[id(o)] for o in h_list), np.intp, n)
+        suspect = bad_s[js] | bad_h[jh]
+        ok = np.nonzero(~suspect)[0]
+        if ok.size:        # the closing level of the lanes whose objects passed
+            lvl = np.array([float(s_list[i].threshold_g) + float(h_list[i].threshold_offset_g) for i in ok.tolist()])
+            suspect[ok[~(lvl > 0.0)]] = True
+    for i in np.nonzero(suspect)[0].tolist():
+        s, h = s_list[i], h_list[i]
+        try:
+            validate_settings(s, limits)
+            validate_hardware(h)
+            check_level(s.threshold_g, h)
+        except SettingsError as e:
+            raise (SettingsError(e.field, e.value, f"{e.reason} (lane {i})") if n > 1 else e) from None
+    return n, s_list, h_list
+
+
+def lanes_and_times(n: int, t_last: np.ndarray, lanes, t_s):
+    """The ``lanes`` argument of the event calls as unique integer indices and ``t_s`` as a float
+    array matching them; refuses lanes out of range, repeated lanes, non-finite times and a time
+    before a lane's last call (``t_last``)."""
+    idx = np.atleast_1d(np.asarray(lanes))
+    if idx.dtype == bool and idx.shape == (n,):
+        idx = np.nonzero(idx)[0]  # a boolean lane mask is accepted too
+    if idx.dtype.kind not in "iu":
+        raise TypeError("lanes must be integer indices")
+    idx = idx.astype(np.intp, copy=False).ravel()
+    if idx.size and (idx.min() < 0 or idx.max() >= n):
+        raise IndexError(f"lanes out of range [0, {n})")
+    if idx.size > 1 and np.bincount(idx, minlength=n).max() > 1:
+        raise ValueError("lanes must be unique within one call")
+    t = np.broadcast_to(np.asarray(t_s, dtype=float), idx.shape).astype(float)
+    if not np.all(np.isfinite(t)):
+        raise ValueError("t_s must be finite")
+    back = t < t_last[idx] - TIME_TOL_S
+    if np.any(back):
+        j = int(np.argmax(back))
+        raise ValueError(
+            f"lane {int(idx[j])}: time went backwards (t={fmt12(t[j])} s < last call {fmt12(t_last[idx[j]])} s)"
+        )
+    return idx, t
+
+
+def lane_index(n: int, lane) -> int:
+    if isinstance(lane, (bool, np.bool_)) or not isinstance(lane, numbers.Integral):
+        raise TypeError(f"lane={lane!r}: not an integer")
+    i = int(lane)
+    if not 0 <= i < n:
+        raise IndexError(f"lane={i}: out of range [0, {n})")
+    return i
+
+
+def sorted_events(ev: list) -> list[TimerEvent]:
+    """The event tuples ``(t, lane, kind, detail)`` of one call as TimerEvents, in time order
+    (ties: by lane, then in the order of ``_KIND_ORDER``)."""
+    ev.sort(key=lambda e: (e[0], e[1], _KIND_ORDER[e[2]]))
+    return [TimerEvent(i, ti, k, d) for (ti, i, k, d) in ev]
+
+
+def settings_detail(s: TimerSettings) -> str:
+    return f"threshold_g={s.threshold_g} t_sep_s={s.t_sep_s} t_cd_s={s.t_cd_s} design_id={s.design_id!r}"
+
+
+# ----------------------------------------------------------------------------- the timers
+
+
+class TimerLogic:
+    """The onboard timers of n lanes, numpy-vectorised: the flight software alone.
+
+    A lane is SAFE until its g-switch closes (:meth:`on_switch_closed`, the switch's discrete
+    output: the switch and its accelerometer are hardware, :mod:`nrv_timers.gswitch`); then the
+    separation and chute deadlines run on the timer's own clock (``clock_tick_s``,
+    ``clock_drift_ppm`` of the hardware model; the switch's fields of the model are not used
+    here) and fire in :meth:`on_time`. Deadlines, ties and the calling rules: the module doc.
+
+    The event-list protocol (:meth:`arm`, :meth:`fire_due`, :meth:`refresh`) lets a wiring of
+    switch and timer (:class:`nrv_timers.onboard.TimerBank`) run both on one event list per call.
+    """
 
     def __init__(
         self,
@@ -422,76 +533,31 @@ class TimerBank:
         hw: HardwareModel | Sequence[HardwareModel] = HardwareModel(),
         limits: SettingsLimits = SettingsLimits(),
     ):
-        if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral) or int(n) < 1:
-            raise ValueError(f"n={n!r}: need an integer >= 1")
-        n = int(n)
-        self.n = n
-        _check_limits(limits)
-        self.limits = limits
+        n, s_list, h_list = check_lanes(n, settings, hw, limits)
+        self.build(s_list, h_list, limits)
 
-        s_list = self._per_lane(settings, TimerSettings, "settings")
-        h_list = self._per_lane(hw, HardwareModel, "hw")
-        # validate everything before building anything: each distinct object once, vectorised;
-        # the lanes that may fail (in lane order) go through the one-object checks, which raise
-        # the first lane's first error exactly as checking lane by lane would
-        # (a few lanes: each lane through them directly, cheaper than the vectorised set-up)
-        if n <= 16:
-            suspect = np.ones(n, bool)
-        else:
-            us = {id(o): o for o in s_list}
-            uh = {id(o): o for o in h_list}
-            bad_s, bad_h = _suspects(list(us.values()), list(uh.values()), limits)
-            pos_s = {k: j for j, k in enumerate(us)}
-            pos_h = {k: j for j, k in enumerate(uh)}
-            js = np.fromiter((pos_s[id(o)] for o in s_list), np.intp, n)
-            jh = np.fromiter((pos_h[id(o)] for o in h_list), np.intp, n)
-            suspect = bad_s[js] | bad_h[jh]
-            ok = np.nonzero(~suspect)[0]
-            if ok.size:        # the closing level of the lanes whose objects passed
-                lvl = np.array([float(s_list[i].threshold_g) + float(h_list[i].threshold_offset_g) for i in ok.tolist()])
-                suspect[ok[~(lvl > 0.0)]] = True
-        for i in np.nonzero(suspect)[0].tolist():
-            s, h = s_list[i], h_list[i]
-            try:
-                validate_settings(s, limits)
-                validate_hardware(h)
-                _check_level(s.threshold_g, h)
-            except SettingsError as e:
-                raise (SettingsError(e.field, e.value, f"{e.reason} (lane {i})") if n > 1 else e) from None
+    @classmethod
+    def checked(cls, s_list: list, h_list: list, limits: SettingsLimits) -> "TimerLogic":
+        """A bank of lanes :func:`check_lanes` has validated (no second validation)."""
+        obj = cls.__new__(cls)
+        obj.build(s_list, h_list, limits)
+        return obj
+
+    def build(self, s_list: list, h_list: list, limits: SettingsLimits) -> None:
+        n = self.n = len(s_list)
+        self.limits = limits
         self._settings: list[TimerSettings] = list(s_list)
         self._hw: list[HardwareModel] = list(h_list)
-
-        # settings arrays
         self._threshold_g = np.array([float(s.threshold_g) for s in s_list])
         self._t_sep = np.array([float(s.t_sep_s) for s in s_list])
         self._t_cd = np.array([float(s.t_cd_s) for s in s_list])
-        # hardware arrays
         if len(set(map(id, h_list))) == 1:
-            h0 = h_list[0]
-            full = lambda v, dt=float: np.full(n, v, dtype=dt)  # noqa: E731
-            self._tick = full(float(h0.clock_tick_s))
-            self._drift = full(float(h0.clock_drift_ppm))
-            self._offset = full(float(h0.threshold_offset_g))
-            self._dwell = full(float(h0.dwell_s))
-            self._rate = full(float(h0.sample_rate_hz))
-            self._sigma = full(float(h0.noise_sigma_g))
-            self._bias = full(float(h0.bias_g))
-            self._seed = full(int(h0.seed), np.int64)
+            self._tick = np.full(n, float(h_list[0].clock_tick_s))
+            self._drift = np.full(n, float(h_list[0].clock_drift_ppm))
         else:
             self._tick = np.array([float(h.clock_tick_s) for h in h_list])
             self._drift = np.array([float(h.clock_drift_ppm) for h in h_list])
-            self._offset = np.array([float(h.threshold_offset_g) for h in h_list])
-            self._dwell = np.array([float(h.dwell_s) for h in h_list])
-            self._rate = np.array([float(h.sample_rate_hz) for h in h_list])
-            self._sigma = np.array([float(h.noise_sigma_g) for h in h_list])
-            self._bias = np.array([float(h.bias_g) for h in h_list])
-            self._seed = np.array([int(h.seed) for h in h_list], dtype=np.int64)
         self._clock_f = 1.0 + self._drift * 1e-6
-        self._sampled = self._rate > 0.0
-        self._cont = ~self._sampled
-        self._has_dwell = self._dwell > 0.0
-
-        # dynamic state
         self._state = np.zeros(n, dtype=np.int8)
         self._t_arm = np.full(n, np.nan)
         self._t_sep_fire = np.full(n, np.nan)
@@ -500,76 +566,32 @@ class TimerBank:
         self._tau_cd = np.full(n, np.nan)
         self._sep_due = np.full(n, np.inf)
         self._cd_due = np.full(n, np.inf)
-        self._dwell_start = np.full(n, np.nan)  # continuous dwell start / sampled run start
-        self._dwell_end = np.full(n, np.inf)  # continuous lanes only
-        self._k_last = np.full(n, -1, dtype=np.int64)  # last processed sample index
-        self._missed = np.zeros(n, dtype=np.int64)
         self._t_last = np.full(n, -np.inf)
-
-        # caches (updated on change)
-        self._close_level = self._threshold_g + self._offset  # sensed
-        self._level = self._close_level - self._bias  # true
-        self._dir = np.zeros(n, dtype=np.int8)
         self._next = np.full(n, np.inf)
-        self._refresh(np.arange(n))
-
-        # noise streams (block-buffered; identical to one-at-a-time draws)
-        noisy = np.nonzero(self._sigma > 0.0)[0]
-        self._noise_slot = np.full(n, -1, dtype=np.int64)
-        self._noise_slot[noisy] = np.arange(noisy.size)
-        self._noise_B = int(max(16, min(1024, (1 << 20) // max(1, noisy.size))))
-        self._rngs = [np.random.default_rng([int(self._seed[i]), int(i)]) for i in noisy]
-        self._noise_buf = np.empty((noisy.size, self._noise_B))
-        for j, r in enumerate(self._rngs):
-            self._noise_buf[j] = r.standard_normal(self._noise_B)
-        self._noise_base = np.zeros(noisy.size, dtype=np.int64)
-
         detail: dict = {}
         self.events: list[TimerEvent] = [
-            TimerEvent(i, math.nan, "settings_accepted", detail.get(id(s)) or detail.setdefault(id(s), self._settings_detail(s)))
+            TimerEvent(i, math.nan, "settings_accepted", detail.get(id(s)) or detail.setdefault(id(s), settings_detail(s)))
             for i, s in enumerate(s_list)
         ]
 
-    # ------------------------------------------------------------------ construction helpers
-    def _per_lane(self, obj, cls, name):
-        if isinstance(obj, cls):
-            return [obj] * self.n
-        if isinstance(obj, (str, bytes)) or not isinstance(obj, Sequence):
-            raise TypeError(f"{name}: expected {cls.__name__} or a sequence of {self.n}")
-        lst = list(obj)
-        if len(lst) != self.n:
-            raise ValueError(f"{name}: got {len(lst)} entries for n={self.n} lanes")
-        return lst
-
-    @staticmethod
-    def _settings_detail(s: TimerSettings) -> str:
-        return f"threshold_g={s.threshold_g} t_sep_s={s.t_sep_s} t_cd_s={s.t_cd_s} design_id={s.design_id!r}"
-
     # ------------------------------------------------------------------ read-only views
-    state = property(lambda self: _ro(self._state), doc="TimerState per lane (int8)")
-    t_arm_s = property(lambda self: _ro(self._t_arm), doc="true arm time, nan until armed")
-    t_sep_fire_s = property(lambda self: _ro(self._t_sep_fire), doc="true separation command time, nan until fired")
-    t_cd_fire_s = property(lambda self: _ro(self._t_cd_fire), doc="true chute command time, nan until fired")
-    tau_sep_s = property(lambda self: _ro(self._tau_sep), doc="separation deadline on the timer clock (nan until armed)")
-    tau_cd_s = property(lambda self: _ro(self._tau_cd), doc="chute deadline on the timer clock (nan until armed)")
-    threshold_g = property(lambda self: _ro(self._threshold_g))
-    t_sep_s = property(lambda self: _ro(self._t_sep))
-    t_cd_s = property(lambda self: _ro(self._t_cd))
-    clock_tick_s = property(lambda self: _ro(self._tick))
-    clock_drift_ppm = property(lambda self: _ro(self._drift))
-    threshold_offset_g = property(lambda self: _ro(self._offset))
-    dwell_s = property(lambda self: _ro(self._dwell))
-    sample_rate_hz = property(lambda self: _ro(self._rate))
-    noise_sigma_g = property(lambda self: _ro(self._sigma))
-    bias_g = property(lambda self: _ro(self._bias))
-    seed = property(lambda self: _ro(self._seed))
-    samples_missed = property(lambda self: _ro(self._missed), doc="due samples skipped by late on_time calls")
+    state = property(lambda self: read_only(self._state), doc="TimerState per lane (int8)")
+    t_arm_s = property(lambda self: read_only(self._t_arm), doc="true arm time, nan until armed")
+    t_sep_fire_s = property(lambda self: read_only(self._t_sep_fire), doc="true separation command time, nan until fired")
+    t_cd_fire_s = property(lambda self: read_only(self._t_cd_fire), doc="true chute command time, nan until fired")
+    tau_sep_s = property(lambda self: read_only(self._tau_sep), doc="separation deadline on the timer clock (nan until armed)")
+    tau_cd_s = property(lambda self: read_only(self._tau_cd), doc="chute deadline on the timer clock (nan until armed)")
+    threshold_g = property(lambda self: read_only(self._threshold_g), doc="the g-switch level the settings give (sensed)")
+    t_sep_s = property(lambda self: read_only(self._t_sep))
+    t_cd_s = property(lambda self: read_only(self._t_cd))
+    clock_tick_s = property(lambda self: read_only(self._tick))
+    clock_drift_ppm = property(lambda self: read_only(self._drift))
 
     def settings(self, lane: int) -> TimerSettings:
-        return self._settings[self._lane(lane)]
+        return self._settings[lane_index(self.n, lane)]
 
     def hardware(self, lane: int) -> HardwareModel:
-        return self._hw[self._lane(lane)]
+        return self._hw[lane_index(self.n, lane)]
 
     @property
     def design_id(self) -> list[str]:
@@ -579,137 +601,62 @@ class TimerBank:
         """True where the settings can no longer be changed (lane not SAFE)."""
         return self._state != TimerState.SAFE
 
-    def dwelling(self) -> np.ndarray:
-        """True where a dwell (continuous) or a qualifying sample run (sampled) is in progress."""
-        return (self._state == TimerState.SAFE) & ~np.isnan(self._dwell_start)
-
-    def watch_level_g(self) -> tuple[np.ndarray, np.ndarray]:
-        """(level_g, direction) per lane in TRUE axial acceleration (read-only, cached).
-
-        Continuous lanes: SAFE & not dwelling -> +1 (report the rising crossing);
-        dwelling -> -1 (report a falling crossing); otherwise 0.  Sampled lanes: 0.
-        """
-        return _ro(self._level), _ro(self._dir)
-
     def next_time_s(self) -> np.ndarray:
         """Next true time at which ``on_time`` must be called, per lane (inf if none; read-only, cached)."""
-        return _ro(self._next)
+        return read_only(self._next)
 
     def commands_since(self, start: int = 0) -> list[TimerEvent]:
         """Separation/chute events in ``events[start:]``."""
         return [e for e in self.events[start:] if e.kind in COMMAND_KINDS]
 
     # ------------------------------------------------------------------ settings
-    def load(self, lane: int, settings: TimerSettings, t_s: float = math.nan) -> tuple[bool, str]:
-        """Load new settings into one lane.  Returns (accepted, reason); logs the decision."""
-        i = self._lane(lane)
-        t = float(t_s) if isinstance(t_s, numbers.Real) else math.nan
-        reason = None
+    def refuse_load(self, i: int, settings: TimerSettings) -> str | None:
+        """Why lane i may not load ``settings`` now (None: it may)."""
         st = int(self._state[i])
         if st != TimerState.SAFE:
-            reason = f"locked: {TimerState(st).name} (armed at t={_fmt(self._t_arm[i])} s)"
-        elif not math.isnan(self._dwell_start[i]):
-            reason = f"busy: g-switch dwelling since t={_fmt(self._dwell_start[i])} s"
-        else:
-            try:
-                validate_settings(settings, self.limits)
-                _check_level(settings.threshold_g, self._hw[i])
-            except SettingsError as e:
-                reason = str(e)
-        if reason is not None:
-            self.events.append(TimerEvent(i, t, "settings_refused", reason))
-            return False, reason
+            return f"locked: {TimerState(st).name} (armed at t={fmt12(self._t_arm[i])} s)"
+        try:
+            validate_settings(settings, self.limits)
+            check_level(settings.threshold_g, self._hw[i])
+        except SettingsError as e:
+            return str(e)
+        return None
+
+    def apply_load(self, i: int, settings: TimerSettings) -> None:
         self._settings[i] = settings
         self._threshold_g[i] = float(settings.threshold_g)
         self._t_sep[i] = float(settings.t_sep_s)
         self._t_cd[i] = float(settings.t_cd_s)
-        self._close_level[i] = self._threshold_g[i] + self._offset[i]
-        self._level[i] = self._close_level[i] - self._bias[i]
-        self.events.append(TimerEvent(i, t, "settings_accepted", self._settings_detail(settings)))
+
+    def load(self, lane: int, settings: TimerSettings, t_s: float = math.nan) -> tuple[bool, str]:
+        """Load new settings into one lane.  Returns (accepted, reason); logs the decision."""
+        i = lane_index(self.n, lane)
+        t = float(t_s) if isinstance(t_s, numbers.Real) else math.nan
+        reason = self.refuse_load(i, settings)
+        if reason is not None:
+            self.events.append(TimerEvent(i, t, "settings_refused", reason))
+            return False, reason
+        self.apply_load(i, settings)
+        self.events.append(TimerEvent(i, t, "settings_accepted", settings_detail(settings)))
         return True, "accepted"
 
-    # ------------------------------------------------------------------ input normalisation
-    def _lane(self, lane) -> int:
-        if isinstance(lane, (bool, np.bool_)) or not isinstance(lane, numbers.Integral):
-            raise TypeError(f"lane={lane!r}: not an integer")
-        i = int(lane)
-        if not 0 <= i < self.n:
-            raise IndexError(f"lane={i}: out of range [0, {self.n})")
-        return i
-
-    def _lanes_t(self, lanes, t_s):
-        idx = np.atleast_1d(np.asarray(lanes))
-        if idx.dtype == bool and idx.shape == (self.n,):
-            idx = np.nonzero(idx)[0]  # a boolean lane mask is accepted too
-        if idx.dtype.kind not in "iu":
-            raise TypeError("lanes must be integer indices")
-        idx = idx.astype(np.intp, copy=False).ravel()
-        if idx.size and (idx.min() < 0 or idx.max() >= self.n):
-            raise IndexError(f"lanes out of range [0, {self.n})")
-        if idx.size > 1 and np.bincount(idx, minlength=self.n).max() > 1:
-            raise ValueError("lanes must be unique within one call")
-        t = np.broadcast_to(np.asarray(t_s, dtype=float), idx.shape).astype(float)
-        if not np.all(np.isfinite(t)):
-            raise ValueError("t_s must be finite")
-        back = t < self._t_last[idx] - TIME_TOL_S
-        if np.any(back):
-            j = int(np.argmax(back))
-            raise ValueError(
-                f"lane {int(idx[j])}: time went backwards (t={_fmt(t[j])} s < last call {_fmt(self._t_last[idx[j]])} s)"
-            )
-        return idx, t
-
-    # ------------------------------------------------------------------ public event calls
-    def on_crossing(self, lanes, t_s, direction) -> list[TimerEvent]:
-        """The simulator located a crossing of ``watch_level_g()`` exactly at ``t_s``.
-
-        ``direction`` +1 = rising (arm, or start a dwell), -1 = falling (resets a dwell
-        in progress unless the dwell already ended, see the tie rule).  Crossings
-        that do not match the lane's watch direction, and crossings on sampled lanes,
-        are ignored.  Returns all events of the call, in time order.
-        """
-        idx, t = self._lanes_t(lanes, t_s)
-        dirn = np.sign(np.broadcast_to(np.asarray(direction, dtype=float), idx.shape))
+    # ------------------------------------------------------------------ the event calls
+    def on_switch_closed(self, lanes, t_s, detail: str = "g-switch closed") -> list[TimerEvent]:
+        """The g-switch closed at ``t_s`` (its latched discrete output): SAFE lanes arm there.
+        Deadlines due at ``<= t_s`` are processed first, then the arming, then anything it made due
+        (``t_sep_s == 0``). Returns all events of the call, in time order."""
+        idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
         ev: list[tuple] = []
-        self._advance(idx, t, None, ev)  # time events due at <= t happen first
-
-        cont_safe = self._cont[idx] & (self._state[idx] == TimerState.SAFE)
-        dw = ~np.isnan(self._dwell_start[idx])
-        # rising crossings
-        rise = cont_safe & ~dw & (dirn > 0)
-        if np.any(rise):
-            has_dw = self._has_dwell[idx]
-            a = rise & ~has_dw
-            if np.any(a):
-                self._arm(idx[a], t[a], ev, None)
-            b = rise & has_dw
-            if np.any(b):
-                ib, tb = idx[b], t[b]
-                self._dwell_start[ib] = tb
-                self._dwell_end[ib] = tb + self._dwell[ib]
-                for i, ti, te in zip(ib.tolist(), tb.tolist(), self._dwell_end[ib].tolist()):
-                    ev.append((ti, i, "dwell_start", f"rising crossing; latches at t={_fmt(te)} s"))
-        # falling crossings (the dwell end is > t here, else _advance armed already)
-        fall = cont_safe & dw & (dirn < 0)
-        if np.any(fall):
-            ifl, tf = idx[fall], t[fall]
-            for i, ti, ts in zip(ifl.tolist(), tf.tolist(), self._dwell_start[ifl].tolist()):
-                ev.append((ti, i, "dwell_reset", f"falling crossing after {_fmt(ti - ts)} s of dwell"))
-            self._dwell_start[ifl] = np.nan
-            self._dwell_end[ifl] = np.inf
-        self._advance(idx, t, None, ev)  # e.g. t_sep_s == 0 after arming
+        self.fire_due(idx, t, ev)
+        safe = self._state[idx] == TimerState.SAFE
+        if np.any(safe):
+            self.arm(idx[safe], t[safe], [detail] * int(safe.sum()), ev)
+        self.fire_due(idx, t, ev)
         return self._finish(idx, t, ev)
 
-    def on_time(self, lanes, t_s, ax_true_g=None) -> list[TimerEvent]:
-        """Process everything due at ``<= t_s`` (deadlines, dwell end, the latest due sample).
-
-        ``ax_true_g`` = TRUE axial acceleration at ``t_s`` (needed when a sample is due
-        on a sampled lane; may be None otherwise).  Returns all events of the call,
-        in time order, each stamped with its own time.
-        """
-        idx, t = self._lanes_t(lanes, t_s)
-        ax = None if ax_true_g is None else np.broadcast_to(np.asarray(ax_true_g, dtype=float), idx.shape)
-        # only lanes with something due can change (next_time_s covers every time event)
+    def on_time(self, lanes, t_s) -> list[TimerEvent]:
+        """Fire every deadline due at ``<= t_s``; each event stamped with its own deadline."""
+        idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
         due = self._next[idx] <= t + TIME_TOL_S
         if not due.all():
             if idx.size:
@@ -717,63 +664,27 @@ class TimerBank:
             if not due.any():
                 return []
             idx, t = idx[due], t[due]
-            ax = None if ax is None else ax[due]
         ev: list[tuple] = []
-        self._advance(idx, t, ax, ev, need_samples=True)
+        self.fire_due(idx, t, ev)
         return self._finish(idx, t, ev)
 
-    def sync_level(self, lanes, t_s, ax_true_g) -> list[TimerEvent]:
-        """Tell continuous lanes the true acceleration at ``t_s`` without a crossing search
-        (start of a simulation, after ``load``): if the switch condition disagrees with
-        the watch direction, it is treated as a crossing at ``t_s``.  Sampled lanes ignore it."""
-        idx, t = self._lanes_t(lanes, t_s)
-        ax = np.broadcast_to(np.asarray(ax_true_g, dtype=float), idx.shape)
-        above = ax >= self._level[idx]
-        d = self._dir[idx]
-        dirn = np.where((d > 0) & above, 1, np.where((d < 0) & ~above, -1, 0))
-        return self.on_crossing(idx, t, dirn)
-
-    # ------------------------------------------------------------------ internals
     def _finish(self, idx, t, ev) -> list[TimerEvent]:
         if idx.size:
             self._t_last[idx] = np.maximum(self._t_last[idx], t)  # lanes are unique
-        self._refresh(idx)
-        ev.sort(key=lambda e: (e[0], e[1], _KIND_ORDER[e[2]]))
-        out = [TimerEvent(i, ti, k, d) for (ti, i, k, d) in ev]
+        self.refresh(idx)
+        out = sorted_events(ev)
         self.events.extend(out)
         return out
 
-    def _refresh(self, idx: np.ndarray) -> None:
+    # ------------------------------------------------------------------ the event-list protocol
+    def refresh(self, idx: np.ndarray) -> None:
+        """Recompute the cached next deadline of lanes idx."""
         st = self._state[idx]
-        safe = st == TimerState.SAFE
-        cont = self._cont[idx]
-        dw = ~np.isnan(self._dwell_start[idx])
         nxt = np.where(st == TimerState.ARMED, self._sep_due[idx], np.inf)
-        nxt = np.where(st == TimerState.SEPARATED, self._cd_due[idx], nxt)
-        nxt = np.where(safe & cont & dw, self._dwell_end[idx], nxt)
-        samp = safe & ~cont
-        if np.any(samp):
-            j = idx[samp]
-            nxt[samp] = (self._k_last[j] + 1) / self._rate[j]
-        self._next[idx] = nxt
-        self._dir[idx] = np.where(safe & cont, np.where(dw, -1, 1), 0)
+        self._next[idx] = np.where(st == TimerState.SEPARATED, self._cd_due[idx], nxt)
 
-    def _noise(self, lanes: np.ndarray, k: np.ndarray) -> np.ndarray:
-        """z_k for the given (noisy) lanes; k non-decreasing per lane across calls."""
-        slot = self._noise_slot[lanes]
-        B = self._noise_B
-        off = k - self._noise_base[slot]
-        need = off >= B
-        if np.any(need):
-            for s, o in zip(slot[need].tolist(), off[need].tolist()):
-                nb = o // B
-                draws = self._rngs[s].standard_normal(nb * B)
-                self._noise_buf[s] = draws[-B:]
-                self._noise_base[s] += nb * B
-            off = k - self._noise_base[slot]
-        return self._noise_buf[slot, off]
-
-    def _arm(self, lanes: np.ndarray, t_arm: np.ndarray, ev: list, details) -> None:
+    def arm(self, lanes: np.ndarray, t_arm: np.ndarray, details: list, ev: list) -> None:
+        """Arm the (SAFE) ``lanes`` at ``t_arm``: the deadlines on the timer clock, locked settings."""
         f = self._clock_f[lanes]
         tick = self._tick[lanes]
         tau_arm = t_arm * f
@@ -785,121 +696,25 @@ class TimerBank:
         self._tau_cd[lanes] = tau_cd
         self._sep_due[lanes] = tau_sep / f
         self._cd_due[lanes] = tau_cd / f
-        self._dwell_start[lanes] = np.nan
-        self._dwell_end[lanes] = np.inf
-        if details is None:
-            cl = self._close_level[lanes].tolist()
-            dw = self._dwell[lanes].tolist()
-            details = [
-                f"g-switch closed at sensed {_fmt(c)} g" + (f" after dwell {_fmt(d)} s" if d > 0 else "")
-                for c, d in zip(cl, dw)
-            ]
         for i, ti, d in zip(lanes.tolist(), t_arm.tolist(), details):
             ev.append((ti, i, "armed", d))
 
-    def _advance(self, idx, t, ax, ev, need_samples=False) -> None:
-        """Process, per lane, everything due at <= t (+tol), in time order."""
+    def fire_due(self, idx: np.ndarray, t: np.ndarray, ev: list) -> None:
+        """Fire, per lane, the deadlines due at <= t (+tol), separation before chute."""
         if idx.size == 0:
             return
         tt = t + TIME_TOL_S
-        SAFE, ARMED, SEP = TimerState.SAFE, TimerState.ARMED, TimerState.SEPARATED
-
-        # 1. accelerometer samples (sampled lanes, SAFE only)
-        if need_samples:
-            m = self._sampled[idx] & (self._state[idx] == SAFE)
-            if np.any(m):
-                ii = idx[m]
-                rate = self._rate[ii]
-                k_next = self._k_last[ii] + 1
-                due = k_next / rate <= tt[m]
-                if np.any(due):
-                    if ax is None:
-                        raise ValueError("ax_true_g is required: an accelerometer sample is due")
-                    ii, rate, k_next = ii[due], rate[due], k_next[due]
-                    tl = tt[m][due]
-                    a = ax[m][due]
-                    if not np.all(np.isfinite(a)):
-                        raise ValueError("ax_true_g must be finite for lanes with a due sample")
-                    self._process_samples(ii, rate, k_next, tl, a, ev)
-
-        # 2. end of a continuous dwell -> arm at the dwell end
-        m = self._cont[idx] & (self._state[idx] == SAFE) & (self._dwell_end[idx] <= tt)
+        m = (self._state[idx] == TimerState.ARMED) & (self._sep_due[idx] <= tt)
         if np.any(m):
             ii = idx[m]
-            self._arm(ii, self._dwell_end[ii].copy(), ev, None)
-
-        # 3. separation deadline
-        m = (self._state[idx] == ARMED) & (self._sep_due[idx] <= tt)
-        if np.any(m):
-            ii = idx[m]
-            self._state[ii] = SEP
+            self._state[ii] = TimerState.SEPARATED
             self._t_sep_fire[ii] = self._sep_due[ii]
             for i, ts, tau in zip(ii.tolist(), self._sep_due[ii].tolist(), self._tau_sep[ii].tolist()):
-                ev.append((ts, i, "separation", f"tau={_fmt(tau)} s"))
-
-        # 4. chute deadline
-        m = (self._state[idx] == SEP) & (self._cd_due[idx] <= tt)
+                ev.append((ts, i, "separation", f"tau={fmt12(tau)} s"))
+        m = (self._state[idx] == TimerState.SEPARATED) & (self._cd_due[idx] <= tt)
         if np.any(m):
             ii = idx[m]
             self._state[ii] = TimerState.CHUTE
             self._t_cd_fire[ii] = self._cd_due[ii]
             for i, ts, tau in zip(ii.tolist(), self._cd_due[ii].tolist(), self._tau_cd[ii].tolist()):
-                ev.append((ts, i, "chute", f"tau={_fmt(tau)} s"))
-
-    def _process_samples(self, ii, rate, k_next, tl, a, ev) -> None:
-        # latest sample index with k/rate <= tl
-        k_new = np.floor(tl * rate).astype(np.int64)
-        k_new = np.where((k_new + 1) / rate <= tl, k_new + 1, k_new)
-        k_new = np.where(k_new / rate > tl, k_new - 1, k_new)
-        k_new = np.maximum(k_new, k_next)
-        t_k = k_new / rate
-
-        skipped = k_new - k_next
-        sk = skipped > 0
-        if np.any(sk):
-            j = ii[sk]
-            self._missed[j] += skipped[sk]
-            run = ~np.isnan(self._dwell_start[j])
-            if np.any(run):
-                jr = j[run]
-                t_miss = (k_next[sk][run] / rate[sk][run]).tolist()
-                for i, tm, ns in zip(jr.tolist(), t_miss, skipped[sk][run].tolist()):
-                    if self._has_dwell[i]:
-                        ev.append((tm, i, "dwell_reset", f"missed {ns} sample(s) (late on_time call)"))
-                self._dwell_start[jr] = np.nan
-
-        sensed = a + self._bias[ii]
-        noisy = self._sigma[ii] > 0.0
-        if np.any(noisy):
-            sensed = sensed.copy()
-            sensed[noisy] += self._sigma[ii[noisy]] * self._noise(ii[noisy], k_new[noisy])
-        cond = sensed >= self._close_level[ii]
-        run = ~np.isnan(self._dwell_start[ii])
-        has_dw = self._has_dwell[ii]
-
-        # run ends
-        end = run & ~cond
-        if np.any(end):
-            j = ii[end]
-            for i, tk, ts, s in zip(j.tolist(), t_k[end].tolist(), self._dwell_start[j].tolist(), sensed[end].tolist()):
-                if self._has_dwell[i]:
-                    ev.append((tk, i, "dwell_reset", f"sample sensed {_fmt(s)} g after {_fmt(tk - ts)} s"))
-            self._dwell_start[j] = np.nan
-        # run starts
-        start = ~run & cond
-        if np.any(start):
-            self._dwell_start[ii[start]] = t_k[start]
-            sd = start & has_dw
-            if np.any(sd):
-                for i, tk, s in zip(ii[sd].tolist(), t_k[sd].tolist(), sensed[sd].tolist()):
-                    ev.append((tk, i, "dwell_start", f"sample sensed {_fmt(s)} g"))
-        self._k_last[ii] = k_new
-        # arming
-        arm = cond & (t_k - self._dwell_start[ii] >= self._dwell[ii] - TIME_TOL_S)
-        if np.any(arm):
-            j = ii[arm]
-            details = [
-                f"sample k={k} sensed {_fmt(s)} g >= {_fmt(c)} g"
-                for k, s, c in zip(k_new[arm].tolist(), sensed[arm].tolist(), self._close_level[j].tolist())
-            ]
-            self._arm(j, t_k[arm], ev, details)
+                ev.append((ts, i, "chute", f"tau={fmt12(tau)} s"))

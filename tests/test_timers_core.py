@@ -14,7 +14,6 @@ from nrv_timers.core import (
     HardwareModel,
     SettingsError,
     SettingsLimits,
-    TimerBank,
     TimerEvent,
     TimerSettings,
     TimerState,
@@ -23,6 +22,7 @@ from nrv_timers.core import (
     validate_hardware,
     validate_settings,
 )
+from nrv_timers.onboard import TimerBank
 
 SAFE, ARMED, SEPARATED, CHUTE = (int(s) for s in TimerState)
 PAPER = TimerSettings()  # 35 g, 2.5 s, 8.14 s

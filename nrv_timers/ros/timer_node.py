@@ -40,7 +40,8 @@ import sys
 from rclpy.node import Node
 
 from nrv_ros import common as rc
-from nrv_timers.core import COMMAND_KINDS, HardwareModel, SettingsError, TimerBank, TimerSettings, TimerState
+from nrv_timers.core import COMMAND_KINDS, HardwareModel, SettingsError, TimerSettings, TimerState
+from nrv_timers.onboard import TimerBank
 
 NODE_NAME = "timers"
 #: the hardware model's fields beyond the tick, each a ROS parameter and an option of this node

@@ -1,0 +1,324 @@
+"""The g-switch as hardware, vectorised over lanes: an axial accelerometer (bias, noise, sampling)
+and the switch itself (its closing level, its dwell). Simulation-side hardware in the Basilisk
+sense (``src/simulation/sensors/imuSensor``): it sees the TRUE axial specific force the simulator
+computes and gives the flight software one discrete, the latched closure (:mod:`nrv_timers.core`
+``TimerLogic.on_switch_closed``). Imports nothing of the NRV beyond the hardware model's types.
+
+Model (``HardwareModel`` fields; all zero = the paper's ideal switch)
+---------------------------------------------------------------------
+* closing level (sensed) ``L = threshold_g + threshold_offset_g`` (``threshold_g`` the level the
+  flight software's settings give the switch, :meth:`GSwitch.set_threshold`); sensed acceleration
+  = ``ax_true + bias_g (+ noise)``. In terms of the TRUE axial acceleration the watch level is
+  ``L - bias_g`` (:meth:`GSwitch.watch_level_g`). The switch condition is ``sensed >= L``.
+* Continuous switch (``sample_rate_hz == 0``): the simulator locates crossings of the watch level
+  and reports them (:meth:`GSwitch.crossing`).
+    - ``dwell_s == 0``: closed exactly at the rising crossing time.
+    - ``dwell_s > 0``: a rising crossing at ``t_c`` starts a dwell (``dwell_start``); if no falling
+      crossing occurs before ``t_c + dwell_s`` the switch latches at exactly ``t_c + dwell_s``
+      (the simulator gets that time from ``next_time_s()``). A falling crossing strictly before
+      the dwell end resets the dwell (``dwell_reset``). TIE RULE: a falling crossing at (within
+      1e-12 s of) the dwell end closes: the signal was ``>= L`` on the whole closed interval.
+    - The switch relies on the simulator reporting falling crossings, and assumes the signal
+      starts below the level (else ``sync``: a disagreement is a crossing at that time).
+* Sampled accelerometer (``sample_rate_hz > 0``): samples at true times ``t_k = k / rate``,
+  k = 0, 1, 2, ...; the switch acts on samples only (watch direction 0). ``next_time_s()`` gives
+  the next sample time while the switch is open; sampling stops once it is closed (latched).
+  Sample = ``ax_true + bias_g + noise_sigma_g * z_k``, ``z_k`` the k-th draw of
+  ``np.random.default_rng([seed, lane]).standard_normal`` (the k-th sample of a lane always gets
+  the same ``z_k``, however the calls are split). A *run* is a sequence of consecutive samples with
+  ``sensed >= L``; closed at the first sample ``t_k`` with ``t_k - t_run_start >= dwell_s``
+  (1e-12 s tolerance): ``dwell_s == 0`` closes on the first qualifying sample. A late call uses
+  the supplied acceleration for the LATEST due sample; the earlier due samples are missed
+  (``samples_missed``), still consume their noise draws, and break a run (``dwell_reset``).
+* Dwell and sampling are in true time (the switch is not driven by the timer's clock).
+
+The event-list protocol: :meth:`GSwitch.crossing` and :meth:`GSwitch.due` append their
+``dwell_start`` / ``dwell_reset`` tuples ``(t, lane, kind, detail)`` to the caller's list and return
+the lanes that closed, the closing times and a detail per lane (the ``armed`` event of the timer).
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from .core import TIME_TOL_S, HardwareModel, check_level, fmt12, per_lane, read_only, validate_hardware
+
+_NONE = (np.zeros(0, np.intp), np.zeros(0), [])
+
+
+class GSwitch:
+    """n g-switches with their accelerometers (one per lane); see the module doc."""
+
+    def __init__(self, n: int, threshold_g, hw: HardwareModel | Sequence[HardwareModel] = HardwareModel()):
+        n = int(n)
+        h_list = per_lane(n, hw, HardwareModel, "hw")
+        th = np.broadcast_to(np.asarray(threshold_g, float), (n,))
+        for h in {id(h): h for h in h_list}.values():
+            validate_hardware(h)
+        for i in range(n):
+            check_level(th[i], h_list[i])
+        self.build(th, h_list)
+
+    @classmethod
+    def checked(cls, threshold_g: np.ndarray, h_list: list) -> "GSwitch":
+        """Switches of lanes already validated (``nrv_timers.core.check_lanes``)."""
+        obj = cls.__new__(cls)
+        obj.build(threshold_g, h_list)
+        return obj
+
+    def build(self, threshold_g: np.ndarray, h_list: list) -> None:
+        n = self.n = len(h_list)
+        self._hw = list(h_list)
+        if len(set(map(id, h_list))) == 1:
+            h0 = h_list[0]
+            full = lambda v, dt=float: np.full(n, v, dtype=dt)  # noqa: E731
+            self._offset = full(float(h0.threshold_offset_g))
+            self._dwell = full(float(h0.dwell_s))
+            self._rate = full(float(h0.sample_rate_hz))
+            self._sigma = full(float(h0.noise_sigma_g))
+            self._bias = full(float(h0.bias_g))
+            self._seed = full(int(h0.seed), np.int64)
+        else:
+            self._offset = np.array([float(h.threshold_offset_g) for h in h_list])
+            self._dwell = np.array([float(h.dwell_s) for h in h_list])
+            self._rate = np.array([float(h.sample_rate_hz) for h in h_list])
+            self._sigma = np.array([float(h.noise_sigma_g) for h in h_list])
+            self._bias = np.array([float(h.bias_g) for h in h_list])
+            self._seed = np.array([int(h.seed) for h in h_list], dtype=np.int64)
+        self._sampled = self._rate > 0.0
+        self._cont = ~self._sampled
+        self._has_dwell = self._dwell > 0.0
+        # dynamic state
+        self._closed = np.zeros(n, bool)
+        self._dwell_start = np.full(n, np.nan)  # continuous dwell start / sampled run start
+        self._dwell_end = np.full(n, np.inf)  # continuous lanes only
+        self._k_last = np.full(n, -1, dtype=np.int64)  # last processed sample index
+        self._missed = np.zeros(n, dtype=np.int64)
+        # caches (updated on change)
+        self._threshold_g = np.array(threshold_g, dtype=float)
+        self._close_level = self._threshold_g + self._offset  # sensed
+        self._level = self._close_level - self._bias  # true
+        self._dir = np.zeros(n, dtype=np.int8)
+        self._next = np.full(n, np.inf)
+        self.refresh(np.arange(n))
+        # noise streams (block-buffered; identical to one-at-a-time draws)
+        noisy = np.nonzero(self._sigma > 0.0)[0]
+        self._noise_slot = np.full(n, -1, dtype=np.int64)
+        self._noise_slot[noisy] = np.arange(noisy.size)
+        self._noise_B = int(max(16, min(1024, (1 << 20) // max(1, noisy.size))))
+        self._rngs = [np.random.default_rng([int(self._seed[i]), int(i)]) for i in noisy]
+        self._noise_buf = np.empty((noisy.size, self._noise_B))
+        for j, r in enumerate(self._rngs):
+            self._noise_buf[j] = r.standard_normal(self._noise_B)
+        self._noise_base = np.zeros(noisy.size, dtype=np.int64)
+
+    # ------------------------------------------------------------------ read-only views
+    threshold_offset_g = property(lambda self: read_only(self._offset))
+    dwell_s = property(lambda self: read_only(self._dwell))
+    sample_rate_hz = property(lambda self: read_only(self._rate))
+    noise_sigma_g = property(lambda self: read_only(self._sigma))
+    bias_g = property(lambda self: read_only(self._bias))
+    seed = property(lambda self: read_only(self._seed))
+    samples_missed = property(lambda self: read_only(self._missed), doc="due samples skipped by late calls")
+    closed = property(lambda self: read_only(self._closed), doc="latched closed (the switch's discrete output)")
+    close_level_g = property(lambda self: read_only(self._close_level), doc="closing level, sensed [g]")
+
+    def hardware(self, lane: int) -> HardwareModel:
+        return self._hw[lane]
+
+    def dwelling(self) -> np.ndarray:
+        """True where a dwell (continuous) or a qualifying sample run (sampled) is in progress."""
+        return ~self._closed & ~np.isnan(self._dwell_start)
+
+    def dwell_start_s(self, lane: int) -> float:
+        return float(self._dwell_start[lane])
+
+    def watch_level_g(self) -> tuple[np.ndarray, np.ndarray]:
+        """(level_g, direction) per lane in TRUE axial acceleration (read-only, cached).
+
+        Continuous lanes: open & not dwelling -> +1 (report the rising crossing); dwelling -> -1
+        (report a falling crossing); otherwise 0.  Sampled lanes: 0."""
+        return read_only(self._level), read_only(self._dir)
+
+    def next_time_s(self) -> np.ndarray:
+        """Next true time the switch needs the simulator (dwell end, sample), per lane (inf: none)."""
+        return read_only(self._next)
+
+    def set_threshold(self, lane: int, threshold_g: float) -> None:
+        """The flight software's settings give the switch a new level (an open, not dwelling switch:
+        the caller checks, as a dwell started against the old level)."""
+        self._threshold_g[lane] = float(threshold_g)
+        self._close_level[lane] = self._threshold_g[lane] + self._offset[lane]
+        self._level[lane] = self._close_level[lane] - self._bias[lane]
+
+    # ------------------------------------------------------------------ the event-list protocol
+    def refresh(self, idx: np.ndarray) -> None:
+        """Recompute the cached next time and watch direction of lanes idx."""
+        open_ = ~self._closed[idx]
+        cont = self._cont[idx]
+        dw = ~np.isnan(self._dwell_start[idx])
+        nxt = np.where(open_ & cont & dw, self._dwell_end[idx], np.inf)
+        samp = open_ & ~cont
+        if np.any(samp):
+            j = idx[samp]
+            nxt[samp] = (self._k_last[j] + 1) / self._rate[j]
+        self._next[idx] = nxt
+        self._dir[idx] = np.where(open_ & cont, np.where(dw, -1, 1), 0)
+
+    def _close(self, lanes: np.ndarray) -> None:
+        self._closed[lanes] = True
+        self._dwell_start[lanes] = np.nan
+        self._dwell_end[lanes] = np.inf
+
+    def _closed_details(self, lanes: np.ndarray) -> list:
+        cl = self._close_level[lanes].tolist()
+        dw = self._dwell[lanes].tolist()
+        return [f"g-switch closed at sensed {fmt12(c)} g" + (f" after dwell {fmt12(d)} s" if d > 0 else "")
+                for c, d in zip(cl, dw)]
+
+    def crossing(self, idx: np.ndarray, t: np.ndarray, dirn: np.ndarray, ev: list):
+        """The simulator located a crossing of the watch level at ``t`` (direction +1 rising, -1
+        falling) on lanes idx; crossings against the watch direction and on sampled or closed lanes
+        are ignored. Returns the closures (lanes, times, details)."""
+        cont_open = self._cont[idx] & ~self._closed[idx]
+        dw = ~np.isnan(self._dwell_start[idx])
+        out = _NONE
+        rise = cont_open & ~dw & (dirn > 0)
+        if np.any(rise):
+            has_dw = self._has_dwell[idx]
+            a = rise & ~has_dw
+            if np.any(a):
+                ia = idx[a]
+                out = (ia, t[a], self._closed_details(ia))
+                self._close(ia)
+            b = rise & has_dw
+            if np.any(b):
+                ib, tb = idx[b], t[b]
+                self._dwell_start[ib] = tb
+                self._dwell_end[ib] = tb + self._dwell[ib]
+                for i, ti, te in zip(ib.tolist(), tb.tolist(), self._dwell_end[ib].tolist()):
+                    ev.append((ti, i, "dwell_start", f"rising crossing; latches at t={fmt12(te)} s"))
+        # falling crossings (a dwell ending at <= t was processed by due() first)
+        fall = cont_open & dw & (dirn < 0)
+        if np.any(fall):
+            ifl, tf = idx[fall], t[fall]
+            for i, ti, ts in zip(ifl.tolist(), tf.tolist(), self._dwell_start[ifl].tolist()):
+                ev.append((ti, i, "dwell_reset", f"falling crossing after {fmt12(ti - ts)} s of dwell"))
+            self._dwell_start[ifl] = np.nan
+            self._dwell_end[ifl] = np.inf
+        return out
+
+    def due(self, idx: np.ndarray, t: np.ndarray, ax, ev: list, need_samples: bool):
+        """Process, per lane, what is due at <= t (+tol): the accelerometer samples (``need_samples``;
+        ``ax`` = the TRUE axial acceleration at t) and the end of a continuous dwell. Returns the
+        closures (lanes, times, details): sampled lanes first, then continuous ones."""
+        if idx.size == 0:
+            return _NONE
+        tt = t + TIME_TOL_S
+        parts = []
+        if need_samples:
+            m = self._sampled[idx] & ~self._closed[idx]
+            if np.any(m):
+                ii = idx[m]
+                rate = self._rate[ii]
+                k_next = self._k_last[ii] + 1
+                dm = k_next / rate <= tt[m]
+                if np.any(dm):
+                    if ax is None:
+                        raise ValueError("ax_true_g is required: an accelerometer sample is due")
+                    ii, rate, k_next = ii[dm], rate[dm], k_next[dm]
+                    tl = tt[m][dm]
+                    a = ax[m][dm]
+                    if not np.all(np.isfinite(a)):
+                        raise ValueError("ax_true_g must be finite for lanes with a due sample")
+                    c = self._samples(ii, rate, k_next, tl, a, ev)
+                    if c[0].size:
+                        parts.append(c)
+        m = self._cont[idx] & ~self._closed[idx] & (self._dwell_end[idx] <= tt)
+        if np.any(m):
+            ii = idx[m]
+            parts.append((ii, self._dwell_end[ii].copy(), self._closed_details(ii)))
+            self._close(ii)
+        if not parts:
+            return _NONE
+        if len(parts) == 1:
+            return parts[0]
+        return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+                [d for p in parts for d in p[2]])
+
+    def _noise(self, lanes: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """z_k for the given (noisy) lanes; k non-decreasing per lane across calls."""
+        slot = self._noise_slot[lanes]
+        B = self._noise_B
+        off = k - self._noise_base[slot]
+        need = off >= B
+        if np.any(need):
+            for s, o in zip(slot[need].tolist(), off[need].tolist()):
+                nb = o // B
+                draws = self._rngs[s].standard_normal(nb * B)
+                self._noise_buf[s] = draws[-B:]
+                self._noise_base[s] += nb * B
+            off = k - self._noise_base[slot]
+        return self._noise_buf[slot, off]
+
+    def _samples(self, ii, rate, k_next, tl, a, ev):
+        # latest sample index with k/rate <= tl
+        k_new = np.floor(tl * rate).astype(np.int64)
+        k_new = np.where((k_new + 1) / rate <= tl, k_new + 1, k_new)
+        k_new = np.where(k_new / rate > tl, k_new - 1, k_new)
+        k_new = np.maximum(k_new, k_next)
+        t_k = k_new / rate
+
+        skipped = k_new - k_next
+        sk = skipped > 0
+        if np.any(sk):
+            j = ii[sk]
+            self._missed[j] += skipped[sk]
+            run = ~np.isnan(self._dwell_start[j])
+            if np.any(run):
+                jr = j[run]
+                t_miss = (k_next[sk][run] / rate[sk][run]).tolist()
+                for i, tm, ns in zip(jr.tolist(), t_miss, skipped[sk][run].tolist()):
+                    if self._has_dwell[i]:
+                        ev.append((tm, i, "dwell_reset", f"missed {ns} sample(s) (late on_time call)"))
+                self._dwell_start[jr] = np.nan
+
+        sensed = a + self._bias[ii]
+        noisy = self._sigma[ii] > 0.0
+        if np.any(noisy):
+            sensed = sensed.copy()
+            sensed[noisy] += self._sigma[ii[noisy]] * self._noise(ii[noisy], k_new[noisy])
+        cond = sensed >= self._close_level[ii]
+        run = ~np.isnan(self._dwell_start[ii])
+        has_dw = self._has_dwell[ii]
+
+        # run ends
+        end = run & ~cond
+        if np.any(end):
+            j = ii[end]
+            for i, tk, ts, s in zip(j.tolist(), t_k[end].tolist(), self._dwell_start[j].tolist(), sensed[end].tolist()):
+                if self._has_dwell[i]:
+                    ev.append((tk, i, "dwell_reset", f"sample sensed {fmt12(s)} g after {fmt12(tk - ts)} s"))
+            self._dwell_start[j] = np.nan
+        # run starts
+        start = ~run & cond
+        if np.any(start):
+            self._dwell_start[ii[start]] = t_k[start]
+            sd = start & has_dw
+            if np.any(sd):
+                for i, tk, s in zip(ii[sd].tolist(), t_k[sd].tolist(), sensed[sd].tolist()):
+                    ev.append((tk, i, "dwell_start", f"sample sensed {fmt12(s)} g"))
+        self._k_last[ii] = k_new
+        # closing
+        arm = cond & (t_k - self._dwell_start[ii] >= self._dwell[ii] - TIME_TOL_S)
+        if not np.any(arm):
+            return _NONE
+        j = ii[arm]
+        details = [
+            f"sample k={k} sensed {fmt12(s)} g >= {fmt12(c)} g"
+            for k, s, c in zip(k_new[arm].tolist(), sensed[arm].tolist(), self._close_level[j].tolist())
+        ]
+        self._close(j)
+        return j, t_k[arm], details
+

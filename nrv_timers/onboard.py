@@ -1,0 +1,213 @@
+"""The onboard chain as the flight hardware wires it: the g-switch (:mod:`nrv_timers.gswitch`,
+hardware: accelerometer + switch) closes, and the timers (:mod:`nrv_timers.core`, the flight
+software) arm and fire. :class:`TimerBank` is that wiring for n lanes in one process, with the
+interface the offline simulator (:class:`nrv_sim.batch.Flight`) flies against: the switch's watch
+level for crossing location, the next time either part needs the simulator, crossings and due
+times in, all events out in time order. The closed loop wires the same two parts across processes
+instead: the switch runs in the simulator node, the timer logic in the timer node
+(docs/ros_interfaces.md).
+
+Calling protocol
+----------------
+* ``on_time(lanes, t, ax_true_g)`` must be called at (or after) ``next_time_s()``. Everything due
+  at ``<= t + 1e-12`` is processed, in time order, each event stamped with ITS OWN time (not the
+  call time): a late call with both deadlines due fires separation then chute, stamped with their
+  deadlines. A deadline exactly equal to ``t`` fires (ties fire). ``t_sep_s == 0`` fires the
+  separation in the same call as the arming.
+* ``on_crossing(lanes, t, direction)``: the simulator located a crossing of the watch level
+  exactly at ``t``. Time events due at ``<= t`` are processed first, then the crossing, then
+  anything the crossing made due (arming with ``t_sep_s == 0``). Crossings that do not match the
+  watch direction are ignored.
+* ``sync_level(lanes, t, ax_true_g)``: the acceleration at ``t`` without a crossing search (the
+  start of a simulation, after ``load``): a disagreement with the watch direction is a crossing.
+* ``lanes`` = integer index array (unique within a call) or scalar, or a boolean mask of length n;
+  ``t_s``, ``direction``, ``ax_true_g`` are scalars or arrays matching ``lanes``. Per lane, call
+  times must not go backwards (``ValueError``). Both ``on_*`` return ALL events of the call,
+  sorted by time; the fired commands are the events of kind ``"separation"`` / ``"chute"``.
+* ``load``: refused when invalid (reason = ``"field=value: reason"``), when the lane is not SAFE
+  (``"locked: ARMED at t=... s"``) and while the g-switch is dwelling (``"busy: dwelling since
+  t=... s"``: the dwell was started against the old level); accepted settings give the switch
+  its new level.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from typing import Sequence
+
+import numpy as np
+
+from .core import (
+    COMMAND_KINDS,
+    HardwareModel,
+    SettingsLimits,
+    TimerEvent,
+    TimerLogic,
+    TimerSettings,
+    check_lanes,
+    fmt12,
+    lane_index,
+    lanes_and_times,
+    read_only,
+    settings_detail,
+    sorted_events,
+    TIME_TOL_S,
+)
+from .gswitch import GSwitch
+
+
+class TimerBank:
+    """N onboard chains (lanes): a g-switch and the timers each; see the module doc."""
+
+    def __init__(
+        self,
+        n: int,
+        settings: TimerSettings | Sequence[TimerSettings],
+        hw: HardwareModel | Sequence[HardwareModel] = HardwareModel(),
+        limits: SettingsLimits = SettingsLimits(),
+    ):
+        n, s_list, h_list = check_lanes(n, settings, hw, limits)
+        self.n = n
+        self.limits = limits
+        self.timer = TimerLogic.checked(s_list, h_list, limits)
+        self.switch = GSwitch.checked(self.timer.threshold_g, h_list)
+        self.events: list[TimerEvent] = list(self.timer.events)
+        self._t_last = np.full(n, -np.inf)
+        self._next = np.full(n, np.inf)
+        self._update_next(np.arange(n))
+
+    # ------------------------------------------------------------------ read-only views
+    state = property(lambda self: self.timer.state, doc="TimerState per lane (int8)")
+    t_arm_s = property(lambda self: self.timer.t_arm_s, doc="true arm time, nan until armed")
+    t_sep_fire_s = property(lambda self: self.timer.t_sep_fire_s)
+    t_cd_fire_s = property(lambda self: self.timer.t_cd_fire_s)
+    tau_sep_s = property(lambda self: self.timer.tau_sep_s)
+    tau_cd_s = property(lambda self: self.timer.tau_cd_s)
+    threshold_g = property(lambda self: self.timer.threshold_g)
+    t_sep_s = property(lambda self: self.timer.t_sep_s)
+    t_cd_s = property(lambda self: self.timer.t_cd_s)
+    clock_tick_s = property(lambda self: self.timer.clock_tick_s)
+    clock_drift_ppm = property(lambda self: self.timer.clock_drift_ppm)
+    threshold_offset_g = property(lambda self: self.switch.threshold_offset_g)
+    dwell_s = property(lambda self: self.switch.dwell_s)
+    sample_rate_hz = property(lambda self: self.switch.sample_rate_hz)
+    noise_sigma_g = property(lambda self: self.switch.noise_sigma_g)
+    bias_g = property(lambda self: self.switch.bias_g)
+    seed = property(lambda self: self.switch.seed)
+    samples_missed = property(lambda self: self.switch.samples_missed, doc="due samples skipped by late on_time calls")
+
+    def settings(self, lane: int) -> TimerSettings:
+        return self.timer.settings(lane)
+
+    def hardware(self, lane: int) -> HardwareModel:
+        return self.timer.hardware(lane)
+
+    @property
+    def design_id(self) -> list[str]:
+        return self.timer.design_id
+
+    def locked(self) -> np.ndarray:
+        return self.timer.locked()
+
+    def dwelling(self) -> np.ndarray:
+        return self.switch.dwelling()
+
+    def watch_level_g(self) -> tuple[np.ndarray, np.ndarray]:
+        """(level_g, direction) per lane in TRUE axial acceleration (the switch's; read-only)."""
+        return self.switch.watch_level_g()
+
+    def next_time_s(self) -> np.ndarray:
+        """Next true time at which ``on_time`` must be called, per lane (inf if none; read-only, cached)."""
+        return read_only(self._next)
+
+    def commands_since(self, start: int = 0) -> list[TimerEvent]:
+        """Separation/chute events in ``events[start:]``."""
+        return [e for e in self.events[start:] if e.kind in COMMAND_KINDS]
+
+    # ------------------------------------------------------------------ settings
+    def load(self, lane: int, settings: TimerSettings, t_s: float = math.nan) -> tuple[bool, str]:
+        """Load new settings into one lane.  Returns (accepted, reason); logs the decision."""
+        i = lane_index(self.n, lane)
+        t = float(t_s) if isinstance(t_s, numbers.Real) else math.nan
+        reason = None
+        if not self.timer.locked()[i] and self.switch.dwelling()[i]:
+            reason = f"busy: g-switch dwelling since t={fmt12(self.switch.dwell_start_s(i))} s"
+        else:
+            reason = self.timer.refuse_load(i, settings)
+        if reason is not None:
+            self.events.append(TimerEvent(i, t, "settings_refused", reason))
+            return False, reason
+        self.timer.apply_load(i, settings)
+        self.switch.set_threshold(i, settings.threshold_g)
+        self.events.append(TimerEvent(i, t, "settings_accepted", settings_detail(settings)))
+        return True, "accepted"
+
+    # ------------------------------------------------------------------ public event calls
+    def on_crossing(self, lanes, t_s, direction) -> list[TimerEvent]:
+        """The simulator located a crossing of ``watch_level_g()`` exactly at ``t_s`` (+1 rising,
+        -1 falling). Returns all events of the call, in time order."""
+        idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
+        dirn = np.sign(np.broadcast_to(np.asarray(direction, dtype=float), idx.shape))
+        ev: list[tuple] = []
+        self._advance(idx, t, None, ev)  # time events due at <= t happen first
+        self._arm(self.switch.crossing(idx, t, dirn, ev), ev)
+        self._advance(idx, t, None, ev)  # e.g. t_sep_s == 0 after arming
+        return self._finish(idx, t, ev)
+
+    def on_time(self, lanes, t_s, ax_true_g=None) -> list[TimerEvent]:
+        """Process everything due at ``<= t_s`` (deadlines, dwell end, the latest due sample).
+
+        ``ax_true_g`` = TRUE axial acceleration at ``t_s`` (needed when a sample is due on a
+        sampled lane; may be None otherwise). Returns all events of the call, in time order."""
+        idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
+        ax = None if ax_true_g is None else np.broadcast_to(np.asarray(ax_true_g, dtype=float), idx.shape)
+        # only lanes with something due can change (next_time_s covers every time event)
+        due = self._next[idx] <= t + TIME_TOL_S
+        if not due.all():
+            if idx.size:
+                self._t_last[idx] = np.maximum(self._t_last[idx], t)
+            if not due.any():
+                return []
+            idx, t = idx[due], t[due]
+            ax = None if ax is None else ax[due]
+        ev: list[tuple] = []
+        self._advance(idx, t, ax, ev, need_samples=True)
+        return self._finish(idx, t, ev)
+
+    def sync_level(self, lanes, t_s, ax_true_g) -> list[TimerEvent]:
+        """Tell continuous lanes the true acceleration at ``t_s`` without a crossing search: if the
+        switch condition disagrees with the watch direction, it is a crossing at ``t_s``."""
+        idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
+        ax = np.broadcast_to(np.asarray(ax_true_g, dtype=float), idx.shape)
+        level, d = self.switch.watch_level_g()
+        above = ax >= level[idx]
+        d = d[idx]
+        dirn = np.where((d > 0) & above, 1, np.where((d < 0) & ~above, -1, 0))
+        return self.on_crossing(idx, t, dirn)
+
+    # ------------------------------------------------------------------ internals
+    def _arm(self, closures, ev) -> None:
+        lanes, t_close, details = closures
+        if lanes.size:
+            self.timer.arm(lanes, t_close, details, ev)
+
+    def _advance(self, idx, t, ax, ev, need_samples=False) -> None:
+        """Per lane, in time order: the switch's due samples and dwell end (closing arms the timer),
+        then the timer's deadlines."""
+        if idx.size == 0:
+            return
+        self._arm(self.switch.due(idx, t, ax, ev, need_samples), ev)
+        self.timer.fire_due(idx, t, ev)
+
+    def _update_next(self, idx) -> None:
+        self.switch.refresh(idx)
+        self.timer.refresh(idx)
+        self._next[idx] = np.minimum(self.switch.next_time_s()[idx], self.timer.next_time_s()[idx])
+
+    def _finish(self, idx, t, ev) -> list[TimerEvent]:
+        if idx.size:
+            self._t_last[idx] = np.maximum(self._t_last[idx], t)  # lanes are unique
+        self._update_next(idx)
+        out = sorted_events(ev)
+        self.events.extend(out)
+        return out
