@@ -231,7 +231,6 @@ def _flag_args(args, names):
 
 def cmd_fly(args) -> int:
     from nrv_sim.fly_checks import validate_fly_args
-    from nrv_sim.tools.cli import format_report
     from nrv_ros.common import project_env, workspace_built
     validate_fly_args(args)   # every option and file, paths made absolute, before any process (exit 2)
     if args.optimize:
@@ -255,12 +254,14 @@ def cmd_fly(args) -> int:
     record = not args.no_record and importlib.util.find_spec("nrv_sim.ros.recorder_node") is not None
     bag = Path(args.bag) if args.bag else REPO / "bags" / run
 
-    # the whole hardware model: the tick is nrv fly's --clock-tick-s, the rest the flight options
-    # (the timer node flies it; the simulator records it in the summary)
+    # the whole hardware model: the tick is nrv fly's --clock-tick-s, the rest the flight options;
+    # the timer's clock goes to the timer node, the g-switch and its accelerometer are simulation
+    # hardware and fly in the simulator node (which records the whole model in the summary)
     from nrv_sim.options import hardware_from_args, hardware_option_args
+    from nrv_timers.core import CLOCK_FIELDS
     hw = hardware_from_args(args)
     specs = [("timers", [py, "-m", "nrv_timers.ros.timer_node", "--clock-tick-s", str(args.clock_tick_s),
-                         *hardware_option_args(hw, style="fields")])]
+                         *hardware_option_args(hw, style="fields", fields=CLOCK_FIELDS)])]
     design = [py, "-m", "nrv_design.ros.design_node", *common, "--clock-tick-s", str(args.clock_tick_s),
               *_flag_args(args, ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg", "design"))]
     if args.force:
@@ -314,7 +315,6 @@ def _supervise(args, specs, env, log_dir, summary_path, started_path, record, ba
     start only the simulator's death ends it (exit 4, no summary): the others' deaths are
     faults that the simulator records in the flight (heartbeats, within 2 s) and the flight
     goes on. Every detection is written to LOG_DIR/nrv_fly.json (unix times)."""
-    from nrv_sim.tools.cli import format_report
     procs: list[Proc] = []
     old = {}
     record_log = {"run": run, "pid": os.getpid(), "started_unix": time.time(), "detections": []}

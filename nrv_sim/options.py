@@ -54,15 +54,16 @@ HARDWARE_OPTIONS = {"clock_tick_s": "--timer-tick-s", "clock_drift_ppm": "--time
                     "bias_g": "--accel-bias-g", "seed": "--seed"}
 
 
-def hardware_option_args(hw, style="options") -> list:
+def hardware_option_args(hw, style="options", fields=None) -> list:
     """Command-line arguments that give another process the hardware model ``hw`` beyond its tick
-    (a closed loop carries the tick separately, ``--clock-tick-s``): the non-zero fields as the
-    flight options (``style="options"``: --timer-drift-ppm ..., what the simulator node takes) or
-    as the timer node's own (``style="fields"``: --clock-drift-ppm ..., the HardwareModel names)."""
+    (a closed loop carries the tick separately, ``--clock-tick-s``): the non-zero fields (of
+    ``fields``, default all) as the flight options (``style="options"``: --timer-drift-ppm ...,
+    what the simulator node takes) or as the timer node's own (``style="fields"``:
+    --clock-drift-ppm ..., the HardwareModel names; the timer node takes only its clock's)."""
     out = []
     for f, opt in HARDWARE_OPTIONS.items():
         v = getattr(hw, f)
-        if f != "clock_tick_s" and v:
+        if f != "clock_tick_s" and v and (fields is None or f in fields):
             out += [opt if style == "options" else "--" + f.replace("_", "-"), str(v)]
     return out
 

@@ -118,6 +118,8 @@ __all__ = [
     "SettingsError",
     "TimerEvent",
     "TimerLogic",
+    "CLOCK_FIELDS",
+    "SWITCH_FIELDS",
     "check_lanes",
     "check_level",
     "validate_settings",
@@ -185,7 +187,9 @@ class TimerSettings:
 
 @dataclass(frozen=True)
 class HardwareModel:
-    """Non-ideal hardware; all zero = the paper's ideal model."""
+    """Non-ideal hardware; all zero = the paper's ideal model. Two parts: the timer's clock
+    (``CLOCK_FIELDS``: the flight software's hardware, :class:`TimerLogic`) and the g-switch with
+    its accelerometer (``SWITCH_FIELDS``: :class:`nrv_timers.gswitch.GSwitch`, simulation side)."""
 
     clock_tick_s: float = 0.0
     clock_drift_ppm: float = 0.0
@@ -195,6 +199,11 @@ class HardwareModel:
     noise_sigma_g: float = 0.0
     bias_g: float = 0.0
     seed: int = 0
+
+
+#: the hardware model's fields of the timer's clock (the timer node's) and of the g-switch
+CLOCK_FIELDS = ("clock_tick_s", "clock_drift_ppm")
+SWITCH_FIELDS = ("threshold_offset_g", "dwell_s", "sample_rate_hz", "noise_sigma_g", "bias_g", "seed")
 
 
 @dataclass(frozen=True)

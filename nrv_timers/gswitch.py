@@ -114,6 +114,7 @@ class GSwitch:
         self._noise_base = np.zeros(noisy.size, dtype=np.int64)
 
     # ------------------------------------------------------------------ read-only views
+    threshold_g = property(lambda self: read_only(self._threshold_g), doc="the level the settings give the switch [g]")
     threshold_offset_g = property(lambda self: read_only(self._offset))
     dwell_s = property(lambda self: read_only(self._dwell))
     sample_rate_hz = property(lambda self: read_only(self._rate))

@@ -298,8 +298,10 @@ def test_closed_loop_flies_the_whole_hardware_model_as_offline(case):
         assert a["t_s"] == pytest.approx(b["t_s"], abs=1e-9), (name, a["t_s"], b["t_s"])
     assert s["deployment"]["q_pa"] == pytest.approx(ref["deployment"]["q_pa"], rel=1e-9)
     assert abs(ev(s, "armed")["t_s"] - ev(ideal, "armed")["t_s"]) > 1e-4
-    if case == "sampled":
-        assert s["ros"]["exchanges"] > 100     # each accelerometer sample before arming is an exchange
+    # the g-switch and its accelerometer fly in the simulator: its samples, dwell starts and resets
+    # are no exchanges; the timer hears of the switch only when it closes (plus the start and the
+    # two deadlines): at most a handful of exchanges, where each sample before arming was one
+    assert s["ros"]["exchanges"] <= 6, s["ros"]["exchanges"]
 
 
 def test_nrv_fly_refuses_the_offline_tick_option():
@@ -614,20 +616,24 @@ def test_ros2_launch_to_touchdown_complete_bag(tmp_path):
 
 @needs_ros2
 def test_ros2_launch_flies_the_hardware_model(tmp_path):
-    """The launch file's hardware arguments reach the timer node (parameters) and the simulator
-    (its summary): a sampled accelerometer with noise flies as offline."""
+    """The launch file's hardware arguments reach the timer node (its clock, as parameters) and the
+    simulator (the g-switch and its accelerometer, which it flies, and the summary): a drifting
+    clock with a sampled, noisy accelerometer flies as offline."""
     from nrv_sim.config import load_mission
     from nrv_sim.flight import fly
     from nrv_timers.core import HardwareModel
     tag = uuid.uuid4().hex
     summ = tmp_path / "summary.json"
     code, out = ros2_run(f"ros2 launch nrv_sim nrv_flight.launch.py record:=false stop:=chute summary_out:={summ} "
-                         "sample_rate_hz:=200 noise_sigma_g:=0.6 seed:=7 dwell_s:=0.01", tag, timeout=FLY_TIMEOUT)
+                         "sample_rate_hz:=200 noise_sigma_g:=0.6 seed:=7 dwell_s:=0.01 clock_drift_ppm:=-150", tag,
+                         timeout=FLY_TIMEOUT)
     assert code == 0, out[-4000:]
     s = json.loads(summ.read_text())
-    hw = HardwareModel(clock_tick_s=TICK, sample_rate_hz=200.0, noise_sigma_g=0.6, seed=7, dwell_s=0.01)
+    hw = HardwareModel(clock_tick_s=TICK, sample_rate_hz=200.0, noise_sigma_g=0.6, seed=7, dwell_s=0.01,
+                       clock_drift_ppm=-150.0)
     ref = fly(load_mission(), record=False, stop="chute", hardware=hw).summary
     assert s["settings"]["timer_hardware"] == ref["settings"]["timer_hardware"]
+    assert s["ros"]["exchanges"] <= 6
     for name in ("armed", "separation", "chute_deploy"):
         assert ev(s, name)["t_s"] == pytest.approx(ev(ref, name)["t_s"], abs=1e-9), name
     assert not procs_with_tag(tag)
@@ -722,16 +728,19 @@ def test_nodes_build_and_work_in_process(ros_domain_id):
                                                                         design_id="late")), LoadTimerSettings.Response())
         assert not r.accepted and "locked" in r.reason
         tm.destroy_node()
-        # the whole hardware model as parameters (an integer for a float, a float for the seed)
-        tm = TimerNode(context=ctx, parameter_overrides=[
-            Parameter("sample_rate_hz", value=500), Parameter("noise_sigma_g", value=0.25),
-            Parameter("seed", value=3.0), Parameter("dwell_s", value=0.002), Parameter("bias_g", value=-0.5),
-            Parameter("threshold_offset_g", value=1), Parameter("clock_drift_ppm", value=-40.0)])
-        assert (tm.hw.sample_rate_hz, tm.hw.noise_sigma_g, tm.hw.seed, tm.hw.dwell_s, tm.hw.bias_g,
-                tm.hw.threshold_offset_g, tm.hw.clock_drift_ppm, tm.hw.clock_tick_s) == \
-            (500.0, 0.25, 3, 0.002, -0.5, 1.0, -40.0, 0.001)
-        assert float(tm.bank.next_time_s()[0]) == 0.0            # the first accelerometer sample is due
+        # the timer's hardware is its clock (an integer for a float); the g-switch's fields are the
+        # simulator's and are refused here with that reason
+        tm = TimerNode(context=ctx, parameter_overrides=[Parameter("clock_drift_ppm", value=-40)])
+        assert (tm.hw.clock_drift_ppm, tm.hw.clock_tick_s) == (-40.0, 0.001)
+        assert math.isinf(float(tm.bank.next_time_s()[0]))      # SAFE: nothing until the switch closes
+        tm.on_state(VehicleState(t_s=2.0, seq=1, exchange=True, gswitch_closed=False, ax_g=80.0))
+        assert int(tm.bank.state[0]) == 0                        # the acceleration itself is not its input
+        tm.on_state(VehicleState(t_s=2.5, seq=2, exchange=True, gswitch_closed=True, ax_g=0.0))
+        assert int(tm.bank.state[0]) == 1 and float(tm.bank.t_arm_s[0]) == 2.5
         tm.destroy_node()
+        for name, value in (("sample_rate_hz", 500), ("dwell_s", 0.002), ("bias_g", -0.5)):
+            with pytest.raises(rc.ParameterError, match=f"{name}=.*the g-switch's hardware, flown by the simulator node"):
+                TimerNode(context=ctx, parameter_overrides=[Parameter(name, value=value)])
     finally:
         rclpy.shutdown(context=ctx)
 

@@ -47,6 +47,9 @@ from pathlib import Path
 
 from numba.core.errors import NumbaWarning
 
+from ..errors import InputError
+from ..outputs import write_text
+
 # the K_PY branch's object-mode block takes the GIL when a Python rule is called back; numba says
 # so at compile time for every entry point. Python-rule flights step on the serial entry point;
 # every other lane never enters the block and runs in parallel as before.
@@ -101,10 +104,9 @@ def ensure_fresh_cache() -> bool:
     try:
         for d in dispatchers():
             d._cache.flush()          # numba's own index writer: an empty index, entries recompiled
-        tmp = stamp.with_name(stamp.name + ".tmp")
-        tmp.write_text(want + "\n")
-        tmp.replace(stamp)            # after the flush: a process that sees the new stamp sees no stale entry
-    except OSError:
+        # after the flush (atomically): a process that sees the new stamp sees no stale entry
+        write_text(stamp, want + "\n", "the kernel cache's source fingerprint")
+    except (OSError, InputError):
         return False
     return True
 

@@ -22,10 +22,13 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from nrv_sim.options import HARDWARE_OPTIONS
+from nrv_timers.core import CLOCK_FIELDS
 
-#: the hardware model beyond the tick: timer node parameter -> the simulator's option (it records
-#: the model flown in the summary; nrv fly gives both the same, as this launch does)
+#: the hardware model beyond the tick -> the simulator's option: it flies the g-switch and its
+#: accelerometer and records the whole model in the summary (as nrv fly does); the timer node
+#: takes its clock's fields as parameters
 HARDWARE = {k: opt for k, opt in HARDWARE_OPTIONS.items() if k != 'clock_tick_s'}
+CLOCK = [k for k in CLOCK_FIELDS if k != 'clock_tick_s']
 
 #: (name, default, description): every `nrv fly` option a launch user needs
 ARGUMENTS = [
@@ -83,7 +86,7 @@ def _setup(context):
         except (OSError, ValueError, AttributeError):
             pass
     timers = Node(package='nrv_timers', executable='timers', name='timers', output='screen',
-                  parameters=[{'clock_tick_s': v['clock_tick_s'], **{k: v[k] for k in HARDWARE}}])
+                  parameters=[{'clock_tick_s': v['clock_tick_s'], **{k: v[k] for k in CLOCK}}])
     hw_args = [a for k, opt in HARDWARE.items() for a in (opt, v[k])]
     design = Node(package='nrv_design', executable='design', name='design', output='screen',
                   arguments=flag('mission', 'design', 'threshold_g', 't_sep_s', 't_cd_s') + ['--clock-tick-s', v['clock_tick_s']]

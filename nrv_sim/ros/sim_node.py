@@ -1,15 +1,19 @@
 """ROS 2 simulator node (``ros2 run nrv_sim sim`` / ``python -m nrv_sim.ros.sim_node``).
 
-Flies :class:`nrv_sim.batch.Flight` (n = 1) with the onboard timer running in ANOTHER process
-(the timer node), and is the only ``/clock`` publisher. The timer is reached through
-:class:`RemoteTimer`, which implements the duck-typed timer interface ``Flight`` uses
-(``next_time_s``, ``watch_level_g``, ``on_crossing``, ``on_time``, ``sync_level``) over DDS:
+Flies :class:`nrv_sim.batch.Flight` (n = 1) with the onboard timer logic running in ANOTHER
+process (the timer node), and is the only ``/clock`` publisher. The g-switch and its
+accelerometer are simulation hardware and run here (:class:`nrv_timers.gswitch.GSwitch`, the
+switch fields of the flight's hardware options). Both are reached through :class:`RemoteTimer`,
+which implements the duck-typed timer interface ``Flight`` uses (``next_time_s``,
+``watch_level_g``, ``on_crossing``, ``on_time``, ``sync_level``): the switch locally, the timer
+over DDS:
 
 * between exchanges ``Flight`` integrates freely; it never steps past ``next_time_s()`` (the
-  timer's announced ``next_wakeup_s``, or the next lockstep frame) and locates crossings of
-  the announced watch level exactly;
-* an *exchange* = publish a VehicleState with ``exchange = true`` at exactly that sim time (the
-  comparator output ``gswitch_closed`` flipped at a located crossing), spin until the
+  timer's announced ``next_wakeup_s``, the switch's dwell end or next sample, or the next
+  lockstep frame) and locates crossings of the switch's watch level exactly;
+* an *exchange* (only where the timer's outputs can change: the switch's closure, the timer's
+  wakeup, a lockstep frame, the start) = publish a VehicleState with ``exchange = true`` at
+  exactly that sim time (``gswitch_closed`` = the switch's latched output), spin until the
   TimerStatus acknowledges its ``seq`` and every TimerCommand it counts has arrived, and hand
   the commands (``t_fire_s <= t``) back to ``Flight`` as events, which applies them;
 * regular states at ``state_rate_hz`` (sim time) carry ``exchange = false``: /clock first, then
@@ -147,14 +151,20 @@ def apply_parameters(node, args):
 
 # ----------------------------------------------------------------------------- the timer adapter
 class RemoteTimer:
-    """The timer interface of ``nrv_sim.batch.Flight`` over DDS (n = 1); see the module doc."""
+    """The onboard chain behind ``nrv_sim.batch.Flight``'s timer interface (n = 1), wired across
+    processes: the g-switch and its accelerometer (hardware: :class:`nrv_timers.gswitch.GSwitch`,
+    the switch fields of the flight's hardware model) run here, on the simulation side; the timer
+    logic runs in the timer node and is reached over DDS by exchanges. The switch's samples, dwell
+    starts and resets stay here; an exchange is made only where the timer's outputs can change:
+    the switch's closure, the timer's announced wakeup (its deadlines), a lockstep frame, the start."""
 
-    def __init__(self, sim, status, lockstep_dt_s: float = 0.0):
+    def __init__(self, sim, status, lockstep_dt_s: float = 0.0, hardware=None):
+        from nrv_timers.core import HardwareModel
+        from nrv_timers.gswitch import GSwitch
         self.sim = sim
-        self.level = np.array([float(status.watch_level_g)])
-        self.dir = np.array([int(status.watch_direction)], dtype=np.int8)
-        self.next = np.array([float(status.next_wakeup_s)])
-        self.closed = False            # comparator output (changes only at located crossings)
+        # the switch closes at the flight software's threshold setting (+ its own offset)
+        self.switch = GSwitch(1, float(status.settings.threshold_g), hardware if hardware is not None else HardwareModel())
+        self.timer_next = float(status.next_wakeup_s)
         self.state = int(status.state)
         self.applied_cmds: set[int] = set()
         self.faulted = False
@@ -164,47 +174,74 @@ class RemoteTimer:
         self.dt = float(lockstep_dt_s)
         self.k_frame = 1
         self._nt = np.empty(1)
+        self._lane = np.zeros(1, dtype=np.intp)
+        self._quiet = np.zeros(1, dtype=np.int8)
+
+    @property
+    def closed(self) -> bool:
+        """The switch's output (latched closed), what the vehicle states carry as gswitch_closed."""
+        return bool(self.switch.closed[0])
 
     # -- interface used by Flight
     def next_time_s(self):
-        nxt = math.inf if self.faulted else float(self.next[0])
+        nxt = float(self.switch.next_time_s()[0])
+        if not self.faulted:
+            nxt = min(nxt, self.timer_next)
         if self.dt > 0:
             nxt = min(nxt, self.k_frame * self.dt)
         self._nt[0] = nxt
         return self._nt
 
     def watch_level_g(self):
-        if self.faulted:
-            return self.level, np.zeros(1, dtype=np.int8)
-        return self.level, self.dir
+        level, direc = self.switch.watch_level_g()
+        return (level, self._quiet) if self.faulted else (level, direc)
 
     def sync_level(self, lanes, t_s, ax_true_g):
-        t = float(np.ravel(t_s)[0])
-        if self.dir[0] > 0 and float(np.ravel(ax_true_g)[0]) >= self.level[0]:
-            self.closed = True
-        return self._exchange(t)
+        """The start: the switch told the acceleration at t, then the first exchange."""
+        t = np.array([float(np.ravel(t_s)[0])])
+        level, d = self.switch.watch_level_g()
+        above = float(np.ravel(ax_true_g)[0]) >= level[0]
+        dirn = np.array([1.0 if (d[0] > 0 and above) else (-1.0 if (d[0] < 0 and not above) else 0.0)])
+        ev: list = []
+        self.switch.crossing(self._lane, t, dirn, ev)
+        self.switch.refresh(self._lane)
+        return self._exchange(float(t[0]), ev)
 
     def on_crossing(self, lanes, t_s, direction):
-        t = float(np.ravel(t_s)[0])
-        d = float(np.ravel(direction)[0])
-        if d > 0:
-            self.closed = True
-        elif d < 0:
-            self.closed = False
-        return self._exchange(t)
+        t = np.array([float(np.ravel(t_s)[0])])
+        dirn = np.sign(np.array([float(np.ravel(direction)[0])]))
+        ev: list = []
+        c1 = self.switch.due(self._lane, t, None, ev, False)
+        c2 = self.switch.crossing(self._lane, t, dirn, ev)
+        self.switch.refresh(self._lane)
+        return self._after_switch(float(t[0]), ev, c1[0].size + c2[0].size > 0, frame=False)
 
     def on_time(self, lanes, t_s, ax_true_g=None):
         t = float(np.ravel(t_s)[0])
+        frame = False
         if self.dt > 0:
             while self.k_frame * self.dt <= t + 1e-12:
                 self.k_frame += 1
-        return self._exchange(t)
+                frame = True
+        ax = None if ax_true_g is None else np.array([float(np.ravel(ax_true_g)[0])])
+        ev: list = []
+        c = self.switch.due(self._lane, np.array([t]), ax, ev, True)
+        self.switch.refresh(self._lane)
+        return self._after_switch(t, ev, c[0].size > 0, frame)
+
+    def _after_switch(self, t: float, ev: list, closed_now: bool, frame: bool):
+        """Exchange when the timer's outputs can change (the switch closed, its wakeup, a lockstep
+        frame); otherwise only the switch's own events (samples, dwell starts/resets) happened."""
+        if closed_now or frame or self.timer_next <= t + 1e-12:
+            return self._exchange(t, ev)
+        from nrv_timers.core import sorted_events
+        return sorted_events(ev)
 
     # -- the exchange
-    def _exchange(self, t: float):
-        from nrv_timers.core import TimerEvent
+    def _exchange(self, t: float, switch_events: list):
+        from nrv_timers.core import TimerEvent, sorted_events
         if self.faulted:
-            return []
+            return sorted_events(switch_events)
         sim = self.sim
         seq = sim.publish_state(t, exchange=True, comparator=self.closed)
         self.exchanges += 1
@@ -218,10 +255,13 @@ class RemoteTimer:
             w = time.monotonic() - w0
             self.wait_wall_s += w
             self.max_wait_wall_s = max(self.max_wait_wall_s, w)
-        self.level[0] = st.watch_level_g
-        self.dir[0] = st.watch_direction
-        self.next[0] = st.next_wakeup_s
-        events = []
+        self.timer_next = float(st.next_wakeup_s)
+        th = float(st.settings.threshold_g)
+        sw = self.switch
+        if th != float(sw.threshold_g[0]) and not sw.closed[0] and not sw.dwelling()[0]:
+            sw.set_threshold(0, th)          # the flight software loaded a new threshold (SAFE only)
+            sw.refresh(self._lane)
+        events = sorted_events(switch_events)
         if self.state == 0 and st.state >= 1 and math.isfinite(st.t_arm_s):
             events.append(TimerEvent(0, float(st.t_arm_s), "armed", "timer node"))
         self.state = int(st.state)
@@ -231,9 +271,9 @@ class RemoteTimer:
             self.applied_cmds.add(cseq)
             kind = "separation" if c.command == 1 else "chute"
             events.append(TimerEvent(0, float(c.t_fire_s), kind, f"timer command #{cseq}"))
-        if self.next[0] <= t + 1e-12 and not (self.dt > 0):
-            self.fault(t, f"timer announced next wakeup {self.next[0]!r} s, not after t={t!r} s")
-        order = {"armed": 0, "separation": 1, "chute": 2}
+        if self.timer_next <= t + 1e-12 and not (self.dt > 0):
+            self.fault(t, f"timer announced next wakeup {self.timer_next!r} s, not after t={t!r} s")
+        order = {"dwell_reset": 0, "dwell_start": 1, "armed": 2, "separation": 3, "chute": 4}
         events.sort(key=lambda e: (e.t_s, order[e.kind]))
         return events
 
@@ -720,7 +760,13 @@ class SimNode(Node):
             write_json_atomic(o.started_out, {"started": True, "pid": os.getpid(),
                                               "settings": {"threshold_g": st.settings.threshold_g, "t_sep_s": st.settings.t_sep_s,
                                                            "t_cd_s": st.settings.t_cd_s, "design_id": st.settings.design_id}})
-        self.timer = RemoteTimer(self, st, o.lockstep_dt_s)
+        from nrv_sim.options import HARDWARE_OPTIONS
+        from nrv_timers.core import SettingsError
+        try:      # the switch closes at the timer's threshold + its offset: refused unless > 0
+            self.timer = RemoteTimer(self, st, o.lockstep_dt_s, kw["hardware"])
+        except SettingsError as e:
+            raise InputError(None, HARDWARE_OPTIONS.get(e.field, e.field), e.value,
+                             f"{e.reason} (the timer's threshold is {st.settings.threshold_g:g} g)") from None
         self._phase_clock()
         self.flight_wall0 = time.monotonic()
         exact = o.state_mode == "exact"

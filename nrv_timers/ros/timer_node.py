@@ -1,24 +1,25 @@
 """ROS 2 timer node (``ros2 run nrv_timers timers`` / ``python -m nrv_timers.ros.timer_node``).
 
-A thin wrapper of :class:`nrv_timers.core.TimerBank` (n = 1), as the onboard timer would run
-on its own hardware. Its only inputs are, from each ``/nrv/vehicle_state``: the sensed axial
-acceleration ``ax_g``, the g-switch comparator output ``gswitch_closed`` and the sim time
-``t_s`` (never altitude, velocity, ...). A change of ``gswitch_closed`` between consecutive
-states is a crossing of the watch level at that state's time (the simulator models the
-comparator and publishes the exact crossing instant as an exchange).
+A thin wrapper of :class:`nrv_timers.core.TimerLogic` (n = 1), the flight software as it would
+run on its own hardware. Its only inputs are, from each ``/nrv/vehicle_state``: the g-switch's
+output ``gswitch_closed`` (latched closed) and the sim time ``t_s`` (never altitude, velocity or
+the acceleration: the g-switch and its accelerometer are hardware, simulated on the simulation
+side by the simulator node, :mod:`nrv_timers.gswitch`). A state with ``gswitch_closed`` while the
+timer is SAFE arms it at that state's time (the simulator publishes the exact closing instant as
+an exchange).
 
 Outputs: ``/nrv/timer_command`` (separation / chute deploy, stamped with the fire time) and the
 latched ``/nrv/timer_status``, which also acknowledges every exchange state
-(``last_input_seq``) and announces when the outputs can next change (``next_wakeup_s``) and
-the level the comparator must watch. Serves ``/nrv/load_timer_settings``: invalid settings and
-any change after arming are refused with the reason; every decision is logged.
+(``last_input_seq``), announces when the outputs can next change (``next_wakeup_s``: a deadline)
+and carries the settings in effect, whose ``threshold_g`` the simulator's g-switch closes at
+(``watch_level_g`` = that threshold, ``watch_direction`` +1 while SAFE). Serves
+``/nrv/load_timer_settings``: invalid settings and any change after arming are refused with the
+reason; every decision is logged.
 
-The hardware model is the whole of :class:`nrv_timers.core.HardwareModel`, one ROS parameter
-(and option) per field: ``clock_tick_s`` (default 1 ms), ``clock_drift_ppm``,
-``threshold_offset_g``, ``dwell_s``, ``sample_rate_hz``, ``noise_sigma_g``, ``bias_g``, ``seed``
-(default 0 = ideal); the bank's accelerometer model (sampling, noise, bias) is fed the true
-``ax_g`` of the states, and a sampled accelerometer's sample instants are announced as wakeups,
-so the closed loop flies the same hardware as ``python -m nrv_sim fly`` with the same options.
+The timer's hardware is its clock: ``clock_tick_s`` (default 1 ms) and ``clock_drift_ppm``, one
+ROS parameter (and option) each. The switch's fields of the hardware model (threshold offset,
+dwell, sampling, noise, bias, seed) are the simulator node's options; given to this node they are
+refused with that reason.
 
 Run identity: the node's run id (``run_id`` parameter / ``--run-id``, else ``NRV_RUN_ID``, which
 ``nrv fly`` sets; else adopted from the first simulator state that carries one) is in the
@@ -40,20 +41,13 @@ import sys
 from rclpy.node import Node
 
 from nrv_ros import common as rc
-from nrv_timers.core import COMMAND_KINDS, HardwareModel, SettingsError, TimerSettings, TimerState
-from nrv_timers.onboard import TimerBank
+from nrv_timers.core import COMMAND_KINDS, SWITCH_FIELDS, HardwareModel, SettingsError, TimerLogic, TimerSettings, TimerState
 
 NODE_NAME = "timers"
-#: the hardware model's fields beyond the tick, each a ROS parameter and an option of this node
-#: (the names of nrv_timers.core.HardwareModel; all 0 = the ideal timer)
+#: the timer clock's fields beyond the tick, each a ROS parameter and an option of this node
+#: (the names of nrv_timers.core.HardwareModel; 0 = the ideal timer)
 HARDWARE_PARAMS = {
     "clock_drift_ppm": (float, "timer clock drift, ppm (positive = fast clock, fires early; default 0)"),
-    "threshold_offset_g": (float, "g-switch closing level minus the nominal threshold, g (default 0)"),
-    "dwell_s": (float, "A_x must stay at or above the level this long before the switch latches, s (default 0)"),
-    "sample_rate_hz": (float, "sampled accelerometer rate, Hz (default 0: continuous analog g-switch)"),
-    "noise_sigma_g": (float, "accelerometer noise, 1-sigma per sample, g (needs sample_rate_hz; default 0)"),
-    "bias_g": (float, "accelerometer bias, g (default 0)"),
-    "seed": (int, "noise seed (default 0)"),
 }
 DRAIN_MAX = 100        # states taken per executor callback (the heartbeat timer still runs in between)
 PROGRESS_EVERY = 200   # states between unsolicited status messages (flow control of the simulator)
@@ -67,9 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
         + ", ".join(HARDWARE_PARAMS) + " "
         "(power-on settings; the design node loads the flight's settings through /nrv/load_timer_settings).")
     ap.add_argument("--clock-tick-s", type=float, default=None, help="timer resolution, s (default 0.001)")
-    hw = ap.add_argument_group("the rest of the hardware model (nrv_timers.core.HardwareModel; default ideal)")
+    hw = ap.add_argument_group("the timer's clock (nrv_timers.core.HardwareModel; default ideal)")
     for f, (typ, text) in HARDWARE_PARAMS.items():
         hw.add_argument("--" + f.replace("_", "-"), type=typ, default=None, help=text)
+    for f in SWITCH_FIELDS:   # the g-switch's: refused with the reason (not argparse's "unrecognized")
+        hw.add_argument("--" + f.replace("_", "-"), dest="switch_" + f, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--threshold-g", type=float, default=None, help=f"power-on g-switch threshold, g (default {d.threshold_g:g})")
     ap.add_argument("--t-sep-s", type=float, default=None, help=f"power-on separation delay, s (default {d.t_sep_s:g})")
     ap.add_argument("--t-cd-s", type=float, default=None, help=f"power-on chute delay, s (default {d.t_cd_s:g})")
@@ -104,14 +100,20 @@ class TimerNode(Node):
             "run_id": (str, pick(getattr(args, "run_id", None), rc.env_run_id())),
             **{f: (typ, typ(pick(getattr(args, f, None), 0))) for f, (typ, _) in HARDWARE_PARAMS.items()},
         })
+        for f in SWITCH_FIELDS:
+            given = getattr(args, "switch_" + f, None)
+            if given is None and f in getattr(self, "_parameter_overrides", {}):
+                given = self._parameter_overrides[f].value
+            if given is not None:
+                raise rc.ParameterError(f"{f}={given}: the g-switch's hardware, flown by the simulator node "
+                                        f"(nrv_sim sim / nrv fly option {f.replace('_', '-')}), not by the timer")
         self.guard = rc.RunGuard(self, p["run_id"].strip(), adopt=True)
         self.VehicleState, self.TimerSettingsMsg = VehicleState, TimerSettingsMsg
         self.hw = HardwareModel(clock_tick_s=p["clock_tick_s"], **{f: p[f] for f in HARDWARE_PARAMS})
         s0 = TimerSettings(p["threshold_g"], p["t_sep_s"], p["t_cd_s"], "power-on")
-        self.bank = TimerBank(1, s0, self.hw)  # raises SettingsError on bad parameters
+        self.bank = TimerLogic(1, s0, self.hw)  # raises SettingsError on bad parameters
         self.settings_msg = self._to_msg(s0, "")
         self.settings_version = 0
-        self.prev_closed = False
         self.last_seq = 0
         self.last_t = math.nan
         self.n_commands = 0
@@ -129,7 +131,7 @@ class TimerNode(Node):
         self.publish_status()
 
     def _hardware_text(self) -> str:
-        """The non-ideal hardware fields beyond the tick, for the start-up line ('' if ideal)."""
+        """The non-ideal clock fields beyond the tick, for the start-up line ('' if ideal)."""
         d = {f: getattr(self.hw, f) for f in HARDWARE_PARAMS if getattr(self.hw, f)}
         return (", hardware " + " ".join(f"{k}={v:g}" for k, v in d.items())) if d else ""
 
@@ -139,7 +141,6 @@ class TimerNode(Node):
 
     def publish_status(self):
         b = self.bank
-        level, direc = b.watch_level_g()
         self.status_seq += 1
         m = self.TimerStatus()
         m.header.stamp = rc.stamp_of(self.last_t if math.isfinite(self.last_t) else 0.0)
@@ -150,8 +151,8 @@ class TimerNode(Node):
         m.t_sep_fire_s = _f(b.t_sep_fire_s[0])
         m.t_cd_fire_s = _f(b.t_cd_fire_s[0])
         m.next_wakeup_s = _f(b.next_time_s()[0])
-        m.watch_level_g = _f(level[0])
-        m.watch_direction = int(direc[0])
+        m.watch_level_g = _f(b.threshold_g[0])       # what the g-switch is set to close at (sensed)
+        m.watch_direction = 1 if int(b.state[0]) == TimerState.SAFE else 0
         m.settings = self.settings_msg
         m.seq = self.status_seq
         m.last_input_seq = self.last_seq
@@ -186,22 +187,21 @@ class TimerNode(Node):
             self.get_logger().warning(f"ignoring vehicle state seq {msg.seq} (already at {self.last_seq})")
             return
         t = float(msg.t_s)
-        closed = bool(msg.gswitch_closed)
-        if (closed == self.prev_closed and not msg.exchange and msg.seq % PROGRESS_EVERY
+        arm = bool(msg.gswitch_closed) and int(self.bank.state[0]) == TimerState.SAFE
+        if (not arm and not msg.exchange and msg.seq % PROGRESS_EVERY
                 and t + 1e-9 < self.next_wakeup and t >= self.last_t):
-            # nothing can happen before the next wakeup (TimerBank.on_time would be a no-op)
+            # nothing can happen before the next wakeup (TimerLogic.on_time would be a no-op)
             self.last_seq = int(msg.seq)
             self.last_t = t
             return
         try:
-            if closed != self.prev_closed:
-                events = self.bank.on_crossing(0, t, 1 if closed else -1)
+            if arm:
+                events = self.bank.on_switch_closed(0, t, "g-switch closed (simulator)")
             else:
-                events = self.bank.on_time(0, t, float(msg.ax_g))
+                events = self.bank.on_time(0, t)
         except ValueError as e:
             self.get_logger().error(f"state seq {msg.seq} t={t!r}: {e}")
             events = []
-        self.prev_closed = closed
         self.next_wakeup = float(self.bank.next_time_s()[0])
         self.last_seq = int(msg.seq)
         self.last_t = t
