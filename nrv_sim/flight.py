@@ -21,7 +21,7 @@ from nrv_timers.core import HardwareModel, TimerSettings
 from nrv_timers.onboard import TimerBank
 
 from . import units as u
-from .batch import PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE, PHASE_NAMES, Flight
+from .batch import PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE, PHASE_NAMES, STATE_FIELDS, Flight
 from .config import Mission
 from .criteria import criteria_check
 from .history import BoundSelect, History
@@ -58,19 +58,6 @@ def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=
     return TimerBank(n, settings, hardware if hardware is not None else HardwareModel())
 
 
-def _state_english(st: dict) -> dict:
-    return {
-        "altitude_m": st["altitude_m"], "altitude_ft": u.m_to_ft(st["altitude_m"]),
-        "velocity_mps": st["velocity_mps"], "velocity_fps": u.mps_to_fps(st["velocity_mps"]),
-        "flight_path_angle_deg": u.rad_to_deg(st["flight_path_angle_rad"]),
-        "downrange_m": st["downrange_m"], "mach": st["mach"],
-        "reynolds_per_ft": u.per_m_to_per_ft(st["reynolds_per_m"]),
-        "q_pa": st["q_pa"], "q_psf": u.pa_to_psf(st["q_pa"]), "ax_g": st["ax_g"],
-        "ca": st["ca"], "ca_min": st["ca_min"], "ca_max": st["ca_max"],
-        "phase": PHASE_NAMES[int(st["phase"])],
-    }
-
-
 def _clean(v):
     if isinstance(v, float) and not math.isfinite(v):
         return None
@@ -85,16 +72,106 @@ def _clean(v):
     return v
 
 
+@dataclass(frozen=True)
+class State:
+    """The vehicle's state at one instant, SI (the summary's English units come from :meth:`english`)."""
+
+    t_s: float
+    altitude_m: float
+    velocity_mps: float
+    flight_path_angle_rad: float
+    downrange_m: float
+    mach: float
+    reynolds_per_m: float
+    q_pa: float
+    ax_g: float
+    ca: float
+    ca_min: float
+    ca_max: float
+    phase: str          # one of batch.PHASE_NAMES
+
+    @classmethod
+    def of(cls, t_s: float, st: dict) -> "State":
+        """From a state record of the flight's event table (batch.STATE_FIELDS, phase as a code)."""
+        return cls(t_s=float(t_s), phase=PHASE_NAMES[int(st["phase"])],
+                   **{f: float(st[f]) for f in STATE_FIELDS if f != "phase"})
+
+    def english(self) -> dict:
+        """The flight summary's state block: SI and the paper's English units side by side."""
+        return {
+            "altitude_m": self.altitude_m, "altitude_ft": u.m_to_ft(self.altitude_m),
+            "velocity_mps": self.velocity_mps, "velocity_fps": u.mps_to_fps(self.velocity_mps),
+            "flight_path_angle_deg": u.rad_to_deg(self.flight_path_angle_rad),
+            "downrange_m": self.downrange_m, "mach": self.mach,
+            "reynolds_per_ft": u.per_m_to_per_ft(self.reynolds_per_m),
+            "q_pa": self.q_pa, "q_psf": u.pa_to_psf(self.q_pa), "ax_g": self.ax_g,
+            "ca": self.ca, "ca_min": self.ca_min, "ca_max": self.ca_max,
+            "phase": self.phase,
+        }
+
+
+@dataclass(frozen=True)
+class Event:
+    """One entry of a flight's event table: what happened, when, and the state then."""
+
+    name: str
+    t_s: float
+    detail: str
+    state: State
+
+
+#: the events whose first occurrence the result names
+KEY_EVENTS = {"arming": "armed", "separation": "separation", "peak_q": "peak_q", "deployment": "chute_deploy",
+              "touchdown": "touchdown"}
+
+
 @dataclass
 class FlightResult:
+    """What one flight returns: its events as data, the states at the key events, the recovery
+    criteria (evaluated once, :func:`nrv_sim.criteria.criteria_check`), the loads, the trajectory;
+    ``summary`` is the same as the flight summary (schema ``nrv-flight-summary/1``)."""
+
     flight: Flight
     mission: Mission
     settings: dict
     history: dict
+    lane: int = 0
+    events: tuple = ()
+    arming: State | None = None
+    separation: State | None = None
+    peak_q: State | None = None
+    deployment: State | None = None
+    touchdown: State | None = None
+    criteria: dict = field(default_factory=dict)
+    loads: dict = field(default_factory=dict)
+    opening_load: dict = field(default_factory=dict)
+    peak_ax_g: float = math.nan
+    late_command_s: float = 0.0
     summary: dict = field(default_factory=dict)
 
     def trajectory(self) -> dict:
-        return self.flight.trajectory(0)
+        return self.flight.trajectory(self.lane)
+
+    def events_named(self, name: str) -> list[Event]:
+        return [e for e in self.events if e.name == name]
+
+
+def result_of(fl: Flight, mission: Mission, lane: int, settings: dict, history: dict) -> FlightResult:
+    """The result of lane ``lane`` of a flown :class:`~nrv_sim.batch.Flight`."""
+    events = tuple(Event(e["name"], e["t_s"], e["detail"], State.of(e["t_s"], e)) for e in fl.events_of(lane))
+
+    def first(name):
+        t = fl.ev_t[name][lane]
+        if not np.isfinite(t):
+            return None
+        return State.of(float(t), {k: float(v[lane]) for k, v in fl.ev_state[name].items()})
+    key = {attr: first(name) for attr, name in KEY_EVENTS.items()}
+    dep, td = key["deployment"], key["touchdown"]
+    crit = criteria_check(mission, dep.q_pa if dep else math.nan, dep.altitude_m if dep else math.nan,
+                          td.velocity_mps if td else math.nan, dep is not None, td is not None)
+    return FlightResult(fl, mission, settings, history, lane=lane, events=events, **key, criteria=crit,
+                        loads=phase_loads(fl, lane), opening_load=opening_loads(fl, mission, lane),
+                        peak_ax_g=float(fl.max_ax[0][lane]), late_command_s=float(fl.late_commands_s[lane]))
 
 
 #: phase -> the event that starts it (None: flown from the start)
@@ -159,45 +236,39 @@ def phase_loads(fl: Flight, lane: int) -> dict:
 
 
 def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: dict, extra: dict | None = None) -> dict:
-    """The flight summary (schema ``nrv-flight-summary/1``, documented in docs/flight_summary.md)."""
-    evs = []
-    for e in fl.events_of(lane):
-        st = _state_english(e)
-        evs.append({"name": e["name"], "t_s": e["t_s"], **({"detail": e["detail"]} if e["detail"] else {}), "state": st})
-    def first(name):
-        t = fl.ev_t[name][lane]
-        if not np.isfinite(t):
-            return None
-        return {"t_s": float(t), **_state_english({k: float(v[lane]) for k, v in fl.ev_state[name].items()})}
-    dep = first("chute_deploy")
-    td = first("touchdown")
-    arm = first("armed")
-    pk = first("peak_q")
-    sep = first("separation")
-    crit = criteria_check(mission, dep["q_pa"] if dep else math.nan, dep["altitude_m"] if dep else math.nan,
-                          td["velocity_mps"] if td else math.nan, dep is not None, td is not None)
-    ph = fl.max_ax
-    opening = opening_loads(fl, mission, lane)
+    """The flight summary of lane ``lane`` (schema ``nrv-flight-summary/1``, docs/flight_summary.md)."""
+    return summary_of(result_of(fl, mission, lane, settings, history), extra)
+
+
+def summary_of(r: FlightResult, extra: dict | None = None) -> dict:
+    """The flight summary (schema ``nrv-flight-summary/1``, documented in docs/flight_summary.md)
+    written from a :class:`FlightResult`."""
+    fl, mission = r.flight, r.mission
+    evs = [{"name": e.name, "t_s": e.t_s, **({"detail": e.detail} if e.detail else {}), "state": e.state.english()}
+           for e in r.events]
+    dep, td, arm, pk, sep = r.deployment, r.touchdown, r.arming, r.peak_q, r.separation
+    d = dep.english() if dep else None
     s = {
         "schema": SCHEMA,
         "mission": mission.vehicle.name,
-        "settings": settings,
-        "ca_history": history,
+        "settings": r.settings,
+        "ca_history": r.history,
         "events": evs,
-        "deployment": ({"t_s": dep["t_s"], "q_psf": dep["q_psf"], "q_pa": dep["q_pa"], "h_ft": dep["altitude_ft"],
-                        "h_m": dep["altitude_m"], "mach": dep["mach"], "velocity_fps": dep["velocity_fps"],
-                        "velocity_mps": dep["velocity_mps"]} if dep else None),
-        "arming_t_s": arm["t_s"] if arm else None,
-        "separation_t_s": sep["t_s"] if sep else None,
-        "peak_q": ({"t_s": pk["t_s"], "q_psf": pk["q_psf"], "q_pa": pk["q_pa"], "h_ft": pk["altitude_ft"]} if pk else None),
-        "arming_to_peak_q_s": (pk["t_s"] - arm["t_s"]) if (pk and arm) else None,
-        "peak_ax_g": float(ph[0][lane]),
-        "touchdown": ({"t_s": td["t_s"], "speed_fps": td["velocity_fps"], "speed_mps": td["velocity_mps"],
-                       "downrange_ft": u.m_to_ft(td["downrange_m"])} if td else None),
-        "opening_load": opening,
-        "loads": phase_loads(fl, lane),
-        "criteria": crit,
-        "late_command_s": float(fl.late_commands_s[lane]),
+        "deployment": ({"t_s": dep.t_s, "q_psf": d["q_psf"], "q_pa": dep.q_pa, "h_ft": d["altitude_ft"],
+                        "h_m": dep.altitude_m, "mach": dep.mach, "velocity_fps": d["velocity_fps"],
+                        "velocity_mps": dep.velocity_mps} if dep else None),
+        "arming_t_s": arm.t_s if arm else None,
+        "separation_t_s": sep.t_s if sep else None,
+        "peak_q": ({"t_s": pk.t_s, "q_psf": u.pa_to_psf(pk.q_pa), "q_pa": pk.q_pa, "h_ft": u.m_to_ft(pk.altitude_m)}
+                   if pk else None),
+        "arming_to_peak_q_s": (pk.t_s - arm.t_s) if (pk and arm) else None,
+        "peak_ax_g": r.peak_ax_g,
+        "touchdown": ({"t_s": td.t_s, "speed_fps": u.mps_to_fps(td.velocity_mps), "speed_mps": td.velocity_mps,
+                       "downrange_ft": u.m_to_ft(td.downrange_m)} if td else None),
+        "opening_load": r.opening_load,
+        "loads": r.loads,
+        "criteria": r.criteria,
+        "late_command_s": r.late_command_s,
         "fault": False,          # the closed loop reports node faults here (nrv fly)
         "faults": [],
         "provenance": {
@@ -246,7 +317,6 @@ def fly(mission: Mission, *, ca_before="nominal", ca_after="nominal", history: H
                 output_dt_s=output_dt_s)
     fl.run()
     settings = flight_settings(fl, 0, timer.settings(0), density_scale, mass_scale, hardware)
-    hd = hist.describe()
-    res = FlightResult(fl, mission, settings, hd)
-    res.summary = summarize(fl, mission, 0, settings, hd)
+    res = result_of(fl, mission, 0, settings, hist.describe())
+    res.summary = summary_of(res)
     return res
