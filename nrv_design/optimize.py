@@ -208,6 +208,7 @@ def run(args, progress):
         res = _run_certified(args, m, progress)
     with Timer("certification"):
         res["certification"] = _certify(args, m, res, progress)
+    res["doc"]["flight_spec"] = designfile.flight_spec_of(m, res["doc"])
     res["path"] = str(designfile.write_design(res["doc"], args.out))
     res["wall_s"] = time.perf_counter() - t_start
     return res

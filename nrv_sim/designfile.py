@@ -1,6 +1,7 @@
 """Design file (JSON, schema ``nrv-design/1``): written atomically, validated on load.
 
-Fields: schema, timer {threshold_g, t_sep_s, t_cd_s}, gamma0_deg, predicted {q_max_psf, q_max_pa,
+Fields: schema, timer {threshold_g, t_sep_s, t_cd_s}, gamma0_deg, flight_spec (the nominal flight at
+the design point, ``nrv-flight-spec/1``), predicted {q_max_psf, q_max_pa,
 q_min_psf, q_min_pa, h_deploy_q_max_ft/m, h_deploy_q_min_ft/m}, G, extremals {max, min: structure,
 coefficients a (paper's t convention), switch times}, active_constraints, verification,
 provenance {hashes, data_hash, code_version, created_utc, options}. See docs/design.md.
@@ -14,6 +15,7 @@ from pathlib import Path
 from nrv_sim.config import check_entry_angle
 from nrv_sim.errors import InputError
 from nrv_sim.outputs import write_text
+from nrv_sim.spec import FlightSpec
 
 SCHEMA = "nrv-design/1"
 DEFAULT_PATH = Path("out/design.json")
@@ -37,6 +39,15 @@ def jsonable(v):
     if isinstance(v, np.bool_):
         return bool(v)
     return v
+
+
+def flight_spec_of(mission, doc: dict) -> dict:
+    """The design file's ``flight_spec``: the nominal flight at the design point (the design's timer
+    settings and entry angle, nominal C_A, ideal hardware, to chute deployment) as
+    :meth:`nrv_sim.spec.FlightSpec.to_dict` writes it."""
+    t = doc["timer"]
+    return FlightSpec.build(mission, threshold_g=t["threshold_g"], t_sep_s=t["t_sep_s"], t_cd_s=t["t_cd_s"],
+                            gamma0_deg=doc["gamma0_deg"], stop="chute").to_dict()
 
 
 def write_design(doc: dict, path=DEFAULT_PATH) -> Path:

@@ -24,7 +24,8 @@ from . import units as u
 from .batch import PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE, PHASE_NAMES, STATE_FIELDS, Flight
 from .config import Mission
 from .criteria import criteria_check
-from .history import BoundSelect, History
+from .history import History
+from .spec import FlightSpec
 
 SCHEMA = "nrv-flight-summary/1"
 REPO = Path(__file__).resolve().parent.parent
@@ -147,6 +148,7 @@ class FlightResult:
     opening_load: dict = field(default_factory=dict)
     peak_ax_g: float = math.nan
     late_command_s: float = 0.0
+    spec: FlightSpec | None = None
     summary: dict = field(default_factory=dict)
 
     def trajectory(self) -> dict:
@@ -156,8 +158,9 @@ class FlightResult:
         return [e for e in self.events if e.name == name]
 
 
-def result_of(fl: Flight, mission: Mission, lane: int, settings: dict, history: dict) -> FlightResult:
-    """The result of lane ``lane`` of a flown :class:`~nrv_sim.batch.Flight`."""
+def result_of(fl: Flight, mission: Mission, lane: int, settings: dict, history: dict,
+              spec: FlightSpec | None = None) -> FlightResult:
+    """The result of lane ``lane`` of a flown :class:`~nrv_sim.batch.Flight` (flown from ``spec``)."""
     events = tuple(Event(e["name"], e["t_s"], e["detail"], State.of(e["t_s"], e)) for e in fl.events_of(lane))
 
     def first(name):
@@ -171,7 +174,8 @@ def result_of(fl: Flight, mission: Mission, lane: int, settings: dict, history: 
                           td.velocity_mps if td else math.nan, dep is not None, td is not None)
     return FlightResult(fl, mission, settings, history, lane=lane, events=events, **key, criteria=crit,
                         loads=phase_loads(fl, lane), opening_load=opening_loads(fl, mission, lane),
-                        peak_ax_g=float(fl.max_ax[0][lane]), late_command_s=float(fl.late_commands_s[lane]))
+                        peak_ax_g=float(fl.max_ax[0][lane]), late_command_s=float(fl.late_commands_s[lane]),
+                        spec=spec)
 
 
 #: phase -> the event that starts it (None: flown from the start)
@@ -235,9 +239,10 @@ def phase_loads(fl: Flight, lane: int) -> dict:
     return out
 
 
-def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: dict, extra: dict | None = None) -> dict:
+def summarize(fl: Flight, mission: Mission, lane: int, settings: dict, history: dict, extra: dict | None = None,
+              spec: FlightSpec | None = None) -> dict:
     """The flight summary of lane ``lane`` (schema ``nrv-flight-summary/1``, docs/flight_summary.md)."""
-    return summary_of(result_of(fl, mission, lane, settings, history), extra)
+    return summary_of(result_of(fl, mission, lane, settings, history, spec), extra)
 
 
 def summary_of(r: FlightResult, extra: dict | None = None) -> dict:
@@ -281,6 +286,8 @@ def summary_of(r: FlightResult, extra: dict | None = None) -> dict:
             "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         },
     }
+    if r.spec is not None:
+        s["flight_spec"] = r.spec.to_dict()
     if extra:
         s.update(extra)
     return _clean(s)
@@ -303,20 +310,32 @@ def flight_settings(fl: Flight, lane: int, timer_settings, density_scale=1.0, ma
             "timer_hardware": _hardware_dict(hardware)}
 
 
+def fly_spec(spec: FlightSpec, *, record=True, output_dt_s=0.0) -> FlightResult:
+    """Fly the flight ``spec`` specifies (one trajectory); the result carries the specification."""
+    m = spec.mission
+    t = spec.timer
+    timer = make_timer(m, 1, threshold_g=t.threshold_g, t_sep_s=t.t_sep_s, t_cd_s=t.t_cd_s, hardware=spec.hardware,
+                       design_id=t.design_id)
+    g0 = None if spec.gamma0_deg is None else u.deg_to_rad(spec.gamma0_deg)
+    v0 = None if spec.velocity0_fps is None else u.fps_to_mps(spec.velocity0_fps)
+    fl = Flight(m, 1, timer=timer, history=spec.history, gamma0_rad=g0, velocity0_mps=v0,
+                density_scale=spec.density_scale, mass_scale=spec.mass_scale, record=record, stop=spec.stop,
+                rtol=spec.rtol, output_dt_s=output_dt_s)
+    fl.run()
+    settings = flight_settings(fl, 0, timer.settings(0), spec.density_scale, spec.mass_scale, spec.hardware)
+    res = result_of(fl, m, 0, settings, spec.history.describe(), spec)
+    res.summary = summary_of(res)
+    return res
+
+
 def fly(mission: Mission, *, ca_before="nominal", ca_after="nominal", history: History | None = None,
         gamma0_deg=None, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None,
         density_scale=1.0, mass_scale=1.0, velocity0_fps=None, record=True, stop="touchdown",
         rtol=None, output_dt_s=0.0) -> FlightResult:
-    """Fly one trajectory (SI inside; English arguments named so)."""
-    timer = make_timer(mission, 1, threshold_g=threshold_g, t_sep_s=t_sep_s, t_cd_s=t_cd_s, hardware=hardware)
-    hist = history if history is not None else BoundSelect(ca_before, ca_after)
-    g0 = None if gamma0_deg is None else u.deg_to_rad(gamma0_deg)
-    v0 = None if velocity0_fps is None else u.fps_to_mps(velocity0_fps)
-    fl = Flight(mission, 1, timer=timer, history=hist, gamma0_rad=g0, velocity0_mps=v0,
-                density_scale=density_scale, mass_scale=mass_scale, record=record, stop=stop, rtol=rtol,
-                output_dt_s=output_dt_s)
-    fl.run()
-    settings = flight_settings(fl, 0, timer.settings(0), density_scale, mass_scale, hardware)
-    res = result_of(fl, mission, 0, settings, hist.describe())
-    res.summary = summary_of(res)
-    return res
+    """Fly one trajectory (SI inside; English arguments named so): :func:`fly_spec` of the
+    :class:`~nrv_sim.spec.FlightSpec` these keywords build (the mission's defaults for the rest)."""
+    spec = FlightSpec.build(mission, ca_before=ca_before, ca_after=ca_after, history=history, threshold_g=threshold_g,
+                            t_sep_s=t_sep_s, t_cd_s=t_cd_s, hardware=hardware, gamma0_deg=gamma0_deg,
+                            velocity0_fps=velocity0_fps, density_scale=density_scale, mass_scale=mass_scale,
+                            rtol=rtol, stop=stop)
+    return fly_spec(spec, record=record, output_dt_s=output_dt_s)

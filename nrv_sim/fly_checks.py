@@ -111,13 +111,14 @@ def check_closed_loop_hardware(args, hardware) -> None:
 
 def validate_fly_args(args) -> None:
     """Everything ``nrv fly`` takes, before any process starts. Raises InputError."""
-    from nrv_sim.options import build_flight_inputs
+    from nrv_sim.options import flight_spec
     from .outputs import check_output_dir
     resolve_paths(args)
-    mission, kw = build_flight_inputs(args)
+    spec = flight_spec(args)
+    mission = spec.mission
     check_pacing(args)
     check_clock_tick(args.clock_tick_s)
-    check_closed_loop_hardware(args, kw["hardware"])
+    check_closed_loop_hardware(args, spec.hardware)
     lo, hi = TIMEOUT_LIMITS
     if not (math.isfinite(args.timeout_s) and lo <= args.timeout_s <= hi):
         raise InputError(None, "--timeout-s", args.timeout_s, f"out of range [{lo:g}, {hi:g}] s")

@@ -1,9 +1,9 @@
 """The flight option set: one declaration of the options every flight command and node takes.
 
 ``python -m nrv_sim fly``, ``nrv fly`` and the simulator node (``ros2 run nrv_sim sim``) declare
-the same options with :func:`add_flight_options` and turn the parsed values into a mission and
-the keyword arguments of :func:`nrv_sim.flight.fly` with :func:`build_flight_inputs` (validated
-once, here; bad input is an :class:`~nrv_sim.errors.InputError` naming the option).
+the same options with :func:`add_flight_options` and turn the parsed values into the flight they
+specify, a :class:`nrv_sim.spec.FlightSpec`, with :func:`flight_spec` (validated once, here; bad
+input is an :class:`~nrv_sim.errors.InputError` naming the option).
 
 A floor-0 module: it declares options on the parser it is given and reads a parsed namespace,
 so it needs no argparse import (the commands and nodes own their parsers).
@@ -16,6 +16,7 @@ from nrv_sim.config import DEFAULT_MISSION, check_entry_angle, load_mission
 from nrv_sim.errors import InputError
 from nrv_sim.history import load_tabulated
 from nrv_sim.inputs import check_input
+from nrv_sim.spec import FlightSpec
 from nrv_timers.core import HardwareModel, SettingsError, validate_hardware
 
 CA_CHOICES = ("nominal", "min", "max")
@@ -81,8 +82,19 @@ def hardware_from_args(args):
     return hw
 
 
-def build_flight_inputs(args):
-    """Validate the shared options; returns (mission, kwargs for flight.fly). Raises InputError."""
+def flight_spec(args):
+    """The flight the shared options specify, validated once (:class:`nrv_sim.spec.FlightSpec`).
+    Raises InputError naming the option."""
+    mission, kw = _checked_options(args)
+    try:
+        return FlightSpec.build(mission, **kw)
+    except SettingsError as e:
+        raise InputError(None, "--" + e.field.replace("_", "-"), e.value, e.reason) from None
+
+
+def _checked_options(args):
+    """The shared options checked one by one (option names in the errors): (mission, keywords of
+    FlightSpec.build). Raises InputError."""
     for name in ("mission", "aero_full", "aero_nose", "chute", "ca_history"):
         if getattr(args, name) == "":
             raise InputError(None, "--" + name.replace("_", "-"), "", "empty file name")

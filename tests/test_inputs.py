@@ -143,7 +143,7 @@ def _cli(*args, cwd=ROOT):
     (["fly", "--t-sep-s", "nan"], "not finite"),
     (["fly", "--mission", "/nonexistent/m.yaml"], "file not found"),
     (["fly", "--aero-nose", "/nonexistent/a.csv"], "not found"),
-    (["fly", "--threshold-g", "500"], "threshold_g"),
+    (["fly", "--threshold-g", "500"], "--threshold-g"),
 ])
 def test_cli_bad_input_one_line_exit_2(args, words):
     r = _cli(*args)

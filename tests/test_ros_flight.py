@@ -298,6 +298,12 @@ def test_closed_loop_flies_the_whole_hardware_model_as_offline(case):
         assert a["t_s"] == pytest.approx(b["t_s"], abs=1e-9), (name, a["t_s"], b["t_s"])
     assert s["deployment"]["q_pa"] == pytest.approx(ref["deployment"]["q_pa"], rel=1e-9)
     assert abs(ev(s, "armed")["t_s"] - ev(ideal, "armed")["t_s"]) > 1e-4
+    # the flight specification flown, as data, the same both ways (timer settings from the timer node)
+    fs, fr = s["flight_spec"], ref["flight_spec"]
+    for k in ("hardware", "entry", "ca_rule", "tolerances", "dispersions", "stop"):
+        assert fs[k] == fr[k], k
+    assert {k: fs["timer"][k] for k in ("threshold_g", "t_sep_s", "t_cd_s")} == \
+        {k: fr["timer"][k] for k in ("threshold_g", "t_sep_s", "t_cd_s")}
     # the g-switch and its accelerometer fly in the simulator: its samples, dwell starts and resets
     # are no exchanges; the timer hears of the switch only when it closes (plus the start and the
     # two deadlines): at most a handful of exchanges, where each sample before arming was one

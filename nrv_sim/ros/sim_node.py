@@ -732,19 +732,20 @@ class SimNode(Node):
         """Wait for the peers, fly to the end, return the flight summary (worker thread)."""
         from nrv_sim import units as u
         from nrv_sim.batch import Flight
-        from nrv_sim.options import build_flight_inputs
+        from nrv_sim.options import flight_spec
         from nrv_sim.flight import flight_settings, summarize
-        from nrv_sim.history import BoundSelect
+        from nrv_timers.core import TimerSettings
         o = self.opts
-        mission, kw = build_flight_inputs(o)
+        spec = flight_spec(o)          # the flight options, validated once (the timer's part comes from the timer)
+        mission = spec.mission
         self.mission = mission
         for k in ("threshold_g", "t_sep_s", "t_cd_s"):
-            if kw.get(k) is not None:
+            if getattr(o, k, None) is not None:
                 self.get_logger().warning(f"--{k.replace('_', '-')} ignored: the timer settings come from the timer/design nodes")
-        if kw["hardware"].clock_tick_s:
+        if spec.hardware.clock_tick_s:
             self.get_logger().warning("--timer-tick-s ignored: the timer node's tick (its clock_tick_s) is used")
-        hist = kw.get("history") or BoundSelect(kw["ca_before"], kw["ca_after"])
-        g0 = None if kw["gamma0_deg"] is None else u.deg_to_rad(kw["gamma0_deg"])
+        hist = spec.history
+        g0 = None if spec.gamma0_deg is None else u.deg_to_rad(spec.gamma0_deg)
         st = self.wait_ready()
         if self.pub_state.get_subscription_count() and st.settings.design_hash and st.settings.design_hash != mission.data_hash():
             self.get_logger().warning("the timer's settings were designed with other data (design hash "
@@ -763,7 +764,7 @@ class SimNode(Node):
         from nrv_sim.options import HARDWARE_OPTIONS
         from nrv_timers.core import SettingsError
         try:      # the switch closes at the timer's threshold + its offset: refused unless > 0
-            self.timer = RemoteTimer(self, st, o.lockstep_dt_s, kw["hardware"])
+            self.timer = RemoteTimer(self, st, o.lockstep_dt_s, spec.hardware)
         except SettingsError as e:
             raise InputError(None, HARDWARE_OPTIONS.get(e.field, e.field), e.value,
                              f"{e.reason} (the timer's threshold is {st.settings.threshold_g:g} g)") from None
@@ -771,7 +772,7 @@ class SimNode(Node):
         self.flight_wall0 = time.monotonic()
         exact = o.state_mode == "exact"
         fl = Flight(mission, 1, timer=self.timer, history=hist, gamma0_rad=g0,
-                    density_scale=kw["density_scale"], stop=o.stop,
+                    density_scale=spec.density_scale, stop=o.stop,
                     output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output,
                     output_interpolate=not exact, start_sync=False)
         self.fl = fl
@@ -789,10 +790,12 @@ class SimNode(Node):
         self._phase_clock()
         # the summary
         s0 = st.settings if self.status is None else self.status.settings
-        # the hardware model flown: the timer's tick (from its status) and the rest as this node was
-        # given it (nrv fly gives the timer node and this node the same options)
-        hardware = dataclasses.replace(kw["hardware"], clock_tick_s=float(st.clock_tick_s))
-        settings = flight_settings(fl, 0, s0, kw["density_scale"], 1.0, hardware)
+        # the flight flown: the timer's settings and tick (from its status), the rest as this node
+        # was given it (the g-switch flew here; nrv fly gives the timer node its clock options)
+        flown = dataclasses.replace(spec.with_timer(TimerSettings(float(s0.threshold_g), float(s0.t_sep_s), float(s0.t_cd_s),
+                                                                  str(s0.design_id)), float(st.clock_tick_s)), stop=o.stop)
+        hardware = flown.hardware
+        settings = flight_settings(fl, 0, s0, spec.density_scale, 1.0, hardware)
         now = time.monotonic()
         self.phase_wall[self.phase_cur] += now - self.phase_t0
         self.phase_cur, self.phase_t0 = "summary", now
@@ -808,7 +811,7 @@ class SimNode(Node):
                "ros_domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0") or 0), "run_id": self.guard.run_id,
                "refused_other_runs": dict(self.guard.refused)}
         return summarize(fl, mission, 0, settings, hist.describe(),
-                         extra={"fault": bool(self.faults), "faults": self.faults, "ros": ros})
+                         extra={"fault": bool(self.faults), "faults": self.faults, "ros": ros}, spec=flown)
 
     def wait_delivered(self, timeout_s: float = 60.0):
         """Before exiting: every reliable sample acknowledged by every subscriber (the

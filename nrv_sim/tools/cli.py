@@ -14,8 +14,8 @@ from nrv_sim.batch import PHASE_NAMES
 from nrv_sim.errors import InputError, run_cli
 from nrv_ros.args import ArgumentParser
 from nrv_sim.outputs import Outputs, write_with
-from nrv_sim.flight import fly
-from nrv_sim.options import add_flight_options, build_flight_inputs
+from nrv_sim.flight import fly_spec
+from nrv_sim.options import add_flight_options, flight_spec
 from nrv_timers.core import SettingsError
 
 def _timer_errors(fn):
@@ -95,11 +95,11 @@ def format_report(s: dict) -> str:
 
 
 def cmd_fly(args) -> int:
-    mission, kw = build_flight_inputs(args)
+    spec = flight_spec(args)
     with Outputs() as out:     # outputs checked before the flight; committed together at the end
         csv_tmp = out.add(args.csv, "--csv") if args.csv is not None else None
         plot_tmp = out.add(args.plot, "--plot", suffix=".png") if args.plot is not None else None
-        res = _timer_errors(lambda: fly(mission, **kw))
+        res = _timer_errors(lambda: fly_spec(spec))
         s = res.summary
         if csv_tmp:
             try:
