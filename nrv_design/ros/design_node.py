@@ -31,6 +31,7 @@ Exit status: 0 after a clean shutdown following an accepted push (or ``--exit-af
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
@@ -40,9 +41,22 @@ from rclpy.node import Node
 
 from nrv_ros import common as rc
 from nrv_sim.errors import InputError
+from nrv_timers.core import TimerSettings
 
 NODE_NAME = "design"
 CORNERS = (("min", "max"), ("max", "min"), ("min", "min"), ("max", "max"), ("nominal", "nominal"))
+
+
+@dataclasses.dataclass(frozen=True)
+class Pushed:
+    """What the design node pushes: the timer settings (``nrv_timers.core.TimerSettings``) and where
+    they came from: the data hash they were designed with, the design file's verified prediction
+    (``predicted_pass``, None when there is none) and its re-flown worst cases (``verified``)."""
+
+    settings: TimerSettings
+    data_hash: str = ""
+    predicted_pass: bool | None = None
+    verified: dict | None = None
 
 
 class DesignRefused(Exception):
@@ -111,7 +125,7 @@ def verify_worst_case(mission, doc: dict, path: str) -> dict:
         raise DesignRefused(f"design {path} does not stand on its worst case: {e}") from None
 
 
-def load_design_settings(path: str, mission) -> dict:
+def load_design_settings(path: str, mission) -> "Pushed":
     p = Path(path)
     if not p.is_file():
         raise InputError(path, None, None, "no such design file")
@@ -124,16 +138,16 @@ def load_design_settings(path: str, mission) -> dict:
         raise
     verified = verify_worst_case(mission, doc, path)
     t = doc["timer"]
-    out = {"threshold_g": float(t["threshold_g"]), "t_sep_s": float(t["t_sep_s"]), "t_cd_s": float(t["t_cd_s"]),
-           "design_id": str(doc.get("design_id") or p.stem), "data_hash": doc["provenance"]["data_hash"],
-           "predicted_pass": verified["all_pass"], "gamma0_deg": doc.get("gamma0_deg"), "verified": verified}
-    if out["data_hash"] and out["data_hash"] != mission.data_hash():
-        raise DesignRefused(f"design {path} was made with other data: data hash {str(out['data_hash'])[:12]} != "
+    out = Pushed(TimerSettings(float(t["threshold_g"]), float(t["t_sep_s"]), float(t["t_cd_s"]),
+                               str(doc.get("design_id") or p.stem)),
+                 data_hash=doc["provenance"]["data_hash"], predicted_pass=verified["all_pass"], verified=verified)
+    if out.data_hash and out.data_hash != mission.data_hash():
+        raise DesignRefused(f"design {path} was made with other data: data hash {str(out.data_hash)[:12]} != "
                             f"{mission.data_hash()[:12]} of the current vehicle/aero/chute data")
     return out
 
 
-def predict_corners(mission, settings: dict, gamma0_deg, tick_s: float) -> dict:
+def predict_corners(mission, settings: TimerSettings, gamma0_deg, tick_s: float) -> dict:
     """Offline batch over the C_A bound corners; the worst lane decides."""
     import numpy as np
     from nrv_sim import units as u
@@ -143,8 +157,8 @@ def predict_corners(mission, settings: dict, gamma0_deg, tick_s: float) -> dict:
     from nrv_sim.history import BoundSelect
     from nrv_timers.core import HardwareModel
     n = len(CORNERS)
-    timer = make_timer(mission, n, threshold_g=settings["threshold_g"], t_sep_s=settings["t_sep_s"],
-                       t_cd_s=settings["t_cd_s"], hardware=HardwareModel(clock_tick_s=tick_s))
+    timer = make_timer(mission, n, threshold_g=settings.threshold_g, t_sep_s=settings.t_sep_s,
+                       t_cd_s=settings.t_cd_s, hardware=HardwareModel(clock_tick_s=tick_s))
     hist = BoundSelect([c[0] for c in CORNERS], [c[1] for c in CORNERS])
     g0 = None if gamma0_deg is None else u.deg_to_rad(gamma0_deg)
     fl = Flight(mission, n, timer=timer, history=hist, gamma0_rad=g0).run()
@@ -174,7 +188,7 @@ def run_optimizer(mission_path, out, method="certified") -> str:
 
 
 def resolve(args):
-    """(settings dict, check report or None). Raises InputError / DesignRefused."""
+    """(the settings to push as a :class:`Pushed`, check report or None). Raises InputError / DesignRefused."""
     from nrv_sim.config import DEFAULT_MISSION, load_mission
     for name in ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg"):
         v = getattr(args, name)
@@ -189,26 +203,27 @@ def resolve(args):
         s = load_design_settings(path, mission)
     else:
         td = mission.timer
-        s = {"threshold_g": td.threshold_g if args.threshold_g is None else args.threshold_g,
-             "t_sep_s": td.t_sep_s if args.t_sep_s is None else args.t_sep_s,
-             "t_cd_s": td.t_cd_s if args.t_cd_s is None else args.t_cd_s,
-             "design_id": "mission-defaults" if all(getattr(args, k) is None for k in ("threshold_g", "t_sep_s", "t_cd_s")) else "command-line",
-             "data_hash": mission.data_hash(), "predicted_pass": None}
+        given = any(getattr(args, k) is not None for k in ("threshold_g", "t_sep_s", "t_cd_s"))
+        s = Pushed(TimerSettings(td.threshold_g if args.threshold_g is None else args.threshold_g,
+                                 td.t_sep_s if args.t_sep_s is None else args.t_sep_s,
+                                 td.t_cd_s if args.t_cd_s is None else args.t_cd_s,
+                                 "command-line" if given else "mission-defaults"), data_hash=mission.data_hash())
     if args.design_id:
-        s["design_id"] = args.design_id
-    s["data_hash"] = s.get("data_hash") or mission.data_hash()
+        s = dataclasses.replace(s, settings=dataclasses.replace(s.settings, design_id=args.design_id))
+    if not s.data_hash:
+        s = dataclasses.replace(s, data_hash=mission.data_hash())
     report = None
     if args.check:
-        if s.get("predicted_pass") is not None:
-            v = s.get("verified") or {}
-            report = {"all_pass": bool(s["predicted_pass"]),
+        if s.predicted_pass is not None:
+            v = s.verified or {}
+            report = {"all_pass": bool(s.predicted_pass),
                       "source": "design file" + (f", worst-case histories re-flown: q_max {v['max']['reflown_psf']:.1f} psf, "
                                                  f"q_min {v['min']['reflown_psf']:.1f} psf" if "max" in v else "")}
         elif args.design or args.optimize or args.check_corners:
-            from nrv_timers.core import SettingsError, TimerSettings, validate_settings
+            from nrv_timers.core import SettingsError, validate_settings
             try:
-                validate_settings(TimerSettings(s["threshold_g"], s["t_sep_s"], s["t_cd_s"], s["design_id"]))
-                report = predict_corners(mission, s, args.gamma0_deg, args.clock_tick_s)
+                validate_settings(s.settings)
+                report = predict_corners(mission, s.settings, args.gamma0_deg, args.clock_tick_s)
                 report["source"] = "offline C_A bound corners"
             except SettingsError as e:
                 # invalid settings: let the timer node refuse them (and log why)
@@ -227,11 +242,11 @@ class DesignNode(Node):
     ``run_id`` parameter's default is ``NRV_RUN_ID``) tags the settings (``TimerSettings.run_id``)
     and the heartbeat."""
 
-    def __init__(self, settings: dict, service_timeout_s: float = 60.0, exit_after_push: bool = False,
+    def __init__(self, settings: "Pushed", service_timeout_s: float = 60.0, exit_after_push: bool = False,
                  run_id: str | None = None, **node_kw):
         from rclpy.clock import Clock, ClockType
         from rclpy.task import Future
-        from nrv_msgs.msg import TimerSettings
+        from nrv_msgs.msg import TimerSettings as TimerSettingsMsg
         from nrv_msgs.srv import LoadTimerSettings
         super().__init__(NODE_NAME, **node_kw)
         self.s = settings
@@ -240,11 +255,12 @@ class DesignNode(Node):
         self.LoadTimerSettings = LoadTimerSettings
         p = rc.declare_parameters(self, {"run_id": (str, rc.env_run_id() if run_id is None else run_id)})
         self.guard = rc.RunGuard(self, p["run_id"].strip())
-        self.msg = TimerSettings(threshold_g=float(settings["threshold_g"]), t_sep_s=float(settings["t_sep_s"]),
-                                 t_cd_s=float(settings["t_cd_s"]), design_id=str(settings["design_id"]),
-                                 design_hash=str(settings["data_hash"] or ""), run_id=self.guard.run_id)
+        t = settings.settings
+        self.msg = TimerSettingsMsg(threshold_g=float(t.threshold_g), t_sep_s=float(t.t_sep_s), t_cd_s=float(t.t_cd_s),
+                                    design_id=str(t.design_id), design_hash=str(settings.data_hash or ""),
+                                    run_id=self.guard.run_id)
         self.hb = rc.Heartbeat(self, NODE_NAME, info=lambda: "pushed" if self.pushed else "", guard=self.guard)
-        self.pub = self.create_publisher(TimerSettings, rc.T_SETTINGS, rc.qos(rc.T_SETTINGS))
+        self.pub = self.create_publisher(TimerSettingsMsg, rc.T_SETTINGS, rc.qos(rc.T_SETTINGS))
         self.cli = self.create_client(LoadTimerSettings, rc.S_LOAD)
         self.done = Future()
         self.pushed = False
@@ -282,10 +298,10 @@ class DesignNode(Node):
         resp = self.fut.result()
         s, msg = self.s, self.msg
         if not resp.accepted:
-            log.error(f"timer REFUSED design {s['design_id']!r}: {resp.reason}")
+            log.error(f"timer REFUSED design {s.settings.design_id!r}: {resp.reason}")
             self.finish(4)
             return
-        log.info(f"timer ACCEPTED design {s['design_id']!r}: threshold {msg.threshold_g:g} g, t_sep {msg.t_sep_s:g} s, "
+        log.info(f"timer ACCEPTED design {s.settings.design_id!r}: threshold {msg.threshold_g:g} g, t_sep {msg.t_sep_s:g} s, "
                  f"t_cd {msg.t_cd_s:g} s")
         self.pub.publish(msg)
         self.pushed, self.t_pushed = True, now
@@ -301,8 +317,9 @@ def check_and_report(args, logger):
     except DesignRefused as e:
         logger.error(f"design REFUSED: {e}")
         return None, 3
-    logger.info(f"design {s['design_id']!r}: threshold {s['threshold_g']:g} g, t_sep {s['t_sep_s']:g} s, "
-                f"t_cd {s['t_cd_s']:g} s, data hash {str(s['data_hash'])[:12]}")
+    t = s.settings
+    logger.info(f"design {t.design_id!r}: threshold {t.threshold_g:g} g, t_sep {t.t_sep_s:g} s, "
+                f"t_cd {t.t_cd_s:g} s, data hash {str(s.data_hash)[:12]}")
     if report is not None:
         logger.info(f"predicted worst case ({report.get('source')}): "
                     f"{'PASS' if report['all_pass'] else ('FAIL' if report['all_pass'] is False else 'n/a')}"
