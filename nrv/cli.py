@@ -315,6 +315,7 @@ def _supervise(args, specs, env, log_dir, summary_path, started_path, record, ba
     start only the simulator's death ends it (exit 4, no summary): the others' deaths are
     faults that the simulator records in the flight (heartbeats, within 2 s) and the flight
     goes on. Every detection is written to LOG_DIR/nrv_fly.json (unix times)."""
+    from nrv_sim.tools.cli import format_report
     procs: list[Proc] = []
     old = {}
     record_log = {"run": run, "pid": os.getpid(), "started_unix": time.time(), "detections": []}

@@ -310,6 +310,16 @@ def test_closed_loop_flies_the_whole_hardware_model_as_offline(case):
     assert s["ros"]["exchanges"] <= 6, s["ros"]["exchanges"]
 
 
+def test_nrv_fly_prints_the_report():
+    """What `make run` shows: nrv fly without --json prints the report and the ROS 2 line."""
+    tag = uuid.uuid4().hex
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "fly", "--no-record", "--stop", "chute"], cwd=ROOT,
+                       env=tagged_env(tag), capture_output=True, text=True, timeout=FLY_TIMEOUT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "Traceback" not in r.stderr and "all criteria:" in r.stdout and "ROS 2: " in r.stdout, r.stdout[-2000:]
+    assert "exchanges" in r.stdout.splitlines()[-1]
+
+
 def test_nrv_fly_refuses_the_offline_tick_option():
     r, s, _ = nrv_fly("--timer-tick-s", "0.002")
     assert r.returncode == 2 and s is None
