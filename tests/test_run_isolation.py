@@ -307,8 +307,10 @@ def test_simulator_refuses_another_runs_settings_on_the_topic(ctx):
         sim.destroy_node()
 
 
-def _design_settings(design_id: str, th: float = 30.0) -> dict:
-    return {"threshold_g": th, "t_sep_s": 2.0, "t_cd_s": 8.0, "design_id": design_id, "data_hash": "h"}
+def _design_settings(design_id: str, th: float = 30.0):
+    from nrv_design.ros.design_node import Pushed
+    from nrv_timers.core import TimerSettings
+    return Pushed(TimerSettings(th, 2.0, 8.0, design_id), data_hash="h")
 
 
 def test_design_node_tags_its_settings(ctx, monkeypatch):
