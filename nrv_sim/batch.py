@@ -213,8 +213,11 @@ class Flight:
         self.c_ax = np.zeros(n)          # A_x and dq/dt at the current point (valid with k1_ok)
         self.c_qdot = np.full(n, np.nan)
         # events: first occurrence per name (time and state), plus the chronological log
-        self.ev_t = {k: np.full(n, np.nan) for k in EVENT_NAMES}
-        self.ev_state = {k: {f: np.full(n, np.nan) for f in STATE_FIELDS} for k in EVENT_NAMES}
+        # (one block each, the per-name arrays are rows of it: 2 allocations instead of 143 per Flight)
+        self._ev_t_block = np.full((len(EVENT_NAMES), n), np.nan)
+        self._ev_state_block = np.full((len(EVENT_NAMES), len(STATE_FIELDS), n), np.nan)
+        self.ev_t = dict(zip(EVENT_NAMES, self._ev_t_block))
+        self.ev_state = {k: dict(zip(STATE_FIELDS, blk)) for k, blk in zip(EVENT_NAMES, self._ev_state_block)}
         self.log: list[tuple] = []   # (lane, t, name, detail)
         self.timer_events: list = []
         self.late_commands_s = np.zeros(n)
