@@ -313,12 +313,8 @@ def flight_settings(fl: Flight, lane: int, timer_settings, density_scale=1.0, ma
 def fly_spec(spec: FlightSpec, *, record=True, output_dt_s=0.0) -> FlightResult:
     """Fly the flight ``spec`` specifies (one trajectory); the result carries the specification."""
     m = spec.mission
-    t = spec.timer
-    timer = make_timer(m, 1, threshold_g=t.threshold_g, t_sep_s=t.t_sep_s, t_cd_s=t.t_cd_s, hardware=spec.hardware,
-                       design_id=t.design_id)
-    g0 = None if spec.gamma0_deg is None else u.deg_to_rad(spec.gamma0_deg)
-    v0 = None if spec.velocity0_fps is None else u.fps_to_mps(spec.velocity0_fps)
-    fl = Flight(m, 1, timer=timer, history=spec.history, gamma0_rad=g0, velocity0_mps=v0,
+    timer = TimerBank(1, spec.timer, spec.hardware)
+    fl = Flight(m, 1, timer=timer, history=spec.history, gamma0_rad=spec.gamma0_rad, velocity0_mps=spec.velocity0_mps,
                 density_scale=spec.density_scale, mass_scale=spec.mass_scale, record=record, stop=spec.stop,
                 rtol=spec.rtol, output_dt_s=output_dt_s)
     fl.run()

@@ -146,6 +146,15 @@ class GSwitch:
         """Next true time the switch needs the simulator (dwell end, sample), per lane (inf: none)."""
         return read_only(self._next)
 
+    def sync_direction(self, idx: np.ndarray, ax_true_g: np.ndarray) -> np.ndarray:
+        """The crossing (+1, -1, or 0) that the TRUE acceleration ``ax_true_g`` of lanes idx implies
+        against their watch direction, told without a crossing search (the start of a simulation,
+        after a new level): a switch watching for a rise that is already at or above its level has
+        risen; one watching for a fall that is below it has fallen."""
+        above = ax_true_g >= self._level[idx]
+        d = self._dir[idx]
+        return np.where((d > 0) & above, 1, np.where((d < 0) & ~above, -1, 0))
+
     def set_threshold(self, lane: int, threshold_g: float) -> None:
         """The flight software's settings give the switch a new level (an open, not dwelling switch:
         the caller checks, as a dwell started against the old level)."""

@@ -179,11 +179,7 @@ class TimerBank:
         switch condition disagrees with the watch direction, it is a crossing at ``t_s``."""
         idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
         ax = np.broadcast_to(np.asarray(ax_true_g, dtype=float), idx.shape)
-        level, d = self.switch.watch_level_g()
-        above = ax >= level[idx]
-        d = d[idx]
-        dirn = np.where((d > 0) & above, 1, np.where((d < 0) & ~above, -1, 0))
-        return self.on_crossing(idx, t, dirn)
+        return self.on_crossing(idx, t, self.switch.sync_direction(idx, ax))
 
     # ------------------------------------------------------------------ internals
     def _arm(self, closures, ev) -> None:

@@ -199,9 +199,7 @@ class RemoteTimer:
     def sync_level(self, lanes, t_s, ax_true_g):
         """The start: the switch told the acceleration at t, then the first exchange."""
         t = np.array([float(np.ravel(t_s)[0])])
-        level, d = self.switch.watch_level_g()
-        above = float(np.ravel(ax_true_g)[0]) >= level[0]
-        dirn = np.array([1.0 if (d[0] > 0 and above) else (-1.0 if (d[0] < 0 and not above) else 0.0)])
+        dirn = self.switch.sync_direction(self._lane, np.array([float(np.ravel(ax_true_g)[0])]))
         ev: list = []
         self.switch.crossing(self._lane, t, dirn, ev)
         self.switch.refresh(self._lane)
@@ -239,7 +237,9 @@ class RemoteTimer:
 
     # -- the exchange
     def _exchange(self, t: float, switch_events: list):
-        from nrv_timers.core import TimerEvent, sorted_events
+        """Publish the exchange state at t, wait for the timer's answer; the events of the call
+        (the switch's event tuples and the timer's arming and commands) in time order."""
+        from nrv_timers.core import sorted_events
         if self.faulted:
             return sorted_events(switch_events)
         sim = self.sim
@@ -261,21 +261,19 @@ class RemoteTimer:
         if th != float(sw.threshold_g[0]) and not sw.closed[0] and not sw.dwelling()[0]:
             sw.set_threshold(0, th)          # the flight software loaded a new threshold (SAFE only)
             sw.refresh(self._lane)
-        events = sorted_events(switch_events)
+        events = list(switch_events)      # (t, lane, kind, detail), as nrv_timers.core.sorted_events takes them
         if self.state == 0 and st.state >= 1 and math.isfinite(st.t_arm_s):
-            events.append(TimerEvent(0, float(st.t_arm_s), "armed", "timer node"))
+            events.append((float(st.t_arm_s), 0, "armed", "timer node"))
         self.state = int(st.state)
         for cseq, c in sorted(sim.commands.items()):
             if cseq in self.applied_cmds or c.t_fire_s > t + 1e-12:
                 continue
             self.applied_cmds.add(cseq)
             kind = "separation" if c.command == 1 else "chute"
-            events.append(TimerEvent(0, float(c.t_fire_s), kind, f"timer command #{cseq}"))
+            events.append((float(c.t_fire_s), 0, kind, f"timer command #{cseq}"))
         if self.timer_next <= t + 1e-12 and not (self.dt > 0):
             self.fault(t, f"timer announced next wakeup {self.timer_next!r} s, not after t={t!r} s")
-        order = {"dwell_reset": 0, "dwell_start": 1, "armed": 2, "separation": 3, "chute": 4}
-        events.sort(key=lambda e: (e.t_s, order[e.kind]))
-        return events
+        return sorted_events(events)
 
     def fault(self, t: float, reason: str):
         if self.faulted:
@@ -730,7 +728,6 @@ class SimNode(Node):
     # ---- the run
     def run(self) -> dict:
         """Wait for the peers, fly to the end, return the flight summary (worker thread)."""
-        from nrv_sim import units as u
         from nrv_sim.batch import Flight
         from nrv_sim.options import flight_spec
         from nrv_sim.flight import flight_settings, summarize
@@ -745,7 +742,6 @@ class SimNode(Node):
         if spec.hardware.clock_tick_s:
             self.get_logger().warning("--timer-tick-s ignored: the timer node's tick (its clock_tick_s) is used")
         hist = spec.history
-        g0 = None if spec.gamma0_deg is None else u.deg_to_rad(spec.gamma0_deg)
         st = self.wait_ready()
         if self.pub_state.get_subscription_count() and st.settings.design_hash and st.settings.design_hash != mission.data_hash():
             self.get_logger().warning("the timer's settings were designed with other data (design hash "
@@ -771,7 +767,7 @@ class SimNode(Node):
         self._phase_clock()
         self.flight_wall0 = time.monotonic()
         exact = o.state_mode == "exact"
-        fl = Flight(mission, 1, timer=self.timer, history=hist, gamma0_rad=g0,
+        fl = Flight(mission, 1, timer=self.timer, history=hist, gamma0_rad=spec.gamma0_rad,
                     density_scale=spec.density_scale, stop=o.stop,
                     output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output,
                     output_interpolate=not exact, start_sync=False)
