@@ -111,6 +111,11 @@ def test_fly_live_real_foxglove_client(tmp_path):
     js = finish_js_client(client, out)
     assert summary["ros"]["live"]["served"] and not summary["ros"]["live"]["died_during_flight"]
     assert summary["ros"]["live"]["clients_seen"] >= 1
+    # recording: the live node serves what the recorder writes (its tee), and joins no ROS graph
+    assert summary["ros"]["live"]["feed"] == "recorder"
+    rec_log = (tmp_path / "logs" / "recorder.log").read_text()
+    tee_line = [ln for ln in rec_log.splitlines() if ln.startswith("recorder: live tee: ")]
+    assert len(tee_line) == 1 and tee_line[0].endswith("(complete)"), rec_log[-2000:]
     r = _check_client_against_bag(js, tmp_path / "bag")
     n_states = summary["ros"]["states_published"]
     assert r.counts["/nrv/vehicle_state"] == n_states
@@ -130,8 +135,8 @@ def test_fly_live_real_foxglove_client(tmp_path):
     # client may count one more than the bag; every recorded event must arrive)
     assert r.counts["/nrv/flight_event"] <= js["counts"]["/nrv/flight_event"] <= r.counts["/nrv/flight_event"] + 2
     assert js["counts"]["/nrv/flight_summary"] == 1
-    # DDS -> live node is best effort by design (never holds the flight back): lossless unless the
-    # machine is overloaded (then the loss is counted and bounded here, and reported)
+    # the tee drops stream messages only when the live node falls 16 MiB behind (never holds the
+    # flight back): lossless unless the machine is overloaded (then counted, bounded, reported)
     lost = n_states - js["counts"]["/nrv/vehicle_state"]
     print(f"live view: {js['counts']['/nrv/vehicle_state']}/{n_states} states ({lost} lost in DDS, "
           f"{js['stateGaps']} gaps), load average {os.getloadavg()[0]:.1f}, {js['messagesPerS'] or 0:.0f} msgs/s")
@@ -157,6 +162,36 @@ def test_fly_live_real_foxglove_client(tmp_path):
     assert 1 <= js["serverTimes"] <= js["counts"]["/clock"]
     if lost == 0:
         assert int(js["lastServerTimeNs"]) == r.end_ns
+
+
+@needs_node
+def test_fly_live_without_recorder_serves_over_dds(tmp_path):
+    """--no-record: the live node subscribes over DDS itself (best effort streams). The client
+    gets every channel decoded, the flight's states (lossless unless the machine is overloaded)
+    and the summary nrv fly printed."""
+    port = free_port()
+    out = tmp_path / "client.json"
+    client = start_js_client(f"ws://127.0.0.1:{port}", out)
+    p = subprocess.Popen([sys.executable, "-m", "nrv.cli", "fly", "--json", "--live", "--live-port", str(port),
+                          "--no-record", "--stop", "chute", "--live-wait-client", "90", "--log-dir",
+                          str(tmp_path / "logs")], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    summary = _done(p)
+    js = finish_js_client(client, out)
+    live = summary["ros"]["live"]
+    assert live["feed"] == "dds" and live["served"] and not live["died_during_flight"]
+    assert "--from-recorder" not in (tmp_path / "logs" / "live.log").read_text()
+    assert not js["errors"] and not js["decodeErrors"], (js["errors"], js["firstError"])
+    assert js["subprotocol"] == "foxglove.sdk.v1"
+    for t in CONTRACT:
+        assert js["channels"][t]["encoding"] == "cdr" and js["channels"][t]["schemaEncoding"] == "ros2msg"
+    n_states = summary["ros"]["states_published"]
+    lost = n_states - js["counts"]["/nrv/vehicle_state"]
+    if os.getloadavg()[0] <= (os.cpu_count() or 2):
+        assert lost == 0, f"{lost} of {n_states} states lost"
+    else:
+        assert lost <= 0.25 * n_states
+    sj = json.loads(js["last"]["/nrv/flight_summary"]["json"])
+    assert _events(sj) == _events(summary)
 
 
 @needs_node
@@ -280,11 +315,14 @@ def test_never_reading_client_costs_the_server_nothing():
     assert time.monotonic() - t0 < 3.0
 
 
-def test_live_server_death_is_survived(tmp_path):
+@pytest.mark.parametrize("feed", ["recorder", "dds"])
+def test_live_server_death_is_survived(tmp_path, feed):
     """SIGKILL of the live node at arming: the flight goes on (separation, chute: the exchanges
-    with the timer) to its end, no fault, exit 0, the bag complete, the death reported."""
+    with the timer) to its end, no fault, exit 0, the death reported. Fed by the recorder's tee:
+    the recording goes on without it and the bag is complete; over DDS (--no-record) likewise
+    the flight."""
     port = free_port()
-    p = _fly(tmp_path, port, "--stop", "chute")
+    p = _fly(tmp_path, port, "--stop", "chute", *(["--no-record"] if feed == "dds" else []))
     sim_log, status = tmp_path / "logs" / "sim.log", tmp_path / "logs" / "live_status.json"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and p.poll() is None:
@@ -296,7 +334,11 @@ def test_live_server_death_is_survived(tmp_path):
     s = _done(p)
     assert not s["fault"] and [e["name"] for e in s["events"]][-1] == "chute_deploy"
     assert s["ros"]["live"]["died_during_flight"] and s["ros"]["live"]["exit_code"] == -9
-    assert BagReader(tmp_path / "bag").counts["/nrv/vehicle_state"] == s["ros"]["states_published"]
+    assert s["ros"]["live"]["feed"] == feed
+    if feed == "recorder":
+        assert BagReader(tmp_path / "bag").counts["/nrv/vehicle_state"] == s["ros"]["states_published"]
+        rec_log = (tmp_path / "logs" / "recorder.log").read_text()
+        assert "the live view's socket closed" in rec_log and "closed early" in rec_log, rec_log[-2000:]
 
 
 def _one_line_exit_2(r: subprocess.CompletedProcess, *words: str) -> None:

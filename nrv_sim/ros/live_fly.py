@@ -1,13 +1,20 @@
 """``nrv fly --live``: start the live node (nrv_sim/live_node.py) with the flight.
 
+When the flight is recorded (the default), the live node serves what the recorder writes: it is
+started with ``--from-recorder SOCKET`` and joins no ROS graph, and the recorder is started with
+``--live-tee SOCKET`` (:mod:`nrv_sim.ros.live_tee`). The flight's processes then do no more DDS
+work than without the live view. With ``--no-record`` the live node subscribes over DDS itself.
+
 The flight never depends on it:
-- it is started first and waited for (at most ``READY_TIMEOUT_S``, while the timer, design and
-  recorder nodes start) so that it is subscribed before the first state; then the simulator
+- it is started first and waited for (at most ``READY_TIMEOUT_S``). Recording, it is waited for
+  before the recorder starts; over DDS, before the simulator starts (while the timer, design and
+  recorder nodes start), so that it is subscribed before the first state. Then the simulator
   counts it among the vehicle-state subscribers it waits for at the start (otherwise the
   timer + live node could satisfy a count meant for timer + recorder). A live node that does
   not come up in time, or dies before that, is left out: the flight goes on without it.
-- it subscribes best effort to the high-rate streams, so neither a slow nor a dead live node
-  can fill the simulator's reliable writer history;
+- the recorder's tee never blocks (non-blocking sends; stream messages dropped, counted, when the
+  live node falls 16 MiB behind); over DDS it subscribes best effort to the high-rate streams, so
+  neither a slow nor a dead live node can fill the simulator's reliable writer history;
 - ``nrv fly`` does not watch it during the flight: its death is reported (``ros.live`` in the
   summary, a line on stderr) and the flight goes on; the exit status is the flight's.
 """
@@ -40,6 +47,7 @@ class LiveLauncher:
     def __init__(self, host: str, port: int, wait_client_s: float):
         self.host, self.port, self.wait_client_s = host, port, wait_client_s
         self.status_path: Path | None = None
+        self.tee_path: Path | None = None
         self.ready = False
         self.url = None
 
@@ -56,14 +64,20 @@ class LiveLauncher:
     def __bool__(self) -> bool:
         return True
 
-    def argv(self, py: str, log_dir: Path) -> list[str]:
+    def argv(self, py: str, log_dir: Path, tee: bool = False) -> list[str]:
+        """The live node's command line; ``tee``: fed by the recorder (``tee_path``)."""
+        from nrv_sim.ros.live_tee import socket_path
         self.status_path = Path(log_dir) / "live_status.json"
+        self.tee_path = socket_path(log_dir) if tee else None
         return [py, "-m", "nrv_sim.ros.live_node", "--host", self.host, "--port", str(self.port),
-                "--status-file", str(self.status_path)]
+                "--status-file", str(self.status_path),
+                *(["--from-recorder", str(self.tee_path)] if tee else [])]
 
-    def wait_ready(self, proc, sim_argv: list[str]) -> None:
-        """Wait (bounded) until the live node serves and is subscribed; then count it among the
-        simulator's start subscribers; optionally wait for a Foxglove client."""
+    def wait_ready(self, proc, argv: list[str]) -> None:
+        """Wait (bounded) until the live node serves (over DDS: and is subscribed). Fed by the
+        recorder: give the recorder's command line (``argv``) the tee. Over DDS: count it among
+        the simulator's start subscribers (``argv`` = the simulator's). Optionally wait for a
+        Foxglove client."""
         t0 = time.monotonic()
         st = None
         while time.monotonic() - t0 < READY_TIMEOUT_S:
@@ -78,7 +92,10 @@ class LiveLauncher:
             print(f"nrv fly: the live server {why}: flying without it\n{proc.tail(5)}", file=sys.stderr, flush=True)
             return
         self.ready, self.url = True, st["url"]
-        if "--wait-for-subscribers" in sim_argv:
+        sim_argv = argv
+        if self.tee_path is not None:
+            argv += ["--live-tee", str(self.tee_path)]
+        elif "--wait-for-subscribers" in sim_argv:
             i = sim_argv.index("--wait-for-subscribers")
             sim_argv[i + 1] = str(int(sim_argv[i + 1]) + 1)
         else:     # the sim's default: the timer (+ the recorder when it waits for its handshake)
@@ -100,7 +117,7 @@ class LiveLauncher:
                 print("nrv fly: no Foxglove client subscribed: flying anyway", file=sys.stderr, flush=True)
 
     def report(self, proc) -> dict:
-        out = {"url": self.url, "served": self.ready}
+        out = {"url": self.url, "served": self.ready, "feed": "recorder" if self.tee_path is not None else "dds"}
         if proc is not None:
             rc = proc.p.returncode
             st = read_status(self.status_path) if self.status_path else None

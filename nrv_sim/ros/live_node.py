@@ -19,6 +19,13 @@ layout). A thin node over :class:`nrv_sim.ros.live_server.LiveServer`:
   reliable + transient_local so a late start still gets them. Each Foxglove client has its
   own bounded queue in the SDK: a slow client loses its oldest data, nobody waits for it.
 
+With ``--from-recorder SOCKET`` (what ``nrv fly --live`` runs when it records) the node joins no
+ROS graph at all: it listens on that Unix socket for the recorder's tee
+(:mod:`nrv_sim.ros.live_tee`) and serves exactly the messages the recorder writes, with their log
+times. The flight's processes then do no more DDS work than without the live view (no extra
+reader of the 100 Hz streams). Nothing waits for it: the recorder's sends are non-blocking and it
+drops stream messages (never the latched topics') when this process falls 16 MiB behind.
+
 Bad --port/--host, or a port in use: one line, exit 2. SIGINT/SIGTERM: stop, print counts.
 """
 from __future__ import annotations
@@ -60,6 +67,60 @@ def live_qos(qos: dict):
                                   else DurabilityPolicy.VOLATILE))
 
 
+def latched_depth(qos: dict) -> int:
+    """What the server keeps of a topic for late clients: the depth of a transient_local topic."""
+    return int(qos.get("depth") or 1) if qos.get("durability") == "transient_local" else 0
+
+
+class Feed:
+    """What both feeds (DDS, the recorder's tee) do with one message: hand it to the server,
+    count it, and keep the server time on the latest /clock (at most every TIME_PERIOD_S)."""
+
+    def __init__(self, server: LiveServer):
+        self.server = server
+        self.received: dict[str, int] = {}
+        self.first_wall: float | None = None
+        self.last_wall: float | None = None
+        self.clock_ns: int | None = None
+        self._time_sent_ns, self._time_sent_wall = None, 0.0
+
+    def add_topic(self, topic: str, type_name: str, depth: int = 0) -> None:
+        self.server.add_topic(topic, type_name, latched_depth=depth)
+        self.received.setdefault(topic, 0)
+
+    def one(self, topic: str, data: bytes, t_ns: int) -> None:
+        now = time.monotonic()
+        if self.first_wall is None:
+            self.first_wall = now
+        self.server.publish(topic, data, t_ns)
+        if topic == rc.T_CLOCK:
+            self.clock_ns = t_ns
+            if now - self._time_sent_wall >= TIME_PERIOD_S:
+                self.broadcast_time(now)
+        self.received[topic] += 1
+        self.last_wall = now
+
+    def broadcast_time(self, now: float, only_new: bool = False) -> None:
+        """The server time (Foxglove's "current time") = the latest /clock."""
+        t = self.clock_ns
+        if t is None or (only_new and t == self._time_sent_ns):
+            return
+        self.server.broadcast_time(t)
+        self._time_sent_ns, self._time_sent_wall = t, now
+
+    def report(self, t0: float) -> None:
+        server = self.server
+        n = sum(self.received.values())
+        span = (self.last_wall - self.first_wall) if self.first_wall and self.last_wall else 0.0
+        for t, k in self.received.items():
+            print(f"live: {t}: {k}", flush=True)
+        print("live: handed over while a client was subscribed: "
+              + ", ".join(f"{t} {k}" for t, k in server.sent_subscribed.items()), flush=True)
+        rate = f", {n / span:,.0f} msgs/s while the flight streamed ({span:.2f} s)" if span > 0 else ""
+        print(f"live: {n} messages received and served ({len(server.clients_seen)} client(s) seen) in "
+              f"{time.monotonic() - t0:.1f} s{rate}", flush=True)
+
+
 def _import_type(type_name: str):
     import importlib
     pkg, ns, name = type_name.split("/")
@@ -67,44 +128,31 @@ def _import_type(type_name: str):
 
 
 class LiveNode(Node):
-    """Feeds one LiveServer with the raw messages of every project topic."""
+    """Feeds one LiveServer with the raw messages of every project topic (over DDS)."""
 
     def __init__(self, server: LiveServer, discover: bool = True):
         from rclpy.clock import Clock, ClockType
         from rclpy.parameter import Parameter
         super().__init__(NODE_NAME, parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self.server = server
+        self.feed = Feed(server)
+        self.received = self.feed.received
         self._subs: dict[str, object] = {}
-        self.received: dict[str, int] = {}
-        self.first_wall: float | None = None
-        self.last_wall: float | None = None
         for name, (typ, qos, stamped) in TOPICS.items():
             self._subscribe(name, typ, qos, stamped)
-        self._clock_ns, self._time_sent_ns, self._time_sent_wall = None, None, 0.0
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(2 * TIME_PERIOD_S, lambda: self._broadcast_time(time.monotonic(), only_new=True), clock=wall)
+        self.create_timer(2 * TIME_PERIOD_S, lambda: self.feed.broadcast_time(time.monotonic(), only_new=True),
+                          clock=wall)
         if discover:
             self.create_timer(0.5, self._discover, clock=wall)
 
-    def _broadcast_time(self, now: float, only_new: bool = False) -> None:
-        """The server time (Foxglove's "current time") = the latest /clock, at most every
-        TIME_PERIOD_S of wall time (the timer sends the last one when the clock stops)."""
-        t = self._clock_ns
-        if t is None or (only_new and t == self._time_sent_ns):
-            return
-        self.server.broadcast_time(t)
-        self._time_sent_ns, self._time_sent_wall = t, now
-
     def _subscribe(self, topic: str, typ: str, qos: dict, stamped: bool) -> None:
-        latched = qos.get("durability") == "transient_local"
-        self.server.add_topic(topic, typ, latched_depth=int(qos.get("depth") or 1) if latched else 0)
-        self.received[topic] = 0
+        self.feed.add_topic(topic, typ, latched_depth(qos))
         self._subs[topic] = self.create_subscription(_import_type(typ), topic, self._callback(topic, stamped),
                                                      live_qos(qos), raw=True)
 
     def _callback(self, topic: str, stamped: bool):
-        publish, clock = self.server.publish, self.get_clock()
-        is_clock = topic == rc.T_CLOCK
+        feed_one, clock = self.feed.one, self.get_clock()
         last = [0]
 
         def one(data: bytes) -> None:
@@ -112,20 +160,11 @@ class LiveNode(Node):
             if t is None:
                 t = clock.now().nanoseconds or last[0]
             last[0] = t
-            publish(topic, data, t)
-            if is_clock:
-                self._clock_ns = t
-                now = time.monotonic()
-                if now - self._time_sent_wall >= TIME_PERIOD_S:
-                    self._broadcast_time(now)
-            self.received[topic] += 1
+            feed_one(topic, data, t)
 
         def cb(data: bytes) -> None:
             """This message, then the ones already queued on the subscription (the executor's
             per-callback cost would cap this node near a few thousand messages/s)."""
-            now = time.monotonic()
-            if self.first_wall is None:
-                self.first_wall = now
             one(data)
             sub = self._subs.get(topic)
             if sub is not None:
@@ -139,7 +178,6 @@ class LiveNode(Node):
                     if got is None:
                         break
                     one(got[0] if isinstance(got, tuple) else got)
-            self.last_wall = time.monotonic()
         return cb
 
     def _discover(self) -> None:
@@ -172,7 +210,24 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--status-file", default=None, metavar="FILE",
                     help="keep a JSON status here (url, ready, channels, subscribed topics); nrv fly reads it")
     ap.add_argument("--no-discover", action="store_true", help="serve only the contract topics + /clock")
+    ap.add_argument("--from-recorder", default=None, metavar="SOCKET",
+                    help="serve what the recorder writes, handed over on this Unix socket (the recorder's "
+                         "--live-tee; nrv fly --live), instead of subscribing over DDS")
     return ap
+
+
+def _finish(server: LiveServer, feed: Feed, t0: float) -> int:
+    if server.clients_seen:
+        time.sleep(SEND_GRACE_S)
+    stopped = server.stop(timeout_s=STOP_TIMEOUT_S)
+    feed.report(t0)
+    if not stopped:
+        # a client that stopped reading can hold the SDK's shutdown (seen: > 5 s): leave without it
+        print(f"live: the server did not stop within {STOP_TIMEOUT_S:g} s (a client not reading?): exiting anyway",
+              file=sys.stderr, flush=True)
+        sys.stderr.flush()
+        os._exit(0)
+    return 0
 
 
 def main(argv=None) -> int:
@@ -186,6 +241,8 @@ def main(argv=None) -> int:
     except InputError as err:
         print(f"live: error: {err}", file=sys.stderr)
         return 2
+    if args.from_recorder:
+        return _serve_tee(args)
     args = rc.init_node_process(argv, build_parser(), "nrv_sim.ros.live_node")
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -212,26 +269,64 @@ def main(argv=None) -> int:
         pass
     finally:
         rc.teardown(node, ex)
-    if server.clients_seen:
-        time.sleep(SEND_GRACE_S)
-    stopped = server.stop(timeout_s=STOP_TIMEOUT_S)
-    if node is not None:
-        n = sum(node.received.values())
-        span = (node.last_wall - node.first_wall) if node.first_wall and node.last_wall else 0.0
-        for t, k in node.received.items():
-            print(f"live: {t}: {k}", flush=True)
-        print("live: handed over while a client was subscribed: "
-              + ", ".join(f"{t} {k}" for t, k in server.sent_subscribed.items()), flush=True)
-        rate = f", {n / span:,.0f} msgs/s while the flight streamed ({span:.2f} s)" if span > 0 else ""
-        print(f"live: {n} messages received and served ({len(server.clients_seen)} client(s) seen) in {time.monotonic() - t0:.1f} s{rate}",
-              flush=True)
-    if not stopped:
-        # a client that stopped reading can hold the SDK's shutdown (seen: > 5 s): leave without it
-        print(f"live: the server did not stop within {STOP_TIMEOUT_S:g} s (a client not reading?): exiting anyway",
-              file=sys.stderr, flush=True)
-        sys.stderr.flush()
-        os._exit(0)
-    return 0
+    return _finish(server, node.feed, t0)
+
+
+def _serve_tee(args) -> int:
+    """--from-recorder: no ROS graph; the recorder's tee feeds the server (nrv_sim.ros.live_tee)."""
+    import signal
+    import threading
+    from nrv_sim.ros.live_tee import TeeReceiver
+    rc.die_with_parent()
+    rc.ensure_overlay("nrv_sim.ros.live_node")    # the .msg definitions of nrv_msgs (the schemas)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        server = LiveServer(args.host, int(args.port), name="nrv live (flight)", backlog=args.backlog,
+                            status_file=args.status_file, start=False)
+        feed = Feed(server)
+        for name, (typ, qos, _stamped) in TOPICS.items():   # the contract channels before any client
+            feed.add_topic(name, typ, latched_depth(qos))
+        server.start()
+    except InputError as err:
+        print(f"live: error: {str(err).replace('--live-port', '--port')}", file=sys.stderr)
+        return 2
+
+    def on_topic(topic: str, typ: str, depth: int) -> None:
+        if topic in feed.received:
+            return
+        try:
+            feed.add_topic(topic, typ, depth)
+            print(f"live: serving {topic} [{typ}]", flush=True)
+        except Exception as err:  # noqa: BLE001 - unknown type: not served, say so once
+            print(f"live: not serving {topic}: {err}", file=sys.stderr, flush=True)
+            feed.received[topic] = 0
+
+    def on_message(topic: str, data: bytes, t_ns: int) -> None:
+        if server.has_topic(topic):
+            feed.one(topic, data, t_ns)
+
+    try:
+        rx = TeeReceiver(args.from_recorder, on_topic, on_message)
+    except OSError as err:
+        print(f"live: error: --from-recorder {args.from_recorder}: cannot listen: {err.strerror or err}",
+              file=sys.stderr)
+        server.stop(timeout_s=STOP_TIMEOUT_S)
+        return 2
+    t0 = time.monotonic()
+    th = threading.Thread(target=rx.serve, name="live-tee", daemon=True)
+    th.start()
+    server.mark_ready()
+    where = "" if is_loopback(args.host) else " (NOT loopback: reachable from the network)"
+    print(f"live: serving {len(feed.received)} topics on {server.url}{where} from the recorder "
+          f"({args.from_recorder})", flush=True)
+    while not stop.wait(2 * TIME_PERIOD_S):
+        feed.broadcast_time(time.monotonic(), only_new=True)   # the last /clock once the stream stops
+    rx.stop()
+    th.join(timeout=1.0)
+    feed.broadcast_time(time.monotonic(), only_new=True)
+    return _finish(server, feed, t0)
 
 
 if __name__ == "__main__":

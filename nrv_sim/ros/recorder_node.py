@@ -116,7 +116,8 @@ class Recorder(Node):
     ``/nrv/heartbeat/recorder`` that says ``ready`` once every subscription exists (the
     simulator's readiness handshake, ``wait_for_recorder``)."""
 
-    def __init__(self, writer: BagWriter, topics: list[str] | None, discover: bool, run_name: str = ""):
+    def __init__(self, writer: BagWriter, topics: list[str] | None, discover: bool, run_name: str = "",
+                 tee=None):
         from rclpy.parameter import Parameter
         super().__init__("nrv_recorder", parameter_overrides=[
             Parameter("use_sim_time", Parameter.Type.BOOL, True)])
@@ -133,6 +134,8 @@ class Recorder(Node):
         self.expected: dict[str, int] | None = None
         self.first_msg_wall: float | None = None
         self.only = set(topics) if topics else None
+        #: the tee to the live process (nrv_sim.ros.live_tee.TeeSender; nrv fly --live) or None
+        self.tee = tee
         for name, (typ, qos, stamped) in TOPICS.items():
             if self.only is None or name in self.only:
                 self._subscribe(name, typ, qos, stamped)
@@ -147,6 +150,8 @@ class Recorder(Node):
     def _subscribe(self, name: str, typ: str, qos: dict, stamped: bool, offered=None) -> None:
         cls = _import_type(typ)
         self.writer.add_topic(name, typ, offered if offered else qos)
+        if self.tee is not None:
+            self.tee.add_topic(name, typ, int(qos.get("depth") or 1) if qos.get("durability") == "transient_local" else 0)
         self._stamped[name] = stamped
         cb = self._make_callback(name, stamped)
         self._subs[name] = self.node.create_subscription(cls, name, cb, _rclpy_qos(qos), raw=True)
@@ -177,6 +182,8 @@ class Recorder(Node):
         write = self.writer.write
         clock = self.node.get_clock()
         stream = topic in (STATE_TOPIC, rc.T_CLOCK)
+        tee = self.tee
+        tee_message = tee.message if tee is not None else None
 
         def one(data: bytes) -> bool:
             if topic == SUMMARY_TOPIC:
@@ -189,6 +196,8 @@ class Recorder(Node):
             except ValueError:  # writer closed under us (shutdown race)
                 self.write_errors += 1
                 return False
+            if tee_message is not None:
+                tee_message(topic, data, t)
             self.last_log_ns = t
             now = time.monotonic()
             self.last_msg_wall = now
@@ -206,18 +215,22 @@ class Recorder(Node):
                 return
             if not one(data):
                 return
-            sub = self._subs.get(topic)
-            if sub is None:
-                return
-            h = sub.handle
-            for _ in range(self.DRAIN_MAX):
-                try:
-                    with h:
-                        got = h.take_message(sub.msg_type, True)
-                except Exception:  # noqa: BLE001 - internal API differs: the executor delivers the rest
+            try:
+                sub = self._subs.get(topic)
+                if sub is None:
                     return
-                if got is None or not one(got[0] if isinstance(got, tuple) else got):
-                    return
+                h = sub.handle
+                for _ in range(self.DRAIN_MAX):
+                    try:
+                        with h:
+                            got = h.take_message(sub.msg_type, True)
+                    except Exception:  # noqa: BLE001 - internal API differs: the executor delivers the rest
+                        return
+                    if got is None or not one(got[0] if isinstance(got, tuple) else got):
+                        return
+            finally:
+                if tee is not None:
+                    tee.flush()     # the batch to the live process, in one non-blocking send
         return cb
 
     def _discover(self) -> None:
@@ -283,6 +296,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="close the chunk in progress every S wall seconds (bounds SIGKILL loss; default 0.25)")
     ap.add_argument("--fsync", action="store_true", help="fsync every chunk (survives power loss)")
     ap.add_argument("--no-discover", action="store_true", help="do not add other /nrv/ topics as they appear")
+    ap.add_argument("--live-tee", default=None, metavar="SOCKET",
+                    help="also hand every message written to the live process listening on this Unix socket "
+                         "(nrv fly --live; best effort: never holds the recording back)")
     ap.add_argument("--exit-when-complete", action="store_true",
                     help="finish by itself once the flight summary arrived and every state and clock sample it "
                          "announces is recorded (what nrv fly uses)")
@@ -340,11 +356,18 @@ def run(args) -> int:
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     rec = None
+    tee = None
+    if args.live_tee:
+        from nrv_sim.ros.live_tee import TeeSender
+        tee = TeeSender(args.live_tee, stream_topics=(STATE_TOPIC, rc.T_CLOCK), on_dead=lambda why: print(
+            f"recorder: the live view's socket closed ({why}): recording goes on without it",
+            file=sys.stderr, flush=True))
+        tee.connect()
     executor = _make_executor()
     spin_error = []
     complete = False
     try:
-        rec = Recorder(writer, args.topics, not args.no_discover, run_name)
+        rec = Recorder(writer, args.topics, not args.no_discover, run_name, tee=tee)
         executor.add_node(rec.node)
 
         def spin():
@@ -359,9 +382,13 @@ def run(args) -> int:
         th.start()
         print(f"recorder: recording {len(rec._subs)} topics to {bag} "
               f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})", flush=True)
-        last_flush = time.monotonic()
+        last_flush = t_rec = time.monotonic()
         while not stop.wait(0.05):
             now = time.monotonic()
+            if tee is not None:
+                if not tee.connected and not tee.dead and now - t_rec < 30.0:
+                    tee.connect()       # the live process may still be starting
+                tee.flush()
             if now - last_flush >= args.flush_interval:
                 writer.flush()
                 last_flush = now
@@ -381,6 +408,8 @@ def run(args) -> int:
                 print(f"recorder: WARNING: incomplete: expected {rec.expected}, have "
                       f"{ {t: writer.counts.get(t, 0) for t in rec.expected} }", file=sys.stderr, flush=True)
                 break
+            if tee is not None:
+                tee.flush()
             time.sleep(0.05)
         complete = rec.complete()
         rec.hb.goodbye()
@@ -395,6 +424,8 @@ def run(args) -> int:
             pass
         rclpy.try_shutdown()
         th.join(timeout=2.0)
+        if tee is not None:
+            tee.close(linger_s=1.0)
     finally:
         # the bag is closed with our handlers still in place: a SIGINT or SIGTERM now (launch's
         # shutdown arriving while the recorder ends by itself) is noted, never a KeyboardInterrupt
@@ -413,6 +444,11 @@ def run(args) -> int:
                 signal.signal(s, h)
     for t, n in counts.items():
         print(f"recorder: {t}: {n}", flush=True)
+    if tee is not None:
+        state = ("never connected" if not tee.was_connected else
+                 f"closed early ({tee.dead})" if tee.dead else "complete")
+        print(f"recorder: live tee: {tee.sent} messages handed to the live process, {tee.dropped} stream messages "
+              f"dropped ({state})", flush=True)
     span = (rec.last_msg_wall - rec.first_msg_wall) if rec is not None and rec.first_msg_wall is not None else 0.0
     rate = f", {sum(counts.values()) / span:,.0f} msgs/s while recording ({span:.2f} s wall)" if span > 0 else ""
     print(f"recorder: {sum(counts.values())} messages in {bag}{rate}", flush=True)
