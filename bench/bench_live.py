@@ -6,9 +6,12 @@ subscribed to every channel (the Node.js client of tests/js: Foxglove's @foxglov
 decoding every message). Prints per pair and as medians: the flight wall time (the simulator's own
 measure, start to touchdown) and nrv fly's wall time (process start to exit; for --live this
 includes starting the live node and waiting for the client to subscribe before the flight), the
-overhead in %, the messages/s the client received while the flight streamed, and the states the
-best-effort live subscription lost (0 unless the machine is overloaded). Also prints the 1-min
-load average: on a shared machine the pair-to-pair spread is large; read the medians.
+overhead in % (of the medians, and the median of the pairs' own overheads), the CPU seconds of every
+process of the run (nrv fly, its nodes, the client: a figure the machine's other load moves less
+than wall time), the messages/s the client received while the flight streamed, and the states lost
+on the way (the recorder's tee drops states only when the live node falls 16 MiB behind). Also
+prints the 1-min load average: on a shared machine the pair-to-pair spread is large; read the
+medians.
 
 Usage: python bench/bench_live.py [--pairs 3] [--json]
 Needs Node.js and tests/js/node_modules (bash scripts/install_test_tools.sh).
@@ -32,6 +35,12 @@ from live_tools import finish_js_client, free_port, never_reading_client, node_m
 def fly(tmp: Path, env: dict, live: bool, never_reading: bool = False) -> dict:
     """One flight; live: with the live server and one client (the decoding Node.js client, or
     with ``never_reading`` a client that subscribes to every channel and then never reads)."""
+    import resource
+
+    def children_cpu():
+        u = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return u.ru_utime + u.ru_stime
+    c0 = children_cpu()
     port = free_port()
     extra = ["--live", "--live-port", str(port), "--live-wait-client", "60"] if live else []
     client = start_js_client(f"ws://127.0.0.1:{port}", tmp / "client.json") if live and not never_reading else None
@@ -58,6 +67,8 @@ def fly(tmp: Path, env: dict, live: bool, never_reading: bool = False) -> dict:
         js = finish_js_client(client, tmp / "client.json")
         out.update(messages=js["messages"], msgs_per_s=js["messagesPerS"] or 0.0,
                    states_received=js["counts"].get("/nrv/vehicle_state", 0))
+    # CPU of every process of the run (nrv fly and its nodes, the client): reaped children
+    out["cpu_s"] = children_cpu() - c0
     return out
 
 
@@ -92,7 +103,8 @@ def main():
             print(f"pair {i + 1}: flight {b['flight_wall_s']:.2f} s -> {lv['flight_wall_s']:.2f} s with --live "
                   f"({100 * (lv['flight_wall_s'] / b['flight_wall_s'] - 1):+.1f} %); nrv fly {b['nrv_fly_wall_s']:.2f} s"
                   f" -> {lv['nrv_fly_wall_s']:.2f} s; client {lv['messages']} msgs, {lv['msgs_per_s']:.0f} msgs/s; "
-                  f"states {lv['states_received']}/{lv['states']}; load {pair['load']:.1f}", flush=True)
+                  f"states {lv['states_received']}/{lv['states']}; CPU {b['cpu_s']:.2f} s -> {lv['cpu_s']:.2f} s; "
+                  f"load {pair['load']:.1f}", flush=True)
     med = lambda k, w: statistics.median(r[w][k] for r in rows)  # noqa: E731
     res = {"pairs": len(rows), "cores": os.cpu_count(),
            "flight_wall_s_base": med("flight_wall_s", "base"), "flight_wall_s_live": med("flight_wall_s", "live"),
@@ -101,12 +113,17 @@ def main():
            "states_lost": statistics.median(r["live"]["states"] - r["live"]["states_received"] for r in rows),
            "load_average": statistics.median(r["load"] for r in rows)}
     res["flight_overhead_pct"] = 100 * (res["flight_wall_s_live"] / res["flight_wall_s_base"] - 1)
+    res["flight_overhead_pct_pairwise_median"] = statistics.median(
+        100 * (r["live"]["flight_wall_s"] / r["base"]["flight_wall_s"] - 1) for r in rows)
+    res["cpu_s_base"], res["cpu_s_live"] = med("cpu_s", "base"), med("cpu_s", "live")
     res["nrv_fly_overhead_pct"] = 100 * (res["nrv_fly_wall_s_live"] / res["nrv_fly_wall_s_base"] - 1)
     if a.json:
         print(json.dumps(res, indent=2))
     print(f"live server overhead (median of {len(rows)} pairs): flight wall {res['flight_wall_s_base']:.2f} -> "
-          f"{res['flight_wall_s_live']:.2f} s ({res['flight_overhead_pct']:+.1f} %), nrv fly wall "
+          f"{res['flight_wall_s_live']:.2f} s ({res['flight_overhead_pct']:+.1f} %; median of the pairs' own "
+          f"overheads {res['flight_overhead_pct_pairwise_median']:+.1f} %), nrv fly wall "
           f"{res['nrv_fly_wall_s_base']:.2f} -> {res['nrv_fly_wall_s_live']:.2f} s ({res['nrv_fly_overhead_pct']:+.1f} %); "
+          f"CPU of all processes {res['cpu_s_base']:.2f} -> {res['cpu_s_live']:.2f} s; "
           f"served {res['msgs_per_s_served']:.0f} msgs/s to one client ({res['messages_served']:.0f} messages), "
           f"states lost {res['states_lost']:.0f}; load average {res['load_average']:.1f} on {res['cores']} cores "
           f"(goal: < 10 %)" + ("; the client never read" if a.never_reading else ""))

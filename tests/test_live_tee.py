@@ -198,3 +198,31 @@ def test_close_without_peer_is_quiet(tmp_path, n):
         tx.message(STREAM, b"x", i)
     tx.close()
     assert tx.sent == 0 and tx.dead is None and not tx.was_connected
+
+
+def test_maybe_flush_batches_by_size_and_age(tmp_path, monkeypatch):
+    import nrv_sim.ros.live_tee as lt
+    path = tmp_path / "tee.sock"
+    c = Collect(path)
+    tx = TeeSender(path, stream_topics=[STREAM])
+    tx.add_topic(STREAM, "nrv_msgs/msg/VehicleState")
+    assert tx.connect()
+    monkeypatch.setattr(lt, "FLUSH_PERIOD_S", 3600.0)
+    tx._last_flush = time.monotonic()
+    for i in range(10):
+        tx.message(STREAM, b"x" * 100, i)
+        tx.maybe_flush()
+    assert tx.queued == 10 and len(tx._buf) > 0          # small and young: kept
+    n = 0
+    while tx.queued:                                     # until 64 KiB are queued
+        tx.message(STREAM, b"y" * 1000, 100 + n)
+        n += 1
+        tx.maybe_flush()
+    assert HEADER.size * (10 + n) + 1000 + 1000 * n >= lt.FLUSH_BYTES
+    assert c.wait(10 + n) == 10 + n
+    monkeypatch.setattr(lt, "FLUSH_PERIOD_S", 0.0)       # old enough: sent at once
+    tx.message(STREAM, b"z", 999)
+    tx.maybe_flush()
+    assert c.wait(11 + n) == 11 + n and c.msgs[-1] == (STREAM, b"z", 999)
+    tx.close()
+    c.close()

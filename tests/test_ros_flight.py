@@ -631,6 +631,42 @@ def test_ros2_launch_to_touchdown_complete_bag(tmp_path):
 
 
 @needs_ros2
+def test_ros2_launch_live_is_fed_by_the_recorder(tmp_path):
+    """live:=true with the recorder: the live node serves what the recorder writes (its tee;
+    no DDS reader of its own); the flight and the bag are as without it, and the live node
+    handed over the recorded messages."""
+    tag = uuid.uuid4().hex
+    bag, summ = tmp_path / "bag", tmp_path / "summary.json"
+    port = socket_free_port()
+    code, out = ros2_run(f"ros2 launch nrv_sim nrv_flight.launch.py rate_factor:=0 bag:={bag} summary_out:={summ} "
+                         f"stop:=chute live:=true live_port:={port}", tag, timeout=FLY_TIMEOUT)
+    assert code == 0, out[-4000:]
+    s = json.loads(summ.read_text())
+    counts = bag_counts(bag)
+    assert counts["/nrv/vehicle_state"] == s["ros"]["states_published"]
+    assert "from the recorder" in out, out[-4000:]
+    served = {ln.split("live: ", 1)[1].rsplit(": ", 1)[0]: int(ln.rsplit(": ", 1)[1])
+              for ln in out.splitlines() if "live: /" in ln and ln.rsplit(": ", 1)[1].strip().isdigit()}
+    tee = [ln for ln in out.splitlines() if "recorder: live tee:" in ln]
+    assert tee and "(complete)" in tee[0], out[-4000:]
+    # the events are latched (re-sent on the tee's connection); the stream from the tee's
+    # connection on: the recorder and the live node start together, so at most the first
+    # samples before the connection are not on the view
+    assert served["/nrv/flight_event"] == counts["/nrv/flight_event"]
+    assert 0.9 * counts["/nrv/vehicle_state"] <= served["/nrv/vehicle_state"] <= counts["/nrv/vehicle_state"]
+    ref = offline("nominal", "nominal", stop="chute")
+    assert s["deployment"]["q_pa"] == pytest.approx(ref["deployment"]["q_pa"], rel=1e-9)
+    assert not procs_with_tag(tag)
+
+
+def socket_free_port() -> int:
+    import socket as _s
+    with _s.socket() as k:
+        k.bind(("127.0.0.1", 0))
+        return k.getsockname()[1]
+
+
+@needs_ros2
 def test_ros2_launch_flies_the_hardware_model(tmp_path):
     """The launch file's hardware arguments reach the timer node (its clock, as parameters) and the
     simulator (the g-switch and its accelerometer, which it flies, and the summary): a drifting

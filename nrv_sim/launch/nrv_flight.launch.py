@@ -59,7 +59,8 @@ ARGUMENTS = [
     ('summary_out', '', 'write the flight summary JSON here'),
     ('record', 'true', 'start the recorder (and wait for its readiness handshake)'),
     ('bag', 'bags/nrv_launch', 'bag directory of the recorder (never overwritten)'),
-    ('live', 'false', 'serve the topics to Foxglove (live node; the flight never waits on it)'),
+    ('live', 'false', 'serve the topics to Foxglove (live node, fed by the recorder when recording; the flight '
+                      'never waits on it)'),
     ('live_port', '8765', 'port of the live server'),
     ('live_host', '127.0.0.1', 'address of the live server (loopback unless you say otherwise)'),
 ]
@@ -100,10 +101,18 @@ def _setup(context):
     sim = Node(package='nrv_sim', executable='sim', name='sim', output='screen', parameters=[params, sim_params],
                arguments=hw_args)
     actions = [timers, design, sim]
+    live = v['live'].strip().lower() in ('true', '1', 'yes')
+    # recording: the live node serves what the recorder writes (the recorder's tee over a Unix
+    # socket, nrv_sim/ros/live_tee.py; no extra DDS reader); otherwise it subscribes over DDS
+    tee = None
+    if live and record:
+        import tempfile
+        tee = os.path.join(tempfile.mkdtemp(prefix='nrv-live-'), 'tee.sock')
     if record:
         recorder = Node(package='nrv_sim', executable='recorder', name='recorder', output='screen',
                         arguments=['--bag', v['bag'], '--exit-when-complete'] + (['--design', v['design']] if v['design'] else [])
-                        + (['--mission', v['mission']] if v['mission'] else []))
+                        + (['--mission', v['mission']] if v['mission'] else [])
+                        + (['--live-tee', tee] if tee else []))
         actions.append(recorder)
 
     def failed(name):
@@ -118,9 +127,10 @@ def _setup(context):
 
     for node, name in list(zip(actions, ('timers', 'design', 'sim', 'recorder'))):
         actions.append(RegisterEventHandler(OnProcessExit(target_action=node, on_exit=failed(name))))
-    if v['live'].strip().lower() in ('true', '1', 'yes'):    # not watched: its death never ends the flight
+    if live:    # not watched: its death never ends the flight
         actions.append(Node(package='nrv_sim', executable='live', name='nrv_live', output='screen',
-                            arguments=['--port', v['live_port'], '--host', v['live_host']]))
+                            arguments=['--port', v['live_port'], '--host', v['live_host']]
+                            + (['--from-recorder', tee] if tee else [])))
     return actions
 
 

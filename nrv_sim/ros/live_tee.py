@@ -15,8 +15,9 @@ process listens and the recorder connects. The stream is a sequence of records:
 - ``M`` (message): ``<B H q I`` = kind, topic id, log time [ns], length; then the CDR bytes.
 
 The sending side never blocks the recorder. Each record is appended to a user-space buffer,
-which is flushed with non-blocking sends (at the end of every batch of callbacks and from the
-recorder's main loop). A record is never split across a drop, so the stream stays framed.
+which is flushed with non-blocking sends: after a batch of callbacks once 64 KiB are queued or
+20 ms have passed (``maybe_flush``), and from the recorder's main loop every 50 ms. A record is
+never split across a drop, so the stream stays framed.
 
 - When the buffer holds more than ``max_buffer_bytes`` (default 16 MiB: several seconds of a
   100 Hz flight), new *stream* messages (``/clock``, ``/nrv/vehicle_state``) are dropped and
@@ -38,11 +39,15 @@ import socket
 import struct
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 HEADER = struct.Struct("<BHqI")
 K_TOPIC, K_MESSAGE = ord("T"), ord("M")
 MAX_BUFFER_BYTES = 16 << 20
+#: maybe_flush sends once this much is queued, or this long after the last flush
+FLUSH_BYTES = 64 << 10
+FLUSH_PERIOD_S = 0.02
 #: the longest AF_UNIX path Linux takes (108 bytes with the terminating NUL)
 MAX_SOCKET_PATH = 100
 _GONE = (errno.EPIPE, errno.ECONNRESET, errno.ENOTCONN, errno.ECONNREFUSED, errno.ENOENT)
@@ -75,6 +80,7 @@ class TeeSender:
         self._topics: list[tuple[str, str, int]] = []
         self._latched: dict[str, collections.deque] = {}
         self._lock = threading.Lock()
+        self._last_flush = 0.0
         self.sent = 0          # message records handed to the socket (whole)
         self.dropped = 0       # stream messages dropped (the live process fell behind)
         self.queued = 0
@@ -140,9 +146,21 @@ class TeeSender:
         with self._lock:
             self._flush_locked()
 
+    def maybe_flush(self) -> None:
+        """:meth:`flush` once ``FLUSH_BYTES`` are queued or ``FLUSH_PERIOD_S`` has passed since the
+        last flush. The recorder calls it after every batch of callbacks. A flight streams
+        thousands of messages per second, so one send per batch would be one system call (and one
+        wake-up of the live process) per message; this batches them for at most 20 ms."""
+        if self.sock is None or not self._buf:
+            return
+        now = time.monotonic()
+        if len(self._buf) >= FLUSH_BYTES or now - self._last_flush >= FLUSH_PERIOD_S:
+            with self._lock:
+                self._last_flush = now
+                self._flush_locked()
+
     def close(self, linger_s: float = 1.0) -> None:
         """Send what is left (for at most ``linger_s``), then close."""
-        import time
         t0 = time.monotonic()
         while True:
             with self._lock:

@@ -230,7 +230,7 @@ class Recorder(Node):
                         return
             finally:
                 if tee is not None:
-                    tee.flush()     # the batch to the live process, in one non-blocking send
+                    tee.maybe_flush()   # to the live process in batches (<= 20 ms), non-blocking
         return cb
 
     def _discover(self) -> None:
