@@ -24,7 +24,9 @@ ROS graph at all: it listens on that Unix socket for the recorder's tee
 (:mod:`nrv_sim.ros.live_tee`) and serves exactly the messages the recorder writes, with their log
 times. The flight's processes then do no more DDS work than without the live view (no extra
 reader of the 100 Hz streams). Nothing waits for it: the recorder's sends are non-blocking and it
-drops stream messages (never the latched topics') when this process falls 16 MiB behind.
+drops stream messages (never the latched topics') when this process falls 16 MiB behind. It ends
+by itself (exit 0, after the send grace) once the recorder closes the stream at the end of the
+recording.
 
 Bad --port/--host, or a port in use: one line, exit 2. SIGINT/SIGTERM: stop, print counts.
 """
@@ -323,6 +325,11 @@ def _serve_tee(args) -> int:
           f"({args.from_recorder})", flush=True)
     while not stop.wait(2 * TIME_PERIOD_S):
         feed.broadcast_time(time.monotonic(), only_new=True)   # the last /clock once the stream stops
+        if rx.ended:
+            # the recorder closed its tee: the recording (with the flight summary) is over; end now
+            # rather than when nrv fly stops us, so the send grace overlaps the others' ending
+            print("live: the recorder closed the stream (the recording is over)", flush=True)
+            break
     rx.stop()
     th.join(timeout=1.0)
     feed.broadcast_time(time.monotonic(), only_new=True)
