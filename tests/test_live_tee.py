@@ -226,3 +226,31 @@ def test_maybe_flush_batches_by_size_and_age(tmp_path, monkeypatch):
     assert c.wait(11 + n) == 11 + n and c.msgs[-1] == (STREAM, b"z", 999)
     tx.close()
     c.close()
+
+
+def test_receiver_never_removes_a_file_that_is_not_a_socket(tmp_path):
+    f = tmp_path / "precious.txt"
+    f.write_text("keep me")
+    with pytest.raises(FileExistsError, match="not a socket"):
+        TeeReceiver(f, lambda *a: None, lambda *a: None)
+    assert f.read_text() == "keep me"
+
+
+@pytest.mark.parametrize("where", ["missing_dir", "regular_file"])
+def test_live_node_bad_socket_path_one_line(tmp_path, where):
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    if where == "regular_file":
+        path = tmp_path / "file"
+        path.write_text("x")
+    else:
+        path = tmp_path / "no" / "such" / "tee.sock"
+    r = subprocess.run([sys.executable, "-m", "nrv_sim.ros.live_node", "--port", "0", "--from-recorder", str(path)],
+                       cwd=root, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr and "--from-recorder" in lines[0], r.stderr
+    if where == "regular_file":
+        assert path.read_text() == "x"

@@ -36,6 +36,7 @@ import errno
 import json
 import os
 import socket
+import stat
 import struct
 import tempfile
 import threading
@@ -224,9 +225,13 @@ class TeeReceiver:
         self.connected = False
         self.ended = False
         try:
-            self.path.unlink()
+            mode = self.path.lstat().st_mode
         except FileNotFoundError:
-            pass
+            mode = None
+        if mode is not None:
+            if not stat.S_ISSOCK(mode):      # never remove anything but a stale socket
+                raise FileExistsError(errno.EEXIST, "exists and is not a socket", str(self.path))
+            self.path.unlink()
         self.listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         old = os.umask(0o177)           # the socket is the user's alone
         try:

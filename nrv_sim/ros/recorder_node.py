@@ -56,6 +56,8 @@ from nrv_bag.bagio import BagError, BagWriter, normalize_type_name
 from nrv_sim.errors import USER_ERRORS, InputError
 
 RECORDER_VERSION = "1.0"
+#: how long the recorder keeps trying to reach the live process of --live-tee
+TEE_CONNECT_S = 30.0
 _MEDIA = {".yaml": "application/yaml", ".yml": "application/yaml", ".json": "application/json",
           ".csv": "text/csv", ".txt": "text/plain", ".md": "text/markdown"}
 
@@ -383,11 +385,17 @@ def run(args) -> int:
         print(f"recorder: recording {len(rec._subs)} topics to {bag} "
               f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})", flush=True)
         last_flush = t_rec = time.monotonic()
+        tee_given_up = False
         while not stop.wait(0.05):
             now = time.monotonic()
             if tee is not None:
-                if not tee.connected and not tee.dead and now - t_rec < 30.0:
-                    tee.connect()       # the live process may still be starting
+                if not tee.was_connected and not tee_given_up:
+                    if tee.connect():       # the live process may still be starting
+                        pass
+                    elif now - t_rec >= TEE_CONNECT_S:
+                        tee_given_up = True
+                        print(f"recorder: no live process listens on {args.live_tee} after {TEE_CONNECT_S:g} s: "
+                              "recording without the live view", file=sys.stderr, flush=True)
                 tee.flush()
             if now - last_flush >= args.flush_interval:
                 writer.flush()
