@@ -177,6 +177,36 @@ def test_recorder_killed_in_flight(tmp_path, when):
     print(f"recorder killed after {when}: detected {fault['detected_unix_s'] - t_kill:.3f} s after the kill ({fault['wall_since_last_heartbeat_s']} s after its last heartbeat)")
 
 
+def test_recorder_killed_with_the_live_view(tmp_path):
+    """nrv fly --live feeds the live node from the recorder (its tee). The recorder's death (after
+    separation) is the recorder fault as above; the live view goes on: the stream broke off
+    without its end record, so the live node subscribes over DDS and serves the rest."""
+    import socket as _socket
+    with _socket.socket() as k:
+        k.bind(("127.0.0.1", 0))
+        port = k.getsockname()[1]
+    f = Fly(tmp_path, "--live", "--live-port", str(port))
+    f.wait_log(": separation ")
+    f.wait_states_on_disk()
+    t_kill = f.kill("recorder")
+    assert f.finish() == 1, f.err[-3000:]
+    s = f.summary
+    assert s and s["touchdown"] is not None and s["bag_complete"] is False
+    the_fault(s, "recorder", t_kill)
+    live = s["ros"]["live"]
+    assert live["feed"] == "recorder" and live["served"] and not live["died_during_flight"], live
+    log = (f.log / "live.log").read_text()
+    line = [ln for ln in log.splitlines() if "stream broke off" in ln]
+    assert len(line) == 1, log[-3000:]
+    before = int(line[0].rsplit("messages from the recorder, ", 1)[1].split(" ", 1)[0])
+    total = {ln.split("live: ", 1)[1].rsplit(": ", 1)[0]: int(ln.rsplit(": ", 1)[1])
+             for ln in log.splitlines() if ln.startswith("live: /") and ln.rsplit(": ", 1)[1].isdigit()}
+    # states kept coming over DDS after the switch, up to touchdown (the summary is latched)
+    assert total["/nrv/vehicle_state"] > before + 1000, (before, total)
+    assert total["/nrv/flight_summary"] >= 1
+    f.no_process_left()
+
+
 def test_recorder_killed_at_startup(tmp_path):
     f = Fly(tmp_path)
     t_kill = f.kill("recorder")

@@ -65,7 +65,24 @@ def test_every_record_arrives_whole_and_in_order(tmp_path):
     assert tx.sent == len(sent) and tx.dropped == 0
     tx.close()
     c.th.join(timeout=2.0)
-    assert c.rx.ended       # the recorder's close ends the stream
+    assert c.rx.ended and c.rx.clean_end      # the recorder's close ends the stream, with its end record
+    c.close()
+
+
+def test_a_stream_that_breaks_off_has_no_clean_end(tmp_path):
+    """The recorder dies: its socket closes without the end record (the live node then serves
+    over DDS, tests/test_faults.py)."""
+    path = tmp_path / "tee.sock"
+    c = Collect(path)
+    tx = TeeSender(path, stream_topics=[STREAM])
+    tx.add_topic(STREAM, "nrv_msgs/msg/VehicleState")
+    assert tx.connect()
+    tx.message(STREAM, b"x", 1)
+    _flush_all(tx)
+    assert c.wait(1) == 1
+    tx.sock.close()          # as at a SIGKILL: no close(), no end record
+    c.th.join(timeout=5.0)
+    assert c.rx.ended and not c.rx.clean_end
     c.close()
 
 

@@ -26,7 +26,8 @@ times. The flight's processes then do no more DDS work than without the live vie
 reader of the 100 Hz streams). Nothing waits for it: the recorder's sends are non-blocking and it
 drops stream messages (never the latched topics') when this process falls 16 MiB behind. It ends
 by itself (exit 0, after the send grace) once the recorder closes the stream at the end of the
-recording.
+recording. A stream that breaks off without the recorder's end record (the recorder died; the
+flight goes on) makes it subscribe over DDS, as without a recorder, and serve the rest.
 
 Bad --port/--host, or a port in use: one line, exit 2. SIGINT/SIGTERM: stop, print counts.
 """
@@ -132,12 +133,12 @@ def _import_type(type_name: str):
 class LiveNode(Node):
     """Feeds one LiveServer with the raw messages of every project topic (over DDS)."""
 
-    def __init__(self, server: LiveServer, discover: bool = True):
+    def __init__(self, server: LiveServer, discover: bool = True, feed: "Feed | None" = None):
         from rclpy.clock import Clock, ClockType
         from rclpy.parameter import Parameter
         super().__init__(NODE_NAME, parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self.server = server
-        self.feed = Feed(server)
+        self.feed = feed if feed is not None else Feed(server)
         self.received = self.feed.received
         self._subs: dict[str, object] = {}
         for name, (typ, qos, stamped) in TOPICS.items():
@@ -325,14 +326,42 @@ def _serve_tee(args) -> int:
           f"({args.from_recorder})", flush=True)
     while not stop.wait(2 * TIME_PERIOD_S):
         feed.broadcast_time(time.monotonic(), only_new=True)   # the last /clock once the stream stops
-        if rx.ended:
+        if rx.ended and rx.clean_end:
             # the recorder closed its tee: the recording (with the flight summary) is over; end now
             # rather than when nrv fly stops us, so the send grace overlaps the others' ending
             print("live: the recorder closed the stream (the recording is over)", flush=True)
             break
+        if rx.ended:
+            # the stream broke off without its end record: the recorder died, the flight goes on
+            print("live: the recorder's stream broke off (the recorder died?): serving over DDS from now on "
+                  f"(after {sum(feed.received.values())} messages from the recorder, "
+                  f"{feed.received.get(rc.T_STATE, 0)} of them states)", file=sys.stderr, flush=True)
+            rx.stop()
+            return _serve_dds_after_tee(args, server, feed, t0, stop)
     rx.stop()
     th.join(timeout=1.0)
     feed.broadcast_time(time.monotonic(), only_new=True)
+    return _finish(server, feed, t0)
+
+
+def _serve_dds_after_tee(args, server: LiveServer, feed: Feed, t0: float, stop) -> int:
+    """The recorder died: the same server and counts, fed over DDS from now on (the streams best
+    effort, the latched topics transient_local: the settings, status and events published so far
+    arrive again). Until SIGINT/SIGTERM."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    node = ex = None
+    try:
+        rc.rclpy_init(args=None, signal_handler_options=SignalHandlerOptions.NO)   # our handlers stay
+        node = LiveNode(server, discover=not args.no_discover, feed=feed)
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        while not stop.is_set():
+            ex.spin_once(timeout_sec=0.1)
+    except Exception as err:  # noqa: BLE001 - the live view ends, the flight never depended on it
+        print(f"live: error: serving over DDS failed: {err}", file=sys.stderr, flush=True)
+    finally:
+        rc.teardown(node, ex)
     return _finish(server, feed, t0)
 
 

@@ -13,6 +13,8 @@ process listens and the recorder connects. The stream is a sequence of records:
 - ``T`` (topic): ``<B H q I`` = kind, topic id, latched depth, length; then a JSON body with
   ``{"topic", "type"}``. It is sent once per topic, before the topic's first message.
 - ``M`` (message): ``<B H q I`` = kind, topic id, log time [ns], length; then the CDR bytes.
+- ``E`` (end): the recording is over (:meth:`TeeSender.close`). A stream that ends without it
+  broke off: the recorder died. The live node then goes on serving over DDS.
 
 The sending side never blocks the recorder. Each record is appended to a user-space buffer,
 which is flushed with non-blocking sends: after a batch of callbacks once 64 KiB are queued or
@@ -44,7 +46,7 @@ import time
 from pathlib import Path
 
 HEADER = struct.Struct("<BHqI")
-K_TOPIC, K_MESSAGE = ord("T"), ord("M")
+K_TOPIC, K_MESSAGE, K_END = ord("T"), ord("M"), ord("E")
 MAX_BUFFER_BYTES = 16 << 20
 #: maybe_flush sends once this much is queued, or this long after the last flush
 FLUSH_BYTES = 64 << 10
@@ -161,8 +163,12 @@ class TeeSender:
                 self._flush_locked()
 
     def close(self, linger_s: float = 1.0) -> None:
-        """Send what is left (for at most ``linger_s``), then close."""
+        """Say the recording is over (an ``E`` record), send what is left (for at most
+        ``linger_s``), then close."""
         t0 = time.monotonic()
+        with self._lock:
+            if self.sock is not None:
+                self._append(K_END, 0, 0, b"")
         while True:
             with self._lock:
                 self._flush_locked()
@@ -224,6 +230,8 @@ class TeeReceiver:
         self.messages = 0
         self.connected = False
         self.ended = False
+        #: the recorder said the recording is over (an ``E`` record) before the stream ended
+        self.clean_end = False
         try:
             mode = self.path.lstat().st_mode
         except FileNotFoundError:
@@ -288,6 +296,8 @@ class TeeReceiver:
                         d = json.loads(body)
                         names[tid] = d["topic"]
                         self.on_topic(d["topic"], d["type"], int(value))
+                    elif kind == K_END:
+                        self.clean_end = True
                 mv.release()
                 del buf[:pos]
         finally:
