@@ -194,7 +194,9 @@ def test_socket_path_stays_short(tmp_path):
     deep.mkdir()
     p = socket_path(deep)
     assert len(str(p)) <= 100 and p.parent.is_dir()
-    os.rmdir(p.parent)
+    rx = TeeReceiver(p, lambda *a: None, lambda *a: None)
+    rx.stop()
+    assert not p.parent.exists()      # the private directory goes with the socket
 
 
 def test_receiver_socket_is_private(tmp_path):

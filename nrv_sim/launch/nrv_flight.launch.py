@@ -107,7 +107,8 @@ def _setup(context):
     tee = None
     if live and record:
         import tempfile
-        tee = os.path.join(tempfile.mkdtemp(prefix='nrv-live-'), 'tee.sock')
+        from nrv_sim.ros.live_tee import PRIVATE_DIR_PREFIX   # removed with the socket by the live node
+        tee = os.path.join(tempfile.mkdtemp(prefix=PRIVATE_DIR_PREFIX), 'tee.sock')
     if record:
         recorder = Node(package='nrv_sim', executable='recorder', name='recorder', output='screen',
                         arguments=['--bag', v['bag'], '--exit-when-complete'] + (['--design', v['design']] if v['design'] else [])

@@ -53,6 +53,8 @@ FLUSH_BYTES = 64 << 10
 FLUSH_PERIOD_S = 0.02
 #: the longest AF_UNIX path Linux takes (108 bytes with the terminating NUL)
 MAX_SOCKET_PATH = 100
+#: the private directory socket_path (and the launch file) make when the log directory's path is long
+PRIVATE_DIR_PREFIX = "nrv-live-"
 _GONE = (errno.EPIPE, errno.ECONNRESET, errno.ENOTCONN, errno.ECONNREFUSED, errno.ENOENT)
 
 
@@ -62,7 +64,7 @@ def socket_path(log_dir: str | os.PathLike) -> Path:
     p = Path(log_dir).resolve() / "live_tee.sock"
     if len(str(p)) <= MAX_SOCKET_PATH:
         return p
-    return Path(tempfile.mkdtemp(prefix="nrv-live-")) / "tee.sock"
+    return Path(tempfile.mkdtemp(prefix=PRIVATE_DIR_PREFIX)) / "tee.sock"
 
 
 class TeeSender:
@@ -315,3 +317,8 @@ class TeeReceiver:
                 self.path.unlink()
             except OSError:
                 pass
+            if self.path.parent.name.startswith(PRIVATE_DIR_PREFIX):
+                try:
+                    self.path.parent.rmdir()     # the private directory of socket_path (when empty)
+                except OSError:
+                    pass
