@@ -334,10 +334,10 @@ def _supervise(args, specs, env, log_dir, summary_path, started_path, record, ba
     try:
         live = args.live_launcher
         if live:   # first: serving before the flight starts; the flight never waits on it after that
-            tee = record    # recording: the live node serves what the recorder writes (nrv_sim.ros.live_tee)
-            procs.append(Proc("live", live.argv(sys.executable, log_dir, tee=tee), env, log_dir / "live.log"))
+            # recording: the live node serves what the recorder writes (nrv_sim.ros.live_tee)
+            procs.append(Proc("live", live.argv(sys.executable, log_dir, tee=record), env, log_dir / "live.log"))
         for name, argv in specs:
-            if live and name == ("recorder" if tee else "sim"):
+            if live and name == ("recorder" if record else "sim"):
                 live.wait_ready(procs[0], argv)   # bounded; the recorder's tee, or the sim's subscriber count
             procs.append(Proc(name, argv, env, log_dir / f"{name}.log"))
         (log_dir / "procs.json").write_text(json.dumps({p.name: p.p.pid for p in procs}))

@@ -92,14 +92,13 @@ class LiveLauncher:
             print(f"nrv fly: the live server {why}: flying without it\n{proc.tail(5)}", file=sys.stderr, flush=True)
             return
         self.ready, self.url = True, st["url"]
-        sim_argv = argv
-        if self.tee_path is not None:
+        if self.tee_path is not None:       # argv: the recorder's
             argv += ["--live-tee", str(self.tee_path)]
-        elif "--wait-for-subscribers" in sim_argv:
-            i = sim_argv.index("--wait-for-subscribers")
-            sim_argv[i + 1] = str(int(sim_argv[i + 1]) + 1)
+        elif "--wait-for-subscribers" in argv:  # argv: the simulator's
+            i = argv.index("--wait-for-subscribers")
+            argv[i + 1] = str(int(argv[i + 1]) + 1)
         else:     # the sim's default: the timer (+ the recorder when it waits for its handshake)
-            sim_argv += ["--wait-for-subscribers", str((2 if "--wait-for-recorder" in sim_argv else 1) + 1)]
+            argv += ["--wait-for-subscribers", str((2 if "--wait-for-recorder" in argv else 1) + 1)]
         note = "" if is_loopback(self.host) else " (not loopback: reachable from the network)"
         print(f"nrv fly: live view on {self.url}{note} (Foxglove: open connection, Foxglove WebSocket)",
               file=sys.stderr, flush=True)
@@ -150,7 +149,7 @@ class ReplayLive:
     text stored in the bag, fed the recorded bytes at their playback instants."""
 
     def __init__(self, args, reader, topics: list[str]):
-        from nrv_sim.ros.live_server import LiveServer
+        from nrv_sim.ros.live_server import LiveServer, latched_depth
         host, port = check_endpoint(args.live_host, args.live_port)
         self.server = LiveServer(host, port, name=f"nrv live (replay {Path(str(reader.path)).name})", start=False)
         from nrv_sim.ros.replay import replay_qos
@@ -159,7 +158,7 @@ class ReplayLive:
             q = replay_qos(reader.qos[t])
             self.server.add_topic(t, info.type, info.definition or None,
                                   metadata={"topic_type_hash": info.type_hash} if info.type_hash else None,
-                                  latched_depth=int(q.get("depth") or 1) if q.get("durability") == "transient_local" else 0)
+                                  latched_depth=latched_depth(q))
         if getattr(args, "clock", None) is not None and not self.server.has_topic("/clock"):
             info = reader.topic_info.get("/clock")
             self.server.add_topic("/clock", "rosgraph_msgs/msg/Clock", info.definition if info else None)

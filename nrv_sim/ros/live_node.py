@@ -44,7 +44,7 @@ from nrv_ros import common as rc
 from nrv_ros.topics import HEARTBEAT_PREFIX, HEARTBEAT_TYPE, PROJECT_PREFIX, TOPICS, stamp_ns
 from nrv_sim.errors import InputError
 from nrv_sim.ros.live_server import (DEFAULT_BACKLOG, DEFAULT_HOST, DEFAULT_PORT, LiveServer, check_host, check_port,
-                                 is_loopback)
+                                 is_loopback, latched_depth)
 
 NODE_NAME = "nrv_live"
 STREAM_DEPTH = 10000   # reader queue of the best-effort streams (~5 s of the 1 kHz state + clock stream)
@@ -68,11 +68,6 @@ def live_qos(qos: dict):
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=(DurabilityPolicy.TRANSIENT_LOCAL if qos.get("durability") == "transient_local"
                                   else DurabilityPolicy.VOLATILE))
-
-
-def latched_depth(qos: dict) -> int:
-    """What the server keeps of a topic for late clients: the depth of a transient_local topic."""
-    return int(qos.get("depth") or 1) if qos.get("durability") == "transient_local" else 0
 
 
 class Feed:

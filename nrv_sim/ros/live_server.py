@@ -39,6 +39,13 @@ DEFAULT_BACKLOG = 20000       # messages queued per client (~2 s of a 1 kHz stat
 SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
 
 
+def latched_depth(qos: dict) -> int:
+    """What the server keeps of a topic for late clients (``LiveServer.add_topic``'s
+    ``latched_depth``): the depth of a transient_local topic, 0 for any other (a QoS dict as in
+    the topic table and the bags' metadata)."""
+    return int(qos.get("depth") or 1) if qos.get("durability") == "transient_local" else 0
+
+
 def check_port(port, opt: str = "--live-port") -> int:
     """The port as an int in 0..65535 (0 = any free port), else InputError."""
     if isinstance(port, bool) or not (isinstance(port, int) or str(port).strip().isdigit()):

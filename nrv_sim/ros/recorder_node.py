@@ -54,6 +54,7 @@ from nrv_ros.topics import (HEARTBEAT_PREFIX, PROJECT_PREFIX, TOPICS,
                                      stamp_ns)
 from nrv_bag.bagio import BagError, BagWriter, normalize_type_name
 from nrv_sim.errors import USER_ERRORS, InputError
+from nrv_sim.ros.live_server import latched_depth
 
 RECORDER_VERSION = "1.0"
 #: how long the recorder keeps trying to reach the live process of --live-tee
@@ -153,7 +154,7 @@ class Recorder(Node):
         cls = _import_type(typ)
         self.writer.add_topic(name, typ, offered if offered else qos)
         if self.tee is not None:
-            self.tee.add_topic(name, typ, int(qos.get("depth") or 1) if qos.get("durability") == "transient_local" else 0)
+            self.tee.add_topic(name, typ, latched_depth(qos))
         self._stamped[name] = stamped
         cb = self._make_callback(name, stamped)
         self._subs[name] = self.node.create_subscription(cls, name, cb, _rclpy_qos(qos), raw=True)
