@@ -419,11 +419,19 @@ class Heartbeat:
 
     def silent(self, other: str, timeout_s: float = HEARTBEAT_TIMEOUT_S) -> bool:
         """``other`` was seen, did not say goodbye, and has been silent for more than
-        ``timeout_s`` while this node was being scheduled (see the class doc)."""
+        ``timeout_s`` while this node was being scheduled (see the class doc).
+
+        A caller on another thread than the executor (the simulator's worker) can get here right
+        after a stall, before the executor has run this node's beat (which notes the stall) or
+        taken the beats queued meanwhile: an own beat that is overdue means the same stall, so
+        the ages are not judged then either."""
         import time
         if other not in self.last_seen or other in self.left:
             return False
-        return self.age_s(other) > timeout_s and time.monotonic() >= self.trust_from
+        now = time.monotonic()
+        if now - self._last_beat > 2 * HEARTBEAT_PERIOD_S:
+            return False
+        return self.age_s(other) > timeout_s and now >= self.trust_from
 
 
 # --- parameters ---------------------------------------------------------------------------------
