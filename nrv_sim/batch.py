@@ -243,8 +243,11 @@ class Flight:
             self._handle_timer_events(self.timer.sync_level(idx, self.t[idx].copy(), self._aux_at(idx)["ax_g"]))
 
     # ----------------------------------------------------------------- the compiled kernel
-    #: fewer active lanes than this step on one thread (a parallel region costs more than it gives)
-    PARALLEL_MIN_LANES = 16
+    #: every lane steps on the parallel entry point, even one alone: the lane loop of a parallel
+    #: region hands the compiled units arrays without reference counts, while the serial entry's
+    #: arrays are reference-counted at every call of a unit (atomic increments, ~40 % of a
+    #: right-hand side measured: 328 -> 223 ns per evaluation for one lane, 221 -> 143 for 10).
+    #: The serial entry (``advance_serial``) is for a Python rule only (its callback takes the GIL)
     #: output / record buffer rows per lane between two returns of the kernel
     BUFFER_ROWS = 512
 
@@ -349,7 +352,7 @@ class Flight:
             c[K.C_T_UNTIL] = t_until
             c[K.C_GRAZE] = self.GRAZE_BAND_G
             tk = time.perf_counter()
-            step = K.advance if idx.size >= self.PARALLEL_MIN_LANES and self._py is None else K.advance_serial
+            step = K.advance if self._py is None else K.advance_serial
             self._kcall(step, idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
                       self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
                       self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self.ev_t["armed"],

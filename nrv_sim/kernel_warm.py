@@ -21,8 +21,11 @@ def warm() -> dict:
     from .history import BoundSelect
     t0 = time.perf_counter()
     m = load_mission()
-    for n in (1, Flight.PARALLEL_MIN_LANES):
-        Flight(m, n, timer=make_timer(m, n), history=BoundSelect("nominal", "nominal"), stop="chute",
+    class _PythonOnly(BoundSelect):
+        """a rule without an encoding as data: the serial entry point (the Python-rule path)"""
+
+    for n, rule in ((1, BoundSelect), (16, BoundSelect), (1, _PythonOnly)):
+        Flight(m, n, timer=make_timer(m, n), history=rule("nominal", "nominal"), stop="chute",
                output_dt_s=0.5, output_interpolate=True, record=True).run()
     misses = sum(sum(d.stats.cache_misses.values()) for d in K.DISPATCHERS)
     hits = sum(sum(d.stats.cache_hits.values()) for d in K.DISPATCHERS)

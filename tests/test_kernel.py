@@ -110,7 +110,7 @@ def test_hardware_options_through_the_kernel(m):
 
 
 def test_one_thread_equals_two_bit_for_bit(m):
-    n = 3 * Flight.PARALLEL_MIN_LANES
+    n = 48
     g, ts, tc, case = _lanes(n, seed=21)
     hist = BoundSelect([CASES[c][0] for c in case], [CASES[c][1] for c in case])
     out = []
@@ -121,7 +121,7 @@ def test_one_thread_equals_two_bit_for_bit(m):
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     for a, b in zip(out[0], out[1]):
         np.testing.assert_array_equal(a, b)
-    # a lane's result does not depend on its batch: the serial stepper of a lane alone
+    # a lane's result does not depend on its batch: the lane flown alone
     one = _fly(m, 1, BoundSelect(*CASES[case[7]]), g[7:8], ts[7:8], tc[7:8])
     assert one.ev_state["chute_deploy"]["q_pa"][0] == out[0][0][7]
 
