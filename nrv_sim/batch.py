@@ -273,6 +273,9 @@ class Flight:
         c[K.C_OUT_INTERP] = 1.0 if self.output_interp else 0.0
         c[K.C_RECORD] = 1.0 if self.record else 0.0
         c[K.C_ATM_FLOOR] = self.atm_floor
+        c[K.C_KINK_STEPS] = 1.0 if self.kink_steps else 0.0
+        c[K.C_S_NOSE] = st.s_nose
+        c[K.C_STOP] = {"touchdown": K.STOP_TOUCHDOWN, "chute": K.STOP_CHUTE, "separation": K.STOP_SEPARATION}[self.stop]
         tabs = self.atm.kernel_tables() if hasattr(self.atm, "kernel_tables") else node_tables(self.atm)
         c[K.C_ATM_S0], c[K.C_ATM_INV_STEP], c[K.C_ATM_TOP], c[K.C_ATM_ZMIN] = tabs[1:]
         self._katm = tabs[0]
@@ -282,6 +285,11 @@ class Flight:
         self._level = np.full(n, np.nan)
         self._reason = np.zeros(n, np.int64)
         self._t_stop = np.full(n, np.inf)
+        # the timer's committed commands the kernel executes (kernel.staging), their states
+        self._cmd_sep = np.full(n, np.inf)
+        self._cmd_cd = np.full(n, np.inf)
+        self._evbuf = np.zeros((n, 2, K.N_OUT))
+        self._ev_flag = np.zeros(n, np.int64)
         self._lane_steps = np.zeros(n, np.int64)
         self._lane_rhs = np.zeros(n, np.int64)
         rows = self.BUFFER_ROWS
@@ -337,7 +345,12 @@ class Flight:
         tn = np.full(self.n, self.t_max) if (self.output_interp or self.output_dt <= 0) else np.minimum(self.t_out, self.t_max)
         self.stages.next_time_s(tn)
         if self.timer is not None:
-            np.minimum(tn, self.timer.next_time_s(), out=tn)
+            nt = self.timer.next_time_s()
+            if self._can_commit:
+                # a lane with a committed command pending: the timer's next deadline is the
+                # kernel's to execute (cmd_sep / cmd_cd), not a return to Python
+                nt = np.where(np.minimum(self._cmd_sep, self._cmd_cd) < np.inf, np.inf, nt)
+            np.minimum(tn, nt, out=tn)
         return tn
 
     def _run_kernel(self, t_until):
@@ -356,7 +369,8 @@ class Flight:
             self._kcall(step, idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
                       self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
                       self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self.ev_t["armed"],
-                      self.ev_t["separation"], self._level, self._direc, self._t_stop, self._hkind, self._hoff,
+                      self.ev_t["separation"], self._level, self._direc, self._t_stop, self._cmd_sep, self._cmd_cd,
+                      self.stages.m_nose, self._evbuf, self._ev_flag, self._hkind, self._hoff,
                       self._hP, c, self._katm, self._kaero[0], self._kaero[1], self._max_ax, self._max_ax_canopy,
                       self.max_q, self.t_out, self.out_k, self._outbuf, self._out_n, self._recbuf, self._rec_n,
                       self._lane_steps, self._lane_rhs)
@@ -365,6 +379,9 @@ class Flight:
                 _note_compilation(step, time.perf_counter() - tk)
             self.n_steps = int(self._lane_steps.max())
             self._drain()
+            hit = idx[self._ev_flag[idx] != 0]
+            if hit.size:
+                self._kernel_commands(hit)
             r = self._reason[idx]
             bad = idx[r == K.R_ERROR]
             if bad.size:
@@ -450,6 +467,8 @@ class Flight:
         return self._kernel_aux(t, y, idx, need_qdot)
 
     atm_floor = -4000.0
+    #: end a step at the aero tables' next row when it would cross one (kernel.tables.kink_times)
+    kink_steps = True
 
     def _aux_at(self, idx, need_qdot=False):
         return self.rhs(self.t[idx], self.y[:, idx], idx, need_qdot)[1]
@@ -576,11 +595,75 @@ class Flight:
             tf = np.array([e.t_s for e in events[i:j]], dtype=float)
             if kind == "armed":
                 self._event(lanes, "armed", tf)
+                if self._can_commit:
+                    self._commit(lanes)
             elif kind == "separation":
                 self.apply_separation(lanes, tf)
             elif kind == "chute":
                 self.apply_chute(lanes, tf)
             i = j
+
+    #: hand an armed lane's committed commands to the kernel (False: every command via Python;
+    #: the same flight bit for bit, tests/test_kernel.py)
+    commit_commands = True
+    _can_commit = property(lambda self: self.commit_commands and hasattr(self.timer, "committed_commands_s"))
+
+    def _commit(self, lanes):
+        """The armed ``lanes``' committed commands (the timer's, fixed once armed) into the kernel,
+        which executes them itself (:mod:`nrv_sim.kernel.staging`): the separation always, the
+        chute command when the flight ends there (later ones need the canopy schedule: Python's)."""
+        sep, cd = self.timer.committed_commands_s(lanes)
+        live = ~self.done[lanes] & (self.timer.watch_level_g()[1][lanes] == 0)
+        sep = np.where(live & (self.phase[lanes] == PH_FULL), sep, np.inf)
+        self._cmd_sep[lanes] = sep
+        self._cmd_cd[lanes] = np.where(live & (self.phase[lanes] < PH_DROGUE), cd, np.inf) if self.stop == "chute" else np.inf
+
+    def _kernel_commands(self, hit):
+        """The commands the kernel executed in its last call (lanes ``hit``): the event table from
+        the states it recorded, the chute command's staging, and the timer told (it fires the same
+        commands at the same times: checked)."""
+        f = self._ev_flag[hit]
+        self._ev_flag[hit] = 0
+        s_l = hit[(f & (1 << K.EV_SEPARATION)) != 0]
+        c_l = hit[(f & (1 << K.EV_CHUTE)) != 0]
+        if s_l.size:
+            self._row_event("separation", s_l, self._evbuf[s_l, K.EV_SEPARATION])
+        if c_l.size:
+            rows = self._evbuf[c_l, K.EV_CHUTE]
+            self._row_event("chute_deploy", c_l, rows)
+            self.stages.chute_command(c_l, rows[:, K.O_T].copy())
+        last = np.where((f & (1 << K.EV_CHUTE)) != 0, self._evbuf[hit, K.EV_CHUTE, K.O_T],
+                        self._evbuf[hit, K.EV_SEPARATION, K.O_T])
+        events = self.timer.on_time(hit, last)
+        self.timer_events.extend(events)
+        done = {"separation": set(s_l.tolist()), "chute": set(c_l.tolist())}
+        for e in events:
+            row = {"separation": K.EV_SEPARATION, "chute": K.EV_CHUTE}.get(e.kind)
+            if row is not None and (e.lane not in done[e.kind] or e.t_s != self._evbuf[e.lane, row, K.O_T]):
+                raise RuntimeError(f"lane {e.lane}: the timer fired {e.kind} at {e.t_s!r} s, not as the kernel "
+                                   "executed its committed commands")
+
+    def _row_event(self, name, idx, rows):
+        """Log the event ``name`` of lanes idx from states the kernel recorded (rows: output layout)."""
+        o = 6
+        st = {"altitude_m": rows[:, K.O_H], "velocity_mps": rows[:, K.O_V], "flight_path_angle_rad": rows[:, K.O_GAM],
+              "downrange_m": rows[:, K.O_X], "phase": rows[:, K.O_PHASE], "mach": rows[:, o + K.A_MACH],
+              "reynolds_per_m": rows[:, o + K.A_RE], "q_pa": rows[:, o + K.A_Q], "ax_g": rows[:, o + K.A_AX],
+              "ca": rows[:, o + K.A_CA], "ca_min": rows[:, o + K.A_CMIN], "ca_max": rows[:, o + K.A_CMAX]}
+        t = rows[:, K.O_T].copy()
+        # first occurrences (the kernel itself wrote the separation time, which its rules read)
+        first = np.isnan(self.ev_t[name][idx]) | (self.ev_t[name][idx] == t)
+        fi = idx[first]
+        self.ev_t[name][fi] = t[first]
+        for fld in STATE_FIELDS:
+            self.ev_state[name][fld][fi] = st[fld][first]
+        self.log.append((idx.copy(), t, name, "", {fld: np.array(st[fld], float) for fld in STATE_FIELDS}))
+        if self.record:
+            for k, i in enumerate(idx.tolist()):
+                r = rows[k]
+                self.rows[i].append((r[K.O_T], r[K.O_H], r[K.O_V], r[K.O_GAM], r[K.O_X], r[o + K.A_MACH], r[o + K.A_RE],
+                                     r[o + K.A_Q], r[o + K.A_AX], r[o + K.A_CA], r[o + K.A_CMIN], r[o + K.A_CNOM],
+                                     r[o + K.A_CMAX], int(r[K.O_PHASE])))
 
     def _lateness(self, lanes, t_fire):
         late = self.t[lanes] - t_fire

@@ -23,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from .config import Mission
-from .kernel.layout import NEVER, PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE
+from .kernel import staging as kstaging
+from .kernel.layout import NEVER, PH_DROGUE, PH_FULL, PH_MAIN
 
 #: the canopy schedule's time events, in the order they happen
 CANOPY_EVENTS = ("drogue_line_stretch", "drogue_full_open", "main_line_stretch", "main_full_open")
@@ -64,10 +65,10 @@ class Stages:
         return self.phase[lanes] == PH_FULL
 
     def jettison(self, lanes: np.ndarray) -> None:
-        """The aft section leaves: the nose section flies on."""
-        self.phase[lanes] = PH_NOSE
-        self.mass[lanes] = self.m_nose[lanes]
-        self.area[lanes] = self.s_nose
+        """The aft section leaves: the nose section flies on (the kernel's own function, which
+        also executes a committed separation command: :mod:`nrv_sim.kernel.staging`)."""
+        kstaging.jettison(np.ascontiguousarray(lanes, dtype=np.int64), self.phase, self.mass, self.area, self.m_nose,
+                          float(self.s_nose))
 
     def can_deploy(self, lanes: np.ndarray) -> np.ndarray:
         return self.phase[lanes] < PH_DROGUE

@@ -618,6 +618,17 @@ class TimerLogic:
         """Separation/chute events in ``events[start:]``."""
         return [e for e in self.events[start:] if e.kind in COMMAND_KINDS]
 
+    def committed_commands_s(self, lanes) -> tuple[np.ndarray, np.ndarray]:
+        """(separation, chute) command times of ``lanes`` that are fixed already (true time; inf:
+        none pending). Once a lane is armed its deadlines are locked on the timer's clock and no
+        input changes them, so a simulator may execute these commands at these times and tell the
+        timer afterwards (:meth:`on_time` then fires them, stamped with the same times)."""
+        idx = np.atleast_1d(np.asarray(lanes, dtype=np.intp))
+        st = self._state[idx]
+        sep = np.where(st == TimerState.ARMED, self._sep_due[idx], np.inf)
+        cd = np.where((st == TimerState.ARMED) | (st == TimerState.SEPARATED), self._cd_due[idx], np.inf)
+        return sep, cd
+
     # ------------------------------------------------------------------ settings
     def refuse_load(self, i: int, settings: TimerSettings) -> str | None:
         """Why lane i may not load ``settings`` now (None: it may)."""

@@ -124,6 +124,13 @@ class TimerBank:
         """Separation/chute events in ``events[start:]``."""
         return [e for e in self.events[start:] if e.kind in COMMAND_KINDS]
 
+    def committed_commands_s(self, lanes) -> tuple[np.ndarray, np.ndarray]:
+        """(separation, chute) command times of ``lanes`` that nothing can change any more (inf:
+        none pending): an armed lane's switch is latched and its deadlines are the timer's
+        (:meth:`TimerLogic.committed_commands_s`). The simulator may execute them at these times
+        and report them afterwards with :meth:`on_time`, which fires the same commands."""
+        return self.timer.committed_commands_s(lanes)
+
     # ------------------------------------------------------------------ settings
     def load(self, lane: int, settings: TimerSettings, t_s: float = math.nan) -> tuple[bool, str]:
         """Load new settings into one lane.  Returns (accepted, reason); logs the decision."""

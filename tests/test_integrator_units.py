@@ -130,5 +130,5 @@ def test_staging_jettison_and_canopy_schedule():
 
 def test_every_unit_is_compiled_and_in_the_fingerprint():
     names = {d.__module__.rsplit(".", 1)[1] for d in K.dispatchers()}
-    assert names == {"tableau", "tables", "rules", "parachute", "physics", "step", "events", "outputs", "lane"}
+    assert names == {"tableau", "tables", "rules", "parachute", "physics", "step", "events", "outputs", "staging", "lane"}
     assert len(K.sources_fingerprint()) == 64

@@ -209,3 +209,44 @@ def test_missing_or_broken_cache_still_flies_and_says_so_once(m, tmp_path):
     r2 = _fresh_process(env)
     assert r2.returncode == 0, r2.stderr
     assert r2.stdout.strip() == ref.stdout.strip()
+
+
+def _flight_record(fl):
+    """Everything a flight hands out, per lane (the timer's events per lane: their order across
+    lanes follows the calls)."""
+    per_lane = []
+    for i in range(fl.n):
+        per_lane.append((fl.events_of(i), [(e.t_s, e.kind, e.detail) for e in fl.timer.events if e.lane == i],
+                         sorted(fl.rows[i]) if fl.record else None,
+                         fl.output_table(i)["q_pa"].tolist() if fl.output_interp else None))
+    arrays = [fl.y, fl.phase, fl.mass, fl.area, fl._max_ax, fl._max_ax_canopy, fl.max_q, fl._lane_steps]
+    arrays += [fl.ev_t[k] for k in fl.ev_t] + [fl.ev_state[k][f] for k in fl.ev_state for f in fl.ev_state[k]]
+    return per_lane, arrays
+
+
+@pytest.mark.parametrize("stop,hw,kw", [
+    ("chute", None, {}),
+    ("separation", None, {}),
+    ("touchdown", None, {"record": True, "output_dt_s": 0.1}),
+    ("chute", HardwareModel(threshold_offset_g=0.7, clock_drift_ppm=150.0, clock_tick_s=0.001, dwell_s=0.002), {}),
+    ("touchdown", HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=0.5, seed=4, clock_tick_s=0.01),
+     {"output_dt_s": 0.05, "output_interpolate": True}),
+])
+def test_committed_commands_in_the_kernel_equal_the_python_path_bit_for_bit(m, stop, hw, kw):
+    """The kernel executing the timer's committed commands (the jettison, the chute command of a
+    flight that ends there) gives the flight the Python path gives, bit for bit, and the timer
+    fires the same commands at the same times."""
+    n = 3 if stop == "touchdown" else 12
+    g, ts, tc, case = _lanes(n, seed=5)
+    hist = BoundSelect([CASES[c][0] for c in case], [CASES[c][1] for c in case])
+    out = []
+    for commit in (True, False):
+        fl = Flight(m, n, timer=make_timer(m, n, t_sep_s=ts, t_cd_s=tc, hardware=hw), history=hist,
+                    gamma0_rad=np.radians(g), stop=stop, **kw)
+        fl.commit_commands = commit
+        out.append(_flight_record(fl.run()))
+    (la, aa), (lb, ab) = out
+    assert la == lb
+    for a, b in zip(aa, ab):
+        np.testing.assert_array_equal(a, b)
+    assert not np.isnan(fl.ev_t["separation"]).any()

@@ -25,6 +25,7 @@ output, ``ivp.py`` for the events), each compiled with ``@njit(cache=True)``:
 ``physics``     the right-hand side: the paper's Eq. (1) with the atmosphere, aero, rule, canopy
 ``events``      the event functions, the graze samples, the Illinois location to 1e-10 s
 ``outputs``     the dense outputs within a step, the per-phase peak loads, the recorded step
+``staging``     the jettison, and the timer's committed commands executed in the kernel
 ``lane``        the per-lane loop and the entry points ``advance``, ``advance_serial``, ``aux_at``
 ==============  ===========================================================================
 
@@ -56,15 +57,15 @@ from ..outputs import write_text
 warnings.filterwarnings("ignore", message="Code running in object mode won't allow parallel execution",
                         category=NumbaWarning)
 
-from . import events, lane, layout, outputs, parachute, physics, rules, step, tableau, tables  # noqa: E402
+from . import events, lane, layout, outputs, parachute, physics, rules, staging, step, tableau, tables  # noqa: E402
 from .lane import advance, advance_serial, aux_at  # noqa: E402,F401
 from .layout import *  # noqa: E402,F401,F403
 from .rules import python_rule  # noqa: E402,F401
 
 #: the compiled units, in dependency order (their sources make the cache fingerprint)
-UNITS = (layout, tableau, tables, rules, parachute, physics, step, events, outputs, lane)
+UNITS = (layout, tableau, tables, rules, parachute, physics, step, events, outputs, staging, lane)
 #: the compiled entry points Python calls (kernel_warm compiles them; Flight notes a compilation)
-DISPATCHERS = (advance, advance_serial, aux_at)
+DISPATCHERS = (advance, advance_serial, aux_at, staging.jettison)
 #: the fingerprint file beside the cache of the entry points
 STAMP_NAME = "nrv_kernel_sources.sha256"
 

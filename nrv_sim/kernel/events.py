@@ -28,12 +28,20 @@ def event_g(which, y, aux, lvl, ground):
 @njit(inline="always", **JIT)
 def graze(d_sw, g0, g1, hh, t0, y0, k, yq, dyq, auxq, lvl, band, lp, P, c, atm, aero_full, aero_nose):
     """A step whose two ends are both on the near side of the watch level, within ``band`` of it,
-    may have crossed and come back inside: sample the step's continuous extension at 1/4, 1/2, 3/4.
-    Returns (g at the bracket's far end, the bracket's length, right-hand-side evaluations spent):
-    the first sample on the far side ends the bracket there; none leaves the step as it was."""
+    may have crossed and come back inside: sample the step's continuous extension at 1/4, 1/2, 3/4;
+    if none is on the far side, the parabola through the highest sample (towards the level) and its
+    neighbours gives the extremum between the samples, sampled too when it predicts the far side
+    (a peak close to a step end, between the last sample and the end). Returns (g at the bracket's
+    far end, the bracket's length, right-hand-side evaluations spent): the first sample on the far
+    side ends the bracket there; none leaves the step as it was."""
     hb = hh
     nr = 0
     if d_sw * g0 < 0 and d_sw * g1 < 0 and min(abs(g0), abs(g1)) < band:
+        f0 = d_sw * g0
+        f1 = 0.0
+        f2 = 0.0
+        f3 = 0.0
+        f4 = d_sw * g1
         for xi in range(1, 4):
             x = 0.25 * xi
             dense(y0, hh, k, x, yq)
@@ -41,9 +49,35 @@ def graze(d_sw, g0, g1, hh, t0, y0, k, yq, dyq, auxq, lvl, band, lp, P, c, atm, 
             nr += 1
             gq = auxq[A_AX] - lvl
             if d_sw * gq >= 0:
-                g1 = gq
-                hb = x * hh
-                break
+                return gq, x * hh, nr
+            if xi == 1:
+                f1 = d_sw * gq
+            elif xi == 2:
+                f2 = d_sw * gq
+            else:
+                f3 = d_sw * gq
+        # the highest of the five values and its neighbours (equally spaced, 1/4 apart)
+        j = 0
+        best = f0
+        for jj, fv in ((1, f1), (2, f2), (3, f3), (4, f4)):
+            if fv > best:
+                best, j = fv, jj
+        jm = min(max(j, 1), 3)
+        fa = (f0, f1, f2, f3, f4)[jm - 1]
+        fm = (f0, f1, f2, f3, f4)[jm]
+        fb = (f0, f1, f2, f3, f4)[jm + 1]
+        curv = fa - 2.0 * fm + fb
+        if curv < 0.0:
+            u = 0.5 * (fa - fb) / curv          # the vertex, in sample spacings from the middle one
+            peak = fm - 0.125 * (fa - fb) * (fa - fb) / curv
+            x = 0.25 * (jm + u)
+            if peak >= 0.0 and 0.0 < x < 1.0:
+                dense(y0, hh, k, x, yq)
+                rhs(t0 + x * hh, yq[0], yq[1], yq[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
+                nr += 1
+                gq = auxq[A_AX] - lvl
+                if d_sw * gq >= 0:
+                    return gq, x * hh, nr
     return g1, hb, nr
 
 

@@ -9,18 +9,23 @@ import numpy as np
 from numba import njit, prange
 
 from .events import crossed, graze, locate
-from .layout import (A_AX, A_Q, A_QDOT, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_GRAZE, C_GROUND, C_MAX_STEP, C_OUT_DT,
-                     C_OUT_INTERP, C_RECORD, C_RTOL, C_T_UNTIL, JIT, N_AUX, PH_FULL, PH_NOSE, R_DONE, R_ERROR, R_GSWITCH,
-                     R_BUFFER, R_JUMP, R_PEAK_Q, R_TIME, R_TOUCHDOWN, TIME_TOL_S)
+from .layout import (A_AX, A_Q, A_QDOT, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_GRAZE, C_GROUND, C_KINK_STEPS, C_MAX_STEP, C_OUT_DT,
+                     C_OUT_INTERP, C_RECORD, C_RTOL, C_S_NOSE, C_STOP, C_T_UNTIL, EV_CHUTE, EV_SEPARATION, JIT, STOP_SEPARATION, N_AUX, PH_DROGUE, PH_FULL, PH_NOSE, R_DONE, R_ERROR, R_GSWITCH,
+                     R_BUFFER, R_COMMAND, R_JUMP, R_PEAK_Q, R_TIME, R_TOUCHDOWN, TIME_TOL_S)
 from .outputs import after_step, dense_outputs
 from .physics import lane_params, rhs
+from .tables import kink_times
 from .rules import rule_next
+from .staging import event_row, jettison_lane
 from .step import dp_step
 from .tableau import error_norm, step_factor
 
+#: a kink closer than this fraction of the step ahead stays inside the step (no sliver steps)
+KINK_MIN_FRAC = 0.02
+
 
 @njit(**JIT)
-def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """Advance lane i until it must go back to Python; returns the reason (R_*)."""
     k = np.empty((7, 4))
     kl = np.empty((7, 4))
@@ -47,8 +52,34 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
         if done[i]:
             return R_DONE
         t0 = t[i]
+        # the timer's committed commands, due now (kernel.staging): executed here, state recorded
+        if cmd_sep[i] - t0 <= TIME_TOL_S:
+            cmd_sep[i] = np.inf
+            if phase[i] == PH_FULL:
+                jettison_lane(i, phase, mass, area, m_nose, c[C_S_NOSE])
+                k1_ok[i] = False
+                lp = lane_params(i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff)
+                event_row(i, EV_SEPARATION, t0, y, lp, P, c, atm, aero_full, aero_nose, evbuf, ev_flag, dyq, auxq)
+                n_rhs[i] += 1
+                if t_sep[i] != t_sep[i]:
+                    t_sep[i] = t0
+                lp = lane_params(i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff)
+                if c[C_STOP] == STOP_SEPARATION:
+                    done[i] = True
+                    return R_COMMAND
+                if cmd_cd[i] == np.inf:
+                    return R_COMMAND    # the timer's next command is Python's: tell the timer first
+            continue
+        if cmd_cd[i] - t0 <= TIME_TOL_S:
+            cmd_cd[i] = np.inf
+            if phase[i] < PH_DROGUE:
+                event_row(i, EV_CHUTE, t0, y, lp, P, c, atm, aero_full, aero_nose, evbuf, ev_flag, dyq, auxq)
+                n_rhs[i] += 1
+                done[i] = True          # committed only for a flight that ends at the command
+                return R_COMMAND
+            continue
         sep = phase[i] >= PH_NOSE
-        t_ext = min(t_stop[i], t_until)
+        t_ext = min(min(t_stop[i], t_until), min(cmd_sep[i], cmd_cd[i]))
         t_bp = rule_next(hkind[i], hoff[i], P, t0, sep, t_arm[i], t_sep[i], level[i])
         tn = min(t_ext, t_bp)
         if tn - t0 <= TIME_TOL_S:
@@ -91,6 +122,18 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
             c_qdot[i] = auxq[A_QDOT]
             if not (auxq[A_Q] == auxq[A_Q]):
                 return R_ERROR
+        # a kink of the aero tables ahead within the step: the step ends there (predicted), so
+        # that no step straddles one in its middle (the rejections it would cost); a kink just
+        # ahead (closer than KINK_MIN_FRAC of the step) is left inside, at its start
+        kink = False
+        if c[C_KINK_STEPS] != 0.0:
+            d1, d2 = kink_times(y0[0], y0[1], k1[0, i], k1[1, i], sep, dscale[i], c, atm, aero_full, aero_nose)
+            if d1 < KINK_MIN_FRAC * hh:
+                d1 = d2
+            if d1 < hh:
+                hh = d1
+                lands = False
+                kink = True
         for s in range(4):
             k[0, s] = k1[s, i]
         dp_step(t0, y0, hh, k, ytmp, y1, err, lp, P, c, atm, aero_full, aero_nose, aux, need_qdot)
@@ -101,7 +144,7 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
             return R_ERROR
         ok = en <= 1.0
         newh = hh * step_factor(en, ok)
-        if ok and lands:
+        if ok and (lands or kink):
             h[i] = max(newh, h[i])
         else:
             h[i] = newh
@@ -167,20 +210,20 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
 
 
 @njit(parallel=True, **JIT)
-def advance(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def advance(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """Advance the lanes ``idx`` (in parallel) until each must go back to Python; ``reason[i]``
     says why (R_*)."""
     for j in prange(idx.shape[0]):
         i = idx[j]
-        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
+        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
 
 
 @njit(**JIT)
-def advance_serial(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def advance_serial(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """:func:`advance` on one thread (small batches: no thread start-up; the same result)."""
     for j in range(idx.shape[0]):
         i = idx[j]
-        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
+        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
 
 
 @njit(**JIT)

@@ -7,8 +7,13 @@ from __future__ import annotations
 PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN, PH_LANDED = 0, 1, 2, 3, 4
 
 #: why a lane came back from advance()
-R_RUNNING, R_TIME, R_GSWITCH, R_TOUCHDOWN, R_PEAK_Q, R_JUMP, R_BUFFER, R_DONE, R_ERROR = range(9)
-REASONS = ("running", "time", "gswitch", "touchdown", "peak_q", "jump", "buffer", "done", "error")
+R_RUNNING, R_TIME, R_GSWITCH, R_TOUCHDOWN, R_PEAK_Q, R_JUMP, R_BUFFER, R_DONE, R_ERROR, R_COMMAND = range(10)
+REASONS = ("running", "time", "gswitch", "touchdown", "peak_q", "jump", "buffer", "done", "error", "command")
+
+# the timer's committed commands the kernel executes (kernel.staging): bits of ev_flag, rows of evbuf
+EV_SEPARATION, EV_CHUTE = 0, 1
+# what ends a flight (constant C_STOP): touchdown, the chute command, the separation
+STOP_TOUCHDOWN, STOP_CHUTE, STOP_SEPARATION = 0.0, 1.0, 2.0
 
 # history kinds (nrv_sim.kernel_rules writes them; K_PY: a rule only Python can express, called
 # back per evaluation, see rules.python_rule)
@@ -19,8 +24,8 @@ A_Q, A_MACH, A_RE, A_AX, A_CA, A_CMIN, A_CNOM, A_CMAX, A_QDOT = range(9)
 N_AUX = 9
 
 # constants vector layout
-(C_RTOL, C_MAX_STEP, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_G, C_GROUND, C_CDS_D, C_J_D, C_CDS_M, C_J_M, C_OUT_DT, C_OUT_INTERP, C_RECORD, C_T_UNTIL, C_ATM_FLOOR, C_ATM_S0, C_ATM_INV_STEP, C_ATM_TOP, C_ATM_ZMIN, C_GRAZE) = range(22)
-N_CONST = 22
+(C_RTOL, C_MAX_STEP, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_G, C_GROUND, C_CDS_D, C_J_D, C_CDS_M, C_J_M, C_OUT_DT, C_OUT_INTERP, C_RECORD, C_T_UNTIL, C_ATM_FLOOR, C_ATM_S0, C_ATM_INV_STEP, C_ATM_TOP, C_ATM_ZMIN, C_GRAZE, C_KINK_STEPS, C_S_NOSE, C_STOP) = range(25)
+N_CONST = 25
 
 # output row layout: t, h, V, gamma, x, phase, then the aux vector
 O_T, O_H, O_V, O_GAM, O_X, O_PHASE = range(6)

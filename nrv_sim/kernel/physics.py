@@ -21,8 +21,7 @@ def lane_params(i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_
     return (float(phase[i]), mass[i], area[i], dscale[i], t_dls[i], t_dfill[i], t_mls[i], t_mfill[i], t_arm[i], t_sep[i], level[i], float(hkind[i]), float(hoff[i]))
 
 
-@njit(**JIT)
-def rhs(t, h, V, gam, lp, P, c, atm, aero_full, aero_nose, dy, aux, need_qdot):
+def _rhs(t, h, V, gam, lp, P, c, atm, aero_full, aero_nose, dy, aux, need_qdot):
     """Derivatives into dy[0:4] and the auxiliary quantities into aux[0:N_AUX] for the lane lp."""
     rho0, a, mu = atm_lookup(h, c, atm)
     rho = rho0 * lp[L_DSCALE]
@@ -65,3 +64,11 @@ def rhs(t, h, V, gam, lp, P, c, atm, aero_full, aero_nose, dy, aux, need_qdot):
         aux[A_QDOT] = q * (dlnrho * dh + 2.0 * dV / V)
     else:
         aux[A_QDOT] = math.nan
+
+
+#: the right-hand side, one compiled function (the events, the outputs, aux_at call it)
+rhs = njit(**JIT)(_rhs)
+#: the same function inlined into its caller (numba IR): the stages of a step (:mod:`.step`), where
+#: a call's overhead (its arguments, the arrays' reference counts) cost as much as the physics:
+#: measured 212 -> 117-131 ns per evaluation in a loop of steps
+rhs_inline = njit(inline="always", **JIT)(_rhs)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from numba import njit
 
 from .layout import JIT
-from .physics import rhs
+from .physics import rhs_inline as rhs
 from .tableau import (A21, A31, A32, A41, A42, A43, A51, A52, A53, A54, A61, A62, A63, A64, A65, A71, A73, A74, A75,
                       A76, C2, C3, C4, C5, E1, E3, E4, E5, E6, E7)
 

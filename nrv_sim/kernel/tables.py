@@ -7,6 +7,7 @@ import math
 
 from numba import njit
 
+from ..units import FT_M
 from .layout import C_ATM_FLOOR, C_ATM_INV_STEP, C_ATM_S0, C_ATM_TOP, C_ATM_ZMIN, JIT, R0_M, Z_SHIFT_M, Z_UPPER_M
 
 
@@ -79,3 +80,86 @@ def density_at(h, c, atm):
         return math.nan
     i = int(x)
     return atm[0, i] + (atm[0, i + 1] - atm[0, i]) * (x - i)
+
+
+@njit(inline="always", **JIT)
+def _row_beyond(x, up, tab):
+    """The abscissae of the next two rows of tab strictly beyond x, going up (or down); inf past
+    the last one."""
+    n = tab.shape[1]
+    if up:
+        if x < tab[0, 0]:
+            j = 0
+        else:
+            lo, hi = 0, n
+            while hi - lo > 1:           # the last row <= x
+                mid = (lo + hi) >> 1
+                if tab[0, mid] <= x:
+                    lo = mid
+                else:
+                    hi = mid
+            j = lo + 1
+        r1 = tab[0, j] if j < n else math.inf
+        r2 = tab[0, j + 1] if j + 1 < n else math.inf
+        return r1, r2
+    if x > tab[0, n - 1]:
+        j = n - 1
+    else:
+        lo, hi = -1, n - 1
+        while hi - lo > 1:               # the first row >= x
+            mid = (lo + hi) >> 1
+            if tab[0, mid] >= x:
+                hi = mid
+            else:
+                lo = mid
+        j = hi - 1
+    r1 = tab[0, j] if j >= 0 else -math.inf
+    r2 = tab[0, j - 1] if j >= 1 else -math.inf
+    return r1, r2
+
+
+@njit(**JIT)
+def kink_times(h, V, dh, dV, sep, dscale, c, atm, aero_full, aero_nose):
+    """The predicted times from now (a state h, V with rates dh, dV) at which the aero table's
+    abscissa reaches its next two rows: the C_A bounds are piecewise linear in it, so their slope
+    jumps there (a kink of the right-hand side). Linear in the abscissa's rate now (the
+    atmosphere's node slopes give its altitude derivatives); inf when it does not move towards a
+    row. The abscissa is the rhs's: the viscous parameter M / sqrt(Re' ft) for the full vehicle,
+    the Mach number for the nose section."""
+    z = max(h, c[C_ATM_FLOOR])
+    if z < c[C_ATM_ZMIN] or z > c[C_ATM_TOP]:
+        return math.inf, math.inf
+    if z < Z_UPPER_M:
+        s = R0_M * z / (R0_M + z)
+        g = R0_M / (R0_M + z)
+        dsdz = g * g
+    else:
+        s = z - Z_SHIFT_M
+        dsdz = 1.0
+    if h < c[C_ATM_FLOOR]:
+        dsdz = 0.0                       # held below the floor
+    inv = c[C_ATM_INV_STEP]
+    xi = (s - c[C_ATM_S0]) * inv
+    i = int(xi)
+    f = xi - i
+    rho = atm[0, i] + (atm[0, i + 1] - atm[0, i]) * f
+    a = atm[1, i] + (atm[1, i + 1] - atm[1, i]) * f
+    mu = atm[2, i] + (atm[2, i + 1] - atm[2, i]) * f
+    k = inv * dsdz
+    dlnrho = (atm[0, i + 1] - atm[0, i]) * k / rho
+    dlna = (atm[1, i + 1] - atm[1, i]) * k / a
+    dlnmu = (atm[2, i + 1] - atm[2, i]) * k / mu
+    mach = V / a
+    if sep:
+        x = mach
+        dlnx = dV / V - dlna * dh
+        tab = aero_nose
+    else:
+        x = mach / math.sqrt(rho * dscale * V / mu * FT_M)
+        dlnx = 0.5 * dV / V - dlna * dh - 0.5 * dlnrho * dh + 0.5 * dlnmu * dh
+        tab = aero_full
+    xdot = x * dlnx
+    if not (xdot != 0.0 and xdot == xdot):
+        return math.inf, math.inf
+    r1, r2 = _row_beyond(x, xdot > 0.0, tab)
+    return (r1 - x) / xdot, (r2 - x) / xdot
