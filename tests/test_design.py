@@ -89,7 +89,8 @@ def test_outer_respects_constraints(outer):
     assert -30 - 1e-9 <= d.gamma0_deg <= -25 + 1e-9
     assert d.t_cd_s > 0
     assert d.t_sep_s >= outer.peak_delay_s - 1e-3
-    assert outer.h_max_ft >= 1500 and outer.h_min_ft >= 1500
+    # an active constraint: feasible to the solver's own tolerance (1e-3 ft, nrv_design/outer.py)
+    assert outer.h_max_ft >= 1500 - 1e-3 and outer.h_min_ft >= 1500 - 1e-3
     assert outer.q_min_psf < 2000 < outer.q_max_psf
     G0 = (2474.7 - 2000) ** 2 + (752.3 - 2000) ** 2
     assert outer.G <= G0 * 1.05     # no worse than the paper's design point (within table drift)
