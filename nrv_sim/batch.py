@@ -288,7 +288,7 @@ class Flight:
         # the timer's committed commands the kernel executes (kernel.staging), their states
         self._cmd_sep = np.full(n, np.inf)
         self._cmd_cd = np.full(n, np.inf)
-        self._evbuf = np.zeros((n, 2, K.N_OUT))
+        self._evbuf = np.zeros((n, K.N_EV, K.N_OUT))
         self._ev_flag = np.zeros(n, np.int64)
         self._lane_steps = np.zeros(n, np.int64)
         self._lane_rhs = np.zeros(n, np.int64)
@@ -619,11 +619,19 @@ class Flight:
         self._cmd_cd[lanes] = np.where(live & (self.phase[lanes] < PH_DROGUE), cd, np.inf) if self.stop == "chute" else np.inf
 
     def _kernel_commands(self, hit):
-        """The commands the kernel executed in its last call (lanes ``hit``): the event table from
-        the states it recorded, the chute command's staging, and the timer told (it fires the same
-        commands at the same times: checked)."""
+        """What the kernel handled itself in its last call (lanes ``hit``): the peak dynamic
+        pressure and the timer's committed commands. The event table from the states it recorded,
+        the chute command's staging, and the timer told (it fires the same commands at the same
+        times: checked)."""
         f = self._ev_flag[hit]
         self._ev_flag[hit] = 0
+        p_l = hit[(f & (1 << K.EV_PEAK_Q)) != 0]
+        if p_l.size:                        # (in the full vehicle's phase: before the separation)
+            self._row_event("peak_q", p_l, self._evbuf[p_l, K.EV_PEAK_Q])
+        hit = hit[(f & ((1 << K.EV_SEPARATION) | (1 << K.EV_CHUTE))) != 0]
+        if hit.size == 0:
+            return
+        f = f[(f & ((1 << K.EV_SEPARATION) | (1 << K.EV_CHUTE))) != 0]
         s_l = hit[(f & (1 << K.EV_SEPARATION)) != 0]
         c_l = hit[(f & (1 << K.EV_CHUTE)) != 0]
         if s_l.size:

@@ -177,6 +177,11 @@ class TimerState(enum.IntEnum):
     CHUTE = 3  # both commands fired
 
 
+# the states as plain ints for the array code (an enum member's lookup and conversion cost ~1 us
+# at every use, and the logic uses them a dozen times per call)
+_SAFE, _ARMED, _SEPARATED, _CHUTE = (int(x) for x in TimerState)
+
+
 @dataclass(frozen=True)
 class TimerSettings:
     threshold_g: float = 35.0
@@ -610,7 +615,7 @@ class TimerLogic:
 
     def locked(self) -> np.ndarray:
         """True where the settings can no longer be changed (lane not SAFE)."""
-        return self._state != TimerState.SAFE
+        return self._state != _SAFE
 
     def next_time_s(self) -> np.ndarray:
         """Next true time at which ``on_time`` must be called, per lane (inf if none; read-only, cached)."""
@@ -627,15 +632,15 @@ class TimerLogic:
         timer afterwards (:meth:`on_time` then fires them, stamped with the same times)."""
         idx = np.atleast_1d(np.asarray(lanes, dtype=np.intp))
         st = self._state[idx]
-        sep = np.where(st == TimerState.ARMED, self._sep_due[idx], np.inf)
-        cd = np.where((st == TimerState.ARMED) | (st == TimerState.SEPARATED), self._cd_due[idx], np.inf)
+        sep = np.where(st == _ARMED, self._sep_due[idx], np.inf)
+        cd = np.where((st == _ARMED) | (st == _SEPARATED), self._cd_due[idx], np.inf)
         return sep, cd
 
     # ------------------------------------------------------------------ settings
     def refuse_load(self, i: int, settings: TimerSettings) -> str | None:
         """Why lane i may not load ``settings`` now (None: it may)."""
         st = int(self._state[i])
-        if st != TimerState.SAFE:
+        if st != _SAFE:
             return f"locked: {TimerState(st).name} (armed at t={fmt12(self._t_arm[i])} s)"
         try:
             validate_settings(settings, self.limits)
@@ -670,7 +675,7 @@ class TimerLogic:
         idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
         ev: list[tuple] = []
         self.fire_due(idx, t, ev)
-        safe = self._state[idx] == TimerState.SAFE
+        safe = self._state[idx] == _SAFE
         if np.any(safe):
             self.arm(idx[safe], t[safe], [detail] * int(safe.sum()), ev)
         self.fire_due(idx, t, ev)
@@ -702,8 +707,8 @@ class TimerLogic:
     def refresh(self, idx: np.ndarray) -> None:
         """Recompute the cached next deadline of lanes idx."""
         st = self._state[idx]
-        nxt = np.where(st == TimerState.ARMED, self._sep_due[idx], np.inf)
-        self._next[idx] = np.where(st == TimerState.SEPARATED, self._cd_due[idx], nxt)
+        nxt = np.where(st == _ARMED, self._sep_due[idx], np.inf)
+        self._next[idx] = np.where(st == _SEPARATED, self._cd_due[idx], nxt)
 
     def arm(self, lanes: np.ndarray, t_arm: np.ndarray, details: list, ev: list) -> None:
         """Arm the (SAFE) ``lanes`` at ``t_arm``: the deadlines on the timer clock, locked settings."""
@@ -712,7 +717,7 @@ class TimerLogic:
         tau_arm = t_arm * f
         tau_sep = tick_ceil(tau_arm + self._t_sep[lanes], tick)
         tau_cd = tick_ceil(tau_sep + self._t_cd[lanes], tick)
-        self._state[lanes] = TimerState.ARMED
+        self._state[lanes] = _ARMED
         self._t_arm[lanes] = t_arm
         self._tau_sep[lanes] = tau_sep
         self._tau_cd[lanes] = tau_cd
@@ -726,17 +731,17 @@ class TimerLogic:
         if idx.size == 0:
             return
         tt = t + TIME_TOL_S
-        m = (self._state[idx] == TimerState.ARMED) & (self._sep_due[idx] <= tt)
+        m = (self._state[idx] == _ARMED) & (self._sep_due[idx] <= tt)
         if np.any(m):
             ii = idx[m]
-            self._state[ii] = TimerState.SEPARATED
+            self._state[ii] = _SEPARATED
             self._t_sep_fire[ii] = self._sep_due[ii]
             for i, ts, tau in zip(ii.tolist(), self._sep_due[ii].tolist(), self._tau_sep[ii].tolist()):
                 ev.append((ts, i, "separation", f"tau={fmt12(tau)} s"))
-        m = (self._state[idx] == TimerState.SEPARATED) & (self._cd_due[idx] <= tt)
+        m = (self._state[idx] == _SEPARATED) & (self._cd_due[idx] <= tt)
         if np.any(m):
             ii = idx[m]
-            self._state[ii] = TimerState.CHUTE
+            self._state[ii] = _CHUTE
             self._t_cd_fire[ii] = self._cd_due[ii]
             for i, ts, tau in zip(ii.tolist(), self._cd_due[ii].tolist(), self._tau_cd[ii].tolist()):
                 ev.append((ts, i, "chute", f"tau={fmt12(tau)} s"))

@@ -10,7 +10,7 @@ from numba import njit, prange
 
 from .events import crossed, graze, locate
 from .layout import (A_AX, A_Q, A_QDOT, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_GRAZE, C_GROUND, C_KINK_STEPS, C_MAX_STEP, C_OUT_DT,
-                     C_OUT_INTERP, C_RECORD, C_RTOL, C_S_NOSE, C_STOP, C_T_UNTIL, EV_CHUTE, EV_SEPARATION, JIT, STOP_SEPARATION, N_AUX, PH_DROGUE, PH_FULL, PH_NOSE, R_DONE, R_ERROR, R_GSWITCH,
+                     C_OUT_INTERP, C_RECORD, C_RTOL, C_S_NOSE, C_STOP, C_T_UNTIL, EV_CHUTE, EV_PEAK_Q, EV_SEPARATION, JIT, STOP_SEPARATION, N_AUX, PH_DROGUE, PH_FULL, PH_NOSE, R_DONE, R_ERROR, R_GSWITCH,
                      R_BUFFER, R_COMMAND, R_JUMP, R_PEAK_Q, R_TIME, R_TOUCHDOWN, TIME_TOL_S)
 from .outputs import after_step, dense_outputs
 from .physics import lane_params, rhs
@@ -206,6 +206,12 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
             y[s, i] = ys[s]
         k1_ok[i] = False
         after_step(i, t[i], ys, aux, phase, mass, area, max_ax, max_ax_canopy, max_q, record, recbuf, rec_n)
+        if which == R_PEAK_Q:
+            # nothing for Python to decide: recorded (Python logs it after the call), and on
+            peak_found[i] = True
+            event_row(i, EV_PEAK_Q, t[i], y, lp, P, c, atm, aero_full, aero_nose, evbuf, ev_flag, dyq, auxq)
+            n_rhs[i] += 1
+            continue
         return which
 
 

@@ -10,8 +10,10 @@ PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN, PH_LANDED = 0, 1, 2, 3, 4
 R_RUNNING, R_TIME, R_GSWITCH, R_TOUCHDOWN, R_PEAK_Q, R_JUMP, R_BUFFER, R_DONE, R_ERROR, R_COMMAND = range(10)
 REASONS = ("running", "time", "gswitch", "touchdown", "peak_q", "jump", "buffer", "done", "error", "command")
 
-# the timer's committed commands the kernel executes (kernel.staging): bits of ev_flag, rows of evbuf
-EV_SEPARATION, EV_CHUTE = 0, 1
+# the events the kernel handles itself and records (kernel.staging): bits of ev_flag, rows of evbuf:
+# the timer's committed commands and the peak dynamic pressure
+EV_SEPARATION, EV_CHUTE, EV_PEAK_Q = 0, 1, 2
+N_EV = 3
 # what ends a flight (constant C_STOP): touchdown, the chute command, the separation
 STOP_TOUCHDOWN, STOP_CHUTE, STOP_SEPARATION = 0.0, 1.0, 2.0
 
