@@ -98,6 +98,17 @@ def main(argv=None):
             print(f"{n:>7} {th:>7} {n * reps / tot:>9.0f} {n * reps / run:>9.0f} {1e3 * tot / (n * reps):>8.3f} "
                   f"{1e9 * (run / reps) * th / nrhs:>7.0f} {nrhs / n:>8.0f}")
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    # the step sequence: steps ending at the aero tables' strong kinks (Flight.kink_min), side by
+    # side with every row and with none (right-hand sides per trajectory are machine-independent)
+    n = min(1000, a.sizes[-1])
+    row = []
+    for label, ks, km in (("none", False, 0.0), ("every row", True, 0.0), (f"strength >= {Flight.kink_min:g}", True, Flight.kink_min)):
+        saved = Flight.kink_steps, Flight.kink_min
+        Flight.kink_steps, Flight.kink_min = ks, km
+        fl, dt, dr = batch(m, n, a.rtol)
+        Flight.kink_steps, Flight.kink_min = saved
+        row.append(f"{label}: {fl._lane_rhs.sum() / n:.0f} rhs/traj, {n / dr:.0f} traj/s")
+    print(f"steps ending at the aero tables' kinks ({n} lanes): " + "; ".join(row))
     print("the Python-rule path (a rule without a kernel encoding, called back per evaluation), same lanes:")
     for n in a.python_sizes:
         fl, dt, dr = batch(m, n, a.rtol, python=True)

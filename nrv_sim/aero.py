@@ -55,8 +55,22 @@ class AeroTable:
 
     @functools.cached_property
     def kernel_table(self) -> np.ndarray:
-        """Rows x, ca_min, ca_nom, ca_max (4, rows) for the compiled kernel."""
-        return np.ascontiguousarray(np.vstack([self.x, self.ca_min, self.ca_nom, self.ca_max]), dtype=float)
+        """Rows x, ca_min, ca_nom, ca_max and the kink strength (5, rows) for the compiled kernel.
+
+        The kink strength of a row is how far the bounds leave the straight continuation of the
+        segment before it over one row spacing, relative to their value (the largest of the three
+        columns; beyond the ends the bounds are held): the kernel ends its steps only at rows with
+        a kink above a threshold (``nrv_sim.kernel.tables.kink_times``)."""
+        x = np.asarray(self.x, float)
+        cols = np.vstack([self.ca_min, self.ca_nom, self.ca_max]).astype(float)
+        dx = np.diff(x)
+        slope = np.diff(cols, axis=1) / dx
+        pad = np.zeros((3, 1))
+        s_l = np.hstack([pad, slope])          # slope left of each row (0 beyond the first)
+        s_r = np.hstack([slope, pad])          # slope right of each row (0 beyond the last)
+        span = np.minimum(np.hstack([dx[:1], dx]), np.hstack([dx, dx[-1:]]))
+        kink = (np.abs(s_r - s_l) * span / np.maximum(np.abs(cols), 1e-300)).max(axis=0)
+        return np.ascontiguousarray(np.vstack([x, cols, kink]), dtype=float)
 
     def to_csv_text(self) -> str:
         lines = ["# nrv-aero-table: 1", f"# name: {self.name}", f"# abscissa: {self.abscissa}"]

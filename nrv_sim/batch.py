@@ -273,7 +273,7 @@ class Flight:
         c[K.C_OUT_INTERP] = 1.0 if self.output_interp else 0.0
         c[K.C_RECORD] = 1.0 if self.record else 0.0
         c[K.C_ATM_FLOOR] = self.atm_floor
-        c[K.C_KINK_STEPS] = 1.0 if self.kink_steps else 0.0
+        c[K.C_KINK_STEPS] = float(self.kink_min) if self.kink_steps else -1.0
         c[K.C_S_NOSE] = st.s_nose
         c[K.C_STOP] = {"touchdown": K.STOP_TOUCHDOWN, "chute": K.STOP_CHUTE, "separation": K.STOP_SEPARATION}[self.stop]
         tabs = self.atm.kernel_tables() if hasattr(self.atm, "kernel_tables") else node_tables(self.atm)
@@ -469,6 +469,12 @@ class Flight:
     atm_floor = -4000.0
     #: end a step at the aero tables' next row when it would cross one (kernel.tables.kink_times)
     kink_steps = True
+    #: ... a row whose kink strength (``AeroTable.kernel_table`` row 4) is at least this: weaker
+    #: kinks stay inside a step, which the error control accepts. Measured (1,000 lanes, rtol 1e-8,
+    #: right-hand sides per trajectory): no kink steps 1,376; every row 1,275; 1e-5 1,113; 1e-4 942;
+    #: 3e-4 846; 5e-4 846; 2e-3 905; 1e-2 1,075; q at deployment within 0.023 psf and arming
+    #: within 2 us of DOP853 rtol 1e-10 at 5e-4 (docs/kernel.md)
+    kink_min = 5e-4
 
     def _aux_at(self, idx, need_qdot=False):
         return self.rhs(self.t[idx], self.y[:, idx], idx, need_qdot)[1]

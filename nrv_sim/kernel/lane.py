@@ -126,7 +126,7 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
         # that no step straddles one in its middle (the rejections it would cost); a kink just
         # ahead (closer than KINK_MIN_FRAC of the step) is left inside, at its start
         kink = False
-        if c[C_KINK_STEPS] != 0.0:
+        if c[C_KINK_STEPS] >= 0.0:
             d1, d2 = kink_times(y0[0], y0[1], k1[0, i], k1[1, i], sep, dscale[i], c, atm, aero_full, aero_nose)
             if d1 < KINK_MIN_FRAC * hh:
                 d1 = d2

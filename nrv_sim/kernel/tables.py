@@ -8,7 +8,7 @@ import math
 from numba import njit
 
 from ..units import FT_M
-from .layout import C_ATM_FLOOR, C_ATM_INV_STEP, C_ATM_S0, C_ATM_TOP, C_ATM_ZMIN, JIT, R0_M, Z_SHIFT_M, Z_UPPER_M
+from .layout import C_ATM_FLOOR, C_ATM_INV_STEP, C_ATM_S0, C_ATM_TOP, C_ATM_ZMIN, C_KINK_STEPS, JIT, R0_M, Z_SHIFT_M, Z_UPPER_M
 
 
 @njit(inline="always", **JIT)
@@ -83,9 +83,9 @@ def density_at(h, c, atm):
 
 
 @njit(inline="always", **JIT)
-def _row_beyond(x, up, tab):
-    """The abscissae of the next two rows of tab strictly beyond x, going up (or down); inf past
-    the last one."""
+def _row_beyond(x, up, tab, kmin):
+    """The abscissae of the next two rows of tab strictly beyond x, going up (or down), whose kink
+    strength (row 4) is at least kmin; inf past the last one."""
     n = tab.shape[1]
     if up:
         if x < tab[0, 0]:
@@ -99,8 +99,13 @@ def _row_beyond(x, up, tab):
                 else:
                     hi = mid
             j = lo + 1
+        while j < n and tab[4, j] < kmin:
+            j += 1
         r1 = tab[0, j] if j < n else math.inf
-        r2 = tab[0, j + 1] if j + 1 < n else math.inf
+        j += 1
+        while j < n and tab[4, j] < kmin:
+            j += 1
+        r2 = tab[0, j] if j < n else math.inf
         return r1, r2
     if x > tab[0, n - 1]:
         j = n - 1
@@ -113,8 +118,13 @@ def _row_beyond(x, up, tab):
             else:
                 lo = mid
         j = hi - 1
+    while j >= 0 and tab[4, j] < kmin:
+        j -= 1
     r1 = tab[0, j] if j >= 0 else -math.inf
-    r2 = tab[0, j - 1] if j >= 1 else -math.inf
+    j -= 1
+    while j >= 0 and tab[4, j] < kmin:
+        j -= 1
+    r2 = tab[0, j] if j >= 0 else -math.inf
     return r1, r2
 
 
@@ -161,5 +171,5 @@ def kink_times(h, V, dh, dV, sep, dscale, c, atm, aero_full, aero_nose):
     xdot = x * dlnx
     if not (xdot != 0.0 and xdot == xdot):
         return math.inf, math.inf
-    r1, r2 = _row_beyond(x, xdot > 0.0, tab)
+    r1, r2 = _row_beyond(x, xdot > 0.0, tab, c[C_KINK_STEPS])
     return (r1 - x) / xdot, (r2 - x) / xdot
