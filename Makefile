@@ -94,7 +94,7 @@ $(TOOLS_STAMP): $(VENV_STAMP)
 	fi
 
 # The compiled flight kernel's cache (numba cache=True, nrv_sim/kernel/__pycache__): compiled here so
-# the first run does not wait ~25 s; again when the kernel's sources change.
+# the first run does not wait ~60 s; again when the kernel's sources change.
 $(KERNEL_STAMP): $(WS_STAMP) $(wildcard nrv_sim/kernel/*.py) nrv_sim/kernel_rules.py nrv_sim/units.py
 	@$(IN_ENV) python -m nrv_sim.kernel_warm
 	@touch $@
