@@ -24,6 +24,9 @@ Calling protocol
   ``t_s``, ``direction``, ``ax_true_g`` are scalars or arrays matching ``lanes``. Per lane, call
   times must not go backwards (``ValueError``). Both ``on_*`` return ALL events of the call,
   sorted by time; the fired commands are the events of kind ``"separation"`` / ``"chute"``.
+* ``committed_commands_s(lanes)``: the separation and chute command times an armed lane will fire
+  whatever the simulator reports (inf: none pending); a simulator may execute them at these times
+  and report them afterwards with ``on_time`` (:class:`nrv_sim.batch.Flight` does, in its kernel).
 * ``load``: refused when invalid (reason = ``"field=value: reason"``), when the lane is not SAFE
   (``"locked: ARMED at t=... s"``) and while the g-switch is dwelling (``"busy: dwelling since
   t=... s"``: the dwell was started against the old level); accepted settings give the switch

@@ -975,3 +975,29 @@ def test_reference_comparison_can_fail():
         if w.clock_tick_s and abs(b.t_sep_fire_s[0] - bank.t_sep_fire_s[0]) < 2e-6:
             continue  # landed on an edge by chance
         assert _check_against_reference(b, 0, s, hw, prof, T) is not None, w
+
+
+def test_committed_commands_are_the_fire_times_once_armed():
+    """An armed lane's commands are fixed (the deadlines on its clock): committed_commands_s gives
+    exactly the times on_time later fires them at, whenever it is called; nothing is committed
+    before the arming, and a fired command is no longer pending."""
+    hw = [HardwareModel(), HardwareModel(clock_tick_s=0.01, clock_drift_ppm=-250.0),
+          HardwareModel(dwell_s=0.002, threshold_offset_g=0.5)]
+    b = TimerBank(3, [PAPER, TimerSettings(35.0, 0.0, 3.0), PAPER], hw)
+    sep, cd = b.committed_commands_s(np.arange(3))
+    assert np.isinf(sep).all() and np.isinf(cd).all()
+    b.on_crossing(np.arange(3), np.array([1.0, 1.25, 1.5]), 1)
+    sep, cd = b.committed_commands_s(np.arange(3))
+    # lane 2 dwells: not armed yet, nothing committed; lane 1 (t_sep_s = 0) separates on its
+    # clock's next tick edge
+    assert 1.25 < sep[1] < 1.27 and np.isinf(sep[2]) and np.isinf(cd[2])
+    b.on_time([2], b.next_time_s()[2])                       # the dwell ends: armed
+    s2, c2 = b.committed_commands_s([2])
+    fired = b.on_time(np.arange(3), np.array([30.0, 30.0, 30.0]))   # late: everything fires
+    t = {(e.lane, e.kind): e.t_s for e in fired}
+    assert t[(0, "separation")] == sep[0] and t[(0, "chute")] == cd[0]
+    assert t[(1, "separation")] == sep[1] and t[(1, "chute")] == cd[1]
+    assert t[(2, "separation")] == s2[0] and t[(2, "chute")] == c2[0]
+    assert cd[1] == b.t_cd_fire_s[1] != 4.25                   # the tick and the drift are in it
+    sep, cd = b.committed_commands_s(np.arange(3))
+    assert np.isinf(sep).all() and np.isinf(cd).all()
