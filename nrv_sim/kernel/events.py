@@ -26,6 +26,14 @@ def event_g(which, y, aux, lvl, ground):
 
 
 @njit(inline="always", **JIT)
+def _g_at(x, hh, t0, y0, k, yq, dyq, auxq, lvl, lp, P, c, atm, aero_full, aero_nose):
+    """A_x minus the watch level at the fraction x of the step (its continuous extension)."""
+    dense(y0, hh, k, x, yq)
+    rhs(t0 + x * hh, yq[0], yq[1], yq[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
+    return auxq[A_AX] - lvl
+
+
+@njit(inline="always", **JIT)
 def graze(d_sw, g0, g1, hh, t0, y0, k, yq, dyq, auxq, lvl, band, lp, P, c, atm, aero_full, aero_nose):
     """A step whose two ends are both on the near side of the watch level, within ``band`` of it,
     may have crossed and come back inside: sample the step's continuous extension at 1/4, 1/2, 3/4;
@@ -44,10 +52,8 @@ def graze(d_sw, g0, g1, hh, t0, y0, k, yq, dyq, auxq, lvl, band, lp, P, c, atm, 
         f4 = d_sw * g1
         for xi in range(1, 4):
             x = 0.25 * xi
-            dense(y0, hh, k, x, yq)
-            rhs(t0 + x * hh, yq[0], yq[1], yq[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
+            gq = _g_at(x, hh, t0, y0, k, yq, dyq, auxq, lvl, lp, P, c, atm, aero_full, aero_nose)
             nr += 1
-            gq = auxq[A_AX] - lvl
             if d_sw * gq >= 0:
                 return gq, x * hh, nr
             if xi == 1:
@@ -72,10 +78,8 @@ def graze(d_sw, g0, g1, hh, t0, y0, k, yq, dyq, auxq, lvl, band, lp, P, c, atm, 
             peak = fm - 0.125 * (fa - fb) * (fa - fb) / curv
             x = 0.25 * (jm + u)
             if peak >= 0.0 and 0.0 < x < 1.0:
-                dense(y0, hh, k, x, yq)
-                rhs(t0 + x * hh, yq[0], yq[1], yq[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, False)
+                gq = _g_at(x, hh, t0, y0, k, yq, dyq, auxq, lvl, lp, P, c, atm, aero_full, aero_nose)
                 nr += 1
-                gq = auxq[A_AX] - lvl
                 if d_sw * gq >= 0:
                     return gq, x * hh, nr
     return g1, hb, nr
