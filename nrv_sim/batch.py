@@ -232,15 +232,16 @@ class Flight:
         self.clipped_s = np.zeros(n)
         self._setup_kernel()
         self._event(np.arange(n), "start", self.t.copy())
-        if start_sync:
-            self.sync_timer()
+        if start_sync:      # the start state's A_x, as the start event has just evaluated it
+            self.sync_timer(self.ev_state["start"]["ax_g"].copy())
 
-    def sync_timer(self):
+    def sync_timer(self, ax_g=None):
         """Tell the timer the acceleration at the start (it assumes a signal below its level).
         Done by the constructor unless ``start_sync=False`` (a caller that must be ready first)."""
         if self.timer is not None and hasattr(self.timer, "sync_level"):
             idx = np.arange(self.n)
-            self._handle_timer_events(self.timer.sync_level(idx, self.t[idx].copy(), self._aux_at(idx)["ax_g"]))
+            ax = self._aux_at(idx)["ax_g"] if ax_g is None else ax_g
+            self._handle_timer_events(self.timer.sync_level(idx, self.t[idx].copy(), ax))
 
     # ----------------------------------------------------------------- the compiled kernel
     #: every lane steps on the parallel entry point, even one alone: the lane loop of a parallel

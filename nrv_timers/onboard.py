@@ -189,7 +189,12 @@ class TimerBank:
         switch condition disagrees with the watch direction, it is a crossing at ``t_s``."""
         idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
         ax = np.broadcast_to(np.asarray(ax_true_g, dtype=float), idx.shape)
-        return self.on_crossing(idx, t, self.switch.sync_direction(idx, ax))
+        dirn = self.switch.sync_direction(idx, ax)
+        if not dirn.any() and not (self._next[idx] <= t + TIME_TOL_S).any():
+            # no crossing and nothing due: what on_crossing would do comes down to the call time
+            self._t_last[idx] = np.maximum(self._t_last[idx], t)
+            return []
+        return self.on_crossing(idx, t, dirn)
 
     # ------------------------------------------------------------------ internals
     def _arm(self, closures, ev) -> None:
