@@ -132,3 +132,59 @@ def test_every_unit_is_compiled_and_in_the_fingerprint():
     names = {d.__module__.rsplit(".", 1)[1] for d in K.dispatchers()}
     assert names == {"tableau", "tables", "rules", "parachute", "physics", "step", "events", "outputs", "staging", "lane"}
     assert len(K.sources_fingerprint()) == 64
+
+
+def test_kink_strength_of_the_aero_rows():
+    """Row 4 of the kernel's aero table: how far the bounds leave the straight continuation of
+    the segment before a row over one row spacing, relative to their value (the largest of the
+    three columns; the bounds are held beyond the ends)."""
+    from nrv_sim.aero import AeroTable
+    x = np.array([1.0, 2.0, 3.0, 4.0])
+    line = 0.1 + 0.01 * x
+    kt = AeroTable("t", "mach", x, line, line, line).kernel_table
+    assert kt.shape == (5, 4)
+    assert np.array_equal(kt[:4], np.vstack([x, line, line, line]))
+    assert kt[4, 1] == pytest.approx(0.0, abs=1e-15) and kt[4, 2] == pytest.approx(0.0, abs=1e-15)
+    assert kt[4, 0] == pytest.approx(0.01 / 0.11) and kt[4, 3] == pytest.approx(0.01 / 0.14)   # the holds
+    bent = line.copy()
+    bent[2:] += 0.02 * (x[2:] - 2.0)                 # the slope grows by 0.02 at x = 2 (row 1)
+    kb = AeroTable("t", "mach", x, line, bent, line).kernel_table
+    # row 1: slope 0.01 -> 0.03 over a spacing of 1, relative to 0.12 (the nominal column's)
+    assert kb[4, 1] == pytest.approx(0.02 / 0.12)
+    assert kb[4, 2] == pytest.approx(0.0, abs=1e-15)
+
+
+def test_kink_times_predicts_the_next_strong_row():
+    """kink_times: the time until the Mach number (nose section) reaches its next rows, linear in
+    its rate now; rows weaker than the threshold are skipped; a state moving away from every row,
+    or a threshold above every row, gives inf."""
+    from nrv_sim.batch import Flight
+    from nrv_sim.kernel.tables import kink_times
+    m = load_mission()
+    fl = Flight(m, 1)
+    c, atm, af, an = fl._kconst.copy(), fl._katm, fl._kaero[0], fl._kaero[1]
+    h, V, dh, dV = 8000.0, 3000.0, -1500.0, -400.0            # decelerating: Mach falls
+    c[K.C_KINK_STEPS] = 0.0
+    d1, d2 = kink_times(h, V, dh, dV, True, 1.0, c, atm, af, an)
+    assert 0.0 < d1 < d2 < np.inf
+    # the Mach number after d1 on the linear prediction is the next row below it
+    rows = an[0]
+
+    def mach_at(dt):
+        dy, aux = fl.rhs(np.array([0.0]), np.array([[h + dh * dt], [V + dV * dt], [-0.5], [0.0]]), np.array([0]))
+        return aux["mach"][0]
+
+    m0 = mach_at(0.0)
+    below = rows[rows < m0]
+    assert mach_at(d1) == pytest.approx(below[-1], rel=2e-3)
+    assert mach_at(d2) == pytest.approx(below[-2], rel=4e-3)
+    # only strong rows: the first row below m0 whose strength reaches the threshold
+    kmin = float(np.median(an[4]))
+    c[K.C_KINK_STEPS] = kmin
+    s1, _ = kink_times(h, V, dh, dV, True, 1.0, c, atm, af, an)
+    strong = rows[(rows < m0) & (an[4] >= kmin)]
+    assert mach_at(s1) == pytest.approx(strong[-1], rel=5e-3) and s1 >= d1
+    c[K.C_KINK_STEPS] = 1e9
+    assert kink_times(h, V, dh, dV, True, 1.0, c, atm, af, an) == (np.inf, np.inf)
+    c[K.C_KINK_STEPS] = 0.0
+    assert kink_times(h, V, 0.0, 0.0, True, 1.0, c, atm, af, an) == (np.inf, np.inf)
