@@ -104,7 +104,7 @@ def _one_thread(on: bool):
     """Run the block's parallel regions on this thread alone (``on``): a lone lane is computed by
     one thread anyway, and waking the pool would leave its threads spinning after the region (the
     OpenMP layer spins before it sleeps), which burns a core the simulator node's neighbours
-    need: measured 3.8 s more CPU over 10 one-lane flights with 100 Hz outputs."""
+    need: measured 1.8 s more CPU over 10 one-lane flights with 100 Hz outputs (docs/kernel.md)."""
     if not on:
         yield
         return
@@ -455,11 +455,16 @@ class Flight:
             lanes = np.nonzero(rn)[0]
             for i in lanes:
                 for row in self._recbuf[i, :rn[i]]:
-                    self.rows[i].append((row[K.O_T], row[K.O_H], row[K.O_V], row[K.O_GAM], row[K.O_X],
-                                         row[6 + K.A_MACH], row[6 + K.A_RE], row[6 + K.A_Q], row[6 + K.A_AX],
-                                         row[6 + K.A_CA], row[6 + K.A_CMIN], row[6 + K.A_CNOM], row[6 + K.A_CMAX],
-                                         int(row[K.O_PHASE])))
+                    self.rows[i].append(self._row_tuple(row))
             rn[lanes] = 0
+
+    @staticmethod
+    def _row_tuple(row):
+        """A recorded step (the rows of :meth:`trajectory`) from a kernel row (output layout)."""
+        o = 6
+        return (row[K.O_T], row[K.O_H], row[K.O_V], row[K.O_GAM], row[K.O_X], row[o + K.A_MACH], row[o + K.A_RE],
+                row[o + K.A_Q], row[o + K.A_AX], row[o + K.A_CA], row[o + K.A_CMIN], row[o + K.A_CNOM],
+                row[o + K.A_CMAX], int(row[K.O_PHASE]))
 
     def output_table(self, lane=0) -> dict:
         """The interpolated output states of one lane (``output_dt_s`` with ``output_interpolate``
@@ -526,15 +531,19 @@ class Flight:
         st = {"altitude_m": self.y[0, idx], "velocity_mps": self.y[1, idx], "flight_path_angle_rad": self.y[2, idx],
               "downrange_m": self.y[3, idx], "phase": self.phase[idx].astype(float)}
         st.update({k: aux[k] for k in ("mach", "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max")})
-        first = np.isnan(self.ev_t[name][idx])
-        fi = idx[first]
-        self.ev_t[name][fi] = t[first] if np.ndim(t) else t
-        for f in STATE_FIELDS:
-            self.ev_state[name][f][fi] = st[f][first]
         tt = np.broadcast_to(np.asarray(t, float), idx.shape).copy()
-        self.log.append((idx.copy(), tt, name, detail, {f: np.asarray(st[f], float).copy() for f in STATE_FIELDS}))
+        self._log_event(name, idx, tt, detail, st, np.isnan(self.ev_t[name][idx]))
         if self.record:
             self._record(idx, aux)
+
+    def _log_event(self, name, idx, t, detail, st, first):
+        """The event ``name`` of lanes idx at times t (one per lane) with its state ``st``: the
+        first occurrences (mask ``first``) into ev_t / ev_state, and the log entry."""
+        fi = idx[first]
+        self.ev_t[name][fi] = t[first]
+        for f in STATE_FIELDS:
+            self.ev_state[name][f][fi] = st[f][first]
+        self.log.append((idx.copy(), t, name, detail, {f: np.array(st[f], float) for f in STATE_FIELDS}))
 
     def _state_event(self, name, idx):
         t = self.t[idx].copy()
@@ -651,53 +660,41 @@ class Flight:
         times: checked)."""
         f = self._ev_flag[hit]
         self._ev_flag[hit] = 0
-        p_l = hit[(f & (1 << K.EV_PEAK_Q)) != 0]
-        if p_l.size:                        # (in the full vehicle's phase: before the separation)
-            self._row_event("peak_q", p_l, self._evbuf[p_l, K.EV_PEAK_Q])
-        hit = hit[(f & ((1 << K.EV_SEPARATION) | (1 << K.EV_CHUTE))) != 0]
-        if hit.size == 0:
+        peak, sep, chute = ((f & (1 << b)) != 0 for b in (K.EV_PEAK_Q, K.EV_SEPARATION, K.EV_CHUTE))
+        if peak.any():                      # (in the full vehicle's phase: before the separation)
+            self._row_event("peak_q", hit[peak], self._evbuf[hit[peak], K.EV_PEAK_Q])
+        cmd = sep | chute
+        if not cmd.any():
             return
-        f = f[(f & ((1 << K.EV_SEPARATION) | (1 << K.EV_CHUTE))) != 0]
-        s_l = hit[(f & (1 << K.EV_SEPARATION)) != 0]
-        c_l = hit[(f & (1 << K.EV_CHUTE)) != 0]
+        s_l, c_l = hit[sep], hit[chute]
         if s_l.size:
             self._row_event("separation", s_l, self._evbuf[s_l, K.EV_SEPARATION])
         if c_l.size:
             rows = self._evbuf[c_l, K.EV_CHUTE]
             self._row_event("chute_deploy", c_l, rows)
             self.stages.chute_command(c_l, rows[:, K.O_T].copy())
-        last = np.where((f & (1 << K.EV_CHUTE)) != 0, self._evbuf[hit, K.EV_CHUTE, K.O_T],
-                        self._evbuf[hit, K.EV_SEPARATION, K.O_T])
+        hit = hit[cmd]
+        last = np.where(chute[cmd], self._evbuf[hit, K.EV_CHUTE, K.O_T], self._evbuf[hit, K.EV_SEPARATION, K.O_T])
         events = self.timer.on_time(hit, last)
         self.timer_events.extend(events)
         done = {"separation": set(s_l.tolist()), "chute": set(c_l.tolist())}
+        rows_of = {"separation": K.EV_SEPARATION, "chute": K.EV_CHUTE}
         for e in events:
-            row = {"separation": K.EV_SEPARATION, "chute": K.EV_CHUTE}.get(e.kind)
+            row = rows_of.get(e.kind)
             if row is not None and (e.lane not in done[e.kind] or e.t_s != self._evbuf[e.lane, row, K.O_T]):
                 raise RuntimeError(f"lane {e.lane}: the timer fired {e.kind} at {e.t_s!r} s, not as the kernel "
                                    "executed its committed commands")
 
     def _row_event(self, name, idx, rows):
         """Log the event ``name`` of lanes idx from states the kernel recorded (rows: output layout)."""
-        o = 6
-        st = {"altitude_m": rows[:, K.O_H], "velocity_mps": rows[:, K.O_V], "flight_path_angle_rad": rows[:, K.O_GAM],
-              "downrange_m": rows[:, K.O_X], "phase": rows[:, K.O_PHASE], "mach": rows[:, o + K.A_MACH],
-              "reynolds_per_m": rows[:, o + K.A_RE], "q_pa": rows[:, o + K.A_Q], "ax_g": rows[:, o + K.A_AX],
-              "ca": rows[:, o + K.A_CA], "ca_min": rows[:, o + K.A_CMIN], "ca_max": rows[:, o + K.A_CMAX]}
+        st = self._out_dict(idx, rows)
+        st["phase"] = rows[:, K.O_PHASE]
         t = rows[:, K.O_T].copy()
         # first occurrences (the kernel itself wrote the separation time, which its rules read)
-        first = np.isnan(self.ev_t[name][idx]) | (self.ev_t[name][idx] == t)
-        fi = idx[first]
-        self.ev_t[name][fi] = t[first]
-        for fld in STATE_FIELDS:
-            self.ev_state[name][fld][fi] = st[fld][first]
-        self.log.append((idx.copy(), t, name, "", {fld: np.array(st[fld], float) for fld in STATE_FIELDS}))
+        self._log_event(name, idx, t, "", st, np.isnan(self.ev_t[name][idx]) | (self.ev_t[name][idx] == t))
         if self.record:
-            for k, i in enumerate(idx.tolist()):
-                r = rows[k]
-                self.rows[i].append((r[K.O_T], r[K.O_H], r[K.O_V], r[K.O_GAM], r[K.O_X], r[o + K.A_MACH], r[o + K.A_RE],
-                                     r[o + K.A_Q], r[o + K.A_AX], r[o + K.A_CA], r[o + K.A_CMIN], r[o + K.A_CNOM],
-                                     r[o + K.A_CMAX], int(r[K.O_PHASE])))
+            for i, row in zip(idx.tolist(), rows):
+                self.rows[i].append(self._row_tuple(row))
 
     def _lateness(self, lanes, t_fire):
         late = self.t[lanes] - t_fire

@@ -58,6 +58,8 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
             if phase[i] == PH_FULL:
                 jettison_lane(i, phase, mass, area, m_nose, c[C_S_NOSE])
                 k1_ok[i] = False
+                # the event's state is the nose section's before the separation time is set (as
+                # the Python path records it); the steps after it see the separation time
                 lp = lane_params(i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff)
                 event_row(i, EV_SEPARATION, t0, y, lp, P, c, atm, aero_full, aero_nose, evbuf, ev_flag, dyq, auxq)
                 n_rhs[i] += 1

@@ -136,26 +136,21 @@ def kink_times(h, V, dh, dV, sep, dscale, c, atm, aero_full, aero_nose):
     atmosphere's node slopes give its altitude derivatives); inf when it does not move towards a
     row. The abscissa is the rhs's: the viscous parameter M / sqrt(Re' ft) for the full vehicle,
     the Mach number for the nose section."""
-    z = max(h, c[C_ATM_FLOOR])
-    if z < c[C_ATM_ZMIN] or z > c[C_ATM_TOP]:
+    xi = atm_index(h, c)
+    if not (xi == xi):
         return math.inf, math.inf
-    if z < Z_UPPER_M:
-        s = R0_M * z / (R0_M + z)
+    rho, a, mu = atm_lookup(h, c, atm)
+    # d(table coordinate)/dh: geopotential below Z_UPPER_M (atm_index), held below the floor
+    z = max(h, c[C_ATM_FLOOR])
+    if h < c[C_ATM_FLOOR]:
+        dsdz = 0.0
+    elif z < Z_UPPER_M:
         g = R0_M / (R0_M + z)
         dsdz = g * g
     else:
-        s = z - Z_SHIFT_M
         dsdz = 1.0
-    if h < c[C_ATM_FLOOR]:
-        dsdz = 0.0                       # held below the floor
-    inv = c[C_ATM_INV_STEP]
-    xi = (s - c[C_ATM_S0]) * inv
     i = int(xi)
-    f = xi - i
-    rho = atm[0, i] + (atm[0, i + 1] - atm[0, i]) * f
-    a = atm[1, i] + (atm[1, i + 1] - atm[1, i]) * f
-    mu = atm[2, i] + (atm[2, i + 1] - atm[2, i]) * f
-    k = inv * dsdz
+    k = c[C_ATM_INV_STEP] * dsdz
     dlnrho = (atm[0, i + 1] - atm[0, i]) * k / rho
     dlna = (atm[1, i + 1] - atm[1, i]) * k / a
     dlnmu = (atm[2, i + 1] - atm[2, i]) * k / mu
