@@ -309,6 +309,10 @@ class Flight:
         self._cmd_cd = np.full(n, np.inf)
         self._evbuf = np.zeros((n, K.N_EV, K.N_OUT))
         self._ev_flag = np.zeros(n, np.int64)
+        # the timer's arming protocol as data (TimerBank.arming_plan, kernel.timing): the lanes a
+        # rising crossing arms at once, and the constants of their deadlines
+        self._arm_mode = np.zeros(n, np.int64)
+        self._tclk = np.zeros((4, n))
         self._lane_steps = np.zeros(n, np.int64)
         self._lane_rhs = np.zeros(n, np.int64)
         rows = self.BUFFER_ROWS
@@ -381,6 +385,9 @@ class Flight:
                 return self
             self._t_stop[:] = self._external_stop()
             self._watch()
+            if self._can_arm:
+                arms, self._tclk[:] = self.timer.arming_plan()
+                self._arm_mode[:] = arms
             c[K.C_T_UNTIL] = t_until
             c[K.C_GRAZE] = self.GRAZE_BAND_G
             tk = time.perf_counter()
@@ -390,7 +397,7 @@ class Flight:
                           self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
                           self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self.ev_t["armed"],
                           self.ev_t["separation"], self._level, self._direc, self._t_stop, self._cmd_sep, self._cmd_cd,
-                          self.stages.m_nose, self._evbuf, self._ev_flag, self._hkind, self._hoff,
+                          self.stages.m_nose, self._evbuf, self._ev_flag, self._arm_mode, self._tclk, self._hkind, self._hoff,
                           self._hP, c, self._katm, self._kaero[0], self._kaero[1], self._max_ax, self._max_ax_canopy,
                           self.max_q, self.t_out, self.out_k, self._outbuf, self._out_n, self._recbuf, self._rec_n,
                           self._lane_steps, self._lane_rhs)
@@ -642,6 +649,9 @@ class Flight:
     #: the same flight bit for bit, tests/test_kernel.py)
     commit_commands = True
     _can_commit = property(lambda self: self.commit_commands and hasattr(self.timer, "committed_commands_s"))
+    #: ... and arm a lane at a located crossing when the timer's arming plan says the crossing arms
+    #: it (``TimerBank.arming_plan``; same switch)
+    _can_arm = property(lambda self: self.commit_commands and hasattr(self.timer, "arming_plan"))
 
     def _commit(self, lanes):
         """The armed ``lanes``' committed commands (the timer's, fixed once armed) into the kernel,
@@ -655,35 +665,48 @@ class Flight:
 
     def _kernel_commands(self, hit):
         """What the kernel handled itself in its last call (lanes ``hit``): the peak dynamic
-        pressure and the timer's committed commands. The event table from the states it recorded,
-        the chute command's staging, and the timer told (it fires the same commands at the same
-        times: checked)."""
+        pressure, the arming at a crossing and the timer's committed commands. The event table
+        from the states it recorded (each lane's events in time order), the chute command's
+        staging, and the timer told: of the crossing (it arms there) and of the time reached (it
+        fires the same commands at the same times). Both are checked."""
         f = self._ev_flag[hit]
         self._ev_flag[hit] = 0
-        peak, sep, chute = ((f & (1 << b)) != 0 for b in (K.EV_PEAK_Q, K.EV_SEPARATION, K.EV_CHUTE))
-        if peak.any():                      # (in the full vehicle's phase: before the separation)
-            self._row_event("peak_q", hit[peak], self._evbuf[hit[peak], K.EV_PEAK_Q])
-        cmd = sep | chute
-        if not cmd.any():
-            return
+        armed, peak, sep, chute = ((f & (1 << b)) != 0 for b in (K.EV_ARMED, K.EV_PEAK_Q, K.EV_SEPARATION, K.EV_CHUTE))
+        evb = self._evbuf
+        if armed.any():         # a peak after the arming is logged after it
+            late_peak = peak & armed & (evb[hit, K.EV_PEAK_Q, K.O_T] >= evb[hit, K.EV_ARMED, K.O_T])
+        else:
+            late_peak = armed
+        for m in (peak & ~late_peak, armed, late_peak):
+            if m.any():
+                name, row = ("armed", K.EV_ARMED) if m is armed else ("peak_q", K.EV_PEAK_Q)
+                self._row_event(name, hit[m], evb[hit[m], row])
+        a_l = hit[armed]
+        events = []
+        if a_l.size:
+            events = self.timer.on_crossing(a_l, evb[a_l, K.EV_ARMED, K.O_T].copy(), np.ones(a_l.size))
         s_l, c_l = hit[sep], hit[chute]
         if s_l.size:
-            self._row_event("separation", s_l, self._evbuf[s_l, K.EV_SEPARATION])
+            self._row_event("separation", s_l, evb[s_l, K.EV_SEPARATION])
         if c_l.size:
-            rows = self._evbuf[c_l, K.EV_CHUTE]
+            rows = evb[c_l, K.EV_CHUTE]
             self._row_event("chute_deploy", c_l, rows)
             self.stages.chute_command(c_l, rows[:, K.O_T].copy())
-        hit = hit[cmd]
-        last = np.where(chute[cmd], self._evbuf[hit, K.EV_CHUTE, K.O_T], self._evbuf[hit, K.EV_SEPARATION, K.O_T])
-        events = self.timer.on_time(hit, last)
+        cmd = sep | chute
+        if cmd.any():
+            h = hit[cmd]
+            last = np.where(chute[cmd], evb[h, K.EV_CHUTE, K.O_T], evb[h, K.EV_SEPARATION, K.O_T])
+            events = events + self.timer.on_time(h, last)
+        if not events:
+            return
         self.timer_events.extend(events)
-        done = {"separation": set(s_l.tolist()), "chute": set(c_l.tolist())}
-        rows_of = {"separation": K.EV_SEPARATION, "chute": K.EV_CHUTE}
+        done = {"armed": set(a_l.tolist()), "separation": set(s_l.tolist()), "chute": set(c_l.tolist())}
+        rows_of = {"armed": K.EV_ARMED, "separation": K.EV_SEPARATION, "chute": K.EV_CHUTE}
         for e in events:
             row = rows_of.get(e.kind)
-            if row is not None and (e.lane not in done[e.kind] or e.t_s != self._evbuf[e.lane, row, K.O_T]):
-                raise RuntimeError(f"lane {e.lane}: the timer fired {e.kind} at {e.t_s!r} s, not as the kernel "
-                                   "executed its committed commands")
+            if row is None or e.lane not in done[e.kind] or e.t_s != evb[e.lane, row, K.O_T]:
+                raise RuntimeError(f"lane {e.lane}: the timer's {e.kind} at {e.t_s!r} s is not what the kernel "
+                                   "executed (its arming plan and committed commands)")
 
     def _row_event(self, name, idx, rows):
         """Log the event ``name`` of lanes idx from states the kernel recorded (rows: output layout)."""

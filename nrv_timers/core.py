@@ -126,6 +126,8 @@ __all__ = [
     "validate_hardware",
     "ideal_fire_times",
     "tick_ceil",
+    "tick_ceil_s",
+    "fire_times_s",
     "TIME_TOL_S",
     "EVENT_KINDS",
     "COMMAND_KINDS",
@@ -381,27 +383,46 @@ def _suspects(settings: list, hardware: list, limits: SettingsLimits) -> tuple[n
 # ----------------------------------------------------------------------------- pure helpers
 
 
-def tick_ceil(tau_s, tick_s):
-    """First tick edge ``k*tick`` at or after ``tau`` (elementwise; tick 0 = exact).
+def tick_ceil_s(tau_s: float, tick_s: float) -> float:
+    """First tick edge ``k*tick`` at or after ``tau`` (one value; tick 0 = exact).
 
-    A value within ``max(1e-12 s, 4 ulp)`` of an edge counts as on that edge.
-    """
-    tau = np.asarray(tau_s, dtype=float)
-    tick = np.asarray(tick_s, dtype=float)
-    tau_b, tick_b = np.broadcast_arrays(tau, tick)
-    out = np.array(tau_b, dtype=float, copy=True)
-    m = tick_b > 0.0
-    if np.any(m):
-        x = tau_b[m]
-        tk = tick_b[m]
-        q = x / tk
-        k_near = np.round(q)
-        tol = np.maximum(TIME_TOL_S, 4.0 * np.spacing(np.abs(x)))
-        on_edge = np.abs(x - k_near * tk) <= tol
-        out[m] = np.where(on_edge, k_near, np.ceil(q)) * tk
-    if out.ndim == 0:
-        return float(out)
-    return out
+    A value within ``max(1e-12 s, 4 ulp)`` of an edge counts as on that edge. Plain scalar
+    arithmetic (floats, ``math``, numpy's scalar floor and ceil): the flight kernel compiles this same function
+    (:mod:`nrv_sim.kernel.timing`), so the deadlines it executes are the timer's own."""
+    if not tick_s > 0.0:
+        return tau_s
+    q = tau_s / tick_s
+    k = np.floor(q)
+    r = q - k                                    # exact: the fraction of a double is a double
+    k_near = k + 1.0 if (r > 0.5 or (r == 0.5 and k % 2.0 == 1.0)) else k    # round half to even
+    e = math.frexp(abs(tau_s))[1]
+    tol = max(TIME_TOL_S, 4.0 * math.ldexp(1.0, e - 53))   # 4 ulp of tau (np.spacing, normal values)
+    if abs(tau_s - k_near * tick_s) <= tol:
+        return k_near * tick_s
+    return np.ceil(q) * tick_s
+
+
+def fire_times_s(t_arm_s: float, clock_f: float, tick_s: float, t_sep_s: float, t_cd_s: float):
+    """The deadlines of a lane armed at true time ``t_arm_s``: ``(tau_sep, tau_cd, t_sep_due,
+    t_cd_due)``, on the timer's clock and in true time (the module doc, "Deadlines"): ``clock_f``
+    = 1 + drift, ``tick_s`` the clock's tick (0 = exact), ``t_sep_s`` / ``t_cd_s`` the settings.
+
+    The one implementation of the deadlines: :meth:`TimerLogic.arm` calls it per lane, and the
+    flight kernel compiles the same function to arm a lane at a located crossing itself
+    (:mod:`nrv_sim.kernel.timing`; plain scalar arithmetic for that reason)."""
+    tau_sep = tick_ceil_s(t_arm_s * clock_f + t_sep_s, tick_s)
+    tau_cd = tick_ceil_s(tau_sep + t_cd_s, tick_s)
+    return tau_sep, tau_cd, tau_sep / clock_f, tau_cd / clock_f
+
+
+def tick_ceil(tau_s, tick_s):
+    """:func:`tick_ceil_s` elementwise (arrays or scalars; tick 0 = exact)."""
+    tau_b, tick_b = np.broadcast_arrays(np.asarray(tau_s, dtype=float), np.asarray(tick_s, dtype=float))
+    if tau_b.ndim == 0:
+        return tick_ceil_s(float(tau_b), float(tick_b))
+    out = np.fromiter((tick_ceil_s(a, b) for a, b in zip(tau_b.ravel().tolist(), tick_b.ravel().tolist())),
+                      float, tau_b.size)
+    return out.reshape(tau_b.shape)
 
 
 def ideal_fire_times(t_arm_s, settings: TimerSettings):
@@ -565,15 +586,18 @@ class TimerLogic:
         self._settings: list[TimerSettings] = list(s_list)
         self._hw: list[HardwareModel] = list(h_list)
         self._threshold_g = np.array([float(s.threshold_g) for s in s_list])
-        self._t_sep = np.array([float(s.t_sep_s) for s in s_list])
-        self._t_cd = np.array([float(s.t_cd_s) for s in s_list])
+        # the constants of the deadlines (fire_times_s), one block: clock factor, tick, t_sep, t_cd
+        self._deadline_consts = dc = np.empty((4, n))
+        self._clock_f, self._tick, self._t_sep, self._t_cd = dc
+        self._t_sep[:] = [float(s.t_sep_s) for s in s_list]
+        self._t_cd[:] = [float(s.t_cd_s) for s in s_list]
         if len(set(map(id, h_list))) == 1:
-            self._tick = np.full(n, float(h_list[0].clock_tick_s))
+            self._tick[:] = float(h_list[0].clock_tick_s)
             self._drift = np.full(n, float(h_list[0].clock_drift_ppm))
         else:
-            self._tick = np.array([float(h.clock_tick_s) for h in h_list])
+            self._tick[:] = [float(h.clock_tick_s) for h in h_list]
             self._drift = np.array([float(h.clock_drift_ppm) for h in h_list])
-        self._clock_f = 1.0 + self._drift * 1e-6
+        self._clock_f[:] = 1.0 + self._drift * 1e-6
         self._state = np.zeros(n, dtype=np.int8)
         self._t_arm = np.full(n, np.nan)
         self._t_sep_fire = np.full(n, np.nan)
@@ -635,6 +659,13 @@ class TimerLogic:
         sep = np.where(st == _ARMED, self._sep_due[idx], np.inf)
         cd = np.where((st == _ARMED) | (st == _SEPARATED), self._cd_due[idx], np.inf)
         return sep, cd
+
+    def deadline_constants(self) -> np.ndarray:
+        """The constants of every lane's deadlines as one (4, n) array (a copy): the clock factor
+        ``1 + drift``, the tick, ``t_sep_s``, ``t_cd_s``, the arguments of :func:`fire_times_s`
+        after the arming time. A simulator that arms a lane itself (``TimerBank.arming_plan``)
+        computes its deadlines with them."""
+        return self._deadline_consts.copy()
 
     # ------------------------------------------------------------------ settings
     def refuse_load(self, i: int, settings: TimerSettings) -> str | None:
@@ -711,20 +742,15 @@ class TimerLogic:
         self._next[idx] = np.where(st == _SEPARATED, self._cd_due[idx], nxt)
 
     def arm(self, lanes: np.ndarray, t_arm: np.ndarray, details: list, ev: list) -> None:
-        """Arm the (SAFE) ``lanes`` at ``t_arm``: the deadlines on the timer clock, locked settings."""
-        f = self._clock_f[lanes]
-        tick = self._tick[lanes]
-        tau_arm = t_arm * f
-        tau_sep = tick_ceil(tau_arm + self._t_sep[lanes], tick)
-        tau_cd = tick_ceil(tau_sep + self._t_cd[lanes], tick)
+        """Arm the (SAFE) ``lanes`` at ``t_arm``: the deadlines on the timer clock
+        (:func:`fire_times_s`, lane by lane), locked settings."""
+        c = self._deadline_consts[:, lanes].tolist()
+        for j, (i, ti, d) in enumerate(zip(lanes.tolist(), t_arm.tolist(), details)):
+            (self._tau_sep[i], self._tau_cd[i], self._sep_due[i],
+             self._cd_due[i]) = fire_times_s(ti, c[0][j], c[1][j], c[2][j], c[3][j])
+            ev.append((ti, i, "armed", d))
         self._state[lanes] = _ARMED
         self._t_arm[lanes] = t_arm
-        self._tau_sep[lanes] = tau_sep
-        self._tau_cd[lanes] = tau_cd
-        self._sep_due[lanes] = tau_sep / f
-        self._cd_due[lanes] = tau_cd / f
-        for i, ti, d in zip(lanes.tolist(), t_arm.tolist(), details):
-            ev.append((ti, i, "armed", d))
 
     def fire_due(self, idx: np.ndarray, t: np.ndarray, ev: list) -> None:
         """Fire, per lane, the deadlines due at <= t (+tol), separation before chute."""

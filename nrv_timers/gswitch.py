@@ -135,6 +135,11 @@ class GSwitch:
     def dwell_start_s(self, lane: int) -> float:
         return float(self._dwell_start[lane])
 
+    def closes_at_crossing(self) -> np.ndarray:
+        """Per lane: True where the next rising crossing of the watch level closes the switch at
+        that instant, whatever else happens (a continuous switch without dwell, open)."""
+        return self._cont & ~self._has_dwell & ~self._closed
+
     def watch_level_g(self) -> tuple[np.ndarray, np.ndarray]:
         """(level_g, direction) per lane in TRUE axial acceleration (read-only, cached).
 

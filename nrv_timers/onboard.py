@@ -24,6 +24,9 @@ Calling protocol
   ``t_s``, ``direction``, ``ax_true_g`` are scalars or arrays matching ``lanes``. Per lane, call
   times must not go backwards (``ValueError``). Both ``on_*`` return ALL events of the call,
   sorted by time; the fired commands are the events of kind ``"separation"`` / ``"chute"``.
+* ``arming_plan()``: which lanes a rising crossing arms at that instant, and the constants of
+  their deadlines (``nrv_timers.core.fire_times_s``): a simulator may arm such a lane itself at a
+  located crossing and report the crossing afterwards with ``on_crossing``.
 * ``committed_commands_s(lanes)``: the separation and chute command times an armed lane will fire
   whatever the simulator reports (inf: none pending); a simulator may execute them at these times
   and report them afterwards with ``on_time`` (:class:`nrv_sim.batch.Flight` does, in its kernel).
@@ -133,6 +136,19 @@ class TimerBank:
         (:meth:`TimerLogic.committed_commands_s`). The simulator may execute them at these times
         and report them afterwards with :meth:`on_time`, which fires the same commands."""
         return self.timer.committed_commands_s(lanes)
+
+    def arming_plan(self) -> tuple[np.ndarray, np.ndarray]:
+        """The arming protocol as data, for a simulator that arms lanes itself: ``(arms, consts)``
+        with ``arms`` per lane True where the next rising crossing of the watch level arms the
+        timer at that instant whatever else happens (the switch closes at once,
+        :meth:`GSwitch.closes_at_crossing`, and the timer is SAFE), and ``consts`` the (4, n)
+        constants of the deadlines (:meth:`TimerLogic.deadline_constants`). At a crossing of such
+        a lane the deadlines are ``nrv_timers.core.fire_times_s(t_crossing, *consts[:, lane])``;
+        the simulator reports the crossing afterwards with :meth:`on_crossing`, which arms the
+        lane at that time with the same deadlines (:class:`nrv_sim.batch.Flight` does this in its
+        kernel, and checks it)."""
+        arms = self.switch.closes_at_crossing() & ~self.timer.locked()
+        return arms, self.timer.deadline_constants()
 
     # ------------------------------------------------------------------ settings
     def load(self, lane: int, settings: TimerSettings, t_s: float = math.nan) -> tuple[bool, str]:

@@ -231,14 +231,27 @@ def _flight_record(fl):
     ("chute", HardwareModel(threshold_offset_g=0.7, clock_drift_ppm=150.0, clock_tick_s=0.001, dwell_s=0.002), {}),
     ("touchdown", HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=0.5, seed=4, clock_tick_s=0.01),
      {"output_dt_s": 0.05, "output_interpolate": True}),
+    # lanes the kernel arms itself (no dwell): a clock with drift and tick, a biased switch, a
+    # rule that reads the arming and separation times, t_sep_s = 0 (the jettison at the arming)
+    ("chute", HardwareModel(threshold_offset_g=-0.4, bias_g=0.3, clock_drift_ppm=-90.0, clock_tick_s=0.002),
+     {"record": True, "rule": "phase"}),
+    ("touchdown", HardwareModel(clock_tick_s=0.005), {"rule": "ride", "t_sep_zero": True, "output_dt_s": 0.2}),
+    ("chute", None, {"t_sep_zero": True}),
 ])
 def test_committed_commands_in_the_kernel_equal_the_python_path_bit_for_bit(m, stop, hw, kw):
-    """The kernel executing the timer's committed commands (the jettison, the chute command of a
-    flight that ends there) gives the flight the Python path gives, bit for bit, and the timer
-    fires the same commands at the same times."""
+    """The kernel arming lanes at their located crossings (the timer's arming plan) and executing
+    the timer's committed commands (the jettison, the chute command of a flight that ends there)
+    gives the flight the Python path gives, bit for bit, and the timer arms and fires the same
+    commands at the same times."""
+    kw = dict(kw)
+    rule, t_sep_zero = kw.pop("rule", None), kw.pop("t_sep_zero", False)
     n = 3 if stop == "touchdown" else 12
     g, ts, tc, case = _lanes(n, seed=5)
+    if t_sep_zero:
+        ts = np.zeros(n)
     hist = BoundSelect([CASES[c][0] for c in case], [CASES[c][1] for c in case])
+    if rule:
+        hist = _rules(n, np.random.default_rng(3), m)[rule]
     out = []
     for commit in (True, False):
         fl = Flight(m, n, timer=make_timer(m, n, t_sep_s=ts, t_cd_s=tc, hardware=hw), history=hist,
@@ -250,3 +263,35 @@ def test_committed_commands_in_the_kernel_equal_the_python_path_bit_for_bit(m, s
     for a, b in zip(aa, ab):
         np.testing.assert_array_equal(a, b)
     assert not np.isnan(fl.ev_t["separation"]).any()
+
+
+def test_the_kernel_arms_with_the_timers_own_deadlines(m):
+    """kernel.timing compiles nrv_timers.core.fire_times_s: the same deadlines bit for bit."""
+    from nrv_sim.kernel import timing
+    from nrv_timers.core import fire_times_s
+    rng = np.random.default_rng(11)
+    for _ in range(2000):
+        args = (float(rng.uniform(0.0, 40.0)), 1.0 + float(rng.uniform(-500, 500)) * 1e-6,
+                float(rng.choice([0.0, 1e-3, 0.01, 0.005])), float(rng.choice([0.0, 2.5, rng.uniform(0, 5)])),
+                float(rng.uniform(0.1, 12.0)))
+        assert timing.fire_times(*args) == fire_times_s(*args), args
+
+
+def test_a_flight_to_chute_deployment_is_one_kernel_call(m, monkeypatch):
+    """The lanes the timer's arming plan covers arm in the kernel: a flight to the chute command
+    goes back to Python once (with commit_commands off, also at the crossing, and more)."""
+    calls = []
+    real = K.call
+
+    def spy(fn, *a):
+        calls.append(fn)
+        return real(fn, *a)
+    import nrv_sim.batch as batch
+    monkeypatch.setattr(batch.K, "call", spy)
+    for commit in (True, False):
+        calls.clear()
+        fl = Flight(m, 4, timer=make_timer(m, 4), stop="chute")
+        fl.commit_commands = commit
+        fl.run()
+        assert (calls.count(K.advance) == 1) == commit, (commit, calls)
+        assert not np.isnan(fl.ev_t["chute_deploy"]).any()

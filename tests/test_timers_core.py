@@ -19,6 +19,8 @@ from nrv_timers.core import (
     TimerState,
     ideal_fire_times,
     tick_ceil,
+    tick_ceil_s,
+    fire_times_s,
     validate_hardware,
     validate_settings,
 )
@@ -1001,3 +1003,68 @@ def test_committed_commands_are_the_fire_times_once_armed():
     assert cd[1] == b.t_cd_fire_s[1] != 4.25                   # the tick and the drift are in it
     sep, cd = b.committed_commands_s(np.arange(3))
     assert np.isinf(sep).all() and np.isinf(cd).all()
+
+
+def _tick_ceil_numpy(x, tick):
+    """The tick rounding written with numpy's own rounding (np.round: half to even, np.spacing,
+    np.ceil): the reference the scalar arithmetic of tick_ceil_s must equal bit for bit."""
+    if tick == 0.0:
+        return x
+    q = x / tick
+    k = np.round(q)
+    tol = max(1e-12, 4.0 * float(np.spacing(abs(x))))
+    return float((k if abs(x - k * tick) <= tol else np.ceil(q)) * tick)
+
+
+def test_tick_ceil_s_equals_numpy_rounding_bit_for_bit():
+    """tick_ceil_s is plain scalar arithmetic (the flight kernel compiles it): it gives what
+    numpy's rounding gives, bit for bit, on edges, near edges, half-way between and anywhere."""
+    rng = np.random.default_rng(7)
+    for _ in range(20000):
+        tick = float(rng.choice([1e-3, 0.01, 0.1, 0.005, 0.0625, 1e-13]))
+        x = float(rng.uniform(-3.0, 5000.0))
+        r = rng.random()
+        if r < 0.3:
+            x = round(x / tick) * tick + float(rng.normal(0.0, 2e-12))
+        elif r < 0.4:
+            x = (math.floor(x / tick) + 0.5) * tick
+        assert tick_ceil_s(x, tick) == _tick_ceil_numpy(x, tick), (x, tick)
+    assert tick_ceil_s(1.25, 0.0) == 1.25
+    np.testing.assert_array_equal(tick_ceil(np.array([0.0011, 2.6]), np.array([1e-3, 1e-3])),
+                                  [tick_ceil_s(0.0011, 1e-3), tick_ceil_s(2.6, 1e-3)])
+
+
+def test_fire_times_s_are_the_banks_deadlines():
+    """fire_times_s (the one implementation of the deadlines) is what the bank arms with."""
+    hw = HardwareModel(clock_tick_s=0.01, clock_drift_ppm=-250.0)
+    b = TimerBank(1, PAPER, hw)
+    b.on_crossing([0], 3.3, 1)
+    f = 1.0 + hw.clock_drift_ppm * 1e-6
+    tau_s, tau_c, due_s, due_c = fire_times_s(3.3, f, 0.01, PAPER.t_sep_s, PAPER.t_cd_s)
+    assert (b.tau_sep_s[0], b.tau_cd_s[0]) == (tau_s, tau_c)
+    assert b.committed_commands_s([0]) == (np.array([due_s]), np.array([due_c]))
+    assert fire_times_s(10.0, 1.0, 0.0, PAPER.t_sep_s, PAPER.t_cd_s)[2:] == ideal_fire_times(10.0, PAPER)
+
+
+def test_arming_plan():
+    """arming_plan: the lanes whose next rising crossing arms them at that instant (continuous
+    switch without dwell, open, timer SAFE) and the constants of their deadlines; a crossing of
+    such a lane arms it with fire_times_s of the crossing time and those constants."""
+    hw = [HardwareModel(), HardwareModel(clock_tick_s=0.01, clock_drift_ppm=120.0, bias_g=0.5),
+          HardwareModel(dwell_s=0.002), HardwareModel(sample_rate_hz=1000.0)]
+    s = [PAPER, TimerSettings(30.0, 0.0, 3.0), PAPER, PAPER]
+    b = TimerBank(4, s, hw)
+    arms, consts = b.arming_plan()
+    assert arms.tolist() == [True, True, False, False]
+    np.testing.assert_array_equal(consts[:, 1], [1.0 + 120e-6, 0.01, 0.0, 3.0])
+    consts[:, 1] = 0.0                      # a copy: the bank's own constants are untouched
+    assert b.arming_plan()[1][3, 1] == 3.0
+    ev = b.on_crossing([0, 1], [2.0, 2.5], 1)
+    assert b.arming_plan()[0].tolist() == [False, False, False, False]
+    c = b.arming_plan()[1]
+    due = fire_times_s(2.5, *c[:, 1])
+    assert [e.kind for e in ev] == ["armed", "armed"]
+    assert b.committed_commands_s([1]) == (np.array([due[2]]), np.array([due[3]]))
+    assert 2.5 < due[2] <= 2.51            # t_sep_s = 0: the clock's next tick edge
+    ok, _ = b.load(2, TimerSettings(40.0, 1.0, 2.0))
+    assert ok and b.arming_plan()[1][2, 2] == 1.0

@@ -26,13 +26,16 @@ output, ``ivp.py`` for the events), each compiled with ``@njit(cache=True)``:
 ``events``      the event functions, the graze samples, the Illinois location to 1e-10 s
 ``outputs``     the dense outputs within a step, the per-phase peak loads, the recorded step
 ``staging``     the jettison, and the timer's committed commands executed in the kernel
+``timing``      the timer's deadlines (``nrv_timers.core.fire_times_s`` compiled): the arming
+                of a lane at a located crossing, the arming protocol as data
 ``lane``        the per-lane loop and the entry points ``advance``, ``advance_serial``, ``aux_at``
 ==============  ===========================================================================
 
-Staging (jettison, chute command, canopy schedule), the timer protocol and the event table are
-Python, between kernel calls: :mod:`nrv_sim.staging`, :mod:`nrv_timers.core`,
-:class:`nrv_sim.batch.Flight`. Nothing here imports rclpy or knows about timers beyond the watch
-level, the arming and the separation times it is given as data.
+Staging (the canopy schedule, the chute command of a flight that flies on), the timer protocol
+and the event table are Python, between kernel calls: :mod:`nrv_sim.staging`,
+:mod:`nrv_timers.core`, :class:`nrv_sim.batch.Flight`; the kernel executes what the timer gives
+it as data: its watch level, the arming at a crossing (with the timer's own deadline function,
+``timing``) and its committed commands (``staging``). Nothing here imports rclpy.
 
 numba checks a cached function against its own source file only, so machine code compiled with a
 callee from another unit would be loaded stale after that unit changed. The package therefore
@@ -57,13 +60,13 @@ from ..outputs import write_text
 warnings.filterwarnings("ignore", message="Code running in object mode won't allow parallel execution",
                         category=NumbaWarning)
 
-from . import events, lane, layout, outputs, parachute, physics, rules, staging, step, tableau, tables  # noqa: E402
+from . import events, lane, layout, outputs, parachute, physics, rules, staging, step, tableau, tables, timing  # noqa: E402
 from .lane import advance, advance_serial, aux_at  # noqa: E402,F401
 from .layout import *  # noqa: E402,F401,F403
 from .rules import python_rule  # noqa: E402,F401
 
 #: the compiled units, in dependency order (their sources make the cache fingerprint)
-UNITS = (layout, tableau, tables, rules, parachute, physics, step, events, outputs, staging, lane)
+UNITS = (layout, tableau, tables, rules, parachute, physics, step, events, outputs, staging, timing, lane)
 #: the compiled entry points Python calls (kernel_warm compiles them; Flight notes a compilation)
 DISPATCHERS = (advance, advance_serial, aux_at, staging.jettison)
 #: the fingerprint file beside the cache of the entry points
@@ -80,9 +83,11 @@ def dispatchers() -> list:
 
 
 def sources_fingerprint() -> str:
-    """sha256 of the units' sources and of nrv_sim/units.py (constants compiled into the code)."""
+    """sha256 of the units' sources, of nrv_sim/units.py (constants compiled into the code) and of
+    the timer logic's deadlines (nrv_timers/core.py, compiled in by :mod:`timing`)."""
     h = hashlib.sha256()
-    for p in [Path(m.__file__) for m in UNITS] + [Path(__file__).resolve().parent.parent / "units.py"]:
+    for p in ([Path(m.__file__) for m in UNITS] + [Path(__file__).resolve().parent.parent / "units.py"]
+              + [Path(f) for f in timing.SOURCES]):
         h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
 

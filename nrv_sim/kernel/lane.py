@@ -10,7 +10,7 @@ from numba import njit, prange
 
 from .events import crossed, graze, locate
 from .layout import (A_AX, A_Q, A_QDOT, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_GRAZE, C_GROUND, C_KINK_STEPS, C_MAX_STEP, C_OUT_DT,
-                     C_OUT_INTERP, C_RECORD, C_RTOL, C_S_NOSE, C_STOP, C_T_UNTIL, EV_CHUTE, EV_PEAK_Q, EV_SEPARATION, JIT, STOP_SEPARATION, N_AUX, PH_DROGUE, PH_FULL, PH_NOSE, R_DONE, R_ERROR, R_GSWITCH,
+                     C_OUT_INTERP, C_RECORD, C_RTOL, C_S_NOSE, C_STOP, C_T_UNTIL, EV_ARMED, EV_CHUTE, EV_PEAK_Q, EV_SEPARATION, JIT, STOP_CHUTE, STOP_SEPARATION, N_AUX, PH_DROGUE, PH_FULL, PH_NOSE, R_DONE, R_ERROR, R_GSWITCH,
                      R_BUFFER, R_COMMAND, R_JUMP, R_PEAK_Q, R_TIME, R_TOUCHDOWN, TIME_TOL_S)
 from .outputs import after_step, dense_outputs
 from .physics import lane_params, rhs
@@ -19,13 +19,14 @@ from .rules import rule_next
 from .staging import event_row, jettison_lane
 from .step import dp_step
 from .tableau import error_norm, step_factor
+from .timing import fire_times
 
 #: a kink closer than this fraction of the step ahead stays inside the step (no sliver steps)
 KINK_MIN_FRAC = 0.02
 
 
 @njit(**JIT)
-def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """Advance lane i until it must go back to Python; returns the reason (R_*)."""
     k = np.empty((7, 4))
     kl = np.empty((7, 4))
@@ -214,24 +215,40 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
             event_row(i, EV_PEAK_Q, t[i], y, lp, P, c, atm, aero_full, aero_nose, evbuf, ev_flag, dyq, auxq)
             n_rhs[i] += 1
             continue
+        if which == R_GSWITCH and arm_mode[i] != 0 and direc[i] > 0:
+            # the arming protocol as data (kernel.timing): this rising crossing closes the switch
+            # and arms the timer here; the deadlines are the timer's own function. The event's
+            # state is taken before the arming time is set (as the Python path records it)
+            arm_mode[i] = 0
+            direc[i] = 0
+            event_row(i, EV_ARMED, t[i], y, lp, P, c, atm, aero_full, aero_nose, evbuf, ev_flag, dyq, auxq)
+            n_rhs[i] += 1
+            t_arm[i] = t[i]
+            due = fire_times(t[i], tclk[0, i], tclk[1, i], tclk[2, i], tclk[3, i])
+            if phase[i] == PH_FULL:
+                cmd_sep[i] = due[2]
+            if c[C_STOP] == STOP_CHUTE and phase[i] < PH_DROGUE:
+                cmd_cd[i] = due[3]
+            lp = lane_params(i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff)
+            continue
         return which
 
 
 @njit(parallel=True, **JIT)
-def advance(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def advance(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """Advance the lanes ``idx`` (in parallel) until each must go back to Python; ``reason[i]``
     says why (R_*)."""
     for j in prange(idx.shape[0]):
         i = idx[j]
-        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
+        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
 
 
 @njit(**JIT)
-def advance_serial(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def advance_serial(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """:func:`advance` on one thread (small batches: no thread start-up; the same result)."""
     for j in range(idx.shape[0]):
         i = idx[j]
-        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
+        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
 
 
 @njit(**JIT)

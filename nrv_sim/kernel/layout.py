@@ -11,9 +11,10 @@ R_RUNNING, R_TIME, R_GSWITCH, R_TOUCHDOWN, R_PEAK_Q, R_JUMP, R_BUFFER, R_DONE, R
 REASONS = ("running", "time", "gswitch", "touchdown", "peak_q", "jump", "buffer", "done", "error", "command")
 
 # the events the kernel handles itself and records (kernel.staging): bits of ev_flag, rows of evbuf:
-# the timer's committed commands and the peak dynamic pressure
-EV_SEPARATION, EV_CHUTE, EV_PEAK_Q = 0, 1, 2
-N_EV = 3
+# the timer's committed commands, the peak dynamic pressure, and an arming at a located crossing
+# (the timer's arming protocol as data, kernel.timing)
+EV_SEPARATION, EV_CHUTE, EV_PEAK_Q, EV_ARMED = 0, 1, 2, 3
+N_EV = 4
 # what ends a flight (constant C_STOP): touchdown, the chute command, the separation
 STOP_TOUCHDOWN, STOP_CHUTE, STOP_SEPARATION = 0.0, 1.0, 2.0
 
