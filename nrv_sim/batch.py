@@ -65,6 +65,11 @@ EVENT_NAMES = ("start", "armed", "peak_q", "separation", "chute_deploy", "drogue
                "drogue_full_open", "main_line_stretch", "main_full_open", "touchdown", "timeout")
 STATE_FIELDS = ("altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m", "mach",
                 "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max", "phase")
+#: the columns of a kernel output row (kernel.layout O_*, then the aux vector) holding STATE_FIELDS
+_ROW_STATE = np.array([K.O_H, K.O_V, K.O_GAM, K.O_X] + [6 + a for a in (K.A_MACH, K.A_RE, K.A_Q, K.A_AX, K.A_CA,
+                                                                      K.A_CMIN, K.A_CMAX)] + [K.O_PHASE])
+_AUX_STATE = ("mach", "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max")
+_EVENT_ROW = {name: k for k, name in enumerate(EVENT_NAMES)}
 
 
 _COMPILE_NOTED: set = set()
@@ -115,6 +120,13 @@ def _one_thread(on: bool):
         yield
     finally:
         numba.set_num_threads(prev)
+
+
+def _per_lane(v, n: int) -> np.ndarray:
+    """``v`` (a number or an array broadcastable to n lanes) as a fresh float array of n lanes."""
+    if type(v) is float or type(v) is int:
+        return np.full(n, float(v))
+    return np.broadcast_to(np.asarray(v, float), (n,)).copy()
 
 
 def _one(v) -> np.ndarray:
@@ -197,9 +209,10 @@ class Flight:
         self.atol = np.array([ig.atol_altitude_m, ig.atol_altitude_m * 1e-2, 1e-10, 1e-2])[:, None]
         n = self.n
         ini = mission.initial
-        full = lambda v, d: np.broadcast_to(np.asarray(d if v is None else v, float), (n,)).copy()  # noqa: E731
-        self.y = np.vstack([full(altitude0_m, ini.altitude_m), full(velocity0_mps, ini.velocity_mps),
-                            full(gamma0_rad, ini.flight_path_angle_rad), np.full(n, ini.downrange_m)])
+        full = lambda v, d: _per_lane(d if v is None else v, n)  # noqa: E731
+        self.y = np.empty((4, n))
+        self.y[0], self.y[1] = full(altitude0_m, ini.altitude_m), full(velocity0_mps, ini.velocity_mps)
+        self.y[2], self.y[3] = full(gamma0_rad, ini.flight_path_angle_rad), ini.downrange_m
         self.t = np.zeros(n)
         self.done = np.zeros(n, bool)
         self.h = np.full(n, 1e-3)
@@ -346,7 +359,7 @@ class Flight:
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         m = idx.size
         # fresh writable C arrays (a read-only one would be another compiled signature)
-        te = np.array(np.broadcast_to(np.asarray(t, float), (m,)), dtype=float)
+        te = np.array(t, dtype=float) if np.shape(t) == (m,) else np.array(np.broadcast_to(np.asarray(t, float), (m,)))
         yy = np.array(y, dtype=float).reshape(4, m)
         dy = np.empty((4, m))
         out = np.empty((m, K.N_AUX))
@@ -535,22 +548,30 @@ class Flight:
         if len(idx) == 0:
             return
         aux = self._aux_at(idx)
-        st = {"altitude_m": self.y[0, idx], "velocity_mps": self.y[1, idx], "flight_path_angle_rad": self.y[2, idx],
-              "downrange_m": self.y[3, idx], "phase": self.phase[idx].astype(float)}
-        st.update({k: aux[k] for k in ("mach", "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max")})
-        tt = np.broadcast_to(np.asarray(t, float), idx.shape).copy()
+        st = np.empty((len(STATE_FIELDS), len(idx)))
+        st[:4] = self.y[:, idx]
+        for j, f in enumerate(_AUX_STATE, 4):
+            st[j] = aux[f]
+        st[11] = self.phase[idx]
+        tt = np.array(t, float) if np.shape(t) == idx.shape else np.broadcast_to(np.asarray(t, float), idx.shape).copy()
         self._log_event(name, idx, tt, detail, st, np.isnan(self.ev_t[name][idx]))
         if self.record:
             self._record(idx, aux)
 
     def _log_event(self, name, idx, t, detail, st, first):
-        """The event ``name`` of lanes idx at times t (one per lane) with its state ``st``: the
-        first occurrences (mask ``first``) into ev_t / ev_state, and the log entry."""
+        """The event ``name`` of lanes idx at times t (one per lane) with its state ``st`` (a fresh
+        (len(STATE_FIELDS), m) block, the log entry keeps it): the first occurrences (mask
+        ``first``) into ev_t / ev_state, and the log entry."""
         fi = idx[first]
-        self.ev_t[name][fi] = t[first]
-        for f in STATE_FIELDS:
-            self.ev_state[name][f][fi] = st[f][first]
-        self.log.append((idx.copy(), t, name, detail, {f: np.array(st[f], float) for f in STATE_FIELDS}))
+        k = _EVENT_ROW.get(name)
+        if k is not None:
+            self._ev_t_block[k, fi] = t[first]
+            self._ev_state_block[k][:, fi] = st[:, first]
+        else:                   # an event a caller added to the tables (the simulator node's fault)
+            self.ev_t[name][fi] = t[first]
+            for j, f in enumerate(STATE_FIELDS):
+                self.ev_state[name][f][fi] = st[j, first]
+        self.log.append((idx.copy(), t, name, detail, dict(zip(STATE_FIELDS, st))))
 
     def _state_event(self, name, idx):
         t = self.t[idx].copy()
@@ -710,8 +731,7 @@ class Flight:
 
     def _row_event(self, name, idx, rows):
         """Log the event ``name`` of lanes idx from states the kernel recorded (rows: output layout)."""
-        st = self._out_dict(idx, rows)
-        st["phase"] = rows[:, K.O_PHASE]
+        st = rows[:, _ROW_STATE].T.copy()
         t = rows[:, K.O_T].copy()
         # first occurrences (the kernel itself wrote the separation time, which its rules read)
         self._log_event(name, idx, t, "", st, np.isnan(self.ev_t[name][idx]) | (self.ev_t[name][idx] == t))

@@ -38,7 +38,9 @@ class Stages:
     def __init__(self, mission: Mission, n: int, mass_scale):
         v, ch = mission.vehicle, mission.chute
         self.chute = ch
-        ms = np.broadcast_to(np.asarray(mass_scale, float), (n,)).copy()
+        ms = np.asarray(mass_scale, float)
+        if ms.shape != (n,):
+            ms = np.broadcast_to(ms, (n,))
         self.phase = np.zeros(n, np.int8)
         self.m_full, self.m_nose = v.full.mass_kg * ms, v.nose.mass_kg * ms
         self.s_full, self.s_nose = v.full.reference_area_m2, v.nose.reference_area_m2

@@ -511,15 +511,21 @@ def lanes_and_times(n: int, t_last: np.ndarray, lanes, t_s):
     if idx.dtype.kind not in "iu":
         raise TypeError("lanes must be integer indices")
     idx = idx.astype(np.intp, copy=False).ravel()
-    if idx.size and (idx.min() < 0 or idx.max() >= n):
+    if idx.size == 1:
+        if not 0 <= idx[0] < n:
+            raise IndexError(f"lanes out of range [0, {n})")
+    elif idx.size and (idx.min() < 0 or idx.max() >= n):
         raise IndexError(f"lanes out of range [0, {n})")
     if idx.size > 1 and np.bincount(idx, minlength=n).max() > 1:
         raise ValueError("lanes must be unique within one call")
-    t = np.broadcast_to(np.asarray(t_s, dtype=float), idx.shape).astype(float)
-    if not np.all(np.isfinite(t)):
+    if type(t_s) is np.ndarray and t_s.dtype == np.float64 and t_s.shape == idx.shape:
+        t = t_s.copy()
+    else:
+        t = np.broadcast_to(np.asarray(t_s, dtype=float), idx.shape).astype(float)
+    if not np.isfinite(t).all():
         raise ValueError("t_s must be finite")
     back = t < t_last[idx] - TIME_TOL_S
-    if np.any(back):
+    if back.any():
         j = int(np.argmax(back))
         raise ValueError(
             f"lane {int(idx[j])}: time went backwards (t={fmt12(t[j])} s < last call {fmt12(t_last[idx[j]])} s)"
@@ -707,7 +713,7 @@ class TimerLogic:
         ev: list[tuple] = []
         self.fire_due(idx, t, ev)
         safe = self._state[idx] == _SAFE
-        if np.any(safe):
+        if safe.any():
             self.arm(idx[safe], t[safe], [detail] * int(safe.sum()), ev)
         self.fire_due(idx, t, ev)
         return self._finish(idx, t, ev)
@@ -758,14 +764,14 @@ class TimerLogic:
             return
         tt = t + TIME_TOL_S
         m = (self._state[idx] == _ARMED) & (self._sep_due[idx] <= tt)
-        if np.any(m):
+        if m.any():
             ii = idx[m]
             self._state[ii] = _SEPARATED
             self._t_sep_fire[ii] = self._sep_due[ii]
             for i, ts, tau in zip(ii.tolist(), self._sep_due[ii].tolist(), self._tau_sep[ii].tolist()):
                 ev.append((ts, i, "separation", f"tau={fmt12(tau)} s"))
         m = (self._state[idx] == _SEPARATED) & (self._cd_due[idx] <= tt)
-        if np.any(m):
+        if m.any():
             ii = idx[m]
             self._state[ii] = _CHUTE
             self._t_cd_fire[ii] = self._cd_due[ii]

@@ -175,7 +175,7 @@ class GSwitch:
         dw = ~np.isnan(self._dwell_start[idx])
         nxt = np.where(open_ & cont & dw, self._dwell_end[idx], np.inf)
         samp = open_ & ~cont
-        if np.any(samp):
+        if samp.any():
             j = idx[samp]
             nxt[samp] = (self._k_last[j] + 1) / self._rate[j]
         self._next[idx] = nxt
@@ -200,15 +200,15 @@ class GSwitch:
         dw = ~np.isnan(self._dwell_start[idx])
         out = _NONE
         rise = cont_open & ~dw & (dirn > 0)
-        if np.any(rise):
+        if rise.any():
             has_dw = self._has_dwell[idx]
             a = rise & ~has_dw
-            if np.any(a):
+            if a.any():
                 ia = idx[a]
                 out = (ia, t[a], self._closed_details(ia))
                 self._close(ia)
             b = rise & has_dw
-            if np.any(b):
+            if b.any():
                 ib, tb = idx[b], t[b]
                 self._dwell_start[ib] = tb
                 self._dwell_end[ib] = tb + self._dwell[ib]
@@ -216,7 +216,7 @@ class GSwitch:
                     ev.append((ti, i, "dwell_start", f"rising crossing; latches at t={fmt12(te)} s"))
         # falling crossings (a dwell ending at <= t was processed by due() first)
         fall = cont_open & dw & (dirn < 0)
-        if np.any(fall):
+        if fall.any():
             ifl, tf = idx[fall], t[fall]
             for i, ti, ts in zip(ifl.tolist(), tf.tolist(), self._dwell_start[ifl].tolist()):
                 ev.append((ti, i, "dwell_reset", f"falling crossing after {fmt12(ti - ts)} s of dwell"))
@@ -234,24 +234,24 @@ class GSwitch:
         parts = []
         if need_samples:
             m = self._sampled[idx] & ~self._closed[idx]
-            if np.any(m):
+            if m.any():
                 ii = idx[m]
                 rate = self._rate[ii]
                 k_next = self._k_last[ii] + 1
                 dm = k_next / rate <= tt[m]
-                if np.any(dm):
+                if dm.any():
                     if ax is None:
                         raise ValueError("ax_true_g is required: an accelerometer sample is due")
                     ii, rate, k_next = ii[dm], rate[dm], k_next[dm]
                     tl = tt[m][dm]
                     a = ax[m][dm]
-                    if not np.all(np.isfinite(a)):
+                    if not np.isfinite(a).all():
                         raise ValueError("ax_true_g must be finite for lanes with a due sample")
                     c = self._samples(ii, rate, k_next, tl, a, ev)
                     if c[0].size:
                         parts.append(c)
         m = self._cont[idx] & ~self._closed[idx] & (self._dwell_end[idx] <= tt)
-        if np.any(m):
+        if m.any():
             ii = idx[m]
             parts.append((ii, self._dwell_end[ii].copy(), self._closed_details(ii)))
             self._close(ii)
@@ -268,7 +268,7 @@ class GSwitch:
         B = self._noise_B
         off = k - self._noise_base[slot]
         need = off >= B
-        if np.any(need):
+        if need.any():
             for s, o in zip(slot[need].tolist(), off[need].tolist()):
                 nb = o // B
                 draws = self._rngs[s].standard_normal(nb * B)
@@ -287,11 +287,11 @@ class GSwitch:
 
         skipped = k_new - k_next
         sk = skipped > 0
-        if np.any(sk):
+        if sk.any():
             j = ii[sk]
             self._missed[j] += skipped[sk]
             run = ~np.isnan(self._dwell_start[j])
-            if np.any(run):
+            if run.any():
                 jr = j[run]
                 t_miss = (k_next[sk][run] / rate[sk][run]).tolist()
                 for i, tm, ns in zip(jr.tolist(), t_miss, skipped[sk][run].tolist()):
@@ -301,7 +301,7 @@ class GSwitch:
 
         sensed = a + self._bias[ii]
         noisy = self._sigma[ii] > 0.0
-        if np.any(noisy):
+        if noisy.any():
             sensed = sensed.copy()
             sensed[noisy] += self._sigma[ii[noisy]] * self._noise(ii[noisy], k_new[noisy])
         cond = sensed >= self._close_level[ii]
@@ -310,7 +310,7 @@ class GSwitch:
 
         # run ends
         end = run & ~cond
-        if np.any(end):
+        if end.any():
             j = ii[end]
             for i, tk, ts, s in zip(j.tolist(), t_k[end].tolist(), self._dwell_start[j].tolist(), sensed[end].tolist()):
                 if self._has_dwell[i]:
@@ -318,16 +318,16 @@ class GSwitch:
             self._dwell_start[j] = np.nan
         # run starts
         start = ~run & cond
-        if np.any(start):
+        if start.any():
             self._dwell_start[ii[start]] = t_k[start]
             sd = start & has_dw
-            if np.any(sd):
+            if sd.any():
                 for i, tk, s in zip(ii[sd].tolist(), t_k[sd].tolist(), sensed[sd].tolist()):
                     ev.append((tk, i, "dwell_start", f"sample sensed {fmt12(s)} g"))
         self._k_last[ii] = k_new
         # closing
         arm = cond & (t_k - self._dwell_start[ii] >= self._dwell[ii] - TIME_TOL_S)
-        if not np.any(arm):
+        if not arm.any():
             return _NONE
         j = ii[arm]
         details = [
