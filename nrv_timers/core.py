@@ -70,7 +70,10 @@ Hardware model (``HardwareModel``, all zero = the paper's ideal model)
   ``tau_cd = tick_ceil(tau_sep + t_cd_s)``; true time = ``tau / (1 + d)``.
   ``tick_ceil`` = first tick edge at or after the value; a value within 1e-12 s
   (or 4 ulp) of an edge counts as ON the edge (robust to float noise).  With the
-  ideal model the fire times are bit-identical to ``ideal_fire_times``.
+  ideal model the fire times are bit-identical to ``ideal_fire_times``.  One function computes
+  them, ``fire_times_s`` (scalar arithmetic): ``TimerLogic.arm`` calls it per lane, and the flight
+  kernel compiles the same function to arm a lane at a located crossing itself
+  (``TimerBank.arming_plan`` says which lanes it may).
 * Dwell and sampling are in true time (the switch and the accelerometer are not
   driven by the timer clock).
 
@@ -592,9 +595,9 @@ class TimerLogic:
         self._settings: list[TimerSettings] = list(s_list)
         self._hw: list[HardwareModel] = list(h_list)
         self._threshold_g = np.array([float(s.threshold_g) for s in s_list])
-        # the constants of the deadlines (fire_times_s), one block: clock factor, tick, t_sep, t_cd
-        self._deadline_consts = dc = np.empty((4, n))
-        self._clock_f, self._tick, self._t_sep, self._t_cd = dc
+        # the constants of the deadlines (fire_times_s): clock factor, tick, t_sep, t_cd (rows of
+        # one allocation)
+        self._clock_f, self._tick, self._t_sep, self._t_cd = np.empty((4, n))
         self._t_sep[:] = [float(s.t_sep_s) for s in s_list]
         self._t_cd[:] = [float(s.t_cd_s) for s in s_list]
         if len(set(map(id, h_list))) == 1:
@@ -605,15 +608,11 @@ class TimerLogic:
             self._drift = np.array([float(h.clock_drift_ppm) for h in h_list])
         self._clock_f[:] = 1.0 + self._drift * 1e-6
         self._state = np.zeros(n, dtype=np.int8)
-        self._t_arm = np.full(n, np.nan)
-        self._t_sep_fire = np.full(n, np.nan)
-        self._t_cd_fire = np.full(n, np.nan)
-        self._tau_sep = np.full(n, np.nan)
-        self._tau_cd = np.full(n, np.nan)
-        self._sep_due = np.full(n, np.inf)
-        self._cd_due = np.full(n, np.inf)
-        self._t_last = np.full(n, -np.inf)
-        self._next = np.full(n, np.inf)
+        # the per-lane times, rows of one allocation: nan until set, inf = none due
+        blk = np.empty((9, n))
+        blk[:5], blk[5:8], blk[8] = np.nan, np.inf, -np.inf
+        (self._t_arm, self._t_sep_fire, self._t_cd_fire, self._tau_sep, self._tau_cd,
+         self._sep_due, self._cd_due, self._next, self._t_last) = blk
         detail: dict = {}
         self.events: list[TimerEvent] = [
             TimerEvent(i, math.nan, "settings_accepted", detail.get(id(s)) or detail.setdefault(id(s), settings_detail(s)))
@@ -671,7 +670,7 @@ class TimerLogic:
         ``1 + drift``, the tick, ``t_sep_s``, ``t_cd_s``, the arguments of :func:`fire_times_s`
         after the arming time. A simulator that arms a lane itself (``TimerBank.arming_plan``)
         computes its deadlines with them."""
-        return self._deadline_consts.copy()
+        return np.stack((self._clock_f, self._tick, self._t_sep, self._t_cd))
 
     # ------------------------------------------------------------------ settings
     def refuse_load(self, i: int, settings: TimerSettings) -> str | None:
@@ -750,10 +749,9 @@ class TimerLogic:
     def arm(self, lanes: np.ndarray, t_arm: np.ndarray, details: list, ev: list) -> None:
         """Arm the (SAFE) ``lanes`` at ``t_arm``: the deadlines on the timer clock
         (:func:`fire_times_s`, lane by lane), locked settings."""
-        c = self._deadline_consts[:, lanes].tolist()
-        for j, (i, ti, d) in enumerate(zip(lanes.tolist(), t_arm.tolist(), details)):
-            (self._tau_sep[i], self._tau_cd[i], self._sep_due[i],
-             self._cd_due[i]) = fire_times_s(ti, c[0][j], c[1][j], c[2][j], c[3][j])
+        consts = zip(*(a[lanes].tolist() for a in (self._clock_f, self._tick, self._t_sep, self._t_cd)))
+        for i, ti, d, c in zip(lanes.tolist(), t_arm.tolist(), details, consts):
+            self._tau_sep[i], self._tau_cd[i], self._sep_due[i], self._cd_due[i] = fire_times_s(ti, *c)
             ev.append((ti, i, "armed", d))
         self._state[lanes] = _ARMED
         self._t_arm[lanes] = t_arm

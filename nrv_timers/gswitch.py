@@ -70,37 +70,33 @@ class GSwitch:
     def build(self, threshold_g: np.ndarray, h_list: list) -> None:
         n = self.n = len(h_list)
         self._hw = list(h_list)
+        # the per-lane floats in one block (one allocation; each attribute is a row)
+        f = np.empty((11, n))
+        (self._offset, self._dwell, self._rate, self._sigma, self._bias, self._dwell_start, self._dwell_end,
+         self._threshold_g, self._close_level, self._level, self._next) = f
+        fields = ("threshold_offset_g", "dwell_s", "sample_rate_hz", "noise_sigma_g", "bias_g")
         if len(set(map(id, h_list))) == 1:
             h0 = h_list[0]
-            full = lambda v, dt=float: np.full(n, v, dtype=dt)  # noqa: E731
-            self._offset = full(float(h0.threshold_offset_g))
-            self._dwell = full(float(h0.dwell_s))
-            self._rate = full(float(h0.sample_rate_hz))
-            self._sigma = full(float(h0.noise_sigma_g))
-            self._bias = full(float(h0.bias_g))
-            self._seed = full(int(h0.seed), np.int64)
+            f[:5] = np.array([float(getattr(h0, k)) for k in fields])[:, None]
+            self._seed = np.full(n, int(h0.seed), dtype=np.int64)
         else:
-            self._offset = np.array([float(h.threshold_offset_g) for h in h_list])
-            self._dwell = np.array([float(h.dwell_s) for h in h_list])
-            self._rate = np.array([float(h.sample_rate_hz) for h in h_list])
-            self._sigma = np.array([float(h.noise_sigma_g) for h in h_list])
-            self._bias = np.array([float(h.bias_g) for h in h_list])
+            f[:5] = np.array([[float(getattr(h, k)) for k in fields] for h in h_list]).T
             self._seed = np.array([int(h.seed) for h in h_list], dtype=np.int64)
         self._sampled = self._rate > 0.0
         self._cont = ~self._sampled
         self._has_dwell = self._dwell > 0.0
         # dynamic state
         self._closed = np.zeros(n, bool)
-        self._dwell_start = np.full(n, np.nan)  # continuous dwell start / sampled run start
-        self._dwell_end = np.full(n, np.inf)  # continuous lanes only
+        self._dwell_start[:] = np.nan  # continuous dwell start / sampled run start
+        self._dwell_end[:] = np.inf  # continuous lanes only
         self._k_last = np.full(n, -1, dtype=np.int64)  # last processed sample index
         self._missed = np.zeros(n, dtype=np.int64)
         # caches (updated on change)
-        self._threshold_g = np.array(threshold_g, dtype=float)
-        self._close_level = self._threshold_g + self._offset  # sensed
-        self._level = self._close_level - self._bias  # true
+        self._threshold_g[:] = threshold_g
+        np.add(self._threshold_g, self._offset, out=self._close_level)  # sensed
+        np.subtract(self._close_level, self._bias, out=self._level)  # true
         self._dir = np.zeros(n, dtype=np.int8)
-        self._next = np.full(n, np.inf)
+        self._next[:] = np.inf
         self.refresh(np.arange(n))
         # noise streams (block-buffered; identical to one-at-a-time draws)
         noisy = np.nonzero(self._sigma > 0.0)[0]

@@ -175,9 +175,12 @@ class TimerBank:
         idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
         dirn = np.sign(np.broadcast_to(np.asarray(direction, dtype=float), idx.shape))
         ev: list[tuple] = []
-        self._advance(idx, t, None, ev)  # time events due at <= t happen first
-        self._arm(self.switch.crossing(idx, t, dirn, ev), ev)
-        self._advance(idx, t, None, ev)  # e.g. t_sep_s == 0 after arming
+        if (self._next[idx] <= t + TIME_TOL_S).any():
+            self._advance(idx, t, None, ev)  # time events due at <= t happen first
+        closed = self.switch.crossing(idx, t, dirn, ev)
+        if closed[0].size:
+            self._arm(closed, ev)
+            self._advance(idx, t, None, ev)  # what the arming made due (t_sep_s == 0)
         return self._finish(idx, t, ev)
 
     def on_time(self, lanes, t_s, ax_true_g=None) -> list[TimerEvent]:

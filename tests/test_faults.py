@@ -149,7 +149,7 @@ def the_fault(s, node, t_kill):
     fs = [f for f in s["faults"] if f["node"] == node]
     assert fs, s["faults"]
     f = fs[0]
-    assert 0.0 < f["detected_unix_s"] - t_kill <= DETECT_S, (f["detected_unix_s"] - t_kill, f)
+    assert 0.0 < f["detected_unix_s"] - t_kill <= DETECT_S, (f["detected_unix_s"] - t_kill, f, s.get("publish_retries"))
     assert any(e["name"] == "fault" and node in e["detail"] for e in s["events"]), s["events"]
     return f
 
@@ -174,7 +174,7 @@ def test_recorder_killed_in_flight(tmp_path, when):
     assert "INCOMPLETE" in f.err
     assert salvageable(f.bag, tmp_path) > 0
     f.no_process_left()
-    print(f"recorder killed after {when}: detected {fault['detected_unix_s'] - t_kill:.3f} s after the kill ({fault['wall_since_last_heartbeat_s']} s after its last heartbeat)")
+    print(f"recorder killed after {when}: detected {fault['detected_unix_s'] - t_kill:.3f} s after the kill ({fault['wall_since_last_heartbeat_s']} s after its last heartbeat; {s['publish_retries']} publish retries)")
 
 
 def test_recorder_killed_with_the_live_view(tmp_path):

@@ -440,10 +440,11 @@ class SimNode(Node):
             raise Interrupted()
 
     # ---- peers
-    def check_peers(self, t: float):
-        """Faults for peers gone silent (design, recorder; the timer through the adapter) and
-        for another run's simulator or timer appearing on this domain."""
-        if not self.timer.faulted and self.hb.silent(TIMER_NODE, self.opts.heartbeat_timeout_s):
+    def check_peers(self, t: float, timer: bool = True):
+        """Faults for peers gone silent (design, recorder; the timer through the adapter, unless
+        ``timer`` is False: a wait for the timer judges it itself) and for another run's
+        simulator or timer appearing on this domain."""
+        if timer and not self.timer.faulted and self.hb.silent(TIMER_NODE, self.opts.heartbeat_timeout_s):
             self.timer.fault(t, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
         for peer in ("design", "recorder"):
             if peer in self.lost_peers or not self.hb.silent(peer, self.opts.heartbeat_timeout_s):
@@ -616,6 +617,7 @@ class SimNode(Node):
             self.wait_for(0.01)
             now = time.monotonic()
             t_now = float(self.fl.t[0]) if self.fl is not None else 0.0
+            self.check_peers_due(t_now, timer=False)     # the other peers while the timer catches up
             if self.hb.silent(TIMER_NODE, self.opts.heartbeat_timeout_s):
                 self.timer.fault(t_now, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
                 break
@@ -640,6 +642,11 @@ class SimNode(Node):
             except RCLError as e:
                 if self.stopping():
                     raise Interrupted() from None
+                # a writer whose history a dead subscriber holds fails until the DDS lease drops
+                # that reader (~2 s): the peers' silence is judged meanwhile, as between states
+                # (else the recorder's death is detected only once the lease has expired)
+                self.check_peers_due(self.last_state_t if self.last_state_t is not None else 0.0,
+                                     timer=self.timer is not None)
                 if time.monotonic() - t0 > self.PUBLISH_RETRY_S:
                     self.publish_dropped += 1
                     if self.publish_dropped == 1:
@@ -662,10 +669,14 @@ class SimNode(Node):
         self.publish_state(t, exchange=False, comparator=self.timer.closed, y=y, aux=aux, phase=phase)
         self.publish_new_events()
         self._phase_clock()
+        self.check_peers_due(t)
+
+    def check_peers_due(self, t: float, timer: bool = True):
+        """:meth:`check_peers` at most every 50 ms of wall time."""
         now = time.monotonic()
         if now - self.last_check > 0.05:
             self.last_check = now
-            self.check_peers(t)
+            self.check_peers(t, timer)
 
     def on_output(self, lanes, t, aux):
         """A regular state from Flight's output instants (interpolated with the integrator's
