@@ -370,12 +370,15 @@ class Heartbeat:
         self.guard = guard if guard is not None else RunGuard(node, env_run_id())   # run_id token; foreign beats ignored
         self._last_beat = time.monotonic()
         self.trust_from = 0.0
+        self._stalls: list[tuple[float, float]] = []     # (wall, gap) of own beats held up
 
     def beat(self):
         import time
         now = time.monotonic()
-        if now - self._last_beat > 2 * HEARTBEAT_PERIOD_S:
+        gap = now - self._last_beat
+        if gap > 2 * HEARTBEAT_PERIOD_S:
             self.trust_from = now + HEARTBEAT_PERIOD_S + 0.1
+            self._stalls = [x for x in self._stalls if now - x[0] < 10.0][-7:] + [(now, gap)]
         self._last_beat = now
         self.seq += 1
         fid = self._frame_id(self.info() if self.info else "")
@@ -411,6 +414,18 @@ class Heartbeat:
             if callback:
                 callback(other, msg)
         return self.node.create_subscription(self._Header, T_HEARTBEAT + other, cb, qos_heartbeat())
+
+    def own_stall_s(self, window_s: float = 5.0) -> float:
+        """The longest time this node's own heartbeat was held up (beyond two periods) within the
+        last ``window_s`` of wall time, the current overdue beat included (0: none): what kept
+        :meth:`silent` from judging (a diagnostic for a late detection)."""
+        import time
+        now = time.monotonic()
+        gaps = [g for (w, g) in self._stalls if now - w < window_s]
+        overdue = now - self._last_beat
+        if overdue > 2 * HEARTBEAT_PERIOD_S:
+            gaps.append(overdue)
+        return max(gaps, default=0.0)
 
     def age_s(self, other: str) -> float:
         import time

@@ -341,6 +341,8 @@ class SimNode(Node):
         self.flow_wait_s = 0.0
         self.last_check = 0.0
         self.last_graph_check = 0.0
+        self._last_peer_check = 0.0     # wall (monotonic) of the last check_peers, and the gap before it
+        self._check_gap_s = 0.0
         self.publish_retries = 0
         self.publish_dropped = 0
         self.started_wall = None
@@ -444,6 +446,9 @@ class SimNode(Node):
         """Faults for peers gone silent (design, recorder; the timer through the adapter, unless
         ``timer`` is False: a wait for the timer judges it itself) and for another run's
         simulator or timer appearing on this domain."""
+        now = time.monotonic()
+        self._check_gap_s = now - self._last_peer_check if self._last_peer_check else 0.0
+        self._last_peer_check = now
         if timer and not self.timer.faulted and self.hb.silent(TIMER_NODE, self.opts.heartbeat_timeout_s):
             self.timer.fault(t, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
         for peer in ("design", "recorder"):
@@ -719,6 +724,10 @@ class SimNode(Node):
         self.faults.append({"t_s": t, "node": node, "phase": phase, "reason": reason, "effect": effect,
                             "affects_flight": bool(affects_flight),
                             "wall_since_last_heartbeat_s": round(wall, 3),
+                            # why a detection may come late: the wall time between the last two
+                            # peer checks, and the longest hold-up of the simulator's own beat
+                            "check_gap_s": round(self._check_gap_s, 3),
+                            "own_heartbeat_stall_s": round(self.hb.own_stall_s(), 3),
                             "detected_unix_s": round(time.time(), 3)})
         self.get_logger().error(f"FAULT at t={t:.6f} s ({phase}): {reason}; effect: {effect}")
         if affects_flight and node == TIMER_NODE:
