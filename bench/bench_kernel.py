@@ -84,19 +84,28 @@ def main(argv=None):
     cold, cached_tmp, cached = start_times()
     print(f"start in a fresh process, first flight: empty cache {cold:.2f} s (compilation), "
           f"cached {cached_tmp:.2f} s; with the project's cache {cached:.2f} s")
-    print(f"{'lanes':>7} {'threads':>7} {'traj/s':>9} {'run only':>9} {'ms/traj':>8} {'ns/rhs':>7} {'rhs/traj':>8}")
+    print("traj/s: the median of 5 blocks (the blocks' range beside it; this VM's wall clock is noisy)")
+    print(f"{'lanes':>7} {'threads':>7} {'traj/s':>9} {'range':>13} {'run only':>9} {'ms/traj':>8} {'ns/rhs':>7} "
+          f"{'rhs/traj':>8} {'kernel ms/traj':>14}")
     for n in a.sizes:
         for th in (1, 2):
             numba.set_num_threads(min(th, numba.config.NUMBA_NUM_THREADS))
             reps = max(1, min(200, 2000 // n))
-            tot = run = 0.0
-            for r in range(reps):
-                fl, dt, dr = batch(m, n, a.rtol, seed=1 + r)
-                tot += dt
-                run += dr
+            rates, tot, run, ks = [], 0.0, 0.0, 0.0
+            for b in range(5):
+                bt = 0.0
+                for r in range(reps):
+                    fl, dt, dr = batch(m, n, a.rtol, seed=1 + r + b * reps)
+                    bt += dt
+                    run += dr
+                    ks += fl.kernel_s
+                tot += bt
+                rates.append(n * reps / bt)
             nrhs = int(fl._lane_rhs.sum())
-            print(f"{n:>7} {th:>7} {n * reps / tot:>9.0f} {n * reps / run:>9.0f} {1e3 * tot / (n * reps):>8.3f} "
-                  f"{1e9 * (run / reps) * th / nrhs:>7.0f} {nrhs / n:>8.0f}")
+            k = 5 * reps
+            med = float(np.median(rates))
+            print(f"{n:>7} {th:>7} {med:>9.0f} {f'{min(rates):.0f}-{max(rates):.0f}':>13} {n * k / run:>9.0f} "
+                  f"{1e3 / med / 1:>8.3f} {1e9 * (run / k) * th / nrhs:>7.0f} {nrhs / n:>8.0f} {1e3 * ks / (n * k):>14.3f}")
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     # the step sequence: steps ending at the aero tables' strong kinks (Flight.kink_min), side by
     # side with every row and with none (right-hand sides per trajectory are machine-independent)

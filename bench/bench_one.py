@@ -1,0 +1,48 @@
+"""One trajectory at a time (issue 11's single-trajectory figure), measured steadily: the lanes of
+bench_flight one by one (100 kft to chute deployment, rtol 1e-8, the timer bank and the Flight
+built per flight, as ``bench_kernel.batch`` does), 5 blocks of ``--flights`` flights, the median
+block and the blocks' range printed. Prints figures; asserts nothing about time.
+
+Side by side with another version of the code: check it out (``git worktree add /tmp/old REV``),
+warm its kernel cache once, and run this file from that tree with its sources first on the path:
+
+    (cd /tmp/old && PYTHONPATH=/tmp/old:$PYTHONPATH python /path/to/bench/bench_one.py --bench /tmp/old/bench)
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--flights", type=int, default=300, help="flights per block (default 300)")
+    ap.add_argument("--bench", default=str(Path(__file__).resolve().parent),
+                    help="the bench folder whose bench_kernel.batch flies (default: this one)")
+    a = ap.parse_args(argv)
+    sys.path.insert(0, a.bench)
+    from bench_kernel import batch  # noqa: E402 - the tree's own bench helpers
+    import nrv_sim
+    from nrv_sim.config import load_mission
+    m = load_mission()
+    for r in range(100):                  # load the kernel, warm the interpreter
+        batch(m, 1, 1e-8, seed=1 + r)
+    rates, kernel = [], 0.0
+    for b in range(5):
+        t = 0.0
+        for r in range(a.flights):
+            fl, dt, _ = batch(m, 1, 1e-8, seed=1 + r + a.flights * b)
+            t += dt
+            kernel += fl.kernel_s
+        rates.append(a.flights / t)
+    med = float(np.median(rates))
+    print(f"{Path(nrv_sim.__file__).parent.parent}: one trajectory {1e3 / med:.3f} ms (median of 5 blocks, "
+          f"{med:.0f}/s; blocks {min(rates):.0f}-{max(rates):.0f}/s); in the kernel {1e3 * kernel / (5 * a.flights):.3f} ms")
+
+
+if __name__ == "__main__":
+    main()
