@@ -694,13 +694,12 @@ class Flight:
         self._ev_flag[hit] = 0
         armed, peak, sep, chute = ((f & (1 << b)) != 0 for b in (K.EV_ARMED, K.EV_PEAK_Q, K.EV_SEPARATION, K.EV_CHUTE))
         evb = self._evbuf
-        if armed.any():         # a peak after the arming is logged after it
-            late_peak = peak & armed & (evb[hit, K.EV_PEAK_Q, K.O_T] >= evb[hit, K.EV_ARMED, K.O_T])
-        else:
-            late_peak = armed
-        for m in (peak & ~late_peak, armed, late_peak):
+        late_peak = peak & armed         # a peak after the arming is logged after it
+        if late_peak.any():
+            late_peak &= evb[hit, K.EV_PEAK_Q, K.O_T] >= evb[hit, K.EV_ARMED, K.O_T]
+        for name, row, m in (("peak_q", K.EV_PEAK_Q, peak & ~late_peak), ("armed", K.EV_ARMED, armed),
+                             ("peak_q", K.EV_PEAK_Q, late_peak)):
             if m.any():
-                name, row = ("armed", K.EV_ARMED) if m is armed else ("peak_q", K.EV_PEAK_Q)
                 self._row_event(name, hit[m], evb[hit[m], row])
         a_l = hit[armed]
         events = []
