@@ -79,7 +79,11 @@ def _note_compilation(step, seconds):
     """Say once per process and entry point, on stderr, that the kernel was compiled here (its
     cache was missing, stale or not writable)."""
     _COMPILE_NOTED.add(step)
-    if sum(step.stats.cache_misses.values()):
+    if not K.CACHE_OK:
+        print(f"nrv_sim: compiled the flight kernel in this process ({seconds:.1f} s): no place to cache it is "
+              "writable (beside its sources, NUMBA_CACHE_DIR, the user cache directory), so every process "
+              "compiles it", file=sys.stderr)
+    elif sum(step.stats.cache_misses.values()):
         print(f"nrv_sim: compiled the flight kernel in this process ({seconds:.1f} s): its cache "
               f"({K.advance.stats.cache_path}) was missing, stale or not writable; `make setup` warms it",
               file=sys.stderr)

@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 import zlib
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -173,10 +174,12 @@ def test_a_python_rule_is_called_back_with_its_context_and_its_errors_surface(m)
         _fly(m, 1, Broken("nominal", "nominal"), g, ts, tc)
 
 
+_FLY = ("from nrv_sim.config import load_mission; from nrv_sim.flight import fly; "
+        "r = fly(load_mission(), record=False, stop='chute'); print(r.summary['deployment']['q_psf'])")
+
+
 def _fresh_process(env):
-    code = ("from nrv_sim.config import load_mission; from nrv_sim.flight import fly; "
-            "r = fly(load_mission(), record=False, stop='chute'); print(r.summary['deployment']['q_psf'])")
-    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    return subprocess.run([sys.executable, "-c", _FLY], env=env, capture_output=True, text=True, timeout=600)
 
 
 def test_missing_or_broken_cache_still_flies_and_says_so_once(m, tmp_path):
@@ -209,6 +212,35 @@ def test_missing_or_broken_cache_still_flies_and_says_so_once(m, tmp_path):
     r2 = _fresh_process(env)
     assert r2.returncode == 0, r2.stderr
     assert r2.stdout.strip() == ref.stdout.strip()
+
+
+def test_no_writable_cache_anywhere_still_flies_and_says_so_once(tmp_path):
+    """The kernel's sources where nothing can be written beside them (their __pycache__ a file),
+    NUMBA_CACHE_DIR and the user cache directory unusable too: numba would refuse to compile a
+    cache=True function at all; the kernel compiles uncached instead, says so once, and flies the
+    same flight."""
+    import shutil
+    ref = _fresh_process(dict(os.environ))
+    assert ref.returncode == 0, ref.stderr
+    tree = tmp_path / "tree"
+    pkg = Path(K.__file__).resolve().parent.parent
+    shutil.copytree(pkg, tree / "nrv_sim", ignore=shutil.ignore_patterns("__pycache__"))
+    (tree / "nrv_sim" / "kernel" / "__pycache__").write_text("")     # no cache beside the sources
+    blocker = tmp_path / "blocker"
+    blocker.write_text("")                                           # every other place: under a file
+    env = dict(os.environ, PYTHONPATH=f"{tree}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+               NUMBA_CACHE_DIR=str(blocker / "numba"), XDG_CACHE_HOME=str(blocker / "xdg"), HOME=str(blocker))
+    r = subprocess.run([sys.executable, "-c", "import nrv_sim.kernel as K; assert not K.CACHE_OK, K.__file__"],
+                       env=env, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-c", "import nrv_sim; print(nrv_sim.__file__); " + _FLY], env=env,
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    where, q = r.stdout.strip().splitlines()
+    assert where.startswith(str(tree)), where
+    assert q == ref.stdout.strip()
+    assert r.stderr.count("compiled the flight kernel") == 1, r.stderr
+    assert "no place to cache it is writable" in r.stderr, r.stderr
 
 
 def _flight_record(fl):

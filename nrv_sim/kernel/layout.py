@@ -1,6 +1,7 @@
 """The kernel's numbers shared by its units: phase, return-reason and rule codes, and the layouts
 of the arrays Python and the compiled code exchange (the auxiliary vector of one evaluation point,
-the constants vector, an output row, the lane's parameter tuple). Nothing here is compiled."""
+the constants vector, an output row, the lane's parameter tuple), and whether the compiled code
+can be cached. Nothing here is compiled."""
 from __future__ import annotations
 
 # ---------------------------------------------------------------------------- codes
@@ -45,5 +46,22 @@ R0_M = 6_356_766.0
 Z_UPPER_M = 90_000.0
 Z_SHIFT_M = 1_000.0
 
+
+
+def _cache_usable() -> bool:
+    """Whether numba has a writable place to cache the kernel's machine code (beside these
+    sources, ``NUMBA_CACHE_DIR``, or the user-wide cache directory). With none, ``cache=True``
+    would not compile at all (numba refuses the function when it is decorated), so the kernel is
+    then compiled uncached in each process, which says so (``nrv_sim.batch``)."""
+    try:
+        from numba.core.caching import FunctionCache
+        FunctionCache(_cache_usable)
+        return True
+    except (RuntimeError, OSError):
+        return False
+
+
+#: numba can cache the kernel somewhere (else every process compiles it)
+CACHE_OK = _cache_usable()
 #: the options of every compiled function (cached on disk, no GIL, numpy's float semantics)
-JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath=False)
+JIT = dict(cache=CACHE_OK, nogil=True, error_model="numpy", fastmath=False)
