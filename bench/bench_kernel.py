@@ -105,7 +105,7 @@ def main(argv=None):
             k = 5 * reps
             med = float(np.median(rates))
             print(f"{n:>7} {th:>7} {med:>9.0f} {f'{min(rates):.0f}-{max(rates):.0f}':>13} {n * k / run:>9.0f} "
-                  f"{1e3 / med / 1:>8.3f} {1e9 * (run / k) * th / nrhs:>7.0f} {nrhs / n:>8.0f} {1e3 * ks / (n * k):>14.3f}")
+                  f"{1e3 / med:>8.3f} {1e9 * (run / k) * th / nrhs:>7.0f} {nrhs / n:>8.0f} {1e3 * ks / (n * k):>14.3f}")
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     # the step sequence: steps ending at the aero tables' strong kinks (Flight.kink_min), side by
     # side with every row and with none (right-hand sides per trajectory are machine-independent)

@@ -65,10 +65,13 @@ EVENT_NAMES = ("start", "armed", "peak_q", "separation", "chute_deploy", "drogue
                "drogue_full_open", "main_line_stretch", "main_full_open", "touchdown", "timeout")
 STATE_FIELDS = ("altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m", "mach",
                 "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max", "phase")
-#: the columns of a kernel output row (kernel.layout O_*, then the aux vector) holding STATE_FIELDS
-_ROW_STATE = np.array([K.O_H, K.O_V, K.O_GAM, K.O_X] + [6 + a for a in (K.A_MACH, K.A_RE, K.A_Q, K.A_AX, K.A_CA,
-                                                                      K.A_CMIN, K.A_CMAX)] + [K.O_PHASE])
-_AUX_STATE = ("mach", "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max")
+#: the column of each quantity in a kernel output row (kernel.layout O_*, then the aux vector)
+_ROW_COLUMN = {"q_pa": 6 + K.A_Q, "mach": 6 + K.A_MACH, "reynolds_per_m": 6 + K.A_RE, "ax_g": 6 + K.A_AX,
+               "ca": 6 + K.A_CA, "ca_min": 6 + K.A_CMIN, "ca_max": 6 + K.A_CMAX, "ca_nom": 6 + K.A_CNOM,
+               "altitude_m": K.O_H, "velocity_mps": K.O_V, "flight_path_angle_rad": K.O_GAM, "downrange_m": K.O_X,
+               "phase": K.O_PHASE}
+#: ... of the STATE_FIELDS, in their order
+_ROW_STATE = np.array([_ROW_COLUMN[f] for f in STATE_FIELDS])
 _EVENT_ROW = {name: k for k, name in enumerate(EVENT_NAMES)}
 
 
@@ -127,9 +130,12 @@ def _one_thread(on: bool):
 
 
 def _per_lane(v, n: int) -> np.ndarray:
-    """``v`` (a number or an array broadcastable to n lanes) as a fresh float array of n lanes."""
+    """``v`` (a number or an array broadcastable to n lanes) as a fresh writable float array of n
+    lanes."""
     if type(v) is float or type(v) is int:
         return np.full(n, float(v))
+    if np.shape(v) == (n,):
+        return np.array(v, dtype=float)
     return np.broadcast_to(np.asarray(v, float), (n,)).copy()
 
 
@@ -363,7 +369,7 @@ class Flight:
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         m = idx.size
         # fresh writable C arrays (a read-only one would be another compiled signature)
-        te = np.array(t, dtype=float) if np.shape(t) == (m,) else np.array(np.broadcast_to(np.asarray(t, float), (m,)))
+        te = _per_lane(t, m)
         yy = np.array(y, dtype=float).reshape(4, m)
         dy = np.empty((4, m))
         out = np.empty((m, K.N_AUX))
@@ -501,14 +507,9 @@ class Flight:
 
     @staticmethod
     def _out_dict(lanes, rows):
-        o = 6
-        return {"q_pa": rows[:, o + K.A_Q].copy(), "mach": rows[:, o + K.A_MACH].copy(),
-                "reynolds_per_m": rows[:, o + K.A_RE].copy(), "ax_g": rows[:, o + K.A_AX].copy(),
-                "ca": rows[:, o + K.A_CA].copy(), "ca_min": rows[:, o + K.A_CMIN].copy(),
-                "ca_max": rows[:, o + K.A_CMAX].copy(), "ca_nom": rows[:, o + K.A_CNOM].copy(),
-                "altitude_m": rows[:, K.O_H].copy(), "velocity_mps": rows[:, K.O_V].copy(),
-                "flight_path_angle_rad": rows[:, K.O_GAM].copy(), "downrange_m": rows[:, K.O_X].copy(),
-                "phase": rows[:, K.O_PHASE].astype(np.int8)}
+        out = {f: rows[:, col].copy() for f, col in _ROW_COLUMN.items() if f != "phase"}
+        out["phase"] = rows[:, K.O_PHASE].astype(np.int8)
+        return out
 
     def rhs(self, t, y, idx, need_qdot=False):
         """Derivatives (4, m) and the auxiliary quantities at (t, y) for lanes idx (the kernel's
@@ -554,11 +555,10 @@ class Flight:
         aux = self._aux_at(idx)
         st = np.empty((len(STATE_FIELDS), len(idx)))
         st[:4] = self.y[:, idx]
-        for j, f in enumerate(_AUX_STATE, 4):
+        for j, f in enumerate(STATE_FIELDS[4:11], 4):      # the aux quantities of the state
             st[j] = aux[f]
         st[11] = self.phase[idx]
-        tt = np.array(t, float) if np.shape(t) == idx.shape else np.broadcast_to(np.asarray(t, float), idx.shape).copy()
-        self._log_event(name, idx, tt, detail, st, np.isnan(self.ev_t[name][idx]))
+        self._log_event(name, idx, _per_lane(t, len(idx)), detail, st, np.isnan(self.ev_t[name][idx]))
         if self.record:
             self._record(idx, aux)
 
@@ -684,9 +684,10 @@ class Flight:
         chute command when the flight ends there (later ones need the canopy schedule: Python's)."""
         sep, cd = self.timer.committed_commands_s(lanes)
         live = ~self.done[lanes] & (self.timer.watch_level_g()[1][lanes] == 0)
-        sep = np.where(live & (self.phase[lanes] == PH_FULL), sep, np.inf)
-        self._cmd_sep[lanes] = sep
-        self._cmd_cd[lanes] = np.where(live & (self.phase[lanes] < PH_DROGUE), cd, np.inf) if self.stop == "chute" else np.inf
+        self._cmd_sep[lanes[~live]] = np.inf
+        self._cmd_cd[lanes[~live]] = np.inf
+        K.staging.commit(np.ascontiguousarray(lanes[live], dtype=np.int64), sep[live], cd[live], self.phase,
+                         self._kconst, self._cmd_sep, self._cmd_cd)
 
     def _kernel_commands(self, hit):
         """What the kernel handled itself in its last call (lanes ``hit``): the peak dynamic

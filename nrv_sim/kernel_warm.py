@@ -28,6 +28,8 @@ def warm() -> dict:
         Flight(m, n, timer=make_timer(m, n), history=rule("nominal", "nominal"), stop="chute",
                output_dt_s=0.5, output_interpolate=True, record=True).run()
     K.staging.jettison(np.zeros(1, np.int64), np.zeros(1, np.int8), np.ones(1), np.ones(1), np.ones(1), 1.0)
+    K.staging.commit(np.zeros(1, np.int64), np.ones(1), np.ones(1), np.zeros(1, np.int8), np.zeros(K.N_CONST),
+                     np.ones(1), np.ones(1))
     misses = sum(sum(d.stats.cache_misses.values()) for d in K.DISPATCHERS)
     hits = sum(sum(d.stats.cache_hits.values()) for d in K.DISPATCHERS)
     return {"seconds": time.perf_counter() - t0, "compiled": misses, "loaded": hits,

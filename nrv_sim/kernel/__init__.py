@@ -68,7 +68,7 @@ from .rules import python_rule  # noqa: E402,F401
 #: the compiled units, in dependency order (their sources make the cache fingerprint)
 UNITS = (layout, tableau, tables, rules, parachute, physics, step, events, outputs, staging, timing, lane)
 #: the compiled entry points Python calls (kernel_warm compiles them; Flight notes a compilation)
-DISPATCHERS = (advance, advance_serial, aux_at, staging.jettison)
+DISPATCHERS = (advance, advance_serial, aux_at, staging.jettison, staging.commit)
 #: the fingerprint file beside the cache of the entry points
 STAMP_NAME = "nrv_kernel_sources.sha256"
 

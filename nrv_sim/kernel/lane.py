@@ -10,13 +10,13 @@ from numba import njit, prange
 
 from .events import crossed, graze, locate
 from .layout import (A_AX, A_Q, A_QDOT, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_GRAZE, C_GROUND, C_KINK_STEPS, C_MAX_STEP, C_OUT_DT,
-                     C_OUT_INTERP, C_RECORD, C_RTOL, C_S_NOSE, C_STOP, C_T_UNTIL, EV_ARMED, EV_CHUTE, EV_PEAK_Q, EV_SEPARATION, JIT, STOP_CHUTE, STOP_SEPARATION, N_AUX, PH_DROGUE, PH_FULL, PH_NOSE, R_DONE, R_ERROR, R_GSWITCH,
+                     C_OUT_INTERP, C_RECORD, C_RTOL, C_S_NOSE, C_STOP, C_T_UNTIL, EV_ARMED, EV_CHUTE, EV_PEAK_Q, EV_SEPARATION, JIT, STOP_SEPARATION, N_AUX, PH_DROGUE, PH_FULL, PH_NOSE, R_DONE, R_ERROR, R_GSWITCH,
                      R_BUFFER, R_COMMAND, R_JUMP, R_PEAK_Q, R_TIME, R_TOUCHDOWN, TIME_TOL_S)
 from .outputs import after_step, dense_outputs
 from .physics import lane_params, rhs
 from .tables import kink_times
 from .rules import rule_next
-from .staging import event_row, jettison_lane
+from .staging import commit_lane, event_row, jettison_lane
 from .step import dp_step
 from .tableau import error_norm, step_factor
 from .timing import fire_times
@@ -225,10 +225,7 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
             n_rhs[i] += 1
             t_arm[i] = t[i]
             due = fire_times(t[i], tclk[0, i], tclk[1, i], tclk[2, i], tclk[3, i])
-            if phase[i] == PH_FULL:
-                cmd_sep[i] = due[2]
-            if c[C_STOP] == STOP_CHUTE and phase[i] < PH_DROGUE:
-                cmd_cd[i] = due[3]
+            commit_lane(i, due[2], due[3], phase, c, cmd_sep, cmd_cd)
             lp = lane_params(i, phase, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, t_arm, t_sep, level, hkind, hoff)
             continue
         return which

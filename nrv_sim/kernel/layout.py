@@ -47,7 +47,6 @@ Z_UPPER_M = 90_000.0
 Z_SHIFT_M = 1_000.0
 
 
-
 def _cache_usable() -> bool:
     """Whether numba has a writable place to cache the kernel's machine code (beside these
     sources, ``NUMBA_CACHE_DIR``, or the user-wide cache directory). With none, ``cache=True``

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 from numba import njit
 
-from .layout import JIT, L_PHASE, N_AUX, O_H, O_PHASE, O_T, PH_NOSE
+import numpy as np
+
+from .layout import C_STOP, JIT, L_PHASE, N_AUX, O_H, O_PHASE, O_T, PH_DROGUE, PH_FULL, PH_NOSE, STOP_CHUTE
 from .physics import rhs
 
 
@@ -30,6 +32,23 @@ def jettison(lanes, phase, mass, area, m_nose, s_nose):
     """:func:`jettison_lane` for each of ``lanes`` (the Python side's staging)."""
     for j in range(lanes.shape[0]):
         jettison_lane(lanes[j], phase, mass, area, m_nose, s_nose)
+
+
+@njit(inline="always", **JIT)
+def commit_lane(i, sep_s, cd_s, phase, c, cmd_sep, cmd_cd):
+    """The timer's committed commands of armed lane i (true times) into the kernel's arrays: the
+    separation while the full vehicle flies; the chute command only for a flight that ends at it
+    (a later one needs the canopy schedule, Python's) and before the drogue. Used where the kernel
+    arms a lane itself and, through :func:`commit`, where Python did."""
+    cmd_sep[i] = sep_s if phase[i] == PH_FULL else np.inf
+    cmd_cd[i] = cd_s if (c[C_STOP] == STOP_CHUTE and phase[i] < PH_DROGUE) else np.inf
+
+
+@njit(**JIT)
+def commit(lanes, sep_s, cd_s, phase, c, cmd_sep, cmd_cd):
+    """:func:`commit_lane` for each of ``lanes`` (the Python side's arming)."""
+    for j in range(lanes.shape[0]):
+        commit_lane(lanes[j], sep_s[j], cd_s[j], phase, c, cmd_sep, cmd_cd)
 
 
 @njit(**JIT)
