@@ -371,11 +371,16 @@ class Heartbeat:
         self._last_beat = time.monotonic()
         self.trust_from = 0.0
         self._stalls: list[tuple[float, float]] = []     # (wall, gap) of own beats held up
+        self._declined: dict[str, float] = {}            # peer -> wall when its silence was first not judged
+        self.publish_max_s = 0.0                         # the longest own beat publish (a DDS hold-up)
+        self.after_beat = None                           # called after each own beat (a stall watchdog)
+        self.max_gap_s = 0.0                             # the longest time between two own beats
 
     def beat(self):
         import time
         now = time.monotonic()
         gap = now - self._last_beat
+        self.max_gap_s = max(self.max_gap_s, gap)
         if gap > 2 * HEARTBEAT_PERIOD_S:
             self.trust_from = now + HEARTBEAT_PERIOD_S + 0.1
             self._stalls = [x for x in self._stalls if now - x[0] < 10.0][-7:] + [(now, gap)]
@@ -383,6 +388,9 @@ class Heartbeat:
         self.seq += 1
         fid = self._frame_id(self.info() if self.info else "")
         self.pub.publish(self._Header(stamp=self.node.get_clock().now().to_msg(), frame_id=fid))
+        self.publish_max_s = max(self.publish_max_s, time.monotonic() - now)
+        if self.after_beat is not None:
+            self.after_beat()
 
     def _frame_id(self, info: str) -> str:
         """``<name>#<n>[ <info>][ run_id=<id>]``."""
@@ -444,9 +452,19 @@ class Heartbeat:
         if other not in self.last_seen or other in self.left:
             return False
         now = time.monotonic()
-        if now - self._last_beat > 2 * HEARTBEAT_PERIOD_S:
+        if self.age_s(other) <= timeout_s:
+            self._declined.pop(other, None)
             return False
-        return self.age_s(other) > timeout_s and now >= self.trust_from
+        if now - self._last_beat > 2 * HEARTBEAT_PERIOD_S or now < self.trust_from:
+            self._declined.setdefault(other, now)      # silent, but not judged: this node stalled
+            return False
+        return True
+
+    def declined_s(self, other: str) -> float:
+        """How long ``other``'s silence has been seen but not judged (own stall; 0: never)."""
+        import time
+        t = self._declined.get(other)
+        return 0.0 if t is None else time.monotonic() - t
 
 
 # --- parameters ---------------------------------------------------------------------------------

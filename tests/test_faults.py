@@ -149,7 +149,9 @@ def the_fault(s, node, t_kill):
     fs = [f for f in s["faults"] if f["node"] == node]
     assert fs, s["faults"]
     f = fs[0]
-    assert 0.0 < f["detected_unix_s"] - t_kill <= DETECT_S, (f["detected_unix_s"] - t_kill, f, s.get("ros", {}).get("publish_retries"))
+    assert 0.0 < f["detected_unix_s"] - t_kill <= DETECT_S, (
+        f"detected {f['detected_unix_s'] - t_kill:.3f} s after the kill; fault entry {json.dumps(f)}; "
+        f"publish retries {s.get('ros', {}).get('publish_retries')}")
     assert any(e["name"] == "fault" and node in e["detail"] for e in s["events"]), s["events"]
     return f
 
@@ -174,7 +176,8 @@ def test_recorder_killed_in_flight(tmp_path, when):
     assert "INCOMPLETE" in f.err
     assert salvageable(f.bag, tmp_path) > 0
     f.no_process_left()
-    print(f"recorder killed after {when}: detected {fault['detected_unix_s'] - t_kill:.3f} s after the kill ({fault['wall_since_last_heartbeat_s']} s after its last heartbeat; {s['ros']['publish_retries']} publish retries; checks {fault['check_gap_s']} s apart; own beat held up {fault['own_heartbeat_stall_s']} s)")
+    print(f"recorder killed after {when}: detected {fault['detected_unix_s'] - t_kill:.3f} s after the kill ({fault['wall_since_last_heartbeat_s']} s after its last heartbeat; {s['ros']['publish_retries']} publish retries; checks {fault['check_gap_s']} s apart; own beat held up {fault['own_heartbeat_stall_s']} s; "
+          f"longest publish: own beat {fault['own_beat_publish_max_s']} s, state {fault['state_publish_max_s']} s)")
 
 
 def test_recorder_killed_with_the_live_view(tmp_path):

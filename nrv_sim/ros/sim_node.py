@@ -321,6 +321,7 @@ class SimNode(Node):
         self.sub_command = self.create_subscription(TimerCommand, rc.T_COMMAND, self._on_command, rc.qos(rc.T_COMMAND))
         self.create_subscription(TimerSettings, rc.T_SETTINGS, self._on_settings, rc.qos(rc.T_SETTINGS))
         self.hb = rc.Heartbeat(self, NODE_NAME, guard=self.guard)
+        self.hb.after_beat = self._stall_watchdog
         for peer in self.PEERS:
             self.hb.watch(peer, self._on_beat)
         self.progress_seq, self.progress_wall = 0, time.monotonic()
@@ -344,6 +345,8 @@ class SimNode(Node):
         self._last_peer_check = 0.0     # wall (monotonic) of the last check_peers, and the gap before it
         self._check_gap_s = 0.0
         self.publish_retries = 0
+        self.publish_max_s = 0.0
+        self._stall_dump_armed = False
         self.publish_dropped = 0
         self.started_wall = None
         self.summary = None
@@ -353,6 +356,20 @@ class SimNode(Node):
         self.worker = None
 
     # ---- callbacks (executor thread)
+    STALL_DUMP_S = 1.5      # own beat (every 0.5 s) this late: every thread's stack goes to stderr (the log)
+
+    def _stall_watchdog(self):
+        """Re-armed at each own beat: when the executor does not beat again within STALL_DUMP_S
+        (it is held up, so peers' beats are not taken and silences not judged), faulthandler's
+        watchdog thread (no GIL needed) writes every thread's Python stack to stderr, so a late
+        fault detection can be traced to what held the process up."""
+        import faulthandler
+        if not self._stall_dump_armed:
+            self._stall_dump_armed = True
+            print(f"sim: stall watchdog: stacks dumped when the executor is held up > {self.STALL_DUMP_S:g} s",
+                  file=sys.stderr, flush=True)
+        faulthandler.dump_traceback_later(self.STALL_DUMP_S, repeat=False, file=sys.stderr)
+
     def _notify(self):
         with self._cv:
             self._cv.notify_all()
@@ -643,6 +660,7 @@ class SimNode(Node):
         while True:
             try:
                 pub.publish(m)
+                self.publish_max_s = max(self.publish_max_s, time.monotonic() - t0)
                 return
             except RCLError as e:
                 if self.stopping():
@@ -728,6 +746,9 @@ class SimNode(Node):
                             # peer checks, and the longest hold-up of the simulator's own beat
                             "check_gap_s": round(self._check_gap_s, 3),
                             "own_heartbeat_stall_s": round(self.hb.own_stall_s(), 3),
+                            "judging_declined_s": round(self.hb.declined_s(node), 3),
+                            "own_beat_publish_max_s": round(self.hb.publish_max_s, 3),
+                            "state_publish_max_s": round(self.publish_max_s, 3),
                             "detected_unix_s": round(time.time(), 3)})
         self.get_logger().error(f"FAULT at t={t:.6f} s ({phase}): {reason}; effect: {effect}")
         if affects_flight and node == TIMER_NODE:
@@ -822,6 +843,10 @@ class SimNode(Node):
                "flight_wall_s": round(now - self.flight_wall0, 4),
                "flow_control_wait_wall_s": round(self.flow_wait_s, 4), "publish_retries": self.publish_retries,
                "publish_dropped": self.publish_dropped,
+               # the longest single publish (a writer held up by a reader) and own heartbeat hold-up
+               "publish_max_wall_s": round(self.publish_max_s, 4),
+               "own_beat_publish_max_wall_s": round(self.hb.publish_max_s, 4),
+               "own_beat_max_gap_wall_s": round(self.hb.max_gap_s, 4),
                "rate_factor": o.rate_factor, "state_rate_hz": o.state_rate_hz, "lockstep_dt_s": o.lockstep_dt_s,
                "timer": {"clock_tick_s": st.clock_tick_s, "design_id": s0.design_id, "design_hash": s0.design_hash},
                "ros_domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0") or 0), "run_id": self.guard.run_id,
@@ -901,6 +926,9 @@ def main(argv=None) -> int:
             ex.spin_until_future_complete(node.done)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        import faulthandler
+        faulthandler.cancel_dump_traceback_later()     # the executor stops beating on purpose
+        node.hb.after_beat = None
         node.stop_event.set()
         node._notify()
         node.worker.join(timeout=30.0)
