@@ -17,6 +17,7 @@ def _watcher(peer_age_s: float, own_beat_age_s: float, trust_in_s: float = -1.0)
     hb.left = set()
     hb._last_beat = now - own_beat_age_s
     hb.trust_from = now + trust_in_s
+    hb._declined = {}
     return hb
 
 
@@ -41,3 +42,16 @@ def test_unseen_and_departed_peers_are_never_silent():
     assert not hb.silent("design", 1.25)
     hb.left.add("timers")
     assert not hb.silent("timers", 1.25)
+
+
+def test_a_silence_not_judged_is_timed_until_it_is():
+    """declined_s (in every fault entry): how long a silence was seen but not judged (own stall)."""
+    hb = _watcher(peer_age_s=3.0, own_beat_age_s=0.0, trust_in_s=0.5)
+    assert hb.declined_s("timers") == 0.0
+    assert not hb.silent("timers", 1.25)
+    time.sleep(0.05)
+    assert 0.04 < hb.declined_s("timers") < 1.0
+    hb.trust_from = time.monotonic() - 1.0
+    assert hb.silent("timers", 1.25) and hb.declined_s("timers") > 0.04
+    hb.last_seen["timers"] = time.monotonic()           # a fresh beat clears it
+    assert not hb.silent("timers", 1.25) and hb.declined_s("timers") == 0.0
