@@ -1,4 +1,5 @@
-"""DDS stays on loopback (issue 12): every UDP/TCP socket of an NRV node is bound to 127.0.0.1.
+"""DDS stays on loopback (issue 12): every UDP/TCP socket of an NRV node is bound to 127.0.0.1,
+and no node uses Fast DDS's shared-memory transport (no /dev/shm/fastrtps_* segment mapped).
 
 The node is a real process (the timer node, started as ``nrv fly`` starts it); its sockets are
 read from /proc/<pid>/fd and /proc/net/{udp,udp6,tcp,tcp6}. A participant of this test process
@@ -144,6 +145,10 @@ def test_node_sockets_are_bound_to_loopback_only(tmp_path):
         socks = _wait_sockets(proc.pid, proc)
         assert not_loopback(socks) == [], f"non-loopback sockets of the timer node: {socks}"
         assert any(p == "udp" for p, _ip, _port in socks)
+        # no shared-memory transport (docs/ros.md, "Faults": a peer killed holding a port's
+        # interprocess lock could hold every writer to it up): no Fast DDS segment is mapped
+        shm = [ln for ln in Path(f"/proc/{proc.pid}/maps").read_text().splitlines() if "/dev/shm/fastrtps" in ln]
+        assert shm == [], f"the timer node maps Fast DDS shared memory: {shm[:2]}"
         # discovery over loopback: this process's participant (same helper) gets the latched status
         before = set(bound_sockets(os.getpid()))      # other tests' sockets in this process, if any
         ctx = Context()
@@ -164,6 +169,7 @@ def test_node_sockets_are_bound_to_loopback_only(tmp_path):
         ctx.try_shutdown()
         assert got, "the timer's status did not arrive over loopback"
         assert not_loopback(mine) == [], f"non-loopback sockets of the test's participant: {mine}"
+        assert not [ln for ln in Path("/proc/self/maps").read_text().splitlines() if "/dev/shm/fastrtps" in ln]
         assert not_loopback(bound_sockets(proc.pid)) == []
     finally:
         proc.terminate()
