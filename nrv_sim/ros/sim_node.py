@@ -364,11 +364,27 @@ class SimNode(Node):
         watchdog thread (no GIL needed) writes every thread's Python stack to stderr, so a late
         fault detection can be traced to what held the process up."""
         import faulthandler
+        try:
+            faulthandler.dump_traceback_later(self.STALL_DUMP_S, repeat=False, file=sys.stderr)
+        except (AttributeError, OSError, ValueError):      # stderr without a file descriptor (embedded)
+            self.hb.after_beat = None
+            return
         if not self._stall_dump_armed:
             self._stall_dump_armed = True
             print(f"sim: stall watchdog: stacks dumped when the executor is held up > {self.STALL_DUMP_S:g} s",
                   file=sys.stderr, flush=True)
-        faulthandler.dump_traceback_later(self.STALL_DUMP_S, repeat=False, file=sys.stderr)
+
+    def stop_stall_watchdog(self):
+        """The executor stops beating on purpose (the flight is over, or the node is destroyed):
+        no stack dump for that. faulthandler's watchdog is one per process."""
+        import faulthandler
+        self.hb.after_beat = None
+        if self._stall_dump_armed:
+            faulthandler.cancel_dump_traceback_later()
+
+    def destroy_node(self):
+        self.stop_stall_watchdog()
+        return super().destroy_node()
 
     def _notify(self):
         with self._cv:
@@ -658,9 +674,10 @@ class SimNode(Node):
         from rclpy._rclpy_pybind11 import RCLError
         t0 = time.monotonic()
         while True:
+            t1 = time.monotonic()
             try:
                 pub.publish(m)
-                self.publish_max_s = max(self.publish_max_s, time.monotonic() - t0)
+                self.publish_max_s = max(self.publish_max_s, time.monotonic() - t1)   # one call, retries apart
                 return
             except RCLError as e:
                 if self.stopping():
@@ -926,9 +943,7 @@ def main(argv=None) -> int:
             ex.spin_until_future_complete(node.done)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
-        import faulthandler
-        faulthandler.cancel_dump_traceback_later()     # the executor stops beating on purpose
-        node.hb.after_beat = None
+        node.stop_stall_watchdog()      # no beats while the worker finishes: not a stall
         node.stop_event.set()
         node._notify()
         node.worker.join(timeout=30.0)
