@@ -44,6 +44,7 @@ import gc
 import math
 import sys
 import time
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -73,6 +74,33 @@ _ROW_COLUMN = {"q_pa": 6 + K.A_Q, "mach": 6 + K.A_MACH, "reynolds_per_m": 6 + K.
 #: ... of the STATE_FIELDS, in their order
 _ROW_STATE = np.array([_ROW_COLUMN[f] for f in STATE_FIELDS])
 _EVENT_ROW = {name: k for k, name in enumerate(EVENT_NAMES)}
+_FIELD_ROW = {f: k for k, f in enumerate(STATE_FIELDS)}
+_N_REASONS = K.R_COMMAND + 1          # the kernel's return codes R_* are 0 .. R_COMMAND
+_NO_LANES = np.zeros(0, np.intp)
+#: a Flight's per-lane float arrays (rows of one block) and their initial values
+_FLOAT_ROWS = (("t", 0.0), ("h", 1e-3), ("dscale", 1.0), ("t_out", np.inf), ("c_ax", 0.0), ("c_qdot", np.nan),
+               ("late_commands_s", 0.0), ("max_q", 0.0), ("clipped_s", 0.0), ("_level", np.nan), ("_t_stop", np.inf),
+               ("_cmd_sep", np.inf), ("_cmd_cd", np.inf))
+_FLOAT_FILL = np.array([v for _, v in _FLOAT_ROWS])[:, None]
+
+
+class EventState(Mapping):
+    """The state of one event-log entry: a read-only mapping of STATE_FIELDS to the lanes' values
+    (rows of the entry's state block; made without a dict per entry)."""
+
+    __slots__ = ("block",)
+
+    def __init__(self, block: np.ndarray):
+        self.block = block
+
+    def __getitem__(self, field):
+        return self.block[_FIELD_ROW[field]]
+
+    def __iter__(self):
+        return iter(STATE_FIELDS)
+
+    def __len__(self):
+        return len(STATE_FIELDS)
 
 
 _COMPILE_NOTED: set = set()
@@ -223,58 +251,75 @@ class Flight:
         self.y = np.empty((4, n))
         self.y[0], self.y[1] = full(altitude0_m, ini.altitude_m), full(velocity0_mps, ini.velocity_mps)
         self.y[2], self.y[3] = full(gamma0_rad, ini.flight_path_angle_rad), ini.downrange_m
-        self.t = np.zeros(n)
-        self.done = np.zeros(n, bool)
-        self.h = np.full(n, 1e-3)
-        self.dscale = full(density_scale, 1.0)
+        # the per-lane arrays, rows of three blocks (floats, integers, flags: 3 allocations, not 40)
+        f = self._fblock = np.empty((len(_FLOAT_ROWS), n))
+        f[:] = _FLOAT_FILL
+        (self.t, self.h, self.dscale, self.t_out, self.c_ax, self.c_qdot, self.late_commands_s, self.max_q,
+         self.clipped_s, self._level, self._t_stop, self._cmd_sep, self._cmd_cd) = f
+        if density_scale is not None and not (type(density_scale) in (float, int) and density_scale == 1.0):
+            self.dscale[:] = full(density_scale, 1.0)
+        (self.out_k, self._direc, self._reason, self._ev_flag, self._arm_mode, self._lane_steps, self._lane_rhs,
+         self._out_n, self._rec_n) = np.zeros((9, n), np.int64)
+        self.done, self.k1_ok, self.peak_found = np.zeros((3, n), bool)
         # staging (nrv_sim.staging): the configuration arrays the kernel reads, shared (same objects)
-        self.stages = st = Stages(mission, n, full(mass_scale, 1.0))
+        self.stages = st = Stages(mission, n, 1.0 if mass_scale is None else mass_scale)
         self.phase, self.mass, self.area = st.phase, st.mass, st.area
         self.m_full, self.m_nose, self.s_full, self.s_nose = st.m_full, st.m_nose, st.s_full, st.s_nose
         self.t_dls, self.t_dfill, self.t_mls, self.t_mfill = st.t_dls, st.t_dfill, st.t_mls, st.t_mfill
         self.fill_step, self.sched = st.fill_step, st.sched
         self.ground = mission.criteria.ground_altitude_m
-        inf = lambda: np.full(n, np.inf)  # noqa: E731
         self.output_dt = float(output_dt_s)
         self.on_output = on_output
-        self.t_out = np.zeros(n) if self.output_dt > 0 else inf()
+        if self.output_dt > 0:
+            self.t_out[:] = 0.0
         # interpolate outputs with the integrator's continuous extension (outputs then do not
         # touch the step sequence: the trajectory is independent of the output rate), or make
         # each output instant a time event (the step ends there)
         self.output_interp = bool(output_interpolate) and self.output_dt > 0
-        self.out_k = np.zeros(n, np.int64)      # output instants are out_k * output_dt (no drift)
+        # output instants are out_k * output_dt (no drift)
         self.n_outputs = 0
         # peak_q=False: no peak-dynamic-pressure event (saves its location where nobody reads it)
-        self.peak_found = np.full(n, not peak_q)
+        if not peak_q:
+            self.peak_found[:] = True
         self.record = record
         self.rows: list[list] = [[] for _ in range(n)] if record else []
-        # k1 cache (FSAL)
+        # k1 cache (FSAL); c_ax, c_qdot: A_x and dq/dt at the current point (valid with k1_ok)
         self.k1 = np.zeros((4, n))
-        self.k1_ok = np.zeros(n, bool)
-        self.c_ax = np.zeros(n)          # A_x and dq/dt at the current point (valid with k1_ok)
-        self.c_qdot = np.full(n, np.nan)
         # events: first occurrence per name (time and state), plus the chronological log
         # (one block each, the per-name arrays are rows of it: 2 allocations instead of 143 per Flight)
         self._ev_t_block = np.full((len(EVENT_NAMES), n), np.nan)
         self._ev_state_block = np.full((len(EVENT_NAMES), len(STATE_FIELDS), n), np.nan)
         self.ev_t = dict(zip(EVENT_NAMES, self._ev_t_block))
-        self.ev_state = {k: dict(zip(STATE_FIELDS, blk)) for k, blk in zip(EVENT_NAMES, self._ev_state_block)}
-        self.log: list[tuple] = []   # (lane, t, name, detail)
+        self._ev_state = None          # ev_state, made when first asked for
+        self.log: list[tuple] = []   # (lane, t, name, detail, state)
         self.timer_events: list = []
-        self.late_commands_s = np.zeros(n)
         self._max_ax = np.zeros((4, n))
-        self.max_ax = {ph: self._max_ax[ph] for ph in (PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN)}
         # the canopy's own share of A_x under each chute (A_x minus the nose body's drag)
         self._max_ax_canopy = np.zeros((4, n))
-        self.max_ax_canopy = {ph: self._max_ax_canopy[ph] for ph in (PH_DROGUE, PH_MAIN)}
-        self.max_q = np.zeros(n)
         self.n_steps = 0
         self.n_rhs_lanes = 0
-        self.clipped_s = np.zeros(n)
         self._setup_kernel()
         self._event(np.arange(n), "start", self.t.copy())
         if start_sync:      # the start state's A_x, as the start event has just evaluated it
-            self.sync_timer(self.ev_state["start"]["ax_g"].copy())
+            self.sync_timer(self._ev_state_block[_EVENT_ROW["start"], _FIELD_ROW["ax_g"]].copy())
+
+    @property
+    def ev_state(self) -> dict:
+        """The state at each event's first occurrence: ``ev_state[name][field]`` per lane (rows of
+        one block; the dict is made when first asked for, and a caller may add its own events)."""
+        if self._ev_state is None:
+            self._ev_state = {k: dict(zip(STATE_FIELDS, blk)) for k, blk in zip(EVENT_NAMES, self._ev_state_block)}
+        return self._ev_state
+
+    @property
+    def max_ax(self) -> dict:
+        """The peak A_x per phase (PH_FULL .. PH_MAIN), per lane [g]."""
+        return {ph: self._max_ax[ph] for ph in (PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN)}
+
+    @property
+    def max_ax_canopy(self) -> dict:
+        """The canopy's own share of the peak A_x under each chute (PH_DROGUE, PH_MAIN), per lane [g]."""
+        return {ph: self._max_ax_canopy[ph] for ph in (PH_DROGUE, PH_MAIN)}
 
     def sync_timer(self, ax_g=None):
         """Tell the timer the acceleration at the start (it assumes a signal below its level).
@@ -323,28 +368,16 @@ class Flight:
         self._katm = tabs[0]
         self._kconst = c
         self._kaero = (self.mission.aero_full.kernel_table, self.mission.aero_nose.kernel_table)
-        self._direc = np.zeros(n, np.int64)
-        self._level = np.full(n, np.nan)
-        self._reason = np.zeros(n, np.int64)
-        self._t_stop = np.full(n, np.inf)
         # the timer's committed commands the kernel executes (kernel.staging), their states
-        self._cmd_sep = np.full(n, np.inf)
-        self._cmd_cd = np.full(n, np.inf)
         self._evbuf = np.zeros((n, K.N_EV, K.N_OUT))
-        self._ev_flag = np.zeros(n, np.int64)
         # the timer's arming protocol as data (TimerBank.arming_plan, kernel.timing): the lanes a
         # rising crossing arms at once, and the constants of their deadlines
-        self._arm_mode = np.zeros(n, np.int64)
         self._tclk = np.zeros((4, n))
-        self._lane_steps = np.zeros(n, np.int64)
-        self._lane_rhs = np.zeros(n, np.int64)
         rows = self.BUFFER_ROWS
         if self.output_interp:
             rows = max(rows, int(math.ceil(min(self.max_step, self.t_max) / self.output_dt)) + 8)
         self._outbuf = np.zeros((n, rows if self.output_interp else 1, K.N_OUT))
-        self._out_n = np.zeros(n, np.int64)
         self._recbuf = np.zeros((n, self.BUFFER_ROWS if self.record else 1, K.N_OUT))
-        self._rec_n = np.zeros(n, np.int64)
         self._out_store: dict = {}
 
     #: the history has no encoding as data: the kernel calls it back (one thread)
@@ -433,13 +466,13 @@ class Flight:
             if hit.size:
                 self._kernel_commands(hit)
             r = self._reason[idx]
-            bad = idx[r == K.R_ERROR]
-            if bad.size:
-                i = int(bad[0])
+            seen = np.bincount(r, minlength=_N_REASONS)      # which reasons came back at all
+            if seen[K.R_ERROR]:
+                i = int(idx[r == K.R_ERROR][0])
                 raise RuntimeError(f"flight kernel: lane {i} left the model at t = {self.t[i]:.6g} s "
                                    f"(altitude {self.y[0, i]:.6g} m outside the atmosphere table or a "
                                    "non-finite state)")
-            tl = idx[r == K.R_TIME]
+            tl = idx[r == K.R_TIME] if seen[K.R_TIME] else _NO_LANES
             if tl.size:
                 due = tl[self._t_stop[tl] - self.t[tl] <= TIME_TOL_S]
                 if due.size:
@@ -451,11 +484,10 @@ class Flight:
                         raise RuntimeError(f"integrator stalled at t = {self.t[i]!r} s on lane {i}: a time event "
                                            f"at {self._t_stop[i]!r} s is never consumed")
             for code, name in ((K.R_GSWITCH, "gswitch"), (K.R_TOUCHDOWN, "touchdown"), (K.R_PEAK_Q, "peak_q")):
-                lanes = idx[r == code]
-                if lanes.size:
-                    self._state_event(name, lanes)
-            jl = idx[r == K.R_JUMP]
-            if jl.size:
+                if seen[code]:
+                    self._state_event(name, idx[r == code])
+            if seen[K.R_JUMP]:
+                jl = idx[r == K.R_JUMP]
                 level, direc = self.timer.watch_level_g()
                 self._handle_timer_events(self.timer.on_crossing(jl, self.t[jl].copy(), direc[jl].copy()))
 
@@ -575,7 +607,7 @@ class Flight:
             self.ev_t[name][fi] = t[first]
             for j, f in enumerate(STATE_FIELDS):
                 self.ev_state[name][f][fi] = st[j, first]
-        self.log.append((idx.copy(), t, name, detail, dict(zip(STATE_FIELDS, st))))
+        self.log.append((idx.copy(), t, name, detail, EventState(st)))
 
     def _state_event(self, name, idx):
         t = self.t[idx].copy()

@@ -33,6 +33,8 @@ from .history import BoundSelect, LaneBlocks, PhaseFraction, PiecewiseFraction, 
 from .kernel import K_BANG, K_BOUNDS, K_PHASE, K_PWF, K_SIN2, K_TAB  # noqa: F401 - K_BANG for kernel_encode users
 
 _ARMED_REF = {"arm": 0.0, "start": 1.0}
+#: every (before, after) pair of bound codes (0 min, 1 nominal, 2 max), pair k = 3 * before + after
+_BOUND_PAIRS = np.array([(b, a) for b in (0.0, 1.0, 2.0) for a in (0.0, 1.0, 2.0)]).ravel()
 _SEP_REF = {"sep": 0.0, "arm": 1.0, "start": 2.0}
 
 
@@ -95,8 +97,13 @@ def _encode_one(h, n, blocks: _Blocks):
         a = np.broadcast_to(h.after, (n,)) if h.after.size == 1 else h.after
         if b.size != n or a.size != n:
             raise ValueError(f"BoundSelect: {b.size}/{a.size} codes for {n} lanes")
-        for i in range(n):
-            offs[i] = blocks.add((float(b[i]), float(a[i])))
+        if b.size and 0 <= min(int(b.min()), int(a.min())) and max(int(b.max()), int(a.max())) <= 2:
+            # the nine (before, after) pairs as one block, each lane at its pair: no block per lane
+            # (the kernel reads the same two codes at the offset)
+            offs[:] = blocks.add(_BOUND_PAIRS) + 2 * (3 * b.astype(np.int64) + a.astype(np.int64))
+        else:
+            for i in range(n):
+                offs[i] = blocks.add((float(b[i]), float(a[i])))
     elif t is Sin2Poly:
         kind_arr = K_SIN2
         cb, ca = _rows(h.cb, n, "Sin2Poly before"), _rows(h.ca_, n, "Sin2Poly after")

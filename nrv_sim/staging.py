@@ -42,20 +42,24 @@ class Stages:
         if ms.shape != (n,):
             ms = np.broadcast_to(ms, (n,))
         self.phase = np.zeros(n, np.int8)
-        self.m_full, self.m_nose = v.full.mass_kg * ms, v.nose.mass_kg * ms
+        # the per-lane floats, rows of one block (one allocation)
+        f = np.empty((9 + len(CANOPY_EVENTS), n))
+        (self.m_full, self.m_nose, self.mass, self.area, self.t_dls, self.t_dfill, self.t_mls, self.t_mfill,
+         self.fill_step) = f[:9]
+        np.multiply(v.full.mass_kg, ms, out=self.m_full)
+        np.multiply(v.nose.mass_kg, ms, out=self.m_nose)
         self.s_full, self.s_nose = v.full.reference_area_m2, v.nose.reference_area_m2
-        self.mass = self.m_full.copy()
-        self.area = np.full(n, self.s_full)
+        self.mass[:] = self.m_full
+        self.area[:] = self.s_full
         # the canopies' constants (the kernel's constants vector)
         self.cds_d, self.j_d = ch.drogue.drag_area_m2, ch.drogue.growth_exponent
         self.cds_m = ch.main.drag_area_m2 if ch.main else 0.0
         self.j_m = ch.main.growth_exponent if ch.main else 1.0
         # line stretch and fill time of each canopy (NEVER: not yet; finite, keeps the arithmetic
         # warning-free), the step limit while filling, and the schedule of the next canopy events
-        never = lambda: np.full(n, NEVER)  # noqa: E731
-        self.t_dls, self.t_dfill, self.t_mls, self.t_mfill = never(), never(), never(), never()
-        self.fill_step = np.full(n, np.inf)
-        self.sched = {name: np.full(n, np.inf) for name in CANOPY_EVENTS}
+        f[4:8] = NEVER
+        f[8:] = np.inf
+        self.sched = dict(zip(CANOPY_EVENTS, f[9:]))
 
     def next_time_s(self, out: np.ndarray) -> np.ndarray:
         """``out`` lowered, per lane, to the next canopy event's time (in place; returned)."""

@@ -466,6 +466,33 @@ def per_lane(n: int, obj, cls, name: str) -> list:
     return lst
 
 
+#: the objects that passed a validator, by :func:`_typed_key` (bounded: cleared when full)
+_PASSED: dict = {}
+
+
+def _typed_key(obj):
+    """An object's type and every field's type and value: equal keys, equal verdicts of the
+    validators, which judge only these (a float 1.0 and an int 1, or a bool, stay apart)."""
+    return (type(obj),) + tuple((type(v), v) for v in vars(obj).values())
+
+
+def _once(check, *objs) -> None:
+    """``check(*objs)``, skipped for objects that passed it before (by value and type: a bank of
+    lanes built again and again from the same settings validates them once per process). Only
+    passes are remembered, so a refusal is always worded by the validator itself."""
+    try:
+        key = (check,) + tuple(_typed_key(o) for o in objs)
+        if key in _PASSED:
+            return
+    except TypeError:               # an unhashable field (a user's odd object): no memory
+        key = None
+    check(*objs)
+    if key is not None:
+        if len(_PASSED) >= 4096:
+            _PASSED.clear()
+        _PASSED[key] = True
+
+
 def check_lanes(n, settings, hw, limits: SettingsLimits) -> tuple[int, list, list]:
     """Validate the lanes of a bank before anything is built: ``(n, settings per lane, hardware per
     lane)``, or ``SettingsError`` naming the first failing lane's first error (as checking lane by
@@ -473,13 +500,13 @@ def check_lanes(n, settings, hw, limits: SettingsLimits) -> tuple[int, list, lis
     if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral) or int(n) < 1:
         raise ValueError(f"n={n!r}: need an integer >= 1")
     n = int(n)
-    _check_limits(limits)
+    _once(_check_limits, limits)
     s_list = per_lane(n, settings, TimerSettings, "settings")
     h_list = per_lane(n, hw, HardwareModel, "hw")
     # each distinct object once, vectorised; the lanes that may fail (in lane order) go through the
     # one-object checks (a few lanes: each lane through them directly, cheaper than the set-up)
     if n <= 16:
-        suspect = np.ones(n, bool)
+        suspect = None      # every lane, in order
     else:
         us = {id(o): o for o in s_list}
         uh = {id(o): o for o in h_list}
@@ -493,11 +520,11 @@ def check_lanes(n, settings, hw, limits: SettingsLimits) -> tuple[int, list, lis
         if ok.size:        # the closing level of the lanes whose objects passed
             lvl = np.array([float(s_list[i].threshold_g) + float(h_list[i].threshold_offset_g) for i in ok.tolist()])
             suspect[ok[~(lvl > 0.0)]] = True
-    for i in np.nonzero(suspect)[0].tolist():
+    for i in (range(n) if suspect is None else np.nonzero(suspect)[0].tolist()):
         s, h = s_list[i], h_list[i]
         try:
-            validate_settings(s, limits)
-            validate_hardware(h)
+            _once(validate_settings, s, limits)
+            _once(validate_hardware, h)
             check_level(s.threshold_g, h)
         except SettingsError as e:
             raise (SettingsError(e.field, e.value, f"{e.reason} (lane {i})") if n > 1 else e) from None
@@ -508,12 +535,15 @@ def lanes_and_times(n: int, t_last: np.ndarray, lanes, t_s):
     """The ``lanes`` argument of the event calls as unique integer indices and ``t_s`` as a float
     array matching them; refuses lanes out of range, repeated lanes, non-finite times and a time
     before a lane's last call (``t_last``)."""
-    idx = np.atleast_1d(np.asarray(lanes))
-    if idx.dtype == bool and idx.shape == (n,):
-        idx = np.nonzero(idx)[0]  # a boolean lane mask is accepted too
-    if idx.dtype.kind not in "iu":
-        raise TypeError("lanes must be integer indices")
-    idx = idx.astype(np.intp, copy=False).ravel()
+    if type(lanes) is np.ndarray and lanes.ndim == 1 and lanes.dtype == np.intp:
+        idx = lanes         # what the steps below make of an index array already (the same object)
+    else:
+        idx = np.atleast_1d(np.asarray(lanes))
+        if idx.dtype == bool and idx.shape == (n,):
+            idx = np.nonzero(idx)[0]  # a boolean lane mask is accepted too
+        if idx.dtype.kind not in "iu":
+            raise TypeError("lanes must be integer indices")
+        idx = idx.astype(np.intp, copy=False).ravel()
     if idx.size == 1:
         if not 0 <= idx[0] < n:
             raise IndexError(f"lanes out of range [0, {n})")
@@ -525,7 +555,13 @@ def lanes_and_times(n: int, t_last: np.ndarray, lanes, t_s):
         t = t_s.copy()
     else:
         t = np.broadcast_to(np.asarray(t_s, dtype=float), idx.shape).astype(float)
-    if not np.isfinite(t).all():
+    if idx.size == 1:       # one lane (the simulator node's, a lone offline flight): scalar checks
+        tv = float(t[0])
+        if not math.isfinite(tv):
+            raise ValueError("t_s must be finite")
+        if not tv < float(t_last[idx[0]]) - TIME_TOL_S:
+            return idx, t
+    elif not np.isfinite(t).all():
         raise ValueError("t_s must be finite")
     back = t < t_last[idx] - TIME_TOL_S
     if back.any():

@@ -96,8 +96,10 @@ class GSwitch:
         np.add(self._threshold_g, self._offset, out=self._close_level)  # sensed
         np.subtract(self._close_level, self._bias, out=self._level)  # true
         self._dir = np.zeros(n, dtype=np.int8)
-        self._next[:] = np.inf
-        self.refresh(np.arange(n))
+        # what refresh() gives a fresh switch (open, not dwelling): continuous lanes watch for the
+        # rise, sampled ones wait for their first sample, at t = 0
+        self._next[:] = np.where(self._sampled, 0.0, np.inf)
+        self._dir[:] = self._cont
         # noise streams (block-buffered; identical to one-at-a-time draws)
         noisy = np.nonzero(self._sigma > 0.0)[0]
         self._noise_slot = np.full(n, -1, dtype=np.int64)
@@ -166,7 +168,12 @@ class GSwitch:
     # ------------------------------------------------------------------ the event-list protocol
     def refresh(self, idx: np.ndarray) -> None:
         """Recompute the cached next time and watch direction of lanes idx."""
-        open_ = ~self._closed[idx]
+        closed = self._closed[idx]
+        if closed.all():            # latched: nothing to watch or wait for any more
+            self._next[idx] = np.inf
+            self._dir[idx] = 0
+            return
+        open_ = ~closed
         cont = self._cont[idx]
         dw = ~np.isnan(self._dwell_start[idx])
         nxt = np.where(open_ & cont & dw, self._dwell_end[idx], np.inf)
@@ -224,7 +231,7 @@ class GSwitch:
         """Process, per lane, what is due at <= t (+tol): the accelerometer samples (``need_samples``;
         ``ax`` = the TRUE axial acceleration at t) and the end of a continuous dwell. Returns the
         closures (lanes, times, details): sampled lanes first, then continuous ones."""
-        if idx.size == 0:
+        if idx.size == 0 or self._closed[idx].all():     # a latched switch has nothing due
             return _NONE
         tt = t + TIME_TOL_S
         parts = []

@@ -62,6 +62,14 @@ from .core import (
 from .gswitch import GSwitch
 
 
+def _per_idx(v, shape) -> np.ndarray:
+    """``v`` (a number or an array broadcastable to ``shape``) as a float array of that shape (read
+    only here: the calls never write it); a float array of that shape is used as it is."""
+    if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == shape:
+        return v
+    return np.broadcast_to(np.asarray(v, dtype=float), shape)
+
+
 class TimerBank:
     """N onboard chains (lanes): a g-switch and the timers each; see the module doc."""
 
@@ -79,8 +87,8 @@ class TimerBank:
         self.switch = GSwitch.checked(self.timer.threshold_g, h_list)
         self.events: list[TimerEvent] = list(self.timer.events)
         self._t_last = np.full(n, -np.inf)
-        self._next = np.full(n, np.inf)
-        self._update_next(np.arange(n))
+        # both parts are fresh, their caches current (what _update_next gives every lane)
+        self._next = np.minimum(self.switch._next, self.timer._next)
 
     # ------------------------------------------------------------------ read-only views
     state = property(lambda self: self.timer.state, doc="TimerState per lane (int8)")
@@ -173,7 +181,7 @@ class TimerBank:
         """The simulator located a crossing of ``watch_level_g()`` exactly at ``t_s`` (+1 rising,
         -1 falling). Returns all events of the call, in time order."""
         idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
-        dirn = np.sign(np.broadcast_to(np.asarray(direction, dtype=float), idx.shape))
+        dirn = np.sign(_per_idx(direction, idx.shape))
         ev: list[tuple] = []
         if (self._next[idx] <= t + TIME_TOL_S).any():
             self._advance(idx, t, None, ev)  # time events due at <= t happen first
@@ -189,7 +197,7 @@ class TimerBank:
         ``ax_true_g`` = TRUE axial acceleration at ``t_s`` (needed when a sample is due on a
         sampled lane; may be None otherwise). Returns all events of the call, in time order."""
         idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
-        ax = None if ax_true_g is None else np.broadcast_to(np.asarray(ax_true_g, dtype=float), idx.shape)
+        ax = None if ax_true_g is None else _per_idx(ax_true_g, idx.shape)
         # only lanes with something due can change (next_time_s covers every time event)
         due = self._next[idx] <= t + TIME_TOL_S
         if not due.all():
@@ -207,7 +215,7 @@ class TimerBank:
         """Tell continuous lanes the true acceleration at ``t_s`` without a crossing search: if the
         switch condition disagrees with the watch direction, it is a crossing at ``t_s``."""
         idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
-        ax = np.broadcast_to(np.asarray(ax_true_g, dtype=float), idx.shape)
+        ax = _per_idx(ax_true_g, idx.shape)
         dirn = self.switch.sync_direction(idx, ax)
         if not dirn.any() and not (self._next[idx] <= t + TIME_TOL_S).any():
             # no crossing and nothing due: what on_crossing would do comes down to the call time
@@ -232,7 +240,7 @@ class TimerBank:
     def _update_next(self, idx) -> None:
         self.switch.refresh(idx)
         self.timer.refresh(idx)
-        self._next[idx] = np.minimum(self.switch.next_time_s()[idx], self.timer.next_time_s()[idx])
+        self._next[idx] = np.minimum(self.switch._next[idx], self.timer._next[idx])
 
     def _finish(self, idx, t, ev) -> list[TimerEvent]:
         if idx.size:

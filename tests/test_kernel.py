@@ -327,3 +327,19 @@ def test_a_flight_to_chute_deployment_is_one_kernel_call(m, monkeypatch):
         fl.run()
         assert (calls.count(K.advance) == 1) == commit, (commit, calls)
         assert not np.isnan(fl.ev_t["chute_deploy"]).any()
+
+
+def test_bound_rules_encode_each_lanes_codes():
+    """A BoundSelect's lanes point into one block of the nine (before, after) code pairs: each lane
+    reads its own two codes; lanes of a LaneBlocks share the block."""
+    from nrv_sim.history import LaneBlocks
+    rng = np.random.default_rng(7)
+    b, a = rng.integers(0, 3, 50), rng.integers(0, 3, 50)
+    kinds, offs, P = encode(BoundSelect(b, a), 50)
+    assert (kinds == K.K_BOUNDS).all() and P.size == 18
+    np.testing.assert_array_equal(P[offs], b)
+    np.testing.assert_array_equal(P[offs + 1], a)
+    kinds, offs, P = encode(LaneBlocks([BoundSelect(b[:20], a[:20]), BoundSelect("max", "min")], [20, 30]), 50)
+    assert P.size == 18
+    np.testing.assert_array_equal(P[offs], np.r_[b[:20], np.full(30, 2)])
+    np.testing.assert_array_equal(P[offs + 1], np.r_[a[:20], np.zeros(30)])

@@ -1068,3 +1068,37 @@ def test_arming_plan():
     assert 2.5 < due[2] <= 2.51            # t_sep_s = 0: the clock's next tick edge
     ok, _ = b.load(2, TimerSettings(40.0, 1.0, 2.0))
     assert ok and b.arming_plan()[1][2, 2] == 1.0
+
+
+def test_a_bank_remembers_only_passes_and_tells_types_apart():
+    """A bank validates an object it has seen pass once without validating it again (by value and
+    type): a value equal to a passed one but of a refused type (True for 1, a float seed) is still
+    refused, worded by the validator, and a refusal is never remembered."""
+    TimerBank(1, TimerSettings(), HardwareModel(seed=1))
+    for hw, field in ((HardwareModel(seed=True), "seed"), (HardwareModel(seed=1.0), "seed"),
+                      (HardwareModel(bias_g=True), "bias_g")):
+        for _ in range(2):
+            with pytest.raises(SettingsError) as ei:
+                TimerBank(1, TimerSettings(), hw)
+            assert ei.value.field == field
+    TimerBank(1, TimerSettings(t_sep_s=2.0), HardwareModel())
+    with pytest.raises(SettingsError) as ei:
+        TimerBank(1, TimerSettings(t_sep_s=2.0), HardwareModel(), SettingsLimits(t_sep_s=(3.0, 4.0)))
+    assert ei.value.field == "t_sep_s"          # the same settings against other limits
+    with pytest.raises(SettingsError):
+        TimerBank(1, TimerSettings(t_sep_s=math.nan), HardwareModel())
+
+
+def test_a_fresh_switch_caches_what_refresh_gives():
+    """The switch's next time and watch direction as built equal what refresh() computes for every
+    lane (continuous, dwelling kind, sampled, noisy)."""
+    from nrv_timers.gswitch import GSwitch
+    hws = [HardwareModel(), HardwareModel(dwell_s=0.01), HardwareModel(sample_rate_hz=500.0),
+           HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=0.3, dwell_s=0.002, seed=3)]
+    sw = GSwitch(len(hws), 35.0, hws)
+    built = (sw.next_time_s().copy(), sw.watch_level_g()[1].copy())
+    sw.refresh(np.arange(len(hws)))
+    np.testing.assert_array_equal(built[0], sw.next_time_s())
+    np.testing.assert_array_equal(built[1], sw.watch_level_g()[1])
+    np.testing.assert_array_equal(built[0], [np.inf, np.inf, 0.0, 0.0])
+    np.testing.assert_array_equal(built[1], [1, 1, 0, 0])
