@@ -75,8 +75,13 @@ _ROW_COLUMN = {"q_pa": 6 + K.A_Q, "mach": 6 + K.A_MACH, "reynolds_per_m": 6 + K.
 _ROW_STATE = np.array([_ROW_COLUMN[f] for f in STATE_FIELDS])
 _EVENT_ROW = {name: k for k, name in enumerate(EVENT_NAMES)}
 _FIELD_ROW = {f: k for k, f in enumerate(STATE_FIELDS)}
+#: the aux quantities of STATE_FIELDS[4:11], columns of the kernel's aux block
+_AUX_STATE = np.array([K.A_MACH, K.A_RE, K.A_Q, K.A_AX, K.A_CA, K.A_CMIN, K.A_CMAX])
+assert tuple(STATE_FIELDS[4:11]) == ("mach", "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max")
 _N_REASONS = K.R_COMMAND + 1          # the kernel's return codes R_* are 0 .. R_COMMAND
 _NO_LANES = np.zeros(0, np.intp)
+_ONE = np.ones(1)
+_ONE.flags.writeable = False
 #: a Flight's per-lane float arrays (rows of one block) and their initial values
 _FLOAT_ROWS = (("t", 0.0), ("h", 1e-3), ("dscale", 1.0), ("t_out", np.inf), ("c_ax", 0.0), ("c_qdot", np.nan),
                ("late_commands_s", 0.0), ("max_q", 0.0), ("clipped_s", 0.0), ("_level", np.nan), ("_t_stop", np.inf),
@@ -398,7 +403,8 @@ class Flight:
         self._level[:] = level
         self._direc[:] = direc
 
-    def _kernel_aux(self, t, y, idx, need_qdot):
+    def _kernel_aux_block(self, t, y, idx, need_qdot):
+        """The kernel's right-hand side at (t, y) for lanes idx: (dy (4, m), aux (m, N_AUX))."""
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         m = idx.size
         # fresh writable C arrays (a read-only one would be another compiled signature)
@@ -408,15 +414,25 @@ class Flight:
         out = np.empty((m, K.N_AUX))
         self._watch()
         self._kcall(K.aux_at, idx, te, yy, self.phase, self.mass, self.area, self.dscale, self.t_dls, self.t_dfill, self.t_mls,
-                 self.t_mfill, self.ev_t["armed"], self.ev_t["separation"], self._level, self._hkind, self._hoff,
-                 self._hP, self._kconst, self._katm, self._kaero[0], self._kaero[1], bool(need_qdot), dy, out)
+                 self.t_mfill, self._ev_t_block[_EVENT_ROW["armed"]], self._ev_t_block[_EVENT_ROW["separation"]],
+                 self._level, self._hkind, self._hoff, self._hP, self._kconst, self._katm, self._kaero[0],
+                 self._kaero[1], bool(need_qdot), dy, out)
+        self.n_rhs_lanes += m
+        return dy, out
+
+    def _kernel_aux(self, t, y, idx, need_qdot):
+        dy, out = self._kernel_aux_block(t, y, idx, need_qdot)
+        return dy, self._aux_dict(out, need_qdot)
+
+    @staticmethod
+    def _aux_dict(out, need_qdot=False) -> dict:
+        """The kernel's aux block (m, N_AUX) as a dict of the lanes' values per quantity."""
         aux = {"q_pa": out[:, K.A_Q], "mach": out[:, K.A_MACH], "reynolds_per_m": out[:, K.A_RE],
                "ax_g": out[:, K.A_AX], "ca": out[:, K.A_CA], "ca_min": out[:, K.A_CMIN], "ca_max": out[:, K.A_CMAX],
                "ca_nom": out[:, K.A_CNOM]}
         if need_qdot:
             aux["qdot"] = out[:, K.A_QDOT]
-        self.n_rhs_lanes += m
-        return dy, aux
+        return aux
 
     def _external_stop(self):
         """Per lane: the next time only Python can handle (timer, canopy schedule, time-event
@@ -463,7 +479,9 @@ class Flight:
             self.n_steps = int(self._lane_steps.max())
             self._drain()
             hit = idx[self._ev_flag[idx] != 0]
-            if hit.size:
+            if hit.size == 1:
+                self._kernel_commands_one(hit)
+            elif hit.size:
                 self._kernel_commands(hit)
             r = self._reason[idx]
             seen = np.bincount(r, minlength=_N_REASONS)      # which reasons came back at all
@@ -584,15 +602,14 @@ class Flight:
     def _event(self, idx, name, t, detail=""):
         if len(idx) == 0:
             return
-        aux = self._aux_at(idx)
+        out = self._kernel_aux_block(self.t[idx], self.y[:, idx], idx, False)[1]
         st = np.empty((len(STATE_FIELDS), len(idx)))
         st[:4] = self.y[:, idx]
-        for j, f in enumerate(STATE_FIELDS[4:11], 4):      # the aux quantities of the state
-            st[j] = aux[f]
+        st[4:11] = out[:, _AUX_STATE].T                 # the aux quantities of the state
         st[11] = self.phase[idx]
         self._log_event(name, idx, _per_lane(t, len(idx)), detail, st, np.isnan(self.ev_t[name][idx]))
         if self.record:
-            self._record(idx, aux)
+            self._record(idx, self._aux_dict(out))
 
     def _log_event(self, name, idx, t, detail, st, first):
         """The event ``name`` of lanes idx at times t (one per lane) with its state ``st`` (a fresh
@@ -764,6 +781,53 @@ class Flight:
             if row is None or e.lane not in done[e.kind] or e.t_s != evb[e.lane, row, K.O_T]:
                 raise RuntimeError(f"lane {e.lane}: the timer's {e.kind} at {e.t_s!r} s is not what the kernel "
                                    "executed (its arming plan and committed commands)")
+
+    def _kernel_commands_one(self, lane):
+        """:meth:`_kernel_commands` for one lane (``lane``: its index array), in scalars: the same
+        events in the same order, the same calls of the timer, the same checks."""
+        i = int(lane[0])
+        f = int(self._ev_flag[i])
+        self._ev_flag[i] = 0
+        armed, peak, sep, chute = (bool(f & (1 << b)) for b in (K.EV_ARMED, K.EV_PEAK_Q, K.EV_SEPARATION, K.EV_CHUTE))
+        E = self._evbuf[i]
+        t_arm, t_sep, t_cd = (float(E[row, K.O_T]) for row in (K.EV_ARMED, K.EV_SEPARATION, K.EV_CHUTE))
+        late_peak = peak and armed and float(E[K.EV_PEAK_Q, K.O_T]) >= t_arm   # a peak after the arming is logged after it
+        if peak and not late_peak:
+            self._row_event_one("peak_q", i, E[K.EV_PEAK_Q])
+        if armed:
+            self._row_event_one("armed", i, E[K.EV_ARMED])
+        if late_peak:
+            self._row_event_one("peak_q", i, E[K.EV_PEAK_Q])
+        events = self.timer.on_crossing(lane, np.array([t_arm]), _ONE) if armed else []
+        if sep:
+            self._row_event_one("separation", i, E[K.EV_SEPARATION])
+        if chute:
+            self._row_event_one("chute_deploy", i, E[K.EV_CHUTE])
+            self.stages.chute_command(lane, np.array([t_cd]))
+        if sep or chute:
+            events = events + self.timer.on_time(lane, np.array([t_cd if chute else t_sep]))
+        if not events:
+            return
+        self.timer_events.extend(events)
+        done = {"armed": armed, "separation": sep, "chute": chute}
+        executed = {"armed": t_arm, "separation": t_sep, "chute": t_cd}
+        for e in events:
+            if e.kind not in done or not done[e.kind] or e.t_s != executed[e.kind]:
+                raise RuntimeError(f"lane {e.lane}: the timer's {e.kind} at {e.t_s!r} s is not what the kernel "
+                                   "executed (its arming plan and committed commands)")
+
+    def _row_event_one(self, name, i, row):
+        """:meth:`_row_event` for one lane ``i`` (row: its state in the output layout)."""
+        st = row[_ROW_STATE].reshape(-1, 1)
+        t = float(row[K.O_T])
+        k = _EVENT_ROW[name]
+        cur = float(self._ev_t_block[k, i])
+        if cur != cur or cur == t:       # the first occurrence (the kernel wrote the separation time itself)
+            self._ev_t_block[k, i] = t
+            self._ev_state_block[k, :, i] = st[:, 0]
+        self.log.append((np.array([i], np.intp), np.array([t]), name, "", EventState(st)))
+        if self.record:
+            self.rows[i].append(self._row_tuple(row))
 
     def _row_event(self, name, idx, rows):
         """Log the event ``name`` of lanes idx from states the kernel recorded (rows: output layout)."""

@@ -46,16 +46,24 @@ def code_version() -> str:
         return "unknown"
 
 
+def _lane_floats(v, n: int) -> list:
+    """``v`` (a number or an array broadcastable to n lanes) as n Python floats."""
+    if type(v) is float or type(v) is int:
+        return [float(v)] * n
+    a = np.asarray(v, float)
+    return (a if a.shape == (n,) else np.broadcast_to(a, (n,))).tolist()
+
+
 def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None, design_id=""):
     """A TimerBank of n lanes: per-lane settings (scalars broadcast), the mission's defaults for
     any left None, ideal hardware unless given."""
     td = mission.timer
-    th = np.broadcast_to(np.asarray(td.threshold_g if threshold_g is None else threshold_g, float), (n,))
-    ts = np.broadcast_to(np.asarray(td.t_sep_s if t_sep_s is None else t_sep_s, float), (n,))
-    tc = np.broadcast_to(np.asarray(td.t_cd_s if t_cd_s is None else t_cd_s, float), (n,))
+    th = _lane_floats(td.threshold_g if threshold_g is None else threshold_g, n)
+    ts = _lane_floats(td.t_sep_s if t_sep_s is None else t_sep_s, n)
+    tc = _lane_floats(td.t_cd_s if t_cd_s is None else t_cd_s, n)
     one: dict = {}          # lanes with equal settings share one object (validated once)
     settings = [one.get((a, b, c)) or one.setdefault((a, b, c), TimerSettings(a, b, c, design_id))
-                for a, b, c in zip(th.tolist(), ts.tolist(), tc.tolist())]
+                for a, b, c in zip(th, ts, tc)]
     return TimerBank(n, settings, hardware if hardware is not None else HardwareModel())
 
 

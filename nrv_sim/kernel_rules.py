@@ -93,8 +93,8 @@ def _encode_one(h, n, blocks: _Blocks):
     offs = np.empty(n, np.int64)
     if t is BoundSelect:
         kind_arr = K_BOUNDS
-        b = np.broadcast_to(h.before, (n,)) if h.before.size == 1 else h.before
-        a = np.broadcast_to(h.after, (n,)) if h.after.size == 1 else h.after
+        b = np.broadcast_to(h.before, (n,)) if h.before.size == 1 and n != 1 else h.before
+        a = np.broadcast_to(h.after, (n,)) if h.after.size == 1 and n != 1 else h.after
         if b.size != n or a.size != n:
             raise ValueError(f"BoundSelect: {b.size}/{a.size} codes for {n} lanes")
         if b.size and 0 <= min(int(b.min()), int(a.min())) and max(int(b.max()), int(a.max())) <= 2:

@@ -38,8 +38,8 @@ class Stages:
     def __init__(self, mission: Mission, n: int, mass_scale):
         v, ch = mission.vehicle, mission.chute
         self.chute = ch
-        ms = np.asarray(mass_scale, float)
-        if ms.shape != (n,):
+        ms = mass_scale if type(mass_scale) is float else np.asarray(mass_scale, float)
+        if type(ms) is not float and ms.shape != (n,):
             ms = np.broadcast_to(ms, (n,))
         self.phase = np.zeros(n, np.int8)
         # the per-lane floats, rows of one block (one allocation)

@@ -633,7 +633,8 @@ class TimerLogic:
         self._threshold_g = np.array([float(s.threshold_g) for s in s_list])
         # the constants of the deadlines (fire_times_s): clock factor, tick, t_sep, t_cd (rows of
         # one allocation)
-        self._clock_f, self._tick, self._t_sep, self._t_cd = np.empty((4, n))
+        self._consts = np.empty((4, n))
+        self._clock_f, self._tick, self._t_sep, self._t_cd = self._consts
         self._t_sep[:] = [float(s.t_sep_s) for s in s_list]
         self._t_cd[:] = [float(s.t_cd_s) for s in s_list]
         if len(set(map(id, h_list))) == 1:
@@ -706,7 +707,7 @@ class TimerLogic:
         ``1 + drift``, the tick, ``t_sep_s``, ``t_cd_s``, the arguments of :func:`fire_times_s`
         after the arming time. A simulator that arms a lane itself (``TimerBank.arming_plan``)
         computes its deadlines with them."""
-        return np.stack((self._clock_f, self._tick, self._t_sep, self._t_cd))
+        return self._consts.copy()
 
     # ------------------------------------------------------------------ settings
     def refuse_load(self, i: int, settings: TimerSettings) -> str | None:
