@@ -243,6 +243,7 @@ class Flight:
         self.mission, self.n, self.stop = mission, int(n), stop
         self.g = float(gravity_mps2)   # flat-Earth constant gravity (paper); 0 for closed-form checks
         self.timer = timer
+        self._tell_until = hasattr(timer, "on_crossing_until")
         self.history = history if history is not None else BoundSelect("nominal", "nominal")
         self.atm = atmosphere if atmosphere is not None else standard_atmosphere()
         ig = mission.integration
@@ -798,14 +799,19 @@ class Flight:
             self._row_event_one("armed", i, E[K.EV_ARMED])
         if late_peak:
             self._row_event_one("peak_q", i, E[K.EV_PEAK_Q])
-        events = self.timer.on_crossing(lane, np.array([t_arm]), _ONE) if armed else []
+        t_last = np.array([t_cd if chute else t_sep]) if sep or chute else None
+        events = []
+        if armed and self._tell_until:      # the crossing, then the time reached: one call
+            events = self.timer.on_crossing_until(lane, np.array([t_arm]), _ONE, t_last)
+        elif armed:
+            events = self.timer.on_crossing(lane, np.array([t_arm]), _ONE)
         if sep:
             self._row_event_one("separation", i, E[K.EV_SEPARATION])
         if chute:
             self._row_event_one("chute_deploy", i, E[K.EV_CHUTE])
             self.stages.chute_command(lane, np.array([t_cd]))
-        if sep or chute:
-            events = events + self.timer.on_time(lane, np.array([t_cd if chute else t_sep]))
+        if (sep or chute) and not (armed and self._tell_until):
+            events = events + self.timer.on_time(lane, t_last)
         if not events:
             return
         self.timer_events.extend(events)

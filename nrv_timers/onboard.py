@@ -18,6 +18,8 @@ Calling protocol
   exactly at ``t``. Time events due at ``<= t`` are processed first, then the crossing, then
   anything the crossing made due (arming with ``t_sep_s == 0``). Crossings that do not match the
   watch direction are ignored.
+* ``on_crossing_until(lanes, t, direction, until_s)``: ``on_crossing`` and then everything due up
+  to ``until_s`` (as ``on_time(lanes, until_s)`` would), in one call.
 * ``sync_level(lanes, t, ax_true_g)``: the acceleration at ``t`` without a crossing search (the
   start of a simulation, after ``load``): a disagreement with the watch direction is a crossing.
 * ``lanes`` = integer index array (unique within a call) or scalar, or a boolean mask of length n;
@@ -180,6 +182,15 @@ class TimerBank:
     def on_crossing(self, lanes, t_s, direction) -> list[TimerEvent]:
         """The simulator located a crossing of ``watch_level_g()`` exactly at ``t_s`` (+1 rising,
         -1 falling). Returns all events of the call, in time order."""
+        return self.on_crossing_until(lanes, t_s, direction, None)
+
+    def on_crossing_until(self, lanes, t_s, direction, until_s) -> list[TimerEvent]:
+        """:meth:`on_crossing`, then (``until_s`` not None: per lane, not before ``t_s``) everything
+        due at ``<= until_s``, as a following ``on_time(lanes, until_s)`` without an acceleration
+        would (a due accelerometer sample is refused the same way). One call instead of two for a
+        simulator that reports a crossing after the time reached (:class:`nrv_sim.batch.Flight`
+        after a kernel call); the events of both, in time order (for one lane: the two calls'
+        lists one after the other, as every event of the second is later than the crossing)."""
         idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
         dirn = np.sign(_per_idx(direction, idx.shape))
         ev: list[tuple] = []
@@ -189,7 +200,13 @@ class TimerBank:
         if closed[0].size:
             self._arm(closed, ev)
             self._advance(idx, t, None, ev)  # what the arming made due (t_sep_s == 0)
-        return self._finish(idx, t, ev)
+        if until_s is None:
+            return self._finish(idx, t, ev)
+        tu = np.array(_per_idx(until_s, idx.shape), dtype=float)
+        if not (np.isfinite(tu).all() and (tu >= t - TIME_TOL_S).all()):
+            raise ValueError("until_s must be finite and not before t_s")
+        self._advance(idx, tu, None, ev, need_samples=True)
+        return self._finish(idx, np.maximum(tu, t), ev)
 
     def on_time(self, lanes, t_s, ax_true_g=None) -> list[TimerEvent]:
         """Process everything due at ``<= t_s`` (deadlines, dwell end, the latest due sample).

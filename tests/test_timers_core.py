@@ -1102,3 +1102,27 @@ def test_a_fresh_switch_caches_what_refresh_gives():
     np.testing.assert_array_equal(built[1], sw.watch_level_g()[1])
     np.testing.assert_array_equal(built[0], [np.inf, np.inf, 0.0, 0.0])
     np.testing.assert_array_equal(built[1], [1, 1, 0, 0])
+
+
+@pytest.mark.parametrize("hw", [HardwareModel(), HardwareModel(clock_tick_s=0.01, clock_drift_ppm=80.0),
+                                HardwareModel(dwell_s=0.02)])
+@pytest.mark.parametrize("t_sep", [0.0, 2.5])
+def test_on_crossing_until_equals_the_crossing_then_the_time(hw, t_sep):
+    """One lane: on_crossing_until gives the events and the state that on_crossing followed by
+    on_time give, for every time reached (before, at and after each deadline)."""
+    s = TimerSettings(t_sep_s=t_sep, t_cd_s=8.0)
+    for until in (10.0, 10.0 + t_sep, 10.0 + t_sep + 0.01, 10.02 + t_sep + 8.0, 40.0):
+        a, b = TimerBank(1, s, hw), TimerBank(1, s, hw)
+        ev_a = a.on_crossing(np.array([0]), 10.0, 1.0) + a.on_time(np.array([0]), until)
+        ev_b = b.on_crossing_until(np.array([0]), 10.0, 1.0, until)
+        assert ev_a == ev_b and a.events == b.events
+        for f in ("state", "t_arm_s", "t_sep_fire_s", "t_cd_fire_s", "next_time_s"):
+            va, vb = getattr(a, f), getattr(b, f)
+            np.testing.assert_array_equal(va() if callable(va) else va, vb() if callable(vb) else vb)
+        np.testing.assert_array_equal(a.watch_level_g()[1], b.watch_level_g()[1])
+    b = TimerBank(1, s, hw)
+    with pytest.raises(ValueError, match="until_s"):
+        b.on_crossing_until(np.array([0]), 10.0, 1.0, 9.0)
+    sampled = TimerBank(1, s, HardwareModel(sample_rate_hz=100.0))
+    with pytest.raises(ValueError, match="ax_true_g is required"):
+        sampled.on_crossing_until(np.array([0]), 0.5, 1.0, 1.0)
