@@ -42,6 +42,44 @@ def main(argv=None):
     med = float(np.median(rates))
     print(f"{Path(nrv_sim.__file__).parent.parent}: one trajectory {1e3 / med:.3f} ms (median of 5 blocks, "
           f"{med:.0f}/s; blocks {min(rates):.0f}-{max(rates):.0f}/s); in the kernel {1e3 * kernel / (5 * a.flights):.3f} ms")
+    hot = hot_kernel_s(batch, m)
+    if hot is not None:
+        print(f"  the same lane's kernel call repeated back to back (on copies of its arrays, median of 300): "
+              f"{1e3 * hot:.3f} ms (the flights above call it cold, after the Python between them)")
+
+
+def hot_kernel_s(batch, m):
+    """The kernel call of one lane's flight, repeated back to back on copies of its arrays (the
+    caches warm): median seconds; None where the tree's kernel has no such entry point."""
+    from nrv_sim import kernel as K
+    if not hasattr(K, "advance") or not hasattr(K, "call"):
+        return None
+    calls, orig = [], K.call
+
+    def capture(fn, *args):
+        if fn is K.advance:
+            calls.append([x.copy() if isinstance(x, np.ndarray) else x for x in args])
+        return orig(fn, *args)
+    K.call = capture
+    try:
+        batch(m, 1, 1e-8, seed=7)
+    finally:
+        K.call = orig
+    if not calls:
+        return None
+    import numba
+    prev = numba.get_num_threads()
+    numba.set_num_threads(1)          # as Flight runs a lone lane
+    try:
+        times = []
+        for _ in range(300):
+            args = [x.copy() if isinstance(x, np.ndarray) else x for x in calls[0]]
+            t0 = time.perf_counter()
+            K.advance(*args)
+            times.append(time.perf_counter() - t0)
+    finally:
+        numba.set_num_threads(prev)
+    return float(np.median(times))
 
 
 if __name__ == "__main__":
