@@ -46,6 +46,10 @@ def code_version() -> str:
         return "unknown"
 
 
+#: the ideal hardware (one frozen object: the timer bank validates it once per process)
+_IDEAL = HardwareModel()
+
+
 def _lane_floats(v, n: int) -> list:
     """``v`` (a number or an array broadcastable to n lanes) as n Python floats."""
     if type(v) is float or type(v) is int:
@@ -64,7 +68,7 @@ def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=
     one: dict = {}          # lanes with equal settings share one object (validated once)
     settings = [one.get((a, b, c)) or one.setdefault((a, b, c), TimerSettings(a, b, c, design_id))
                 for a, b, c in zip(th, ts, tc)]
-    return TimerBank(n, settings, hardware if hardware is not None else HardwareModel())
+    return TimerBank(n, settings, hardware if hardware is not None else _IDEAL)
 
 
 def _clean(v):

@@ -283,7 +283,7 @@ def validate_settings(s: TimerSettings, limits: SettingsLimits = SettingsLimits(
     """
     if not isinstance(s, TimerSettings):
         raise SettingsError("settings", type(s).__name__, "not a TimerSettings")
-    _check_limits(limits)
+    _once(_check_limits, limits)
     for f in ("threshold_g", "t_sep_s", "t_cd_s"):
         v = _check_real(f, getattr(s, f))
         if f == "t_sep_s" and v < 0.0:
@@ -466,31 +466,29 @@ def per_lane(n: int, obj, cls, name: str) -> list:
     return lst
 
 
-#: the objects that passed a validator, by :func:`_typed_key` (bounded: cleared when full)
+#: the objects that passed a validator: (validator, their ids) -> the objects (kept here, so the
+#: ids stay theirs); bounded, cleared when full
 _PASSED: dict = {}
-
-
-def _typed_key(obj):
-    """An object's type and every field's type and value: equal keys, equal verdicts of the
-    validators, which judge only these (a float 1.0 and an int 1, or a bool, stay apart)."""
-    return (type(obj),) + tuple((type(v), v) for v in vars(obj).values())
+#: the frozen types whose objects a pass is remembered for (a field cannot change afterwards)
+_FROZEN = (TimerSettings, HardwareModel, SettingsLimits)
 
 
 def _once(check, *objs) -> None:
-    """``check(*objs)``, skipped for objects that passed it before (by value and type: a bank of
-    lanes built again and again from the same settings validates them once per process). Only
-    passes are remembered, so a refusal is always worded by the validator itself."""
-    try:
-        key = (check,) + tuple(_typed_key(o) for o in objs)
-        if key in _PASSED:
+    """``check(*objs)``, skipped for the very objects that passed it before (a bank of lanes built
+    again and again from the same hardware model and limits validates them once per process).
+    Only passes are remembered, so a refusal is always worded by the validator itself; only for
+    objects of the frozen types themselves (a subclass could change its fields)."""
+    key = None
+    if all(type(o) in _FROZEN for o in objs):
+        key = (check,) + tuple(map(id, objs))
+        seen = _PASSED.get(key)
+        if seen is not None and all(a is b for a, b in zip(seen, objs)):
             return
-    except TypeError:               # an unhashable field (a user's odd object): no memory
-        key = None
     check(*objs)
     if key is not None:
         if len(_PASSED) >= 4096:
             _PASSED.clear()
-        _PASSED[key] = True
+        _PASSED[key] = objs
 
 
 def check_lanes(n, settings, hw, limits: SettingsLimits) -> tuple[int, list, list]:

@@ -45,6 +45,8 @@ import numpy as np
 from .core import TIME_TOL_S, HardwareModel, check_level, fmt12, per_lane, read_only, validate_hardware
 
 _NONE = (np.zeros(0, np.intp), np.zeros(0), [])
+_NAN_INF = np.array([[np.nan], [np.inf]])              # a fresh switch's dwell start and end
+_MINUS1_0_MINUS1 = np.array([[-1], [0], [-1]])         # ... last sample, missed samples, noise slot
 
 
 class GSwitch:
@@ -75,34 +77,37 @@ class GSwitch:
         (self._offset, self._dwell, self._rate, self._sigma, self._bias, self._dwell_start, self._dwell_end,
          self._threshold_g, self._close_level, self._level, self._next) = f
         fields = ("threshold_offset_g", "dwell_s", "sample_rate_hz", "noise_sigma_g", "bias_g")
+        # the per-lane integers (seed, last processed sample, missed samples, noise slot) and flags
+        # (sampled, continuous, with dwell, closed), rows of one block each
+        ib = np.empty((4, n), np.int64)
+        self._seed, self._k_last, self._missed, self._noise_slot = ib
+        bb = np.empty((4, n), bool)
+        self._sampled, self._cont, self._has_dwell, self._closed = bb
         if len(set(map(id, h_list))) == 1:
             h0 = h_list[0]
             f[:5] = np.array([float(getattr(h0, k)) for k in fields])[:, None]
-            self._seed = np.full(n, int(h0.seed), dtype=np.int64)
+            self._seed[:] = int(h0.seed)
         else:
             f[:5] = np.array([[float(getattr(h, k)) for k in fields] for h in h_list]).T
-            self._seed = np.array([int(h.seed) for h in h_list], dtype=np.int64)
-        self._sampled = self._rate > 0.0
-        self._cont = ~self._sampled
-        self._has_dwell = self._dwell > 0.0
-        # dynamic state
-        self._closed = np.zeros(n, bool)
-        self._dwell_start[:] = np.nan  # continuous dwell start / sampled run start
-        self._dwell_end[:] = np.inf  # continuous lanes only
-        self._k_last = np.full(n, -1, dtype=np.int64)  # last processed sample index
-        self._missed = np.zeros(n, dtype=np.int64)
+            self._seed[:] = [int(h.seed) for h in h_list]
+        np.greater(self._rate, 0.0, out=self._sampled)
+        np.logical_not(self._sampled, out=self._cont)
+        np.greater(self._dwell, 0.0, out=self._has_dwell)
+        # dynamic state: open; no dwell start (continuous) / run start (sampled), no dwell end
+        # (continuous lanes only); no sample processed, none missed
+        self._closed[:] = False
+        f[5:7] = _NAN_INF
+        ib[1:] = _MINUS1_0_MINUS1
         # caches (updated on change)
         self._threshold_g[:] = threshold_g
         np.add(self._threshold_g, self._offset, out=self._close_level)  # sensed
         np.subtract(self._close_level, self._bias, out=self._level)  # true
-        self._dir = np.zeros(n, dtype=np.int8)
         # what refresh() gives a fresh switch (open, not dwelling): continuous lanes watch for the
         # rise, sampled ones wait for their first sample, at t = 0
         self._next[:] = np.where(self._sampled, 0.0, np.inf)
-        self._dir[:] = self._cont
+        self._dir = self._cont.astype(np.int8)
         # noise streams (block-buffered; identical to one-at-a-time draws)
         noisy = np.nonzero(self._sigma > 0.0)[0]
-        self._noise_slot = np.full(n, -1, dtype=np.int64)
         self._noise_slot[noisy] = np.arange(noisy.size)
         self._noise_B = int(max(16, min(1024, (1 << 20) // max(1, noisy.size))))
         self._rngs = [np.random.default_rng([int(self._seed[i]), int(i)]) for i in noisy]

@@ -1070,11 +1070,15 @@ def test_arming_plan():
     assert ok and b.arming_plan()[1][2, 2] == 1.0
 
 
-def test_a_bank_remembers_only_passes_and_tells_types_apart():
-    """A bank validates an object it has seen pass once without validating it again (by value and
-    type): a value equal to a passed one but of a refused type (True for 1, a float seed) is still
-    refused, worded by the validator, and a refusal is never remembered."""
-    TimerBank(1, TimerSettings(), HardwareModel(seed=1))
+def test_a_bank_remembers_only_passes_of_the_very_objects():
+    """A bank does not validate again an object that passed before (the same object): an equal
+    value of a refused type (True for 1, a float seed) is still refused, worded by the validator,
+    a refusal is never remembered, and the same settings are judged again under other limits."""
+    import nrv_timers.core as core
+    hw = HardwareModel(seed=1)
+    TimerBank(1, TimerSettings(), hw)
+    assert any(any(o is hw for o in objs) for objs in core._PASSED.values())
+    TimerBank(1, TimerSettings(), hw)
     for hw, field in ((HardwareModel(seed=True), "seed"), (HardwareModel(seed=1.0), "seed"),
                       (HardwareModel(bias_g=True), "bias_g")):
         for _ in range(2):
