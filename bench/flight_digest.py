@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-from test_kernel import CASES, _flight_record, _lanes, _rules  # noqa: E402 - the bit-identity test's helpers
+from test_kernel import CASES, COMMIT_CASES, _flight_record, _lanes, _rules  # noqa: E402 - the bit-identity test's helpers
 
 from nrv_sim.batch import Flight  # noqa: E402
 from nrv_sim.config import load_mission  # noqa: E402
@@ -35,17 +35,7 @@ from nrv_sim.flight import fly, make_timer  # noqa: E402
 from nrv_sim.history import BoundSelect  # noqa: E402
 from nrv_timers.core import HardwareModel  # noqa: E402
 
-CONFIGS = [
-    ("chute", None, {}),
-    ("separation", None, {}),
-    ("touchdown", None, {"record": True, "output_dt_s": 0.1}),
-    ("chute", HardwareModel(threshold_offset_g=0.7, clock_drift_ppm=150.0, clock_tick_s=0.001, dwell_s=0.002), {}),
-    ("touchdown", HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=0.5, seed=4, clock_tick_s=0.01),
-     {"output_dt_s": 0.05, "output_interpolate": True}),
-    ("chute", HardwareModel(threshold_offset_g=-0.4, bias_g=0.3, clock_drift_ppm=-90.0, clock_tick_s=0.002),
-     {"record": True, "rule": "phase"}),
-    ("touchdown", HardwareModel(clock_tick_s=0.005), {"rule": "ride", "t_sep_zero": True, "output_dt_s": 0.2}),
-    ("chute", None, {"t_sep_zero": True}),
+CONFIGS = COMMIT_CASES + [        # the bit-identity test's flights, and a sampled and a continuous dwell
     ("touchdown", HardwareModel(sample_rate_hz=500.0, dwell_s=0.01), {}),
     ("touchdown", HardwareModel(dwell_s=0.05), {"record": True}),
 ]

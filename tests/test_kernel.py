@@ -256,7 +256,8 @@ def _flight_record(fl):
     return per_lane, arrays
 
 
-@pytest.mark.parametrize("stop,hw,kw", [
+#: flights the kernel and the Python path must fly alike (also bench/flight_digest.py's configurations)
+COMMIT_CASES = [
     ("chute", None, {}),
     ("separation", None, {}),
     ("touchdown", None, {"record": True, "output_dt_s": 0.1}),
@@ -269,7 +270,10 @@ def _flight_record(fl):
      {"record": True, "rule": "phase"}),
     ("touchdown", HardwareModel(clock_tick_s=0.005), {"rule": "ride", "t_sep_zero": True, "output_dt_s": 0.2}),
     ("chute", None, {"t_sep_zero": True}),
-])
+]
+
+
+@pytest.mark.parametrize("stop,hw,kw", COMMIT_CASES)
 def test_committed_commands_in_the_kernel_equal_the_python_path_bit_for_bit(m, stop, hw, kw):
     """The kernel arming lanes at their located crossings (the timer's arming plan) and executing
     the timer's committed commands (the jettison, the chute command of a flight that ends there)
