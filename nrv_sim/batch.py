@@ -79,7 +79,6 @@ _FIELD_ROW = {f: k for k, f in enumerate(STATE_FIELDS)}
 _AUX_STATE = np.array([K.A_MACH, K.A_RE, K.A_Q, K.A_AX, K.A_CA, K.A_CMIN, K.A_CMAX])
 assert tuple(STATE_FIELDS[4:11]) == ("mach", "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max")
 _N_REASONS = K.R_COMMAND + 1          # the kernel's return codes R_* are 0 .. R_COMMAND
-_NO_LANES = np.zeros(0, np.intp)
 _ONE = np.ones(1)
 _ONE.flags.writeable = False
 #: a Flight's per-lane float arrays (rows of one block) and their initial values
@@ -258,12 +257,11 @@ class Flight:
         self.y[0], self.y[1] = full(altitude0_m, ini.altitude_m), full(velocity0_mps, ini.velocity_mps)
         self.y[2], self.y[3] = full(gamma0_rad, ini.flight_path_angle_rad), ini.downrange_m
         # the per-lane arrays, rows of three blocks (floats, integers, flags: 3 allocations, not 40)
-        f = self._fblock = np.empty((len(_FLOAT_ROWS), n))
+        f = np.empty((len(_FLOAT_ROWS), n))
         f[:] = _FLOAT_FILL
         (self.t, self.h, self.dscale, self.t_out, self.c_ax, self.c_qdot, self.late_commands_s, self.max_q,
          self.clipped_s, self._level, self._t_stop, self._cmd_sep, self._cmd_cd) = f
-        if density_scale is not None and not (type(density_scale) in (float, int) and density_scale == 1.0):
-            self.dscale[:] = full(density_scale, 1.0)
+        self.dscale[:] = full(density_scale, 1.0)
         (self.out_k, self._direc, self._reason, self._ev_flag, self._arm_mode, self._lane_steps, self._lane_rhs,
          self._out_n, self._rec_n) = np.zeros((9, n), np.int64)
         self.done, self.k1_ok, self.peak_found = np.zeros((3, n), bool)
@@ -491,8 +489,8 @@ class Flight:
                 raise RuntimeError(f"flight kernel: lane {i} left the model at t = {self.t[i]:.6g} s "
                                    f"(altitude {self.y[0, i]:.6g} m outside the atmosphere table or a "
                                    "non-finite state)")
-            tl = idx[r == K.R_TIME] if seen[K.R_TIME] else _NO_LANES
-            if tl.size:
+            if seen[K.R_TIME]:
+                tl = idx[r == K.R_TIME]
                 due = tl[self._t_stop[tl] - self.t[tl] <= TIME_TOL_S]
                 if due.size:
                     self._time_events(due)
@@ -774,12 +772,19 @@ class Flight:
             events = events + self.timer.on_time(h, last)
         if not events:
             return
+        executed = {}
+        for kind, lanes_k, row in (("armed", a_l, K.EV_ARMED), ("separation", s_l, K.EV_SEPARATION),
+                                   ("chute", c_l, K.EV_CHUTE)):
+            executed.update(((kind, i), t) for i, t in zip(lanes_k.tolist(), evb[lanes_k, row, K.O_T].tolist()))
+        self._told(events, executed)
+
+    def _told(self, events, executed: dict) -> None:
+        """The timer's events of a kernel call: kept, and checked against what the kernel executed
+        (``executed[(kind, lane)]`` = its time): every arming and command the timer reports must be
+        one of them, at the same time."""
         self.timer_events.extend(events)
-        done = {"armed": set(a_l.tolist()), "separation": set(s_l.tolist()), "chute": set(c_l.tolist())}
-        rows_of = {"armed": K.EV_ARMED, "separation": K.EV_SEPARATION, "chute": K.EV_CHUTE}
         for e in events:
-            row = rows_of.get(e.kind)
-            if row is None or e.lane not in done[e.kind] or e.t_s != evb[e.lane, row, K.O_T]:
+            if executed.get((e.kind, e.lane)) != e.t_s:
                 raise RuntimeError(f"lane {e.lane}: the timer's {e.kind} at {e.t_s!r} s is not what the kernel "
                                    "executed (its arming plan and committed commands)")
 
@@ -800,8 +805,9 @@ class Flight:
         if late_peak:
             self._row_event_one("peak_q", i, E[K.EV_PEAK_Q])
         t_last = np.array([t_cd if chute else t_sep]) if sep or chute else None
+        in_one = armed and self._tell_until        # the crossing, then the time reached: one call
         events = []
-        if armed and self._tell_until:      # the crossing, then the time reached: one call
+        if in_one:
             events = self.timer.on_crossing_until(lane, np.array([t_arm]), _ONE, t_last)
         elif armed:
             events = self.timer.on_crossing(lane, np.array([t_arm]), _ONE)
@@ -810,17 +816,11 @@ class Flight:
         if chute:
             self._row_event_one("chute_deploy", i, E[K.EV_CHUTE])
             self.stages.chute_command(lane, np.array([t_cd]))
-        if (sep or chute) and not (armed and self._tell_until):
+        if (sep or chute) and not in_one:
             events = events + self.timer.on_time(lane, t_last)
-        if not events:
-            return
-        self.timer_events.extend(events)
-        done = {"armed": armed, "separation": sep, "chute": chute}
-        executed = {"armed": t_arm, "separation": t_sep, "chute": t_cd}
-        for e in events:
-            if e.kind not in done or not done[e.kind] or e.t_s != executed[e.kind]:
-                raise RuntimeError(f"lane {e.lane}: the timer's {e.kind} at {e.t_s!r} s is not what the kernel "
-                                   "executed (its arming plan and committed commands)")
+        if events:
+            self._told(events, {(kind, i): t for kind, did, t in (("armed", armed, t_arm), ("separation", sep, t_sep),
+                                                                  ("chute", chute, t_cd)) if did})
 
     def _row_event_one(self, name, i, row):
         """:meth:`_row_event` for one lane ``i`` (row: its state in the output layout)."""

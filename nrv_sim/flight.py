@@ -21,7 +21,7 @@ from nrv_timers.core import HardwareModel, TimerSettings
 from nrv_timers.onboard import TimerBank
 
 from . import units as u
-from .batch import PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE, PHASE_NAMES, STATE_FIELDS, Flight
+from .batch import PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE, PHASE_NAMES, STATE_FIELDS, Flight, _per_lane
 from .config import Mission
 from .criteria import criteria_check
 from .history import History
@@ -50,21 +50,13 @@ def code_version() -> str:
 _IDEAL = HardwareModel()
 
 
-def _lane_floats(v, n: int) -> list:
-    """``v`` (a number or an array broadcastable to n lanes) as n Python floats."""
-    if type(v) is float or type(v) is int:
-        return [float(v)] * n
-    a = np.asarray(v, float)
-    return (a if a.shape == (n,) else np.broadcast_to(a, (n,))).tolist()
-
-
 def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None, design_id=""):
     """A TimerBank of n lanes: per-lane settings (scalars broadcast), the mission's defaults for
     any left None, ideal hardware unless given."""
     td = mission.timer
-    th = _lane_floats(td.threshold_g if threshold_g is None else threshold_g, n)
-    ts = _lane_floats(td.t_sep_s if t_sep_s is None else t_sep_s, n)
-    tc = _lane_floats(td.t_cd_s if t_cd_s is None else t_cd_s, n)
+    th = _per_lane(td.threshold_g if threshold_g is None else threshold_g, n).tolist()
+    ts = _per_lane(td.t_sep_s if t_sep_s is None else t_sep_s, n).tolist()
+    tc = _per_lane(td.t_cd_s if t_cd_s is None else t_cd_s, n).tolist()
     one: dict = {}          # lanes with equal settings share one object (validated once)
     settings = [one.get((a, b, c)) or one.setdefault((a, b, c), TimerSettings(a, b, c, design_id))
                 for a, b, c in zip(th, ts, tc)]

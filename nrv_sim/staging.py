@@ -38,9 +38,7 @@ class Stages:
     def __init__(self, mission: Mission, n: int, mass_scale):
         v, ch = mission.vehicle, mission.chute
         self.chute = ch
-        ms = mass_scale if type(mass_scale) is float else np.asarray(mass_scale, float)
-        if type(ms) is not float and ms.shape != (n,):
-            ms = np.broadcast_to(ms, (n,))
+        ms = np.asarray(mass_scale, float)      # a number or n lanes' (np.multiply broadcasts it below)
         self.phase = np.zeros(n, np.int8)
         # the per-lane floats, rows of one block (one allocation)
         f = np.empty((9 + len(CANOPY_EVENTS), n))

@@ -481,8 +481,7 @@ def _once(check, *objs) -> None:
     key = None
     if all(type(o) in _FROZEN for o in objs):
         key = (check,) + tuple(map(id, objs))
-        seen = _PASSED.get(key)
-        if seen is not None and all(a is b for a, b in zip(seen, objs)):
+        if key in _PASSED:          # the very objects: the memory holds them, so no other has their ids
             return
     check(*objs)
     if key is not None:
