@@ -592,6 +592,11 @@ def settings_detail(s: TimerSettings) -> str:
 # ----------------------------------------------------------------------------- the timers
 
 
+#: a fresh lane's times (TimerLogic.build): arming, fire and deadline times nan, due times inf, the
+#: last call -inf
+_FRESH_TIMES = np.array([math.nan] * 5 + [math.inf] * 3 + [-math.inf])[:, None]
+
+
 class TimerLogic:
     """The onboard timers of n lanes, numpy-vectorised: the flight software alone.
 
@@ -627,26 +632,29 @@ class TimerLogic:
         self.limits = limits
         self._settings: list[TimerSettings] = list(s_list)
         self._hw: list[HardwareModel] = list(h_list)
-        self._threshold_g = np.array([float(s.threshold_g) for s in s_list])
-        # the constants of the deadlines (fire_times_s): clock factor, tick, t_sep, t_cd (rows of
-        # one allocation)
-        self._consts = np.empty((4, n))
-        self._clock_f, self._tick, self._t_sep, self._t_cd = self._consts
-        self._t_sep[:] = [float(s.t_sep_s) for s in s_list]
-        self._t_cd[:] = [float(s.t_cd_s) for s in s_list]
-        if len(set(map(id, h_list))) == 1:
-            self._tick[:] = float(h_list[0].clock_tick_s)
-            self._drift = np.full(n, float(h_list[0].clock_drift_ppm))
+        # the per-lane floats, rows of one allocation: the constants of the deadlines (fire_times_s:
+        # clock factor, tick, t_sep, t_cd), the threshold, the drift, and the times (nan until set,
+        # inf = none due)
+        blk = np.empty((15, n))
+        self._consts = blk[:4]
+        (self._clock_f, self._tick, self._t_sep, self._t_cd, self._threshold_g, self._drift, self._t_arm,
+         self._t_sep_fire, self._t_cd_fire, self._tau_sep, self._tau_cd, self._sep_due, self._cd_due, self._next,
+         self._t_last) = blk
+        s0 = s_list[0]
+        if n == 1 or len(set(map(id, s_list))) == 1:
+            blk[2:5] = [[float(s0.t_sep_s)], [float(s0.t_cd_s)], [float(s0.threshold_g)]]
+        else:
+            blk[2:5] = np.array([(float(s.t_sep_s), float(s.t_cd_s), float(s.threshold_g)) for s in s_list]).T
+        h0 = h_list[0]
+        if n == 1 or len(set(map(id, h_list))) == 1:
+            self._tick[:], self._drift[:] = float(h0.clock_tick_s), float(h0.clock_drift_ppm)
         else:
             self._tick[:] = [float(h.clock_tick_s) for h in h_list]
-            self._drift = np.array([float(h.clock_drift_ppm) for h in h_list])
-        self._clock_f[:] = 1.0 + self._drift * 1e-6
+            self._drift[:] = [float(h.clock_drift_ppm) for h in h_list]
+        np.multiply(self._drift, 1e-6, out=self._clock_f)
+        self._clock_f += 1.0                    # 1 + drift * 1e-6
+        blk[6:] = _FRESH_TIMES
         self._state = np.zeros(n, dtype=np.int8)
-        # the per-lane times, rows of one allocation: nan until set, inf = none due
-        blk = np.empty((9, n))
-        blk[:5], blk[5:8], blk[8] = np.nan, np.inf, -np.inf
-        (self._t_arm, self._t_sep_fire, self._t_cd_fire, self._tau_sep, self._tau_cd,
-         self._sep_due, self._cd_due, self._next, self._t_last) = blk
         detail: dict = {}
         self.events: list[TimerEvent] = [
             TimerEvent(i, math.nan, "settings_accepted", detail.get(id(s)) or detail.setdefault(id(s), settings_detail(s)))
@@ -776,6 +784,11 @@ class TimerLogic:
     # ------------------------------------------------------------------ the event-list protocol
     def refresh(self, idx: np.ndarray) -> None:
         """Recompute the cached next deadline of lanes idx."""
+        if idx.size == 1:           # one lane (a lone flight, the timer node's): in scalars
+            i = int(idx[0])
+            st = self._state[i]
+            self._next[i] = self._sep_due[i] if st == _ARMED else self._cd_due[i] if st == _SEPARATED else math.inf
+            return
         st = self._state[idx]
         nxt = np.where(st == _ARMED, self._sep_due[idx], np.inf)
         self._next[idx] = np.where(st == _SEPARATED, self._cd_due[idx], nxt)
@@ -783,7 +796,7 @@ class TimerLogic:
     def arm(self, lanes: np.ndarray, t_arm: np.ndarray, details: list, ev: list) -> None:
         """Arm the (SAFE) ``lanes`` at ``t_arm``: the deadlines on the timer clock
         (:func:`fire_times_s`, lane by lane), locked settings."""
-        consts = zip(*(a[lanes].tolist() for a in (self._clock_f, self._tick, self._t_sep, self._t_cd)))
+        consts = self._consts[:, lanes].T.tolist()     # per lane: clock factor, tick, t_sep, t_cd
         for i, ti, d, c in zip(lanes.tolist(), t_arm.tolist(), details, consts):
             self._tau_sep[i], self._tau_cd[i], self._sep_due[i], self._cd_due[i] = fire_times_s(ti, *c)
             ev.append((ti, i, "armed", d))
@@ -793,6 +806,17 @@ class TimerLogic:
     def fire_due(self, idx: np.ndarray, t: np.ndarray, ev: list) -> None:
         """Fire, per lane, the deadlines due at <= t (+tol), separation before chute."""
         if idx.size == 0:
+            return
+        if idx.size == 1:           # one lane: the same decisions in scalars
+            i, tt = int(idx[0]), float(t[0]) + TIME_TOL_S
+            if self._state[i] == _ARMED and self._sep_due[i] <= tt:
+                self._state[i] = _SEPARATED
+                ts = self._t_sep_fire[i] = self._sep_due[i]
+                ev.append((float(ts), i, "separation", f"tau={fmt12(float(self._tau_sep[i]))} s"))
+            if self._state[i] == _SEPARATED and self._cd_due[i] <= tt:
+                self._state[i] = _CHUTE
+                ts = self._t_cd_fire[i] = self._cd_due[i]
+                ev.append((float(ts), i, "chute", f"tau={fmt12(float(self._tau_cd[i]))} s"))
             return
         tt = t + TIME_TOL_S
         m = (self._state[idx] == _ARMED) & (self._sep_due[idx] <= tt)

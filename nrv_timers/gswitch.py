@@ -49,6 +49,31 @@ _NAN_INF = np.array([[np.nan], [np.inf]])              # a fresh switch's dwell 
 _MINUS1_0_MINUS1 = np.array([[-1], [0], [-1]])         # ... last sample, missed samples, noise slot
 
 
+#: a fresh switch's columns per (frozen) hardware model: id -> (the model, floats (11, 1), integers
+#: (4, 1), flags (4, 1), watch direction, noise block size), as :meth:`GSwitch._build` gives a lane
+#: of it, or (the model, None) for a noisy one; the model is kept, so its id stays its own;
+#: cleared when full
+_FRESH: dict = {}
+
+
+def _fresh_columns(hw: HardwareModel):
+    """The columns of a fresh one-lane switch of ``hw`` built the general way, remembered in
+    :data:`_FRESH`; (hw, None) for a noisy model (its lanes draw their own noise streams)."""
+    if len(_FRESH) >= 4096:
+        _FRESH.clear()
+    if not float(hw.noise_sigma_g) == 0.0:
+        fresh = _FRESH[id(hw)] = (hw, None)
+        return fresh
+    proto = GSwitch.__new__(GSwitch)
+    proto._build(np.zeros(1), [hw])
+    fb = np.vstack([proto._offset, proto._dwell, proto._rate, proto._sigma, proto._bias, proto._dwell_start,
+                    proto._dwell_end, proto._threshold_g, proto._close_level, proto._level, proto._next])
+    ib = np.vstack([proto._seed, proto._k_last, proto._missed, proto._noise_slot])
+    bb = np.vstack([proto._sampled, proto._cont, proto._has_dwell, proto._closed])
+    fresh = _FRESH[id(hw)] = (hw, fb, ib, bb, int(proto._dir[0]), proto._noise_B)
+    return fresh
+
+
 class GSwitch:
     """n g-switches with their accelerometers (one per lane); see the module doc."""
 
@@ -70,19 +95,49 @@ class GSwitch:
         return obj
 
     def build(self, threshold_g: np.ndarray, h_list: list) -> None:
-        n = self.n = len(h_list)
-        self._hw = list(h_list)
-        # the per-lane floats in one block (one allocation; each attribute is a row)
+        h0 = h_list[0]
+        if type(h0) is HardwareModel and (len(h_list) == 1 or len(set(map(id, h_list))) == 1):
+            fresh = _FRESH.get(id(h0)) or _fresh_columns(h0)
+            if fresh[1] is not None:
+                return self._build_from(fresh, threshold_g, h_list)
+        self._build(threshold_g, h_list)
+
+    def _blocks(self, n: int):
+        """The per-lane floats, integers (seed, last processed sample, missed samples, noise slot) and
+        flags (sampled, continuous, with dwell, closed) of n lanes: rows of one block each (three
+        allocations), the attributes views of the rows."""
         f = np.empty((11, n))
         (self._offset, self._dwell, self._rate, self._sigma, self._bias, self._dwell_start, self._dwell_end,
          self._threshold_g, self._close_level, self._level, self._next) = f
-        fields = ("threshold_offset_g", "dwell_s", "sample_rate_hz", "noise_sigma_g", "bias_g")
-        # the per-lane integers (seed, last processed sample, missed samples, noise slot) and flags
-        # (sampled, continuous, with dwell, closed), rows of one block each
         ib = np.empty((4, n), np.int64)
         self._seed, self._k_last, self._missed, self._noise_slot = ib
         bb = np.empty((4, n), bool)
         self._sampled, self._cont, self._has_dwell, self._closed = bb
+        return f, ib, bb
+
+    def _build_from(self, fresh, threshold_g, h_list) -> None:
+        """A bank of lanes sharing one (noiseless) hardware model: every lane a copy of the fresh
+        switch's columns that :meth:`_build` gave that model (:func:`_fresh_columns`), then the
+        levels of its own threshold."""
+        n = self.n = len(h_list)
+        self._hw = list(h_list)
+        f, ib, bb = self._blocks(n)
+        f[:] = fresh[1]
+        ib[:] = fresh[2]
+        bb[:] = fresh[3]
+        self._threshold_g[:] = threshold_g
+        np.add(self._threshold_g, self._offset, out=self._close_level)  # sensed
+        np.subtract(self._close_level, self._bias, out=self._level)  # true
+        self._dir = np.full(n, fresh[4], np.int8)
+        self._noise_B, self._rngs = fresh[5], []
+        self._noise_buf = np.empty((0, self._noise_B))
+        self._noise_base = np.zeros(0, dtype=np.int64)
+
+    def _build(self, threshold_g: np.ndarray, h_list: list) -> None:
+        n = self.n = len(h_list)
+        self._hw = list(h_list)
+        f, ib, bb = self._blocks(n)
+        fields = ("threshold_offset_g", "dwell_s", "sample_rate_hz", "noise_sigma_g", "bias_g")
         if len(set(map(id, h_list))) == 1:
             h0 = h_list[0]
             f[:5] = np.array([float(getattr(h0, k)) for k in fields])[:, None]
@@ -159,6 +214,10 @@ class GSwitch:
         against their watch direction, told without a crossing search (the start of a simulation,
         after a new level): a switch watching for a rise that is already at or above its level has
         risen; one watching for a fall that is below it has fallen."""
+        if idx.size == 1:           # one lane: judged in scalars
+            i = idx[0]
+            d, above = self._dir[i], ax_true_g[0] >= self._level[i]
+            return np.array([1 if d > 0 and above else -1 if d < 0 and not above else 0])
         above = ax_true_g >= self._level[idx]
         d = self._dir[idx]
         return np.where((d > 0) & above, 1, np.where((d < 0) & ~above, -1, 0))
@@ -204,6 +263,14 @@ class GSwitch:
         """The simulator located a crossing of the watch level at ``t`` (direction +1 rising, -1
         falling) on lanes idx; crossings against the watch direction and on sampled or closed lanes
         are ignored. Returns the closures (lanes, times, details)."""
+        if idx.size == 1:           # one lane: judged in scalars; only a closing is returned
+            i = int(idx[0])
+            if not self._cont[i] or self._closed[i]:
+                return _NONE
+            if dirn[0] > 0 and not self._has_dwell[i] and self._dwell_start[i] != self._dwell_start[i]:
+                out = (idx.copy(), t.copy(), self._closed_details(idx))     # rising, no dwell: closes
+                self._close(idx)
+                return out
         cont_open = self._cont[idx] & ~self._closed[idx]
         dw = ~np.isnan(self._dwell_start[idx])
         out = _NONE

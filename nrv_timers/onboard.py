@@ -194,7 +194,8 @@ class TimerBank:
         idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
         dirn = np.sign(_per_idx(direction, idx.shape))
         ev: list[tuple] = []
-        if (self._next[idx] <= t + TIME_TOL_S).any():
+        one = idx.size == 1         # one lane: the checks in scalars
+        if (self._next[idx[0]] <= t[0] + TIME_TOL_S) if one else (self._next[idx] <= t + TIME_TOL_S).any():
             self._advance(idx, t, None, ev)  # time events due at <= t happen first
         closed = self.switch.crossing(idx, t, dirn, ev)
         if closed[0].size:
@@ -203,7 +204,8 @@ class TimerBank:
         if until_s is None:
             return self._finish(idx, t, ev)
         tu = np.array(_per_idx(until_s, idx.shape), dtype=float)
-        if not (np.isfinite(tu).all() and (tu >= t - TIME_TOL_S).all()):
+        if not ((math.isfinite(tu[0]) and tu[0] >= t[0] - TIME_TOL_S) if one else
+                (np.isfinite(tu).all() and (tu >= t - TIME_TOL_S).all())):
             raise ValueError("until_s must be finite and not before t_s")
         self._advance(idx, tu, None, ev, need_samples=True)
         return self._finish(idx, np.maximum(tu, t), ev)
@@ -218,10 +220,9 @@ class TimerBank:
         # only lanes with something due can change (next_time_s covers every time event)
         due = self._next[idx] <= t + TIME_TOL_S
         if not due.all():
-            if idx.size:
-                self._t_last[idx] = np.maximum(self._t_last[idx], t)
             if not due.any():
-                return []
+                return self._finish_quiet(idx, t)
+            self._finish_quiet(idx, t)
             idx, t = idx[due], t[due]
             ax = None if ax is None else ax[due]
         ev: list[tuple] = []
@@ -234,10 +235,13 @@ class TimerBank:
         idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
         ax = _per_idx(ax_true_g, idx.shape)
         dirn = self.switch.sync_direction(idx, ax)
-        if not dirn.any() and not (self._next[idx] <= t + TIME_TOL_S).any():
+        if idx.size == 1:           # one lane: the same decision in scalars
+            quiet = dirn[0] == 0 and not self._next[idx[0]] <= t[0] + TIME_TOL_S
+        else:
+            quiet = not dirn.any() and not (self._next[idx] <= t + TIME_TOL_S).any()
+        if quiet:
             # no crossing and nothing due: what on_crossing would do comes down to the call time
-            self._t_last[idx] = np.maximum(self._t_last[idx], t)
-            return []
+            return self._finish_quiet(idx, t)
         return self.on_crossing(idx, t, dirn)
 
     # ------------------------------------------------------------------ internals
@@ -259,9 +263,18 @@ class TimerBank:
         self.timer.refresh(idx)
         self._next[idx] = np.minimum(self.switch._next[idx], self.timer._next[idx])
 
-    def _finish(self, idx, t, ev) -> list[TimerEvent]:
-        if idx.size:
+    def _finish_quiet(self, idx, t) -> list:
+        """The end of a call in which nothing happened: the lanes' last call time."""
+        if idx.size == 1:
+            i = idx[0]
+            if t[0] > self._t_last[i]:
+                self._t_last[i] = t[0]
+        elif idx.size:
             self._t_last[idx] = np.maximum(self._t_last[idx], t)  # lanes are unique
+        return []
+
+    def _finish(self, idx, t, ev) -> list[TimerEvent]:
+        self._finish_quiet(idx, t)
         self._update_next(idx)
         out = sorted_events(ev)
         self.events.extend(out)

@@ -1130,3 +1130,35 @@ def test_on_crossing_until_equals_the_crossing_then_the_time(hw, t_sep):
     sampled = TimerBank(1, s, HardwareModel(sample_rate_hz=100.0))
     with pytest.raises(ValueError, match="ax_true_g is required"):
         sampled.on_crossing_until(np.array([0]), 0.5, 1.0, 1.0)
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_a_switch_from_the_fresh_columns_equals_the_general_build(n):
+    """A bank of lanes sharing one hardware model is built from the columns the general build gave
+    a lane of that model (``gswitch._FRESH``): every array of the switch equal to the general
+    build's, for each kind of model and threshold; a noisy model is built the general way."""
+    from nrv_timers import gswitch
+    from nrv_timers.gswitch import GSwitch
+    names = ("_offset", "_dwell", "_rate", "_sigma", "_bias", "_dwell_start", "_dwell_end", "_threshold_g",
+             "_close_level", "_level", "_next", "_seed", "_k_last", "_missed", "_noise_slot", "_sampled", "_cont",
+             "_has_dwell", "_closed", "_dir", "_noise_base", "_noise_buf")
+    hws = [HardwareModel(), HardwareModel(dwell_s=0.01, threshold_offset_g=-0.5, bias_g=0.25),
+           HardwareModel(sample_rate_hz=500.0, seed=7), HardwareModel(clock_tick_s=0.01, clock_drift_ppm=80.0),
+           HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=0.3, seed=3)]
+    th = np.array([35.0, 12.5, 40.0][:n])
+    for hw in hws:
+        gswitch._FRESH.pop(id(hw), None)
+        made = [GSwitch(n, th, hw) for _ in range(2)]        # the first fills the memory, the second uses it
+        ref = GSwitch.__new__(GSwitch)
+        ref._build(th.copy(), [hw] * n)
+        assert gswitch._FRESH[id(hw)][0] is hw
+        assert (gswitch._FRESH[id(hw)][1] is None) == (hw.noise_sigma_g > 0)
+        for sw in made:
+            for a in names:
+                va, vr = getattr(sw, a), getattr(ref, a)
+                assert va.dtype == vr.dtype and va.shape == vr.shape, (hw, a)
+                np.testing.assert_array_equal(va, vr, err_msg=f"{hw} {a}")
+            assert sw._noise_B == ref._noise_B and len(sw._rngs) == len(ref._rngs)
+        # the lanes are independent copies: closing one leaves the memory's columns as they were
+        made[1]._close(np.array([0]))
+        assert GSwitch(n, th, hw).closed.sum() == 0
