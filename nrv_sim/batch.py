@@ -252,16 +252,19 @@ class Flight:
         self.atol = np.array([ig.atol_altitude_m, ig.atol_altitude_m * 1e-2, 1e-10, 1e-2])[:, None]
         n = self.n
         ini = mission.initial
-        full = lambda v, d: _per_lane(d if v is None else v, n)  # noqa: E731
         self.y = np.empty((4, n))
-        self.y[0], self.y[1] = full(altitude0_m, ini.altitude_m), full(velocity0_mps, ini.velocity_mps)
-        self.y[2], self.y[3] = full(gamma0_rad, ini.flight_path_angle_rad), ini.downrange_m
+        # the start state (a default: the mission's number, written into its row as it is)
+        self.y[0] = ini.altitude_m if altitude0_m is None else _per_lane(altitude0_m, n)
+        self.y[1] = ini.velocity_mps if velocity0_mps is None else _per_lane(velocity0_mps, n)
+        self.y[2] = ini.flight_path_angle_rad if gamma0_rad is None else _per_lane(gamma0_rad, n)
+        self.y[3] = ini.downrange_m
         # the per-lane arrays, rows of three blocks (floats, integers, flags: 3 allocations, not 40)
         f = np.empty((len(_FLOAT_ROWS), n))
         f[:] = _FLOAT_FILL
         (self.t, self.h, self.dscale, self.t_out, self.c_ax, self.c_qdot, self.late_commands_s, self.max_q,
          self.clipped_s, self._level, self._t_stop, self._cmd_sep, self._cmd_cd) = f
-        self.dscale[:] = full(density_scale, 1.0)
+        if density_scale is not None:
+            self.dscale[:] = density_scale if type(density_scale) is float else _per_lane(density_scale, n)
         (self.out_k, self._direc, self._reason, self._ev_flag, self._arm_mode, self._lane_steps, self._lane_rhs,
          self._out_n, self._rec_n) = np.zeros((9, n), np.int64)
         self.done, self.k1_ok, self.peak_found = np.zeros((3, n), bool)

@@ -57,13 +57,12 @@ class Stages:
         # warning-free), the step limit while filling, and the schedule of the next canopy events
         f[4:8] = NEVER
         f[8:] = np.inf
-        self.sched = dict(zip(CANOPY_EVENTS, f[9:]))
+        self._sched_block = f[9:]
+        self.sched = dict(zip(CANOPY_EVENTS, self._sched_block))
 
     def next_time_s(self, out: np.ndarray) -> np.ndarray:
         """``out`` lowered, per lane, to the next canopy event's time (in place; returned)."""
-        for arr in self.sched.values():
-            np.minimum(out, arr, out=out)
-        return out
+        return np.minimum(out, self._sched_block.min(axis=0), out=out)
 
     def can_jettison(self, lanes: np.ndarray) -> np.ndarray:
         return self.phase[lanes] == PH_FULL

@@ -256,6 +256,8 @@ class TimerEvent(NamedTuple):
 
 
 def _check_real(field: str, value) -> float:
+    if type(value) is float and math.isfinite(value):     # the usual case, judged at once
+        return value
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise SettingsError(field, value, "not a number")
     v = float(value)
@@ -494,7 +496,7 @@ def check_lanes(n, settings, hw, limits: SettingsLimits) -> tuple[int, list, lis
     """Validate the lanes of a bank before anything is built: ``(n, settings per lane, hardware per
     lane)``, or ``SettingsError`` naming the first failing lane's first error (as checking lane by
     lane would), ``ValueError`` / ``TypeError`` for a bad ``n`` or a wrong number of objects."""
-    if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral) or int(n) < 1:
+    if type(n) is not int and (isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral)) or int(n) < 1:
         raise ValueError(f"n={n!r}: need an integer >= 1")
     n = int(n)
     _once(_check_limits, limits)
@@ -647,12 +649,13 @@ class TimerLogic:
             blk[2:5] = np.array([(float(s.t_sep_s), float(s.t_cd_s), float(s.threshold_g)) for s in s_list]).T
         h0 = h_list[0]
         if n == 1 or len(set(map(id, h_list))) == 1:
-            self._tick[:], self._drift[:] = float(h0.clock_tick_s), float(h0.clock_drift_ppm)
+            d = float(h0.clock_drift_ppm)
+            blk[[0, 1, 5]] = [[1.0 + d * 1e-6], [float(h0.clock_tick_s)], [d]]    # clock factor, tick, drift
         else:
             self._tick[:] = [float(h.clock_tick_s) for h in h_list]
             self._drift[:] = [float(h.clock_drift_ppm) for h in h_list]
-        np.multiply(self._drift, 1e-6, out=self._clock_f)
-        self._clock_f += 1.0                    # 1 + drift * 1e-6
+            np.multiply(self._drift, 1e-6, out=self._clock_f)
+            self._clock_f += 1.0                # 1 + drift * 1e-6, the same operations
         blk[6:] = _FRESH_TIMES
         self._state = np.zeros(n, dtype=np.int8)
         detail: dict = {}
