@@ -348,7 +348,7 @@ def node_tables(model, top_m: float = 150e3, step_m: float = 1.0):
     nodes: (1 m / H)^2 / 8, 3e-9 for H = 6.7 km)."""
     _, _, z = _node_grid(top_m, step_m)
     rho, a, mu = (np.broadcast_to(np.asarray(v, float), z.shape) for v in model.density_sound_viscosity(z))
-    return np.ascontiguousarray(np.vstack([rho, a, mu])), _S0_M, 1.0 / step_m, float(top_m), Z_MIN_M
+    return np.ascontiguousarray(np.vstack([rho, a, mu]).T), _S0_M, 1.0 / step_m, float(top_m), Z_MIN_M
 
 
 class Atmosphere:
@@ -412,10 +412,13 @@ class Atmosphere:
             json.dumps(params, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
     def kernel_tables(self):
-        """(rows rho/a/mu (3, nodes), s0_m, 1/step, top_m, z_min_m) for the compiled kernel."""
+        """(the nodes (nodes, 3): a row per node, columns rho/a/mu; s0_m, 1/step, top_m, z_min_m) for
+        the compiled kernel. A row per node: one lookup reads two neighbouring rows, 48 bytes (one or
+        two cache lines) instead of a pair from each of three 1.2 MB rows (three to six lines),
+        measured in docs/kernel.md."""
         kt = getattr(self, "_kernel", None)
         if kt is None:
-            kt = (np.ascontiguousarray(np.vstack([self._rho, self._a, self._mu])), _S0_M, self._inv_step,
+            kt = (np.ascontiguousarray(np.vstack([self._rho, self._a, self._mu]).T), _S0_M, self._inv_step,
                   self.top_m, Z_MIN_M)
             self._kernel = kt
         return kt

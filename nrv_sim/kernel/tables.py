@@ -64,13 +64,14 @@ def atm_index(h, c):
 
 @njit(inline="always", **JIT)
 def atm_lookup(h, c, atm):
-    """(density, speed of sound, viscosity) at altitude h; atm rows: rho, a, mu."""
+    """(density, speed of sound, viscosity) at altitude h; atm: a row per node, columns rho, a, mu
+    (one lookup reads two neighbouring rows: 48 bytes, one or two cache lines)."""
     x = atm_index(h, c)
     if not (x == x):
         return math.nan, math.nan, math.nan
     i = int(x)
     f = x - i
-    return (atm[0, i] + (atm[0, i + 1] - atm[0, i]) * f, atm[1, i] + (atm[1, i + 1] - atm[1, i]) * f, atm[2, i] + (atm[2, i + 1] - atm[2, i]) * f)
+    return (atm[i, 0] + (atm[i + 1, 0] - atm[i, 0]) * f, atm[i, 1] + (atm[i + 1, 1] - atm[i, 1]) * f, atm[i, 2] + (atm[i + 1, 2] - atm[i, 2]) * f)
 
 
 @njit(inline="always", **JIT)
@@ -79,7 +80,7 @@ def density_at(h, c, atm):
     if not (x == x):
         return math.nan
     i = int(x)
-    return atm[0, i] + (atm[0, i + 1] - atm[0, i]) * (x - i)
+    return atm[i, 0] + (atm[i + 1, 0] - atm[i, 0]) * (x - i)
 
 
 @njit(inline="always", **JIT)
@@ -151,9 +152,9 @@ def kink_times(h, V, dh, dV, sep, dscale, c, atm, aero_full, aero_nose):
         dsdz = 1.0
     i = int(xi)
     k = c[C_ATM_INV_STEP] * dsdz
-    dlnrho = (atm[0, i + 1] - atm[0, i]) * k / rho
-    dlna = (atm[1, i + 1] - atm[1, i]) * k / a
-    dlnmu = (atm[2, i + 1] - atm[2, i]) * k / mu
+    dlnrho = (atm[i + 1, 0] - atm[i, 0]) * k / rho
+    dlna = (atm[i + 1, 1] - atm[i, 1]) * k / a
+    dlnmu = (atm[i + 1, 2] - atm[i, 2]) * k / mu
     mach = V / a
     if sep:
         x = mach
