@@ -97,7 +97,11 @@ def _encode_one(h, n, blocks: _Blocks):
         a = np.broadcast_to(h.after, (n,)) if h.after.size == 1 and n != 1 else h.after
         if b.size != n or a.size != n:
             raise ValueError(f"BoundSelect: {b.size}/{a.size} codes for {n} lanes")
-        if b.size and 0 <= min(int(b.min()), int(a.min())) and max(int(b.max()), int(a.max())) <= 2:
+        if b.size == 1:             # one lane: its two codes judged as numbers
+            lo, hi = min(int(b[0]), int(a[0])), max(int(b[0]), int(a[0]))
+        elif b.size:
+            lo, hi = min(int(b.min()), int(a.min())), max(int(b.max()), int(a.max()))
+        if b.size and 0 <= lo and hi <= 2:
             # the nine (before, after) pairs as one block, each lane at its pair: no block per lane
             # (the kernel reads the same two codes at the offset)
             offs[:] = blocks.add(_BOUND_PAIRS) + 2 * (3 * b.astype(np.int64) + a.astype(np.int64))

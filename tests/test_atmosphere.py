@@ -336,3 +336,32 @@ def test_range_edges_accepted():
     assert np.isfinite(us1962(700e3).density_kg_m3)
     assert np.isfinite(Atmosphere()(150e3).density_kg_m3)
     assert np.isfinite(Atmosphere().density_sound_viscosity(-5000.0)[0])
+
+
+def test_kernel_tables_a_row_per_node():
+    """The compiled kernel's node tables: a row per node (columns rho, a, mu), C-contiguous, the
+    nodes the Python lookup interpolates; a closed-form model tabulated on the same grid in the
+    same layout; the kernel's lookup reads them as the Python lookup does."""
+    from nrv_sim.kernel.tables import atm_lookup
+    from nrv_sim.kernel.layout import C_ATM_INV_STEP, C_ATM_S0, C_ATM_TOP, C_ATM_ZMIN, C_ATM_FLOOR, N_CONST
+    a = Atmosphere()
+    tab, s0, inv_step, top, zmin = a.kernel_tables()
+    assert tab.ndim == 2 and tab.shape[1] == 3 and tab.flags.c_contiguous
+    np.testing.assert_array_equal(tab[:, 0], a._rho)
+    np.testing.assert_array_equal(tab[:, 1], a._a)
+    np.testing.assert_array_equal(tab[:, 2], a._mu)
+
+    class Exp:
+        def density_sound_viscosity(self, z):
+            return 1.2 * np.exp(-np.asarray(z) / 7000.0), 300.0, 1.7e-5
+    nt = atm.node_tables(Exp())[0]
+    assert nt.shape == tab.shape and nt.flags.c_contiguous
+    np.testing.assert_allclose(nt[:, 1], 300.0)
+    c = np.zeros(N_CONST)
+    c[C_ATM_S0], c[C_ATM_INV_STEP], c[C_ATM_TOP], c[C_ATM_ZMIN], c[C_ATM_FLOOR] = s0, inv_step, top, zmin, -4000.0
+    for z in (0.0, 1234.5, 30480.0, 86000.0):
+        rho, snd, mu = atm_lookup(z, c, tab)
+        st = a(z)
+        assert rho == pytest.approx(st.density_kg_m3, rel=1e-8)
+        assert snd == pytest.approx(st.speed_of_sound_mps, rel=1e-8)
+        assert mu == pytest.approx(st.viscosity_pa_s, rel=1e-8)

@@ -347,3 +347,8 @@ def test_bound_rules_encode_each_lanes_codes():
     assert P.size == 18
     np.testing.assert_array_equal(P[offs], np.r_[b[:20], np.full(30, 2)])
     np.testing.assert_array_equal(P[offs + 1], np.r_[a[:20], np.zeros(30)])
+    for bi in range(3):             # one lane (its codes judged as numbers): every pair
+        for ai in range(3):
+            kinds, offs, P = encode(BoundSelect([bi], [ai]), 1)
+            assert kinds.tolist() == [K.K_BOUNDS] and P.size == 18
+            assert (P[offs[0]], P[offs[0] + 1]) == (bi, ai)
