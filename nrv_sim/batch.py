@@ -437,9 +437,13 @@ class Flight:
         return aux
 
     def _external_stop(self):
-        """Per lane: the next time only Python can handle (timer, canopy schedule, time-event
-        outputs, t_max); the rule's own breakpoints are the kernel's."""
-        tn = np.full(self.n, self.t_max) if (self.output_interp or self.output_dt <= 0) else np.minimum(self.t_out, self.t_max)
+        """Per lane, into ``_t_stop``: the next time only Python can handle (timer, canopy schedule,
+        time-event outputs, t_max); the rule's own breakpoints are the kernel's."""
+        tn = self._t_stop
+        if self.output_interp or self.output_dt <= 0:
+            tn[:] = self.t_max
+        else:
+            np.minimum(self.t_out, self.t_max, out=tn)
         self.stages.next_time_s(tn)
         if self.timer is not None:
             nt = self.timer.next_time_s()
@@ -457,7 +461,7 @@ class Flight:
             idx = np.nonzero(~self.done & (self.t < t_until - TIME_TOL_S))[0]
             if idx.size == 0:
                 return self
-            self._t_stop[:] = self._external_stop()
+            self._external_stop()
             self._watch()
             if self._can_arm:
                 arms, self._tclk[:] = self.timer.arming_plan()
@@ -478,7 +482,7 @@ class Flight:
             self.kernel_s += time.perf_counter() - tk
             if step not in _COMPILE_NOTED:
                 _note_compilation(step, time.perf_counter() - tk)
-            self.n_steps = int(self._lane_steps.max())
+            self.n_steps = int(self._lane_steps[0] if self.n == 1 else self._lane_steps.max())
             self._drain()
             hit = idx[self._ev_flag[idx] != 0]
             if hit.size == 1:

@@ -799,7 +799,8 @@ class TimerLogic:
     def arm(self, lanes: np.ndarray, t_arm: np.ndarray, details: list, ev: list) -> None:
         """Arm the (SAFE) ``lanes`` at ``t_arm``: the deadlines on the timer clock
         (:func:`fire_times_s`, lane by lane), locked settings."""
-        consts = self._consts[:, lanes].T.tolist()     # per lane: clock factor, tick, t_sep, t_cd
+        # per lane: clock factor, tick, t_sep, t_cd
+        consts = [self._consts[:, lanes[0]].tolist()] if lanes.size == 1 else self._consts[:, lanes].T.tolist()
         for i, ti, d, c in zip(lanes.tolist(), t_arm.tolist(), details, consts):
             self._tau_sep[i], self._tau_cd[i], self._sep_due[i], self._cd_due[i] = fire_times_s(ti, *c)
             ev.append((ti, i, "armed", d))

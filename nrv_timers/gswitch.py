@@ -232,6 +232,10 @@ class GSwitch:
     # ------------------------------------------------------------------ the event-list protocol
     def refresh(self, idx: np.ndarray) -> None:
         """Recompute the cached next time and watch direction of lanes idx."""
+        if idx.size == 1 and self._closed[idx[0]]:    # one latched lane, told at once
+            self._next[idx[0]] = np.inf
+            self._dir[idx[0]] = 0
+            return
         closed = self._closed[idx]
         if closed.all():            # latched: nothing to watch or wait for any more
             self._next[idx] = np.inf
@@ -303,8 +307,8 @@ class GSwitch:
         """Process, per lane, what is due at <= t (+tol): the accelerometer samples (``need_samples``;
         ``ax`` = the TRUE axial acceleration at t) and the end of a continuous dwell. Returns the
         closures (lanes, times, details): sampled lanes first, then continuous ones."""
-        if idx.size == 0 or self._closed[idx].all():     # a latched switch has nothing due
-            return _NONE
+        if idx.size == 0 or (self._closed[idx[0]] if idx.size == 1 else self._closed[idx].all()):
+            return _NONE            # a latched switch has nothing due
         tt = t + TIME_TOL_S
         parts = []
         if need_samples:
