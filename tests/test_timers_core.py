@@ -1162,3 +1162,14 @@ def test_a_switch_from_the_fresh_columns_equals_the_general_build(n):
         # the lanes are independent copies: closing one leaves the memory's columns as they were
         made[1]._close(np.array([0]))
         assert GSwitch(n, th, hw).closed.sum() == 0
+
+
+@pytest.mark.parametrize("n", [True, np.True_, 0, -1, 1.0, "2", None])
+def test_a_bank_refuses_a_lane_count_that_is_not_a_positive_integer(n):
+    with pytest.raises(ValueError, match="need an integer >= 1"):
+        TimerBank(n, PAPER)
+
+
+@pytest.mark.parametrize("n", [2, np.int64(2)])
+def test_a_bank_takes_an_integer_lane_count(n):
+    assert TimerBank(n, PAPER).n == 2
