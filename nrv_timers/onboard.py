@@ -264,7 +264,7 @@ class TimerBank:
         self._next[idx] = np.minimum(self.switch._next[idx], self.timer._next[idx])
 
     def _finish_quiet(self, idx, t) -> list:
-        """The end of a call in which nothing happened: the lanes' last call time."""
+        """The lanes' last call time, at the end of a call (all of the end when nothing happened)."""
         if idx.size == 1:
             i = idx[0]
             if t[0] > self._t_last[i]:
