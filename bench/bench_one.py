@@ -1,7 +1,9 @@
 """One trajectory at a time (issue 11's single-trajectory figure), measured steadily: the lanes of
 bench_flight one by one (100 kft to chute deployment, rtol 1e-8, the timer bank and the Flight
 built per flight, as ``bench_kernel.batch`` does), 5 blocks of ``--flights`` flights, the median
-block and the blocks' range printed. Prints figures; asserts nothing about time.
+block and the blocks' range printed, then the Python function calls per flight (cProfile, a
+figure that does not depend on the machine) and the kernel call repeated hot. Prints figures;
+asserts nothing about time.
 
 Side by side with another version of the code: check it out (``git worktree add /tmp/old REV``),
 warm its kernel cache once, and run this file from that tree with its sources first on the path:
@@ -42,10 +44,24 @@ def main(argv=None):
     med = float(np.median(rates))
     print(f"{Path(nrv_sim.__file__).parent.parent}: one trajectory {1e3 / med:.3f} ms (median of 5 blocks, "
           f"{med:.0f}/s; blocks {min(rates):.0f}-{max(rates):.0f}/s); in the kernel {1e3 * kernel / (5 * a.flights):.3f} ms")
+    print(f"  Python function calls per flight (cProfile over 1,000 flights, the bench's lane drawing "
+          f"included; machine-independent): {calls_per_flight(batch, m):.0f}")
     hot = hot_kernel_s(batch, m)
     if hot is not None:
         print(f"  the same lane's kernel call repeated back to back (on copies of its arrays, median of 300): "
               f"{1e3 * hot:.3f} ms (the flights above call it cold, after the Python between them)")
+
+
+def calls_per_flight(batch, m, flights=1000):
+    """Python function calls (cProfile's count, builtins included) per flight of ``batch``."""
+    import cProfile
+    import pstats
+    pr = cProfile.Profile()
+    pr.enable()
+    for r in range(flights):
+        batch(m, 1, 1e-8, seed=1 + r)
+    pr.disable()
+    return pstats.Stats(pr).total_calls / flights
 
 
 def hot_kernel_s(batch, m):
