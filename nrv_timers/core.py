@@ -643,15 +643,14 @@ class TimerLogic:
          self._t_sep_fire, self._t_cd_fire, self._tau_sep, self._tau_cd, self._sep_due, self._cd_due, self._next,
          self._t_last) = blk
         s0 = s_list[0]
-        if n == 1 or len(set(map(id, s_list))) == 1:     # one settings object: its numbers, row by row
-            self._t_sep[:], self._t_cd[:] = float(s0.t_sep_s), float(s0.t_cd_s)
-            self._threshold_g[:] = float(s0.threshold_g)
+        if n == 1 or len(set(map(id, s_list))) == 1:
+            blk[2:5] = [[float(s0.t_sep_s)], [float(s0.t_cd_s)], [float(s0.threshold_g)]]
         else:
             blk[2:5] = np.array([(float(s.t_sep_s), float(s.t_cd_s), float(s.threshold_g)) for s in s_list]).T
         h0 = h_list[0]
         if n == 1 or len(set(map(id, h_list))) == 1:
             d = float(h0.clock_drift_ppm)
-            self._clock_f[:], self._tick[:], self._drift[:] = 1.0 + d * 1e-6, float(h0.clock_tick_s), d
+            blk[[0, 1, 5]] = [[1.0 + d * 1e-6], [float(h0.clock_tick_s)], [d]]    # clock factor, tick, drift
         else:
             self._tick[:] = [float(h.clock_tick_s) for h in h_list]
             self._drift[:] = [float(h.clock_drift_ppm) for h in h_list]
