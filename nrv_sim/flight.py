@@ -54,10 +54,9 @@ def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=
     """A TimerBank of n lanes: per-lane settings (scalars broadcast), the mission's defaults for
     any left None, ideal hardware unless given."""
     td = mission.timer
-    # per lane (a plain number: the list of it, what _per_lane(v, n).tolist() gives)
-    th, ts, tc = ([float(v)] * n if type(v) is float or type(v) is int else _per_lane(v, n).tolist()
-                  for v in (td.threshold_g if threshold_g is None else threshold_g,
-                            td.t_sep_s if t_sep_s is None else t_sep_s, td.t_cd_s if t_cd_s is None else t_cd_s))
+    th = _per_lane(td.threshold_g if threshold_g is None else threshold_g, n).tolist()
+    ts = _per_lane(td.t_sep_s if t_sep_s is None else t_sep_s, n).tolist()
+    tc = _per_lane(td.t_cd_s if t_cd_s is None else t_cd_s, n).tolist()
     one: dict = {}          # lanes with equal settings share one object (validated once)
     settings = [one.get((a, b, c)) or one.setdefault((a, b, c), TimerSettings(a, b, c, design_id))
                 for a, b, c in zip(th, ts, tc)]

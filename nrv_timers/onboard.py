@@ -195,7 +195,7 @@ class TimerBank:
         dirn = np.sign(_per_idx(direction, idx.shape))
         ev: list[tuple] = []
         one = idx.size == 1         # one lane: the checks in scalars
-        if (self._next[idx[0]] <= t[0] + TIME_TOL_S) if one else (self._next[idx] <= t + TIME_TOL_S).any():
+        if self._due_any(idx, t):
             self._advance(idx, t, None, ev)  # time events due at <= t happen first
         closed = self.switch.crossing(idx, t, dirn, ev)
         if closed[0].size:
@@ -235,11 +235,7 @@ class TimerBank:
         idx, t = lanes_and_times(self.n, self._t_last, lanes, t_s)
         ax = _per_idx(ax_true_g, idx.shape)
         dirn = self.switch.sync_direction(idx, ax)
-        if idx.size == 1:           # one lane: the same decision in scalars
-            quiet = dirn[0] == 0 and not self._next[idx[0]] <= t[0] + TIME_TOL_S
-        else:
-            quiet = not dirn.any() and not (self._next[idx] <= t + TIME_TOL_S).any()
-        if quiet:
+        if not (dirn[0] != 0 if idx.size == 1 else dirn.any()) and not self._due_any(idx, t):
             # no crossing and nothing due: what on_crossing would do comes down to the call time
             return self._finish_quiet(idx, t)
         return self.on_crossing(idx, t, dirn)
@@ -262,6 +258,12 @@ class TimerBank:
         self.switch.refresh(idx)
         self.timer.refresh(idx)
         self._next[idx] = np.minimum(self.switch._next[idx], self.timer._next[idx])
+
+    def _due_any(self, idx, t) -> bool:
+        """Whether anything of lanes idx is due at their times t (one lane: judged as numbers)."""
+        if idx.size == 1:
+            return bool(self._next[idx[0]] <= t[0] + TIME_TOL_S)
+        return bool((self._next[idx] <= t + TIME_TOL_S).any())
 
     def _finish_quiet(self, idx, t) -> list:
         """The lanes' last call time, at the end of a call (all of the end when nothing happened)."""
