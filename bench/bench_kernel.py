@@ -29,6 +29,7 @@ from nrv_sim.reference import reference_deployment
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_flight import CASES, lanes  # noqa: E402
+from machine_speed import line as machine_line  # noqa: E402
 
 
 class PythonOnly(BoundSelect):
@@ -84,6 +85,7 @@ def main(argv=None):
     cold, cached_tmp, cached = start_times()
     print(f"start in a fresh process, first flight: empty cache {cold:.2f} s (compilation), "
           f"cached {cached_tmp:.2f} s; with the project's cache {cached:.2f} s")
+    print(machine_line())
     print("traj/s: the median of 5 blocks (the blocks' range beside it; this VM's wall clock is noisy)")
     print(f"{'lanes':>7} {'threads':>7} {'traj/s':>9} {'range':>13} {'run only':>9} {'ms/traj':>8} {'ns/rhs':>7} "
           f"{'rhs/traj':>8} {'kernel ms/traj':>14}")

@@ -2,7 +2,8 @@
 bench_flight one by one (100 kft to chute deployment, rtol 1e-8, the timer bank and the Flight
 built per flight, as ``bench_kernel.batch`` does), 5 blocks of ``--flights`` flights, the median
 block and the blocks' range printed, then the Python function calls per flight (cProfile, a
-figure that does not depend on the machine) and the kernel call repeated hot. Prints figures;
+figure that does not depend on the machine), the kernel call repeated hot and how fast the machine
+is right now (``machine_speed``: the compiled right-hand side alone, a fixed Python loop). Prints figures;
 asserts nothing about time.
 
 Side by side with another version of the code: check it out (``git worktree add /tmp/old REV``),
@@ -33,8 +34,11 @@ def main(argv=None):
     m = load_mission()
     for r in range(100):                  # load the kernel, warm the interpreter
         batch(m, 1, 1e-8, seed=1 + r)
-    rates, kernel = [], 0.0
+    sys.path.append(str(Path(__file__).resolve().parent))   # machine_speed: an older tree's bench may lack it
+    from machine_speed import line, python_ns  # noqa: E402
+    rates, kernel, py_ns = [], 0.0, []
     for b in range(5):
+        py_ns.append(python_ns(50_000, 3))  # the machine's phase during this block (it swings up to 2x)
         t = 0.0
         for r in range(a.flights):
             fl, dt, _ = batch(m, 1, 1e-8, seed=1 + r + a.flights * b)
@@ -44,12 +48,15 @@ def main(argv=None):
     med = float(np.median(rates))
     print(f"{Path(nrv_sim.__file__).parent.parent}: one trajectory {1e3 / med:.3f} ms (median of 5 blocks, "
           f"{med:.0f}/s; blocks {min(rates):.0f}-{max(rates):.0f}/s); in the kernel {1e3 * kernel / (5 * a.flights):.3f} ms")
+    print("  blocks (ms per flight @ the fixed Python loop's ns per iteration just before it): "
+          + ", ".join(f"{1e3 / r:.3f} @ {p:.0f}" for r, p in zip(rates, py_ns)))
     print(f"  Python function calls per flight (cProfile over 1,000 flights, the bench's lane drawing "
           f"included; machine-independent): {calls_per_flight(batch, m):.0f}")
     hot = hot_kernel_s(batch, m)
     if hot is not None:
         print(f"  the same lane's kernel call repeated back to back (on copies of its arrays, median of 300): "
               f"{1e3 * hot:.3f} ms (the flights above call it cold, after the Python between them)")
+    print("  " + line())
 
 
 def calls_per_flight(batch, m, flights=1000):

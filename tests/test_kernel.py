@@ -352,3 +352,17 @@ def test_bound_rules_encode_each_lanes_codes():
             kinds, offs, P = encode(BoundSelect([bi], [ai]), 1)
             assert kinds.tolist() == [K.K_BOUNDS] and P.size == 18
             assert (P[offs[0]], P[offs[0] + 1]) == (bi, ai)
+
+
+def test_machine_speed_bench_runs_against_this_kernel():
+    """bench/machine_speed.py (the machine's phase printed beside the kernel benches) calls the
+    kernel's aux_at entry point with the Flight's own arrays: it must keep working when the
+    kernel's signature changes, and give finite positive figures."""
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "bench" / "machine_speed.py"
+    spec = importlib.util.spec_from_file_location("machine_speed", path)
+    ms = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ms)
+    r, p = ms.rhs_ns(lanes=2000, repeats=1), ms.python_ns(calls=2000, repeats=1)
+    assert np.isfinite(r) and r > 0 and np.isfinite(p) and p > 0
