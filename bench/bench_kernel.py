@@ -26,6 +26,7 @@ from nrv_sim.config import load_mission
 from nrv_sim.flight import fly, make_timer
 from nrv_sim.history import BoundSelect
 from nrv_sim.reference import reference_deployment
+from nrv_timers.core import HardwareModel
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_flight import CASES, lanes  # noqa: E402
@@ -139,6 +140,21 @@ def main(argv=None):
                     output_interpolate=True, on_output=lambda lanes_, t, aux: outs.append(t[0])).run()
     dt = (time.perf_counter() - t0) / 5
     print(f"  the same with a Python callback per state (the simulator node's path): {1e3 * dt:.1f} ms")
+    # a sampled accelerometer (1 kHz, noisy, the hardware-realism case): the quiet samples taken in
+    # the kernel (the sensor model as data) against every sample handed to the switch in Python
+    hw = HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=0.5, seed=1)
+    row = []
+    for commit in (True, False):
+        reps = 20 if commit else 2
+        t0 = time.perf_counter()
+        for r in range(reps):
+            fl = Flight(m, 1, timer=make_timer(m, 1, hardware=hw), history=BoundSelect("nominal", "nominal"), stop="chute")
+            fl.commit_commands = commit
+            fl.run()
+        row.append((time.perf_counter() - t0) / reps)
+    print(f"one trajectory to chute deployment with a sampled 1 kHz noisy accelerometer ({fl.ev_t['armed'][0] * 1e3:.0f} "
+          f"samples to the arming): {1e3 * row[0]:.2f} ms with the quiet samples taken in the kernel, "
+          f"{1e3 * row[1]:.0f} ms with every sample handed to the switch in Python (Flight.commit_commands = False)")
     t0 = time.perf_counter()
     for _ in range(5):
         fly(m)

@@ -78,7 +78,12 @@ _FIELD_ROW = {f: k for k, f in enumerate(STATE_FIELDS)}
 #: the aux quantities of STATE_FIELDS[4:11], columns of the kernel's aux block
 _AUX_STATE = np.array([K.A_MACH, K.A_RE, K.A_Q, K.A_AX, K.A_CA, K.A_CMIN, K.A_CMAX])
 assert tuple(STATE_FIELDS[4:11]) == ("mach", "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max")
-_N_REASONS = K.R_COMMAND + 1          # the kernel's return codes R_* are 0 .. R_COMMAND
+#: the noise draws the kernel gets without a sampling plan (read-only, as the plan's are: one
+#: compiled signature)
+_NO_LANES = np.zeros(0, bool)
+_NO_NOISE = np.zeros((1, 1))
+_NO_NOISE.flags.writeable = False
+_N_REASONS = len(K.REASONS)           # the kernel's return codes R_* are 0 .. len(REASONS) - 1
 _ONE = np.ones(1)
 _ONE.flags.writeable = False
 #: a Flight's per-lane float arrays (rows of one block) and their initial values
@@ -380,6 +385,14 @@ class Flight:
         # the timer's arming protocol as data (TimerBank.arming_plan, kernel.timing): the lanes a
         # rising crossing arms at once, and the constants of their deadlines
         self._tclk = np.zeros((4, n))
+        # the timer's sensor model as data (TimerBank.sampling_plan, kernel.sampling): the lanes whose
+        # quiet accelerometer samples the kernel takes, their sample counts, rates, bias, noise and
+        # closing level, the noise draws (read-only; none here until a plan gives them)
+        self._sint = np.zeros((4, n), np.int64)
+        self._sflt = np.zeros((4, n))
+        self._nbuf = _NO_NOISE
+        rate = getattr(self.timer, "sample_rate_hz", None)
+        self._samples_any = hasattr(self.timer, "sampling_plan") and rate is not None and bool((rate > 0).any())
         rows = self.BUFFER_ROWS
         if self.output_interp:
             rows = max(rows, int(math.ceil(min(self.max_step, self.t_max) / self.output_dt)) + 8)
@@ -436,9 +449,31 @@ class Flight:
             aux["qdot"] = out[:, K.A_QDOT]
         return aux
 
-    def _external_stop(self):
+    def _sampling_plan(self):
+        """The timer's sensor model as data into the kernel's arrays (``TimerBank.sampling_plan``):
+        returns the bank's next times apart from the samples the kernel may take, or None when it
+        takes none (the bank's own next times hold)."""
+        if not self._can_sample:
+            return None
+        sint, sflt, noise, next_s = self.timer.sampling_plan()
+        if not sint[0].any():
+            self._sint[0] = 0
+            return None
+        self._sint[:] = sint
+        self._sflt[:] = sflt
+        self._nbuf = noise
+        return next_s
+
+    def _took_samples(self):
+        """Tell the timer of the quiet samples the kernel took in its last call (its sample counts)."""
+        on = np.nonzero(self._sint[0])[0]
+        if on.size:
+            self.timer.took_samples(on, self._sint[1, on])
+
+    def _external_stop(self, timer_next=None):
         """Per lane, into ``_t_stop``: the next time only Python can handle (timer, canopy schedule,
-        time-event outputs, t_max); the rule's own breakpoints are the kernel's."""
+        time-event outputs, t_max); the rule's own breakpoints are the kernel's, and so are the
+        accelerometer samples it takes (``timer_next``: the timer's next times without them)."""
         tn = self._t_stop
         if self.output_interp or self.output_dt <= 0:
             tn[:] = self.t_max
@@ -446,7 +481,7 @@ class Flight:
             np.minimum(self.t_out, self.t_max, out=tn)
         self.stages.next_time_s(tn)
         if self.timer is not None:
-            nt = self.timer.next_time_s()
+            nt = self.timer.next_time_s() if timer_next is None else timer_next
             if self._can_commit:
                 # a lane with a committed command pending: the timer's next deadline is the
                 # kernel's to execute (cmd_sep / cmd_cd), not a return to Python
@@ -461,7 +496,8 @@ class Flight:
             idx = np.nonzero(~self.done & (self.t < t_until - TIME_TOL_S))[0]
             if idx.size == 0:
                 return self
-            self._external_stop()
+            samp_next = self._sampling_plan()
+            self._external_stop(samp_next)
             self._watch()
             if self._can_arm:
                 arms, self._tclk[:] = self.timer.arming_plan()
@@ -475,13 +511,16 @@ class Flight:
                           self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
                           self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self.ev_t["armed"],
                           self.ev_t["separation"], self._level, self._direc, self._t_stop, self._cmd_sep, self._cmd_cd,
-                          self.stages.m_nose, self._evbuf, self._ev_flag, self._arm_mode, self._tclk, self._hkind, self._hoff,
+                          self.stages.m_nose, self._evbuf, self._ev_flag, self._arm_mode, self._tclk, self._sint, self._sflt,
+                          self._nbuf, self._hkind, self._hoff,
                           self._hP, c, self._katm, self._kaero[0], self._kaero[1], self._max_ax, self._max_ax_canopy,
                           self.max_q, self.t_out, self.out_k, self._outbuf, self._out_n, self._recbuf, self._rec_n,
                           self._lane_steps, self._lane_rhs)
             self.kernel_s += time.perf_counter() - tk
             if step not in _COMPILE_NOTED:
                 _note_compilation(step, time.perf_counter() - tk)
+            if samp_next is not None:
+                self._took_samples()
             self.n_steps = int(self._lane_steps[0] if self.n == 1 else self._lane_steps.max())
             self._drain()
             hit = idx[self._ev_flag[idx] != 0]
@@ -507,6 +546,8 @@ class Flight:
                         i = int(due[0])
                         raise RuntimeError(f"integrator stalled at t = {self.t[i]!r} s on lane {i}: a time event "
                                            f"at {self._t_stop[i]!r} s is never consumed")
+            if seen[K.R_SAMPLE]:       # a sample the switch decides (kernel.sampling): at its time, as before
+                self._time_events(idx[r == K.R_SAMPLE])
             for code, name in ((K.R_GSWITCH, "gswitch"), (K.R_TOUCHDOWN, "touchdown"), (K.R_PEAK_Q, "peak_q")):
                 if seen[code]:
                     self._state_event(name, idx[r == code])
@@ -664,7 +705,9 @@ class Flight:
             j = self.stages.due(name, idx, t, TIME_TOL_S)
             if j.size:
                 self._chute_event(name, j)
-        due = self.t_out[idx] <= t + TIME_TOL_S
+        # output instants as time events (interpolated outputs are the kernel's dense outputs, which
+        # emit an instant at a stop too, in the next step: taking it here kept it out of the table)
+        due = self.t_out[idx] <= t + TIME_TOL_S if not self.output_interp else _NO_LANES
         if due.any():
             j = idx[due]
             self.n_outputs += j.size
@@ -732,6 +775,9 @@ class Flight:
     #: ... and arm a lane at a located crossing when the timer's arming plan says the crossing arms
     #: it (``TimerBank.arming_plan``; same switch)
     _can_arm = property(lambda self: self.commit_commands and hasattr(self.timer, "arming_plan"))
+    #: ... and take the quiet samples of a sampled accelerometer in the kernel (``TimerBank.sampling_plan``;
+    #: same switch; only a bank with a sampled lane gives a plan)
+    _can_sample = property(lambda self: self.commit_commands and self._samples_any)
 
     def _commit(self, lanes):
         """The armed ``lanes``' committed commands (the timer's, fixed once armed) into the kernel,

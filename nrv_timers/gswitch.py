@@ -198,6 +198,50 @@ class GSwitch:
         that instant, whatever else happens (a continuous switch without dwell, open)."""
         return self._cont & ~self._has_dwell & ~self._closed
 
+    def sampling_plan(self):
+        """The sampled accelerometer as data, for a simulator that takes the quiet samples itself
+        (:func:`nrv_timers.sensing.quiet_sample`: an open switch, no run in progress, the sensed
+        value below the closing level; nothing changes but the count of samples taken):
+        ``(sint, sflt, noise)``, fresh arrays but the last:
+
+        - ``sint`` (4, n) int64: 1 where the simulator may take the lane's next samples (sampled,
+          open, no qualifying run in progress), the last sample taken ``k`` (the next is at
+          ``(k + 1) / rate``), the lane's row of the noise draws (-1: not noisy) and the index of
+          that row's first draw;
+        - ``sflt`` (4, n) float64: the sample rate, the bias, the noise sigma, the closing level
+          (sensed) [Hz, g, g, g];
+        - ``noise`` (read-only view): the current block of standard normal draws per noisy lane.
+
+        The simulator stops at a lane's next sample, and takes it when it is quiet with the draw
+        ``noise[row, k - first]`` (a draw beyond the block: not its to take); every other sample
+        is handed to :meth:`due` as before (at its time, with the true acceleration). It reports
+        the samples taken with :meth:`took_samples`."""
+        n = self.n
+        sint = np.zeros((4, n), np.int64)
+        sint[0] = self._sampled & ~self._closed & np.isnan(self._dwell_start)
+        sint[1] = self._k_last
+        sint[2] = self._noise_slot
+        noisy = self._noise_slot >= 0
+        if noisy.any():
+            sint[3, noisy] = self._noise_base[self._noise_slot[noisy]]
+        sflt = np.vstack([self._rate, self._bias, self._sigma, self._close_level])
+        return sint, sflt, read_only(self._noise_buf)
+
+    def took_samples(self, lanes: np.ndarray, k_last: np.ndarray) -> np.ndarray:
+        """A simulator took the quiet samples of ``lanes`` up to sample ``k_last`` (one per lane;
+        :meth:`sampling_plan`): the count of samples taken moves on, nothing else changes (those
+        samples break no run and close nothing). Returns the time of each lane's last sample."""
+        lanes = np.asarray(lanes, dtype=np.intp)
+        k_last = np.asarray(k_last, dtype=np.int64)
+        if lanes.size:
+            if not (self._sampled[lanes] & ~self._closed[lanes] & np.isnan(self._dwell_start[lanes])).all():
+                raise ValueError("took_samples: a lane that is not sampled, is closed or is in a run")
+            if (k_last < self._k_last[lanes]).any():
+                raise ValueError("took_samples: the count of samples taken cannot go back")
+            self._k_last[lanes] = k_last
+            self.refresh(lanes)
+        return k_last / self._rate[lanes]
+
     def watch_level_g(self) -> tuple[np.ndarray, np.ndarray]:
         """(level_g, direction) per lane in TRUE axial acceleration (read-only, cached).
 

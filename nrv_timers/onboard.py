@@ -160,6 +160,31 @@ class TimerBank:
         arms = self.switch.closes_at_crossing() & ~self.timer.locked()
         return arms, self.timer.deadline_constants()
 
+    def sampling_plan(self):
+        """The sensor model as data, for a simulator that takes the quiet accelerometer samples
+        itself (:meth:`GSwitch.sampling_plan`; the rule is :func:`nrv_timers.sensing.quiet_sample`,
+        the very function the flight kernel compiles): ``(sint, sflt, noise, next_s)`` with
+        ``next_s`` per lane the next time the bank needs the simulator apart from the samples the
+        simulator may take (inf: none). The simulator stops at every sample of a lane it may
+        sample, takes the quiet ones, and hands any other to :meth:`on_time` at its time as
+        before; it reports the samples taken with :meth:`took_samples` before its next call."""
+        sint, sflt, noise = self.switch.sampling_plan()
+        on = sint[0] != 0
+        next_s = np.where(on, self.timer._next, self._next) if on.any() else self._next.copy()
+        return sint, sflt, noise, next_s
+
+    def took_samples(self, lanes, k_last) -> None:
+        """The simulator took the quiet samples of ``lanes`` up to sample ``k_last`` (per lane,
+        :meth:`sampling_plan`): the switch's count of samples moves on, the lanes' last call time
+        is their last sample's, the next times are recomputed. Nothing else changes (quiet samples
+        make no event)."""
+        idx = np.atleast_1d(np.asarray(lanes, dtype=np.intp))
+        if idx.size == 0:
+            return
+        t = self.switch.took_samples(idx, k_last)
+        self._t_last[idx] = np.maximum(self._t_last[idx], t)
+        self._update_next(idx)
+
     # ------------------------------------------------------------------ settings
     def load(self, lane: int, settings: TimerSettings, t_s: float = math.nan) -> tuple[bool, str]:
         """Load new settings into one lane.  Returns (accepted, reason); logs the decision."""

@@ -366,3 +366,55 @@ def test_machine_speed_bench_runs_against_this_kernel():
     spec.loader.exec_module(ms)
     r, p = ms.rhs_ns(lanes=2000, repeats=1), ms.python_ns(calls=2000, repeats=1)
     assert np.isfinite(r) and r > 0 and np.isfinite(p) and p > 0
+
+
+#: sampled accelerometers whose quiet samples the kernel takes (kernel.sampling): (stop, hardware, lanes, Flight options)
+SAMPLED_CASES = [
+    ("chute", HardwareModel(sample_rate_hz=1000.0), 1, {}),
+    ("chute", HardwareModel(sample_rate_hz=500.0, dwell_s=0.01, noise_sigma_g=0.8, bias_g=0.2, threshold_offset_g=-0.3,
+                            clock_tick_s=0.001, seed=9), 3, {"record": True}),
+    ("touchdown", HardwareModel(sample_rate_hz=200.0, noise_sigma_g=1.5, seed=2), 2,
+     {"output_dt_s": 0.1, "output_interpolate": True, "rule": "phase"}),
+]
+
+
+@pytest.mark.parametrize("stop,hw,n,kw", SAMPLED_CASES)
+def test_the_kernel_takes_the_quiet_samples_and_flies_as_the_python_path(m, monkeypatch, stop, hw, n, kw):
+    """A sampled accelerometer's quiet samples are the kernel's (the sensor model as data): the
+    flight is the one the Python path (every sample handed to the switch) gives, bit for bit, every
+    lane's events, timer events, recorded steps, outputs and state; and it takes a handful of kernel
+    calls instead of one per sample (noise-block refills, runs and the closing sample go back to the
+    switch)."""
+    kw = dict(kw)
+    rule = kw.pop("rule", None)
+    g, ts, tc, case = _lanes(n, seed=8)
+    hist = BoundSelect([CASES[c][0] for c in case], [CASES[c][1] for c in case])
+    if rule:
+        hist = _rules(n, np.random.default_rng(3), m)[rule]
+    calls = []
+    real = K.call
+
+    def spy(fn, *a):
+        calls.append(fn)
+        return real(fn, *a)
+    import nrv_sim.batch as batch
+    monkeypatch.setattr(batch.K, "call", spy)
+    out, counts = [], []
+    for commit in (True, False):
+        calls.clear()
+        fl = Flight(m, n, timer=make_timer(m, n, t_sep_s=ts, t_cd_s=tc, hardware=hw), history=hist,
+                    gamma0_rad=np.radians(g), stop=stop, **kw)
+        fl.commit_commands = commit
+        out.append(_flight_record(fl.run()))
+        counts.append(calls.count(K.advance))
+        assert not np.isnan(fl.ev_t["armed"]).any()
+        if fl.output_interp:            # every output instant, the start's too
+            for i in range(n):
+                ts_out = fl.output_table(i)["t_s"]
+                assert ts_out[0] == 0.0 and np.allclose(np.diff(ts_out[:-1]), fl.output_dt)
+    (la, aa), (lb, ab) = out
+    assert la == lb
+    for a, b in zip(aa, ab):
+        np.testing.assert_array_equal(a, b)
+    per_sample = float(np.nanmax(fl.ev_t["armed"])) * hw.sample_rate_hz
+    assert counts[1] > 0.9 * per_sample and counts[0] < 0.05 * per_sample, (counts, per_sample)

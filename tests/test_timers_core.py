@@ -25,6 +25,7 @@ from nrv_timers.core import (
     validate_settings,
 )
 from nrv_timers.onboard import TimerBank
+from nrv_timers.sensing import quiet_sample, sensed_g
 
 SAFE, ARMED, SEPARATED, CHUTE = (int(s) for s in TimerState)
 PAPER = TimerSettings()  # 35 g, 2.5 s, 8.14 s
@@ -1173,3 +1174,131 @@ def test_a_bank_refuses_a_lane_count_that_is_not_a_positive_integer(n):
 @pytest.mark.parametrize("n", [2, np.int64(2)])
 def test_a_bank_takes_an_integer_lane_count(n):
     assert TimerBank(n, PAPER).n == 2
+
+
+# ============================================================ the sensor model as data (issue 11)
+
+
+def _switch_state(b, caches=True):
+    """Every array of the bank's switch (its next time, a cache of the sample count, unless
+    ``caches`` is False) and the timer's state."""
+    sw = b.switch
+    return [a.copy() for a in (sw._offset, sw._dwell, sw._rate, sw._sigma, sw._bias, sw._dwell_start,
+                               sw._dwell_end, sw._threshold_g, sw._close_level, sw._level,
+                               sw._next if caches else np.zeros(0), sw._seed,
+                               sw._missed, sw._noise_slot, sw._sampled, sw._cont, sw._has_dwell, sw._closed,
+                               sw._dir, sw._noise_buf, sw._noise_base)] + [b.timer._state.copy()]
+
+
+def _plan_draw(b, lane):
+    """The next sample's index, its draw (0 without noise; None beyond the switch's block) and
+    whether a run is in progress, as the sampling plan gives them."""
+    sint, sflt, noise, _ = b.sampling_plan()
+    k = int(sint[1, lane]) + 1
+    z = 0.0
+    if sflt[2, lane] > 0.0:
+        off = k - int(sint[3, lane])
+        z = float(noise[sint[2, lane], off]) if 0 <= off < noise.shape[1] else None
+    return k, z, not math.isnan(b.switch._dwell_start[lane]), sflt[:, lane]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_quiet_sample_is_the_switchs_own_rule(seed):
+    """nrv_timers.sensing.quiet_sample (the rule the flight kernel compiles) says a sample is quiet
+    exactly when the switch, given it, changes nothing but its count of samples and makes no event:
+    random hardware (bias, offset, noise, dwell), accelerations around the closing level."""
+    rng = np.random.default_rng(seed)
+    hw = HardwareModel(sample_rate_hz=float(rng.choice([100.0, 1000.0])), bias_g=float(rng.uniform(-2, 2)),
+                       threshold_offset_g=float(rng.uniform(-1, 1)), noise_sigma_g=float(rng.choice([0.0, 1.2])),
+                       dwell_s=float(rng.choice([0.0, 0.02])), seed=int(rng.integers(1000)))
+    b = TimerBank(1, PAPER, hw)
+    quiet_seen = loud_seen = 0
+    for j in range(3000):
+        if b.locked()[0]:               # closed: a fresh switch
+            b = TimerBank(1, PAPER, hw)
+        k, z, in_run, (rate, bias, sigma, level) = _plan_draw(b, 0)
+        ax = float(rng.uniform(level - bias - 3.0, level - bias + (1.0 if rng.random() < 0.2 else -0.5)))
+        q = None if z is None else quiet_sample(ax, bias, sigma, z, level, in_run)
+        before = _switch_state(b, caches=False)
+        ev = b.on_time(0, k / rate, ax)
+        after = _switch_state(b, caches=False)
+        same = len(ev) == 0 and all(np.array_equal(x, y, equal_nan=True) for x, y in zip(before, after))
+        assert int(b.switch._k_last[0]) == k
+        if q is None:
+            continue
+        if q:
+            quiet_seen += 1
+            assert same, (j, ax, ev)
+        elif not in_run:
+            loud_seen += 1
+            assert not same, (j, ax)          # a run starts or the switch closes
+    assert quiet_seen > 500 and loud_seen > 20, (quiet_seen, loud_seen)
+
+
+def test_sensed_g_is_the_switchs_sensed_value():
+    """The scalar sensed value equals the switch's vectorised one bit for bit (noisy and not)."""
+    rng = np.random.default_rng(4)
+    ax, bias, sig, z = rng.normal(35, 3, 2000), rng.uniform(-2, 2, 2000), rng.uniform(0, 2, 2000), rng.normal(0, 1, 2000)
+    sig[::3] = 0.0
+    vec = ax + bias
+    noisy = sig > 0.0
+    vec[noisy] += sig[noisy] * z[noisy]
+    assert [sensed_g(*v) for v in zip(ax, bias, sig, z)] == vec.tolist()
+
+
+@pytest.mark.parametrize("hw", [HardwareModel(sample_rate_hz=1000.0),
+                                HardwareModel(sample_rate_hz=500.0, noise_sigma_g=0.8, bias_g=0.3, seed=3),
+                                HardwareModel(sample_rate_hz=250.0, dwell_s=0.02, noise_sigma_g=0.5, seed=8)])
+def test_took_samples_equals_on_time_with_the_quiet_samples(hw):
+    """A simulator that takes the quiet samples itself and reports them with took_samples leaves the
+    bank exactly as on_time with those samples would (every array, the last call time, the next
+    times); both then arm on the same sample with the same events. Noise blocks are refilled by the
+    switch (a draw beyond the block is not the simulator's)."""
+    a, b = TimerBank(2, PAPER, hw), TimerBank(2, PAPER, hw)
+    ax = lambda t: 20.0 + 8.0 * t          # noqa: E731 - rises through the closing level at ~1.9 s
+    lanes = np.arange(2)
+    events_a, events_b = [], []
+    for _ in range(3000):
+        if a.locked().all():
+            break
+        sint, sflt, noise, next_s = b.sampling_plan()
+        assert (next_s[sint[0] != 0] == np.inf).all()      # nothing else due while the switch samples
+        took = []
+        for i in lanes:
+            if b.locked()[i]:
+                continue
+            k, z, in_run, (rate, bias, sigma, level) = _plan_draw(b, i)
+            t = k / rate
+            if sint[0, i] and z is not None and quiet_sample(ax(t), bias, sigma, z, level, in_run):
+                took.append((i, k))
+            else:
+                events_b += b.on_time(i, t, ax(t))
+        if took:
+            b.took_samples([i for i, _ in took], [k for _, k in took])
+        for i in lanes:
+            if not a.locked()[i]:
+                t = (a.switch._k_last[i] + 1) / a.switch._rate[i]
+                events_a += a.on_time(i, t, ax(t))
+        for x, y in zip(_switch_state(a), _switch_state(b)):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(a._t_last, b._t_last)
+        np.testing.assert_array_equal(a.next_time_s(), b.next_time_s())
+        np.testing.assert_array_equal(a.switch._k_last, b.switch._k_last)
+    assert a.locked().all() and b.locked().all()
+    assert events_a == events_b and any(e.kind == "armed" for e in events_a)
+
+
+def test_took_samples_refuses_what_it_cannot_be():
+    b = TimerBank(3, PAPER, [HardwareModel(sample_rate_hz=100.0), HardwareModel(), HardwareModel(sample_rate_hz=100.0)])
+    b.on_time([0, 2], 0.0, 1.0)
+    with pytest.raises(ValueError, match="not sampled"):
+        b.took_samples([1], [5])
+    with pytest.raises(ValueError, match="go back"):
+        b.took_samples([0], [-1])
+    b.took_samples([0, 2], [3, 4])
+    assert b.switch._k_last[[0, 2]].tolist() == [3, 4]
+    assert b.next_time_s()[[0, 2]].tolist() == [0.04, 0.05]
+    b.on_time(0, 0.04, 40.0)              # closes: the simulator may not sample it any more
+    assert b.sampling_plan()[0][0].tolist() == [0, 0, 1]
+    with pytest.raises(ValueError, match="closed"):
+        b.took_samples([0], [9])

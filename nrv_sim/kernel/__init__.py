@@ -4,8 +4,10 @@ One lane = one trajectory. :func:`advance` steps every selected lane, in paralle
 lanes (``prange``: each lane is independent, so the result is the same bit for bit for any
 number of threads), until the lane reaches something only Python may handle:
 
-- its stop time ``t_stop`` (the caller's: timer deadlines and accelerometer samples, canopy
-  line stretch and full open, output instants when they are time events, t_max, t_until);
+- its stop time ``t_stop`` (the caller's: timer deadlines and the accelerometer samples the
+  kernel does not take, canopy line stretch and full open, output instants when they are time
+  events, t_max, t_until);
+- an accelerometer sample that is not quiet (it starts a run or closes the switch: ``sampling``);
 - a located state event: the g-switch crossing of the timer's watch level (with the graze
   check inside a step), touchdown, peak dynamic pressure;
 - a jump of A_x through the watch level at a C_A history breakpoint;
@@ -28,6 +30,8 @@ output, ``ivp.py`` for the events), each compiled with ``@njit(cache=True)``:
 ``staging``     the jettison, and the timer's committed commands executed in the kernel
 ``timing``      the timer's deadlines (``nrv_timers.core.fire_times_s`` compiled): the arming
                 of a lane at a located crossing, the arming protocol as data
+``sampling``    the accelerometer's quiet samples (``nrv_timers.sensing.quiet_sample``
+                compiled): the sensor model as data
 ``lane``        the per-lane loop and the entry points ``advance``, ``advance_serial``, ``aux_at``
 ==============  ===========================================================================
 
@@ -60,13 +64,13 @@ from ..outputs import write_text
 warnings.filterwarnings("ignore", message="Code running in object mode won't allow parallel execution",
                         category=NumbaWarning)
 
-from . import events, lane, layout, outputs, parachute, physics, rules, staging, step, tableau, tables, timing  # noqa: E402
+from . import events, lane, layout, outputs, parachute, physics, rules, sampling, staging, step, tableau, tables, timing  # noqa: E402
 from .lane import advance, advance_serial, aux_at  # noqa: E402,F401
 from .layout import *  # noqa: E402,F401,F403
 from .rules import python_rule  # noqa: E402,F401
 
 #: the compiled units, in dependency order (their sources make the cache fingerprint)
-UNITS = (layout, tableau, tables, rules, parachute, physics, step, events, outputs, staging, timing, lane)
+UNITS = (layout, tableau, tables, rules, parachute, physics, step, events, outputs, staging, timing, sampling, lane)
 #: the compiled entry points Python calls (kernel_warm compiles them; Flight notes a compilation)
 DISPATCHERS = (advance, advance_serial, aux_at, staging.jettison, staging.commit)
 #: the fingerprint file beside the cache of the entry points
@@ -83,11 +87,12 @@ def dispatchers() -> list:
 
 
 def sources_fingerprint() -> str:
-    """sha256 of the units' sources, of nrv_sim/units.py (constants compiled into the code) and of
-    the timer logic's deadlines (nrv_timers/core.py, compiled in by :mod:`timing`)."""
+    """sha256 of the units' sources, of nrv_sim/units.py (constants compiled into the code), of
+    the timer logic's deadlines (nrv_timers/core.py, compiled in by :mod:`timing`) and of the
+    accelerometer's sample rule (nrv_timers/sensing.py, compiled in by :mod:`sampling`)."""
     h = hashlib.sha256()
     for p in ([Path(m.__file__) for m in UNITS] + [Path(__file__).resolve().parent.parent / "units.py"]
-              + [Path(f) for f in timing.SOURCES]):
+              + [Path(f) for f in timing.SOURCES + sampling.SOURCES]):
         h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
 

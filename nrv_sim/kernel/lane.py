@@ -11,11 +11,12 @@ from numba import njit, prange
 from .events import crossed, graze, locate
 from .layout import (A_AX, A_Q, A_QDOT, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_GRAZE, C_GROUND, C_KINK_STEPS, C_MAX_STEP, C_OUT_DT,
                      C_OUT_INTERP, C_RECORD, C_RTOL, C_S_NOSE, C_STOP, C_T_UNTIL, EV_ARMED, EV_CHUTE, EV_PEAK_Q, EV_SEPARATION, JIT, STOP_SEPARATION, N_AUX, PH_DROGUE, PH_FULL, PH_NOSE, R_DONE, R_ERROR, R_GSWITCH,
-                     R_BUFFER, R_COMMAND, R_JUMP, R_PEAK_Q, R_TIME, R_TOUCHDOWN, TIME_TOL_S)
+                     R_BUFFER, R_COMMAND, R_JUMP, R_PEAK_Q, R_SAMPLE, R_TIME, R_TOUCHDOWN, TIME_TOL_S)
 from .outputs import after_step, dense_outputs
 from .physics import lane_params, rhs
 from .tables import kink_times
 from .rules import rule_next
+from .sampling import quiet_sample
 from .staging import commit_lane, event_row, jettison_lane
 from .step import dp_step
 from .tableau import error_norm, step_factor
@@ -26,7 +27,7 @@ KINK_MIN_FRAC = 0.02
 
 
 @njit(**JIT)
-def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """Advance lane i until it must go back to Python; returns the reason (R_*)."""
     k = np.empty((7, 4))
     kl = np.empty((7, 4))
@@ -81,10 +82,40 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
                 done[i] = True          # committed only for a flight that ends at the command
                 return R_COMMAND
             continue
+        # the accelerometer's next sample (kernel.sampling): a quiet one taken here, any other the
+        # switch's (Python's)
+        t_samp = np.inf
+        if sint[0, i] != 0:
+            t_samp = (sint[1, i] + 1) / sflt[0, i]
+            if t_samp - t0 <= TIME_TOL_S:
+                kk = sint[1, i] + 1
+                z = 0.0
+                if sflt[2, i] > 0.0:
+                    off = kk - sint[3, i]
+                    if off < 0 or off >= nbuf.shape[1]:
+                        return R_SAMPLE         # a draw beyond the switch's block: the switch's sample
+                    z = nbuf[sint[2, i], off]
+                for s in range(4):
+                    y0[s] = y[s, i]
+                need_qdot = phase[i] == PH_FULL and not peak_found[i]
+                rhs(t0, y0[0], y0[1], y0[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, need_qdot)
+                n_rhs[i] += 1
+                if not quiet_sample(auxq[A_AX], sflt[1, i], sflt[2, i], z, sflt[3, i], False):
+                    return R_SAMPLE
+                sint[1, i] = kk
+                # the evaluation at the sample is the next step's first stage (as after a time stop)
+                for s in range(4):
+                    k1[s, i] = dyq[s]
+                k1_ok[i] = True
+                c_ax[i] = auxq[A_AX]
+                c_qdot[i] = auxq[A_QDOT]
+                if not (auxq[A_Q] == auxq[A_Q]):
+                    return R_ERROR
+                continue
         sep = phase[i] >= PH_NOSE
         t_ext = min(min(t_stop[i], t_until), min(cmd_sep[i], cmd_cd[i]))
         t_bp = rule_next(hkind[i], hoff[i], P, t0, sep, t_arm[i], t_sep[i], level[i])
-        tn = min(t_ext, t_bp)
+        tn = min(min(t_ext, t_bp), t_samp)
         if tn - t0 <= TIME_TOL_S:
             if t_ext - t0 <= TIME_TOL_S:
                 return R_TIME
@@ -232,20 +263,20 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
 
 
 @njit(parallel=True, **JIT)
-def advance(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def advance(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """Advance the lanes ``idx`` (in parallel) until each must go back to Python; ``reason[i]``
     says why (R_*)."""
     for j in prange(idx.shape[0]):
         i = idx[j]
-        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
+        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
 
 
 @njit(**JIT)
-def advance_serial(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def advance_serial(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """:func:`advance` on one thread (small batches: no thread start-up; the same result)."""
     for j in range(idx.shape[0]):
         i = idx[j]
-        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
+        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
 
 
 @njit(**JIT)

@@ -8,8 +8,9 @@ from __future__ import annotations
 PH_FULL, PH_NOSE, PH_DROGUE, PH_MAIN, PH_LANDED = 0, 1, 2, 3, 4
 
 #: why a lane came back from advance()
-R_RUNNING, R_TIME, R_GSWITCH, R_TOUCHDOWN, R_PEAK_Q, R_JUMP, R_BUFFER, R_DONE, R_ERROR, R_COMMAND = range(10)
-REASONS = ("running", "time", "gswitch", "touchdown", "peak_q", "jump", "buffer", "done", "error", "command")
+#: (R_SAMPLE: an accelerometer sample that is not the kernel's to take, kernel.sampling)
+R_RUNNING, R_TIME, R_GSWITCH, R_TOUCHDOWN, R_PEAK_Q, R_JUMP, R_BUFFER, R_DONE, R_ERROR, R_COMMAND, R_SAMPLE = range(11)
+REASONS = ("running", "time", "gswitch", "touchdown", "peak_q", "jump", "buffer", "done", "error", "command", "sample")
 
 # the events the kernel handles itself and records (kernel.staging): bits of ev_flag, rows of evbuf:
 # the timer's committed commands, the peak dynamic pressure, and an arming at a located crossing

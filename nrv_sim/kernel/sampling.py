@@ -1,0 +1,37 @@
+"""The g-switch's accelerometer samples, compiled: the sensor model as data.
+
+A lane whose switch is sampled, open and in no qualifying run (``TimerBank.sampling_plan``) stops
+at each of its samples (``(k + 1) / rate``, as the switch's next time says) and the kernel takes
+the sample itself when it is quiet: :func:`nrv_timers.sensing.quiet_sample` of the true A_x there,
+the lane's bias, noise sigma and draw, and closing level, the very function the switch's rules are
+written in, compiled here. A quiet sample changes nothing but the count of samples taken
+(``sint[1]``); the right-hand side it evaluated is the next step's first stage, as after any time
+stop. Any other sample (one that starts a run or closes the switch, a non-finite A_x, a draw
+beyond the block of draws the switch holds) returns to Python at its time (``R_SAMPLE``), which
+hands it to the switch (``TimerBank.on_time``) as every sample was before. Python reports the
+samples taken to the bank after the call (``TimerBank.took_samples``).
+
+The functions are inlined into their caller (no cache of their own); the kernel's cache
+fingerprint covers nrv_timers/sensing.py (:func:`nrv_sim.kernel.sources_fingerprint`).
+"""
+from __future__ import annotations
+
+import types
+
+from numba import njit
+
+from nrv_timers import sensing as _sensing
+
+from .layout import JIT
+
+_INLINE = dict(JIT, cache=False, inline="always")
+
+#: :func:`nrv_timers.sensing.quiet_sample`, compiled (its call of ``sensed_g`` bound to the
+#: compiled :data:`sensed`)
+sensed = njit(**_INLINE)(_sensing.sensed_g)
+quiet_sample = njit(**_INLINE)(types.FunctionType(_sensing.quiet_sample.__code__,
+                                                  dict(_sensing.quiet_sample.__globals__, sensed_g=sensed),
+                                                  _sensing.quiet_sample.__name__))
+
+#: the sensor-model source compiled into the kernel (part of the cache fingerprint)
+SOURCES = (_sensing.__file__,)
