@@ -29,6 +29,12 @@ Calling protocol
 * ``arming_plan()``: which lanes a rising crossing arms at that instant, and the constants of
   their deadlines (``nrv_timers.core.fire_times_s``): a simulator may arm such a lane itself at a
   located crossing and report the crossing afterwards with ``on_crossing``.
+* ``sampling_plan()`` / ``took_samples(lanes, k_last)``: the sampled accelerometer as data, for a
+  simulator that takes the quiet samples itself (an open switch in no qualifying run, the sensed
+  value below the closing level: :func:`nrv_timers.sensing.quiet_sample`, which changes nothing but
+  the count of samples). It stops at every sample of such a lane, hands any other sample to
+  ``on_time`` at its time as before, and reports the samples it took with ``took_samples`` before
+  its next call (:class:`nrv_sim.batch.Flight` does, in its kernel).
 * ``committed_commands_s(lanes)``: the separation and chute command times an armed lane will fire
   whatever the simulator reports (inf: none pending); a simulator may execute them at these times
   and report them afterwards with ``on_time`` (:class:`nrv_sim.batch.Flight` does, in its kernel).
