@@ -313,9 +313,9 @@ def test_the_kernel_arms_with_the_timers_own_deadlines(m):
         assert timing.fire_times(*args) == fire_times_s(*args), args
 
 
-def test_a_flight_to_chute_deployment_is_one_kernel_call(m, monkeypatch):
-    """The lanes the timer's arming plan covers arm in the kernel: a flight to the chute command
-    goes back to Python once (with commit_commands off, also at the crossing, and more)."""
+@pytest.fixture
+def kernel_calls(monkeypatch):
+    """The compiled entry points the Flights of a test call, in order (``nrv_sim.kernel.call`` spied)."""
     calls = []
     real = K.call
 
@@ -324,6 +324,13 @@ def test_a_flight_to_chute_deployment_is_one_kernel_call(m, monkeypatch):
         return real(fn, *a)
     import nrv_sim.batch as batch
     monkeypatch.setattr(batch.K, "call", spy)
+    return calls
+
+
+def test_a_flight_to_chute_deployment_is_one_kernel_call(m, kernel_calls):
+    """The lanes the timer's arming plan covers arm in the kernel: a flight to the chute command
+    goes back to Python once (with commit_commands off, also at the crossing, and more)."""
+    calls = kernel_calls
     for commit in (True, False):
         calls.clear()
         fl = Flight(m, 4, timer=make_timer(m, 4), stop="chute")
@@ -379,7 +386,7 @@ SAMPLED_CASES = [
 
 
 @pytest.mark.parametrize("stop,hw,n,kw", SAMPLED_CASES)
-def test_the_kernel_takes_the_quiet_samples_and_flies_as_the_python_path(m, monkeypatch, stop, hw, n, kw):
+def test_the_kernel_takes_the_quiet_samples_and_flies_as_the_python_path(m, kernel_calls, stop, hw, n, kw):
     """A sampled accelerometer's quiet samples are the kernel's (the sensor model as data): the
     flight is the one the Python path (every sample handed to the switch) gives, bit for bit, every
     lane's events, timer events, recorded steps, outputs and state; and it takes a handful of kernel
@@ -391,14 +398,7 @@ def test_the_kernel_takes_the_quiet_samples_and_flies_as_the_python_path(m, monk
     hist = BoundSelect([CASES[c][0] for c in case], [CASES[c][1] for c in case])
     if rule:
         hist = _rules(n, np.random.default_rng(3), m)[rule]
-    calls = []
-    real = K.call
-
-    def spy(fn, *a):
-        calls.append(fn)
-        return real(fn, *a)
-    import nrv_sim.batch as batch
-    monkeypatch.setattr(batch.K, "call", spy)
+    calls = kernel_calls
     out, counts = [], []
     for commit in (True, False):
         calls.clear()

@@ -26,6 +26,20 @@ from .timing import fire_times
 KINK_MIN_FRAC = 0.02
 
 
+@njit(inline="always", **JIT)
+def first_stage(i, t0, y0, need_qdot, lp, P, c, atm, aero_full, aero_nose, dyq, auxq, k1, k1_ok, c_ax, c_qdot, n_rhs):
+    """The right-hand side at lane i's point (t0, y0): the next step's first stage (the FSAL cache
+    k1, A_x and dq/dt there); False when the point left the model (a non-finite q)."""
+    rhs(t0, y0[0], y0[1], y0[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, need_qdot)
+    n_rhs[i] += 1
+    for s in range(4):
+        k1[s, i] = dyq[s]
+    k1_ok[i] = True
+    c_ax[i] = auxq[A_AX]
+    c_qdot[i] = auxq[A_QDOT]
+    return auxq[A_Q] == auxq[A_Q]
+
+
 @njit(**JIT)
 def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
     """Advance lane i until it must go back to Python; returns the reason (R_*)."""
@@ -97,20 +111,13 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
                     z = nbuf[sint[2, i], off]
                 for s in range(4):
                     y0[s] = y[s, i]
-                need_qdot = phase[i] == PH_FULL and not peak_found[i]
-                rhs(t0, y0[0], y0[1], y0[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, need_qdot)
-                n_rhs[i] += 1
-                if not quiet_sample(auxq[A_AX], sflt[1, i], sflt[2, i], z, sflt[3, i], False):
+                # the evaluation at the sample is the next step's first stage (as after a time stop;
+                # a sample handed back is evaluated again there, to the same values)
+                ok = first_stage(i, t0, y0, phase[i] == PH_FULL and not peak_found[i], lp, P, c, atm, aero_full,
+                                 aero_nose, dyq, auxq, k1, k1_ok, c_ax, c_qdot, n_rhs)
+                if not (ok and quiet_sample(c_ax[i], sflt[1, i], sflt[2, i], z, sflt[3, i], False)):
                     return R_SAMPLE
                 sint[1, i] = kk
-                # the evaluation at the sample is the next step's first stage (as after a time stop)
-                for s in range(4):
-                    k1[s, i] = dyq[s]
-                k1_ok[i] = True
-                c_ax[i] = auxq[A_AX]
-                c_qdot[i] = auxq[A_QDOT]
-                if not (auxq[A_Q] == auxq[A_Q]):
-                    return R_ERROR
                 continue
         sep = phase[i] >= PH_NOSE
         t_ext = min(min(t_stop[i], t_until), min(cmd_sep[i], cmd_cd[i]))
@@ -147,14 +154,8 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
             y0[s] = y[s, i]
         need_qdot = phase[i] == PH_FULL and not peak_found[i]
         if not k1_ok[i]:
-            rhs(t0, y0[0], y0[1], y0[2], lp, P, c, atm, aero_full, aero_nose, dyq, auxq, need_qdot)
-            n_rhs[i] += 1
-            for s in range(4):
-                k1[s, i] = dyq[s]
-            k1_ok[i] = True
-            c_ax[i] = auxq[A_AX]
-            c_qdot[i] = auxq[A_QDOT]
-            if not (auxq[A_Q] == auxq[A_Q]):
+            if not first_stage(i, t0, y0, need_qdot, lp, P, c, atm, aero_full, aero_nose, dyq, auxq, k1, k1_ok, c_ax,
+                               c_qdot, n_rhs):
                 return R_ERROR
         # a kink of the aero tables ahead within the step: the step ends there (predicted), so
         # that no step straddles one in its middle (the rejections it would cost); a kink just

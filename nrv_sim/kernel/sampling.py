@@ -16,22 +16,15 @@ fingerprint covers nrv_timers/sensing.py (:func:`nrv_sim.kernel.sources_fingerpr
 """
 from __future__ import annotations
 
-import types
-
-from numba import njit
-
 from nrv_timers import sensing as _sensing
 
-from .layout import JIT
+from .timing import inline_from
 
-_INLINE = dict(JIT, cache=False, inline="always")
-
-#: :func:`nrv_timers.sensing.quiet_sample`, compiled (its call of ``sensed_g`` bound to the
-#: compiled :data:`sensed`)
-sensed = njit(**_INLINE)(_sensing.sensed_g)
-quiet_sample = njit(**_INLINE)(types.FunctionType(_sensing.quiet_sample.__code__,
-                                                  dict(_sensing.quiet_sample.__globals__, sensed_g=sensed),
-                                                  _sensing.quiet_sample.__name__))
+#: :func:`nrv_timers.sensing.sensed_g`, compiled
+sensed = inline_from(_sensing.sensed_g)
+#: :func:`nrv_timers.sensing.quiet_sample`, compiled: its call of ``sensed_g`` bound to the
+#: compiled :data:`sensed`
+quiet_sample = inline_from(_sensing.quiet_sample, sensed_g=sensed)
 
 #: the sensor-model source compiled into the kernel (part of the cache fingerprint)
 SOURCES = (_sensing.__file__,)

@@ -25,13 +25,21 @@ from .layout import JIT
 
 _INLINE = dict(JIT, cache=False, inline="always")
 
+
+def inline_from(fn, **callees):
+    """``fn`` (a plain scalar function of the timer package) compiled to be inlined into the kernel:
+    the same code object, its calls of the functions named in ``callees`` bound to their compiled
+    versions (also used by :mod:`.sampling`)."""
+    if callees:
+        fn = types.FunctionType(fn.__code__, dict(fn.__globals__, **callees), fn.__name__)
+    return njit(**_INLINE)(fn)
+
+
 #: :func:`nrv_timers.core.tick_ceil_s`, compiled
-tick_ceil = njit(**_INLINE)(_timer.tick_ceil_s)
-#: :func:`nrv_timers.core.fire_times_s`, compiled: the same code object, its call of
-#: ``tick_ceil_s`` bound to the compiled :data:`tick_ceil`
-fire_times = njit(**_INLINE)(types.FunctionType(_timer.fire_times_s.__code__,
-                                                dict(_timer.fire_times_s.__globals__, tick_ceil_s=tick_ceil),
-                                                _timer.fire_times_s.__name__))
+tick_ceil = inline_from(_timer.tick_ceil_s)
+#: :func:`nrv_timers.core.fire_times_s`, compiled: its call of ``tick_ceil_s`` bound to the
+#: compiled :data:`tick_ceil`
+fire_times = inline_from(_timer.fire_times_s, tick_ceil_s=tick_ceil)
 
 #: the timer-logic source compiled into the kernel (part of the cache fingerprint)
 SOURCES = (_timer.__file__,)
