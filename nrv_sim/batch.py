@@ -80,7 +80,6 @@ _AUX_STATE = np.array([K.A_MACH, K.A_RE, K.A_Q, K.A_AX, K.A_CA, K.A_CMIN, K.A_CM
 assert tuple(STATE_FIELDS[4:11]) == ("mach", "reynolds_per_m", "q_pa", "ax_g", "ca", "ca_min", "ca_max")
 #: the noise draws the kernel gets without a sampling plan (read-only, as the plan's are: one
 #: compiled signature)
-_NO_LANES = np.zeros(0, bool)
 _NO_NOISE = np.zeros((1, 1))
 _NO_NOISE.flags.writeable = False
 _N_REASONS = len(K.REASONS)           # the kernel's return codes R_* are 0 .. len(REASONS) - 1
@@ -707,8 +706,8 @@ class Flight:
                 self._chute_event(name, j)
         # output instants as time events (interpolated outputs are the kernel's dense outputs, which
         # emit an instant at a stop too, in the next step: taking it here kept it out of the table)
-        due = self.t_out[idx] <= t + TIME_TOL_S if not self.output_interp else _NO_LANES
-        if due.any():
+        due = self.t_out[idx] <= t + TIME_TOL_S
+        if not self.output_interp and due.any():
             j = idx[due]
             self.n_outputs += j.size
             if self.on_output is not None:

@@ -218,7 +218,7 @@ class GSwitch:
         the samples taken with :meth:`took_samples`."""
         n = self.n
         sint = np.zeros((4, n), np.int64)
-        sint[0] = self._sampled & ~self._closed & np.isnan(self._dwell_start)
+        sint[0] = self._may_sample()
         sint[1] = self._k_last
         sint[2] = self._noise_slot
         noisy = self._noise_slot >= 0
@@ -227,6 +227,10 @@ class GSwitch:
         sflt = np.vstack([self._rate, self._bias, self._sigma, self._close_level])
         return sint, sflt, read_only(self._noise_buf)
 
+    def _may_sample(self) -> np.ndarray:
+        """Per lane: a simulator may take its quiet samples (sampled, open, no qualifying run)."""
+        return self._sampled & ~self._closed & np.isnan(self._dwell_start)
+
     def took_samples(self, lanes: np.ndarray, k_last: np.ndarray) -> np.ndarray:
         """A simulator took the quiet samples of ``lanes`` up to sample ``k_last`` (one per lane;
         :meth:`sampling_plan`): the count of samples taken moves on, nothing else changes (those
@@ -234,7 +238,7 @@ class GSwitch:
         lanes = np.asarray(lanes, dtype=np.intp)
         k_last = np.asarray(k_last, dtype=np.int64)
         if lanes.size:
-            if not (self._sampled[lanes] & ~self._closed[lanes] & np.isnan(self._dwell_start[lanes])).all():
+            if not self._may_sample()[lanes].all():
                 raise ValueError("took_samples: a lane that is not sampled, is closed or is in a run")
             if (k_last < self._k_last[lanes]).any():
                 raise ValueError("took_samples: the count of samples taken cannot go back")

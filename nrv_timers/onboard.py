@@ -175,9 +175,7 @@ class TimerBank:
         sample, takes the quiet ones, and hands any other to :meth:`on_time` at its time as
         before; it reports the samples taken with :meth:`took_samples` before its next call."""
         sint, sflt, noise = self.switch.sampling_plan()
-        on = sint[0] != 0
-        next_s = np.where(on, self.timer._next, self._next) if on.any() else self._next.copy()
-        return sint, sflt, noise, next_s
+        return sint, sflt, noise, np.where(sint[0] != 0, self.timer._next, self._next)
 
     def took_samples(self, lanes, k_last) -> None:
         """The simulator took the quiet samples of ``lanes`` up to sample ``k_last`` (per lane,
