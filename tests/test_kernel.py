@@ -418,3 +418,32 @@ def test_the_kernel_takes_the_quiet_samples_and_flies_as_the_python_path(m, kern
         np.testing.assert_array_equal(a, b)
     per_sample = float(np.nanmax(fl.ev_t["armed"])) * hw.sample_rate_hz
     assert counts[1] > 0.9 * per_sample and counts[0] < 0.05 * per_sample, (counts, per_sample)
+
+
+def test_the_atmosphere_prefetch_is_a_hint_that_changes_no_value(m):
+    """``tables.prefetch_stages`` (the rows a step's stages will read, asked for early) compiles,
+    leaves every value alone and skips altitudes off the table (nan index, the last row, below
+    the floor) without reading or faulting."""
+    from numba import njit
+
+    from nrv_sim.kernel.tables import atm_lookup, prefetch_stages
+
+    fl = Flight(m, 1, stop="chute")
+    atm, c = fl._katm, fl._kconst
+
+    @njit
+    def probe(hs, dhs, c, atm):
+        out = np.empty((hs.size, 3))
+        for j in range(hs.size):
+            prefetch_stages(hs[j], dhs[j], c, atm)
+            out[j, 0], out[j, 1], out[j, 2] = atm_lookup(hs[j], c, atm)
+        return out
+
+    top = float(c[K.C_ATM_TOP])
+    hs = np.array([30480.0, 0.0, -500.0, top - 0.5, top, top + 10.0, 1e9, np.nan])
+    dhs = np.array([-150.0, 1e6, -1e6, 10.0, 5.0, -1.0, 0.0, 1.0])
+    before = atm.copy()
+    got = probe(hs, dhs, c, atm)
+    want = np.array([atm_lookup.py_func(h, c, atm) for h in hs])
+    assert np.array_equal(got, want, equal_nan=True)
+    assert np.array_equal(atm, before)

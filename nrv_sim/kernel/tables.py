@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from ..units import FT_M
 from .layout import C_ATM_FLOOR, C_ATM_INV_STEP, C_ATM_S0, C_ATM_TOP, C_ATM_ZMIN, C_KINK_STEPS, JIT, R0_M, Z_SHIFT_M, Z_UPPER_M
@@ -81,6 +84,50 @@ def density_at(h, c, atm):
         return math.nan
     i = int(x)
     return atm[i, 0] + (atm[i + 1, 0] - atm[i, 0]) * (x - i)
+
+
+@intrinsic
+def prefetch_row(typingctx, tab, i):
+    """Ask the processor to fetch row i of the 2-D C-contiguous array tab into its caches
+    (LLVM's ``llvm.prefetch``: read, high locality; a hint with no effect on any value)."""
+    if not (isinstance(tab, types.Array) and tab.ndim == 2 and tab.layout == "C" and isinstance(i, types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        aryty, ity = signature.args
+        ary = context.make_array(aryty)(context, builder, args[0])
+        idx = context.cast(builder, args[1], ity, types.intp)
+        ptr = cgutils.get_item_pointer2(context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
+                                        strides=cgutils.unpack_tuple(builder, ary.strides), layout=aryty.layout,
+                                        inds=[idx, context.get_constant(types.intp, 0)], wraparound=False,
+                                        boundscheck=False)
+        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
+                                            "llvm.prefetch.p0i8")
+        builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return types.void(tab, i), codegen
+
+
+#: the fractions of a Dormand-Prince step at which its stages evaluate the right-hand side
+STAGE_FRACS = (0.2, 0.3, 0.8, 8.0 / 9.0, 1.0)
+
+
+@njit(inline="always", **JIT)
+def prefetch_stages(h0, dh, c, atm):
+    """Fetch the atmosphere rows a step from altitude h0 will read (its stages at h0 + f dh, dh
+    the step's first-order altitude change) before the right-hand sides need them, so that the
+    cache misses of a flight's walk down the table overlap instead of stalling one by one. A hint:
+    no value changes."""
+    n = atm.shape[0]
+    for f in STAGE_FRACS:
+        x = atm_index(h0 + f * dh, c)
+        if x == x:
+            j = int(x)
+            if j >= 0 and j < n - 1:
+                prefetch_row(atm, j)
+                prefetch_row(atm, j + 1)
 
 
 @njit(inline="always", **JIT)
