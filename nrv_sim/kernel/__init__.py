@@ -22,6 +22,7 @@ output, ``ivp.py`` for the events), each compiled with ``@njit(cache=True)``:
                 step-size controller (no physics)
 ``step``        one step of one lane: the tableau's stages through the right-hand side
 ``tables``      ``np.interp`` for one value, the C_A bounds tables, the atmosphere's node tables
+                (and the prefetch of the rows a step will read)
 ``rules``       the C_A rules from their data (and the callback of a rule only Python can express)
 ``parachute``   the canopy drag area (Knacke's filling-time law)
 ``physics``     the right-hand side: the paper's Eq. (1) with the atmosphere, aero, rule, canopy
