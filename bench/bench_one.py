@@ -73,15 +73,16 @@ def calls_per_flight(batch, m, flights=1000):
 
 def hot_kernel_s(batch, m):
     """The kernel call of one lane's flight, repeated back to back on copies of its arrays (the
-    caches warm): median seconds; None where the tree's kernel has no such entry point."""
+    caches warm), on the entry point the flight used (the serial one since session 14, the
+    parallel one before): median seconds; None where the tree's kernel has no such entry point."""
     from nrv_sim import kernel as K
     if not hasattr(K, "advance") or not hasattr(K, "call"):
         return None
     calls, orig = [], K.call
 
     def capture(fn, *args):
-        if fn is K.advance:
-            calls.append([x.copy() if isinstance(x, np.ndarray) else x for x in args])
+        if fn is K.advance or fn is getattr(K, "advance_serial", None):
+            calls.append((fn, [x.copy() if isinstance(x, np.ndarray) else x for x in args]))
         return orig(fn, *args)
     K.call = capture
     try:
@@ -96,9 +97,9 @@ def hot_kernel_s(batch, m):
     try:
         times = []
         for _ in range(300):
-            args = [x.copy() if isinstance(x, np.ndarray) else x for x in calls[0]]
+            fn, args = calls[0][0], [x.copy() if isinstance(x, np.ndarray) else x for x in calls[0][1]]
             t0 = time.perf_counter()
-            K.advance(*args)
+            fn(*args)
             times.append(time.perf_counter() - t0)
     finally:
         numba.set_num_threads(prev)

@@ -147,24 +147,6 @@ def gc_paused():
             gc.enable()
 
 
-@contextlib.contextmanager
-def _one_thread(on: bool):
-    """Run the block's parallel regions on this thread alone (``on``): a lone lane is computed by
-    one thread anyway, and waking the pool would leave its threads spinning after the region (the
-    OpenMP layer spins before it sleeps), which burns a core the simulator node's neighbours
-    need: measured 1.8 s more CPU over 10 one-lane flights with 100 Hz outputs (docs/kernel.md)."""
-    if not on:
-        yield
-        return
-    import numba
-    prev = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(prev)
-
-
 def _per_lane(v, n: int) -> np.ndarray:
     """``v`` (a number or an array broadcastable to n lanes) as a fresh writable float array of n
     lanes."""
@@ -341,11 +323,14 @@ class Flight:
             self._handle_timer_events(self.timer.sync_level(idx, self.t[idx].copy(), ax))
 
     # ----------------------------------------------------------------- the compiled kernel
-    #: every lane steps on the parallel entry point, even one alone: the lane loop of a parallel
-    #: region hands the compiled units arrays without reference counts, while the serial entry's
-    #: arrays are reference-counted at every call of a unit (atomic increments, ~40 % of a
-    #: right-hand side measured: 328 -> 223 ns per evaluation for one lane, 221 -> 143 for 10).
-    #: The serial entry (``advance_serial``) is for a Python rule only (its callback takes the GIL)
+    #: two lanes or more step on the parallel entry point (``advance``: the lane loop of a parallel
+    #: region, which also hands the compiled units arrays without reference counts); a lane alone
+    #: in a call, and a Python rule (its callback takes the GIL), on the serial one
+    #: (``advance_serial``). Measured for a lone lane since the right-hand side is inlined into the
+    #: stages (session 14, docs/kernel.md): the serial call is the faster one (a flight to chute
+    #: deployment 0.234 -> 0.215 ms in the kernel; 2,070 returns of a 10 Hz time-event flight 116 ->
+    #: 62 ms: the parallel region's launch costs ~26 us a call), and it never wakes the thread pool,
+    #: whose threads would spin after the region and burn a core the simulator node's neighbours need
     #: output / record buffer rows per lane between two returns of the kernel
     BUFFER_ROWS = 512
 
@@ -504,17 +489,16 @@ class Flight:
             c[K.C_T_UNTIL] = t_until
             c[K.C_GRAZE] = self.GRAZE_BAND_G
             tk = time.perf_counter()
-            step = K.advance if self._py is None else K.advance_serial
-            with _one_thread(idx.size == 1 and step is K.advance):
-                self._kcall(step, idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
-                          self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
-                          self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self.ev_t["armed"],
-                          self.ev_t["separation"], self._level, self._direc, self._t_stop, self._cmd_sep, self._cmd_cd,
-                          self.stages.m_nose, self._evbuf, self._ev_flag, self._arm_mode, self._tclk, self._sint, self._sflt,
-                          self._nbuf, self._hkind, self._hoff,
-                          self._hP, c, self._katm, self._kaero[0], self._kaero[1], self._max_ax, self._max_ax_canopy,
-                          self.max_q, self.t_out, self.out_k, self._outbuf, self._out_n, self._recbuf, self._rec_n,
-                          self._lane_steps, self._lane_rhs)
+            step = K.advance if self._py is None and idx.size > 1 else K.advance_serial
+            self._kcall(step, idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
+                      self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
+                      self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self.ev_t["armed"],
+                      self.ev_t["separation"], self._level, self._direc, self._t_stop, self._cmd_sep, self._cmd_cd,
+                      self.stages.m_nose, self._evbuf, self._ev_flag, self._arm_mode, self._tclk, self._sint, self._sflt,
+                      self._nbuf, self._hkind, self._hoff,
+                      self._hP, c, self._katm, self._kaero[0], self._kaero[1], self._max_ax, self._max_ax_canopy,
+                      self.max_q, self.t_out, self.out_k, self._outbuf, self._out_n, self._recbuf, self._rec_n,
+                      self._lane_steps, self._lane_rhs)
             self.kernel_s += time.perf_counter() - tk
             if step not in _COMPILE_NOTED:
                 _note_compilation(step, time.perf_counter() - tk)

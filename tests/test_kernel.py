@@ -406,7 +406,7 @@ def test_the_kernel_takes_the_quiet_samples_and_flies_as_the_python_path(m, kern
                     gamma0_rad=np.radians(g), stop=stop, **kw)
         fl.commit_commands = commit
         out.append(_flight_record(fl.run()))
-        counts.append(calls.count(K.advance))
+        counts.append(calls.count(K.advance) + calls.count(K.advance_serial))
         assert not np.isnan(fl.ev_t["armed"]).any()
         if fl.output_interp:            # every output instant, the start's too
             for i in range(n):
@@ -447,3 +447,27 @@ def test_the_atmosphere_prefetch_is_a_hint_that_changes_no_value(m):
     want = np.array([atm_lookup.py_func(h, c, atm) for h in hs])
     assert np.array_equal(got, want, equal_nan=True)
     assert np.array_equal(atm, before)
+
+
+def test_a_lone_lane_steps_on_the_serial_entry_and_never_wakes_the_thread_pool(m, kernel_calls):
+    """Two lanes or more step in parallel (``advance``); a lane alone in a call steps on
+    ``advance_serial`` (faster for one lane, docs/kernel.md), the same flight bit for bit; and a
+    process that flies only lone lanes never starts numba's thread pool (whose threads would spin
+    after each parallel region and burn the core the simulator node's neighbours need)."""
+    calls = kernel_calls
+    fl1 = Flight(m, 1, timer=make_timer(m, 1), stop="chute").run()
+    assert K.advance_serial in calls and K.advance not in calls, calls
+    calls.clear()
+    fl2 = Flight(m, 2, timer=make_timer(m, 2), stop="chute").run()
+    assert K.advance in calls and K.advance_serial not in calls, calls
+    assert fl1.ev_t["chute_deploy"][0] == fl2.ev_t["chute_deploy"][0]
+    assert np.array_equal(fl1.y[:, 0], fl2.y[:, 1])
+    code = ("import numpy as np; from numba.np.ufunc import parallel as P; from nrv_sim.config import load_mission; "
+            "from nrv_sim.batch import Flight; from nrv_sim.flight import make_timer; m = load_mission(); "
+            "[Flight(m, 1, timer=make_timer(m, 1), output_dt_s=0.5, output_interpolate=True).run() for _ in range(2)]; "
+            "print(getattr(P, '_is_initialized', 'unknown'))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    if r.stdout.strip().splitlines()[-1] == "unknown":
+        pytest.skip("this numba does not say whether its thread pool started")
+    assert r.stdout.strip().splitlines()[-1] == "False", r.stdout
