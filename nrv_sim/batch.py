@@ -111,13 +111,22 @@ class EventState(Mapping):
         return len(STATE_FIELDS)
 
 
+#: the entry points whose first call was checked for a compilation (:func:`_note_compilation`)
 _COMPILE_NOTED: set = set()
+#: whether this process has said it compiled the kernel (once, whichever entry point it was)
+_COMPILE_SAID = False
 
 
 def _note_compilation(step, seconds):
-    """Say once per process and entry point, on stderr, that the kernel was compiled here (its
-    cache was missing, stale or not writable)."""
+    """Say once per process, on stderr, that the kernel was compiled here (its cache was missing,
+    stale or not writable): at the first call of an entry point that was compiled (a process that
+    flies a lone lane on the serial entry and then a batch on the parallel one says it once)."""
+    global _COMPILE_SAID
     _COMPILE_NOTED.add(step)
+    if _COMPILE_SAID:
+        return
+    if not K.CACHE_OK or sum(step.stats.cache_misses.values()):
+        _COMPILE_SAID = True
     if not K.CACHE_OK:
         print(f"nrv_sim: compiled the flight kernel in this process ({seconds:.1f} s): no place to cache it is "
               "writable (beside its sources, NUMBA_CACHE_DIR, the user cache directory), so every process "

@@ -14,12 +14,16 @@ import numpy as np
 
 
 def warm() -> dict:
+    from . import batch as B
     from . import kernel as K
     from .batch import Flight
     from .config import load_mission
     from .flight import make_timer
     from .history import BoundSelect
     t0 = time.perf_counter()
+    # compiling is what this does: no "compiled in this process" note per entry point (the one line
+    # below says what happened)
+    B._COMPILE_NOTED.update(K.DISPATCHERS)
     m = load_mission()
     class _PythonOnly(BoundSelect):
         """a rule without an encoding as data: the serial entry point (the Python-rule path)"""

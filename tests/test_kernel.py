@@ -471,3 +471,28 @@ def test_a_lone_lane_steps_on_the_serial_entry_and_never_wakes_the_thread_pool(m
     if r.stdout.strip().splitlines()[-1] == "unknown":
         pytest.skip("this numba does not say whether its thread pool started")
     assert r.stdout.strip().splitlines()[-1] == "False", r.stdout
+
+
+def test_a_compilation_is_said_once_per_process_whichever_entry_points_compiled(monkeypatch, capsys):
+    """A process whose cache was stale compiles the entry point of a lone lane and later the one
+    of a batch: ``_note_compilation`` says so once; an entry point loaded from the cache says
+    nothing."""
+    import types
+
+    import nrv_sim.batch as batch
+    monkeypatch.setattr(batch, "_COMPILE_SAID", False)
+    monkeypatch.setattr(batch, "_COMPILE_NOTED", set())
+
+    class Entry:            # a dispatcher's stats, as numba keeps them
+        def __init__(self, misses):
+            self.stats = types.SimpleNamespace(cache_misses={("sig",): misses})
+    entry = Entry
+    loaded, serial, parallel = entry(0), entry(1), entry(1)
+    batch._note_compilation(loaded, 0.1)
+    assert capsys.readouterr().err == ""
+    batch._note_compilation(serial, 60.0)
+    batch._note_compilation(parallel, 40.0)
+    err = capsys.readouterr().err
+    assert err.count("compiled the flight kernel in this process") == 1, err
+    assert "(60.0 s)" in err
+    assert {loaded, serial, parallel} <= batch._COMPILE_NOTED
