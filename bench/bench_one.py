@@ -93,7 +93,7 @@ def hot_kernel_s(batch, m):
         return None
     import numba
     prev = numba.get_num_threads()
-    numba.set_num_threads(1)          # as Flight runs a lone lane
+    numba.set_num_threads(1)          # as an older tree's Flight ran a lone lane on the parallel entry
     try:
         times = []
         for _ in range(300):

@@ -123,15 +123,14 @@ def _note_compilation(step, seconds):
     flies a lone lane on the serial entry and then a batch on the parallel one says it once)."""
     global _COMPILE_SAID
     _COMPILE_NOTED.add(step)
-    if _COMPILE_SAID:
+    if _COMPILE_SAID or (K.CACHE_OK and not sum(step.stats.cache_misses.values())):
         return
-    if not K.CACHE_OK or sum(step.stats.cache_misses.values()):
-        _COMPILE_SAID = True
+    _COMPILE_SAID = True
     if not K.CACHE_OK:
         print(f"nrv_sim: compiled the flight kernel in this process ({seconds:.1f} s): no place to cache it is "
               "writable (beside its sources, NUMBA_CACHE_DIR, the user cache directory), so every process "
               "compiles it", file=sys.stderr)
-    elif sum(step.stats.cache_misses.values()):
+    else:
         print(f"nrv_sim: compiled the flight kernel in this process ({seconds:.1f} s): its cache "
               f"({K.advance.stats.cache_path}) was missing, stale or not writable; `make setup` warms it",
               file=sys.stderr)

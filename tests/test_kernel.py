@@ -468,9 +468,10 @@ def test_a_lone_lane_steps_on_the_serial_entry_and_never_wakes_the_thread_pool(m
             "print(getattr(P, '_is_initialized', 'unknown'))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    if r.stdout.strip().splitlines()[-1] == "unknown":
+    started = r.stdout.strip().splitlines()[-1]
+    if started == "unknown":
         pytest.skip("this numba does not say whether its thread pool started")
-    assert r.stdout.strip().splitlines()[-1] == "False", r.stdout
+    assert started == "False", r.stdout
 
 
 def test_a_compilation_is_said_once_per_process_whichever_entry_points_compiled(monkeypatch, capsys):
@@ -486,8 +487,7 @@ def test_a_compilation_is_said_once_per_process_whichever_entry_points_compiled(
     class Entry:            # a dispatcher's stats, as numba keeps them
         def __init__(self, misses):
             self.stats = types.SimpleNamespace(cache_misses={("sig",): misses})
-    entry = Entry
-    loaded, serial, parallel = entry(0), entry(1), entry(1)
+    loaded, serial, parallel = Entry(0), Entry(1), Entry(1)
     batch._note_compilation(loaded, 0.1)
     assert capsys.readouterr().err == ""
     batch._note_compilation(serial, 60.0)

@@ -12,6 +12,7 @@ from numba.extending import intrinsic
 
 from ..units import FT_M
 from .layout import C_ATM_FLOOR, C_ATM_INV_STEP, C_ATM_S0, C_ATM_TOP, C_ATM_ZMIN, C_KINK_STEPS, JIT, R0_M, Z_SHIFT_M, Z_UPPER_M
+from .tableau import C2, C3, C4, C5
 
 
 @njit(inline="always", **JIT)
@@ -110,8 +111,9 @@ def prefetch_row(typingctx, tab, i):
     return types.void(tab, i), codegen
 
 
-#: the fractions of a Dormand-Prince step at which its stages evaluate the right-hand side
-STAGE_FRACS = (0.2, 0.3, 0.8, 8.0 / 9.0, 1.0)
+#: the fractions of a Dormand-Prince step at which its stages evaluate the right-hand side (the
+#: tableau's nodes; the last two stages both at the step's end)
+STAGE_FRACS = (C2, C3, C4, C5, 1.0)
 
 
 @njit(inline="always", **JIT)
