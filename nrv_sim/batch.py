@@ -57,7 +57,7 @@ from . import kernel as K
 from .kernel.layout import PH_DROGUE, PH_FULL, PH_LANDED, PH_MAIN, PH_NOSE, TIME_TOL_S  # noqa: F401 - PH_* re-exported
 from .history import BoundSelect, History, RuleContext
 from .kernel_rules import encode as encode_rule
-from .staging import CANOPY_EVENTS, Stages
+from .staging import CANOPY_EVENTS, Stages, fmin
 
 PHASE_NAMES = ("full_vehicle", "nose", "drogue", "main", "landed")   # by phase code (kernel.layout PH_*)
 G0 = u.G0_MPS2
@@ -410,13 +410,19 @@ class Flight:
         self._level[:] = level
         self._direc[:] = direc
 
-    def _kernel_aux_block(self, t, y, idx, need_qdot):
-        """The kernel's right-hand side at (t, y) for lanes idx: (dy (4, m), aux (m, N_AUX))."""
+    def _kernel_aux_block(self, t, y, idx, need_qdot, fresh=False):
+        """The kernel's right-hand side at (t, y) for lanes idx: (dy (4, m), aux (m, N_AUX)).
+        ``fresh``: t and y are the caller's own new C-contiguous float arrays of shapes (m,) and
+        (4, m) (this class's calls: :meth:`_lanes_now`), handed to the kernel as they are (it only
+        reads them)."""
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         m = idx.size
-        # fresh writable C arrays (a read-only one would be another compiled signature)
-        te = _per_lane(t, m)
-        yy = np.array(y, dtype=float).reshape(4, m)
+        if fresh:
+            te, yy = t, y
+        else:
+            # fresh writable C arrays (a read-only one would be another compiled signature)
+            te = _per_lane(t, m)
+            yy = np.array(y, dtype=float).reshape(4, m)
         dy = np.empty((4, m))
         out = np.empty((m, K.N_AUX))
         self._watch()
@@ -467,6 +473,9 @@ class Flight:
         time-event outputs, t_max); the rule's own breakpoints are the kernel's, and so are the
         accelerometer samples it takes (``timer_next``: the timer's next times without them)."""
         tn = self._t_stop
+        if self.n == 1:
+            tn[0] = self._external_stop_one(timer_next)
+            return tn
         if self.output_interp or self.output_dt <= 0:
             tn[:] = self.t_max
         else:
@@ -481,13 +490,31 @@ class Flight:
             np.minimum(tn, nt, out=tn)
         return tn
 
+    def _external_stop_one(self, timer_next):
+        """:meth:`_external_stop` of a lone lane, in numbers: the same minima (:func:`fmin`, numpy's
+        minimum of two numbers)."""
+        v = self.t_max if self.output_interp or self.output_dt <= 0 else fmin(float(self.t_out[0]), self.t_max)
+        v = fmin(v, self.stages.next_time_one())
+        if self.timer is not None:
+            nt = float((self.timer.next_time_s() if timer_next is None else timer_next)[0])
+            if self._can_commit and fmin(float(self._cmd_sep[0]), float(self._cmd_cd[0])) < math.inf:
+                nt = math.inf
+            v = fmin(v, nt)
+        return v
+
     def _run_kernel(self, t_until):
         stalled, last, last_t = 0, None, None
         c = self._kconst
+        one = self.n == 1
         while True:
-            idx = np.nonzero(~self.done & (self.t < t_until - TIME_TOL_S))[0]
-            if idx.size == 0:
-                return self
+            if one:         # a lone lane: the same decisions in numbers (_after_call_one)
+                if self.done[0] or not self.t[0] < t_until - TIME_TOL_S:
+                    return self
+                idx = np.zeros(1, np.intp)
+            else:
+                idx = np.nonzero(~self.done & (self.t < t_until - TIME_TOL_S))[0]
+                if idx.size == 0:
+                    return self
             samp_next = self._sampling_plan()
             self._external_stop(samp_next)
             self._watch()
@@ -514,6 +541,11 @@ class Flight:
                 self._took_samples()
             self.n_steps = int(self._lane_steps[0] if self.n == 1 else self._lane_steps.max())
             self._drain()
+            if one:
+                if self._ev_flag[0]:
+                    self._kernel_commands_one(idx)
+                stalled, last_t = self._after_call_one(idx, stalled, last_t)
+                continue
             hit = idx[self._ev_flag[idx] != 0]
             if hit.size == 1:
                 self._kernel_commands_one(hit)
@@ -546,6 +578,38 @@ class Flight:
                 jl = idx[r == K.R_JUMP]
                 level, direc = self.timer.watch_level_g()
                 self._handle_timer_events(self.timer.on_crossing(jl, self.t[jl].copy(), direc[jl].copy()))
+
+    def _after_call_one(self, idx, stalled, last_t):
+        """What the rest of :meth:`_run_kernel`'s loop does after a kernel call, for a lone lane
+        (``idx``: its index array): the reason it came back, judged as a number. Returns the stall
+        count and the time of the last time event taken (the loop's own detection of a time event
+        that is never consumed)."""
+        r = int(self._reason[0])
+        if r == K.R_ERROR:
+            raise RuntimeError(f"flight kernel: lane 0 left the model at t = {self.t[0]:.6g} s "
+                               f"(altitude {self.y[0, 0]:.6g} m outside the atmosphere table or a "
+                               "non-finite state)")
+        if r == K.R_TIME:
+            if self._t_stop[0] - self.t[0] <= TIME_TOL_S:
+                self._time_events(idx)
+                t_now = float(self.t[0])
+                stalled = stalled + 1 if t_now == last_t else 0
+                last_t = t_now
+                if stalled > 1000:
+                    raise RuntimeError(f"integrator stalled at t = {self.t[0]!r} s on lane 0: a time event "
+                                       f"at {self._t_stop[0]!r} s is never consumed")
+        elif r == K.R_SAMPLE:
+            self._time_events(idx)
+        elif r == K.R_GSWITCH:
+            self._state_event("gswitch", idx)
+        elif r == K.R_TOUCHDOWN:
+            self._state_event("touchdown", idx)
+        elif r == K.R_PEAK_Q:
+            self._state_event("peak_q", idx)
+        elif r == K.R_JUMP:
+            level, direc = self.timer.watch_level_g()
+            self._handle_timer_events(self.timer.on_crossing(idx, self.t[idx].copy(), direc[idx].copy()))
+        return stalled, last_t
 
     #: wall time spent inside the compiled kernel's advance() calls
     kernel_s = 0.0
@@ -614,8 +678,12 @@ class Flight:
     #: within 2 us of DOP853 rtol 1e-10 at 5e-4 (docs/kernel.md)
     kink_min = 5e-4
 
+    def _lanes_now(self, idx):
+        """(t, y) of the lanes ``idx`` (integer indices) now: new C-contiguous arrays (m,), (4, m)."""
+        return self.t.take(idx), self.y.take(idx, axis=1)
+
     def _aux_at(self, idx, need_qdot=False):
-        return self.rhs(self.t[idx], self.y[:, idx], idx, need_qdot)[1]
+        return self._aux_dict(self._kernel_aux_block(*self._lanes_now(idx), idx, need_qdot, True)[1], need_qdot)
 
     GRAZE_BAND_G = 1.0     # look inside a step when both ends are this close below/above the g-switch level
 
@@ -640,9 +708,10 @@ class Flight:
     def _event(self, idx, name, t, detail=""):
         if len(idx) == 0:
             return
-        out = self._kernel_aux_block(self.t[idx], self.y[:, idx], idx, False)[1]
+        tn, yn = self._lanes_now(idx)
+        out = self._kernel_aux_block(tn, yn, idx, False, True)[1]
         st = np.empty((len(STATE_FIELDS), len(idx)))
-        st[:4] = self.y[:, idx]
+        st[:4] = yn
         st[4:11] = out[:, _AUX_STATE].T                 # the aux quantities of the state
         st[11] = self.phase[idx]
         self._log_event(name, idx, _per_lane(t, len(idx)), detail, st, np.isnan(self.ev_t[name][idx]))

@@ -36,6 +36,8 @@ _ARMED_REF = {"arm": 0.0, "start": 1.0}
 #: every (before, after) pair of bound codes (0 min, 1 nominal, 2 max), pair k = 3 * before + after
 _BOUND_PAIRS = np.array([(b, a) for b in (0.0, 1.0, 2.0) for a in (0.0, 1.0, 2.0)]).ravel()
 _SEP_REF = {"sep": 0.0, "arm": 1.0, "start": 2.0}
+#: the kind array of one lane of bound codes (copied per flight: the Flight owns its arrays)
+_ONE_BOUNDS_KIND = np.array([K_BOUNDS], np.int64)
 
 
 class NoEncoding(Exception):
@@ -157,6 +159,12 @@ def _encode_one(h, n, blocks: _Blocks):
 
 def encode(history, n: int):
     """(kind int64[n], offset int64[n], params float64[]) of ``history`` for n lanes, or None."""
+    if type(history) is BoundSelect and n == 1 and history.before.size == 1 and history.after.size == 1:
+        # one lane of bound codes (a lone flight's commonest rule): what the general path below gives
+        # it, in numbers (the nine pairs as the one block, the lane at its pair)
+        b, a = int(history.before[0]), int(history.after[0])
+        if 0 <= min(b, a) and max(b, a) <= 2:
+            return _ONE_BOUNDS_KIND.copy(), np.array([2 * (3 * b + a)], np.int64), _BOUND_PAIRS.copy()
     blocks = _Blocks()
     r = _encode_one(history, int(n), blocks)
     if r is None:

@@ -32,6 +32,11 @@ CANOPY_EVENTS = ("drogue_line_stretch", "drogue_full_open", "main_line_stretch",
 FILL_STEPS = 50.0
 
 
+def fmin(a: float, b: float) -> float:
+    """numpy's ``minimum`` of two numbers (a nan in either gives nan), without an array."""
+    return b if b < a or b != b else a
+
+
 class Stages:
     """The per-lane configuration arrays of n lanes (mass scale per lane)."""
 
@@ -63,6 +68,14 @@ class Stages:
     def next_time_s(self, out: np.ndarray) -> np.ndarray:
         """``out`` lowered, per lane, to the next canopy event's time (in place; returned)."""
         return np.minimum(out, self._sched_block.min(axis=0), out=out)
+
+    def next_time_one(self, lane: int = 0) -> float:
+        """The next canopy event's time of one lane, a number (:meth:`next_time_s` of that lane)."""
+        vals = self._sched_block[:, lane].tolist()
+        v = vals[0]
+        for x in vals[1:]:
+            v = fmin(v, x)
+        return v
 
     def can_jettison(self, lanes: np.ndarray) -> np.ndarray:
         return self.phase[lanes] == PH_FULL
