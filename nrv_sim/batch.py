@@ -383,14 +383,21 @@ class Flight:
         self._sint = np.zeros((4, n), np.int64)
         self._sflt = np.zeros((4, n))
         self._nbuf = _NO_NOISE
-        rate = getattr(self.timer, "sample_rate_hz", None)
-        self._samples_any = hasattr(self.timer, "sampling_plan") and rate is not None and bool((rate > 0).any())
+        self._samples_any = hasattr(self.timer, "sampling_plan") and self._timer_samples()
         rows = self.BUFFER_ROWS
         if self.output_interp:
             rows = max(rows, int(math.ceil(min(self.max_step, self.t_max) / self.output_dt)) + 8)
         self._outbuf = np.zeros((n, rows if self.output_interp else 1, K.N_OUT))
         self._recbuf = np.zeros((n, self.BUFFER_ROWS if self.record else 1, K.N_OUT))
         self._out_store: dict = {}
+
+    def _timer_samples(self) -> bool:
+        """Whether any lane's accelerometer is sampled (the bank says so, or its sample rates)."""
+        said = getattr(self.timer, "sampled_any", None)
+        if said is not None:
+            return bool(said)
+        rate = getattr(self.timer, "sample_rate_hz", None)
+        return rate is not None and bool((rate > 0).any())
 
     #: the history has no encoding as data: the kernel calls it back (one thread)
     python_rule = property(lambda self: self._py is not None)

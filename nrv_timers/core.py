@@ -481,8 +481,11 @@ def _once(check, *objs) -> None:
     Only passes are remembered, so a refusal is always worded by the validator itself; only for
     objects of the frozen types themselves (a subclass could change its fields)."""
     key = None
-    if all(type(o) in _FROZEN for o in objs):
-        key = (check,) + tuple(map(id, objs))
+    for o in objs:
+        if type(o) not in _FROZEN:
+            break
+    else:
+        key = (check, *map(id, objs))
         if key in _PASSED:          # the very objects: the memory holds them, so no other has their ids
             return
     check(*objs)
@@ -596,7 +599,8 @@ def settings_detail(s: TimerSettings) -> str:
 
 #: a fresh lane's times (TimerLogic.build): arming, fire and deadline times nan, due times inf, the
 #: last call -inf
-_FRESH_TIMES = np.array([math.nan] * 5 + [math.inf] * 3 + [-math.inf])[:, None]
+_FRESH_TIME_LIST = [math.nan] * 5 + [math.inf] * 3 + [-math.inf]
+_FRESH_TIMES = np.array(_FRESH_TIME_LIST)[:, None]
 
 
 class TimerLogic:
@@ -637,29 +641,41 @@ class TimerLogic:
         # the per-lane floats, rows of one allocation: the constants of the deadlines (fire_times_s:
         # clock factor, tick, t_sep, t_cd), the threshold, the drift, and the times (nan until set,
         # inf = none due)
-        blk = np.empty((15, n))
+        s0, h0 = s_list[0], h_list[0]
+        same_s = n == 1 or len(set(map(id, s_list))) == 1
+        same_h = n == 1 or len(set(map(id, h_list))) == 1
+        if same_s and same_h:
+            # every lane alike: one column of numbers (the same values as the rows written below)
+            d = float(h0.clock_drift_ppm)
+            col = np.array([1.0 + d * 1e-6, float(h0.clock_tick_s), float(s0.t_sep_s), float(s0.t_cd_s),
+                            float(s0.threshold_g), d] + _FRESH_TIME_LIST)
+            blk = col.reshape(15, 1) if n == 1 else np.repeat(col.reshape(15, 1), n, axis=1)
+        else:
+            blk = np.empty((15, n))
         self._consts = blk[:4]
         (self._clock_f, self._tick, self._t_sep, self._t_cd, self._threshold_g, self._drift, self._t_arm,
          self._t_sep_fire, self._t_cd_fire, self._tau_sep, self._tau_cd, self._sep_due, self._cd_due, self._next,
          self._t_last) = blk
-        s0 = s_list[0]
-        if n == 1 or len(set(map(id, s_list))) == 1:
-            blk[2:5] = [[float(s0.t_sep_s)], [float(s0.t_cd_s)], [float(s0.threshold_g)]]
-        else:
-            blk[2:5] = np.array([(float(s.t_sep_s), float(s.t_cd_s), float(s.threshold_g)) for s in s_list]).T
-        h0 = h_list[0]
-        if n == 1 or len(set(map(id, h_list))) == 1:
-            d = float(h0.clock_drift_ppm)
-            blk[[0, 1, 5]] = [[1.0 + d * 1e-6], [float(h0.clock_tick_s)], [d]]    # clock factor, tick, drift
-        else:
-            self._tick[:] = [float(h.clock_tick_s) for h in h_list]
-            self._drift[:] = [float(h.clock_drift_ppm) for h in h_list]
-            np.multiply(self._drift, 1e-6, out=self._clock_f)
-            self._clock_f += 1.0                # 1 + drift * 1e-6, the same operations
-        blk[6:] = _FRESH_TIMES
+        if not (same_s and same_h):
+            if same_s:
+                blk[2:5] = [[float(s0.t_sep_s)], [float(s0.t_cd_s)], [float(s0.threshold_g)]]
+            else:
+                blk[2:5] = np.array([(float(s.t_sep_s), float(s.t_cd_s), float(s.threshold_g)) for s in s_list]).T
+            if same_h:
+                d = float(h0.clock_drift_ppm)
+                blk[[0, 1, 5]] = [[1.0 + d * 1e-6], [float(h0.clock_tick_s)], [d]]    # clock factor, tick, drift
+            else:
+                self._tick[:] = [float(h.clock_tick_s) for h in h_list]
+                self._drift[:] = [float(h.clock_drift_ppm) for h in h_list]
+                np.multiply(self._drift, 1e-6, out=self._clock_f)
+                self._clock_f += 1.0                # 1 + drift * 1e-6, the same operations
+            blk[6:] = _FRESH_TIMES
         self._state = np.zeros(n, dtype=np.int8)
+        if n == 1:
+            self.events: list[TimerEvent] = [TimerEvent(0, math.nan, "settings_accepted", settings_detail(s0))]
+            return
         detail: dict = {}
-        self.events: list[TimerEvent] = [
+        self.events = [
             TimerEvent(i, math.nan, "settings_accepted", detail.get(id(s)) or detail.setdefault(id(s), settings_detail(s)))
             for i, s in enumerate(s_list)
         ]
@@ -800,7 +816,14 @@ class TimerLogic:
         """Arm the (SAFE) ``lanes`` at ``t_arm``: the deadlines on the timer clock
         (:func:`fire_times_s`, lane by lane), locked settings."""
         # per lane: clock factor, tick, t_sep, t_cd
-        consts = [self._consts[:, lanes[0]].tolist()] if lanes.size == 1 else self._consts[:, lanes].T.tolist()
+        if lanes.size == 1:         # one lane: the same in numbers
+            i, ti = int(lanes[0]), float(t_arm[0])
+            self._tau_sep[i], self._tau_cd[i], self._sep_due[i], self._cd_due[i] = fire_times_s(ti, *self._consts[:, i].tolist())
+            ev.append((ti, i, "armed", details[0]))
+            self._state[i] = _ARMED
+            self._t_arm[i] = ti
+            return
+        consts = self._consts[:, lanes].T.tolist()
         for i, ti, d, c in zip(lanes.tolist(), t_arm.tolist(), details, consts):
             self._tau_sep[i], self._tau_cd[i], self._sep_due[i], self._cd_due[i] = fire_times_s(ti, *c)
             ev.append((ti, i, "armed", d))

@@ -99,19 +99,28 @@ class GSwitch:
         if type(h0) is HardwareModel and (len(h_list) == 1 or len(set(map(id, h_list))) == 1):
             fresh = _FRESH.get(id(h0)) or _fresh_columns(h0)
             if fresh[1] is not None:
-                return self._build_from(fresh, threshold_g, h_list)
+                self._build_from(fresh, threshold_g, h_list)
+                self._views()
+                return
         self._build(threshold_g, h_list)
+        self._views()
 
-    def _blocks(self, n: int):
+    def _views(self) -> None:
+        """The read-only views the bank hands out on every call (of arrays changed in place only):
+        made once per bank instead of per call."""
+        self._watch = (read_only(self._level), read_only(self._dir))
+        self.sampled_any = bool(self._sampled.any())
+
+    def _blocks(self, n: int, f=None, ib=None, bb=None):
         """The per-lane floats, integers (seed, last processed sample, missed samples, noise slot) and
         flags (sampled, continuous, with dwell, closed) of n lanes: rows of one block each (three
-        allocations), the attributes views of the rows."""
-        f = np.empty((11, n))
+        allocations, or the given blocks), the attributes views of the rows."""
+        f = np.empty((11, n)) if f is None else f
         (self._offset, self._dwell, self._rate, self._sigma, self._bias, self._dwell_start, self._dwell_end,
          self._threshold_g, self._close_level, self._level, self._next) = f
-        ib = np.empty((4, n), np.int64)
+        ib = np.empty((4, n), np.int64) if ib is None else ib
         self._seed, self._k_last, self._missed, self._noise_slot = ib
-        bb = np.empty((4, n), bool)
+        bb = np.empty((4, n), bool) if bb is None else bb
         self._sampled, self._cont, self._has_dwell, self._closed = bb
         return f, ib, bb
 
@@ -121,14 +130,18 @@ class GSwitch:
         levels of its own threshold."""
         n = self.n = len(h_list)
         self._hw = list(h_list)
-        f, ib, bb = self._blocks(n)
-        f[:] = fresh[1]
-        ib[:] = fresh[2]
-        bb[:] = fresh[3]
+        if n == 1:          # one lane: its blocks are copies of the fresh columns
+            self._blocks(1, fresh[1].copy(), fresh[2].copy(), fresh[3].copy())
+            self._dir = np.array([fresh[4]], np.int8)
+        else:
+            f, ib, bb = self._blocks(n)
+            f[:] = fresh[1]
+            ib[:] = fresh[2]
+            bb[:] = fresh[3]
+            self._dir = np.full(n, fresh[4], np.int8)
         self._threshold_g[:] = threshold_g
         np.add(self._threshold_g, self._offset, out=self._close_level)  # sensed
         np.subtract(self._close_level, self._bias, out=self._level)  # true
-        self._dir = np.full(n, fresh[4], np.int8)
         self._noise_B, self._rngs = fresh[5], []
         self._noise_buf = np.empty((0, self._noise_B))
         self._noise_base = np.zeros(0, dtype=np.int64)
@@ -251,7 +264,7 @@ class GSwitch:
 
         Continuous lanes: open & not dwelling -> +1 (report the rising crossing); dwelling -> -1
         (report a falling crossing); otherwise 0.  Sampled lanes: 0."""
-        return read_only(self._level), read_only(self._dir)
+        return self._watch
 
     def next_time_s(self) -> np.ndarray:
         """Next true time the switch needs the simulator (dwell end, sample), per lane (inf: none)."""
@@ -301,13 +314,23 @@ class GSwitch:
         self._dir[idx] = np.where(open_ & cont, np.where(dw, -1, 1), 0)
 
     def _close(self, lanes: np.ndarray) -> None:
+        if lanes.size == 1:         # one lane: the same assignments as numbers
+            i = lanes[0]
+            self._closed[i] = True
+            self._dwell_start[i] = np.nan
+            self._dwell_end[i] = np.inf
+            return
         self._closed[lanes] = True
         self._dwell_start[lanes] = np.nan
         self._dwell_end[lanes] = np.inf
 
     def _closed_details(self, lanes: np.ndarray) -> list:
-        cl = self._close_level[lanes].tolist()
-        dw = self._dwell[lanes].tolist()
+        if lanes.size == 1:
+            i = lanes[0]
+            cl, dw = [float(self._close_level[i])], [float(self._dwell[i])]
+        else:
+            cl = self._close_level[lanes].tolist()
+            dw = self._dwell[lanes].tolist()
         return [f"g-switch closed at sensed {fmt12(c)} g" + (f" after dwell {fmt12(d)} s" if d > 0 else "")
                 for c, d in zip(cl, dw)]
 

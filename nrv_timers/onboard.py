@@ -52,6 +52,7 @@ from typing import Sequence
 import numpy as np
 
 from .core import (
+    _SAFE,
     COMMAND_KINDS,
     HardwareModel,
     SettingsLimits,
@@ -97,6 +98,7 @@ class TimerBank:
         self._t_last = np.full(n, -np.inf)
         # both parts are fresh, their caches current (what _update_next gives every lane)
         self._next = np.minimum(self.switch._next, self.timer._next)
+        self._next_ro = read_only(self._next)     # changed in place only: one view for every call
 
     # ------------------------------------------------------------------ read-only views
     state = property(lambda self: self.timer.state, doc="TimerState per lane (int8)")
@@ -140,7 +142,10 @@ class TimerBank:
 
     def next_time_s(self) -> np.ndarray:
         """Next true time at which ``on_time`` must be called, per lane (inf if none; read-only, cached)."""
-        return read_only(self._next)
+        return self._next_ro
+
+    sampled_any = property(lambda self: self.switch.sampled_any,
+                           doc="whether any lane's accelerometer is sampled (fixed by the hardware models)")
 
     def commands_since(self, start: int = 0) -> list[TimerEvent]:
         """Separation/chute events in ``events[start:]``."""
@@ -163,7 +168,12 @@ class TimerBank:
         the simulator reports the crossing afterwards with :meth:`on_crossing`, which arms the
         lane at that time with the same deadlines (:class:`nrv_sim.batch.Flight` does this in its
         kernel, and checks it)."""
-        arms = self.switch.closes_at_crossing() & ~self.timer.locked()
+        if self.n == 1:             # one lane: judged as numbers
+            sw = self.switch
+            arms = np.array([bool(sw._cont[0]) and not sw._has_dwell[0] and not sw._closed[0]
+                             and self.timer._state[0] == _SAFE])
+        else:
+            arms = self.switch.closes_at_crossing() & ~self.timer.locked()
         return arms, self.timer.deadline_constants()
 
     def sampling_plan(self):
@@ -286,6 +296,11 @@ class TimerBank:
     def _update_next(self, idx) -> None:
         self.switch.refresh(idx)
         self.timer.refresh(idx)
+        if idx.size == 1:           # one lane: numpy's minimum of two numbers
+            i = idx[0]
+            a, b = self.switch._next[i], self.timer._next[i]
+            self._next[i] = b if b < a or b != b else a
+            return
         self._next[idx] = np.minimum(self.switch._next[idx], self.timer._next[idx])
 
     def _due_any(self, idx, t) -> bool:
