@@ -82,7 +82,9 @@ assert tuple(STATE_FIELDS[4:11]) == ("mach", "reynolds_per_m", "q_pa", "ax_g", "
 #: compiled signature)
 _NO_NOISE = np.zeros((1, 1))
 _NO_NOISE.flags.writeable = False
-_N_REASONS = len(K.REASONS)           # the kernel's return codes R_* are 0 .. len(REASONS) - 1
+_N_REASONS = len(K.REASONS)
+#: the kernel's event flags (``ev_flag``: bit EV_* set where it recorded that event)
+_BIT_ARMED, _BIT_PEAK_Q, _BIT_SEPARATION, _BIT_CHUTE = (1 << b for b in (K.EV_ARMED, K.EV_PEAK_Q, K.EV_SEPARATION, K.EV_CHUTE))           # the kernel's return codes R_* are 0 .. len(REASONS) - 1
 _ONE = np.ones(1)
 _ONE.flags.writeable = False
 #: a Flight's per-lane float arrays (rows of one block) and their initial values
@@ -729,8 +731,15 @@ class Flight:
         """The event ``name`` of lanes idx at times t (one per lane) with its state ``st`` (a fresh
         (len(STATE_FIELDS), m) block, the log entry keeps it): the first occurrences (mask
         ``first``) into ev_t / ev_state, and the log entry."""
-        fi = idx[first]
         k = _EVENT_ROW.get(name)
+        if k is not None and len(idx) == 1:     # one lane: the same assignments by number
+            if first[0]:
+                i = idx[0]
+                self._ev_t_block[k, i] = t[0]
+                self._ev_state_block[k, :, i] = st[:, 0]
+            self.log.append((idx.copy(), t, name, detail, EventState(st)))
+            return
+        fi = idx[first]
         if k is not None:
             self._ev_t_block[k, fi] = t[first]
             self._ev_state_block[k][:, fi] = st[:, first]
@@ -914,10 +923,11 @@ class Flight:
         i = int(lane[0])
         f = int(self._ev_flag[i])
         self._ev_flag[i] = 0
-        armed, peak, sep, chute = (bool(f & (1 << b)) for b in (K.EV_ARMED, K.EV_PEAK_Q, K.EV_SEPARATION, K.EV_CHUTE))
+        armed, peak, sep, chute = bool(f & _BIT_ARMED), bool(f & _BIT_PEAK_Q), bool(f & _BIT_SEPARATION), bool(f & _BIT_CHUTE)
         E = self._evbuf[i]
-        t_arm, t_sep, t_cd = (float(E[row, K.O_T]) for row in (K.EV_ARMED, K.EV_SEPARATION, K.EV_CHUTE))
-        late_peak = peak and armed and float(E[K.EV_PEAK_Q, K.O_T]) >= t_arm   # a peak after the arming is logged after it
+        et = E[:, K.O_T].tolist()
+        t_arm, t_sep, t_cd = et[K.EV_ARMED], et[K.EV_SEPARATION], et[K.EV_CHUTE]
+        late_peak = peak and armed and et[K.EV_PEAK_Q] >= t_arm   # a peak after the arming is logged after it
         if peak and not late_peak:
             self._row_event_one("peak_q", i, E[K.EV_PEAK_Q])
         if armed:
@@ -944,7 +954,7 @@ class Flight:
 
     def _row_event_one(self, name, i, row):
         """:meth:`_row_event` for one lane ``i`` (row: its state in the output layout)."""
-        st = row[_ROW_STATE].reshape(-1, 1)
+        st = row.take(_ROW_STATE).reshape(-1, 1)
         t = float(row[K.O_T])
         k = _EVENT_ROW[name]
         cur = float(self._ev_t_block[k, i])
