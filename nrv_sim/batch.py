@@ -92,6 +92,16 @@ _FLOAT_ROWS = (("t", 0.0), ("h", 1e-3), ("dscale", 1.0), ("t_out", np.inf), ("c_
                ("late_commands_s", 0.0), ("max_q", 0.0), ("clipped_s", 0.0), ("_level", np.nan), ("_t_stop", np.inf),
                ("_cmd_sep", np.inf), ("_cmd_cd", np.inf))
 _FLOAT_FILL = np.array([v for _, v in _FLOAT_ROWS])[:, None]
+#: every per-lane float row of a Flight as one block (one allocation, copied from this column):
+#: the _FLOAT_ROWS, then the state y (4 rows, written by the constructor), k1 (4), the peak loads
+#: per phase (4) and the canopy's share (4), the arming plan's clock constants (4), the sampling
+#: plan's floats (4), the first occurrence of each event (len(EVENT_NAMES)) and its state
+#: (len(EVENT_NAMES) * len(STATE_FIELDS))
+_B_Y = len(_FLOAT_ROWS)
+_B_EV = _B_Y + 24
+_B_STATE = _B_EV + len(EVENT_NAMES)
+_BLOCK_COLUMN = np.concatenate([_FLOAT_FILL[:, 0], np.zeros(_B_EV - _B_Y),
+                                np.full(len(EVENT_NAMES) * (1 + len(STATE_FIELDS)), np.nan)])[:, None]
 
 
 class EventState(Mapping):
@@ -248,21 +258,36 @@ class Flight:
         self.atol = np.array([ig.atol_altitude_m, ig.atol_altitude_m * 1e-2, 1e-10, 1e-2])[:, None]
         n = self.n
         ini = mission.initial
-        self.y = np.empty((4, n))
+        # the per-lane arrays, rows of three blocks (floats, integers, flags: 3 allocations, not 50;
+        # every array the kernel reads a C-contiguous view of its block's rows)
+        f = _BLOCK_COLUMN.copy() if n == 1 else np.repeat(_BLOCK_COLUMN, n, axis=1)
+        (self.t, self.h, self.dscale, self.t_out, self.c_ax, self.c_qdot, self.late_commands_s, self.max_q,
+         self.clipped_s, self._level, self._t_stop, self._cmd_sep, self._cmd_cd) = f[:_B_Y]
+        self.y = f[_B_Y:_B_Y + 4]
+        # k1 cache (FSAL); c_ax, c_qdot: A_x and dq/dt at the current point (valid with k1_ok)
+        self.k1 = f[_B_Y + 4:_B_Y + 8]
+        # the peak A_x per phase, and the canopy's own share of it under each chute (A_x minus the
+        # nose body's drag)
+        self._max_ax, self._max_ax_canopy = f[_B_Y + 8:_B_Y + 12], f[_B_Y + 12:_B_Y + 16]
+        # the timer's arming protocol as data (TimerBank.arming_plan, kernel.timing): the constants
+        # of the deadlines of the lanes a rising crossing arms at once (their flags: _arm_mode);
+        # the sensor model's floats (TimerBank.sampling_plan, kernel.sampling; integers: _sint)
+        self._tclk, self._sflt = f[_B_Y + 16:_B_Y + 20], f[_B_Y + 20:_B_EV]
+        # events: first occurrence per name (time and state), plus the chronological log (the
+        # per-name arrays are rows of the block)
+        self._ev_t_block = f[_B_EV:_B_STATE]
+        self._ev_state_block = f[_B_STATE:].reshape(len(EVENT_NAMES), len(STATE_FIELDS), n)
         # the start state (a default: the mission's number, written into its row as it is)
         self.y[0] = ini.altitude_m if altitude0_m is None else _per_lane(altitude0_m, n)
         self.y[1] = ini.velocity_mps if velocity0_mps is None else _per_lane(velocity0_mps, n)
         self.y[2] = ini.flight_path_angle_rad if gamma0_rad is None else _per_lane(gamma0_rad, n)
         self.y[3] = ini.downrange_m
-        # the per-lane arrays, rows of three blocks (floats, integers, flags: 3 allocations, not 40)
-        f = np.empty((len(_FLOAT_ROWS), n))
-        f[:] = _FLOAT_FILL
-        (self.t, self.h, self.dscale, self.t_out, self.c_ax, self.c_qdot, self.late_commands_s, self.max_q,
-         self.clipped_s, self._level, self._t_stop, self._cmd_sep, self._cmd_cd) = f
         if density_scale is not None:
             self.dscale[:] = density_scale if type(density_scale) is float else _per_lane(density_scale, n)
+        ib = np.zeros((13, n), np.int64)
         (self.out_k, self._direc, self._reason, self._ev_flag, self._arm_mode, self._lane_steps, self._lane_rhs,
-         self._out_n, self._rec_n) = np.zeros((9, n), np.int64)
+         self._out_n, self._rec_n) = ib[:9]
+        self._sint = ib[9:]
         self.done, self.k1_ok, self.peak_found = np.zeros((3, n), bool)
         # staging (nrv_sim.staging): the configuration arrays the kernel reads, shared (same objects)
         self.stages = st = Stages(mission, n, 1.0 if mass_scale is None else mass_scale)
@@ -286,19 +311,10 @@ class Flight:
             self.peak_found[:] = True
         self.record = record
         self.rows: list[list] = [[] for _ in range(n)] if record else []
-        # k1 cache (FSAL); c_ax, c_qdot: A_x and dq/dt at the current point (valid with k1_ok)
-        self.k1 = np.zeros((4, n))
-        # events: first occurrence per name (time and state), plus the chronological log
-        # (one block each, the per-name arrays are rows of it: 2 allocations instead of 143 per Flight)
-        self._ev_t_block = np.full((len(EVENT_NAMES), n), np.nan)
-        self._ev_state_block = np.full((len(EVENT_NAMES), len(STATE_FIELDS), n), np.nan)
         self.ev_t = dict(zip(EVENT_NAMES, self._ev_t_block))
         self._ev_state = None          # ev_state, made when first asked for
         self.log: list[tuple] = []   # (lane, t, name, detail, state)
         self.timer_events: list = []
-        self._max_ax = np.zeros((4, n))
-        # the canopy's own share of A_x under each chute (A_x minus the nose body's drag)
-        self._max_ax_canopy = np.zeros((4, n))
         self.n_steps = 0
         self.n_rhs_lanes = 0
         self._setup_kernel()
@@ -376,14 +392,9 @@ class Flight:
         self._kaero = (self.mission.aero_full.kernel_table, self.mission.aero_nose.kernel_table)
         # the timer's committed commands the kernel executes (kernel.staging), their states
         self._evbuf = np.zeros((n, K.N_EV, K.N_OUT))
-        # the timer's arming protocol as data (TimerBank.arming_plan, kernel.timing): the lanes a
-        # rising crossing arms at once, and the constants of their deadlines
-        self._tclk = np.zeros((4, n))
         # the timer's sensor model as data (TimerBank.sampling_plan, kernel.sampling): the lanes whose
-        # quiet accelerometer samples the kernel takes, their sample counts, rates, bias, noise and
-        # closing level, the noise draws (read-only; none here until a plan gives them)
-        self._sint = np.zeros((4, n), np.int64)
-        self._sflt = np.zeros((4, n))
+        # quiet accelerometer samples the kernel takes, their sample counts (_sint), rates, bias,
+        # noise and closing level (_sflt), the noise draws (read-only; none here until a plan gives them)
         self._nbuf = _NO_NOISE
         self._samples_any = hasattr(self.timer, "sampling_plan") and self._timer_samples()
         rows = self.BUFFER_ROWS

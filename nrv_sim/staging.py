@@ -30,6 +30,8 @@ from .kernel.layout import NEVER, PH_DROGUE, PH_FULL, PH_MAIN
 CANOPY_EVENTS = ("drogue_line_stretch", "drogue_full_open", "main_line_stretch", "main_full_open")
 #: while a canopy fills, the step is at most t_fill / FILL_STEPS
 FILL_STEPS = 50.0
+#: a fresh lane's line stretch and fill times (NEVER), step limit and canopy schedule (inf)
+_FRESH_TIMES = [NEVER] * 4 + [np.inf] * (1 + len(CANOPY_EVENTS))
 
 
 def fmin(a: float, b: float) -> float:
@@ -43,25 +45,31 @@ class Stages:
     def __init__(self, mission: Mission, n: int, mass_scale):
         v, ch = mission.vehicle, mission.chute
         self.chute = ch
-        ms = np.asarray(mass_scale, float)      # a number or n lanes' (np.multiply broadcasts it below)
         self.phase = np.zeros(n, np.int8)
-        # the per-lane floats, rows of one block (one allocation)
-        f = np.empty((9 + len(CANOPY_EVENTS), n))
+        self.s_full, self.s_nose = v.full.reference_area_m2, v.nose.reference_area_m2
+        # the per-lane floats, rows of one block (one allocation): the masses, the area, the
+        # canopies' line stretch and fill times (NEVER: not yet; finite, keeps the arithmetic
+        # warning-free), the step limit while filling, and the schedule of the next canopy events
+        if type(mass_scale) is float or type(mass_scale) is int:
+            # one scale for every lane: the block from one column of numbers (the same products)
+            m_full, m_nose = v.full.mass_kg * float(mass_scale), v.nose.mass_kg * float(mass_scale)
+            col = np.array([m_full, m_nose, m_full, float(self.s_full)] + _FRESH_TIMES)[:, None]
+            f = col if n == 1 else np.repeat(col, n, axis=1)
+        else:
+            ms = np.asarray(mass_scale, float)      # n lanes' (np.multiply broadcasts it below)
+            f = np.empty((9 + len(CANOPY_EVENTS), n))
+            np.multiply(v.full.mass_kg, ms, out=f[0])
+            np.multiply(v.nose.mass_kg, ms, out=f[1])
+            f[2] = f[0]
+            f[3] = self.s_full
+            f[4:8] = NEVER
+            f[8:] = np.inf
         (self.m_full, self.m_nose, self.mass, self.area, self.t_dls, self.t_dfill, self.t_mls, self.t_mfill,
          self.fill_step) = f[:9]
-        np.multiply(v.full.mass_kg, ms, out=self.m_full)
-        np.multiply(v.nose.mass_kg, ms, out=self.m_nose)
-        self.s_full, self.s_nose = v.full.reference_area_m2, v.nose.reference_area_m2
-        self.mass[:] = self.m_full
-        self.area[:] = self.s_full
         # the canopies' constants (the kernel's constants vector)
         self.cds_d, self.j_d = ch.drogue.drag_area_m2, ch.drogue.growth_exponent
         self.cds_m = ch.main.drag_area_m2 if ch.main else 0.0
         self.j_m = ch.main.growth_exponent if ch.main else 1.0
-        # line stretch and fill time of each canopy (NEVER: not yet; finite, keeps the arithmetic
-        # warning-free), the step limit while filling, and the schedule of the next canopy events
-        f[4:8] = NEVER
-        f[8:] = np.inf
         self._sched_block = f[9:]
         self.sched = dict(zip(CANOPY_EVENTS, self._sched_block))
 
