@@ -440,9 +440,10 @@ class Flight:
         if fresh:
             te, yy = t, y
         else:
-            # fresh writable C arrays (a read-only one would be another compiled signature)
+            # fresh writable C arrays (a read-only one, or the F-ordered columns ``y[:, idx]`` of the
+            # state, would be another compiled signature)
             te = _per_lane(t, m)
-            yy = np.array(y, dtype=float).reshape(4, m)
+            yy = np.array(y, dtype=float, order="C").reshape(4, m)
         dy = np.empty((4, m))
         out = np.empty((m, K.N_AUX))
         self._watch()
@@ -780,7 +781,7 @@ class Flight:
         if self.timer is not None:
             # A_x just before the event: a jump of the control at a breakpoint (or any other
             # discontinuity here) may take A_x through the g-switch level (see _check_jumps)
-            ax_left = self.rhs(t - 1e-9, self.y[:, idx], idx)[1]["ax_g"]
+            ax_left = self._kernel_aux_block(t - 1e-9, self.y.take(idx, axis=1), idx, False, True)[1][:, K.A_AX]
         if self.timer is not None:
             nt = self.timer.next_time_s()[idx]
             due = nt <= t + TIME_TOL_S

@@ -35,8 +35,9 @@ _FRESH_TIMES = [NEVER] * 4 + [np.inf] * (1 + len(CANOPY_EVENTS))
 
 
 def fmin(a: float, b: float) -> float:
-    """numpy's ``minimum`` of two numbers (a nan in either gives nan), without an array."""
-    return b if b < a or b != b else a
+    """numpy's ``minimum`` of two numbers, without an array: the same result bit for bit (a nan in
+    either gives nan; of two equal numbers, such as 0.0 and -0.0, the second)."""
+    return a if a < b or a != a else b
 
 
 class Stages:

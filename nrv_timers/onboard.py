@@ -299,7 +299,7 @@ class TimerBank:
         if idx.size == 1:           # one lane: numpy's minimum of two numbers
             i = idx[0]
             a, b = self.switch._next[i], self.timer._next[i]
-            self._next[i] = b if b < a or b != b else a
+            self._next[i] = a if a < b or a != a else b
             return
         self._next[idx] = np.minimum(self.switch._next[idx], self.timer._next[idx])
 
