@@ -50,13 +50,24 @@ def code_version() -> str:
 _IDEAL = HardwareModel()
 
 
+def _lane_values(v, n: int) -> list:
+    """``v`` (a number or an array broadcastable to n lanes) as a list of n Python floats (one
+    lane's number or one-element array read at once: the same float)."""
+    if n == 1:
+        if type(v) is float or type(v) is int:
+            return [float(v)]
+        if type(v) is np.ndarray and v.shape == (1,) and v.dtype.kind in "fiu":
+            return [float(v[0])]
+    return _per_lane(v, n).tolist()
+
+
 def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None, design_id=""):
     """A TimerBank of n lanes: per-lane settings (scalars broadcast), the mission's defaults for
     any left None, ideal hardware unless given."""
     td = mission.timer
-    th = _per_lane(td.threshold_g if threshold_g is None else threshold_g, n).tolist()
-    ts = _per_lane(td.t_sep_s if t_sep_s is None else t_sep_s, n).tolist()
-    tc = _per_lane(td.t_cd_s if t_cd_s is None else t_cd_s, n).tolist()
+    th = _lane_values(td.threshold_g if threshold_g is None else threshold_g, n)
+    ts = _lane_values(td.t_sep_s if t_sep_s is None else t_sep_s, n)
+    tc = _lane_values(td.t_cd_s if t_cd_s is None else t_cd_s, n)
     one: dict = {}          # lanes with equal settings share one object (validated once)
     settings = [one.get((a, b, c)) or one.setdefault((a, b, c), TimerSettings(a, b, c, design_id))
                 for a, b, c in zip(th, ts, tc)]

@@ -460,6 +460,10 @@ def per_lane(n: int, obj, cls, name: str) -> list:
     """``obj`` (one ``cls`` for every lane, or a sequence of n) as a list of n objects."""
     if isinstance(obj, cls):
         return [obj] * n
+    if type(obj) is list or type(obj) is tuple:     # the usual sequences, judged without the ABC
+        if len(obj) != n:
+            raise ValueError(f"{name}: got {len(obj)} entries for n={n} lanes")
+        return list(obj)
     if isinstance(obj, (str, bytes)) or not isinstance(obj, Sequence):
         raise TypeError(f"{name}: expected {cls.__name__} or a sequence of {n}")
     lst = list(obj)

@@ -100,16 +100,16 @@ class GSwitch:
             fresh = _FRESH.get(id(h0)) or _fresh_columns(h0)
             if fresh[1] is not None:
                 self._build_from(fresh, threshold_g, h_list)
-                self._views()
+                self._views(bool(fresh[3][0, 0]))       # every lane the fresh one: sampled or not alike
                 return
         self._build(threshold_g, h_list)
-        self._views()
+        self._views(bool(self._sampled.any()))
 
-    def _views(self) -> None:
-        """The read-only views the bank hands out on every call (of arrays changed in place only):
-        made once per bank instead of per call."""
+    def _views(self, sampled_any: bool) -> None:
+        """The read-only views the bank hands out on every call (of arrays changed in place only),
+        made once per bank instead of per call, and whether any lane is sampled."""
         self._watch = (read_only(self._level), read_only(self._dir))
-        self.sampled_any = bool(self._sampled.any())
+        self.sampled_any = sampled_any
 
     def _blocks(self, n: int, f=None, ib=None, bb=None):
         """The per-lane floats, integers (seed, last processed sample, missed samples, noise slot) and

@@ -95,7 +95,7 @@ class TimerBank:
         self.timer = TimerLogic.checked(s_list, h_list, limits)
         self.switch = GSwitch.checked(self.timer.threshold_g, h_list)
         self.events: list[TimerEvent] = list(self.timer.events)
-        self._t_last = np.full(n, -np.inf)
+        self._t_last = np.array([-np.inf]) if n == 1 else np.full(n, -np.inf)
         # both parts are fresh, their caches current (what _update_next gives every lane)
         self._next = np.minimum(self.switch._next, self.timer._next)
         self._next_ro = read_only(self._next)     # changed in place only: one view for every call
