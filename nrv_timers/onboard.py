@@ -237,16 +237,25 @@ class TimerBank:
         if self._due_any(idx, t):
             self._advance(idx, t, None, ev)  # time events due at <= t happen first
         closed = self.switch.crossing(idx, t, dirn, ev)
+        # a lone lane whose switch closed here: the switch is latched, so of _advance only the
+        # timer's deadlines remain (GSwitch.due has nothing for a latched lane)
+        latched = one and closed[0].size == 1
         if closed[0].size:
-            self._arm(closed, ev)
-            self._advance(idx, t, None, ev)  # what the arming made due (t_sep_s == 0)
+            self.timer.arm(*closed, ev)
+            if latched:
+                self.timer.fire_due(idx, t, ev)     # what the arming made due (t_sep_s == 0)
+            else:
+                self._advance(idx, t, None, ev)
         if until_s is None:
             return self._finish(idx, t, ev)
         tu = np.array(_per_idx(until_s, idx.shape), dtype=float)
         if not ((math.isfinite(tu[0]) and tu[0] >= t[0] - TIME_TOL_S) if one else
                 (np.isfinite(tu).all() and (tu >= t - TIME_TOL_S).all())):
             raise ValueError("until_s must be finite and not before t_s")
-        self._advance(idx, tu, None, ev, need_samples=True)
+        if latched:
+            self.timer.fire_due(idx, tu, ev)
+        else:
+            self._advance(idx, tu, None, ev, need_samples=True)
         return self._finish(idx, np.maximum(tu, t), ev)
 
     def on_time(self, lanes, t_s, ax_true_g=None) -> list[TimerEvent]:

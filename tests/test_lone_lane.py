@@ -102,8 +102,9 @@ def _bank_arrays(bank, lane):
 @pytest.mark.parametrize("hw", HARDWARE, ids=lambda h: repr(h)[:40])
 def test_a_bank_of_one_lane_is_a_lane_of_a_bigger_bank(hw):
     """A TimerBank of one lane (its column built from numbers, its arming and closing as numbers)
-    against lane 0 of a bank of two with another lane beside it: every state array, the next time,
-    the watch level and the arming plan, fresh and after the same crossing and deadlines."""
+    against lane 0 of a bank of two with another lane beside it, called for both lanes (its array
+    paths): every state array, the next time, the watch level and the arming plan, fresh and after
+    the same crossing (or sample) and deadlines; the events the same."""
     s = TimerSettings(35.0, 2.5, 8.0, "d1")
     other = TimerSettings(30.0, 1.0, 5.0, "d2")
     b1 = TimerBank(1, [s], hw)
@@ -117,13 +118,14 @@ def test_a_bank_of_one_lane_is_a_lane_of_a_bigger_bank(hw):
         p1, p2 = b1.arming_plan(), b2.arming_plan()
         assert p1[0].dtype == p2[0].dtype and bool(p1[0][0]) == bool(p2[0][0])
         assert np.array_equal(p1[1][:, 0], p2[1][:, 0])
-        if stage == 0:
-            args = (np.array([30.0]), np.ones(1), np.array([45.0]))
-            e1 = b1.on_crossing_until(np.array([0]), *args) if not hw.sample_rate_hz else b1.on_time(0, 30.0, 40.0)
-            e2 = (b2.on_crossing_until(np.array([0]), *args) if not hw.sample_rate_hz else b2.on_time(0, 30.0, 40.0))
+        both = np.array([0, 1])     # the bigger bank called for both lanes: its array paths
+        if stage == 0 and not hw.sample_rate_hz:
+            e1 = b1.on_crossing_until(np.array([0]), np.array([30.0]), np.ones(1), np.array([45.0]))
+            e2 = b2.on_crossing_until(both, np.array([30.0, 30.0]), np.ones(2), np.array([45.0, 45.0]))
         else:
-            e1, e2 = b1.on_time(0, 45.0 + 10 * stage, 50.0), b2.on_time(0, 45.0 + 10 * stage, 50.0)
-        assert e1 == e2
+            t = 30.0 if stage == 0 else 45.0 + 10 * stage
+            e1, e2 = b1.on_time(0, t, 40.0), b2.on_time(both, t, np.array([40.0, 40.0]))
+        assert e1 == [e for e in e2 if e.lane == 0], (stage, e1, e2)
     assert b1.events == [e for e in b2.events if e.lane == 0]
 
 
