@@ -82,9 +82,9 @@ assert tuple(STATE_FIELDS[4:11]) == ("mach", "reynolds_per_m", "q_pa", "ax_g", "
 #: compiled signature)
 _NO_NOISE = np.zeros((1, 1))
 _NO_NOISE.flags.writeable = False
-_N_REASONS = len(K.REASONS)
+_N_REASONS = len(K.REASONS)           # the kernel's return codes R_* are 0 .. len(REASONS) - 1
 #: the kernel's event flags (``ev_flag``: bit EV_* set where it recorded that event)
-_BIT_ARMED, _BIT_PEAK_Q, _BIT_SEPARATION, _BIT_CHUTE = (1 << b for b in (K.EV_ARMED, K.EV_PEAK_Q, K.EV_SEPARATION, K.EV_CHUTE))           # the kernel's return codes R_* are 0 .. len(REASONS) - 1
+_BIT_ARMED, _BIT_PEAK_Q, _BIT_SEPARATION, _BIT_CHUTE = (1 << b for b in (K.EV_ARMED, K.EV_PEAK_Q, K.EV_SEPARATION, K.EV_CHUTE))
 _ONE = np.ones(1)
 _ONE.flags.writeable = False
 #: a Flight's per-lane float arrays (rows of one block) and their initial values
