@@ -83,6 +83,9 @@ assert tuple(STATE_FIELDS[4:11]) == ("mach", "reynolds_per_m", "q_pa", "ax_g", "
 _NO_NOISE = np.zeros((1, 1))
 _NO_NOISE.flags.writeable = False
 _N_REASONS = len(K.REASONS)           # the kernel's return codes R_* are 0 .. len(REASONS) - 1
+#: the kernel's return codes of the state events Python handles, and their names (_state_event)
+_STATE_EVENTS = ((K.R_GSWITCH, "gswitch"), (K.R_TOUCHDOWN, "touchdown"), (K.R_PEAK_Q, "peak_q"))
+_STATE_EVENT_NAME = dict(_STATE_EVENTS)
 #: the kernel's event flags (``ev_flag``: bit EV_* set where it recorded that event)
 _BIT_ARMED, _BIT_PEAK_Q, _BIT_SEPARATION, _BIT_CHUTE = (1 << b for b in (K.EV_ARMED, K.EV_PEAK_Q, K.EV_SEPARATION, K.EV_CHUTE))
 _ONE = np.ones(1)
@@ -575,10 +578,7 @@ class Flight:
             r = self._reason[idx]
             seen = np.bincount(r, minlength=_N_REASONS)      # which reasons came back at all
             if seen[K.R_ERROR]:
-                i = int(idx[r == K.R_ERROR][0])
-                raise RuntimeError(f"flight kernel: lane {i} left the model at t = {self.t[i]:.6g} s "
-                                   f"(altitude {self.y[0, i]:.6g} m outside the atmosphere table or a "
-                                   "non-finite state)")
+                raise self._left_model(int(idx[r == K.R_ERROR][0]))
             if seen[K.R_TIME]:
                 tl = idx[r == K.R_TIME]
                 due = tl[self._t_stop[tl] - self.t[tl] <= TIME_TOL_S]
@@ -587,18 +587,27 @@ class Flight:
                     stalled = stalled + 1 if np.array_equal(due, last) and np.array_equal(self.t[due], last_t) else 0
                     last, last_t = due, self.t[due].copy()
                     if stalled > 1000:
-                        i = int(due[0])
-                        raise RuntimeError(f"integrator stalled at t = {self.t[i]!r} s on lane {i}: a time event "
-                                           f"at {self._t_stop[i]!r} s is never consumed")
+                        raise self._stalled(int(due[0]))
             if seen[K.R_SAMPLE]:       # a sample the switch decides (kernel.sampling): at its time, as before
                 self._time_events(idx[r == K.R_SAMPLE])
-            for code, name in ((K.R_GSWITCH, "gswitch"), (K.R_TOUCHDOWN, "touchdown"), (K.R_PEAK_Q, "peak_q")):
+            for code, name in _STATE_EVENTS:
                 if seen[code]:
                     self._state_event(name, idx[r == code])
             if seen[K.R_JUMP]:
-                jl = idx[r == K.R_JUMP]
-                level, direc = self.timer.watch_level_g()
-                self._handle_timer_events(self.timer.on_crossing(jl, self.t[jl].copy(), direc[jl].copy()))
+                self._jumped(idx[r == K.R_JUMP])
+
+    def _left_model(self, i) -> RuntimeError:
+        return RuntimeError(f"flight kernel: lane {i} left the model at t = {self.t[i]:.6g} s (altitude "
+                            f"{self.y[0, i]:.6g} m outside the atmosphere table or a non-finite state)")
+
+    def _stalled(self, i) -> RuntimeError:
+        return RuntimeError(f"integrator stalled at t = {self.t[i]!r} s on lane {i}: a time event at "
+                            f"{self._t_stop[i]!r} s is never consumed")
+
+    def _jumped(self, lanes):
+        """The kernel saw A_x jump through the watch level on ``lanes``: a crossing there, told the timer."""
+        level, direc = self.timer.watch_level_g()
+        self._handle_timer_events(self.timer.on_crossing(lanes, self.t[lanes].copy(), direc[lanes].copy()))
 
     def _after_call_one(self, idx, stalled, last_t):
         """What the rest of :meth:`_run_kernel`'s loop does after a kernel call, for a lone lane
@@ -607,9 +616,7 @@ class Flight:
         that is never consumed)."""
         r = int(self._reason[0])
         if r == K.R_ERROR:
-            raise RuntimeError(f"flight kernel: lane 0 left the model at t = {self.t[0]:.6g} s "
-                               f"(altitude {self.y[0, 0]:.6g} m outside the atmosphere table or a "
-                               "non-finite state)")
+            raise self._left_model(0)
         if r == K.R_TIME:
             if self._t_stop[0] - self.t[0] <= TIME_TOL_S:
                 self._time_events(idx)
@@ -617,19 +624,13 @@ class Flight:
                 stalled = stalled + 1 if t_now == last_t else 0
                 last_t = t_now
                 if stalled > 1000:
-                    raise RuntimeError(f"integrator stalled at t = {self.t[0]!r} s on lane 0: a time event "
-                                       f"at {self._t_stop[0]!r} s is never consumed")
+                    raise self._stalled(0)
         elif r == K.R_SAMPLE:
             self._time_events(idx)
-        elif r == K.R_GSWITCH:
-            self._state_event("gswitch", idx)
-        elif r == K.R_TOUCHDOWN:
-            self._state_event("touchdown", idx)
-        elif r == K.R_PEAK_Q:
-            self._state_event("peak_q", idx)
+        elif r in _STATE_EVENT_NAME:
+            self._state_event(_STATE_EVENT_NAME[r], idx)
         elif r == K.R_JUMP:
-            level, direc = self.timer.watch_level_g()
-            self._handle_timer_events(self.timer.on_crossing(idx, self.t[idx].copy(), direc[idx].copy()))
+            self._jumped(idx)
         return stalled, last_t
 
     #: wall time spent inside the compiled kernel's advance() calls

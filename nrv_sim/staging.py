@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from nrv_timers.core import fmin  # noqa: F401 - re-exported: the Flight's lone-lane minima
+
 from .config import Mission
 from .kernel import staging as kstaging
 from .kernel.layout import NEVER, PH_DROGUE, PH_FULL, PH_MAIN
@@ -32,12 +34,7 @@ CANOPY_EVENTS = ("drogue_line_stretch", "drogue_full_open", "main_line_stretch",
 FILL_STEPS = 50.0
 #: a fresh lane's line stretch and fill times (NEVER), step limit and canopy schedule (inf)
 _FRESH_TIMES = [NEVER] * 4 + [np.inf] * (1 + len(CANOPY_EVENTS))
-
-
-def fmin(a: float, b: float) -> float:
-    """numpy's ``minimum`` of two numbers, without an array: the same result bit for bit (a nan in
-    either gives nan; of two equal numbers, such as 0.0 and -0.0, the second)."""
-    return a if a < b or a != a else b
+_FRESH_COLUMN = np.array(_FRESH_TIMES)[:, None]
 
 
 class Stages:
@@ -63,8 +60,7 @@ class Stages:
             np.multiply(v.nose.mass_kg, ms, out=f[1])
             f[2] = f[0]
             f[3] = self.s_full
-            f[4:8] = NEVER
-            f[8:] = np.inf
+            f[4:] = _FRESH_COLUMN
         (self.m_full, self.m_nose, self.mass, self.area, self.t_dls, self.t_dfill, self.t_mls, self.t_mfill,
          self.fill_step) = f[:9]
         # the canopies' constants (the kernel's constants vector)

@@ -444,6 +444,12 @@ def ideal_fire_times(t_arm_s, settings: TimerSettings):
     return ts, ts + float(settings.t_cd_s)
 
 
+def fmin(a: float, b: float) -> float:
+    """numpy's ``minimum`` of two numbers, without an array: the same result bit for bit (a nan in
+    either gives nan; of two equal numbers, such as 0.0 and -0.0, the second)."""
+    return a if a < b or a != a else b
+
+
 def read_only(a: np.ndarray) -> np.ndarray:
     """A read-only view of ``a`` (what the banks hand out of their state)."""
     v = a.view()

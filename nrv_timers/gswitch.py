@@ -325,12 +325,8 @@ class GSwitch:
         self._dwell_end[lanes] = np.inf
 
     def _closed_details(self, lanes: np.ndarray) -> list:
-        if lanes.size == 1:
-            i = lanes[0]
-            cl, dw = [float(self._close_level[i])], [float(self._dwell[i])]
-        else:
-            cl = self._close_level[lanes].tolist()
-            dw = self._dwell[lanes].tolist()
+        cl = self._close_level[lanes].tolist()
+        dw = self._dwell[lanes].tolist()
         return [f"g-switch closed at sensed {fmt12(c)} g" + (f" after dwell {fmt12(d)} s" if d > 0 else "")
                 for c, d in zip(cl, dw)]
 

@@ -52,7 +52,6 @@ from typing import Sequence
 import numpy as np
 
 from .core import (
-    _SAFE,
     COMMAND_KINDS,
     HardwareModel,
     SettingsLimits,
@@ -60,6 +59,7 @@ from .core import (
     TimerLogic,
     TimerSettings,
     check_lanes,
+    fmin,
     fmt12,
     lane_index,
     lanes_and_times,
@@ -168,12 +168,7 @@ class TimerBank:
         the simulator reports the crossing afterwards with :meth:`on_crossing`, which arms the
         lane at that time with the same deadlines (:class:`nrv_sim.batch.Flight` does this in its
         kernel, and checks it)."""
-        if self.n == 1:             # one lane: judged as numbers
-            sw = self.switch
-            arms = np.array([bool(sw._cont[0]) and not sw._has_dwell[0] and not sw._closed[0]
-                             and self.timer._state[0] == _SAFE])
-        else:
-            arms = self.switch.closes_at_crossing() & ~self.timer.locked()
+        arms = self.switch.closes_at_crossing() & ~self.timer.locked()
         return arms, self.timer.deadline_constants()
 
     def sampling_plan(self):
@@ -237,25 +232,16 @@ class TimerBank:
         if self._due_any(idx, t):
             self._advance(idx, t, None, ev)  # time events due at <= t happen first
         closed = self.switch.crossing(idx, t, dirn, ev)
-        # a lone lane whose switch closed here: the switch is latched, so of _advance only the
-        # timer's deadlines remain (GSwitch.due has nothing for a latched lane)
-        latched = one and closed[0].size == 1
         if closed[0].size:
-            self.timer.arm(*closed, ev)
-            if latched:
-                self.timer.fire_due(idx, t, ev)     # what the arming made due (t_sep_s == 0)
-            else:
-                self._advance(idx, t, None, ev)
+            self._arm(closed, ev)
+            self._advance(idx, t, None, ev)  # what the arming made due (t_sep_s == 0)
         if until_s is None:
             return self._finish(idx, t, ev)
         tu = np.array(_per_idx(until_s, idx.shape), dtype=float)
         if not ((math.isfinite(tu[0]) and tu[0] >= t[0] - TIME_TOL_S) if one else
                 (np.isfinite(tu).all() and (tu >= t - TIME_TOL_S).all())):
             raise ValueError("until_s must be finite and not before t_s")
-        if latched:
-            self.timer.fire_due(idx, tu, ev)
-        else:
-            self._advance(idx, tu, None, ev, need_samples=True)
+        self._advance(idx, tu, None, ev, need_samples=True)
         return self._finish(idx, np.maximum(tu, t), ev)
 
     def on_time(self, lanes, t_s, ax_true_g=None) -> list[TimerEvent]:
@@ -307,8 +293,7 @@ class TimerBank:
         self.timer.refresh(idx)
         if idx.size == 1:           # one lane: numpy's minimum of two numbers
             i = idx[0]
-            a, b = self.switch._next[i], self.timer._next[i]
-            self._next[i] = a if a < b or a != a else b
+            self._next[i] = fmin(self.switch._next[i], self.timer._next[i])
             return
         self._next[idx] = np.minimum(self.switch._next[idx], self.timer._next[idx])
 
