@@ -561,23 +561,168 @@ def die_with_parent() -> None:
         os._exit(143)
 
 
+# --- stopping: SIGINT / SIGTERM as a flag, never an exception -----------------------------------
+#: from the first SIGINT/SIGTERM, a node process that is still alive this long afterwards writes
+#: every thread's stack to stderr and exits 1 (faulthandler's watchdog thread: no GIL needed). Below
+#: the launchers' SIGKILL (nrv fly: 7 s after the SIGINT; ros2 launch: 15 s), so a shutdown that
+#: hangs leaves its stacks in the node's log instead of a silent kill.
+SHUTDOWN_DEADLINE_S = 6.0
+
+
+class _Stop:
+    """The process's stop request: the first signal's number (None: running), the callables that
+    wake the spinning executors (:func:`spin`), and whether the shutdown deadline is armed."""
+
+    def __init__(self):
+        self.signum: int | None = None
+        self.signals = 0
+        self.wakers: list = []
+        self.deadline_armed = False
+
+
+STOP = _Stop()
+
+
+def _note_stop(signum: int) -> None:
+    """A stop request: note the first signal, arm the shutdown deadline, wake every spin. Takes no
+    lock and raises nothing (see :func:`install_stop_handlers`)."""
+    if STOP.signum is None:
+        STOP.signum = signum
+        arm_shutdown_deadline()
+    for wake in tuple(STOP.wakers):
+        try:
+            wake()
+        except Exception:  # noqa: BLE001 - a destroyed guard condition: its spin is over
+            pass
+
+
+def _on_stop_signal(signum, _frame) -> None:
+    STOP.signals += 1
+    _note_stop(signum)
+
+
+def install_stop_handlers() -> None:
+    """SIGINT and SIGTERM end the node's spin in order, from the main thread, instead of an
+    exception raised wherever that thread happens to be.
+
+    - Python's handler (run by the main thread between two bytecodes) only notes the request
+      (:data:`STOP`) and wakes the spinning executors: it takes no lock (one the interrupted code
+      holds would deadlock) and raises nothing (KeyboardInterrupt at an arbitrary point of rclpy's
+      executor or of a with-block can leave its state half-changed: a node then hangs at the
+      shutdown; seen in CI, a design node that outlived SIGINT and SIGTERM until SIGKILL).
+    - A main thread blocked in ``rcl_wait`` runs no Python handler: the signal's byte in Python's
+      wakeup file descriptor wakes a thread of ours, which notes the request and wakes the
+      executors (a guard condition), as rclpy's own handlers would, but without shutting the
+      context down behind the main thread's back: the node says goodbye, is destroyed and shuts
+      rclpy down itself (:func:`teardown`). rclpy is therefore initialised without its signal
+      handlers (:func:`init_node_process`)."""
+    import signal
+    import threading
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, _on_stop_signal)
+    stops = {int(signal.SIGINT), int(signal.SIGTERM)}
+
+    def relay():
+        while True:
+            try:
+                data = os.read(r, 64)
+            except OSError:
+                return
+            if not data:
+                return
+            for b in data:
+                if b in stops:
+                    _note_stop(b)
+    threading.Thread(target=relay, name="nrv-stop-signals", daemon=True).start()
+
+
+def arm_shutdown_deadline() -> None:
+    """Start the :data:`SHUTDOWN_DEADLINE_S` watchdog (once; faulthandler's one watchdog per process,
+    so :func:`cancel_stack_dump` leaves it in place from here on)."""
+    import faulthandler
+    if STOP.deadline_armed:
+        return
+    try:
+        faulthandler.dump_traceback_later(SHUTDOWN_DEADLINE_S, repeat=False, file=sys.stderr, exit=True)
+    except (AttributeError, OSError, ValueError):      # stderr without a file descriptor (embedded)
+        return
+    STOP.deadline_armed = True
+
+
+def arm_stack_dump(timeout_s: float) -> bool:
+    """faulthandler's watchdog for a node's own use (the simulator's stall dump): False, and nothing
+    armed, once a stop was requested (the shutdown deadline owns the watchdog then) or when stderr
+    has no file descriptor."""
+    import faulthandler
+    if STOP.signum is not None:
+        return False
+    try:
+        faulthandler.dump_traceback_later(timeout_s, repeat=False, file=sys.stderr)
+    except (AttributeError, OSError, ValueError):
+        return False
+    return True
+
+
+def cancel_stack_dump() -> None:
+    """Cancel what :func:`arm_stack_dump` armed (never the shutdown deadline)."""
+    import faulthandler
+    if not STOP.deadline_armed:
+        faulthandler.cancel_dump_traceback_later()
+
+
+def spin(executor, node, done=None) -> None:
+    """Execute callbacks until a stop is requested (:data:`STOP`), the context is shut down, or
+    ``done`` (an rclpy Future) completes. A guard condition of ``node`` wakes the executor for the
+    stop and for ``done``, so either ends the spin at once."""
+    from rclpy.executors import ExternalShutdownException
+    gc = node.create_guard_condition(lambda: None)
+    wake = gc.trigger
+    STOP.wakers.append(wake)
+    if done is not None:
+        done.add_done_callback(lambda _f: wake())
+    try:
+        while STOP.signum is None and executor.context.ok() and (done is None or not done.done()):
+            executor.spin_once()
+    except ExternalShutdownException:      # the context was shut down from elsewhere: the end too
+        pass
+    finally:
+        STOP.wakers.remove(wake)
+
+
+def ignore_late_signals() -> None:
+    """The process's work is done (its files are closed): SIGINT, SIGTERM and SIGUSR1 are ignored to
+    its end. Python's finalisation puts back the default action of every signal it handled, so
+    otherwise a signal arriving then (a launcher's shutdown meeting a node that ends by itself)
+    kills the process (exit -2) after it did everything right; an ignored signal stays ignored."""
+    import signal
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
+        signal.signal(s, signal.SIG_IGN)
+
+
 # --- node lifetime ------------------------------------------------------------------------------
 def init_node_process(argv, parser, module: str):
     """The start of every node's ``main``: split off the ROS arguments, parse ours (``--help``
     works without ROS), set the loopback defaults, make nrv_msgs importable (re-exec as
-    ``python -m module`` when needed) and ``rclpy.init`` with the ROS arguments. Returns our args."""
+    ``python -m module`` when needed), install the stop handlers (:func:`install_stop_handlers`)
+    and ``rclpy.init`` with the ROS arguments. Returns our args."""
     user, full = split_ros_args(argv)
     args = parser.parse_args(user)
     die_with_parent()
     default_ros_env()
     ensure_overlay(module)
-    rclpy_init(args=full)
+    install_stop_handlers()
+    from rclpy.signals import SignalHandlerOptions
+    rclpy_init(args=full, signal_handler_options=SignalHandlerOptions.NO)
     return args
 
 
 def teardown(node, executor=None) -> None:
     """Say goodbye (heartbeat), stop the executor, destroy the node and shut rclpy down (safe to
-    call more than once)."""
+    call more than once); the process ends from here (:func:`ignore_late_signals`, the shutdown
+    deadline)."""
     import rclpy
     hb = getattr(node, "hb", None)
     if isinstance(hb, Heartbeat):
@@ -591,6 +736,10 @@ def teardown(node, executor=None) -> None:
         node.destroy_node()
     if rclpy.ok():
         rclpy.shutdown()
+    # the node is gone: what is left is the interpreter's finalisation, which a late signal must
+    # not turn into a death by signal, and which must not hang
+    ignore_late_signals()
+    arm_shutdown_deadline()
 
 
 def main_entry(main) -> int:

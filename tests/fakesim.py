@@ -215,6 +215,9 @@ def flight(node, state_hz: float, speed: float, mission_path=None) -> dict:
             fe.header.stamp = _stamp(e["t_s"])
             p.publish("/nrv/flight_event", fe)
         p.publish("/nrv/vehicle_state", state_msg(VS, row, t, i + 1, exchange))
+    # as the simulator's summary: how many states (and /clock samples) were published, which a
+    # recorder with --exit-when-complete waits for
+    s = {**s, "ros": {**(s.get("ros") or {}), "states_published": p.counts["/nrv/vehicle_state"]}}
     fs = FS(json=json.dumps(s), touchdown=s.get("touchdown") is not None, fault=False)
     fs.header.stamp = _stamp(float(tt[-1]))
     p.publish("/nrv/flight_summary", fs)

@@ -38,9 +38,28 @@ def _fly(tmp: Path, port: int, *extra: str, env: dict | None = None) -> subproce
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 
+def _why(p: subprocess.Popen) -> str:
+    """A failed flight's faults (its summary) and the end of its simulator's log (its --log-dir)."""
+    args = list(p.args)
+    if "--log-dir" not in args:
+        return ""
+    logs = Path(args[args.index("--log-dir") + 1])
+    parts = []
+    try:
+        parts.append(f"faults: {json.loads((logs / 'summary.json').read_text()).get('faults')}")
+    except (OSError, ValueError):
+        pass
+    for name in ("sim.log", "timers.log"):
+        try:
+            parts.append(f"--- {name} (end)\n" + (logs / name).read_text(errors="replace")[-2500:])
+        except OSError:
+            pass
+    return "\n".join(parts)
+
+
 def _done(p: subprocess.Popen, timeout: float = 240) -> dict:
     out, err = p.communicate(timeout=timeout)
-    assert p.returncode == 0, err[-3000:]
+    assert p.returncode == 0, err[-3000:] + "\n" + _why(p)
     return json.loads(out)
 
 

@@ -116,6 +116,44 @@ def test_sigterm_finalises_attachments_and_no_overwrite(tmp_path):
     assert sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in bag.iterdir()) == before
 
 
+def test_signals_while_the_recorder_ends_by_itself_change_nothing(tmp_path):
+    """A recorder that ends by itself (--exit-when-complete) while SIGINTs keep arriving (launch's
+    shutdown reaching it as it finishes: seen in CI as exit -2, a KeyboardInterrupt after the bag
+    was closed): every signal is noted, the bag is complete and the exit status is 0."""
+    import threading
+    bag = tmp_path / "late"
+    rec = start_recorder(bag, "--exit-when-complete")
+    lines, sent = [], []
+
+    def read():
+        # signals from the line that says the flight is recorded to the process's very end
+        for line in rec.stdout:
+            lines.append(line)
+            if "the flight summary arrived" in line:
+                while rec.poll() is None and len(sent) < 20000:
+                    try:
+                        rec.send_signal(signal.SIGINT)
+                    except ProcessLookupError:
+                        break
+                    sent.append(1)
+                    time.sleep(0.0005)
+    th = threading.Thread(target=read, daemon=True)
+    th.start()
+    try:
+        fakesim("--flight", "--state-hz", "10", "--speed", "40")
+        rec.wait(timeout=60)
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+    th.join(timeout=10)
+    err = rec.stderr.read()
+    assert sent, "".join(lines)
+    assert rec.returncode == 0, (rec.returncode, len(sent), err[-2000:])
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    counts = rosbags_counts(bag)
+    assert counts["/nrv/flight_summary"] == 1 and counts["/nrv/vehicle_state"] > 100
+
+
 def test_sigkill_then_salvage_recovers_completed_chunks(tmp_path):
     bag = tmp_path / "killed"
     rec = start_recorder(bag, "--flush-interval", "0.2")

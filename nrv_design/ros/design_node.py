@@ -338,18 +338,16 @@ def main(argv=None) -> int:
     """Init, resolve/check the settings, spin the node (push, then serve), shut down."""
     args = rc.init_node_process(argv, build_parser(), "nrv_design.ros.design_node")
     import rclpy.logging
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     node, ex = None, SingleThreadedExecutor()
     try:
         s, code = check_and_report(args, rclpy.logging.get_logger(NODE_NAME))
-        if s is None:
-            return code
+        if s is None or rc.STOP.signum is not None:
+            return 0 if s is not None else code
         node = DesignNode(s, args.service_timeout_s, args.exit_after_push, run_id=args.run_id)
         ex.add_node(node)
-        ex.spin_until_future_complete(node.done)
+        rc.spin(ex, node, node.done)          # until done, or SIGINT/SIGTERM (exit 0)
         return node.done.result() if node.done.done() else 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
     finally:
         rc.teardown(node, ex)
 

@@ -240,10 +240,13 @@ def main(argv=None) -> int:
         print(f"live: error: {err}", file=sys.stderr)
         return 2
     if args.from_recorder:
-        return _serve_tee(args)
+        try:
+            return _serve_tee(args)
+        finally:
+            rc.ignore_late_signals()      # it may end by itself as nrv fly stops everything
     args = rc.init_node_process(argv, build_parser(), "nrv_sim.ros.live_node")
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     try:
         server = LiveServer(args.host, int(args.port), name="nrv live (flight)", backlog=args.backlog,
                             status_file=args.status_file, start=False)
@@ -262,9 +265,7 @@ def main(argv=None) -> int:
         where = "" if is_loopback(args.host) else " (NOT loopback: reachable from the network)"
         print(f"live: serving {len(node.received)} topics on {server.url}{where} "
               f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})", flush=True)
-        ex.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        rc.spin(ex, node)           # until SIGINT/SIGTERM (rc.STOP)
     finally:
         rc.teardown(node, ex)
     return _finish(server, node.feed, t0)

@@ -22,7 +22,9 @@
   tables, chute) and ``--design`` / ``--attach`` files. Metadata records ``nrv_run``
   (run name, code version, config/data hashes, attachment hashes, start time) and, on
   close, ``nrv_counts`` (messages per topic).
-- SIGINT / SIGTERM: drain what DDS already delivered, finalise the bag, print the counts.
+- SIGINT / SIGTERM: drain what DDS already delivered, finalise the bag, print the counts. A
+  signal while the recorder ends by itself (launch's shutdown meeting ``--exit-when-complete``)
+  changes nothing: its handlers stay until the bag is closed, then signals are ignored to the end.
 - An existing non-empty bag directory is never overwritten (one line, exit 2).
 - Heartbeat ``/nrv/heartbeat/recorder`` with ``ready`` once subscribed (the simulator's
   readiness handshake, ``wait_for_recorder``); ``exit`` when it stops on purpose.
@@ -345,20 +347,25 @@ def run(args) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     stop = threading.Event()
+    signals = []
+    rec = None
+
+    def on_signal(signum, _frame):
+        signals.append(signum)
+        if len(signals) > 1 and rec is not None:  # second signal: stop draining at once
+            rec.last_msg_wall = 0.0
+        stop.set()
+
+    # our handlers from before the bag exists until the process exits (never restored): a SIGINT
+    # or SIGTERM at any point is noted, never a KeyboardInterrupt in the middle of creating or
+    # closing the bag, nor after it (launch's shutdown arriving while the recorder ends by
+    # itself: the exit status stays the bag's)
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, on_signal)
     rc.die_with_parent()
     rc.rclpy_init(args=None, signal_handler_options=SignalHandlerOptions.NO)   # DDS on loopback (docs/ros.md)
     writer = BagWriter(bag, attachments=att, metadata={"nrv_run": meta}, custom_data=custom,
                        fsync=args.fsync)
-    signals = []
-
-    def on_signal(signum, _frame):
-        signals.append(signum)
-        if len(signals) > 1:  # second signal: stop draining at once
-            rec.last_msg_wall = 0.0
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    rec = None
     tee = None
     if args.live_tee:
         from nrv_sim.ros.live_tee import TeeSender
@@ -436,21 +443,15 @@ def run(args) -> int:
         if tee is not None:
             tee.close(linger_s=1.0)
     finally:
-        # the bag is closed with our handlers still in place: a SIGINT or SIGTERM now (launch's
-        # shutdown arriving while the recorder ends by itself) is noted, never a KeyboardInterrupt
-        # in the middle of writing the summary section
-        try:
-            counts = writer.counts
-            if not writer.closed:
-                try:
-                    writer.add_metadata("nrv_counts", {t: str(n) for t, n in counts.items()})
-                except ValueError:
-                    pass
-                writer.close()
-            rclpy.try_shutdown()
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
+        # the bag is closed with our handlers still in place (see above)
+        counts = writer.counts
+        if not writer.closed:
+            try:
+                writer.add_metadata("nrv_counts", {t: str(n) for t, n in counts.items()})
+            except ValueError:
+                pass
+            writer.close()
+        rclpy.try_shutdown()
     for t, n in counts.items():
         print(f"recorder: {t}: {n}", flush=True)
     if tee is not None:
@@ -491,6 +492,13 @@ def main(argv=None) -> int:
     except USER_ERRORS as err:
         print(f"recorder: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:   # before the bag was created (reading the mission files): nothing written
+        print("recorder: interrupted before the recording started", file=sys.stderr)
+        return 130
+    finally:
+        # the recording is over: a signal from here to the process's end changes nothing (exit -2
+        # seen in CI, launch's shutdown meeting a recorder that ended by itself)
+        rc.ignore_late_signals()
 
 
 if __name__ == "__main__":

@@ -159,8 +159,10 @@ def cmd_replay(args) -> int:
         else:
             paused.set()
 
-    old = {s: signal.signal(s, h) for s, h in ((signal.SIGINT, on_stop), (signal.SIGTERM, on_stop),
-                                                 (signal.SIGUSR1, on_usr1))}
+    # our handlers to the process's end (never restored: a signal while the node is destroyed is
+    # noted, then ignored: rc.ignore_late_signals)
+    for s, h in ((signal.SIGINT, on_stop), (signal.SIGTERM, on_stop), (signal.SIGUSR1, on_usr1)):
+        signal.signal(s, h)
     node = rclpy.create_node("nrv_replay")
     sent = {t: 0 for t in topics}
     try:
@@ -201,12 +203,11 @@ def cmd_replay(args) -> int:
         for p in pubs.values():
             p.wait_for_all_acked(Duration(seconds=10))
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
         node.destroy_node()
         rclpy.try_shutdown()
         if live:
             live.close(drain=not stop.is_set())
+        rc.ignore_late_signals()
     if not args.quiet:
         for t, n in sent.items():
             print(f"replay: {t}: {n}", flush=True)

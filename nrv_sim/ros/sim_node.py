@@ -363,10 +363,7 @@ class SimNode(Node):
         (it is held up, so peers' beats are not taken and silences not judged), faulthandler's
         watchdog thread (no GIL needed) writes every thread's Python stack to stderr, so a late
         fault detection can be traced to what held the process up."""
-        import faulthandler
-        try:
-            faulthandler.dump_traceback_later(self.STALL_DUMP_S, repeat=False, file=sys.stderr)
-        except (AttributeError, OSError, ValueError):      # stderr without a file descriptor (embedded)
+        if not rc.arm_stack_dump(self.STALL_DUMP_S):     # stopping (the shutdown deadline), or no stderr fd
             self.hb.after_beat = None
             return
         if not self._stall_dump_armed:
@@ -377,10 +374,9 @@ class SimNode(Node):
     def stop_stall_watchdog(self):
         """The executor stops beating on purpose (the flight is over, or the node is destroyed):
         no stack dump for that. faulthandler's watchdog is one per process."""
-        import faulthandler
         self.hb.after_beat = None
         if self._stall_dump_armed:
-            faulthandler.cancel_dump_traceback_later()
+            rc.cancel_stack_dump()
 
     def destroy_node(self):
         self.stop_stall_watchdog()
@@ -929,7 +925,7 @@ def write_json_atomic(path, obj):
 def main(argv=None) -> int:
     """Init, spin (the flight runs in the node's worker thread), shut down."""
     args = rc.init_node_process(argv, build_parser(), "nrv_sim.ros.sim_node")
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     node, ex = None, SingleThreadedExecutor()
     try:
         try:
@@ -939,10 +935,7 @@ def main(argv=None) -> int:
             return 2
         ex.add_node(node)
         node.start()
-        try:
-            ex.spin_until_future_complete(node.done)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+        rc.spin(ex, node, node.done)    # until the flight is done, or SIGINT/SIGTERM (rc.STOP)
         node.stop_stall_watchdog()      # no beats while the worker finishes: not a stall
         node.stop_event.set()
         node._notify()

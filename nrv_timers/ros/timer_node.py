@@ -258,7 +258,7 @@ class TimerNode(Node):
 def main(argv=None) -> int:
     """Init, spin until SIGINT/SIGTERM (or the launcher's death), shut down."""
     args = rc.init_node_process(argv, build_parser(), "nrv_timers.ros.timer_node")
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     # SingleThreadedExecutor: rclpy 7.1's experimental EventsExecutor does not fire timers in spin()
     # (no heartbeat), measured here.
     node, ex = None, SingleThreadedExecutor()
@@ -269,9 +269,7 @@ def main(argv=None) -> int:
             print(f"error: timer parameter {e}", file=sys.stderr)
             return 2
         ex.add_node(node)
-        ex.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        rc.spin(ex, node)           # until SIGINT/SIGTERM (rc.STOP)
     finally:
         rc.teardown(node, ex)
     return 0
