@@ -703,17 +703,31 @@ def ignore_late_signals() -> None:
 
 
 # --- node lifetime ------------------------------------------------------------------------------
-def init_node_process(argv, parser, module: str):
+def interruptible() -> None:
+    """SIGINT and SIGTERM raise KeyboardInterrupt: for a node's long work before it spins (the
+    design node's check or optimisation), where nothing of rclpy's executor is under way; then
+    :func:`install_stop_handlers`."""
+    import signal
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.default_int_handler)
+
+
+def init_node_process(argv, parser, module: str, stop_handlers: bool = True):
     """The start of every node's ``main``: split off the ROS arguments, parse ours (``--help``
     works without ROS), set the loopback defaults, make nrv_msgs importable (re-exec as
-    ``python -m module`` when needed), install the stop handlers (:func:`install_stop_handlers`)
-    and ``rclpy.init`` with the ROS arguments. Returns our args."""
+    ``python -m module`` when needed), install the stop handlers (:func:`install_stop_handlers`;
+    with ``stop_handlers=False`` :func:`interruptible` instead, and the node installs them once its
+    work before the spin is done) and ``rclpy.init`` with the ROS arguments, without rclpy's own
+    signal handlers. Returns our args."""
     user, full = split_ros_args(argv)
     args = parser.parse_args(user)
     die_with_parent()
     default_ros_env()
     ensure_overlay(module)
-    install_stop_handlers()
+    if stop_handlers:
+        install_stop_handlers()
+    else:
+        interruptible()
     from rclpy.signals import SignalHandlerOptions
     rclpy_init(args=full, signal_handler_options=SignalHandlerOptions.NO)
     return args

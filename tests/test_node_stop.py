@@ -159,3 +159,41 @@ def test_a_shutdown_that_hangs_dumps_its_stacks_and_exits_at_the_deadline():
     assert "spin ended signum=15" in out and "teardown done" not in out
     assert "Timeout" in err and "teardown_that_hangs" in err, err[-3000:]
     assert took >= SHUTDOWN_DEADLINE_S - 0.5
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_interrupts_the_design_nodes_optimisation_at_once(tmp_path, sig):
+    """The design node's work before its spin (here --optimize: the optimiser, a child process,
+    minutes) is interrupted at once by SIGINT/SIGTERM: exit 0, no traceback, the optimiser gone,
+    no design file written (it would be written only by a finished optimisation)."""
+    out = tmp_path / "design.json"
+    p = subprocess.Popen([sys.executable, "-m", "nrv_design.ros.design_node", "--optimize", "--optimize-out", str(out)],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    kids = []
+    try:
+        t_end = time.monotonic() + 60
+        while time.monotonic() < t_end and not kids and p.poll() is None:
+            kids = _children(p.pid)
+            time.sleep(0.05)
+        assert kids, "the optimiser was not started"
+        time.sleep(0.5)
+        p.send_signal(sig)
+        _out, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert p.returncode == 0, err[-3000:]
+    assert "Traceback" not in err, err[-3000:]
+    t_end = time.monotonic() + 10
+    while time.monotonic() < t_end and any(Path(f"/proc/{k}").exists() for k in kids):
+        time.sleep(0.05)
+    assert not any(Path(f"/proc/{k}").exists() for k in kids), "the optimiser outlived the node"
+    assert not out.exists()

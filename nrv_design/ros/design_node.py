@@ -336,14 +336,20 @@ def check_and_report(args, logger):
 
 def main(argv=None) -> int:
     """Init, resolve/check the settings, spin the node (push, then serve), shut down."""
-    args = rc.init_node_process(argv, build_parser(), "nrv_design.ros.design_node")
+    # the check (a batch of flights) or the optimiser (minutes) before the spin: SIGINT/SIGTERM
+    # interrupt it at once (KeyboardInterrupt); the stop handlers from the node on
+    args = rc.init_node_process(argv, build_parser(), "nrv_design.ros.design_node", stop_handlers=False)
     import rclpy.logging
     from rclpy.executors import SingleThreadedExecutor
     node, ex = None, SingleThreadedExecutor()
     try:
-        s, code = check_and_report(args, rclpy.logging.get_logger(NODE_NAME))
-        if s is None or rc.STOP.signum is not None:
-            return 0 if s is not None else code
+        try:
+            s, code = check_and_report(args, rclpy.logging.get_logger(NODE_NAME))
+            rc.install_stop_handlers()
+        except KeyboardInterrupt:
+            return 0
+        if s is None:
+            return code
         node = DesignNode(s, args.service_timeout_s, args.exit_after_push, run_id=args.run_id)
         ex.add_node(node)
         rc.spin(ex, node, node.done)          # until done, or SIGINT/SIGTERM (exit 0)
