@@ -187,6 +187,7 @@ class _Signalled(Exception):
 
 # ----------------------------------------------------------------------------- nrv fly
 def add_fly_parser(sub):
+    from nrv_ros.common import HEARTBEAT_TIMEOUT_S
     from nrv_sim.options import add_flight_options
     fp = sub.add_parser("fly", help="closed-loop flight over ROS 2 (design, timer, simulator and recorder nodes)",
                         description="Fly the NRV closed loop over ROS 2: starts the design, timer and simulator nodes "
@@ -207,6 +208,10 @@ def add_fly_parser(sub):
     fp.add_argument("--state-mode", choices=("interpolate", "exact"), default="interpolate", help="see `python -m nrv_sim.ros.sim_node --help`")
     fp.add_argument("--stop", choices=("touchdown", "chute", "separation"), default="touchdown", help="end of the run (default touchdown)")
     fp.add_argument("--clock-tick-s", type=float, default=0.001, help="timer resolution (default 0.001 s)")
+    fp.add_argument("--heartbeat-timeout-s", type=float, default=HEARTBEAT_TIMEOUT_S,
+                    help=f"a node whose heartbeat is silent this long (wall time) is a fault (default "
+                         f"{HEARTBEAT_TIMEOUT_S:g} s: a killed node is reported within 2 s; raise it on a machine so "
+                         "loaded that a live node can go unscheduled that long)")
     fp.add_argument("--no-record", action="store_true", help="do not start the recorder")
     fp.add_argument("--bag", default=None, metavar="DIR", help="bag directory (default bags/<run-name>)")
     fp.add_argument("--run-name", default=None, help="run name (default nrv_<UTC time>)")
@@ -289,6 +294,7 @@ def cmd_fly(args) -> int:
            "--state-rate-hz", str(args.state_rate_hz), "--state-mode", args.state_mode, "--stop", args.stop,
            "--summary-out", str(summary_path), "--started-out", str(started_path),
            *(["--wait-for-recorder"] if record else []),
+           "--heartbeat-timeout-s", repr(float(args.heartbeat_timeout_s)),
            "--start-timeout-s", str(min(args.timeout_s, 300.0))]
     specs.append(("sim", sim))
 

@@ -30,6 +30,9 @@ PACING_LIMITS = {
 ZERO_MEANS_OFF = ("rate_factor", "lockstep_dt_s")
 #: ``nrv fly --timeout-s`` range, s
 TIMEOUT_LIMITS = (1.0, 86400.0)
+#: the heartbeat silence that is a fault (``--heartbeat-timeout-s``), s: above two beat periods
+#: (0.5 s each: one late beat is not a death), at most a minute
+HEARTBEAT_TIMEOUT_LIMITS = (1.0, 60.0)
 #: a run name becomes a folder name under bags/: no path separators, no leading dot
 RUN_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 PATH_OPTIONS = ("mission", "aero_full", "aero_nose", "chute", "ca_history", "design", "bag", "log_dir")
@@ -51,6 +54,16 @@ def check_pacing(ns, prefix: str = "--") -> None:
         if not (lo <= v <= hi):
             off = " or 0" if name in ZERO_MEANS_OFF else ""
             raise InputError(None, _opt(name, prefix), v, f"out of range [{lo:g}, {hi:g}]{off}")
+
+
+def check_heartbeat_timeout(v, what="--heartbeat-timeout-s") -> float:
+    """The silence of a node's heartbeat that makes a fault (:data:`HEARTBEAT_TIMEOUT_LIMITS`)."""
+    lo, hi = HEARTBEAT_TIMEOUT_LIMITS
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise InputError(None, what, v, "not a finite number")
+    if not (lo <= v <= hi):
+        raise InputError(None, what, v, f"out of range [{lo:g}, {hi:g}] s")
+    return float(v)
 
 
 def check_clock_tick(v, what="--clock-tick-s") -> float:
@@ -118,6 +131,7 @@ def validate_fly_args(args) -> None:
     mission = spec.mission
     check_pacing(args)
     check_clock_tick(args.clock_tick_s)
+    check_heartbeat_timeout(args.heartbeat_timeout_s)
     check_closed_loop_hardware(args, spec.hardware)
     lo, hi = TIMEOUT_LIMITS
     if not (math.isfinite(args.timeout_s) and lo <= args.timeout_s <= hi):

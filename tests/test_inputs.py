@@ -435,3 +435,17 @@ def test_pacing_rule_shared_by_nrv_fly_and_sim_node_parameters():
         with pytest.raises(InputError) as e:
             check_pacing(ns, prefix="")
         assert str(e.value).startswith(f"{name} = ")
+
+
+def test_heartbeat_timeout_rule_shared_by_nrv_fly_and_sim_node_parameters():
+    """nrv fly's --heartbeat-timeout-s and the simulator node's heartbeat_timeout_s parameter: one
+    range (above two beat periods, at most a minute), one-line errors naming the option."""
+    from nrv_ros.common import HEARTBEAT_PERIOD_S, HEARTBEAT_TIMEOUT_S
+    from nrv_sim.fly_checks import HEARTBEAT_TIMEOUT_LIMITS, check_heartbeat_timeout
+    assert HEARTBEAT_TIMEOUT_LIMITS[0] >= 2 * HEARTBEAT_PERIOD_S
+    assert check_heartbeat_timeout(HEARTBEAT_TIMEOUT_S) == HEARTBEAT_TIMEOUT_S
+    assert check_heartbeat_timeout(5) == 5.0
+    for bad in (0.5, 61.0, float("nan"), float("inf"), True, "5"):
+        with pytest.raises(InputError) as e:
+            check_heartbeat_timeout(bad, "heartbeat_timeout_s")
+        assert str(e.value).startswith("heartbeat_timeout_s = ")

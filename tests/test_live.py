@@ -252,14 +252,21 @@ def test_never_reading_client_changes_neither_events_nor_the_flight(tmp_path):
     """Two flights at once (separate ROS domains, same load): one with a WebSocket client that
     subscribes to everything and never reads (and one that vanishes mid-flight). Same events,
     same states, a complete bag, and the flight is not held up (the overhead figure itself:
-    bench/bench_live.py)."""
+    bench/bench_live.py).
+
+    Two flights as fast as they go on 2 cores (ten busy processes) can leave a live node
+    unscheduled for more than the default 1.25 s: seen here with two CPU hogs besides, and once
+    in CI, a "timer node silent" fault under the main canopy (the timer's work long done). The
+    subject here is the live view, not the detection of a dead node (tests/test_faults.py), so
+    both flights judge silence after 5 s (--heartbeat-timeout-s, recorded in the summary)."""
     env2, lock = _other_domain_env()
+    hb = ("--heartbeat-timeout-s", "5")
     try:
         p_base, p_slow = free_port(), free_port()
         (tmp_path / "base").mkdir()
         (tmp_path / "slow").mkdir()
-        slow = _fly(tmp_path / "slow", p_slow, "--live-wait-client", "90", env=env2)
-        base = _fly(tmp_path / "base", p_base)
+        slow = _fly(tmp_path / "slow", p_slow, "--live-wait-client", "90", *hb, env=env2)
+        base = _fly(tmp_path / "base", p_base, *hb)
         # the slow-client flight starts once its clients are subscribed: connect them when the
         # other flight starts, so that both fly at the same time (same machine load)
         deadline = time.monotonic() + 120
@@ -283,6 +290,7 @@ def test_never_reading_client_changes_neither_events_nor_the_flight(tmp_path):
         if lock is not None:
             lock.close()
     assert s_slow["ros"]["live"]["clients_seen"] == 2 and not s_slow["ros"]["live"]["died_during_flight"]
+    assert s_base["ros"]["heartbeat_timeout_s"] == s_slow["ros"]["heartbeat_timeout_s"] == 5.0
     assert _events(s_slow) == _events(s_base)
     assert s_slow["ros"]["states_published"] == s_base["ros"]["states_published"]
     w_b, w_s = s_base["ros"]["flight_wall_s"], s_slow["ros"]["flight_wall_s"]

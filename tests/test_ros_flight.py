@@ -464,10 +464,13 @@ def test_python_m_help(module):
     assert r.returncode == 0 and "usage" in r.stdout, r.stderr
 
 
-def test_nrv_fly_bad_input_exit_2():
-    r = subprocess.run([sys.executable, "-m", "nrv.cli", "fly", "--gamma0-deg", "10"], cwd=ROOT,
+@pytest.mark.parametrize("bad", [("--gamma0-deg", "10"), ("--heartbeat-timeout-s", "0.5"),
+                                 ("--heartbeat-timeout-s", "nan")], ids=["gamma0", "heartbeat-short", "heartbeat-nan"])
+def test_nrv_fly_bad_input_exit_2(bad):
+    r = subprocess.run([sys.executable, "-m", "nrv.cli", "fly", *bad], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.startswith("error:") and len(r.stderr.strip().splitlines()) == 1
+    assert bad[0] in r.stderr
 
 
 def test_launch_file_names_installed_executables():

@@ -144,8 +144,9 @@ def apply_parameters(node, args):
         raise InputError(None, "state_mode", out.state_mode, "must be interpolate or exact")
     if out.stop not in ("touchdown", "chute", "separation"):
         raise InputError(None, "stop", out.stop, "must be touchdown, chute or separation")
-    from nrv_sim.fly_checks import check_pacing
+    from nrv_sim.fly_checks import check_heartbeat_timeout, check_pacing
     check_pacing(out, prefix="")     # the ranges of nrv fly's options (nrv_sim/fly_checks.py)
+    check_heartbeat_timeout(out.heartbeat_timeout_s, "heartbeat_timeout_s")
     return out
 
 
@@ -861,6 +862,7 @@ class SimNode(Node):
                "own_beat_publish_max_wall_s": round(self.hb.publish_max_s, 4),
                "own_beat_max_gap_wall_s": round(self.hb.max_gap_s, 4),
                "rate_factor": o.rate_factor, "state_rate_hz": o.state_rate_hz, "lockstep_dt_s": o.lockstep_dt_s,
+               "heartbeat_timeout_s": o.heartbeat_timeout_s,       # the silence that was a fault
                "timer": {"clock_tick_s": st.clock_tick_s, "design_id": s0.design_id, "design_hash": s0.design_hash},
                "ros_domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0") or 0), "run_id": self.guard.run_id,
                "refused_other_runs": dict(self.guard.refused)}
