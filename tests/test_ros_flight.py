@@ -673,17 +673,19 @@ def socket_free_port() -> int:
 def test_ros2_launch_flies_the_hardware_model(tmp_path):
     """The launch file's hardware arguments reach the timer node (its clock, as parameters) and the
     simulator (the g-switch and its accelerometer, which it flies, and the summary): a drifting
-    clock with a sampled, noisy accelerometer flies as offline."""
+    clock with a sampled, noisy accelerometer flies as offline. Its heartbeat timeout reaches the
+    simulator too (recorded in the summary)."""
     from nrv_sim.config import load_mission
     from nrv_sim.flight import fly
     from nrv_timers.core import HardwareModel
     tag = uuid.uuid4().hex
     summ = tmp_path / "summary.json"
     code, out = ros2_run(f"ros2 launch nrv_sim nrv_flight.launch.py record:=false stop:=chute summary_out:={summ} "
-                         "sample_rate_hz:=200 noise_sigma_g:=0.6 seed:=7 dwell_s:=0.01 clock_drift_ppm:=-150", tag,
-                         timeout=FLY_TIMEOUT)
+                         "sample_rate_hz:=200 noise_sigma_g:=0.6 seed:=7 dwell_s:=0.01 clock_drift_ppm:=-150 "
+                         "heartbeat_timeout_s:=3.5", tag, timeout=FLY_TIMEOUT)
     assert code == 0, out[-4000:]
     s = json.loads(summ.read_text())
+    assert s["ros"]["heartbeat_timeout_s"] == 3.5
     hw = HardwareModel(clock_tick_s=TICK, sample_rate_hz=200.0, noise_sigma_g=0.6, seed=7, dwell_s=0.01,
                        clock_drift_ppm=-150.0)
     ref = fly(load_mission(), record=False, stop="chute", hardware=hw).summary

@@ -48,6 +48,7 @@ ARGUMENTS = [
     ('state_rate_hz', '100.0', 'vehicle state rate in sim time [Hz]'),
     ('state_mode', 'interpolate', 'interpolate|exact'),
     ('stop', 'touchdown', 'end of the run: touchdown|chute|separation'),
+    ('heartbeat_timeout_s', '1.25', 'a node whose heartbeat is silent this long [s, wall] is a fault (raise it on a heavily loaded machine)'),
     ('clock_tick_s', '0.001', 'timer resolution [s]'),
     ('clock_drift_ppm', '0.0', 'timer clock drift [ppm] (hardware model)'),
     ('threshold_offset_g', '0.0', 'g-switch closing level minus the threshold [g]'),
@@ -94,7 +95,8 @@ def _setup(context):
                   + (['--gamma0-deg', gamma0] if gamma0 else [])
                   + (['--force'] if v['force'].lower() in ('true', '1', 'yes') else []))
     sim_params = {k: v[k] for k in ('ca_before', 'ca_after', 'ca_history', 'mission', 'density_scale', 'rate_factor',
-                                    'lockstep_dt_s', 'state_rate_hz', 'state_mode', 'stop', 'summary_out')}
+                                    'lockstep_dt_s', 'state_rate_hz', 'state_mode', 'stop', 'heartbeat_timeout_s',
+                                    'summary_out')}
     if gamma0:
         sim_params['gamma0_deg'] = gamma0
     sim_params['wait_for_recorder'] = record
