@@ -733,10 +733,10 @@ def init_node_process(argv, parser, module: str, stop_handlers: bool = True):
     return args
 
 
-def teardown(node, executor=None) -> None:
+def teardown(node, executor=None, destroy_dds: bool = True) -> None:
     """Say goodbye (heartbeat), stop the executor, destroy the node and shut rclpy down (safe to
     call more than once); the process ends from here (:func:`ignore_late_signals`, the shutdown
-    deadline)."""
+    deadline). ``destroy_dds=False``: no DDS entity is destroyed (for :func:`exit_now`)."""
     import rclpy
     hb = getattr(node, "hb", None)
     if isinstance(hb, Heartbeat):
@@ -746,14 +746,26 @@ def teardown(node, executor=None) -> None:
             executor.shutdown()
         except Exception:  # noqa: BLE001 - shutting down anyway
             pass
-    if node is not None:
+    if destroy_dds and node is not None:
         node.destroy_node()
-    if rclpy.ok():
+    if destroy_dds and rclpy.ok():
         rclpy.shutdown()
     # the node is gone: what is left is the interpreter's finalisation, which a late signal must
     # not turn into a death by signal, and which must not hang
     ignore_late_signals()
     arm_shutdown_deadline()
+
+
+def exit_now(code: int) -> None:
+    """End the process with ``code`` at once, without destroying its DDS entities (after
+    ``teardown(..., destroy_dds=False)``: the goodbye beat is sent, so the peers know it left on
+    purpose; DDS drops its participant at the lease's end). For the design node: Fast DDS was seen
+    twice in CI to hang in ``rmw_destroy_node`` of the design node at launch's shutdown (the stack
+    left by the shutdown deadline: ``rclpy/node.py destroy_node``, the rcl node's fini), until
+    SIGKILL; it has no file to close."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(int(code))
 
 
 def main_entry(main) -> int:

@@ -342,20 +342,22 @@ def main(argv=None) -> int:
     import rclpy.logging
     from rclpy.executors import SingleThreadedExecutor
     node, ex = None, SingleThreadedExecutor()
+    code = 0
     try:
         try:
             s, code = check_and_report(args, rclpy.logging.get_logger(NODE_NAME))
             rc.install_stop_handlers()
         except KeyboardInterrupt:
-            return 0
-        if s is None:
-            return code
-        node = DesignNode(s, args.service_timeout_s, args.exit_after_push, run_id=args.run_id)
-        ex.add_node(node)
-        rc.spin(ex, node, node.done)          # until done, or SIGINT/SIGTERM (exit 0)
-        return node.done.result() if node.done.done() else 0
+            s, code = None, 0
+        if s is not None:
+            node = DesignNode(s, args.service_timeout_s, args.exit_after_push, run_id=args.run_id)
+            ex.add_node(node)
+            rc.spin(ex, node, node.done)          # until done, or SIGINT/SIGTERM (exit 0)
+            code = node.done.result() if node.done.done() else 0
     finally:
-        rc.teardown(node, ex)
+        rc.teardown(node, ex, destroy_dds=False)
+    rc.exit_now(code)       # without DDS's destruction of the node (rc.exit_now: a hang seen in CI)
+    return code
 
 
 if __name__ == "__main__":
