@@ -575,7 +575,6 @@ class _Stop:
 
     def __init__(self):
         self.signum: int | None = None
-        self.signals = 0
         self.wakers: list = []
         self.deadline_armed = False
 
@@ -597,7 +596,6 @@ def _note_stop(signum: int) -> None:
 
 
 def _on_stop_signal(signum, _frame) -> None:
-    STOP.signals += 1
     _note_stop(signum)
 
 
