@@ -73,6 +73,7 @@ _ROW_COLUMN = {"q_pa": 6 + K.A_Q, "mach": 6 + K.A_MACH, "reynolds_per_m": 6 + K.
                "phase": K.O_PHASE}
 #: ... of the STATE_FIELDS, in their order
 _ROW_STATE = np.array([_ROW_COLUMN[f] for f in STATE_FIELDS])
+_ROW_STATE_COL = _ROW_STATE[:, None]      # ... as a column (a take of one row gives a state block)
 _EVENT_ROW = {name: k for k, name in enumerate(EVENT_NAMES)}
 _FIELD_ROW = {f: k for k, f in enumerate(STATE_FIELDS)}
 #: the aux quantities of STATE_FIELDS[4:11], columns of the kernel's aux block
@@ -221,6 +222,11 @@ class _PythonRule:
         return np.asarray(r, float).reshape(-1)[0]
 
 
+#: the kernel's constants vectors, atmosphere and aero tables of the flights flown so far, by what they
+#: are made of (:meth:`Flight._setup_kernel`; bounded, cleared when full)
+_KCONST: dict = {}
+
+
 class Flight:
     """N trajectories from the mission's initial state, integrated together.
 
@@ -238,6 +244,22 @@ class Flight:
       rtol: relative tolerance of the error control;
       peak_q: locate the peak dynamic pressure event (default True; False skips it).
     """
+
+    #: the instance's attributes as slots (about 90: past 30 an instance dict is no longer a shared
+    #: one, so a dict cost ~3.5 us to fill per flight against ~0.8 us for slots, measured), and a
+    #: ``__dict__`` for any other a caller adds (a class setting overridden per flight, such as
+    #: ``commit_commands``)
+    __slots__ = ('_arm_mode', '_cmd_cd', '_cmd_sep', '_direc', '_ev_flag', '_ev_state', '_ev_state_block',
+                 '_ev_t_block', '_evbuf', '_hP', '_hkind', '_hoff', '_kaero', '_katm', '_kconst', '_lane_rhs',
+                 '_lane_steps', '_level', '_max_ax', '_max_ax_canopy', '_nbuf', '_out_n', '_out_store',
+                 '_outbuf', '_py', '_reason', '_rec_n', '_recbuf', '_samples_any', '_sflt', '_sint', '_t_stop',
+                 '_tclk', '_tell_until', 'area', 'atm', 'atol', 'c_ax', 'c_qdot', 'clipped_s', 'done',
+                 'dscale', 'ev_t', 'fill_step', 'g', 'ground', 'h', 'history', 'k1', 'k1_ok',
+                 'late_commands_s', 'log', 'm_full', 'm_nose', 'mass', 'max_q', 'max_step', 'mission', 'n',
+                 'n_outputs', 'n_rhs_lanes', 'n_steps', 'on_output', 'out_k', 'output_dt', 'output_interp',
+                 'peak_found', 'phase', 'record', 'rows', 'rtol', 's_full', 's_nose', 'sched', 'stages',
+                 'stop', 't', 't_dfill', 't_dls', 't_max', 't_mfill', 't_mls', 't_out', 'timer',
+                 'timer_events', 'y', 'kernel_s', "__dict__")
 
     def __init__(self, mission: Mission, n: int = 1, *, timer=None, history: History | None = None,
                  gamma0_rad=None, velocity0_mps=None, altitude0_m=None,
@@ -258,7 +280,8 @@ class Flight:
         self.rtol = float(rtol if rtol is not None else ig.rtol)
         self.max_step = float(max_step_s if max_step_s is not None else ig.max_step_s)
         self.t_max = float(t_max_s if t_max_s is not None else ig.t_max_s)
-        self.atol = np.array([ig.atol_altitude_m, ig.atol_altitude_m * 1e-2, 1e-10, 1e-2])[:, None]
+        #: the absolute tolerances of the state (altitude, speed, flight-path angle, downrange)
+        self.atol = (ig.atol_altitude_m, ig.atol_altitude_m * 1e-2, 1e-10, 1e-2)
         n = self.n
         ini = mission.initial
         # the per-lane arrays, rows of three blocks (floats, integers, flags: 3 allocations, not 50;
@@ -320,10 +343,42 @@ class Flight:
         self.timer_events: list = []
         self.n_steps = 0
         self.n_rhs_lanes = 0
+        self.kernel_s = 0.0            # wall time spent inside the compiled kernel's advance() calls
         self._setup_kernel()
-        self._event(np.arange(n), "start", self.t.copy())
+        if n == 1:
+            ax0 = self._start_one()
+        else:
+            self._event(np.arange(n), "start", self.t.copy())
+            ax0 = self._ev_state_block[_EVENT_ROW["start"], _FIELD_ROW["ax_g"]].copy()
         if start_sync:      # the start state's A_x, as the start event has just evaluated it
-            self.sync_timer(self._ev_state_block[_EVENT_ROW["start"], _FIELD_ROW["ax_g"]].copy())
+            self.sync_timer(ax0)
+
+    def _start_one(self) -> np.ndarray:
+        """The start event of a lone lane (what ``_event(np.arange(1), "start", self.t.copy())``
+        does, without its index arithmetic): the kernel's right-hand side at the lane's state, read
+        from its arrays as they are (one lane: lane 0 is column 0), the state into the event's first
+        occurrence and the log. Returns A_x there (one-element array) [g]."""
+        dy = np.empty((4, 1))
+        out = np.empty((1, K.N_AUX))
+        self._watch()
+        self._kcall(K.aux_at, np.zeros(1, np.int64), self.t, self.y, self.phase, self.mass, self.area, self.dscale,
+                    self.t_dls, self.t_dfill, self.t_mls, self.t_mfill, self._ev_t_block[_EVENT_ROW["armed"]],
+                    self._ev_t_block[_EVENT_ROW["separation"]], self._level, self._hkind, self._hoff, self._hP,
+                    self._kconst, self._katm, self._kaero[0], self._kaero[1], False, dy, out)
+        self.n_rhs_lanes += 1
+        st = np.empty((len(STATE_FIELDS), 1))
+        st[:4] = self.y
+        st[4:11, 0] = out[0].take(_AUX_STATE)          # the aux quantities of the state
+        st[11, 0] = self.phase[0]
+        k = _EVENT_ROW["start"]
+        t = self.t.copy()
+        self._ev_t_block[k, 0] = t[0]                  # the first occurrence (a new flight's)
+        self._ev_state_block[k, :, 0] = st[:, 0]
+        lane = np.zeros(1, np.intp)
+        self.log.append((lane, t, "start", "", EventState(st)))
+        if self.record:
+            self._record(lane, self._aux_dict(out))
+        return st[_FIELD_ROW["ax_g"]].copy()
 
     @property
     def ev_state(self) -> dict:
@@ -349,7 +404,7 @@ class Flight:
         if self.timer is not None and hasattr(self.timer, "sync_level"):
             idx = np.arange(self.n)
             ax = self._aux_at(idx)["ax_g"] if ax_g is None else ax_g
-            self._handle_timer_events(self.timer.sync_level(idx, self.t[idx].copy(), ax))
+            self._handle_timer_events(self.timer.sync_level(idx, self.t.copy(), ax))
 
     # ----------------------------------------------------------------- the compiled kernel
     #: two lanes or more step on the parallel entry point (``advance``: the lane loop of a parallel
@@ -375,24 +430,39 @@ class Flight:
             enc = (np.full(self.n, K.K_PY, np.int64), np.arange(self.n, dtype=np.int64), np.zeros(1))
         self._hkind, self._hoff, self._hP = enc
         n = self.n
-        c = np.zeros(K.N_CONST)
-        c[K.C_RTOL], c[K.C_MAX_STEP] = self.rtol, self.max_step
-        c[K.C_ATOL0:K.C_ATOL3 + 1] = self.atol[:, 0]
-        c[K.C_G], c[K.C_GROUND] = self.g, self.ground
         st = self.stages
-        c[K.C_CDS_D], c[K.C_J_D], c[K.C_CDS_M], c[K.C_J_M] = st.cds_d, st.j_d, st.cds_m, st.j_m
-        c[K.C_OUT_DT] = self.output_dt if self.output_dt > 0 else 1.0
-        c[K.C_OUT_INTERP] = 1.0 if self.output_interp else 0.0
-        c[K.C_RECORD] = 1.0 if self.record else 0.0
-        c[K.C_ATM_FLOOR] = self.atm_floor
-        c[K.C_KINK_STEPS] = float(self.kink_min) if self.kink_steps else -1.0
-        c[K.C_S_NOSE] = st.s_nose
-        c[K.C_STOP] = {"touchdown": K.STOP_TOUCHDOWN, "chute": K.STOP_CHUTE, "separation": K.STOP_SEPARATION}[self.stop]
-        tabs = self.atm.kernel_tables() if hasattr(self.atm, "kernel_tables") else node_tables(self.atm)
-        c[K.C_ATM_S0], c[K.C_ATM_INV_STEP], c[K.C_ATM_TOP], c[K.C_ATM_ZMIN] = tabs[1:]
-        self._katm = tabs[0]
-        self._kconst = c
-        self._kaero = (self.mission.aero_full.kernel_table, self.mission.aero_nose.kernel_table)
+        stop = {"touchdown": K.STOP_TOUCHDOWN, "chute": K.STOP_CHUTE, "separation": K.STOP_SEPARATION}[self.stop]
+        # the constants vector from the numbers it is made of (a flight like an earlier one: a copy
+        # of that one's; the mission and atmosphere objects never change once built, and the cache
+        # keeps them, so their ids stay theirs)
+        key = (id(self.mission), id(self.atm), self.rtol, self.max_step, self.g, self.output_dt, self.output_interp,
+               self.record, self.atm_floor, self.kink_steps, self.kink_min, stop, st.cds_d, st.j_d, st.cds_m, st.j_m,
+               st.s_nose)
+        own = hasattr(self.atm, "kernel_tables")     # an Atmosphere (immutable); another model: never cached
+        hit = _KCONST.get(key) if own else None
+        if hit is None:
+            c = np.zeros(K.N_CONST)
+            c[K.C_RTOL], c[K.C_MAX_STEP] = self.rtol, self.max_step
+            c[K.C_ATOL0:K.C_ATOL3 + 1] = self.atol
+            c[K.C_G], c[K.C_GROUND] = self.g, self.ground
+            c[K.C_CDS_D], c[K.C_J_D], c[K.C_CDS_M], c[K.C_J_M] = st.cds_d, st.j_d, st.cds_m, st.j_m
+            c[K.C_OUT_DT] = self.output_dt if self.output_dt > 0 else 1.0
+            c[K.C_OUT_INTERP] = 1.0 if self.output_interp else 0.0
+            c[K.C_RECORD] = 1.0 if self.record else 0.0
+            c[K.C_ATM_FLOOR] = self.atm_floor
+            c[K.C_KINK_STEPS] = float(self.kink_min) if self.kink_steps else -1.0
+            c[K.C_S_NOSE] = st.s_nose
+            c[K.C_STOP] = stop
+            tabs = self.atm.kernel_tables() if own else node_tables(self.atm)
+            c[K.C_ATM_S0], c[K.C_ATM_INV_STEP], c[K.C_ATM_TOP], c[K.C_ATM_ZMIN] = tabs[1:]
+            hit = (c, tabs[0], (self.mission.aero_full.kernel_table, self.mission.aero_nose.kernel_table),
+                   self.mission, self.atm)
+            if own:
+                if len(_KCONST) >= 256:
+                    _KCONST.clear()
+                _KCONST[key] = hit
+        self._kconst = hit[0].copy()     # the kernel writes its per-call entries (C_T_UNTIL, C_GRAZE)
+        self._katm, self._kaero = hit[1], hit[2]
         # the timer's committed commands the kernel executes (kernel.staging), their states
         self._evbuf = np.zeros((n, K.N_EV, K.N_OUT))
         # the timer's sensor model as data (TimerBank.sampling_plan, kernel.sampling): the lanes whose
@@ -633,8 +703,6 @@ class Flight:
             self._jumped(idx)
         return stalled, last_t
 
-    #: wall time spent inside the compiled kernel's advance() calls
-    kernel_s = 0.0
 
     def _drain(self):
         """Hand the kernel's buffered outputs and recorded steps to Python."""
@@ -717,8 +785,13 @@ class Flight:
         """Advance every lane until it is done (or reaches ``t_until``). Returns self.
 
         Python's cyclic garbage collector is paused meanwhile (:func:`gc_paused`)."""
-        with gc_paused():
+        was = gc.isenabled()           # gc_paused, inline (a context manager's calls cost ~3 us a flight)
+        gc.disable()
+        try:
             return self._run_kernel(float(t_until))
+        finally:
+            if was:
+                gc.enable()
 
     def _record(self, idx, aux):
         for k, i in enumerate(idx):
@@ -939,14 +1012,17 @@ class Flight:
         armed, peak, sep, chute = bool(f & _BIT_ARMED), bool(f & _BIT_PEAK_Q), bool(f & _BIT_SEPARATION), bool(f & _BIT_CHUTE)
         E = self._evbuf[i]
         et = E[:, K.O_T].tolist()
+        # every recorded event's state at once (N_EV, len(STATE_FIELDS), 1): a fresh block, whose
+        # rows the log entries keep
+        S = E.take(_ROW_STATE_COL, axis=1)
         t_arm, t_sep, t_cd = et[K.EV_ARMED], et[K.EV_SEPARATION], et[K.EV_CHUTE]
         late_peak = peak and armed and et[K.EV_PEAK_Q] >= t_arm   # a peak after the arming is logged after it
         if peak and not late_peak:
-            self._row_event_one("peak_q", i, E[K.EV_PEAK_Q])
+            self._row_event_one("peak_q", i, et[K.EV_PEAK_Q], S[K.EV_PEAK_Q], E, K.EV_PEAK_Q)
         if armed:
-            self._row_event_one("armed", i, E[K.EV_ARMED])
+            self._row_event_one("armed", i, t_arm, S[K.EV_ARMED], E, K.EV_ARMED)
         if late_peak:
-            self._row_event_one("peak_q", i, E[K.EV_PEAK_Q])
+            self._row_event_one("peak_q", i, et[K.EV_PEAK_Q], S[K.EV_PEAK_Q], E, K.EV_PEAK_Q)
         t_last = np.array([t_cd if chute else t_sep]) if sep or chute else None
         in_one = armed and self._tell_until        # the crossing, then the time reached: one call
         events = []
@@ -955,9 +1031,9 @@ class Flight:
         elif armed:
             events = self.timer.on_crossing(lane, np.array([t_arm]), _ONE)
         if sep:
-            self._row_event_one("separation", i, E[K.EV_SEPARATION])
+            self._row_event_one("separation", i, t_sep, S[K.EV_SEPARATION], E, K.EV_SEPARATION)
         if chute:
-            self._row_event_one("chute_deploy", i, E[K.EV_CHUTE])
+            self._row_event_one("chute_deploy", i, t_cd, S[K.EV_CHUTE], E, K.EV_CHUTE)
             self.stages.chute_command(lane, np.array([t_cd]))
         if (sep or chute) and not in_one:
             events = events + self.timer.on_time(lane, t_last)
@@ -965,18 +1041,17 @@ class Flight:
             self._told(events, {(kind, i): t for kind, did, t in (("armed", armed, t_arm), ("separation", sep, t_sep),
                                                                   ("chute", chute, t_cd)) if did})
 
-    def _row_event_one(self, name, i, row):
-        """:meth:`_row_event` for one lane ``i`` (row: its state in the output layout)."""
-        st = row.take(_ROW_STATE).reshape(-1, 1)
-        t = float(row[K.O_T])
+    def _row_event_one(self, name, i, t, st, E, row):
+        """:meth:`_row_event` for one lane ``i``: the event at time ``t`` (a float) with its state
+        ``st`` (len(STATE_FIELDS), 1), kept by the log entry, from the kernel's row ``E[row]``."""
         k = _EVENT_ROW[name]
-        cur = float(self._ev_t_block[k, i])
+        cur = self._ev_t_block[k, i]
         if cur != cur or cur == t:       # the first occurrence (the kernel wrote the separation time itself)
             self._ev_t_block[k, i] = t
             self._ev_state_block[k, :, i] = st[:, 0]
         self.log.append((np.array([i], np.intp), np.array([t]), name, "", EventState(st)))
         if self.record:
-            self.rows[i].append(self._row_tuple(row))
+            self.rows[i].append(self._row_tuple(E[row]))
 
     def _row_event(self, name, idx, rows):
         """Log the event ``name`` of lanes idx from states the kernel recorded (rows: output layout)."""

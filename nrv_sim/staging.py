@@ -37,36 +37,59 @@ _FRESH_TIMES = [NEVER] * 4 + [np.inf] * (1 + len(CANOPY_EVENTS))
 _FRESH_COLUMN = np.array(_FRESH_TIMES)[:, None]
 
 
+#: a mission's fresh lane (the block's column) and constants, per mass scale: (id(mission), scale) ->
+#: (column, constants, mission) (bounded, cleared when full; a Mission never changes once built, and
+#: the entry keeps it, so its id stays its)
+_COLUMNS: dict = {}
+
+
+def _mission_column(mission: Mission, mass_scale: float):
+    """(the column (9 + len(CANOPY_EVENTS), 1) of a fresh lane with this mass scale, (s_full, s_nose,
+    cds_d, j_d, cds_m, j_m)) of ``mission``: the same numbers computed once (read them, copy the
+    column)."""
+    key = (id(mission), mass_scale)
+    hit = _COLUMNS.get(key)
+    if hit is None:
+        v, ch = mission.vehicle, mission.chute
+        s_full = v.full.reference_area_m2
+        m_full, m_nose = v.full.mass_kg * mass_scale, v.nose.mass_kg * mass_scale
+        col = np.array([m_full, m_nose, m_full, float(s_full)] + _FRESH_TIMES)[:, None]
+        col.flags.writeable = False
+        consts = (s_full, v.nose.reference_area_m2, ch.drogue.drag_area_m2, ch.drogue.growth_exponent,
+                  ch.main.drag_area_m2 if ch.main else 0.0, ch.main.growth_exponent if ch.main else 1.0)
+        if len(_COLUMNS) >= 256:
+            _COLUMNS.clear()
+        hit = _COLUMNS[key] = (col, consts, mission)
+    return hit[0], hit[1]
+
+
 class Stages:
     """The per-lane configuration arrays of n lanes (mass scale per lane)."""
 
     def __init__(self, mission: Mission, n: int, mass_scale):
-        v, ch = mission.vehicle, mission.chute
-        self.chute = ch
+        self.chute = mission.chute
         self.phase = np.zeros(n, np.int8)
-        self.s_full, self.s_nose = v.full.reference_area_m2, v.nose.reference_area_m2
         # the per-lane floats, rows of one block (one allocation): the masses, the area, the
         # canopies' line stretch and fill times (NEVER: not yet; finite, keeps the arithmetic
         # warning-free), the step limit while filling, and the schedule of the next canopy events
         if type(mass_scale) is float or type(mass_scale) is int:
             # one scale for every lane: the block from one column of numbers (the same products)
-            m_full, m_nose = v.full.mass_kg * float(mass_scale), v.nose.mass_kg * float(mass_scale)
-            col = np.array([m_full, m_nose, m_full, float(self.s_full)] + _FRESH_TIMES)[:, None]
-            f = col if n == 1 else np.repeat(col, n, axis=1)
+            col, consts = _mission_column(mission, float(mass_scale))
+            f = col.copy() if n == 1 else np.repeat(col, n, axis=1)
         else:
+            col, consts = _mission_column(mission, 1.0)
+            v = mission.vehicle
             ms = np.asarray(mass_scale, float)      # n lanes' (np.multiply broadcasts it below)
             f = np.empty((9 + len(CANOPY_EVENTS), n))
             np.multiply(v.full.mass_kg, ms, out=f[0])
             np.multiply(v.nose.mass_kg, ms, out=f[1])
             f[2] = f[0]
-            f[3] = self.s_full
+            f[3] = consts[0]
             f[4:] = _FRESH_COLUMN
         (self.m_full, self.m_nose, self.mass, self.area, self.t_dls, self.t_dfill, self.t_mls, self.t_mfill,
          self.fill_step) = f[:9]
-        # the canopies' constants (the kernel's constants vector)
-        self.cds_d, self.j_d = ch.drogue.drag_area_m2, ch.drogue.growth_exponent
-        self.cds_m = ch.main.drag_area_m2 if ch.main else 0.0
-        self.j_m = ch.main.growth_exponent if ch.main else 1.0
+        # the reference areas and the canopies' constants (the kernel's constants vector)
+        self.s_full, self.s_nose, self.cds_d, self.j_d, self.cds_m, self.j_m = consts
         self._sched_block = f[9:]
         self.sched = dict(zip(CANOPY_EVENTS, self._sched_block))
 

@@ -74,6 +74,41 @@ def _fresh_columns(hw: HardwareModel):
     return fresh
 
 
+#: a fresh noiseless lane's floats with the levels of a threshold: (id(model), threshold) -> (floats
+#: (11, 1), read-only; the model's fresh columns, which keep the model); cleared when full
+_FRESH_LEVELS: dict = {}
+#: the noise draws (per block size) and their bases of a lane without noise (read-only: nothing draws)
+_NO_DRAWS: dict = {}
+_NO_SLOTS = np.zeros(0, dtype=np.int64)
+_NO_SLOTS.flags.writeable = False
+
+
+def _no_draws(block: int) -> np.ndarray:
+    d = _NO_DRAWS.get(block)
+    if d is None:
+        d = _NO_DRAWS[block] = np.empty((0, block))
+        d.flags.writeable = False
+    return d
+
+
+def _one_lane_floats(fresh, threshold_g: float) -> np.ndarray:
+    """The float column of a fresh lane of the noiseless model of ``fresh`` (:func:`_fresh_columns`)
+    at the level ``threshold_g``: what :meth:`GSwitch._build_from` computes for it (the same
+    operations, done once per model and threshold). Read-only: copy it."""
+    key = (id(fresh[0]), threshold_g)
+    hit = _FRESH_LEVELS.get(key)
+    if hit is None:
+        fb = fresh[1].copy()
+        fb[7] = threshold_g                     # the rows of _blocks: threshold, closing level, level
+        np.add(fb[7], fb[0], out=fb[8])         # sensed: threshold + offset
+        np.subtract(fb[8], fb[4], out=fb[9])    # true: closing level - bias
+        fb.flags.writeable = False
+        if len(_FRESH_LEVELS) >= 4096:
+            _FRESH_LEVELS.clear()
+        hit = _FRESH_LEVELS[key] = (fb, fresh)
+    return hit[0]
+
+
 class GSwitch:
     """n g-switches with their accelerometers (one per lane); see the module doc."""
 
@@ -130,15 +165,18 @@ class GSwitch:
         levels of its own threshold."""
         n = self.n = len(h_list)
         self._hw = list(h_list)
-        if n == 1:          # one lane: its blocks are copies of the fresh columns
-            self._blocks(1, fresh[1].copy(), fresh[2].copy(), fresh[3].copy())
+        if n == 1:          # one lane: its blocks are copies of the fresh columns with its levels
+            fb = _one_lane_floats(fresh, float(threshold_g[0]))
+            self._blocks(1, fb.copy(), fresh[2].copy(), fresh[3].copy())
             self._dir = np.array([fresh[4]], np.int8)
-        else:
-            f, ib, bb = self._blocks(n)
-            f[:] = fresh[1]
-            ib[:] = fresh[2]
-            bb[:] = fresh[3]
-            self._dir = np.full(n, fresh[4], np.int8)
+            self._noise_B, self._rngs = fresh[5], []
+            self._noise_buf, self._noise_base = _no_draws(fresh[5]), _NO_SLOTS
+            return
+        f, ib, bb = self._blocks(n)
+        f[:] = fresh[1]
+        ib[:] = fresh[2]
+        bb[:] = fresh[3]
+        self._dir = np.full(n, fresh[4], np.int8)
         self._threshold_g[:] = threshold_g
         np.add(self._threshold_g, self._offset, out=self._close_level)  # sensed
         np.subtract(self._close_level, self._bias, out=self._level)  # true
