@@ -176,6 +176,8 @@ def _per_lane(v, n: int) -> np.ndarray:
     lanes."""
     if type(v) is float or type(v) is int:
         return np.full(n, float(v))
+    if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (n,):
+        return v.copy()             # what np.array(v, dtype=float) gives it
     if np.shape(v) == (n,):
         return np.array(v, dtype=float)
     return np.broadcast_to(np.asarray(v, float), (n,)).copy()
@@ -254,10 +256,10 @@ class Flight:
                  '_lane_steps', '_level', '_max_ax', '_max_ax_canopy', '_nbuf', '_out_n', '_out_store',
                  '_outbuf', '_py', '_reason', '_rec_n', '_recbuf', '_samples_any', '_sflt', '_sint', '_t_stop',
                  '_tclk', '_tell_until', 'area', 'atm', 'atol', 'c_ax', 'c_qdot', 'clipped_s', 'done',
-                 'dscale', 'ev_t', 'fill_step', 'g', 'ground', 'h', 'history', 'k1', 'k1_ok',
+                 'dscale', '_ev_t', '_t_arm_row', '_t_sep_row', 'fill_step', 'g', 'ground', 'h', 'history', 'k1', 'k1_ok',
                  'late_commands_s', 'log', 'm_full', 'm_nose', 'mass', 'max_q', 'max_step', 'mission', 'n',
                  'n_outputs', 'n_rhs_lanes', 'n_steps', 'on_output', 'out_k', 'output_dt', 'output_interp',
-                 'peak_found', 'phase', 'record', 'rows', 'rtol', 's_full', 's_nose', 'sched', 'stages',
+                 'peak_found', 'phase', 'record', 'rows', 'rtol', 's_full', 's_nose', 'stages',
                  'stop', 't', 't_dfill', 't_dls', 't_max', 't_mfill', 't_mls', 't_out', 'timer',
                  'timer_events', 'y', 'kernel_s', "__dict__")
 
@@ -320,7 +322,7 @@ class Flight:
         self.phase, self.mass, self.area = st.phase, st.mass, st.area
         self.m_full, self.m_nose, self.s_full, self.s_nose = st.m_full, st.m_nose, st.s_full, st.s_nose
         self.t_dls, self.t_dfill, self.t_mls, self.t_mfill = st.t_dls, st.t_dfill, st.t_mls, st.t_mfill
-        self.fill_step, self.sched = st.fill_step, st.sched
+        self.fill_step = st.fill_step
         self.ground = mission.criteria.ground_altitude_m
         self.output_dt = float(output_dt_s)
         self.on_output = on_output
@@ -337,7 +339,9 @@ class Flight:
             self.peak_found[:] = True
         self.record = record
         self.rows: list[list] = [[] for _ in range(n)] if record else []
-        self.ev_t = dict(zip(EVENT_NAMES, self._ev_t_block))
+        self._ev_t = None              # ev_t, made when first asked for
+        # the rows the kernel reads: the arming and separation times (its rules ride them)
+        self._t_arm_row, self._t_sep_row = self._ev_t_block[_EVENT_ROW["armed"]], self._ev_t_block[_EVENT_ROW["separation"]]
         self._ev_state = None          # ev_state, made when first asked for
         self.log: list[tuple] = []   # (lane, t, name, detail, state)
         self.timer_events: list = []
@@ -379,6 +383,22 @@ class Flight:
         if self.record:
             self._record(lane, self._aux_dict(out))
         return st[_FIELD_ROW["ax_g"]].copy()
+
+    @property
+    def ev_t(self) -> dict:
+        """The time of each event's first occurrence: ``ev_t[name]`` per lane (rows of one block;
+        the dict is made when first asked for, and a caller may add its own events)."""
+        if self._ev_t is None:
+            self._ev_t = dict(zip(EVENT_NAMES, self._ev_t_block))
+        return self._ev_t
+
+    #: the canopy schedule (:attr:`nrv_sim.staging.Stages.sched`)
+    sched = property(lambda self: self.stages.sched)
+
+    def _first_t(self, name) -> np.ndarray:
+        """The row of ``ev_t`` of event ``name`` (one of EVENT_NAMES, or an event a caller added)."""
+        k = _EVENT_ROW.get(name)
+        return self._ev_t_block[k] if k is not None else self.ev_t[name]
 
     @property
     def ev_state(self) -> dict:
@@ -621,8 +641,8 @@ class Flight:
             step = K.advance if self._py is None and idx.size > 1 else K.advance_serial
             self._kcall(step, idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
                       self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
-                      self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self.ev_t["armed"],
-                      self.ev_t["separation"], self._level, self._direc, self._t_stop, self._cmd_sep, self._cmd_cd,
+                      self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self._t_arm_row,
+                      self._t_sep_row, self._level, self._direc, self._t_stop, self._cmd_sep, self._cmd_cd,
                       self.stages.m_nose, self._evbuf, self._ev_flag, self._arm_mode, self._tclk, self._sint, self._sflt,
                       self._nbuf, self._hkind, self._hoff,
                       self._hP, c, self._katm, self._kaero[0], self._kaero[1], self._max_ax, self._max_ax_canopy,
@@ -809,7 +829,7 @@ class Flight:
         st[:4] = yn
         st[4:11] = out[:, _AUX_STATE].T                 # the aux quantities of the state
         st[11] = self.phase[idx]
-        self._log_event(name, idx, _per_lane(t, len(idx)), detail, st, np.isnan(self.ev_t[name][idx]))
+        self._log_event(name, idx, _per_lane(t, len(idx)), detail, st, np.isnan(self._first_t(name)[idx]))
         if self.record:
             self._record(idx, self._aux_dict(out))
 
@@ -1058,7 +1078,8 @@ class Flight:
         st = rows[:, _ROW_STATE].T.copy()
         t = rows[:, K.O_T].copy()
         # first occurrences (the kernel itself wrote the separation time, which its rules read)
-        self._log_event(name, idx, t, "", st, np.isnan(self.ev_t[name][idx]) | (self.ev_t[name][idx] == t))
+        first = self._first_t(name)[idx]
+        self._log_event(name, idx, t, "", st, np.isnan(first) | (first == t))
         if self.record:
             for i, row in zip(idx.tolist(), rows):
                 self.rows[i].append(self._row_tuple(row))

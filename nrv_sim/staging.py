@@ -30,6 +30,7 @@ from .kernel.layout import NEVER, PH_DROGUE, PH_FULL, PH_MAIN
 
 #: the canopy schedule's time events, in the order they happen
 CANOPY_EVENTS = ("drogue_line_stretch", "drogue_full_open", "main_line_stretch", "main_full_open")
+_SCHED_ROW = {name: k for k, name in enumerate(CANOPY_EVENTS)}
 #: while a canopy fills, the step is at most t_fill / FILL_STEPS
 FILL_STEPS = 50.0
 #: a fresh lane's line stretch and fill times (NEVER), step limit and canopy schedule (inf)
@@ -91,7 +92,15 @@ class Stages:
         # the reference areas and the canopies' constants (the kernel's constants vector)
         self.s_full, self.s_nose, self.cds_d, self.j_d, self.cds_m, self.j_m = consts
         self._sched_block = f[9:]
-        self.sched = dict(zip(CANOPY_EVENTS, self._sched_block))
+        self._sched = None
+
+    @property
+    def sched(self) -> dict:
+        """The next time of each canopy event per lane (inf: none scheduled): rows of one block,
+        ``sched[name]`` (the dict made when first asked for)."""
+        if self._sched is None:
+            self._sched = dict(zip(CANOPY_EVENTS, self._sched_block))
+        return self._sched
 
     def next_time_s(self, out: np.ndarray) -> np.ndarray:
         """``out`` lowered, per lane, to the next canopy event's time (in place; returned)."""
@@ -120,7 +129,7 @@ class Stages:
     def chute_command(self, lanes: np.ndarray, t_s: np.ndarray) -> None:
         """The chute command at t_s: the drogue's line stretch is scheduled after its lag."""
         self.phase[lanes] = PH_DROGUE
-        self.sched["drogue_line_stretch"][lanes] = t_s + self.chute.drogue.lag_s
+        self._sched_block[_SCHED_ROW["drogue_line_stretch"]][lanes] = t_s + self.chute.drogue.lag_s
 
     def due(self, name: str, lanes: np.ndarray, t_s: np.ndarray, tol_s: float) -> np.ndarray:
         """The lanes (of ``lanes``) whose canopy event ``name`` is due at t_s; taken off the schedule."""

@@ -283,6 +283,14 @@ def validate_settings(s: TimerSettings, limits: SettingsLimits = SettingsLimits(
     Each value must be a finite real number within the inclusive limits; in any
     case ``t_sep_s >= 0`` and ``t_cd_s > 0``; ``design_id`` must be a str.
     """
+    if type(s) is TimerSettings and type(limits) is SettingsLimits and (_check_limits, id(limits)) in _PASSED:
+        # the usual case judged at once: three floats inside limits that passed (finite, lo <= hi);
+        # anything else (a nan fails every comparison) goes through the checks below, which word it
+        th, ts, tc = s.threshold_g, s.t_sep_s, s.t_cd_s
+        if type(th) is float and type(ts) is float and type(tc) is float and type(s.design_id) is str:
+            (lo_g, hi_g), (lo_s, hi_s), (lo_c, hi_c) = limits.threshold_g, limits.t_sep_s, limits.t_cd_s
+            if 0.0 < th and lo_g <= th <= hi_g and 0.0 <= ts and lo_s <= ts <= hi_s and 0.0 < tc and lo_c <= tc <= hi_c:
+                return
     if not isinstance(s, TimerSettings):
         raise SettingsError("settings", type(s).__name__, "not a TimerSettings")
     _once(_check_limits, limits)
@@ -596,7 +604,8 @@ def lane_index(n: int, lane) -> int:
 def sorted_events(ev: list) -> list[TimerEvent]:
     """The event tuples ``(t, lane, kind, detail)`` of one call as TimerEvents, in time order
     (ties: by lane, then in the order of ``_KIND_ORDER``)."""
-    ev.sort(key=lambda e: (e[0], e[1], _KIND_ORDER[e[2]]))
+    if len(ev) > 1:
+        ev.sort(key=lambda e: (e[0], e[1], _KIND_ORDER[e[2]]))
     return [TimerEvent(i, ti, k, d) for (ti, i, k, d) in ev]
 
 
@@ -716,6 +725,10 @@ class TimerLogic:
     def locked(self) -> np.ndarray:
         """True where the settings can no longer be changed (lane not SAFE)."""
         return self._state != _SAFE
+
+    def locked_lane(self, i: int) -> bool:
+        """:meth:`locked` of lane ``i``, a bool."""
+        return self._state[i] != _SAFE
 
     def next_time_s(self) -> np.ndarray:
         """Next true time at which ``on_time`` must be called, per lane (inf if none; read-only, cached)."""

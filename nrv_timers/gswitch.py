@@ -247,6 +247,8 @@ class GSwitch:
     def closes_at_crossing(self) -> np.ndarray:
         """Per lane: True where the next rising crossing of the watch level closes the switch at
         that instant, whatever else happens (a continuous switch without dwell, open)."""
+        if self.n == 1:             # one lane: the same flags judged as numbers
+            return np.array([bool(self._cont[0]) and not self._has_dwell[0] and not self._closed[0]])
         return self._cont & ~self._has_dwell & ~self._closed
 
     def sampling_plan(self):
