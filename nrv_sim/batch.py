@@ -104,6 +104,11 @@ _FLOAT_FILL = np.array([v for _, v in _FLOAT_ROWS])[:, None]
 _B_Y = len(_FLOAT_ROWS)
 _B_EV = _B_Y + 24
 _B_STATE = _B_EV + len(EVENT_NAMES)
+# the rows the kernel's entry points read (kernel.layout): the same order
+assert tuple(k for k, _ in _FLOAT_ROWS) == ("t", "h", "dscale", "t_out", "c_ax", "c_qdot", "late_commands_s", "max_q",
+                                           "clipped_s", "_level", "_t_stop", "_cmd_sep", "_cmd_cd")
+assert (_B_Y, _B_EV) == (K.layout.F_Y, K.layout.F_EV) and K.layout.F_CMD_CD == _B_Y - 1
+assert K.layout.F_T_ARM == _B_EV + EVENT_NAMES.index("armed") and K.layout.F_T_SEP == _B_EV + EVENT_NAMES.index("separation")
 _BLOCK_COLUMN = np.concatenate([_FLOAT_FILL[:, 0], np.zeros(_B_EV - _B_Y),
                                 np.full(len(EVENT_NAMES) * (1 + len(STATE_FIELDS)), np.nan)])[:, None]
 
@@ -251,7 +256,7 @@ class Flight:
     #: one, so a dict cost ~3.5 us to fill per flight against ~0.8 us for slots, measured), and a
     #: ``__dict__`` for any other a caller adds (a class setting overridden per flight, such as
     #: ``commit_commands``)
-    __slots__ = ('_arm_mode', '_cmd_cd', '_cmd_sep', '_direc', '_ev_flag', '_ev_state', '_ev_state_block',
+    __slots__ = ('_fblk', '_iblk', '_bblk', '_arm_mode', '_cmd_cd', '_cmd_sep', '_direc', '_ev_flag', '_ev_state', '_ev_state_block',
                  '_ev_t_block', '_evbuf', '_hP', '_hkind', '_hoff', '_kaero', '_katm', '_kconst', '_lane_rhs',
                  '_lane_steps', '_level', '_max_ax', '_max_ax_canopy', '_nbuf', '_out_n', '_out_store',
                  '_outbuf', '_py', '_reason', '_rec_n', '_recbuf', '_samples_any', '_sflt', '_sint', '_t_stop',
@@ -289,6 +294,7 @@ class Flight:
         # the per-lane arrays, rows of three blocks (floats, integers, flags: 3 allocations, not 50;
         # every array the kernel reads a C-contiguous view of its block's rows)
         f = _BLOCK_COLUMN.copy() if n == 1 else np.repeat(_BLOCK_COLUMN, n, axis=1)
+        self._fblk = f                  # the kernel's entry points take the blocks (kernel.layout F_*, I_*, B_*)
         (self.t, self.h, self.dscale, self.t_out, self.c_ax, self.c_qdot, self.late_commands_s, self.max_q,
          self.clipped_s, self._level, self._t_stop, self._cmd_sep, self._cmd_cd) = f[:_B_Y]
         self.y = f[_B_Y:_B_Y + 4]
@@ -312,11 +318,12 @@ class Flight:
         self.y[3] = ini.downrange_m
         if density_scale is not None:
             self.dscale[:] = density_scale if type(density_scale) is float else _per_lane(density_scale, n)
-        ib = np.zeros((13, n), np.int64)
+        self._iblk = ib = np.zeros((13, n), np.int64)
         (self.out_k, self._direc, self._reason, self._ev_flag, self._arm_mode, self._lane_steps, self._lane_rhs,
          self._out_n, self._rec_n) = ib[:9]
         self._sint = ib[9:]
-        self.done, self.k1_ok, self.peak_found = np.zeros((3, n), bool)
+        self._bblk = np.zeros((3, n), bool)
+        self.done, self.k1_ok, self.peak_found = self._bblk
         # staging (nrv_sim.staging): the configuration arrays the kernel reads, shared (same objects)
         self.stages = st = Stages(mission, n, 1.0 if mass_scale is None else mass_scale)
         self.phase, self.mass, self.area = st.phase, st.mass, st.area
@@ -639,15 +646,9 @@ class Flight:
             c[K.C_GRAZE] = self.GRAZE_BAND_G
             tk = time.perf_counter()
             step = K.advance if self._py is None and idx.size > 1 else K.advance_serial
-            self._kcall(step, idx, self._reason, self.t, self.y, self.h, self.k1, self.k1_ok, self.c_ax, self.c_qdot,
-                      self.phase, self.done, self.peak_found, self.mass, self.area, self.dscale, self.t_dls,
-                      self.t_dfill, self.t_mls, self.t_mfill, self.fill_step, self._t_arm_row,
-                      self._t_sep_row, self._level, self._direc, self._t_stop, self._cmd_sep, self._cmd_cd,
-                      self.stages.m_nose, self._evbuf, self._ev_flag, self._arm_mode, self._tclk, self._sint, self._sflt,
-                      self._nbuf, self._hkind, self._hoff,
-                      self._hP, c, self._katm, self._kaero[0], self._kaero[1], self._max_ax, self._max_ax_canopy,
-                      self.max_q, self.t_out, self.out_k, self._outbuf, self._out_n, self._recbuf, self._rec_n,
-                      self._lane_steps, self._lane_rhs)
+            self._kcall(step, idx, self._fblk, self._iblk, self._bblk, self.stages.block, self.phase, self._evbuf,
+                        self._nbuf, self._hkind, self._hoff, self._hP, c, self._katm, self._kaero[0], self._kaero[1],
+                        self._outbuf, self._recbuf)
             self.kernel_s += time.perf_counter() - tk
             if step not in _COMPILE_NOTED:
                 _note_compilation(step, time.perf_counter() - tk)

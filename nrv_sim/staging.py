@@ -87,6 +87,7 @@ class Stages:
             f[2] = f[0]
             f[3] = consts[0]
             f[4:] = _FRESH_COLUMN
+        self.block = f              # the kernel's entry points take it whole (kernel.layout S_*)
         (self.m_full, self.m_nose, self.mass, self.area, self.t_dls, self.t_dfill, self.t_mls, self.t_mfill,
          self.fill_step) = f[:9]
         # the reference areas and the canopies' constants (the kernel's constants vector)

@@ -9,7 +9,10 @@ import numpy as np
 from numba import njit, prange
 
 from .events import crossed, graze, locate
-from .layout import (A_AX, A_Q, A_QDOT, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_GRAZE, C_GROUND, C_KINK_STEPS, C_MAX_STEP, C_OUT_DT,
+from .layout import (B_DONE, B_K1_OK, B_PEAK, F_C_AX, F_C_QDOT, F_CMD_CD, F_CMD_SEP, F_H, F_K1, F_LEVEL, F_MAX_AX,
+                     F_MAX_AX_CANOPY, F_MAX_Q, F_SFLT, F_T, F_T_ARM, F_T_OUT, F_T_SEP, F_T_STOP, F_TCLK, F_DSCALE, F_Y, I_ARM_MODE,
+                     I_DIREC, I_EV_FLAG, I_OUT_K, I_OUT_N, I_REASON, I_REC_N, I_RHS, I_SINT, I_STEPS, S_AREA, S_FILL_STEP, S_M_NOSE,
+                     S_MASS, S_T_DFILL, S_T_DLS, S_T_MFILL, S_T_MLS, A_AX, A_Q, A_QDOT, C_ATOL0, C_ATOL1, C_ATOL2, C_ATOL3, C_GRAZE, C_GROUND, C_KINK_STEPS, C_MAX_STEP, C_OUT_DT,
                      C_OUT_INTERP, C_RECORD, C_RTOL, C_S_NOSE, C_STOP, C_T_UNTIL, EV_ARMED, EV_CHUTE, EV_PEAK_Q, EV_SEPARATION, JIT, STOP_SEPARATION, N_AUX, PH_DROGUE, PH_FULL, PH_NOSE, R_DONE, R_ERROR, R_GSWITCH,
                      R_BUFFER, R_COMMAND, R_JUMP, R_PEAK_Q, R_SAMPLE, R_TIME, R_TOUCHDOWN, TIME_TOL_S)
 from .outputs import after_step, dense_outputs
@@ -267,17 +270,39 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
 
 
 @njit(parallel=True, **JIT)
-def advance(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
-    """Advance the lanes ``idx`` (in parallel) until each must go back to Python; ``reason[i]``
-    says why (R_*)."""
+def advance(idx, fb, ib, bb, sb, phase, evbuf, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, outbuf, recbuf):
+    """Advance the lanes ``idx`` (in parallel) until each must go back to Python; the lane's row of
+    ``ib[I_REASON]`` says why (R_*). The flight's per-lane quantities come as its blocks (``fb``
+    floats, ``ib`` integers, ``bb`` flags, ``sb`` staging floats; rows: kernel.layout F_*, I_*, B_*,
+    S_*), read here by row."""
+    t, h, dscale, t_out, c_ax, c_qdot, max_q = fb[F_T], fb[F_H], fb[F_DSCALE], fb[F_T_OUT], fb[F_C_AX], fb[F_C_QDOT], fb[F_MAX_Q]
+    level, t_stop, cmd_sep, cmd_cd = fb[F_LEVEL], fb[F_T_STOP], fb[F_CMD_SEP], fb[F_CMD_CD]
+    y, k1, tclk, sflt = fb[F_Y:F_Y + 4], fb[F_K1:F_K1 + 4], fb[F_TCLK:F_TCLK + 4], fb[F_SFLT:F_SFLT + 4]
+    max_ax, max_ax_canopy = fb[F_MAX_AX:F_MAX_AX + 4], fb[F_MAX_AX_CANOPY:F_MAX_AX_CANOPY + 4]
+    t_arm, t_sep = fb[F_T_ARM], fb[F_T_SEP]
+    out_k, direc, reason, ev_flag, arm_mode = ib[I_OUT_K], ib[I_DIREC], ib[I_REASON], ib[I_EV_FLAG], ib[I_ARM_MODE]
+    n_steps, n_rhs, out_n, rec_n, sint = ib[I_STEPS], ib[I_RHS], ib[I_OUT_N], ib[I_REC_N], ib[I_SINT:I_SINT + 4]
+    done, k1_ok, peak_found = bb[B_DONE], bb[B_K1_OK], bb[B_PEAK]
+    m_nose, mass, area, fill_step = sb[S_M_NOSE], sb[S_MASS], sb[S_AREA], sb[S_FILL_STEP]
+    t_dls, t_dfill, t_mls, t_mfill = sb[S_T_DLS], sb[S_T_DFILL], sb[S_T_MLS], sb[S_T_MFILL]
     for j in prange(idx.shape[0]):
         i = idx[j]
         reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
 
 
 @njit(**JIT)
-def advance_serial(idx, reason, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
+def advance_serial(idx, fb, ib, bb, sb, phase, evbuf, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, outbuf, recbuf):
     """:func:`advance` on one thread (small batches: no thread start-up; the same result)."""
+    t, h, dscale, t_out, c_ax, c_qdot, max_q = fb[F_T], fb[F_H], fb[F_DSCALE], fb[F_T_OUT], fb[F_C_AX], fb[F_C_QDOT], fb[F_MAX_Q]
+    level, t_stop, cmd_sep, cmd_cd = fb[F_LEVEL], fb[F_T_STOP], fb[F_CMD_SEP], fb[F_CMD_CD]
+    y, k1, tclk, sflt = fb[F_Y:F_Y + 4], fb[F_K1:F_K1 + 4], fb[F_TCLK:F_TCLK + 4], fb[F_SFLT:F_SFLT + 4]
+    max_ax, max_ax_canopy = fb[F_MAX_AX:F_MAX_AX + 4], fb[F_MAX_AX_CANOPY:F_MAX_AX_CANOPY + 4]
+    t_arm, t_sep = fb[F_T_ARM], fb[F_T_SEP]
+    out_k, direc, reason, ev_flag, arm_mode = ib[I_OUT_K], ib[I_DIREC], ib[I_REASON], ib[I_EV_FLAG], ib[I_ARM_MODE]
+    n_steps, n_rhs, out_n, rec_n, sint = ib[I_STEPS], ib[I_RHS], ib[I_OUT_N], ib[I_REC_N], ib[I_SINT:I_SINT + 4]
+    done, k1_ok, peak_found = bb[B_DONE], bb[B_K1_OK], bb[B_PEAK]
+    m_nose, mass, area, fill_step = sb[S_M_NOSE], sb[S_MASS], sb[S_AREA], sb[S_FILL_STEP]
+    t_dls, t_dfill, t_mls, t_mfill = sb[S_T_DLS], sb[S_T_DFILL], sb[S_T_MLS], sb[S_T_MFILL]
     for j in range(idx.shape[0]):
         i = idx[j]
         reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)

@@ -39,6 +39,23 @@ N_OUT = 6 + N_AUX
 # lane parameter tuple fields (physics.lane_params)
 L_PHASE, L_MASS, L_AREA, L_DSCALE, L_TDLS, L_TDFILL, L_TMLS, L_TMFILL, L_TARM, L_TSEP, L_LEVEL, L_KIND, L_OFF = range(13)
 
+# the per-lane blocks of a flight (nrv_sim.batch.Flight: one allocation each, a row per lane
+# quantity), which the entry points take whole and read by row (four array arguments instead of
+# forty: numba unboxes each array argument of a call, ~0.1 us apiece): floats ...
+(F_T, F_H, F_DSCALE, F_T_OUT, F_C_AX, F_C_QDOT, F_LATE, F_MAX_Q, F_CLIPPED, F_LEVEL, F_T_STOP, F_CMD_SEP,
+ F_CMD_CD) = range(13)
+#: ... then the state (4 rows), k1 (4), the peak A_x per phase (4) and the canopy's share (4), the
+#: arming plan's clock constants (4), the sampling plan's floats (4), and the first occurrence of
+#: each event (nrv_sim.batch.EVENT_NAMES: "armed" is its row 1, "separation" its row 3)
+F_Y, F_K1, F_MAX_AX, F_MAX_AX_CANOPY, F_TCLK, F_SFLT, F_EV = 13, 17, 21, 25, 29, 33, 37
+F_T_ARM, F_T_SEP = F_EV + 1, F_EV + 3
+#: ... integers (the sampling plan's 4 rows last) ...
+I_OUT_K, I_DIREC, I_REASON, I_EV_FLAG, I_ARM_MODE, I_STEPS, I_RHS, I_OUT_N, I_REC_N, I_SINT = range(10)
+#: ... flags ...
+B_DONE, B_K1_OK, B_PEAK = range(3)
+#: ... and the staging floats (nrv_sim.staging.Stages)
+S_M_FULL, S_M_NOSE, S_MASS, S_AREA, S_T_DLS, S_T_DFILL, S_T_MLS, S_T_MFILL, S_FILL_STEP = range(9)
+
 ROOT_TOL_S = 1e-10
 TIME_TOL_S = 1e-12
 NEVER = 1e300
