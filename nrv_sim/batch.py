@@ -229,6 +229,7 @@ class _PythonRule:
         return np.asarray(r, float).reshape(-1)[0]
 
 
+_STOP_CODE = {"touchdown": K.STOP_TOUCHDOWN, "chute": K.STOP_CHUTE, "separation": K.STOP_SEPARATION}
 #: the kernel's constants vectors, atmosphere and aero tables of the flights flown so far, by what they
 #: are made of (:meth:`Flight._setup_kernel`; bounded, cleared when full)
 _KCONST: dict = {}
@@ -458,7 +459,7 @@ class Flight:
         self._hkind, self._hoff, self._hP = enc
         n = self.n
         st = self.stages
-        stop = {"touchdown": K.STOP_TOUCHDOWN, "chute": K.STOP_CHUTE, "separation": K.STOP_SEPARATION}[self.stop]
+        stop = _STOP_CODE[self.stop]
         # the constants vector from the numbers it is made of (a flight like an earlier one: a copy
         # of that one's; the mission and atmosphere objects never change once built, and the cache
         # keeps them, so their ids stay theirs)

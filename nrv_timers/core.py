@@ -461,7 +461,7 @@ def fmin(a: float, b: float) -> float:
 def read_only(a: np.ndarray) -> np.ndarray:
     """A read-only view of ``a`` (what the banks hand out of their state)."""
     v = a.view()
-    v.flags.writeable = False
+    v.setflags(write=False)
     return v
 
 
@@ -622,6 +622,28 @@ _FRESH_TIME_LIST = [math.nan] * 5 + [math.inf] * 3 + [-math.inf]
 _FRESH_TIMES = np.array(_FRESH_TIME_LIST)[:, None]
 
 
+#: a fresh lane's column of a (frozen) hardware model: id -> (column (15, 1) read-only, the model)
+_CLOCK_COLUMNS: dict = {}
+
+
+def _clock_column(hw: HardwareModel) -> np.ndarray:
+    """The column :meth:`TimerLogic.build` gives a fresh lane of ``hw`` with the settings' rows (2-4)
+    nan: the clock factor ``1 + drift * 1e-6``, the tick, the drift, the fresh times (read-only:
+    copy it; remembered per model object, which the memory keeps, so its id stays its own)."""
+    hit = _CLOCK_COLUMNS.get(id(hw))
+    if hit is None or hit[1] is not hw:
+        d = float(hw.clock_drift_ppm)
+        col = np.array([1.0 + d * 1e-6, float(hw.clock_tick_s), math.nan, math.nan, math.nan, d]
+                       + _FRESH_TIME_LIST).reshape(15, 1)
+        col.setflags(write=False)
+        if type(hw) is not HardwareModel:       # only the frozen type itself is remembered
+            return col
+        if len(_CLOCK_COLUMNS) >= 4096:
+            _CLOCK_COLUMNS.clear()
+        hit = _CLOCK_COLUMNS[id(hw)] = (col, hw)
+    return hit[0]
+
+
 class TimerLogic:
     """The onboard timers of n lanes, numpy-vectorised: the flight software alone.
 
@@ -664,11 +686,11 @@ class TimerLogic:
         same_s = n == 1 or len(set(map(id, s_list))) == 1
         same_h = n == 1 or len(set(map(id, h_list))) == 1
         if same_s and same_h:
-            # every lane alike: one column of numbers (the same values as the rows written below)
-            d = float(h0.clock_drift_ppm)
-            col = np.array([1.0 + d * 1e-6, float(h0.clock_tick_s), float(s0.t_sep_s), float(s0.t_cd_s),
-                            float(s0.threshold_g), d] + _FRESH_TIME_LIST)
-            blk = col.reshape(15, 1) if n == 1 else np.repeat(col.reshape(15, 1), n, axis=1)
+            # every lane alike: one column of numbers (the same values as the rows written below):
+            # the hardware model's (remembered per model), then the settings'
+            col = _clock_column(h0).copy()
+            col[2, 0], col[3, 0], col[4, 0] = float(s0.t_sep_s), float(s0.t_cd_s), float(s0.threshold_g)
+            blk = col if n == 1 else np.repeat(col, n, axis=1)
         else:
             blk = np.empty((15, n))
         self._consts = blk[:4]
