@@ -159,3 +159,134 @@ for d in K.dispatchers():
         assert int(k) <= 1, (name, r.stdout)
     for entry in ("advance_serial", "advance", "aux_at"):
         assert int(counts["nrv_sim.kernel.lane." + entry]) == 1, counts
+
+
+# ---------------------------------------------------------------- session 17: what a lone flight reuses
+
+
+def _fresh_kconst(m, **kw):
+    """A flight's constants vector computed with the cache empty (the way every flight did before)."""
+    from nrv_sim import batch as B
+    B._KCONST.clear()
+    return Flight(m, 1, timer=make_timer(m, 1), **kw)._kconst.copy()
+
+
+def test_the_cached_constants_vector_follows_everything_it_is_made_of(m, monkeypatch):
+    """``Flight._setup_kernel`` copies the constants vector of an earlier flight made of the same
+    numbers: each setting that enters it (tolerance, stop, outputs, recording, gravity, the class
+    settings of the kink steps and the atmosphere floor, another mission) gives its own, equal to
+    the one computed afresh, in any order of flights."""
+    from dataclasses import replace
+    m2 = replace(m, integration=replace(m.integration, atol_altitude_m=m.integration.atol_altitude_m * 2))
+    cases = [{}, {"rtol": 1e-6}, {"stop": "chute"}, {"stop": "separation"}, {"record": True}, {"output_dt_s": 0.5},
+             {"output_dt_s": 0.5, "output_interpolate": True}, {"gravity_mps2": 0.0}, {"max_step_s": 0.5}]
+    want = [_fresh_kconst(m, **kw) for kw in cases]
+    assert len({w.tobytes() for w in want}) == len(cases)       # every setting shows in the vector
+    for order in (cases, cases[::-1]):
+        for kw in order:
+            got = Flight(m, 1, timer=make_timer(m, 1), **kw)._kconst
+            assert np.array_equal(got, want[cases.index(kw)]), kw
+    other = Flight(m2, 1, timer=make_timer(m2, 1))._kconst
+    assert not np.array_equal(other, want[0]) and np.array_equal(other, _fresh_kconst(m2))
+    for attr, value in (("kink_min", 1e-3), ("kink_steps", False), ("atm_floor", -3000.0)):
+        with monkeypatch.context() as mp:
+            mp.setattr(Flight, attr, value)
+            got = Flight(m, 1, timer=make_timer(m, 1))._kconst
+            assert not np.array_equal(got, want[0]) and np.array_equal(got, _fresh_kconst(m)), attr
+    fl = Flight(m, 1, timer=make_timer(m, 1))
+    fl._kconst[0] = -1.0                                       # a flight's copy is its own
+    assert np.array_equal(Flight(m, 1, timer=make_timer(m, 1))._kconst, want[0])
+
+
+def test_validate_settings_at_once_refuses_what_the_checks_refuse():
+    """The lone lane's settings judged at once (three floats inside limits that passed) accept
+    exactly what the field-by-field checks accept, and every refusal keeps their words."""
+    from nrv_timers.core import SettingsError, SettingsLimits, validate_settings
+    ok = [(35.0, 2.5, 8.14), (5.0, 0.0, 0.001), (100.0, 60.0, 300.0), (35, 2, 8), (np.float64(35.0), 2.5, 8.0)]
+    for th, ts, tc in ok:
+        assert validate_settings(TimerSettings(th, ts, tc)) is None
+    bad = [((math.nan, 2.5, 8.0), "threshold_g", "not finite"), ((0.0, 2.5, 8.0), "threshold_g", "must be > 0"),
+           ((200.0, 2.5, 8.0), "threshold_g", "out of range"), ((35.0, -1.0, 8.0), "t_sep_s", "must be >= 0"),
+           ((35.0, 2.5, 0.0), "t_cd_s", "must be > 0"), ((35.0, 2.5, 400.0), "t_cd_s", "out of range"),
+           ((35.0, math.inf, 8.0), "t_sep_s", "not finite"), ((35.0, 2.5, True), "t_cd_s", "not a number")]
+    seen = SettingsLimits()
+    assert validate_settings(TimerSettings(35.0, 2.5, 8.0), seen) is None      # now remembered as passed
+    for limits in (seen, SettingsLimits()):      # limits seen before (the settings judged at once), and new ones
+        for (th, ts, tc), field, words in bad:
+            with pytest.raises(SettingsError) as e:
+                validate_settings(TimerSettings(th, ts, tc), limits)
+            assert e.value.field == field and words in e.value.reason, (th, ts, tc, e.value)
+        with pytest.raises(SettingsError) as e:
+            validate_settings(TimerSettings(35.0, 2.5, 8.0, 5), limits)
+        assert e.value.field == "design_id"
+
+
+def test_make_timer_of_one_lane_is_the_general_one(m):
+    """``make_timer`` of one lane (its numbers read at once) builds the bank the general path
+    builds, refuses what it refuses (a bool or a non-integer lane count), and takes arrays and
+    numbers alike."""
+    b1 = make_timer(m, 1, t_sep_s=np.array([2.25]), t_cd_s=7.5, threshold_g=np.array([30]))
+    assert b1.settings(0) == TimerSettings(30.0, 2.25, 7.5, "")
+    assert type(b1.settings(0).threshold_g) is float
+    b2 = make_timer(m, 2, t_sep_s=np.array([2.25, 2.25]), t_cd_s=7.5, threshold_g=30)
+    assert b1.settings(0) == b2.settings(0)
+    for bad in (True, 1.0, 0):
+        with pytest.raises((ValueError, TypeError)):
+            make_timer(m, bad)
+
+
+def test_a_flights_tables_are_made_when_first_asked_for(m):
+    """``Flight.ev_t`` and the canopy schedule (``Stages.sched``, ``Flight.sched``): one dict per
+    flight, made at the first question, rows of the flight's blocks (a write shows in both), and a
+    caller's own event kept in it (the simulator node's fault); a caller's own attribute on a
+    Flight (its slots keep a ``__dict__``)."""
+    fl = Flight(m, 1, timer=make_timer(m, 1), stop="chute")
+    fl.run()
+    ev = fl.ev_t
+    assert ev is fl.ev_t and tuple(ev) == ("start", "armed", "peak_q", "separation", "chute_deploy",
+                                           "drogue_line_stretch", "drogue_full_open", "main_line_stretch",
+                                           "main_full_open", "touchdown", "timeout")
+    assert np.isfinite(ev["chute_deploy"][0]) and np.shares_memory(ev["armed"], fl._fblk)
+    ev["fault"] = np.full(1, 3.0)
+    assert fl.ev_t["fault"][0] == 3.0
+    assert fl.sched is fl.stages.sched and tuple(fl.sched) == ("drogue_line_stretch", "drogue_full_open",
+                                                               "main_line_stretch", "main_full_open")
+    fl.sched["drogue_full_open"][0] = 99.0
+    assert fl.stages.next_time_one() == min(99.0, float(fl.sched["drogue_line_stretch"][0]))
+    fl.commit_commands = False
+    assert fl.commit_commands is False and Flight.commit_commands is True
+
+
+def test_the_kernel_reads_the_rows_the_flight_names():
+    """The entry points take a flight's blocks whole and read them by row (kernel.layout F_*, I_*,
+    B_*, S_*): each named array of the Flight and of its Stages is that row of its block."""
+    from nrv_sim.kernel import layout as L
+    m = load_mission()
+    for n in (1, 3):
+        fl = Flight(m, n, timer=make_timer(m, n))
+        rows = {"t": ("_fblk", L.F_T), "h": ("_fblk", L.F_H), "dscale": ("_fblk", L.F_DSCALE),
+                "t_out": ("_fblk", L.F_T_OUT), "c_ax": ("_fblk", L.F_C_AX), "c_qdot": ("_fblk", L.F_C_QDOT),
+                "max_q": ("_fblk", L.F_MAX_Q), "_level": ("_fblk", L.F_LEVEL), "_t_stop": ("_fblk", L.F_T_STOP),
+                "_cmd_sep": ("_fblk", L.F_CMD_SEP), "_cmd_cd": ("_fblk", L.F_CMD_CD),
+                "out_k": ("_iblk", L.I_OUT_K), "_direc": ("_iblk", L.I_DIREC), "_reason": ("_iblk", L.I_REASON),
+                "_ev_flag": ("_iblk", L.I_EV_FLAG), "_arm_mode": ("_iblk", L.I_ARM_MODE),
+                "_lane_steps": ("_iblk", L.I_STEPS), "_lane_rhs": ("_iblk", L.I_RHS), "_out_n": ("_iblk", L.I_OUT_N),
+                "_rec_n": ("_iblk", L.I_REC_N), "done": ("_bblk", L.B_DONE), "k1_ok": ("_bblk", L.B_K1_OK),
+                "peak_found": ("_bblk", L.B_PEAK)}
+        multi = {"y": ("_fblk", L.F_Y), "k1": ("_fblk", L.F_K1), "_max_ax": ("_fblk", L.F_MAX_AX),
+                 "_max_ax_canopy": ("_fblk", L.F_MAX_AX_CANOPY), "_tclk": ("_fblk", L.F_TCLK),
+                 "_sflt": ("_fblk", L.F_SFLT), "_sint": ("_iblk", L.I_SINT)}
+        for name, (blk, r) in rows.items():
+            a, b = getattr(fl, name), getattr(fl, blk)
+            assert a.base is b.base or a.base is b, name
+            assert a.__array_interface__["data"][0] == b[r].__array_interface__["data"][0], name
+        for name, (blk, r) in multi.items():
+            a, b = getattr(fl, name), getattr(fl, blk)
+            assert a.shape == (4, n) and a.__array_interface__["data"][0] == b[r].__array_interface__["data"][0], name
+        for name, r in (("armed", L.F_T_ARM), ("separation", L.F_T_SEP)):
+            assert fl.ev_t[name].__array_interface__["data"][0] == fl._fblk[r].__array_interface__["data"][0], name
+        st = fl.stages
+        for name, r in (("m_full", L.S_M_FULL), ("m_nose", L.S_M_NOSE), ("mass", L.S_MASS), ("area", L.S_AREA),
+                        ("t_dls", L.S_T_DLS), ("t_dfill", L.S_T_DFILL), ("t_mls", L.S_T_MLS), ("t_mfill", L.S_T_MFILL),
+                        ("fill_step", L.S_FILL_STEP)):
+            assert getattr(st, name).__array_interface__["data"][0] == st.block[r].__array_interface__["data"][0], name
