@@ -269,43 +269,40 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
         return which
 
 
+@njit(inline="always", **JIT)
+def lane_rows(fb, ib, bb, sb, phase, evbuf, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, outbuf, recbuf):
+    """The arguments of :func:`advance_lane` after the lane, from a flight's blocks (``fb``
+    floats, ``ib`` integers, ``bb`` flags, ``sb`` staging floats; rows: kernel.layout F_*, I_*,
+    B_*, S_*) and its other arrays: rows of the blocks (views, no copy)."""
+    return (fb[F_T], fb[F_Y:F_Y + 4], fb[F_H], fb[F_K1:F_K1 + 4], bb[B_K1_OK], fb[F_C_AX], fb[F_C_QDOT], phase,
+            bb[B_DONE], bb[B_PEAK], sb[S_MASS], sb[S_AREA], fb[F_DSCALE], sb[S_T_DLS], sb[S_T_DFILL], sb[S_T_MLS],
+            sb[S_T_MFILL], sb[S_FILL_STEP], fb[F_T_ARM], fb[F_T_SEP], fb[F_LEVEL], ib[I_DIREC], fb[F_T_STOP],
+            fb[F_CMD_SEP], fb[F_CMD_CD], sb[S_M_NOSE], evbuf, ib[I_EV_FLAG], ib[I_ARM_MODE], fb[F_TCLK:F_TCLK + 4],
+            ib[I_SINT:I_SINT + 4], fb[F_SFLT:F_SFLT + 4], nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose,
+            fb[F_MAX_AX:F_MAX_AX + 4], fb[F_MAX_AX_CANOPY:F_MAX_AX_CANOPY + 4], fb[F_MAX_Q], fb[F_T_OUT], ib[I_OUT_K],
+            outbuf, ib[I_OUT_N], recbuf, ib[I_REC_N], ib[I_STEPS], ib[I_RHS])
+
+
 @njit(parallel=True, **JIT)
 def advance(idx, fb, ib, bb, sb, phase, evbuf, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, outbuf, recbuf):
     """Advance the lanes ``idx`` (in parallel) until each must go back to Python; the lane's row of
-    ``ib[I_REASON]`` says why (R_*). The flight's per-lane quantities come as its blocks (``fb``
-    floats, ``ib`` integers, ``bb`` flags, ``sb`` staging floats; rows: kernel.layout F_*, I_*, B_*,
-    S_*), read here by row."""
-    t, h, dscale, t_out, c_ax, c_qdot, max_q = fb[F_T], fb[F_H], fb[F_DSCALE], fb[F_T_OUT], fb[F_C_AX], fb[F_C_QDOT], fb[F_MAX_Q]
-    level, t_stop, cmd_sep, cmd_cd = fb[F_LEVEL], fb[F_T_STOP], fb[F_CMD_SEP], fb[F_CMD_CD]
-    y, k1, tclk, sflt = fb[F_Y:F_Y + 4], fb[F_K1:F_K1 + 4], fb[F_TCLK:F_TCLK + 4], fb[F_SFLT:F_SFLT + 4]
-    max_ax, max_ax_canopy = fb[F_MAX_AX:F_MAX_AX + 4], fb[F_MAX_AX_CANOPY:F_MAX_AX_CANOPY + 4]
-    t_arm, t_sep = fb[F_T_ARM], fb[F_T_SEP]
-    out_k, direc, reason, ev_flag, arm_mode = ib[I_OUT_K], ib[I_DIREC], ib[I_REASON], ib[I_EV_FLAG], ib[I_ARM_MODE]
-    n_steps, n_rhs, out_n, rec_n, sint = ib[I_STEPS], ib[I_RHS], ib[I_OUT_N], ib[I_REC_N], ib[I_SINT:I_SINT + 4]
-    done, k1_ok, peak_found = bb[B_DONE], bb[B_K1_OK], bb[B_PEAK]
-    m_nose, mass, area, fill_step = sb[S_M_NOSE], sb[S_MASS], sb[S_AREA], sb[S_FILL_STEP]
-    t_dls, t_dfill, t_mls, t_mfill = sb[S_T_DLS], sb[S_T_DFILL], sb[S_T_MLS], sb[S_T_MFILL]
+    ``ib[I_REASON]`` says why (R_*). The flight's per-lane quantities come as its blocks
+    (:func:`lane_rows`), read here by row."""
+    rows = lane_rows(fb, ib, bb, sb, phase, evbuf, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, outbuf, recbuf)
+    reason = ib[I_REASON]
     for j in prange(idx.shape[0]):
         i = idx[j]
-        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
+        reason[i] = advance_lane(i, *rows)
 
 
 @njit(**JIT)
 def advance_serial(idx, fb, ib, bb, sb, phase, evbuf, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, outbuf, recbuf):
     """:func:`advance` on one thread (small batches: no thread start-up; the same result)."""
-    t, h, dscale, t_out, c_ax, c_qdot, max_q = fb[F_T], fb[F_H], fb[F_DSCALE], fb[F_T_OUT], fb[F_C_AX], fb[F_C_QDOT], fb[F_MAX_Q]
-    level, t_stop, cmd_sep, cmd_cd = fb[F_LEVEL], fb[F_T_STOP], fb[F_CMD_SEP], fb[F_CMD_CD]
-    y, k1, tclk, sflt = fb[F_Y:F_Y + 4], fb[F_K1:F_K1 + 4], fb[F_TCLK:F_TCLK + 4], fb[F_SFLT:F_SFLT + 4]
-    max_ax, max_ax_canopy = fb[F_MAX_AX:F_MAX_AX + 4], fb[F_MAX_AX_CANOPY:F_MAX_AX_CANOPY + 4]
-    t_arm, t_sep = fb[F_T_ARM], fb[F_T_SEP]
-    out_k, direc, reason, ev_flag, arm_mode = ib[I_OUT_K], ib[I_DIREC], ib[I_REASON], ib[I_EV_FLAG], ib[I_ARM_MODE]
-    n_steps, n_rhs, out_n, rec_n, sint = ib[I_STEPS], ib[I_RHS], ib[I_OUT_N], ib[I_REC_N], ib[I_SINT:I_SINT + 4]
-    done, k1_ok, peak_found = bb[B_DONE], bb[B_K1_OK], bb[B_PEAK]
-    m_nose, mass, area, fill_step = sb[S_M_NOSE], sb[S_MASS], sb[S_AREA], sb[S_FILL_STEP]
-    t_dls, t_dfill, t_mls, t_mfill = sb[S_T_DLS], sb[S_T_DFILL], sb[S_T_MLS], sb[S_T_MFILL]
+    rows = lane_rows(fb, ib, bb, sb, phase, evbuf, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, outbuf, recbuf)
+    reason = ib[I_REASON]
     for j in range(idx.shape[0]):
         i = idx[j]
-        reason[i] = advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs)
+        reason[i] = advance_lane(i, *rows)
 
 
 @njit(**JIT)
