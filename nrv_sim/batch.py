@@ -257,17 +257,17 @@ class Flight:
     #: one, so a dict cost ~3.5 us to fill per flight against ~0.8 us for slots, measured), and a
     #: ``__dict__`` for any other a caller adds (a class setting overridden per flight, such as
     #: ``commit_commands``)
-    __slots__ = ('_fblk', '_iblk', '_bblk', '_arm_mode', '_cmd_cd', '_cmd_sep', '_direc', '_ev_flag', '_ev_state', '_ev_state_block',
-                 '_ev_t_block', '_evbuf', '_hP', '_hkind', '_hoff', '_kaero', '_katm', '_kconst', '_lane_rhs',
-                 '_lane_steps', '_level', '_max_ax', '_max_ax_canopy', '_nbuf', '_out_n', '_out_store',
-                 '_outbuf', '_py', '_reason', '_rec_n', '_recbuf', '_samples_any', '_sflt', '_sint', '_t_stop',
-                 '_tclk', '_tell_until', 'area', 'atm', 'atol', 'c_ax', 'c_qdot', 'clipped_s', 'done',
-                 'dscale', '_ev_t', '_t_arm_row', '_t_sep_row', 'fill_step', 'g', 'ground', 'h', 'history', 'k1', 'k1_ok',
-                 'late_commands_s', 'log', 'm_full', 'm_nose', 'mass', 'max_q', 'max_step', 'mission', 'n',
-                 'n_outputs', 'n_rhs_lanes', 'n_steps', 'on_output', 'out_k', 'output_dt', 'output_interp',
-                 'peak_found', 'phase', 'record', 'rows', 'rtol', 's_full', 's_nose', 'stages',
-                 'stop', 't', 't_dfill', 't_dls', 't_max', 't_mfill', 't_mls', 't_out', 'timer',
-                 'timer_events', 'y', 'kernel_s', "__dict__")
+    __slots__ = ('area', '_arm_mode', 'atm', 'atol', '_bblk', 'c_ax', 'c_qdot', 'clipped_s', '_cmd_cd',
+                 '_cmd_sep', '_direc', 'done', 'dscale', '_ev_flag', '_ev_state', '_ev_state_block', '_ev_t',
+                 '_ev_t_block', '_evbuf', '_fblk', 'fill_step', 'g', 'ground', 'h', '_hP', 'history', '_hkind',
+                 '_hoff', '_iblk', 'k1', 'k1_ok', '_kaero', '_katm', '_kconst', 'kernel_s', '_lane_rhs',
+                 '_lane_steps', 'late_commands_s', '_level', 'log', 'm_full', 'm_nose', 'mass', '_max_ax',
+                 '_max_ax_canopy', 'max_q', 'max_step', 'mission', 'n', 'n_outputs', 'n_rhs_lanes', 'n_steps',
+                 '_nbuf', 'on_output', 'out_k', '_out_n', '_out_store', '_outbuf', 'output_dt',
+                 'output_interp', 'peak_found', 'phase', '_py', '_reason', '_rec_n', '_recbuf', 'record',
+                 'rows', 'rtol', 's_full', 's_nose', '_samples_any', '_sflt', '_sint', 'stages', 'stop', 't',
+                 '_t_arm_row', 't_dfill', 't_dls', 't_max', 't_mfill', 't_mls', 't_out', '_t_sep_row',
+                 '_t_stop', '_tclk', '_tell_until', 'timer', 'timer_events', 'y', '__dict__')
 
     def __init__(self, mission: Mission, n: int = 1, *, timer=None, history: History | None = None,
                  gamma0_rad=None, velocity0_mps=None, altitude0_m=None,
@@ -348,7 +348,7 @@ class Flight:
         self.record = record
         self.rows: list[list] = [[] for _ in range(n)] if record else []
         self._ev_t = None              # ev_t, made when first asked for
-        # the rows the kernel reads: the arming and separation times (its rules ride them)
+        # the rows of the arming and separation times the aux calls hand the kernel (its rules ride them)
         self._t_arm_row, self._t_sep_row = self._ev_t_block[_EVENT_ROW["armed"]], self._ev_t_block[_EVENT_ROW["separation"]]
         self._ev_state = None          # ev_state, made when first asked for
         self.log: list[tuple] = []   # (lane, t, name, detail, state)
@@ -374,8 +374,8 @@ class Flight:
         out = np.empty((1, K.N_AUX))
         self._watch()
         self._kcall(K.aux_at, np.zeros(1, np.int64), self.t, self.y, self.phase, self.mass, self.area, self.dscale,
-                    self.t_dls, self.t_dfill, self.t_mls, self.t_mfill, self._ev_t_block[_EVENT_ROW["armed"]],
-                    self._ev_t_block[_EVENT_ROW["separation"]], self._level, self._hkind, self._hoff, self._hP,
+                    self.t_dls, self.t_dfill, self.t_mls, self.t_mfill, self._t_arm_row, self._t_sep_row, self._level,
+                    self._hkind, self._hoff, self._hP,
                     self._kconst, self._katm, self._kaero[0], self._kaero[1], False, dy, out)
         self.n_rhs_lanes += 1
         st = np.empty((len(STATE_FIELDS), 1))
@@ -549,7 +549,7 @@ class Flight:
         out = np.empty((m, K.N_AUX))
         self._watch()
         self._kcall(K.aux_at, idx, te, yy, self.phase, self.mass, self.area, self.dscale, self.t_dls, self.t_dfill, self.t_mls,
-                 self.t_mfill, self._ev_t_block[_EVENT_ROW["armed"]], self._ev_t_block[_EVENT_ROW["separation"]],
+                 self.t_mfill, self._t_arm_row, self._t_sep_row,
                  self._level, self._hkind, self._hoff, self._hP, self._kconst, self._katm, self._kaero[0],
                  self._kaero[1], bool(need_qdot), dy, out)
         self.n_rhs_lanes += m
