@@ -91,6 +91,8 @@ _STATE_EVENT_NAME = dict(_STATE_EVENTS)
 _BIT_ARMED, _BIT_PEAK_Q, _BIT_SEPARATION, _BIT_CHUTE = (1 << b for b in (K.EV_ARMED, K.EV_PEAK_Q, K.EV_SEPARATION, K.EV_CHUTE))
 _ONE = np.ones(1)
 _ONE.flags.writeable = False
+_FIRST = np.ones(1, bool)           # a lone lane's event that is its first occurrence (_log_event)
+_FIRST.flags.writeable = False
 #: a Flight's per-lane float arrays (rows of one block) and their initial values
 _FLOAT_ROWS = (("t", 0.0), ("h", 1e-3), ("dscale", 1.0), ("t_out", np.inf), ("c_ax", 0.0), ("c_qdot", np.nan),
                ("late_commands_s", 0.0), ("max_q", 0.0), ("clipped_s", 0.0), ("_level", np.nan), ("_t_stop", np.inf),
@@ -370,24 +372,13 @@ class Flight:
         does, without its index arithmetic): the kernel's right-hand side at the lane's state, read
         from its arrays as they are (one lane: lane 0 is column 0), the state into the event's first
         occurrence and the log. Returns A_x there (one-element array) [g]."""
-        dy = np.empty((4, 1))
-        out = np.empty((1, K.N_AUX))
-        self._watch()
-        self._kcall(K.aux_at, np.zeros(1, np.int64), self.t, self.y, self.phase, self.mass, self.area, self.dscale,
-                    self.t_dls, self.t_dfill, self.t_mls, self.t_mfill, self._t_arm_row, self._t_sep_row, self._level,
-                    self._hkind, self._hoff, self._hP,
-                    self._kconst, self._katm, self._kaero[0], self._kaero[1], False, dy, out)
-        self.n_rhs_lanes += 1
+        lane = np.zeros(1, np.intp)
+        out = self._kernel_aux_block(self.t, self.y, lane, False, True)[1]
         st = np.empty((len(STATE_FIELDS), 1))
         st[:4] = self.y
         st[4:11, 0] = out[0].take(_AUX_STATE)          # the aux quantities of the state
         st[11, 0] = self.phase[0]
-        k = _EVENT_ROW["start"]
-        t = self.t.copy()
-        self._ev_t_block[k, 0] = t[0]                  # the first occurrence (a new flight's)
-        self._ev_state_block[k, :, 0] = st[:, 0]
-        lane = np.zeros(1, np.intp)
-        self.log.append((lane, t, "start", "", EventState(st)))
+        self._log_event("start", lane, self.t.copy(), "", st, _FIRST)   # a new flight's first occurrence
         if self.record:
             self._record(lane, self._aux_dict(out))
         return st[_FIELD_ROW["ax_g"]].copy()
@@ -533,9 +524,9 @@ class Flight:
 
     def _kernel_aux_block(self, t, y, idx, need_qdot, fresh=False):
         """The kernel's right-hand side at (t, y) for lanes idx: (dy (4, m), aux (m, N_AUX)).
-        ``fresh``: t and y are the caller's own new C-contiguous float arrays of shapes (m,) and
-        (4, m) (this class's calls: :meth:`_lanes_now`), handed to the kernel as they are (it only
-        reads them)."""
+        ``fresh``: t and y are C-contiguous float arrays of shapes (m,) and (4, m) (this class's
+        calls: :meth:`_lanes_now`, or a lone lane's own rows), handed to the kernel as they are (it
+        only reads them)."""
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         m = idx.size
         if fresh:

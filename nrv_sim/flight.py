@@ -65,19 +65,16 @@ def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=
     """A TimerBank of n lanes: per-lane settings (scalars broadcast), the mission's defaults for
     any left None, ideal hardware unless given."""
     td = mission.timer
-    hw = hardware if hardware is not None else _IDEAL
-    if type(n) is int and n == 1:   # one lane: its numbers read at once (what _lane_values gives)
-        th = _lane_values(td.threshold_g if threshold_g is None else threshold_g, 1)[0]
-        ts = _lane_values(td.t_sep_s if t_sep_s is None else t_sep_s, 1)[0]
-        tc = _lane_values(td.t_cd_s if t_cd_s is None else t_cd_s, 1)[0]
-        return TimerBank(1, [TimerSettings(th, ts, tc, design_id)], hw)
     th = _lane_values(td.threshold_g if threshold_g is None else threshold_g, n)
     ts = _lane_values(td.t_sep_s if t_sep_s is None else t_sep_s, n)
     tc = _lane_values(td.t_cd_s if t_cd_s is None else t_cd_s, n)
-    one: dict = {}          # lanes with equal settings share one object (validated once)
-    settings = [one.get((a, b, c)) or one.setdefault((a, b, c), TimerSettings(a, b, c, design_id))
-                for a, b, c in zip(th, ts, tc)]
-    return TimerBank(n, settings, hw)
+    if len(th) == 1:        # one lane: its settings at once
+        settings = [TimerSettings(th[0], ts[0], tc[0], design_id)]
+    else:
+        one: dict = {}      # lanes with equal settings share one object (validated once)
+        settings = [one.get((a, b, c)) or one.setdefault((a, b, c), TimerSettings(a, b, c, design_id))
+                    for a, b, c in zip(th, ts, tc)]
+    return TimerBank(n, settings, hardware if hardware is not None else _IDEAL)
 
 
 def _clean(v):

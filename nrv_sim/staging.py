@@ -78,7 +78,7 @@ class Stages:
             col, consts = _mission_column(mission, float(mass_scale))
             f = col.copy() if n == 1 else np.repeat(col, n, axis=1)
         else:
-            col, consts = _mission_column(mission, 1.0)
+            consts = _mission_column(mission, 1.0)[1]
             v = mission.vehicle
             ms = np.asarray(mass_scale, float)      # n lanes' (np.multiply broadcasts it below)
             f = np.empty((9 + len(CANOPY_EVENTS), n))

@@ -631,7 +631,7 @@ def _clock_column(hw: HardwareModel) -> np.ndarray:
     nan: the clock factor ``1 + drift * 1e-6``, the tick, the drift, the fresh times (read-only:
     copy it; remembered per model object, which the memory keeps, so its id stays its own)."""
     hit = _CLOCK_COLUMNS.get(id(hw))
-    if hit is None or hit[1] is not hw:
+    if hit is None:
         d = float(hw.clock_drift_ppm)
         col = np.array([1.0 + d * 1e-6, float(hw.clock_tick_s), math.nan, math.nan, math.nan, d]
                        + _FRESH_TIME_LIST).reshape(15, 1)
@@ -747,10 +747,6 @@ class TimerLogic:
     def locked(self) -> np.ndarray:
         """True where the settings can no longer be changed (lane not SAFE)."""
         return self._state != _SAFE
-
-    def locked_lane(self, i: int) -> bool:
-        """:meth:`locked` of lane ``i``, a bool."""
-        return self._state[i] != _SAFE
 
     def next_time_s(self) -> np.ndarray:
         """Next true time at which ``on_time`` must be called, per lane (inf if none; read-only, cached)."""

@@ -169,20 +169,17 @@ class GSwitch:
             fb = _one_lane_floats(fresh, float(threshold_g[0]))
             self._blocks(1, fb.copy(), fresh[2].copy(), fresh[3].copy())
             self._dir = np.array([fresh[4]], np.int8)
-            self._noise_B, self._rngs = fresh[5], []
-            self._noise_buf, self._noise_base = _no_draws(fresh[5]), _NO_SLOTS
-            return
-        f, ib, bb = self._blocks(n)
-        f[:] = fresh[1]
-        ib[:] = fresh[2]
-        bb[:] = fresh[3]
-        self._dir = np.full(n, fresh[4], np.int8)
-        self._threshold_g[:] = threshold_g
-        np.add(self._threshold_g, self._offset, out=self._close_level)  # sensed
-        np.subtract(self._close_level, self._bias, out=self._level)  # true
-        self._noise_B, self._rngs = fresh[5], []
-        self._noise_buf = np.empty((0, self._noise_B))
-        self._noise_base = np.zeros(0, dtype=np.int64)
+        else:
+            f, ib, bb = self._blocks(n)
+            f[:] = fresh[1]
+            ib[:] = fresh[2]
+            bb[:] = fresh[3]
+            self._dir = np.full(n, fresh[4], np.int8)
+            self._threshold_g[:] = threshold_g
+            np.add(self._threshold_g, self._offset, out=self._close_level)  # sensed
+            np.subtract(self._close_level, self._bias, out=self._level)  # true
+        self._noise_B, self._rngs = fresh[5], []        # a noiseless model: no draws
+        self._noise_buf, self._noise_base = _no_draws(fresh[5]), _NO_SLOTS
 
     def _build(self, threshold_g: np.ndarray, h_list: list) -> None:
         n = self.n = len(h_list)

@@ -168,12 +168,7 @@ class TimerBank:
         the simulator reports the crossing afterwards with :meth:`on_crossing`, which arms the
         lane at that time with the same deadlines (:class:`nrv_sim.batch.Flight` does this in its
         kernel, and checks it)."""
-        arms = self.switch.closes_at_crossing()
-        if self.n == 1:             # one lane: the same judged as numbers
-            if arms[0] and self.timer.locked_lane(0):
-                arms[0] = False
-        else:
-            arms &= ~self.timer.locked()
+        arms = self.switch.closes_at_crossing() & ~self.timer.locked()
         return arms, self.timer.deadline_constants()
 
     def sampling_plan(self):
