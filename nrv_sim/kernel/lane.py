@@ -18,7 +18,7 @@ from .layout import (B_DONE, B_K1_OK, B_PEAK, F_C_AX, F_C_QDOT, F_CMD_CD, F_CMD_
 from .outputs import after_step, dense_outputs
 from .physics import lane_params, rhs
 from .tables import kink_times, prefetch_stages
-from .rules import rule_next
+from .rules import next_breakpoint
 from .sampling import quiet_sample
 from .staging import commit_lane, event_row, jettison_lane
 from .step import dp_step
@@ -124,7 +124,7 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
                 continue
         sep = phase[i] >= PH_NOSE
         t_ext = min(min(t_stop[i], t_until), min(cmd_sep[i], cmd_cd[i]))
-        t_bp = rule_next(hkind[i], hoff[i], P, t0, sep, t_arm[i], t_sep[i], level[i])
+        t_bp = next_breakpoint(hkind[i], hoff[i], P, t0, sep, t_arm[i], t_sep[i], level[i])
         tn = min(min(t_ext, t_bp), t_samp)
         if tn - t0 <= TIME_TOL_S:
             if t_ext - t0 <= TIME_TOL_S:
@@ -203,7 +203,7 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
                                aero_nose)
             n_rhs[i] += nr
             if crossed(g0, g1, d_sw):
-                s_loc, nr = locate(R_GSWITCH, t0, y0, hb, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
+                s_loc, nr = locate(np.int64(R_GSWITCH), t0, y0, hb, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
                                     aero_nose, auxq)
                 n_rhs[i] += nr
                 if s_loc < s_ev:
@@ -211,7 +211,7 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
         g0 = y0[0] - ground
         g1 = y1[0] - ground
         if crossed(g0, g1, -1.0):
-            s_loc, nr = locate(R_TOUCHDOWN, t0, y0, hh, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
+            s_loc, nr = locate(np.int64(R_TOUCHDOWN), t0, y0, hh, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
                                 aero_nose, auxq)
             n_rhs[i] += nr
             if s_loc < s_ev:
@@ -220,7 +220,7 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
             g0 = c_qdot[i]
             g1 = aux[A_QDOT]
             if crossed(g0, g1, -1.0):
-                s_loc, nr = locate(R_PEAK_Q, t0, y0, hh, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
+                s_loc, nr = locate(np.int64(R_PEAK_Q), t0, y0, hh, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full,
                                     aero_nose, auxq)
                 n_rhs[i] += nr
                 if s_loc < s_ev:
@@ -238,7 +238,9 @@ def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, m
             after_step(i, t1, y1, aux, phase, mass, area, max_ax, max_ax_canopy, max_q, record, recbuf, rec_n)
             continue
         # the step to the event
-        dp_step(t0, y0, s_ev, kl, ytmp, ys, err, lp, P, c, atm, aero_full, aero_nose, aux, False)
+        # no dq/dt at the event's end: ``need_qdot and False`` is a bool, not the literal False, so
+        # this step runs the main step's compiled dp_step instead of a second specialization
+        dp_step(t0, y0, s_ev, kl, ytmp, ys, err, lp, P, c, atm, aero_full, aero_nose, aux, need_qdot and False)
         n_rhs[i] += 6
         if interp:
             n_rhs[i] += dense_outputs(i, t0, t0 + s_ev, s_ev, y0, kl, yq, dyq, auxq, lp, P, c, atm, aero_full, aero_nose, t_out, out_k, outbuf, out_n)

@@ -35,7 +35,7 @@ def dense_outputs(i, t0, t1, hh, y0, k, yq, dyq, auxq, lp, P, c, atm, aero_full,
     return nr
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def after_step(i, t1, y1, aux, phase, mass, area, max_ax, max_ax_canopy, max_q, record, recbuf, rec_n):
     ph = phase[i]
     ax = aux[A_AX]

@@ -92,6 +92,19 @@ def _phase_segment(P, o, sep, t_arm, t_sep):
     return op, 0.0, True, margin, until
 
 
+@njit(inline="always", **JIT)
+def bounds_ca(P, o, sep, cmin, cnom, cmax):
+    """K_BOUNDS at P[o] (the bound selected before and after the separation: 0 min, 1 nominal,
+    2 max). Inlined into the right-hand side as well, which takes this, the common kind, without
+    a call (:func:`rule_ca` for the others)."""
+    code = P[o + 1] if sep else P[o]
+    if code == 0.0:
+        return cmin
+    if code == 2.0:
+        return cmax
+    return cnom
+
+
 @njit(**JIT)
 def rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, chute, level, h, V, gam, mach, re_m):
     """C_A of one lane's rule at one evaluation point (K_PY: ``o`` is the lane, the rule Python's)."""
@@ -100,12 +113,7 @@ def rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, c
             v = _py_ca(o, t, sep, cmin, cnom, cmax, h, V, gam, q, mach, re_m, mass, area, chute, t_arm, t_sep, level)
         return v
     if kind == K_BOUNDS:
-        code = P[o + 1] if sep else P[o]
-        if code == 0.0:
-            return cmin
-        if code == 2.0:
-            return cmax
-        return cnom
+        return bounds_ca(P, o, sep, cmin, cnom, cmax)
     if kind == K_SIN2:
         nb = int(P[o])
         if sep:
@@ -172,6 +180,15 @@ def rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, c
         fr = (ca_lvl - cmin) / max(cmax - cmin, 1e-300)
         f = min(max(min(f, fr), 0.0), 1.0)
     return cmin + (cmax - cmin) * f
+
+
+@njit(inline="always", **JIT)
+def next_breakpoint(kind, o, P, t, sep, t_arm, t_sep, level):
+    """:func:`rule_next`, with the kinds that have no time breakpoint (K_BOUNDS, K_SIN2: smooth
+    in time) answered without a call (the step loop asks at every step)."""
+    if kind == K_BOUNDS or kind == K_SIN2:
+        return np.inf
+    return rule_next(kind, o, P, t, sep, t_arm, t_sep, level)
 
 
 @njit(**JIT)

@@ -178,7 +178,7 @@ def _row_beyond(x, up, tab, kmin):
     return r1, r2
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def kink_times(h, V, dh, dV, sep, dscale, c, atm, aero_full, aero_nose):
     """The predicted times from now (a state h, V with rates dh, dV) at which the aero table's
     abscissa reaches its next two rows: the C_A bounds are piecewise linear in it, so their slope
