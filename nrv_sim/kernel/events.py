@@ -85,7 +85,7 @@ def graze(d_sw, g0, g1, hh, t0, y0, k, yq, dyq, auxq, lvl, band, lp, P, c, atm, 
     return g1, hb, nr
 
 
-@njit(**JIT)
+@njit(_nrt=False, **JIT)
 def locate(which, t0, y0, hb, g0, g1, k, kl, ytmp, ys, err, lp, P, c, atm, aero_full, aero_nose, aux):
     """Illinois iteration on the step length s in (0, hb]: the far end of the bracket (the event
     has happened at t0 + s) and the right-hand-side evaluations spent."""

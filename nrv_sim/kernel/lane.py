@@ -45,18 +45,21 @@ def first_stage(i, t0, y0, need_qdot, lp, P, c, atm, aero_full, aero_nose, dyq, 
 
 @njit(**JIT)
 def advance_lane(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs):
-    """Advance lane i until it must go back to Python; returns the reason (R_*)."""
-    k = np.empty((7, 4))
-    kl = np.empty((7, 4))
-    ytmp = np.empty(4)
-    y0 = np.empty(4)
-    y1 = np.empty(4)
-    ys = np.empty(4)
-    yq = np.empty(4)
-    err = np.empty(4)
-    aux = np.empty(N_AUX)
-    auxq = np.empty(N_AUX)
-    dyq = np.empty(4)
+    """Advance lane i until it must go back to Python; returns the reason (R_*). The lane's
+    scratch arrays are made here, the loop is :func:`lane_loop`'s."""
+    return lane_loop(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs, np.empty((7, 4)), np.empty((7, 4)), np.empty(4), np.empty(4), np.empty(4),
+                     np.empty(4), np.empty(4), np.empty(4), np.empty(N_AUX), np.empty(N_AUX), np.empty(4))
+
+
+#: compiled without numba's reference counting (``_nrt=False``): the loop allocates nothing, and
+#: the counts numba keeps on every array an inlined function takes, in branching code its pruning
+#: cannot pair up, are atomic operations in every right-hand side (numba issue 2350). The arrays are
+#: its caller's, alive for the whole call. So are the step's (:func:`.step.dp_step`) and the
+#: right-hand side's own (:data:`.physics.rhs`)
+@njit(_nrt=False, **JIT)
+def lane_loop(i, t, y, h, k1, k1_ok, c_ax, c_qdot, phase, done, peak_found, mass, area, dscale, t_dls, t_dfill, t_mls, t_mfill, fill_step, t_arm, t_sep, level, direc, t_stop, cmd_sep, cmd_cd, m_nose, evbuf, ev_flag, arm_mode, tclk, sint, sflt, nbuf, hkind, hoff, P, c, atm, aero_full, aero_nose, max_ax, max_ax_canopy, max_q, t_out, out_k, outbuf, out_n, recbuf, rec_n, n_steps, n_rhs, k, kl, ytmp, y0, y1, ys, yq, err, aux, auxq, dyq):
+    """:func:`advance_lane`'s loop on its scratch arrays (``k``, ``kl``: stages (7, 4); ``ytmp``,
+    ``y0``, ``y1``, ``ys``, ``yq``, ``err``, ``dyq``: states (4,); ``aux``, ``auxq``: (N_AUX,))."""
     atol = (c[C_ATOL0], c[C_ATOL1], c[C_ATOL2], c[C_ATOL3])
     rtol = c[C_RTOL]
     ground = c[C_GROUND]

@@ -10,7 +10,7 @@ from .physics import rhs
 from .tableau import dense
 
 
-@njit(**JIT)
+@njit(_nrt=False, **JIT)
 def dense_outputs(i, t0, t1, hh, y0, k, yq, dyq, auxq, lp, P, c, atm, aero_full, aero_nose, t_out, out_k, outbuf, out_n):
     """Outputs due in (t0, t1] from the step's continuous extension, in time order."""
     dt = c[C_OUT_DT]

@@ -71,7 +71,7 @@ def _rhs(t, h, V, gam, lp, P, c, atm, aero_full, aero_nose, dy, aux, need_qdot):
 
 
 #: the right-hand side, one compiled function (the events, the outputs, aux_at call it)
-rhs = njit(**JIT)(_rhs)
+rhs = njit(_nrt=False, **JIT)(_rhs)
 #: the same function inlined into its caller (numba IR): the stages of a step (:mod:`.step`), where
 #: a call's overhead (its arguments, the arrays' reference counts) cost as much as the physics:
 #: measured 212 -> 117-131 ns per evaluation in a loop of steps

@@ -106,12 +106,28 @@ def bounds_ca(P, o, sep, cmin, cnom, cmax):
 
 
 @njit(**JIT)
+def python_ca(o, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, chute, level, h, V, gam, mach, re_m):
+    """K_PY: the C_A of lane ``o``'s rule, Python's (object mode: with numba's reference counting)."""
+    with objmode(v="float64"):
+        v = _py_ca(o, t, sep, cmin, cnom, cmax, h, V, gam, q, mach, re_m, mass, area, chute, t_arm, t_sep, level)
+    return v
+
+
+@njit(**JIT)
+def python_next(o, t, sep, t_arm, t_sep, level):
+    """K_PY: lane ``o``'s next breakpoint, Python's (object mode)."""
+    with objmode(v="float64"):
+        v = _py_next(o, t, sep, t_arm, t_sep, level)
+    return v
+
+
+#: rule_ca and rule_next without numba's reference counting (they allocate nothing; the arrays are
+#: the caller's): see :func:`nrv_sim.kernel.lane.lane_loop`. The Python path is its own function
+@njit(_nrt=False, **JIT)
 def rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, chute, level, h, V, gam, mach, re_m):
     """C_A of one lane's rule at one evaluation point (K_PY: ``o`` is the lane, the rule Python's)."""
     if kind == K_PY:
-        with objmode(v="float64"):
-            v = _py_ca(o, t, sep, cmin, cnom, cmax, h, V, gam, q, mach, re_m, mass, area, chute, t_arm, t_sep, level)
-        return v
+        return python_ca(o, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, chute, level, h, V, gam, mach, re_m)
     if kind == K_BOUNDS:
         return bounds_ca(P, o, sep, cmin, cnom, cmax)
     if kind == K_SIN2:
@@ -191,13 +207,11 @@ def next_breakpoint(kind, o, P, t, sep, t_arm, t_sep, level):
     return rule_next(kind, o, P, t, sep, t_arm, t_sep, level)
 
 
-@njit(**JIT)
+@njit(_nrt=False, **JIT)
 def rule_next(kind, o, P, t, sep, t_arm, t_sep, level):
     """The lane's next time breakpoint of its rule strictly after t (+1e-12 s), or inf."""
     if kind == K_PY:
-        with objmode(v="float64"):
-            v = _py_next(o, t, sep, t_arm, t_sep, level)
-        return v
+        return python_next(o, t, sep, t_arm, t_sep, level)
     if kind == K_PWF:
         k = int(P[o])
         for e in range(k + 1):

@@ -51,7 +51,7 @@ def commit(lanes, sep_s, cd_s, phase, c, cmd_sep, cmd_cd):
         commit_lane(lanes[j], sep_s[j], cd_s[j], phase, c, cmd_sep, cmd_cd)
 
 
-@njit(**JIT)
+@njit(_nrt=False, **JIT)
 def event_row(i, row, t, y, lp, P, c, atm, aero_full, aero_nose, evbuf, ev_flag, dy, aux):
     """The state of lane i at t (its right-hand side's quantities) into evbuf[i, row]; flag it."""
     rhs(t, y[0, i], y[1, i], y[2, i], lp, P, c, atm, aero_full, aero_nose, dy, aux, False)

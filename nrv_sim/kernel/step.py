@@ -10,7 +10,7 @@ from .tableau import (A21, A31, A32, A41, A42, A43, A51, A52, A53, A54, A61, A62
                       A76, C2, C3, C4, C5, E1, E3, E4, E5, E6, E7)
 
 
-@njit(**JIT)
+@njit(_nrt=False, **JIT)
 def dp_step(t0, y0, hh, k, ytmp, y1, err, lp, P, c, atm, aero_full, aero_nose, aux, need_qdot):
     """One Dormand-Prince step of length hh from (t0, y0) with k[0] = f(t0, y0) given: the stages
     into k[1..6], the 5th-order result into y1, the error estimate into err, aux at the end."""
