@@ -1009,10 +1009,14 @@ class Flight:
     def _told(self, events, executed: dict) -> None:
         """The timer's events of a kernel call: kept, and checked against what the kernel executed
         (``executed[(kind, lane)]`` = its time): every arming and command the timer reports must be
-        one of them, at the same time."""
+        one of them, at the same time within TIME_TOL_S. The kernel executes a command due within
+        that tolerance at the state's time, which a step may have ended just before the deadline
+        (the Python path fires it there too: everything due at <= t + TIME_TOL_S), while the
+        timer stamps its event with the deadline."""
         self.timer_events.extend(events)
         for e in events:
-            if executed.get((e.kind, e.lane)) != e.t_s:
+            t = executed.get((e.kind, e.lane))
+            if t is None or not abs(t - e.t_s) <= TIME_TOL_S:
                 raise RuntimeError(f"lane {e.lane}: the timer's {e.kind} at {e.t_s!r} s is not what the kernel "
                                    "executed (its arming plan and committed commands)")
 

@@ -170,6 +170,24 @@ def test_cli_json(tmp_path):
     assert worstcase.verify_design(load_mission(), doc, str(out))["all_pass"] is d["all_pass"]
 
 
+def test_cli_default_certified_method_runs_to_its_design(tmp_path):
+    """The default run (``python -m nrv_design.optimize``, the certified method) end to end: it
+    finishes and gives the design and certified worst case the README records. Session 18 found
+    it stopping with a RuntimeError after a few seconds (a command the kernel executed within the
+    time tolerance before its deadline was refused by the check of the timer's events: fixed in
+    ``Flight._told``); no test ran the default method whole before."""
+    out = tmp_path / "design.json"
+    r = _cli("--json", "--quiet", "--out", str(out), timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    d = json.loads(r.stdout)
+    assert d["method"] == "certified" and d["certified"] is True
+    assert d["gamma0_deg"] == pytest.approx(-25.828, abs=1e-3)
+    assert d["t_sep_s"] == pytest.approx(3.321, abs=1e-3) and d["t_cd_s"] == pytest.approx(7.890, abs=1e-3)
+    assert d["q_max_psf"] == pytest.approx(2422.0, abs=0.1) and d["q_min_psf"] == pytest.approx(563.1, abs=0.1)
+    doc = designfile.load_design(out, load_mission())
+    assert doc["timer"]["t_sep_s"] == pytest.approx(d["t_sep_s"])
+
+
 @pytest.mark.parametrize("args,option", [(["--window-psf", "2400", "800"], "--window-psf"),
                                          (["--window-psf", "nan", "2400"], "--window-psf")])
 def test_cli_bad_window_refused_at_once(args, option, tmp_path):

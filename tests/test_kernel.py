@@ -496,3 +496,29 @@ def test_a_compilation_is_said_once_per_process_whichever_entry_points_compiled(
     assert err.count("compiled the flight kernel in this process") == 1, err
     assert "(60.0 s)" in err
     assert {loaded, serial, parallel} <= batch._COMPILE_NOTED
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_a_command_reached_within_the_time_tolerance_before_its_deadline(m, n):
+    """A step may end less than TIME_TOL_S before the timer's separation deadline (here at a
+    rule's breakpoint 5e-13 s before it). The kernel then judges the command due and executes it
+    there, as the Python path fires it there (everything due at <= t + 1e-12). The timer, told
+    afterwards, stamps its event with the deadline: the same command, and the flight goes on. The
+    design's optimiser met this in a batch of 24 lanes (issue 11, session 18): the check then
+    wanted the two times equal to the last bit and stopped the run. One lane and three lanes take
+    the two paths of the check (``_kernel_commands_one`` / ``_kernel_commands``)."""
+    kw = dict(stop="chute", gamma0_rad=np.full(n, np.radians(-25.0)))
+    probe = Flight(m, n, timer=make_timer(m, n, t_sep_s=3.0, t_cd_s=6.0),
+                   history=PiecewiseFraction([0.0, 1e3], [[0.5]]), **kw)
+    probe.run()
+    deadline = float(probe.timer.t_sep_fire_s[0])
+    bp = deadline - 5e-13
+    assert deadline - bp <= K.TIME_TOL_S and bp < deadline
+    fl = Flight(m, n, timer=make_timer(m, n, t_sep_s=3.0, t_cd_s=6.0),
+                history=PiecewiseFraction([0.0, bp, 1e3], [[0.5, 0.5]]), **kw)
+    fl.run()
+    assert np.array_equal(fl.timer.t_sep_fire_s, probe.timer.t_sep_fire_s)     # the same arming
+    assert np.array_equal(fl.ev_t["separation"], np.full(n, bp))               # executed at the step's end
+    sep = [e for e in fl.timer_events if e.kind == "separation"]
+    assert [e.t_s for e in sep] == [deadline] * n                              # the timer's own stamp
+    assert np.all(fl.done) and np.isfinite(fl.ev_t["chute_deploy"]).all()
