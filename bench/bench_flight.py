@@ -1,7 +1,9 @@
 """Trajectories per second, 100 kft -> chute deployment with exact events (issue 3).
 
-Flies a batch of designs (entry angle, timers and C_A case differ per lane) with the
-flight integrator (the compiled kernel; bench_kernel.py has the full set of figures), and a sample of the same trajectories one at a time with scipy's
+Flies batches of designs (entry angle, timers and C_A case differ per lane) with the flight
+integrator (the compiled kernel; bench_kernel.py has the full set of figures; the timed part is
+``Flight.run``, the batch's construction outside it), at least 2,000 flights per size after a
+first flight that loads the kernel, and a sample of the same trajectories one at a time with scipy's
 solve_ivp (DOP853, rtol 1e-10) as the accuracy reference, in one run. Prints figures;
 asserts nothing about time (shared, noisy machines).
 """
@@ -49,11 +51,19 @@ def main(argv=None):
     a = ap.parse_args(argv)
     m = load_mission()
     print(f"batch integrator: Dormand-Prince 5(4), per-lane steps, rtol {a.rtol:g}; events exact")
-    print(f"{'lanes':>7} {'wall [s]':>9} {'traj/s':>9} {'steps':>6}")
+    g, ts, tc, case = lanes(1)
+    _, first = fly_batch(m, g, ts, tc, case, a.rtol)
+    print(f"the process's first flight: {first:.3f} s (it loads the compiled kernel's machine code; not in the table)")
+    print(f"{'lanes':>7} {'flights':>8} {'wall [s]':>9} {'traj/s':>9} {'steps':>6}")
     for n in a.sizes:
-        g, ts, tc, case = lanes(n)
-        fl, dt = fly_batch(m, g, ts, tc, case, a.rtol)
-        print(f"{n:>7} {dt:>9.3f} {n / dt:>9.0f} {fl.n_steps:>6}")
+        reps = max(1, 2000 // n)        # small batches: enough flights (in batches of n) for a steady figure
+        wall, steps = 0.0, 0
+        for r in range(reps):
+            g, ts, tc, case = lanes(n, seed=1 + r)
+            fl, dt = fly_batch(m, g, ts, tc, case, a.rtol)
+            wall += dt
+            steps = max(steps, fl.n_steps)
+        print(f"{n:>7} {n * reps:>8} {wall:>9.3f} {n * reps / wall:>9.0f} {steps:>6}")
     # accuracy against the reference on a sample of the largest batch's lanes
     g, ts, tc, case = lanes(a.sizes[-1])
     fl, _ = fly_batch(m, g, ts, tc, case, a.rtol)

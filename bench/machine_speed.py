@@ -1,8 +1,10 @@
-"""How fast this machine is right now, in two figures that do not depend on the code being
-measured: the compiled right-hand side alone (the kernel's own ``aux_at`` entry point over many
-lanes, one thread: the physics with no step control, no events, no Python) and a fixed piece of
-plain Python (a loop of small function calls and one-element numpy operations, the kind of work
-the Python around one flight is made of). This shared VM swings between fast and slow phases by
+"""How fast this machine is right now, in two figures: the compiled right-hand side alone (the
+kernel's own ``aux_at`` entry point over many lanes, one thread: the physics with no step
+control, no events, no Python) and a fixed piece of plain Python (a loop of small function calls
+and one-element numpy operations, the kind of work the Python around one flight is made of). The
+Python loop does not depend on the project's code. The right-hand side does: it fell from ~131 to
+~82 ns when session 18 took numba's reference counting out of it, so compare it only between runs
+of the same kernel. This shared VM swings between fast and slow phases by
 up to 2x (sessions 9-13); printed beside a benchmark's figures, these tell a change of the code
 from a change of the machine. Prints figures; asserts nothing.
 
