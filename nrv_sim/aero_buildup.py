@@ -204,9 +204,10 @@ def build_tables(params: dict, vehicle, initial, iterations=8):
     band_n = nose_band(mach, pn)
     n_min = n_nom * (1 - band_n)
     n_max = n_nom * (1 + band_n)
-    # The stamp keeps the name the shipped tables were built under: a rebuild reproduces them byte
-    # for byte, so their hashes (every design file's data_hash) stay. The command is now
-    # ``python -m nrv_sim.tools.buildup``.
+    # The stamp keeps the name the shipped tables were built under (the command is now
+    # ``python -m nrv_sim.tools.buildup``). A rebuild reproduces their values to ~1e-8, not byte
+    # for byte in every environment; the command then leaves them as they are, so their hashes
+    # (every design file's data_hash) stay.
     stamp = {"generator": "python -m nrv_sim.aero_buildup", "params_sha256": _sha(params)}
     full = AeroTable("full_vehicle", "m_over_sqrt_re_per_ft", grid, f_min, f_nom, f_max, header={
         "provenance": [

@@ -318,3 +318,49 @@ def test_gswitch_sees_jumps_and_grazes(mission):
         assert np.isfinite(fl.ev_t["armed"][0]) == arms
         if arms:
             assert abs(fl.ev_state["armed"]["ax_g"][0] - level) < 1e-6
+
+
+def test_buildup_reproduces_the_shipped_tables_and_leaves_them(tmp_path, capsys):
+    """``python -m nrv_sim.tools.buildup`` on the shipped tables: the rebuild agrees with them to
+    the fixed point's tolerance, so the command leaves them byte for byte (their hashes are the
+    mission's data hash, recorded by every design file and bag). Before session 18 it rewrote
+    them with their last digits moved (a rebuild in another environment), which changed the data
+    hash and made every shipped design file refused. A table that differs, or ``--force``, is
+    written, and says so."""
+    import hashlib
+    import shutil
+
+    from nrv_sim.aero_buildup import DATA_DIR
+    from nrv_sim.tools import buildup
+
+    names = ("aero_full_vehicle.csv", "aero_nose.csv")
+    for n in names:
+        shutil.copy(DATA_DIR / n, tmp_path / n)
+    sha = {n: hashlib.sha256((tmp_path / n).read_bytes()).hexdigest() for n in names}
+    assert buildup.main(["--out-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("reproduced:") and "tolerance 1e-06" in out
+    d = float(out.split("rebuild to ")[1].split()[0])
+    assert 0 < d <= buildup.REPRODUCE_RTOL
+    assert {n: hashlib.sha256((tmp_path / n).read_bytes()).hexdigest() for n in names} == sha
+    # a C_A value moved by 1e-4 (relative): not the build-up's table, so rewritten
+    lines = (tmp_path / names[1]).read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if line and line[0].isdigit())
+    row = lines[k].split(",")
+    row[2] = f"{float(row[2]) * (1 + 1e-4):.8g}"
+    lines[k] = ",".join(row)
+    (tmp_path / names[1]).write_text("\n".join(lines) + "\n")
+    assert buildup.main(["--out-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("wrote") and "differed from it by up to 1.0e-04" in out
+    assert (tmp_path / names[1]).read_text().splitlines()[k] != lines[k]        # the moved value rebuilt
+    # reproduced now (the rebuild's own text), and --force writes it again
+    assert buildup.main(["--out-dir", str(tmp_path)]) == 0
+    assert capsys.readouterr().out.startswith("reproduced:")
+    assert buildup.main(["--out-dir", str(tmp_path), "--force"]) == 0
+    assert capsys.readouterr().out.startswith("wrote")
+    # an empty folder: written
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert buildup.main(["--out-dir", str(empty)]) == 0
+    assert capsys.readouterr().out.startswith("wrote") and all((empty / n).exists() for n in names)
