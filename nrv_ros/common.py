@@ -338,6 +338,10 @@ class RunGuard:
         return True
 
 
+#: how long a node waits after its goodbye before its DDS entities go (Heartbeat.goodbye)
+GOODBYE_LINGER_S = 0.1
+
+
 class Heartbeat:
     """2 Hz wall-clock heartbeat publisher on /nrv/heartbeat/<name> plus a watcher of others'.
 
@@ -396,15 +400,20 @@ class Heartbeat:
         """``<name>#<n>[ <info>][ run_id=<id>]``."""
         return " ".join(p for p in (f"{self.name}#{self.seq}", info, self.guard.tag()) if p)
 
-    def goodbye(self):
-        """Tell the watchers that this node stops on purpose (best effort, sent 3 times)."""
+    def goodbye(self, linger_s: float = GOODBYE_LINGER_S):
+        """Tell the watchers that this node stops on purpose (best effort, sent 3 times), then wait
+        ``linger_s`` so that they can take it: a watcher's reader drops the samples of a writer
+        that goes away before they were taken. Measured: destroyed at once after the goodbye, the
+        timer node's goodbye was lost in 2-4 of 15 stops (tests/test_node_stop.py)."""
+        import time
         try:
             for _ in range(3):
                 self.seq += 1
                 self.pub.publish(self._Header(stamp=self.node.get_clock().now().to_msg(),
                                               frame_id=self._frame_id("exit")))
         except Exception:  # noqa: BLE001 - the context may already be shut down
-            pass
+            return
+        time.sleep(linger_s)
 
     def watch(self, other: str, callback=None):
         import time

@@ -90,6 +90,28 @@ def test_a_signal_stops_the_node_in_order_with_its_goodbye(name, sig):
         watch.close()
 
 
+
+def test_the_goodbye_arrives_in_every_one_of_several_stops():
+    """Six stops of the timer node in a row, each right after its first beat: every goodbye
+    arrives. A node destroyed at once after its goodbye lost it in 2-4 of 15 stops (a watcher's
+    reader drops the samples of a writer that goes away before they were taken; session 18, one
+    CI failure of the test above); the goodbye now lingers ``GOODBYE_LINGER_S`` first."""
+    for k in range(6):
+        watch = HeartbeatWatch("timers")
+        p = subprocess.Popen(NODES["timers"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert watch.wait(lambda f: f.startswith("timers#"), 60), "no heartbeat from the node"
+            p.send_signal(signal.SIGINT if k % 2 == 0 else signal.SIGTERM)
+            out, err = p.communicate(timeout=30)
+            assert p.returncode == 0, err[-3000:]
+            assert watch.wait(lambda f: "exit" in f.split(), 5), (k, watch.frames[-5:])
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+            watch.close()
+
+
 SCRIPT = textwrap.dedent("""
     import sys, time
     from nrv_ros import common as rc
