@@ -8,10 +8,10 @@ import math
 from numba import njit
 
 from ..units import FT_M, G0_MPS2
-from .layout import (A_AX, A_CA, A_CMAX, A_CMIN, A_CNOM, A_MACH, A_Q, A_QDOT, A_RE, C_ATM_FLOOR, C_G, JIT, K_BOUNDS, L_AREA,
+from .layout import (A_AX, A_CA, A_CMAX, A_CMIN, A_CNOM, A_MACH, A_Q, A_QDOT, A_RE, C_ATM_FLOOR, C_G, JIT, L_AREA,
                      L_DSCALE, L_KIND, L_LEVEL, L_MASS, L_OFF, L_PHASE, L_TARM, L_TSEP, PH_NOSE)
 from .parachute import canopy_drag_area
-from .rules import bounds_ca, rule_ca
+from .rules import lane_ca
 from .tables import atm_lookup, bounds3, density_at
 
 
@@ -36,12 +36,8 @@ def _rhs(t, h, V, gam, lp, P, c, atm, aero_full, aero_nose, dy, aux, need_qdot):
     chute = canopy_drag_area(t, lp, c)
     m = lp[L_MASS]
     area = lp[L_AREA]
-    kind = int(lp[L_KIND])
-    if kind == K_BOUNDS:        # the common kind without a call (the same function rule_ca calls)
-        ca = bounds_ca(P, int(lp[L_OFF]), sep, cmin, cnom, cmax)
-    else:
-        ca = rule_ca(kind, int(lp[L_OFF]), P, t, sep, lp[L_TARM], lp[L_TSEP], cmin, cnom, cmax, q, m, area, chute,
-                     lp[L_LEVEL], h, V, gam, mach, re_m)
+    ca = lane_ca(int(lp[L_KIND]), int(lp[L_OFF]), P, t, sep, lp[L_TARM], lp[L_TSEP], cmin, cnom, cmax, q, m, area,
+                 chute, lp[L_LEVEL], h, V, gam, mach, re_m)
     axm = q * (area * ca + chute) / m
     g = c[C_G]
     sg = math.sin(gam)

@@ -95,8 +95,7 @@ def _phase_segment(P, o, sep, t_arm, t_sep):
 @njit(inline="always", **JIT)
 def bounds_ca(P, o, sep, cmin, cnom, cmax):
     """K_BOUNDS at P[o] (the bound selected before and after the separation: 0 min, 1 nominal,
-    2 max). Inlined into the right-hand side as well, which takes this, the common kind, without
-    a call (:func:`rule_ca` for the others)."""
+    2 max)."""
     code = P[o + 1] if sep else P[o]
     if code == 0.0:
         return cmin
@@ -196,6 +195,15 @@ def rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, c
         fr = (ca_lvl - cmin) / max(cmax - cmin, 1e-300)
         f = min(max(min(f, fr), 0.0), 1.0)
     return cmin + (cmax - cmin) * f
+
+
+@njit(inline="always", **JIT)
+def lane_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, chute, level, h, V, gam, mach, re_m):
+    """:func:`rule_ca`, with the common kind (K_BOUNDS: the paper's cases and the optimiser's)
+    inlined into the caller instead of a call (the right-hand side, seven times per step)."""
+    if kind == K_BOUNDS:
+        return bounds_ca(P, o, sep, cmin, cnom, cmax)
+    return rule_ca(kind, o, P, t, sep, t_arm, t_sep, cmin, cnom, cmax, q, mass, area, chute, level, h, V, gam, mach, re_m)
 
 
 @njit(inline="always", **JIT)
