@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from nrv_sim import units as u  # noqa: E402
+from nrv_sim import designfile, units as u  # noqa: E402
 from nrv_sim.config import load_mission  # noqa: E402
 from nrv_design import optimize  # noqa: E402
 from nrv_design.core import PAPER, Design, Stats, fly  # noqa: E402
@@ -76,8 +76,8 @@ def main():
     import json
     with open(design_file) as f:
         doc = json.load(f)
-    pr, dd = doc["predicted"], doc["timer"]
-    print(f"  design gamma0 {doc['gamma0_deg']:.3f} deg, t_sep {dd['t_sep_s']:.3f} s, t_cd {dd['t_cd_s']:.3f} s; certified "
+    pr, dd = doc["predicted"], designfile.design_point(doc)
+    print(f"  design gamma0 {dd['gamma0_deg']:.3f} deg, t_sep {dd['t_sep_s']:.3f} s, t_cd {dd['t_cd_s']:.3f} s; certified "
           f"q {pr['q_min_psf']:.1f}..{pr['q_max_psf']:.1f} psf, lowest deployment {pr.get('h_deploy_min_ft', float('nan')):.1f} ft "
           f"({pr.get('h_deploy_min_source')}); {'ABOVE' if pr.get('h_deploy_min_ft', 0) >= 1500 else 'BELOW'} the 1500 ft floor")
     # 1. one sin^2 stencil (13 histories)

@@ -280,13 +280,9 @@ def cmd_fly(args) -> int:
             rec += ["--design", args.design]
         specs.append(("recorder", rec))
     if args.design and args.gamma0_deg is None:
-        # the design's entry angle is part of the design (nrv-design/1: gamma0_deg)
-        try:
-            g = json.loads(Path(args.design).read_text()).get("gamma0_deg")
-            if isinstance(g, (int, float)):
-                args.gamma0_deg = float(g)
-        except (OSError, ValueError, AttributeError):
-            pass
+        # the design's entry angle is part of the design (its flight_spec; the file was checked above)
+        from nrv_sim.designfile import design_point, load_design
+        args.gamma0_deg = design_point(load_design(args.design))["gamma0_deg"]
     sim = [py, "-m", "nrv_sim.ros.sim_node", *common,
            *_flag_args(args, ("ca_before", "ca_after", "ca_history", "gamma0_deg", "density_scale")),
            "--rate-factor", str(args.rate_factor), "--lockstep-dt-s", str(args.lockstep_dt_s),

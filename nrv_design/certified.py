@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass, field
 
 from nrv_sim import units as u
-from nrv_sim.history import BoundSelect
+from nrv_sim.history import BoundSelect, history_from_spec, one_lane_spec
 
 from . import worstcase
 from .core import SENSES, Design
@@ -87,9 +87,9 @@ def certify_at(m, design: Design, candidates: dict, *, progress=None) -> Certifi
             best[s] = (meth, r, h, adv, ex)
     worst = {}
     for s, (meth, r, h, adv, ex) in best.items():
-        spec = worstcase.one_lane_spec(h)
+        spec = one_lane_spec(h)
         # the file must rebuild exactly what was flown
-        again = worstcase.refly(m, design, [worstcase.history_from_spec(spec, "certification")], [adv])[0]
+        again = worstcase.refly(m, design, [history_from_spec(spec, "certification")], [adv])[0]
         if again["q_pa"] != r["q_pa"] or again["altitude_m"] != r["altitude_m"]:
             raise RuntimeError(f"certification: the {meth} q_{s} history does not survive its spec "
                                f"({u.pa_to_psf(again['q_pa']):.4f} vs {r['q_psf']:.4f} psf)")

@@ -27,7 +27,7 @@ def build_parser():
     p = ArgumentParser(prog="python -m nrv_design.certify",
                                 description="Worst-case search over admissible C_A histories (random families + batched "
                                             "refinement), independent of the optimiser.")
-    p.add_argument("--design", default=None, metavar="FILE", help="design file (nrv-design/1, e.g. out/design.json)")
+    p.add_argument("--design", default=None, metavar="FILE", help="design file (nrv-design/2, e.g. out/design.json)")
     p.add_argument("--gamma0-deg", type=float, default=None, help="design without a file: entry angle [deg]")
     p.add_argument("--t-sep-s", type=float, default=None, help="separation timer after arming [s]")
     p.add_argument("--t-cd-s", type=float, default=None, help="chute timer after separation [s]")
@@ -56,7 +56,7 @@ def _design_from_args(args, mission):
     from nrv_sim.designfile import load_design
     if args.design:
         doc = load_design(args.design, mission)
-        d = Design(doc["gamma0_deg"], doc["timer"]["t_sep_s"], doc["timer"]["t_cd_s"], doc["timer"]["threshold_g"])
+        d = Design.of(doc)
     else:
         d = Design(-27.55, 2.5, 8.14, 35.0)
     for k in ("gamma0_deg", "t_sep_s", "t_cd_s", "threshold_g"):

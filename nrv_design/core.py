@@ -29,6 +29,12 @@ class Design:
     def as_dict(self):
         return {k: float(v) for k, v in asdict(self).items()}
 
+    @classmethod
+    def of(cls, doc: dict) -> "Design":
+        """The design point of a loaded design file (its flight specification's)."""
+        from nrv_sim.designfile import design_point
+        return cls(**design_point(doc))
+
 
 PAPER = Design(**PAPER_DESIGN)   # the paper's design point (nrv_sim.paper, the one source)
 

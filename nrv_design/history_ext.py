@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from nrv_sim.history import CODES, MAX, MIN, NOM, BoundSelect, History, LaneBlocks, PiecewiseFraction, Sin2Poly  # noqa: F401
+from nrv_sim.errors import InputError
+from nrv_sim.history import (CODES, MAX, MIN, NOM, SPEC_BUILDERS, BoundSelect, History, LaneBlocks,  # noqa: F401
+                              PiecewiseFraction, Sin2Poly, one_row, spec_code, spec_floats)
 
 
 class Stacked(History):
@@ -137,3 +139,19 @@ class BangBang(History):
     def take(self, lanes):
         f = lambda a: a if a.shape[0] == 1 else a[lanes]  # noqa: E731
         return BangBang(f(self.cb), f(self.sb), f(self.ca_), f(self.sa))
+
+
+def _spec_bang_bang(spec, where, name):
+    """A one-lane bang-bang spec (nrv_sim.history.one_lane_spec of a BangBang) -> BangBang."""
+    cb = [spec_code(where, f"{name}.codes_before", c) for c in one_row(spec.get("codes_before") or [])]
+    ca = [spec_code(where, f"{name}.codes_after", c) for c in one_row(spec.get("codes_after") or [])]
+    sb = spec_floats(where, f"{name}.switch_before_s", one_row(spec.get("switch_before_s")), n=len(cb) - 1,
+                     nondecreasing=True)
+    sa = spec_floats(where, f"{name}.switch_after_s", one_row(spec.get("switch_after_s")), n=len(ca) - 1,
+                     nondecreasing=True)
+    if not cb or not ca:
+        raise InputError(where, name, "bang_bang", "codes_before and codes_after must not be empty")
+    return BangBang([cb], sb[None, :], [ca], sa[None, :])
+
+
+SPEC_BUILDERS["bang_bang"] = _spec_bang_bang

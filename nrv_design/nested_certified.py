@@ -275,7 +275,7 @@ def solve_certified_design(m, args, progress):
     the paper's design point (or --gamma0-deg/--t-sep-s/--t-cd-s); result dict for optimize.run."""
     from .core import provenance as _provenance
     from .outer import OuterOptions
-    from nrv_sim.designfile import SCHEMA
+    from nrv_sim.designfile import SCHEMA, flight_spec_of
     from nrv_design.outer import uncertainty_from_options
     unc = uncertainty_from_options(args)
     corners = {k: v for k, v in unc.items() if v} or None
@@ -298,9 +298,7 @@ def solve_certified_design(m, args, progress):
                          "inner_solves": r.evaluations, "runs": r.runs},
                "ocp": {s: _ocp_summary(ocp_res[s]) for s in ocp_res},
                "trace": r.trace}
-    doc = {"schema": SCHEMA, "method": "certified",
-           "timer": {"threshold_g": d.threshold_g, "t_sep_s": d.t_sep_s, "t_cd_s": d.t_cd_s},
-           "gamma0_deg": d.gamma0_deg, "objective": args.objective, "G": r.G,
+    doc = {"schema": SCHEMA, "method": "certified", "flight_spec": flight_spec_of(m, d), "objective": args.objective, "G": r.G,
            "active_constraints": r.active, "verification": {"certified_outer": summary},
            "provenance": _provenance(m, args)}
     cands = {"ocp": {s: [(r.points[s].history, r.points[s].adversary, {})] for s in r.points}}

@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from nrv_sim import units as u
+from nrv_sim import designfile, units as u
 from nrv_sim.config import check_entry_angle
 from nrv_sim.errors import InputError, run_cli
 from nrv_ros.args import ArgumentParser
@@ -208,7 +208,6 @@ def run(args, progress):
         res = _run_certified(args, m, progress)
     with Timer("certification"):
         res["certification"] = _certify(args, m, res, progress)
-    res["doc"]["flight_spec"] = designfile.flight_spec_of(m, res["doc"])
     res["path"] = str(designfile.write_design(res["doc"], args.out))
     res["wall_s"] = time.perf_counter() - t_start
     return res
@@ -300,8 +299,7 @@ def _run_paper(args, m, progress):
     bx = inner1.checks
     doc = {
         "schema": designfile.SCHEMA,
-        "timer": {"threshold_g": d.threshold_g, "t_sep_s": d.t_sep_s, "t_cd_s": d.t_cd_s},
-        "gamma0_deg": d.gamma0_deg,
+        "flight_spec": designfile.flight_spec_of(m, d),
         "objective": args.objective,
         "method": "paper",
         "predicted": {"q_max_psf": outer.q_max_psf, "q_max_pa": u.psf_to_pa(outer.q_max_psf),
@@ -427,8 +425,7 @@ def json_summary(r) -> dict:
     p = doc["predicted"]
     out = {
         "schema": "nrv-design-result/2", "method": doc["method"],
-        "gamma0_deg": doc["gamma0_deg"], "t_sep_s": doc["timer"]["t_sep_s"], "t_cd_s": doc["timer"]["t_cd_s"],
-        "threshold_g": doc["timer"]["threshold_g"], "objective": doc["objective"],
+        **designfile.design_point(doc), "objective": doc["objective"],
         "q_max_psf": p["q_max_psf"], "q_min_psf": p["q_min_psf"],
         "h_deploy_q_max_ft": p["h_deploy_q_max_ft"], "h_deploy_q_min_ft": p["h_deploy_q_min_ft"],
         "h_deploy_min_ft": p.get("h_deploy_min_ft"), "h_deploy_min_source": p.get("h_deploy_min_source"),

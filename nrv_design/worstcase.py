@@ -10,7 +10,7 @@ block is what the histories really give (an edited or forged prediction is refus
 reason).
 
 History specs are the ``describe()`` dicts of the history classes (nrv_sim.history,
-nrv_design.history_ext) restricted to one lane; :func:`history_from_spec` rebuilds them.
+nrv_design.history_ext) restricted to one lane; :func:`nrv_sim.history.history_from_spec` rebuilds them.
 
 Adversary parameters (all optional; absent = nominal):
   density_scale (x), mass_scale (x), velocity0_offset_mps, gamma0_offset_deg,
@@ -24,11 +24,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from nrv_sim import units as u
-from nrv_sim.errors import InputError
-from nrv_sim.history import BoundSelect, History, PhaseFraction, PiecewiseFraction, Sin2Poly
+from nrv_sim.errors import InputError, short_repr
+from nrv_sim.history import History, history_from_spec, one_lane_spec
 
 from .core import Design, fly
-from .history_ext import BangBang
+from . import history_ext  # noqa: F401 (registers the bang-bang spec kind)
 
 SENSES = ("max", "min")
 #: the tolerance within which a re-flown worst case must reproduce the recorded q [psf]
@@ -67,122 +67,10 @@ class WorstCase:
                 **({"extra": self.extra} if self.extra else {})}
 
 
-# ----------------------------------------------------------------------------- history specs
-def _floats(where, name, v, n=None, lo=None, hi=None, nondecreasing=False):
-    if not isinstance(v, list) or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
-        raise InputError(where, name, _short(v), "expected a list of numbers")
-    a = np.asarray(v, float)
-    if not np.all(np.isfinite(a)) and not (name.startswith("switch") and np.all(np.isfinite(a) | (a == np.inf))):
-        raise InputError(where, name, _short(v), "values must be finite")
-    if n is not None and a.size != n:
-        raise InputError(where, name, _short(v), f"expected {n} values, got {a.size}")
-    if lo is not None and np.any(a < lo) or hi is not None and np.any(a > hi):
-        raise InputError(where, name, _short(v), f"values must be within [{lo}, {hi}]")
-    if nondecreasing and np.any(np.diff(a) < 0):
-        raise InputError(where, name, _short(v), "values must be non-decreasing")
-    return a
-
-
-def _short(v):
-    s = repr(v)
-    return s if len(s) <= 60 else s[:57] + "..."
-
-
-def _code(where, name, v):
-    if v not in ("min", "max", "nominal"):
-        raise InputError(where, name, v, "expected 'min', 'max' or 'nominal'")
-    return v
-
-
-def _one_row(a):
-    """A describe() list of rows -> the single row (specs are one lane)."""
-    return a[0] if isinstance(a, list) and a and isinstance(a[0], list) else a
-
-
-def one_lane_spec(history: History) -> dict:
-    """The spec of a one-lane history for a file: rows flattened, and switch times padded with
-    +inf (never reached) dropped together with the values that would follow them (JSON has no inf)."""
-    spec = {k: _one_row(v) for k, v in history.describe().items()}
-
-    def strip(sw, vals):
-        keep = [i for i, x in enumerate(sw) if math.isfinite(x)]
-        return [sw[i] for i in keep], [vals[0]] + [vals[i + 1] for i in keep]
-    for key in ("pre", "armed", "sep"):
-        if isinstance(spec.get(key), dict):
-            d = spec[key]
-            sw, fr = strip(_one_row(d["switch_s"]), _one_row(d["frac"]))
-            spec[key] = {"switch_s": sw, "frac": fr}
-    for sw_k, c_k in (("switch_before_s", "codes_before"), ("switch_after_s", "codes_after")):
-        if sw_k in spec:
-            spec[sw_k], spec[c_k] = strip(spec[sw_k], spec[c_k])
-    if isinstance(spec.get("ride_until_s"), float) and not math.isfinite(spec["ride_until_s"]):
-        spec["ride_until_s"] = None
-    return spec
-
-
-def history_from_spec(spec, where="design file", name="history") -> History:
-    """Rebuild a one-lane history from its spec; a malformed spec is a one-line InputError."""
-    if not isinstance(spec, dict) or not isinstance(spec.get("kind"), str):
-        raise InputError(where, name, _short(spec), "expected an object with a 'kind'")
-    kind = spec["kind"]
-    try:
-        if kind == "bounds":
-            return BoundSelect(_code(where, f"{name}.before", spec.get("before")),
-                               _code(where, f"{name}.after", spec.get("after")))
-        if kind == "piecewise_fraction":
-            e = _floats(where, f"{name}.edges_s", spec.get("edges_s"), lo=0.0)
-            if e.size < 2 or np.any(np.diff(e) <= 0):
-                raise InputError(where, f"{name}.edges_s", _short(spec.get("edges_s")),
-                                 "need >= 2 strictly increasing edges")
-            f = _floats(where, f"{name}.frac", _one_row(spec.get("frac")), n=e.size - 1, lo=0.0, hi=1.0)
-            return PiecewiseFraction(e, f[None, :])
-        if kind == "bang_bang":
-            cb = [_code(where, f"{name}.codes_before", c) for c in _one_row(spec.get("codes_before") or [])]
-            ca = [_code(where, f"{name}.codes_after", c) for c in _one_row(spec.get("codes_after") or [])]
-            sb = _floats(where, f"{name}.switch_before_s", _one_row(spec.get("switch_before_s")), n=len(cb) - 1,
-                         nondecreasing=True)
-            sa = _floats(where, f"{name}.switch_after_s", _one_row(spec.get("switch_after_s")), n=len(ca) - 1,
-                         nondecreasing=True)
-            if not cb or not ca:
-                raise InputError(where, name, "bang_bang", "codes_before and codes_after must not be empty")
-            return BangBang([cb], sb[None, :], [ca], sa[None, :])
-        if kind in ("phase_fraction", "ride_threshold"):
-            def sched(key):
-                d = spec.get(key)
-                if not isinstance(d, dict):
-                    raise InputError(where, f"{name}.{key}", _short(d), "expected {switch_s, frac}")
-                sw = _floats(where, f"{name}.{key}.switch_s", _one_row(d.get("switch_s")), nondecreasing=True)
-                fr = _floats(where, f"{name}.{key}.frac", _one_row(d.get("frac")), n=sw.size + 1, lo=0.0, hi=1.0)
-                return sw[None, :], fr[None, :]
-            kw = {}
-            if "ride_margin_g" in spec:
-                m_ = spec["ride_margin_g"]
-                if isinstance(m_, bool) or not isinstance(m_, (int, float)) or not 0 < m_ <= 1:
-                    raise InputError(where, f"{name}.ride_margin_g", m_, "must be a number in (0, 1] g")
-                kw["ride_margin_g"] = float(m_)
-                u_ = spec.get("ride_until_s", math.inf)
-                u_ = math.inf if u_ is None else u_
-                if isinstance(u_, bool) or not isinstance(u_, (int, float)) or not u_ > 0:
-                    raise InputError(where, f"{name}.ride_until_s", u_, "must be a number > 0 (or null: no limit)")
-                kw["ride_until_s"] = float(u_)
-            for key in ("armed_ref", "sep_ref"):
-                if key in spec:
-                    kw[key] = spec[key]
-            return PhaseFraction(sched("pre"), sched("armed"), sched("sep"), **kw)
-        if kind == "sin2":
-            b = _floats(where, f"{name}.coef_before", _one_row(spec.get("coef_before")))
-            a = _floats(where, f"{name}.coef_after", _one_row(spec.get("coef_after")))
-            return Sin2Poly(b[None, :], a[None, :])
-    except (TypeError, ValueError) as exc:       # shape errors inside the history classes
-        raise InputError(where, name, kind, f"malformed history ({exc})") from None
-    raise InputError(where, f"{name}.kind", kind,
-                     "unknown history kind (expected bounds, piecewise_fraction, bang_bang or sin2)")
-
-
 # ----------------------------------------------------------------------------- adversary
 def check_adversary(adv, where="design file", name="adversary") -> dict:
     if not isinstance(adv, dict):
-        raise InputError(where, name, _short(adv), "expected an object")
+        raise InputError(where, name, short_repr(adv), "expected an object")
     out = {}
     for k, v in adv.items():
         if k not in ADVERSARY_LIMITS:
@@ -238,7 +126,7 @@ def record(mission, design: Design, sense: str, history: History, adversary=None
 def parse_worst_case(d, where, sense) -> tuple[History, dict, dict]:
     name = f"worst_case.{sense}"
     if not isinstance(d, dict):
-        raise InputError(where, name, _short(d), "expected an object")
+        raise InputError(where, name, short_repr(d), "expected an object")
     for k in ("q_pa", "altitude_m"):
         v = d.get(k)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -320,8 +208,7 @@ def verify_design(mission, doc: dict, where="design file", tol_psf=REFLY_TOL_PSF
     if not isinstance(wcs, dict):
         raise InputError(where, "worst_case", None,
                          "missing: the design file carries no worst-case histories to verify (re-run the optimiser)")
-    design = Design(float(doc["gamma0_deg"]), float(doc["timer"]["t_sep_s"]), float(doc["timer"]["t_cd_s"]),
-                    float(doc["timer"]["threshold_g"]))
+    design = Design.of(doc)
     senses = SENSES + (("hmin",) if "hmin" in wcs else ())
     parsed = {s: parse_worst_case(wcs.get(s), where, s) for s in senses}
     flown = refly(mission, design, [parsed[s][0] for s in senses], [parsed[s][1] for s in senses])

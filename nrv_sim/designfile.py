@@ -1,10 +1,11 @@
-"""Design file (JSON, schema ``nrv-design/1``): written atomically, validated on load.
+"""Design file (JSON, schema ``nrv-design/2``): written atomically, validated on load.
 
-Fields: schema, timer {threshold_g, t_sep_s, t_cd_s}, gamma0_deg, flight_spec (the nominal flight at
-the design point, ``nrv-flight-spec/1``), predicted {q_max_psf, q_max_pa,
-q_min_psf, q_min_pa, h_deploy_q_max_ft/m, h_deploy_q_min_ft/m}, G, extremals {max, min: structure,
-coefficients a (paper's t convention), switch times}, active_constraints, verification,
-provenance {hashes, data_hash, code_version, created_utc, options}. See docs/design.md.
+Fields: schema, flight_spec (the nominal flight at the design point, ``nrv-flight-spec/1``: the
+timer settings {threshold_g, t_sep_s, t_cd_s} and the entry angle are there, once), predicted
+{q_max_psf, q_max_pa, q_min_psf, q_min_pa, h_deploy_q_max_ft/m, h_deploy_q_min_ft/m}, G,
+extremals {max, min: structure, coefficients a (paper's t convention), switch times},
+active_constraints, verification, provenance {hashes, data_hash, code_version, created_utc,
+options}. :func:`design_point` reads the design point back. See docs/design.md.
 """
 from __future__ import annotations
 
@@ -16,8 +17,12 @@ from nrv_sim.config import check_entry_angle
 from nrv_sim.errors import InputError
 from nrv_sim.outputs import write_text
 from nrv_sim.spec import FlightSpec
+from nrv_timers.core import SettingsError, TimerSettings, validate_settings
 
-SCHEMA = "nrv-design/1"
+SCHEMA = "nrv-design/2"
+#: the design point's values and where the flight specification holds them
+POINT_FIELDS = {"threshold_g": ("timer", "threshold_g"), "t_sep_s": ("timer", "t_sep_s"),
+                "t_cd_s": ("timer", "t_cd_s"), "gamma0_deg": ("entry", "gamma0_deg")}
 DEFAULT_PATH = Path("out/design.json")
 
 
@@ -41,13 +46,19 @@ def jsonable(v):
     return v
 
 
-def flight_spec_of(mission, doc: dict) -> dict:
-    """The design file's ``flight_spec``: the nominal flight at the design point (the design's timer
-    settings and entry angle, nominal C_A, ideal hardware, to chute deployment) as
-    :meth:`nrv_sim.spec.FlightSpec.to_dict` writes it."""
-    t = doc["timer"]
-    return FlightSpec.build(mission, threshold_g=t["threshold_g"], t_sep_s=t["t_sep_s"], t_cd_s=t["t_cd_s"],
-                            gamma0_deg=doc["gamma0_deg"], stop="chute").to_dict()
+def flight_spec_of(mission, point) -> dict:
+    """The design file's ``flight_spec``: the nominal flight at the design point ``point`` (an
+    object with threshold_g, t_sep_s, t_cd_s and gamma0_deg, e.g. nrv_design.core.Design; nominal
+    C_A, ideal hardware, to chute deployment) as :meth:`nrv_sim.spec.FlightSpec.to_dict` writes it."""
+    return FlightSpec.build(mission, threshold_g=float(point.threshold_g), t_sep_s=float(point.t_sep_s),
+                            t_cd_s=float(point.t_cd_s), gamma0_deg=float(point.gamma0_deg), stop="chute").to_dict()
+
+
+def design_point(doc: dict) -> dict:
+    """The design point of a loaded design file: {threshold_g, t_sep_s, t_cd_s, gamma0_deg} as
+    its flight specification holds them."""
+    fs = doc["flight_spec"]
+    return {k: float(fs[sec][f]) for k, (sec, f) in POINT_FIELDS.items()}
 
 
 def write_design(doc: dict, path=DEFAULT_PATH) -> Path:
@@ -72,6 +83,20 @@ def _num(path, doc, dotted, lo=None, hi=None):
     return float(cur)
 
 
+def _check_point(path, doc):
+    """The design point of a design file's flight specification, checked (the timer's own limits)."""
+    if not isinstance(doc.get("flight_spec"), dict):
+        raise InputError(path, "flight_spec", None, "missing required object (the flight at the design point)")
+    for k, (sec, f) in POINT_FIELDS.items():
+        _num(path, doc, f"flight_spec.{sec}.{f}")
+    pt = design_point(doc)
+    check_entry_angle(pt["gamma0_deg"], path, "flight_spec.entry.gamma0_deg")
+    try:
+        validate_settings(TimerSettings(pt["threshold_g"], pt["t_sep_s"], pt["t_cd_s"]))
+    except SettingsError as e:
+        raise InputError(path, f"flight_spec.timer.{e.field}", e.value, e.reason) from None
+
+
 def load_design(path, mission=None) -> dict:
     """Load and validate a design file; with ``mission``, refuse it if the data hashes differ."""
     path = Path(path)
@@ -88,11 +113,10 @@ def load_design(path, mission=None) -> dict:
     if not isinstance(doc, dict):
         raise InputError(path, None, None, "expected a JSON object")
     if doc.get("schema") != SCHEMA:
-        raise InputError(path, "schema", doc.get("schema"), f"expected '{SCHEMA}'")
-    _num(path, doc, "timer.threshold_g", 5, 100)
-    _num(path, doc, "timer.t_sep_s", 0, 60)
-    _num(path, doc, "timer.t_cd_s", 0.001, 300)
-    check_entry_angle(doc.get("gamma0_deg"), path, "gamma0_deg")
+        old = " (a design file of an earlier version: make it again with python -m nrv_design.optimize)" \
+            if doc.get("schema") == "nrv-design/1" else ""
+        raise InputError(path, "schema", doc.get("schema"), f"expected '{SCHEMA}'{old}")
+    _check_point(path, doc)
     if not isinstance(doc.get("predicted"), dict):
         raise InputError(path, "predicted", doc.get("predicted"), "missing required object")
     for k in ("q_max_psf", "q_min_psf", "q_max_pa", "q_min_pa"):
@@ -121,4 +145,5 @@ def load_design(path, mission=None) -> dict:
             if k in hs and k != "mission" and hs[k] != v:
                 raise InputError(path, f"provenance.hashes.{k}", str(hs[k])[:12],
                                  f"does not match the mission data ({v[:12]})")
+        FlightSpec.from_dict(doc["flight_spec"], mission, where=f"{path}: flight_spec")   # the whole flight
     return doc

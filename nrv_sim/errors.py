@@ -27,6 +27,12 @@ class InputError(Exception):
         super().__init__(": ".join(parts))
 
 
+def short_repr(v, limit: int = 60) -> str:
+    """``repr(v)`` cut to ``limit`` characters: a value quoted in a one-line error."""
+    s = repr(v)
+    return s if len(s) <= limit else s[:limit - 3] + "..."
+
+
 #: what a command reports as one line + exit status 2: bad input, and a bad bag (the bag
 #: library's own error type; it knows nothing of this package)
 USER_ERRORS = (InputError, BagError)

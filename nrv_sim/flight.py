@@ -328,13 +328,21 @@ def flight_settings(fl: Flight, lane: int, timer_settings, density_scale=1.0, ma
             "timer_hardware": _hardware_dict(hardware)}
 
 
+def spec_flight(spec: FlightSpec, timer, **outputs) -> Flight:
+    """The one place a :class:`FlightSpec` becomes a lane to fly, offline (:func:`fly_spec`) and in
+    the simulator node: every field of the spec reaches the flight. ``timer``: the onboard timer
+    (a TimerBank offline, the node's RemoteTimer in the closed loop); ``outputs``: the Flight's
+    output keywords (record, output_dt_s, on_output, output_interpolate, start_sync)."""
+    return Flight(spec.mission, 1, timer=timer, history=spec.history, gamma0_rad=spec.gamma0_rad,
+                  velocity0_mps=spec.velocity0_mps, density_scale=spec.density_scale, mass_scale=spec.mass_scale,
+                  stop=spec.stop, rtol=spec.rtol, **outputs)
+
+
 def fly_spec(spec: FlightSpec, *, record=True, output_dt_s=0.0) -> FlightResult:
     """Fly the flight ``spec`` specifies (one trajectory); the result carries the specification."""
     m = spec.mission
     timer = TimerBank(1, spec.timer, spec.hardware)
-    fl = Flight(m, 1, timer=timer, history=spec.history, gamma0_rad=spec.gamma0_rad, velocity0_mps=spec.velocity0_mps,
-                density_scale=spec.density_scale, mass_scale=spec.mass_scale, record=record, stop=spec.stop,
-                rtol=spec.rtol, output_dt_s=output_dt_s)
+    fl = spec_flight(spec, timer, record=record, output_dt_s=output_dt_s)
     fl.run()
     settings = flight_settings(fl, 0, timer.settings(0), spec.density_scale, spec.mass_scale, spec.hardware)
     res = result_of(fl, m, 0, settings, spec.history.describe(), spec)

@@ -88,19 +88,15 @@ def resolve_paths(args, cwd=None) -> None:
 
 
 def check_design(path, mission, gamma0_deg=None) -> dict:
-    """The design file by the design loader's rules, against the mission's data, and its entry
-    angle by the one rule (nrv_sim.config.check_entry_angle)."""
+    """The design file by the design loader's rules (its entry angle among them), against the
+    mission's data."""
     from nrv_sim.designfile import load_design
-    from .config import check_entry_angle
     p = Path(path)
     if p.is_dir():
         raise InputError(path, None, None, "is a directory, not a design file")
     if not p.is_file():
         raise InputError(path, None, None, "no such design file")
-    doc = load_design(p, mission)
-    if gamma0_deg is None:
-        check_entry_angle(doc.get("gamma0_deg"), path, "gamma0_deg")
-    return doc
+    return load_design(p, mission)
 
 
 def check_closed_loop_hardware(args, hardware) -> None:

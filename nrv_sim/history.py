@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, short_repr
 from .units import G0_MPS2
 
 MIN, NOM, MAX = 0, 1, 2
@@ -598,3 +598,140 @@ def load_tabulated(path) -> Tabulated:
         raise InputError(f"{path}:{linenos[1]}", "t_s", ts[1],
                          "times not strictly increasing at data row 2: a jump at t_s = 0 has no time before it")
     return Tabulated(ts, vs, absolute=head[1] == "ca", source=str(path), sha256=hashlib.sha256(raw).hexdigest())
+
+
+# ----------------------------------------------------------------------------- one-lane specs
+# A history spec is the describe() dict of a one-lane history with its rows flattened: what a
+# flight specification (nrv_sim.spec), a design file's worst cases and a certification carry.
+# history_from_spec rebuilds the history; a kind defined outside nrv_sim (nrv_design's bang-bang
+# rule) registers its builder in SPEC_BUILDERS.
+
+def spec_floats(where, name, v, n=None, lo=None, hi=None, nondecreasing=False):
+    if not isinstance(v, list) or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
+        raise InputError(where, name, short_repr(v), "expected a list of numbers")
+    a = np.asarray(v, float)
+    if not np.all(np.isfinite(a)) and not (name.rsplit(".", 1)[-1].startswith("switch")
+                                           and np.all(np.isfinite(a) | (a == np.inf))):
+        raise InputError(where, name, short_repr(v), "values must be finite")
+    if n is not None and a.size != n:
+        raise InputError(where, name, short_repr(v), f"expected {n} values, got {a.size}")
+    if lo is not None and np.any(a < lo) or hi is not None and np.any(a > hi):
+        raise InputError(where, name, short_repr(v), f"values must be within [{lo}, {hi}]")
+    if nondecreasing and np.any(np.diff(a) < 0):
+        raise InputError(where, name, short_repr(v), "values must be non-decreasing")
+    return a
+
+
+def spec_code(where, name, v):
+    """A bound's name in a spec ('min', 'max' or 'nominal'), else a one-line InputError."""
+    if v not in ("min", "max", "nominal"):
+        raise InputError(where, name, v, "expected 'min', 'max' or 'nominal'")
+    return v
+
+
+def one_row(a):
+    """A describe() list of rows -> the single row (specs are one lane)."""
+    return a[0] if isinstance(a, list) and a and isinstance(a[0], list) else a
+
+
+def one_lane_spec(history: History) -> dict:
+    """The spec of a one-lane history for a file: rows flattened, and switch times padded with
+    +inf (never reached) dropped together with the values that would follow them (JSON has no inf)."""
+    spec = {k: one_row(v) for k, v in history.describe().items()}
+
+    def strip(sw, vals):
+        keep = [i for i, x in enumerate(sw) if math.isfinite(x)]
+        return [sw[i] for i in keep], [vals[0]] + [vals[i + 1] for i in keep]
+    for key in ("pre", "armed", "sep"):
+        if isinstance(spec.get(key), dict):
+            d = spec[key]
+            sw, fr = strip(one_row(d["switch_s"]), one_row(d["frac"]))
+            spec[key] = {"switch_s": sw, "frac": fr}
+    for sw_k, c_k in (("switch_before_s", "codes_before"), ("switch_after_s", "codes_after")):
+        if sw_k in spec:
+            spec[sw_k], spec[c_k] = strip(spec[sw_k], spec[c_k])
+    if isinstance(spec.get("ride_until_s"), float) and not math.isfinite(spec["ride_until_s"]):
+        spec["ride_until_s"] = None
+    return spec
+
+
+def _spec_bounds(spec, where, name):
+    return BoundSelect(spec_code(where, f"{name}.before", spec.get("before")),
+                       spec_code(where, f"{name}.after", spec.get("after")))
+
+
+def _spec_piecewise(spec, where, name):
+    e = spec_floats(where, f"{name}.edges_s", spec.get("edges_s"), lo=0.0)
+    if e.size < 2 or np.any(np.diff(e) <= 0):
+        raise InputError(where, f"{name}.edges_s", short_repr(spec.get("edges_s")), "need >= 2 strictly increasing edges")
+    f = spec_floats(where, f"{name}.frac", one_row(spec.get("frac")), n=e.size - 1, lo=0.0, hi=1.0)
+    return PiecewiseFraction(e, f[None, :])
+
+
+def _spec_phase(spec, where, name):
+    def sched(key):
+        d = spec.get(key)
+        if not isinstance(d, dict):
+            raise InputError(where, f"{name}.{key}", short_repr(d), "expected {switch_s, frac}")
+        sw = spec_floats(where, f"{name}.{key}.switch_s", one_row(d.get("switch_s")), nondecreasing=True)
+        fr = spec_floats(where, f"{name}.{key}.frac", one_row(d.get("frac")), n=sw.size + 1, lo=0.0, hi=1.0)
+        return sw[None, :], fr[None, :]
+    kw = {}
+    if "ride_margin_g" in spec:
+        m_ = spec["ride_margin_g"]
+        if isinstance(m_, bool) or not isinstance(m_, (int, float)) or not 0 < m_ <= 1:
+            raise InputError(where, f"{name}.ride_margin_g", m_, "must be a number in (0, 1] g")
+        kw["ride_margin_g"] = float(m_)
+        u_ = spec.get("ride_until_s", math.inf)
+        u_ = math.inf if u_ is None else u_
+        if isinstance(u_, bool) or not isinstance(u_, (int, float)) or not u_ > 0:
+            raise InputError(where, f"{name}.ride_until_s", u_, "must be a number > 0 (or null: no limit)")
+        kw["ride_until_s"] = float(u_)
+    for key in ("armed_ref", "sep_ref"):
+        if key in spec:
+            kw[key] = spec[key]
+    pre, armed, sep = sched("pre"), sched("armed"), sched("sep")
+    if spec["kind"] == "ride_threshold":
+        if pre[0].size or "ride_margin_g" not in kw or kw.get("armed_ref", "arm") != "arm" \
+                or kw.get("sep_ref", "sep") != "sep":
+            raise InputError(where, name, "ride_threshold", "a riding rule has no pre switch times, a ride_margin_g "
+                                                            "and the references arm / sep")
+        return RideThreshold(armed, sep, margin_g=kw["ride_margin_g"], pre_cap=pre[1][0, 0],
+                             ride_until_s=kw.get("ride_until_s", np.inf))
+    return PhaseFraction(pre, armed, sep, **kw)
+
+
+def _spec_sin2(spec, where, name):
+    b = spec_floats(where, f"{name}.coef_before", one_row(spec.get("coef_before")))
+    a = spec_floats(where, f"{name}.coef_after", one_row(spec.get("coef_after")))
+    return Sin2Poly(b[None, :], a[None, :])
+
+
+def _spec_tabulated(spec, where, name):
+    f, sha = spec.get("file"), spec.get("sha256")
+    if not isinstance(f, str) or not f:
+        raise InputError(where, f"{name}.file", short_repr(f), "expected the table's file name")
+    h = load_tabulated(f)
+    if h.sha256 != sha:
+        raise InputError(where, f"{name}.sha256", short_repr(sha), f"does not match the file {f} now ({h.sha256[:12]})")
+    if ("ca" if h.absolute else "ca_fraction") != spec.get("column"):
+        raise InputError(where, f"{name}.column", short_repr(spec.get("column")), f"the file {f} has another column")
+    return h
+
+
+#: builders of history specs by kind: (spec, where, name) -> History; nrv_design adds its kinds
+SPEC_BUILDERS = {"bounds": _spec_bounds, "piecewise_fraction": _spec_piecewise, "phase_fraction": _spec_phase,
+                 "ride_threshold": _spec_phase, "sin2": _spec_sin2, "tabulated": _spec_tabulated}
+
+
+def history_from_spec(spec, where="design file", name="history") -> History:
+    """Rebuild a one-lane history from its spec; a malformed spec is a one-line InputError."""
+    if not isinstance(spec, dict) or not isinstance(spec.get("kind"), str):
+        raise InputError(where, name, short_repr(spec), "expected an object with a 'kind'")
+    kind = spec["kind"]
+    if kind not in SPEC_BUILDERS:
+        raise InputError(where, f"{name}.kind", kind, f"unknown history kind (expected {', '.join(SPEC_BUILDERS)})")
+    try:
+        return SPEC_BUILDERS[kind](spec, where, name)
+    except (TypeError, ValueError) as exc:       # shape errors inside the history classes
+        raise InputError(where, name, kind, f"malformed history ({exc})") from None

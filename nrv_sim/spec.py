@@ -16,11 +16,12 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field, replace
 
-from nrv_timers.core import HardwareModel, TimerSettings, validate_hardware, validate_settings
+from nrv_timers.core import HardwareModel, SettingsError, TimerSettings, validate_hardware, validate_settings
 
 from . import units as u
-from .config import Mission, check_entry_angle
-from .history import BoundSelect, History
+from .config import DEFAULT_MISSION, Mission, check_entry_angle, load_mission
+from .errors import InputError, short_repr
+from .history import BoundSelect, History, history_from_spec
 
 SCHEMA = "nrv-flight-spec/1"
 STOPS = ("touchdown", "chute", "separation")
@@ -93,9 +94,12 @@ class FlightSpec:
         return {
             "schema": SCHEMA,
             "mission": {"name": m.vehicle.name, "file": m.path, "data_hash": m.data_hash(), "hashes": m.hashes()},
+            # the English entry values are the spec's own where it sets them (what from_dict reads)
             "entry": {"altitude_m": ini.altitude_m, "altitude_ft": u.m_to_ft(ini.altitude_m),
-                      "velocity_mps": self.velocity0_mps, "velocity_fps": u.mps_to_fps(self.velocity0_mps),
-                      "flight_path_angle_rad": self.gamma0_rad, "gamma0_deg": u.rad_to_deg(self.gamma0_rad),
+                      "velocity_mps": self.velocity0_mps,
+                      "velocity_fps": u.mps_to_fps(self.velocity0_mps) if self.velocity0_fps is None else self.velocity0_fps,
+                      "flight_path_angle_rad": self.gamma0_rad,
+                      "gamma0_deg": u.rad_to_deg(self.gamma0_rad) if self.gamma0_deg is None else self.gamma0_deg,
                       "downrange_m": ini.downrange_m},
             "timer": {"threshold_g": self.timer.threshold_g, "t_sep_s": self.timer.t_sep_s,
                       "t_cd_s": self.timer.t_cd_s, "design_id": self.timer.design_id},
@@ -106,3 +110,74 @@ class FlightSpec:
                            "max_step_s": ig.max_step_s, "t_max_s": ig.t_max_s},
             "stop": self.stop,
         }
+
+    @classmethod
+    def from_dict(cls, d, mission: Mission | None = None, where="flight spec") -> "FlightSpec":
+        """The specification :meth:`to_dict` wrote, read back: ``from_dict(s.to_dict()).to_dict() ==
+        s.to_dict()`` and the same flight bit for bit. ``mission``: the mission to fly it with (its
+        data must be the one recorded), else the recorded mission file is loaded and its hashes
+        checked. Bad input is a one-line InputError naming ``where`` and the field."""
+        if not isinstance(d, dict):
+            raise InputError(where, None, None, "expected a JSON object (nrv-flight-spec/1)")
+        if d.get("schema") != SCHEMA:
+            raise InputError(where, "schema", d.get("schema"), f"expected '{SCHEMA}'")
+        sec = lambda k: _obj(d, k, where)  # noqa: E731
+        md = sec("mission")
+        if mission is None:
+            f = md.get("file")
+            if not isinstance(f, str) or not f:
+                raise InputError(where, "mission.file", short_repr(f), "expected the mission file's name")
+            mission = load_mission(f or DEFAULT_MISSION)
+        for k, v in mission.hashes().items():      # the data; the mission file's own fields are checked below
+            if k == "mission":
+                continue
+            rec = _obj(md, "hashes", where, "mission.").get(k)
+            if rec != v:
+                raise InputError(where, f"mission.hashes.{k}", short_repr(rec),
+                                 f"not the mission's data ({v[:12]}): fly it with the files it was made with")
+        ini, ig = mission.initial, mission.integration
+        entry, tol = sec("entry"), sec("tolerances")
+        for key, have in (("altitude_m", ini.altitude_m), ("downrange_m", ini.downrange_m)):
+            if _num(entry, key, where, "entry.") != have:
+                raise InputError(where, f"entry.{key}", entry[key], f"not the mission's ({have!r}): a mission field")
+        for key in ("atol_altitude_m", "max_step_s", "t_max_s"):
+            if _num(tol, key, where, "tolerances.") != getattr(ig, key):
+                raise InputError(where, f"tolerances.{key}", tol[key], f"not the mission's ({getattr(ig, key)!r})")
+        # a value equal to the mission's is the mission's (None): the flight then uses it as it is
+        gamma0 = None if _num(entry, "flight_path_angle_rad", where, "entry.") == ini.flight_path_angle_rad \
+            else _num(entry, "gamma0_deg", where, "entry.")
+        v0 = None if _num(entry, "velocity_mps", where, "entry.") == ini.velocity_mps \
+            else _num(entry, "velocity_fps", where, "entry.")
+        rtol = _num(tol, "rtol", where, "tolerances.")
+        tm, hw, disp = sec("timer"), sec("hardware"), sec("dispersions")
+        try:
+            timer = TimerSettings(_num(tm, "threshold_g", where, "timer."), _num(tm, "t_sep_s", where, "timer."),
+                                  _num(tm, "t_cd_s", where, "timer."), tm.get("design_id", ""))
+            unknown = sorted(set(hw) - set(HardwareModel.__dataclass_fields__))
+            if unknown:
+                raise InputError(where, f"hardware.{unknown[0]}", hw[unknown[0]], "unknown hardware field")
+            hardware = HardwareModel(**hw)
+            return cls(mission, timer, history_from_spec(d.get("ca_rule"), where, "ca_rule"), hardware,
+                       gamma0_deg=gamma0, velocity0_fps=v0,
+                       density_scale=_num(disp, "density_scale", where, "dispersions."),
+                       mass_scale=_num(disp, "mass_scale", where, "dispersions."),
+                       rtol=None if rtol == ig.rtol else rtol, stop=d.get("stop"))
+        except SettingsError as e:
+            section = "timer" if e.field in TimerSettings.__dataclass_fields__ else "hardware"
+            raise InputError(where, f"{section}.{e.field}", e.value, e.reason) from None
+        except (TypeError, ValueError) as e:
+            raise InputError(where, None, None, str(e)) from None
+
+
+def _obj(d, key, where, prefix=""):
+    v = d.get(key)
+    if not isinstance(v, dict):
+        raise InputError(where, prefix + key, short_repr(v), "expected an object")
+    return v
+
+
+def _num(d, key, where, prefix=""):
+    v = d.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise InputError(where, prefix + key, short_repr(v), "expected a finite number")
+    return float(v)

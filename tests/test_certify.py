@@ -174,11 +174,12 @@ def test_certify_cli_errors(tmp_path):
 
 
 def test_certify_cli_design_file_json_and_tables(tmp_path, mission):
-    """--design FILE (nrv-design/1) with --json and --out: the schema, the design read from the
+    """--design FILE (nrv-design/2) with --json and --out: the schema, the design read from the
     file, both step tables written."""
     from nrv_sim.designfile import write_design
-    doc = {"schema": "nrv-design/1", "timer": {"threshold_g": 35.0, "t_sep_s": 3.42, "t_cd_s": 7.79},
-           "gamma0_deg": -27.73, "G": 2.05e6,
+    from nrv_design.core import Design
+    from nrv_sim.designfile import SCHEMA, flight_spec_of
+    doc = {"schema": SCHEMA, "flight_spec": flight_spec_of(mission, Design(-27.73, 3.42, 7.79, 35.0)), "G": 2.05e6,
            "predicted": {"q_max_psf": 2237.7, "q_min_psf": 588.0, "q_max_pa": u.psf_to_pa(2237.7),
                          "q_min_pa": u.psf_to_pa(588.0), "h_deploy_q_max_m": 1300.0, "h_deploy_q_min_m": 900.0,
                          "h_deploy_q_max_ft": u.m_to_ft(1300.0), "h_deploy_q_min_ft": u.m_to_ft(900.0)},

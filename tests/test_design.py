@@ -97,8 +97,7 @@ def test_outer_respects_constraints(outer):
 
 
 def _doc(m):
-    return {"schema": designfile.SCHEMA, "timer": {"threshold_g": 35.0, "t_sep_s": 2.5, "t_cd_s": 8.14},
-            "gamma0_deg": -27.55, "predicted": {"q_max_psf": 2400.0, "q_min_psf": 730.0, "q_max_pa": 1.1e5,
+    return {"schema": designfile.SCHEMA, "flight_spec": designfile.flight_spec_of(m, PAPER), "predicted": {"q_max_psf": 2400.0, "q_min_psf": 730.0, "q_max_pa": 1.1e5,
                                                  "q_min_pa": 3.5e4, "h_deploy_q_max_m": 2000.0,
                                                  "h_deploy_q_min_m": 1700.0, "h_deploy_q_max_ft": 6561.7,
                                                  "h_deploy_q_min_ft": 5577.4},
@@ -107,17 +106,33 @@ def _doc(m):
 
 def test_designfile_roundtrip_and_refusals(m, tmp_path):
     p = designfile.write_design(_doc(m), tmp_path / "sub" / "d.json")
-    assert designfile.load_design(p, m)["timer"]["t_cd_s"] == 8.14
+    assert designfile.design_point(designfile.load_design(p, m))["t_cd_s"] == 8.14
     assert not list((tmp_path / "sub").glob("*.tmp"))
     bad = tmp_path / "bad.json"
-    bad.write_text('{"schema": "nrv-design/1", "timer": ')
+    bad.write_text('{"schema": "nrv-design/2", "flight_spec": ')
     with pytest.raises(InputError) as e:
         designfile.load_design(bad, m)
     assert "\n" not in str(e.value) and "bad.json" in str(e.value)
     d = _doc(m)
-    d["timer"]["t_cd_s"] = "soon"
+    d["flight_spec"]["timer"]["t_cd_s"] = "soon"
     designfile.write_design(d, bad)
-    with pytest.raises(InputError, match="timer.t_cd_s"):
+    with pytest.raises(InputError, match="flight_spec.timer.t_cd_s"):
+        designfile.load_design(bad, m)
+    for value, reason in ((600.0, "300"), (0.0, "> 0")):       # the timer's own limits, the one range
+        d = _doc(m)
+        d["flight_spec"]["timer"]["t_cd_s"] = value
+        designfile.write_design(d, bad)
+        with pytest.raises(InputError, match=f"flight_spec.timer.t_cd_s.*{reason}"):
+            designfile.load_design(bad, m)
+    d = _doc(m)
+    d["flight_spec"]["hardware"]["dwell_s"] = -1.0                # the whole flight, with the mission
+    designfile.write_design(d, bad)
+    with pytest.raises(InputError, match="flight_spec: hardware.dwell_s"):
+        designfile.load_design(bad, m)
+    d = _doc(m)
+    d.update(schema="nrv-design/1", timer={"threshold_g": 35.0, "t_sep_s": 2.5, "t_cd_s": 8.14})
+    designfile.write_design(d, bad)
+    with pytest.raises(InputError, match="earlier version: make it again"):
         designfile.load_design(bad, m)
     d = _doc(m)
     d["provenance"]["data_hash"] = "0" * 64
@@ -166,7 +181,8 @@ def test_cli_json(tmp_path):
     # the paper structure's own numbers)
     assert d["q_max_psf"] >= pm["q_max_psf"] - 0.5 and d["q_min_psf"] <= pm["q_min_psf"] + 0.5
     doc = designfile.load_design(out, load_mission())
-    assert doc["timer"]["t_sep_s"] == pytest.approx(d["t_sep_s"])
+    assert designfile.design_point(doc)["t_sep_s"] == d["t_sep_s"]
+    assert "timer" not in doc and "gamma0_deg" not in doc          # the flight once: in flight_spec
     assert worstcase.verify_design(load_mission(), doc, str(out))["all_pass"] is d["all_pass"]
 
 
@@ -185,7 +201,8 @@ def test_cli_default_certified_method_runs_to_its_design(tmp_path):
     assert d["t_sep_s"] == pytest.approx(3.321, abs=1e-3) and d["t_cd_s"] == pytest.approx(7.890, abs=1e-3)
     assert d["q_max_psf"] == pytest.approx(2422.0, abs=0.1) and d["q_min_psf"] == pytest.approx(563.1, abs=0.1)
     doc = designfile.load_design(out, load_mission())
-    assert doc["timer"]["t_sep_s"] == pytest.approx(d["t_sep_s"])
+    assert designfile.design_point(doc)["t_sep_s"] == d["t_sep_s"]
+    assert "timer" not in doc and "gamma0_deg" not in doc          # the flight once: in flight_spec
 
 
 @pytest.mark.parametrize("args,option", [(["--window-psf", "2400", "800"], "--window-psf"),

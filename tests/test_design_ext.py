@@ -138,8 +138,7 @@ def test_predicted_is_true_worst_case_when_bangbang_ran(m, bb, tmp_path):
     bs = {"q_max_psf": float(qx[0]), "q_max_pa": float(u.psf_to_pa(qx[0])), "q_min_psf": float(qn[0]),
           "q_min_pa": float(u.psf_to_pa(qn[0])), "h_deploy_q_max_m": 1950.0, "h_deploy_q_max_ft": 6398.0,
           "h_deploy_q_min_m": 1617.0, "h_deploy_q_min_ft": 5305.0}
-    doc = {"schema": designfile.SCHEMA, "timer": {"threshold_g": 35.0, "t_sep_s": D.t_sep_s, "t_cd_s": D.t_cd_s},
-           "gamma0_deg": D.gamma0_deg, "predicted": dict(bs), "G": 1.77e6,
+    doc = {"schema": designfile.SCHEMA, "flight_spec": designfile.flight_spec_of(m, D), "predicted": dict(bs), "G": 1.77e6,
            "provenance": {"data_hash": m.data_hash(), "hashes": m.hashes()}}
     _honest_predicted(doc, bb, 2000.0)
     p = doc["predicted"]

@@ -185,8 +185,9 @@ def _mission(tmp: Path, old: str, new: str) -> str:
 
 def _design(tmp: Path, name="d.json", **change) -> str:
     m = load_mission()
-    doc = {"schema": "nrv-design/1", "timer": {"threshold_g": 35.0, "t_sep_s": 2.5, "t_cd_s": 8.14},
-           "gamma0_deg": -27.55, "G": 1.0,
+    from nrv_design.core import PAPER
+    from nrv_sim.designfile import SCHEMA, flight_spec_of
+    doc = {"schema": SCHEMA, "flight_spec": flight_spec_of(m, PAPER), "G": 1.0,
            "predicted": {"q_max_psf": 2000.0, "q_min_psf": 1000.0, "q_max_pa": 95760.5, "q_min_pa": 47880.3,
                          "h_deploy_q_max_m": 1800.0, "h_deploy_q_min_m": 1700.0, "h_deploy_q_max_ft": 5905.5,
                          "h_deploy_q_min_ft": 5577.4},
@@ -194,6 +195,8 @@ def _design(tmp: Path, name="d.json", **change) -> str:
     for k, v in change.items():
         if k == "data_hash":
             doc["provenance"]["data_hash"] = v
+        elif k == "gamma0_deg":
+            doc["flight_spec"]["entry"][k] = v
         else:
             doc[k] = v
     (tmp / name).write_text(json.dumps(doc))

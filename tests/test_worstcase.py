@@ -27,8 +27,7 @@ def m():
 def doc(m):
     wmax = worstcase.record(m, PAPER, "max", BoundSelect("max", "min"), source="boundary")
     wmin = worstcase.record(m, PAPER, "min", BoundSelect("min", "max"), source="boundary")
-    return {"schema": designfile.SCHEMA, "timer": {"threshold_g": 35.0, "t_sep_s": PAPER.t_sep_s, "t_cd_s": PAPER.t_cd_s},
-            "gamma0_deg": PAPER.gamma0_deg,
+    return {"schema": designfile.SCHEMA, "flight_spec": designfile.flight_spec_of(m, PAPER),
             "predicted": worstcase.predicted_block(m, wmax, wmin, 2000.0, "boundary"),
             "worst_case": {"max": wmax.to_dict(), "min": wmin.to_dict()},
             "G": 1.0, "provenance": {"data_hash": m.data_hash(), "hashes": m.hashes()}}
@@ -156,8 +155,7 @@ def doc_low(m):
     wmin = worstcase.record(m, d, "min", BoundSelect("min", "max"), source="boundary")
     wlow = worstcase.record(m, d, "hmin", BoundSelect("min", "min"), source="boundary")
     pred = worstcase.predicted_block(m, wmax, wmin, 2000.0, "boundary", wlow)
-    return {"schema": designfile.SCHEMA, "timer": {"threshold_g": 35.0, "t_sep_s": d.t_sep_s, "t_cd_s": d.t_cd_s},
-            "gamma0_deg": d.gamma0_deg, "predicted": pred,
+    return {"schema": designfile.SCHEMA, "flight_spec": designfile.flight_spec_of(m, d), "predicted": pred,
             "worst_case": {"max": wmax.to_dict(), "min": wmin.to_dict(), "hmin": wlow.to_dict()},
             "G": 1.0, "provenance": {"data_hash": m.data_hash(), "hashes": m.hashes()}}
 

@@ -6,7 +6,7 @@ pushed on the latched ``/nrv/timer_settings`` (the simulator starts when the tim
 exactly that).
 
 Where the settings come from (first that applies):
-1. ``--design FILE``: a design file, schema ``nrv-design/1`` (``nrv_sim.designfile.load_design``;
+1. ``--design FILE``: a design file, schema ``nrv-design/2`` (``nrv_sim.designfile.load_design``;
    timer settings, predicted worst-case q range and deployment heights, provenance data hash).
    A design made with other data (its data hash differs from the mission's) is refused.
 2. ``--optimize``: runs the optimiser (``python -m nrv_design.optimize``) -- when available.
@@ -129,17 +129,16 @@ def load_design_settings(path: str, mission) -> "Pushed":
     p = Path(path)
     if not p.is_file():
         raise InputError(path, None, None, "no such design file")
-    from nrv_sim.designfile import load_design
+    from nrv_sim.designfile import design_point, load_design
     try:
-        doc = load_design(path, mission)     # schema nrv-design/1; refuses other data (hash)
+        doc = load_design(path, mission)     # schema nrv-design/2; refuses other data (hash)
     except InputError as e:
         if e.field and str(e.field).startswith("provenance.") and "match" in e.reason:
             raise DesignRefused(f"design {path} was made with other data: {e}") from None
         raise
     verified = verify_worst_case(mission, doc, path)
-    t = doc["timer"]
-    out = Pushed(TimerSettings(float(t["threshold_g"]), float(t["t_sep_s"]), float(t["t_cd_s"]),
-                               str(doc.get("design_id") or p.stem)),
+    t = design_point(doc)
+    out = Pushed(TimerSettings(t["threshold_g"], t["t_sep_s"], t["t_cd_s"], str(doc.get("design_id") or p.stem)),
                  data_hash=doc["provenance"]["data_hash"], predicted_pass=verified["all_pass"], verified=verified)
     if out.data_hash and out.data_hash != mission.data_hash():
         raise DesignRefused(f"design {path} was made with other data: data hash {str(out.data_hash)[:12]} != "

@@ -16,6 +16,7 @@ import numpy as np
 
 from nrv_ros.args import ArgumentParser
 from nrv_sim import units as u
+from nrv_sim.designfile import design_point
 from nrv_sim.errors import InputError, run_cli
 
 LABELS = {"max": "q_max worst case", "min": "q_min worst case", "hmin": "lowest deployment"}
@@ -33,8 +34,7 @@ def fly_worst_cases(mission, doc) -> dict:
         raise InputError(None, "worst_case", None, "the design file carries no worst-case histories")
     senses = [s for s in ("max", "min", "hmin") if s in wcs]
     parsed = {s: parse_worst_case(wcs[s], "design file", s) for s in senses}
-    t = doc["timer"]
-    d = Design(float(doc["gamma0_deg"]), float(t["t_sep_s"]), float(t["t_cd_s"]), float(t["threshold_g"]))
+    d = Design.of(doc)
     fl = fly(mission, stack([parsed[s][0] for s in senses]), rtol=1e-10, stop="chute", record=True,
              max_step_s=0.02, **fly_args(mission, d, [parsed[s][1] for s in senses]))
     out = {}
@@ -64,12 +64,12 @@ def draw(mission, doc, path):
     from nrv_sim.tools.plots import plt, save, use_file_backend
     use_file_backend()
     flown = fly_worst_cases(mission, doc)
-    thr = float(doc["timer"]["threshold_g"])
+    d = design_point(doc)
+    thr = d["threshold_g"]
     c = mission.criteria
     fig, axs = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
-    t = doc["timer"]
-    fig.suptitle(f"certified worst cases: gamma0 {float(doc['gamma0_deg']):.3f} deg, t_sep {float(t['t_sep_s']):.3f} s, "
-                 f"t_cd {float(t['t_cd_s']):.3f} s (shaded: A_x riding {thr:g} g before arming)", fontsize=10)
+    fig.suptitle(f"certified worst cases: gamma0 {d['gamma0_deg']:.3f} deg, t_sep {d['t_sep_s']:.3f} s, "
+                 f"t_cd {d['t_cd_s']:.3f} s (shaded: A_x riding {thr:g} g before arming)", fontsize=10)
     t_end = 0.0
     for s, (tr, ev, wc) in flown.items():
         col = COLORS[s]
@@ -123,7 +123,7 @@ def main(argv=None) -> int:
         doc = load_design(a.design, m)
         flown = draw(m, doc, a.out)
         for s, (tr, ev, wc) in flown.items():
-            arcs = riding_arcs(tr, ev["armed"], float(doc["timer"]["threshold_g"]))
+            arcs = riding_arcs(tr, ev["armed"], design_point(doc)["threshold_g"])
             print(f"{LABELS[s]}: q {wc['q_psf']:.1f} psf, h {wc['altitude_ft']:.1f} ft, arming {ev['armed']:.3f} s, "
                   f"riding arc {', '.join(f'[{x:.2f}, {y:.2f}]' for x, y in arcs) or 'none'}")
         print(f"wrote {a.out}")

@@ -38,7 +38,7 @@ ARGUMENTS = [
     ('mission', '', 'mission YAML (default: the paper NRV)'),
     ('gamma0_deg', '', 'entry flight-path angle [deg] (default: the mission, or the design file)'),
     ('density_scale', '1.0', 'atmosphere density factor'),
-    ('design', '', 'design file (nrv-design/1) for the design node; default: the mission timer settings'),
+    ('design', '', 'design file (nrv-design/2) for the design node; default: the mission timer settings'),
     ('force', 'false', 'push a design whose predicted worst case fails'),
     ('threshold_g', '', 'g-switch threshold [g] given by hand (design node)'),
     ('t_sep_s', '', 'separation delay [s] given by hand (design node)'),
@@ -83,9 +83,9 @@ def _setup(context):
     if v['design'] and not gamma0:
         import json
         try:   # the design's entry angle is part of the design (as nrv fly does)
-            g = json.loads(open(v['design']).read()).get('gamma0_deg')
+            g = json.loads(open(v['design']).read())['flight_spec']['entry']['gamma0_deg']
             gamma0 = str(float(g)) if isinstance(g, (int, float)) else ''
-        except (OSError, ValueError, AttributeError):
+        except (OSError, ValueError, KeyError, TypeError):
             pass
     timers = Node(package='nrv_timers', executable='timers', name='timers', output='screen',
                   parameters=[{'clock_tick_s': v['clock_tick_s'], **{k: v[k] for k in CLOCK}}])

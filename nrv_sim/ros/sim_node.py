@@ -783,12 +783,12 @@ class SimNode(Node):
     # ---- the run
     def run(self) -> dict:
         """Wait for the peers, fly to the end, return the flight summary (worker thread)."""
-        from nrv_sim.batch import Flight
         from nrv_sim.options import flight_spec
-        from nrv_sim.flight import flight_settings, summarize
+        from nrv_sim.flight import flight_settings, spec_flight, summarize
         from nrv_timers.core import TimerSettings
         o = self.opts
-        spec = flight_spec(o)          # the flight options, validated once (the timer's part comes from the timer)
+        # the flight options, validated once (the timer's part comes from the timer); every field flown
+        spec = dataclasses.replace(flight_spec(o), stop=o.stop)
         mission = spec.mission
         self.mission = mission
         for k in ("threshold_g", "t_sep_s", "t_cd_s"):
@@ -822,10 +822,8 @@ class SimNode(Node):
         self._phase_clock()
         self.flight_wall0 = time.monotonic()
         exact = o.state_mode == "exact"
-        fl = Flight(mission, 1, timer=self.timer, history=hist, gamma0_rad=spec.gamma0_rad,
-                    density_scale=spec.density_scale, stop=o.stop,
-                    output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output,
-                    output_interpolate=not exact, start_sync=False)
+        fl = spec_flight(spec, self.timer, output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output,
+                         output_interpolate=not exact, start_sync=False)
         self.fl = fl
         fl.sync_timer()          # the t = 0 exchange, published with the full initial state
         for t, reason in self.pending_fault_events:
@@ -843,10 +841,9 @@ class SimNode(Node):
         s0 = st.settings if self.status is None else self.status.settings
         # the flight flown: the timer's settings and tick (from its status), the rest as this node
         # was given it (the g-switch flew here; nrv fly gives the timer node its clock options)
-        flown = dataclasses.replace(spec.with_timer(TimerSettings(float(s0.threshold_g), float(s0.t_sep_s), float(s0.t_cd_s),
-                                                                  str(s0.design_id)), float(st.clock_tick_s)), stop=o.stop)
-        hardware = flown.hardware
-        settings = flight_settings(fl, 0, s0, spec.density_scale, 1.0, hardware)
+        flown = spec.with_timer(TimerSettings(float(s0.threshold_g), float(s0.t_sep_s), float(s0.t_cd_s),
+                                              str(s0.design_id)), float(st.clock_tick_s))
+        settings = flight_settings(fl, 0, s0, spec.density_scale, spec.mass_scale, flown.hardware)
         now = time.monotonic()
         self.phase_wall[self.phase_cur] += now - self.phase_t0
         self.phase_cur, self.phase_t0 = "summary", now

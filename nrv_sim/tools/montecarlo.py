@@ -35,7 +35,7 @@ import numpy as np
 from nrv_sim import units as u
 from nrv_sim.batch import Flight
 from nrv_sim.config import DEFAULT_MISSION, check_entry_angle, load_mission
-from nrv_sim.designfile import load_design
+from nrv_sim.designfile import design_point, load_design
 from nrv_sim.errors import InputError, run_cli
 from nrv_ros.args import ArgumentParser
 from nrv_sim.flight import code_version, make_timer
@@ -102,7 +102,7 @@ def build_parser():
     ap.add_argument("--n", type=int, default=2000, help="number of dispersed trajectories (default 2000)")
     ap.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     ap.add_argument("--mission", default=None, help="mission file (default: the paper's NRV)")
-    ap.add_argument("--design", default=None, metavar="FILE", help="design file (nrv-design/1) whose timer settings and gamma0 to fly")
+    ap.add_argument("--design", default=None, metavar="FILE", help="design file (nrv-design/2) whose timer settings and gamma0 to fly")
     ap.add_argument("--threshold-g", type=float, default=None, help="g-switch threshold, g (default: mission / design)")
     ap.add_argument("--t-sep-s", type=float, default=None, help="separation timer, s after arming")
     ap.add_argument("--t-cd-s", type=float, default=None, help="chute timer, s after separation")
@@ -124,9 +124,7 @@ def _settings(args, mission):
     s = {"threshold_g": mission.timer.threshold_g, "t_sep_s": mission.timer.t_sep_s, "t_cd_s": mission.timer.t_cd_s,
          "gamma0_deg": u.rad_to_deg(mission.initial.flight_path_angle_rad), "design": None}
     if args.design:
-        d = load_design(args.design, mission)
-        s.update({k: float(d["timer"][k]) for k in ("threshold_g", "t_sep_s", "t_cd_s")})
-        s["gamma0_deg"] = check_entry_angle(d["gamma0_deg"], args.design, "gamma0_deg")
+        s.update(design_point(load_design(args.design, mission)))
         s["design"] = str(args.design)
     for k in ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg"):
         if getattr(args, k) is not None:
