@@ -12,6 +12,8 @@ from nrv_sim.errors import InputError, run_cli
 from nrv_ros.args import ArgumentParser
 
 from nrv_design.core import Design
+from nrv_timers.core import SettingsError, TimerSettings
+from nrv_timers.options import add_timer_options, settings_from_args
 from nrv_design.outer import add_uncertainty_options, uncertainty_from_options
 from nrv_design.search import *  # noqa: F401,F403 - the core's names, as before the split
 from nrv_design.search import DEFAULT_SIZE, FAMILIES, SAMPLE_CHUNK, export_tables, format_report, search_worst_case
@@ -29,9 +31,7 @@ def build_parser():
                                             "refinement), independent of the optimiser.")
     p.add_argument("--design", default=None, metavar="FILE", help="design file (nrv-design/2, e.g. out/design.json)")
     p.add_argument("--gamma0-deg", type=float, default=None, help="design without a file: entry angle [deg]")
-    p.add_argument("--t-sep-s", type=float, default=None, help="separation timer after arming [s]")
-    p.add_argument("--t-cd-s", type=float, default=None, help="chute timer after separation [s]")
-    p.add_argument("--threshold-g", type=float, default=None, help="g-switch threshold [g] (default: file or 35)")
+    add_timer_options(p, default_text="the design file's, else the paper's")
     p.add_argument("--mission", default=None, help="mission file (default: the paper's NRV)")
     p.add_argument("--size", type=int, default=DEFAULT_SIZE, help=f"random histories (default {DEFAULT_SIZE}, ~2-3 s)")
     p.add_argument("--seed", type=int, default=0, help="random seed (deterministic; default 0)")
@@ -67,12 +67,10 @@ def _design_from_args(args, mission):
             setattr(d, k, float(v))
     if not (-90 < d.gamma0_deg < 0):
         raise InputError("command line", "--gamma0-deg", d.gamma0_deg, "must be in (-90, 0)")
-    if not (0 <= d.t_sep_s <= 60):
-        raise InputError("command line", "--t-sep-s", d.t_sep_s, "must be in [0, 60]")
-    if not (0 < d.t_cd_s <= 300):
-        raise InputError("command line", "--t-cd-s", d.t_cd_s, "must be in (0, 300]")
-    if not (5 <= d.threshold_g <= 100):
-        raise InputError("command line", "--threshold-g", d.threshold_g, "must be in [5, 100]")
+    try:
+        settings_from_args(d, TimerSettings())       # the timer's own limits, named by their option
+    except SettingsError as e:
+        raise InputError("command line", e.field, e.value, e.reason) from None
     return d
 
 

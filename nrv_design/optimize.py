@@ -21,6 +21,9 @@ from nrv_sim.errors import InputError, run_cli
 from nrv_ros.args import ArgumentParser
 from nrv_sim.paper import PAPER_TABLE3  # the paper's Table 3 (one source: nrv_sim.paper)
 
+from nrv_timers.core import SettingsError, TimerSettings
+from nrv_timers.options import add_timer_options, settings_from_args
+
 from .core import PAPER, Design, Progress, Stats, Timer
 from .outer import add_uncertainty_options
 
@@ -54,9 +57,8 @@ def build_parser():
     g = p.add_argument_group("mission and starting point")
     g.add_argument("--mission", default=None, help="mission YAML (default: the packaged NRV mission)")
     g.add_argument("--gamma0-deg", type=float, default=PAPER.gamma0_deg, help="starting entry angle [deg] (default -27.55)")
-    g.add_argument("--t-sep-s", type=float, default=PAPER.t_sep_s, help="starting separation delay after arming [s] (default 2.5)")
-    g.add_argument("--t-cd-s", type=float, default=PAPER.t_cd_s, help="starting chute delay after separation [s] (default 8.14)")
-    g.add_argument("--threshold-g", type=float, default=35.0, help="arming threshold on A_x [g], fixed (default 35)")
+    add_timer_options(g, TimerSettings(PAPER.threshold_g, PAPER.t_sep_s, PAPER.t_cd_s),
+                      prefix="the start (the threshold held fixed): ")
     g = p.add_argument_group("outer problem")
     g.add_argument("--objective", choices=("G", "minimax", "margin"), default="G",
                    help="G = (q_max-q_d)^2+(q_min-q_d)^2 (paper); minimax = max |q - q_d|; "
@@ -116,14 +118,12 @@ def _check(args):
     lo, hi = args.gamma0_range_deg
     if not (-90 < lo < hi < 0):
         bad("--gamma0-range-deg", [lo, hi], "need -90 < LO < HI < 0")
-    if not (0 <= args.t_sep_s <= 60):
-        bad("--t-sep-s", args.t_sep_s, "must be in [0, 60]")
-    if not (0 < args.t_cd_s <= 300):
-        bad("--t-cd-s", args.t_cd_s, "must be in (0, 300]")
+    try:
+        settings_from_args(args, TimerSettings())       # the timer's own limits, named by their option
+    except SettingsError as e:
+        bad(e.field, e.value, e.reason)
     if not (0 < args.t_cd_range_s[0] < args.t_cd_range_s[1]):
         bad("--t-cd-range-s", list(args.t_cd_range_s), "need 0 < LO < HI")
-    if not (5 <= args.threshold_g <= 100):
-        bad("--threshold-g", args.threshold_g, "must be in [5, 100]")
     if not (0 <= args.degree <= 6):
         bad("--degree", args.degree, "must be in [0, 6]")
     if args.starts < 0 or args.inner_maxiter < 1 or args.outer_maxiter < 1 or args.nested_maxiter < 1:

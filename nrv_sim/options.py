@@ -18,6 +18,7 @@ from nrv_sim.history import load_tabulated
 from nrv_sim.inputs import check_input
 from nrv_sim.spec import FlightSpec
 from nrv_timers.core import HardwareModel, SettingsError, validate_hardware
+from nrv_timers.options import TIMER_OPTIONS, add_timer_options
 
 CA_CHOICES = ("nominal", "min", "max")
 
@@ -33,9 +34,7 @@ def add_flight_options(ap):
     ap.add_argument("--ca-history", default=None, metavar="CSV",
                     help="time-tabulated C_A history (columns t_s,ca or t_s,ca_fraction; t from the start at 100 kft); overrides --ca-before/--ca-after")
     ap.add_argument("--gamma0-deg", type=float, default=None, help="initial flight-path angle, deg, negative = down (default: mission file, -27.55)")
-    ap.add_argument("--t-sep-s", type=float, default=None, help="separation timer, s after the g-switch arms (default 2.5)")
-    ap.add_argument("--t-cd-s", type=float, default=None, help="chute timer, s after separation (default 8.14)")
-    ap.add_argument("--threshold-g", type=float, default=None, help="g-switch arming threshold, g (default 35)")
+    add_timer_options(ap, default_text="the mission file's")
     ap.add_argument("--density-scale", type=float, default=1.0, help="multiply the standard-atmosphere density (dispersion), default 1")
     hw = ap.add_argument_group("timer hardware realism (all off by default: the paper's ideal timers)")
     hw.add_argument("--timer-tick-s", type=float, default=0.0, help="timer clock resolution, s (e.g. 0.001); commands fire on the next tick edge")
@@ -88,8 +87,8 @@ def flight_spec(args):
     mission, kw = _checked_options(args)
     try:
         return FlightSpec.build(mission, **kw)
-    except SettingsError as e:
-        raise InputError(None, "--" + e.field.replace("_", "-"), e.value, e.reason) from None
+    except SettingsError as e:       # the timer's own limits, named by their option
+        raise InputError(None, TIMER_OPTIONS.get(e.field, "--" + e.field.replace("_", "-")), e.value, e.reason) from None
 
 
 def _checked_options(args):
@@ -104,12 +103,6 @@ def _checked_options(args):
             raise InputError(None, "--" + name.replace("_", "-"), v, "not finite")
     if args.gamma0_deg is not None:
         check_entry_angle(args.gamma0_deg, None, "--gamma0-deg")
-    if args.t_sep_s is not None and args.t_sep_s < 0:
-        raise InputError(None, "--t-sep-s", args.t_sep_s, "must be >= 0")
-    if args.t_cd_s is not None and args.t_cd_s <= 0:
-        raise InputError(None, "--t-cd-s", args.t_cd_s, "must be > 0")
-    if args.threshold_g is not None and args.threshold_g <= 0:
-        raise InputError(None, "--threshold-g", args.threshold_g, "must be > 0")
     if not (0.2 <= args.density_scale <= 5.0):
         raise InputError(None, "--density-scale", args.density_scale, "out of range [0.2, 5]")
     mission = load_mission(args.mission or DEFAULT_MISSION, aero_full=args.aero_full, aero_nose=args.aero_nose, chute=args.chute)

@@ -161,3 +161,29 @@ def test_from_dict_refuses_in_one_line_naming_the_field(tmp_path):
     refused(lambda d: d.update(ca_rule={"kind": "wiggle"}), "ca_rule.kind", "unknown history kind")
     refused(lambda d: d.update(dispersions=None), "dispersions", "expected an object")
     refused(lambda d: d.update(stop="apogee"), "stop", "one of")
+
+
+# ----------------------------------------------------------------------------- one form per concept
+def test_the_timer_options_are_declared_once_and_their_range_written_once():
+    """--threshold-g / --t-sep-s / --t-cd-s: one declaration (nrv_timers.options) that every
+    command and node uses; their ranges are SettingsLimits' alone (issue 31, item 5)."""
+    import ast
+    from pathlib import Path
+    root = Path(__file__).resolve().parent.parent
+    opts = {"--threshold-g", "--t-sep-s", "--t-cd-s"}
+    users = []
+    for f in sorted(root.glob("nrv*/**/*.py")):
+        tree = ast.parse(f.read_text())
+        for n in ast.walk(tree):
+            if isinstance(n, ast.Call) and getattr(n.func, "attr", "") == "add_argument" and n.args \
+                    and isinstance(n.args[0], ast.Constant) and n.args[0].value in opts:
+                raise AssertionError(f"{f.relative_to(root)}:{n.lineno}: declares {n.args[0].value} itself")
+            if isinstance(n, ast.Call) and getattr(n.func, "id", getattr(n.func, "attr", "")) == "add_timer_options":
+                users.append(str(f.relative_to(root)))
+            if isinstance(n, ast.Compare) and any(isinstance(c, ast.Constant) and c.value in (60, 60.0, 300, 300.0)
+                                                  for c in n.comparators + [n.left]):
+                src = ast.get_source_segment(f.read_text(), n) or ""
+                assert not any(k in src for k in ("t_sep", "t_cd")), f"{f.relative_to(root)}:{n.lineno}: {src}"
+    assert set(users) >= {"nrv_sim/options.py", "nrv_sim/tools/montecarlo.py", "nrv_design/optimize.py",
+                          "nrv_design/certify.py", "nrv_design/tools/ocp_cli.py", "nrv_design/ros/design_node.py",
+                          "nrv_timers/ros/timer_node.py"}, users

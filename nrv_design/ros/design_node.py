@@ -41,7 +41,8 @@ from rclpy.node import Node
 
 from nrv_ros import common as rc
 from nrv_sim.errors import InputError
-from nrv_timers.core import TimerSettings
+from nrv_timers.core import SettingsError, TimerSettings
+from nrv_timers.options import add_timer_options, settings_from_args
 
 NODE_NAME = "design"
 CORNERS = (("min", "max"), ("max", "min"), ("min", "min"), ("max", "max"), ("nominal", "nominal"))
@@ -77,9 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the optimiser's method for --optimize (default certified)")
     ap.add_argument("--optimize-out", default="out/design.json", metavar="FILE",
                     help="where --optimize writes its design file (default out/design.json)")
-    ap.add_argument("--threshold-g", type=float, default=None)
-    ap.add_argument("--t-sep-s", type=float, default=None)
-    ap.add_argument("--t-cd-s", type=float, default=None)
+    add_timer_options(ap, default_text="the mission file's")
     ap.add_argument("--gamma0-deg", type=float, default=None, help="entry angle for the check (default: mission)")
     ap.add_argument("--design-id", default=None, help="identifier sent with the settings")
     ap.add_argument("--clock-tick-s", type=float, default=0.001, help="timer resolution assumed by the check (default 0.001)")
@@ -203,10 +202,11 @@ def resolve(args):
     else:
         td = mission.timer
         given = any(getattr(args, k) is not None for k in ("threshold_g", "t_sep_s", "t_cd_s"))
-        s = Pushed(TimerSettings(td.threshold_g if args.threshold_g is None else args.threshold_g,
-                                 td.t_sep_s if args.t_sep_s is None else args.t_sep_s,
-                                 td.t_cd_s if args.t_cd_s is None else args.t_cd_s,
-                                 "command-line" if given else "mission-defaults"), data_hash=mission.data_hash())
+        base = TimerSettings(td.threshold_g, td.t_sep_s, td.t_cd_s, "command-line" if given else "mission-defaults")
+        try:
+            s = Pushed(settings_from_args(args, base), data_hash=mission.data_hash())
+        except SettingsError as e:
+            raise InputError(None, e.field, e.value, e.reason) from None
     if args.design_id:
         s = dataclasses.replace(s, settings=dataclasses.replace(s.settings, design_id=args.design_id))
     if not s.data_hash:

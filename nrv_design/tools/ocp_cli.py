@@ -8,6 +8,8 @@ from nrv_sim.errors import InputError
 
 from nrv_design import ocp as _ocp
 from nrv_design.core import Design
+from nrv_timers.core import TimerSettings
+from nrv_timers.options import add_timer_options
 from nrv_design.outer import add_uncertainty_options, uncertainty_from_options
 from nrv_design.ocp import _summary, solve_inner_ocp, write_step_csv
 
@@ -21,9 +23,7 @@ def main(argv=None) -> int:
     ap = ArgumentParser(prog="python -m nrv_design.tools.ocp_cli", description=_ocp.__doc__.splitlines()[0])
     ap.add_argument("--mission", default=str(DEFAULT_MISSION))
     ap.add_argument("--gamma0-deg", type=float, default=-27.55)
-    ap.add_argument("--t-sep-s", type=float, default=2.5)
-    ap.add_argument("--t-cd-s", type=float, default=8.14)
-    ap.add_argument("--threshold-g", type=float, default=35.0)
+    add_timer_options(ap, TimerSettings())
     ap.add_argument("--sense", choices=("max", "min", "hmin", "both", "all"), default="both",
                     help="max / min of q at deployment, hmin: the lowest deployment altitude; both: max and min (default); all: the three")
     add_uncertainty_options(ap)

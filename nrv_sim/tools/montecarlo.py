@@ -43,6 +43,7 @@ from nrv_sim.history import Sin2Poly
 from nrv_sim.outputs import Outputs
 from nrv_sim.tools.campaign import cli as campaign_cli
 from nrv_timers.core import HardwareModel, SettingsError, TimerSettings, validate_settings
+from nrv_timers.options import TIMER_OPTIONS, add_timer_options
 
 DEFAULTS = {"density_sigma": 0.03, "mass_sigma": 0.01, "v0_sigma_fps": 30.0, "gamma0_sigma_deg": 0.1,
             "clock_sigma_ppm": 100.0, "threshold_sigma_g": 0.5}
@@ -103,9 +104,7 @@ def build_parser():
     ap.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     ap.add_argument("--mission", default=None, help="mission file (default: the paper's NRV)")
     ap.add_argument("--design", default=None, metavar="FILE", help="design file (nrv-design/2) whose timer settings and gamma0 to fly")
-    ap.add_argument("--threshold-g", type=float, default=None, help="g-switch threshold, g (default: mission / design)")
-    ap.add_argument("--t-sep-s", type=float, default=None, help="separation timer, s after arming")
-    ap.add_argument("--t-cd-s", type=float, default=None, help="chute timer, s after separation")
+    add_timer_options(ap, default_text="the design file's, else the mission's")
     ap.add_argument("--gamma0-deg", type=float, default=None, help="nominal entry angle, deg")
     for k, v in DEFAULTS.items():
         ap.add_argument("--" + k.replace("_", "-"), type=float, default=v,
@@ -162,8 +161,7 @@ def _check_timer(s):
     try:
         validate_settings(TimerSettings(s["threshold_g"], s["t_sep_s"], s["t_cd_s"]))
     except SettingsError as e:
-        name = "--" + e.field.replace("_", "-")
-        raise InputError(None, name, e.value, e.reason) from None
+        raise InputError(None, TIMER_OPTIONS[e.field], e.value, e.reason) from None
 
 
 def run(args) -> int:

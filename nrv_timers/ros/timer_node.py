@@ -41,6 +41,7 @@ import sys
 from rclpy.node import Node
 
 from nrv_ros import common as rc
+from nrv_timers.options import add_timer_options
 from nrv_timers.core import COMMAND_KINDS, SWITCH_FIELDS, HardwareModel, SettingsError, TimerLogic, TimerSettings, TimerState
 
 NODE_NAME = "timers"
@@ -66,9 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
         hw.add_argument("--" + f.replace("_", "-"), type=typ, default=None, help=text)
     for f in SWITCH_FIELDS:   # the g-switch's: refused with the reason (not argparse's "unrecognized")
         hw.add_argument("--" + f.replace("_", "-"), dest="switch_" + f, default=None, help=argparse.SUPPRESS)
-    ap.add_argument("--threshold-g", type=float, default=None, help=f"power-on g-switch threshold, g (default {d.threshold_g:g})")
-    ap.add_argument("--t-sep-s", type=float, default=None, help=f"power-on separation delay, s (default {d.t_sep_s:g})")
-    ap.add_argument("--t-cd-s", type=float, default=None, help=f"power-on chute delay, s (default {d.t_cd_s:g})")
+    add_timer_options(ap, default_text=f"{d.threshold_g:g} g, {d.t_sep_s:g} s, {d.t_cd_s:g} s", prefix="power-on ")
     ap.add_argument("--run-id", default=None, help="this run's identity (default $NRV_RUN_ID, set by nrv fly; else the "
                     "first simulator's): vehicle states of another run are refused")
     return ap
