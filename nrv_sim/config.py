@@ -24,8 +24,6 @@ DEFAULT_MISSION = DATA_DIR / "mission_nrv.yaml"
 
 #: a configuration file larger than this is refused before it is read
 MAX_CONFIG_BYTES = 4 * 1024 * 1024
-#: deepest nesting of mappings/lists accepted in a YAML file (the real files nest 2 deep)
-MAX_YAML_DEPTH = 32
 
 #: integrator limits that cannot make a flight hang: the step cap is at least 0.05 s and the
 #: run can force at most MAX_FORCED_STEPS steps (t_max_s / max_step_s), a few seconds of wall
@@ -48,19 +46,6 @@ def check_entry_angle(value, file=None, field="initial.flight_path_angle_deg") -
     return v
 
 
-def _depth(doc, limit=MAX_YAML_DEPTH) -> int:
-    """Nesting depth of a parsed document, iteratively (no recursion)."""
-    best, stack = 0, [(doc, 1)]
-    while stack:
-        v, d = stack.pop()
-        if isinstance(v, (dict, list)):
-            best = max(best, d)
-            if best > limit:
-                return best
-            stack.extend((x, d + 1) for x in (v.values() if isinstance(v, dict) else v))
-    return best
-
-
 # --------------------------------------------------------------------------- helpers
 def read_yaml(path) -> tuple[dict, bytes]:
     from .inputs import read_input
@@ -70,17 +55,10 @@ def read_yaml(path) -> tuple[dict, bytes]:
 
 
 def parse_yaml(raw: bytes, path) -> dict:
-    """A YAML mapping from the bytes of a file (``path`` names it in errors)."""
-    too_deep = f"nested too deeply (more than {MAX_YAML_DEPTH} levels)"
-    try:
-        doc = yaml.safe_load(raw.decode("utf-8"))
-    except (UnicodeDecodeError, yaml.YAMLError) as e:
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise InputError(path, None, None, f"not valid YAML ({msg})") from None
-    except RecursionError:
-        raise InputError(path, None, None, too_deep) from None
-    if _depth(doc) > MAX_YAML_DEPTH:
-        raise InputError(path, None, None, too_deep)
+    """A YAML mapping from the bytes of a file (``path`` names it in errors), parsed with the
+    document caps of :mod:`nrv_sim.inputs` (depth, aliases expanded)."""
+    from .inputs import parse_yaml_document
+    doc = parse_yaml_document(raw, path, "configuration file")
     if not isinstance(doc, dict):
         raise InputError(path, None, None, "expected a YAML mapping at the top level")
     return doc

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from nrv_sim.config import check_entry_angle
 from nrv_sim.errors import InputError
+from nrv_sim.inputs import load_json_document
 from nrv_sim.outputs import write_text
 from nrv_sim.spec import FlightSpec
 from nrv_timers.core import SettingsError, TimerSettings, validate_settings
@@ -24,6 +25,8 @@ SCHEMA = "nrv-design/2"
 POINT_FIELDS = {"threshold_g": ("timer", "threshold_g"), "t_sep_s": ("timer", "t_sep_s"),
                 "t_cd_s": ("timer", "t_cd_s"), "gamma0_deg": ("entry", "gamma0_deg")}
 DEFAULT_PATH = Path("out/design.json")
+#: a design file larger than this is refused before it is read (the optimiser's are ~50 kB)
+MAX_DESIGN_BYTES = 16 * 1024 * 1024
 
 
 def jsonable(v):
@@ -100,16 +103,7 @@ def _check_point(path, doc):
 def load_design(path, mission=None) -> dict:
     """Load and validate a design file; with ``mission``, refuse it if the data hashes differ."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise InputError(path, None, None, "design file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(path, None, None, f"cannot read design file ({e})") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise InputError(path, None, None, f"not valid JSON (line {e.lineno}: {e.msg})") from None
+    doc = load_json_document(path, MAX_DESIGN_BYTES, "design file")     # size and depth capped
     if not isinstance(doc, dict):
         raise InputError(path, None, None, "expected a JSON object")
     if doc.get("schema") != SCHEMA:

@@ -209,6 +209,28 @@ def _deep_yaml(tmp):
     return {"M": str(p)}
 
 
+BOMB = "".join(f"{c}: &{c} [" + ", ".join([f"*{p}"] * 9 if p else ['"lol"'] * 9) + "]\n"
+               for p, c in zip([""] + list("abcdefgh"), "abcdefghi"))       # 9^9 nodes with the aliases expanded
+
+
+def _bomb(tmp, name="bomb.yaml"):
+    (tmp / name).write_text("format: nrv-mission/1\n" + BOMB)
+    return {"M": str(tmp / name)}
+
+
+def _deep_json(tmp):
+    (tmp / "deep.json").write_text("[" * 10000 + "]" * 10000)
+    return {"D": str(tmp / "deep.json")}
+
+
+def _huge(name):
+    def make(tmp):
+        with open(tmp / name, "wb") as f:
+            f.truncate(100 * 1024 * 1024)          # 100 MB sparse file
+        return {"F": str(tmp / name)}
+    return make
+
+
 def _flipped_bag(tmp):
     b = tmp / "flipped"
     shutil.copytree(BAG, b)
@@ -258,6 +280,12 @@ CASES = [
     ("analyze_out_existing_file", "nrv", ["analyze", str(BAG), "--out", "a.csv"], ["--out", "a.csv", "not a directory"], _existing),
     # -- mission file
     ("mission_nested_20000", "sim", ["fly", "--mission", "{M}"], ["deep.yaml", "nested too deeply"], _deep_yaml),
+    ("mission_alias_bomb", "sim", ["fly", "--mission", "{M}"], ["bomb.yaml", "aliases expanded", "100,000 nodes"], _bomb),
+    ("mission_100_mb", "sim", ["fly", "--mission", "{F}"], ["big.yaml", "file too large"], _huge("big.yaml")),
+    ("dispersions_alias_bomb", "mc", ["--n", "10", "--no-cluster", "--dispersions", "{M}"], ["bomb.yaml", "aliases expanded"],
+     _bomb),
+    ("design_nested_10000", "mc", ["--n", "10", "--design", "{D}"], ["deep.json", "nested too deeply"], _deep_json),
+    ("design_100_mb", "nrv", ["fly", "--design", "{F}"], ["big.json", "file too large"], _huge("big.json")),
     ("mission_ground_above_start", "sim", ["fly", "--mission", "{M}"], ["criteria.ground_altitude_ft = 16000.0", "below the start altitude"],
      lambda t: [_mission(t, "altitude_ft: 100000", "altitude_ft: 15000"),
                 {"M": _mission(t, "ground_altitude_ft: 0", "ground_altitude_ft: 16000")}][1]),
@@ -452,3 +480,28 @@ def test_heartbeat_timeout_rule_shared_by_nrv_fly_and_sim_node_parameters():
         with pytest.raises(InputError) as e:
             check_heartbeat_timeout(bad, "heartbeat_timeout_s")
         assert str(e.value).startswith("heartbeat_timeout_s = ")
+
+
+def test_the_document_caps_refuse_only_what_passes_them():
+    """nrv_sim.inputs' one document loader (issue 32, item 4): the caps bite at their limits and
+    nowhere else; a few aliases, brackets inside strings and every shipped file pass."""
+    from nrv_sim.inputs import MAX_DOC_DEPTH, MAX_DOC_NODES, parse_json_document, parse_yaml_document
+    from nrv_sim.config import DATA_DIR
+    for f in sorted(DATA_DIR.glob("*.yaml")):
+        assert isinstance(parse_yaml_document(f.read_bytes(), f), dict), f
+    nest = lambda n: "[" * n + "]" * n  # noqa: E731
+    assert parse_yaml_document(f"a: {nest(MAX_DOC_DEPTH - 1)}".encode(), "x")      # the mapping is a level
+    with pytest.raises(InputError, match="nested too deeply"):
+        parse_yaml_document(f"a: {nest(MAX_DOC_DEPTH)}".encode(), "x")
+    assert parse_json_document(nest(MAX_DOC_DEPTH), "x") is not None
+    with pytest.raises(InputError, match="nested too deeply"):
+        parse_json_document(nest(MAX_DOC_DEPTH + 1), "x")
+    assert parse_json_document('{"a": "[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[\\" {{{{"}', "x")["a"].startswith("[[")
+    doc = parse_yaml_document(b"base: &b {cd: 1.2, area_m2: 0.3}\nmain: *b\ndrogue: *b\n", "x")
+    assert doc["main"] == doc["drogue"] == {"cd": 1.2, "area_m2": 0.3}
+    k = int(MAX_DOC_NODES ** 0.5) + 10            # k aliases of a k-element list: k^2 nodes expanded
+    wide = "a: &a [" + ", ".join(["1"] * k) + "]\nb: [" + ", ".join(["*a"] * k) + "]\n"
+    with pytest.raises(InputError, match="aliases expanded"):
+        parse_yaml_document(wide.encode(), "x")
+    with pytest.raises(InputError, match="aliases expanded"):
+        parse_yaml_document(BOMB.encode(), "x")

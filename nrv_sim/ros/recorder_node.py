@@ -74,8 +74,8 @@ def mission_files(mission_path: str | os.PathLike | None) -> tuple[dict, dict]:
     from nrv_sim.config import DEFAULT_MISSION, load_mission
     mission = load_mission(mission_path or DEFAULT_MISSION)
     mp = Path(mission.path)
-    import yaml
-    doc = yaml.safe_load(mp.read_text(encoding="utf-8"))
+    from nrv_sim.config import parse_yaml
+    doc = parse_yaml(mp.read_bytes(), mp)
     files = {"mission": mp}
     for k, rel in (doc.get("files") or {}).items():
         p = Path(rel)

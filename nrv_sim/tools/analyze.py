@@ -22,13 +22,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from nrv_sim import units as u
 from nrv_bag.bagio import BagError, BagReader
 from nrv_sim.config import DATA_DIR, DEFAULT_MISSION, parse_mission_criteria, parse_vehicle
 from nrv_sim.criteria import evaluate
 from nrv_sim.errors import USER_ERRORS, InputError
+from nrv_sim.inputs import parse_json_document
 
 STATE = "/nrv/vehicle_state"
 STATE_FIELDS = ("t_s", "altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m", "mach",
@@ -174,9 +174,9 @@ class Flight:
         if ddata is not None:
             self.design_name = dname
             try:
-                self.design = yaml.safe_load(ddata)
-            except Exception:  # noqa: BLE001
-                self.notes.append(f"design attachment {dname} unreadable")
+                self.design = parse_json_document(ddata, f"{self.bag}: {dname}", "design attachment")
+            except (InputError, UnicodeDecodeError) as e:
+                self.notes.append(f"design attachment {dname} unreadable ({e})")
         self.q_pred = _find_q_window(self.design) if isinstance(self.design, dict) else None
 
     # -- derived ---------------------------------------------------------------------------

@@ -84,15 +84,9 @@ def check_model(doc: dict, file=None, sigma_max: dict | None = None) -> dict:
 
 def load_model(path=None, sigma_max: dict | None = None) -> dict:
     """Read and check a dispersion file (default: nrv_sim/data/dispersions_nrv.yaml)."""
-    import yaml
-    from nrv_sim.inputs import read_input
+    from nrv_sim.inputs import load_yaml_document
     p = Path(path) if path is not None else DEFAULT_FILE
-    raw = read_input(p, MAX_BYTES, "dispersion file")
-    try:
-        doc = yaml.safe_load(raw)
-    except yaml.YAMLError as e:
-        raise InputError(p, None, None, f"not valid YAML ({' '.join(str(e).split())[:120]})") from None
-    return check_model(doc, p, sigma_max)
+    return check_model(load_yaml_document(p, MAX_BYTES, "dispersion file"), p, sigma_max)
 
 
 def with_sigmas(model: dict, sigmas: dict) -> dict:
