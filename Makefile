@@ -114,7 +114,7 @@ run: $(WS_STAMP) $(TOOLS_STAMP) $(KERNEL_STAMP)
 	@$(IN_ENV) nrv fly $(ARGS)
 
 test: $(WS_STAMP) $(TOOLS_STAMP) $(KERNEL_STAMP) $(OCP_STAMP)
-	@$(IN_ENV) python -m pytest tests -q $(ARGS)
+	@$(IN_ENV) python -m pytest tests -q --durations=25 $(ARGS)
 
 bench: $(WS_STAMP) $(KERNEL_STAMP) $(OCP_STAMP)
 	@$(IN_ENV) shopt -s nullglob; files=(bench/*.py); \

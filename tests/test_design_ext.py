@@ -150,4 +150,15 @@ def test_predicted_is_true_worst_case_when_bangbang_ran(m, bb, tmp_path):
     assert back["predicted"]["q_max_pa"] == pytest.approx(u.psf_to_pa(bb[0].q_psf))
     # the design node's check reads exactly these keys
     from nrv_design.ros.design_node import predicted_pass
-    assert predicted_pass(m, back["predicted"]) in (True, False)
+    # the design node's verdict is the criteria's on the predicted worst case (q window, deployment
+    # altitudes above the ground), here computed from the criteria themselves
+    p, c = back["predicted"], m.criteria
+    want = (c.q_deploy_min_pa <= p["q_min_pa"] and p["q_max_pa"] <= c.q_deploy_max_pa
+            and all(p[k] - c.ground_altitude_m >= c.deploy_altitude_min_m for k in ("h_deploy_q_max_m", "h_deploy_q_min_m", "h_deploy_min_m") if k in p))
+    assert predicted_pass(m, p) is p.get("all_pass", want)
+    if "all_pass" in p:
+        assert p["all_pass"] is want, (p, want)
+    bare = {k: v for k, v in p.items() if k != "all_pass"}
+    assert predicted_pass(m, bare) is want
+    assert predicted_pass(m, {**bare, "q_max_pa": c.q_deploy_max_pa * 1.01}) is False
+    assert predicted_pass(m, {**bare, "h_deploy_q_min_m": c.ground_altitude_m + c.deploy_altitude_min_m - 1.0}) is False

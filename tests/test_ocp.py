@@ -167,12 +167,25 @@ def test_search_does_not_beat_the_optimiser(m, r_min, r_max):
     cert = C.certify_at(m, DECOMP, cands)
     assert set(cert.margin_pct) == {"max", "min"}
     assert not any(cert.optimiser_beaten.values()), cert.margin_pct
-    # the certified value is at least as extreme as every method's
-    for meth, per in cert.by_method.items():
-        assert cert.worst["max"].q_psf >= per["max"]["q_psf"] - 1e-9
-        assert cert.worst["min"].q_psf <= per["min"]["q_psf"] + 1e-9
-    # and beyond the paper structure and bang-bang by the known margins (docs/design.md)
-    assert cert.worst["min"].q_psf < 645.0 < 659.0 and cert.worst["max"].q_psf > 2585.0
+    # the certified worst cases, rebuilt from the specs they carry and flown here on the one-lane
+    # path (nrv_sim.flight.fly, not the certification's batched re-flight), give the recorded q;
+    # and each is the extreme of the candidates flown here the same way
+    from nrv_sim.flight import fly as fly_one
+    from nrv_sim.history import history_from_spec
+
+    def q_psf(h):
+        r = fly_one(m, history=h, gamma0_deg=DECOMP.gamma0_deg, t_sep_s=DECOMP.t_sep_s, t_cd_s=DECOMP.t_cd_s,
+                    threshold_g=DECOMP.threshold_g, stop="chute", rtol=1e-10, record=False)
+        return u.pa_to_psf(r.deployment.q_pa)
+    for s, pick in (("max", max), ("min", min)):
+        w = cert.worst[s]
+        assert q_psf(history_from_spec(w.history)) == pytest.approx(w.q_psf, abs=0.01), s
+        flown = [q_psf(h) for per in cands.values() for h, _, _ in per.get(s, [])]
+        assert w.q_psf == pytest.approx(pick(flown), abs=0.01), (s, flown)
+    # and beyond the paper's structure flown here, and the bang-bang extremals (docs/design.md)
+    paper = {s: q_psf(BoundSelect(*b)) for s, b in (("max", ("max", "min")), ("min", ("min", "max")))}
+    assert cert.worst["max"].q_psf > paper["max"] and cert.worst["min"].q_psf < paper["min"]
+    assert cert.worst["min"].q_psf < 645.0 and cert.worst["max"].q_psf > 2585.0
 
 
 @pytest.fixture(scope="module")

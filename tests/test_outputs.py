@@ -4,9 +4,11 @@ nothing and destroys nothing."""
 from __future__ import annotations
 
 import os
+import shutil
 import stat
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -81,17 +83,38 @@ def test_dev_full_as_root():
     assert Path("/dev/full").is_char_device()
 
 
-def test_unwritable_directory(tmp_path):
-    if os.geteuid() == 0:
-        pytest.skip("root may write anywhere")
-    d = tmp_path / "ro"
-    d.mkdir()
-    d.chmod(0o555)
+def _as_nobody(argv, cwd):
+    """Run argv as the unprivileged user nobody (setpriv): the refusal paths that root never takes."""
+    setpriv = shutil.which("setpriv")
+    if setpriv is None:
+        pytest.fail("setpriv (util-linux) is needed to test as a non-root user")
+    pre = [] if os.geteuid() != 0 else [setpriv, "--reuid=nobody", "--regid=nogroup", "--clear-groups"]
+    env = {**os.environ, "HOME": str(cwd), "NUMBA_CACHE_DIR": str(cwd / "numba")}
+    return subprocess.run(pre + argv, cwd=cwd, capture_output=True, text=True, timeout=300, env=env)
+
+
+def test_unwritable_directory():
+    """A directory the user may not write is refused before any work, in one line. Root may write
+    anywhere, so as root (CI) the check runs as the user nobody."""
+    base = Path(tempfile.mkdtemp(prefix="nrv-ro-"))
     try:
-        with pytest.raises(InputError, match="not writable"):
-            check_target(d / "x.csv", "--csv")
+        base.chmod(0o777)
+        d = base / "ro"
+        d.mkdir()
+        d.chmod(0o555)
+        code = ("from pathlib import Path; from nrv_sim.outputs import check_target; from nrv_sim.errors import InputError\n"
+                "try:\n    check_target(Path('ro/x.csv'), '--csv')\nexcept InputError as e:\n    print(e)\n")
+        r = _as_nobody([sys.executable, "-c", code], base)
+        assert r.returncode == 0 and "not writable" in r.stdout and "--csv" in r.stdout, (r.stdout, r.stderr)
+        r = _as_nobody([sys.executable, "-m", "nrv_sim", "fly", "--csv", "ro/x.csv"], base)     # the command
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and "--csv" in lines[0] and "not writable" in lines[0], r.stderr
+        assert list(d.iterdir()) == []
     finally:
-        d.chmod(0o755)
+        for p in (base / "ro", base):
+            if p.exists():
+                p.chmod(0o755)
+        shutil.rmtree(base)
 
 
 def test_symlink_to_regular_file_writes_the_file(tmp_path):

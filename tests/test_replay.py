@@ -93,12 +93,21 @@ def test_replay_counts_timing_and_latched_qos(tmp_path, default_bag):
     assert counts["/nrv/timer_settings"] == 1
     assert wall > 30 / 15 * 0.9  # paced on log_time, not as fast as possible
     # the replayed stream is the recorded one, byte for byte in content
-    again = Flight(str(out)) if False else None  # (no vehicle attachment needed below)
     from nrv_bag.bagio import BagReader
     a = [d for _t, _l, d in BagReader(default_bag).messages("/nrv/vehicle_state")][:n_expected]
     b = [d for _t, _l, d in BagReader(out).messages("/nrv/vehicle_state")]
     assert [x[4:] for x in a] == [x[4:] for x in b]
-    assert qos  # offers recorded
+    # the replayer offered each topic the topic table's reliability and durability (latched topics
+    # transient_local, the stream volatile), as the recorder saw and wrote it
+    from nrv_ros.topics import TOPICS
+    assert set(qos) == {"/nrv/vehicle_state", "/nrv/timer_settings", "/nrv/flight_event"}, qos
+    for topic, offers in qos.items():
+        want = TOPICS[topic][1]
+        assert offers, topic
+        for q in offers:
+            assert q.reliability.name.lower() == want["reliability"], (topic, q.reliability, want)
+            assert q.durability.name.lower() == want["durability"], (topic, q.durability, want)
+    assert TOPICS["/nrv/timer_settings"][1]["durability"] == "transient_local"
 
 
 def test_replay_bad_input_one_line(tmp_path):
