@@ -26,7 +26,7 @@ from nrv_sim.config import load_mission
 from nrv_sim.flight import fly, make_timer
 from nrv_sim.history import BoundSelect
 from nrv_sim.reference import reference_deployment
-from nrv_timers.core import HardwareModel
+from nrv_sim.hardware import HardwareModel
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_flight import CASES, lanes  # noqa: E402

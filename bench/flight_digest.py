@@ -32,8 +32,8 @@ from test_kernel import CASES, COMMIT_CASES, _flight_record, _lanes, _rules  # n
 from nrv_sim.batch import Flight  # noqa: E402
 from nrv_sim.config import load_mission  # noqa: E402
 from nrv_sim.flight import fly, make_timer  # noqa: E402
+from nrv_sim.hardware import HardwareModel  # noqa: E402
 from nrv_sim.history import BoundSelect  # noqa: E402
-from nrv_timers.core import HardwareModel  # noqa: E402
 
 CONFIGS = COMMIT_CASES + [        # the bit-identity test's flights, and a sampled and a continuous dwell
     ("touchdown", HardwareModel(sample_rate_hz=500.0, dwell_s=0.01), {}),

@@ -739,7 +739,7 @@ def _agreement(nlp, X, Uv, lam, dts, tk, act_rows, rows, prm, zU, eps=1e-3):
 def _refly(m, d: Design, nlp: _Nlp, sol, sense, corners=None) -> dict:
     """Fly the OCP's control (PiecewiseFraction on the OCP's node times) with the exact-event
     integrator at the OCP's adversary parameters; compare q and the event times."""
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     w = np.array(sol["x"]).ravel()
     p = _pvec(d, sense)
     dts = np.array(nlp.f_dt(w, p)).ravel()

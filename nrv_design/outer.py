@@ -123,7 +123,7 @@ class Evaluator:
 
         With uncertainty corners, q_max is the max over corners of the max-structure lanes,
         q_min the min over corners of the min-structure lanes (worst case combined)."""
-        from nrv_timers.core import HardwareModel
+        from nrv_sim.hardware import HardwareModel
         Z = np.atleast_2d(Z)
         k, C = Z.shape[0], len(self.corners)
         (b1, a1), (b2, a2) = self.opt.structure

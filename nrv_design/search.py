@@ -227,7 +227,7 @@ def fly_candidates(pb: Problem, cands, rtol=None, peak_q=False) -> None:
 
 def _fly_batch(pb: Problem, cands, rtol=None, peak_q=False) -> None:
     """fly_candidates without the process-wide counters (``Stats``)."""
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     # one block per history shape (stable order; the results go back to the candidate objects)
     cands = sorted(cands, key=lambda c: str(_shape_key(c)))
     n = len(cands)
@@ -798,7 +798,7 @@ def step_table(pb: Problem, c: Candidate, dt_s=TABLE_DT_S):
     (a constant stretch keeps only its ends)."""
     m, d = pb.mission, pb.design
     cor = pb.corner(c.corner)
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     hw = HardwareModel(clock_drift_ppm=cor.get("clock_ppm", 0.0), threshold_offset_g=cor.get("threshold_g", 0.0))
     timer = make_timer(m, 1, threshold_g=d.threshold_g, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, hardware=hw)
     samples = []

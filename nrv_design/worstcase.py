@@ -197,7 +197,7 @@ def check_adversary(adv, where="design file", name="adversary") -> dict:
 
 def fly_args(mission, design: Design, adversaries) -> dict:
     """Per-lane keyword arguments of nrv_design.core.fly for designs flown with adversary parameters."""
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     advs = list(adversaries)
     V0 = mission.initial.velocity_mps
     g = lambda k, d: np.array([a.get(k, d) for a in advs], float)  # noqa: E731

@@ -29,7 +29,7 @@ Events are exact, never "the first step past it":
   pressure, touchdown) are located by an Illinois (regula falsi) iteration on the
   length of the step from its start, to 1e-10 s.
 
-The onboard chain is :class:`nrv_timers.onboard.TimerBank` (the g-switch, simulation-side
+The onboard chain is :class:`nrv_sim.onboard.TimerBank` (the g-switch, simulation-side
 hardware that sees the true axial acceleration the simulator computes, wired to the timer logic,
 which sees only the switch's closure), or any object with its interface: ``next_time_s``,
 ``watch_level_g``, ``on_crossing``, ``on_time`` (the simulator node's ``RemoteTimer``).

@@ -17,14 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from nrv_timers.core import HardwareModel, TimerSettings
-from nrv_timers.onboard import TimerBank
+from nrv_timers.core import TimerSettings
 
 from . import units as u
 from .batch import PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE, PHASE_NAMES, STATE_FIELDS, Flight, _per_lane
 from .config import Mission
 from .criteria import criteria_check
+from .hardware import HardwareModel
 from .history import History
+from .onboard import TimerBank
 from .spec import FlightSpec
 
 SCHEMA = "nrv-flight-summary/1"

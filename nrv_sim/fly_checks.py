@@ -67,9 +67,9 @@ def check_heartbeat_timeout(v, what="--heartbeat-timeout-s") -> float:
 
 
 def check_clock_tick(v, what="--clock-tick-s") -> float:
-    """The timer node's resolution by the hardware model's range (nrv_timers.core.HARDWARE_LIMITS)."""
-    from nrv_timers.core import HARDWARE_LIMITS
-    lo, hi = HARDWARE_LIMITS["clock_tick_s"]
+    """The timer node's resolution by the clock's range (nrv_timers.core.CLOCK_LIMITS)."""
+    from nrv_timers.core import CLOCK_LIMITS
+    lo, hi = CLOCK_LIMITS["clock_tick_s"]
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise InputError(None, what, v, "not a finite number")
     if not (lo <= v <= hi):
@@ -109,7 +109,8 @@ def check_closed_loop_hardware(args, hardware) -> None:
     here rather than silently dropped); the whole model (tick included) must be one the timer node
     accepts."""
     import dataclasses
-    from nrv_timers.core import SettingsError, validate_hardware
+    from nrv_sim.hardware import validate_hardware
+    from nrv_timers.core import SettingsError
     from nrv_sim.options import HARDWARE_OPTIONS
     if args.timer_tick_s:
         raise InputError(None, "--timer-tick-s", args.timer_tick_s,

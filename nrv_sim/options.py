@@ -14,10 +14,11 @@ import math
 
 from nrv_sim.config import DEFAULT_MISSION, check_entry_angle, load_mission
 from nrv_sim.errors import InputError
+from nrv_sim.hardware import HardwareModel, validate_hardware
 from nrv_sim.history import load_tabulated
 from nrv_sim.inputs import check_input
 from nrv_sim.spec import FlightSpec
-from nrv_timers.core import HardwareModel, SettingsError, validate_hardware
+from nrv_timers.core import SettingsError
 
 CA_CHOICES = ("nominal", "min", "max")
 
@@ -48,7 +49,7 @@ def add_flight_options(ap):
     hw.add_argument("--seed", type=int, default=0, help="noise seed (deterministic)")
 
 
-#: the hardware model's fields (nrv_timers.core.HardwareModel) and the options that set them
+#: the hardware model's fields (nrv_sim.hardware.HardwareModel) and the options that set them
 HARDWARE_OPTIONS = {"clock_tick_s": "--timer-tick-s", "clock_drift_ppm": "--timer-drift-ppm",
                     "threshold_offset_g": "--threshold-offset-g", "dwell_s": "--gswitch-dwell-s",
                     "sample_rate_hz": "--accel-rate-hz", "noise_sigma_g": "--accel-noise-g",

@@ -16,10 +16,11 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field, replace
 
-from nrv_timers.core import HardwareModel, TimerSettings, validate_hardware, validate_settings
+from nrv_timers.core import TimerSettings, validate_settings
 
 from . import units as u
 from .config import Mission, check_entry_angle
+from .hardware import HardwareModel, validate_hardware
 from .history import BoundSelect, History
 
 SCHEMA = "nrv-flight-spec/1"

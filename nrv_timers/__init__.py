@@ -1,17 +1,18 @@
-"""NRV onboard chain (pure numpy cores; the ROS 2 node lives in ``ros/timer_node``):
+"""NRV flight software: the onboard timer logic (pure numpy core; the ROS 2 node lives in
+``ros/timer_node``):
 
-- :mod:`nrv_timers.core`: the timer logic, the flight software (``TimerLogic``), and the data
-  types every part shares (settings, hardware model, events, validation);
-- :mod:`nrv_timers.gswitch`: the g-switch and its accelerometer, hardware (``GSwitch``);
-- :mod:`nrv_timers.onboard`: the two wired together in one process (``TimerBank``), what the
-  offline simulator flies.
+- :mod:`nrv_timers.core`: the timer logic (``TimerLogic``), its settings (``TimerSettings``,
+  ``SettingsLimits``), its clock (``ClockModel``), its events and their validation.
+
+The g-switch and its accelerometer are simulated hardware, and the offline wiring of switch and
+timer is the simulator's: both live in ``nrv_sim`` (``nrv_sim.gswitch``, ``nrv_sim.onboard``).
 """
 
 from .core import (
     COMMAND_KINDS,
     EVENT_KINDS,
     TIME_TOL_S,
-    HardwareModel,
+    ClockModel,
     SettingsError,
     SettingsLimits,
     TimerEvent,
@@ -20,27 +21,23 @@ from .core import (
     TimerState,
     ideal_fire_times,
     tick_ceil,
-    validate_hardware,
+    validate_clock,
     validate_settings,
 )
-from .gswitch import GSwitch
-from .onboard import TimerBank
 
 __all__ = [
     "COMMAND_KINDS",
     "EVENT_KINDS",
     "TIME_TOL_S",
-    "GSwitch",
-    "HardwareModel",
+    "ClockModel",
     "SettingsError",
     "SettingsLimits",
-    "TimerBank",
     "TimerEvent",
     "TimerLogic",
     "TimerSettings",
     "TimerState",
     "ideal_fire_times",
     "tick_ceil",
-    "validate_hardware",
+    "validate_clock",
     "validate_settings",
 ]

@@ -1,106 +1,74 @@
-"""Onboard NRV timer logic (g-switch + separation timer + chute timer), vectorised.
+"""The onboard timer logic, the flight software: :class:`TimerLogic`, vectorised over lanes.
 
-This module is the ONLY implementation of the timer logic.  It is used by the
-offline batch integrator (``nrv_sim.batch``, N lanes = N trajectories at once)
-and, with ``n=1``, by the ROS 2 timer node.  It never imports rclpy and never
-looks at altitude or velocity: its only inputs are the *sensed axial
-acceleration* (via the crossing / sample calls below) and the timer's own clock.
+The one implementation of the timers. The timer node runs it with one lane
+(``nrv_timers.ros.timer_node``); the simulation's offline wiring of switch and timer
+(``nrv_sim.onboard.TimerBank``) runs it with N lanes (N trajectories at once). Plain numpy; it
+imports nothing of this project, never rclpy, and never sees altitude, velocity or the
+acceleration: its inputs are the g-switch's latched closure, time and settings loads. The g-switch
+and its accelerometer are simulated hardware and live on the simulation side
+(``nrv_sim.gswitch``, ``nrv_sim.hardware``).
 
-Hardware (paper, Table 3): a g-switch closes (state ARMED, latched) when the
-sensed axial acceleration reaches ``threshold_g`` (35 g); the separation command
-fires ``t_sep_s`` (2.5 s) after arming; the chute command fires ``t_cd_s``
-(8.14 s) after the separation command.
+States (:class:`TimerState`)
+----------------------------
+SAFE -> ARMED -> SEPARATED -> CHUTE, forward only. A SAFE lane arms when it is told the switch
+closed (:meth:`TimerLogic.on_switch_closed`); ARMED is latched (never a second arming); the
+separation command fires ``t_sep_s`` after the arming, the chute command ``t_cd_s`` after the
+separation command, each at its deadline on the timer's clock (:meth:`TimerLogic.on_time`).
 
-States (``TimerState``): SAFE -> ARMED -> SEPARATED -> CHUTE.  Transitions only go
-forward; ARMED is latched (never a second arming).
+Settings (:class:`TimerSettings`, :class:`SettingsLimits`, :func:`validate_settings`)
+------------------------------------------------------------------------------------
+``threshold_g`` (the level the switch is set to close at, sensed; the logic only carries it:
+the switch reads it), ``t_sep_s``, ``t_cd_s``, ``design_id``; the paper's defaults (35 g, 2.5 s,
+8.14 s). :meth:`TimerLogic.load` refuses invalid settings (reason ``"field=value: reason"``,
+:class:`SettingsError`) and any change once a lane is not SAFE (``"locked: ARMED ..."``); every
+decision is an event.
 
-Time bases
-----------
-* ``t`` = true simulation time [s]; power-on at ``t = 0``.  Every time the bank
-  reports (``t_arm_s``, ``t_sep_fire_s``, ``t_cd_fire_s``, event stamps,
-  ``next_time_s()``) is true time.
-* ``tau`` = the timer's own clock: ``tau = t * (1 + clock_drift_ppm*1e-6)``.
-  Tick edges are at ``k * clock_tick_s`` of ``tau`` (k integer, counted from power-on).
+The clock (:class:`ClockModel`, :func:`validate_clock`; all zero = the paper's ideal timer)
+--------------------------------------------------------------------------------------------
+The timer's own hardware: ``clock_tick_s`` (its resolution, 0 = exact, at most
+``CLOCK_LIMITS``) and ``clock_drift_ppm`` (``|d| < MAX_DRIFT_PPM``; positive = a fast clock).
 
-Hardware model (``HardwareModel``, all zero = the paper's ideal model)
-------------------------------------------------------------------------
-* closing level (sensed) ``L = threshold_g + threshold_offset_g``; sensed
-  acceleration = ``ax_true + bias_g (+ noise)``.  In terms of the TRUE axial
-  acceleration the simulator computes, the watch level is ``L - bias_g``.  The
-  switch condition is ``sensed >= L`` (reaching the level counts).
-* Continuous g-switch (``sample_rate_hz == 0``): the simulator locates crossings of
-  ``watch_level_g()`` and reports them with ``on_crossing``.
-    - ``dwell_s == 0``: ARMED exactly at the rising crossing time.
-    - ``dwell_s > 0``: a rising crossing at ``t_c`` starts a dwell
-      (``dwell_start``); if no falling crossing occurs before ``t_c + dwell_s`` the
-      switch latches at exactly ``t_c + dwell_s`` (the simulator gets that time from
-      ``next_time_s()`` and calls ``on_time``).  A falling crossing strictly before
-      the dwell end resets the dwell (``dwell_reset``; watch direction back to +1).
-      TIE RULE: a falling crossing at (within 1e-12 s of) the dwell end ARMS: the
-      signal was ``>= L`` on the whole closed interval ``[t_c, t_c + dwell_s]``
-      (at a crossing instant the signal equals the level).  Same "ties fire" rule
-      as the deadlines.
-    - The bank does not re-check the acceleration at the dwell end: it relies on
-      the simulator reporting falling crossings.
-    - The bank assumes the signal starts below the level.  If it may not (start of
-      a simulation, after ``load``), call ``sync_level(lanes, t, ax_true_g)``,
-      which treats a disagreement as a crossing at ``t``.
-* Sampled accelerometer (``sample_rate_hz > 0``): samples at true times
-  ``t_k = k / sample_rate_hz``, k = 0, 1, 2, ...; the logic acts on samples only
-  (``watch_level_g`` direction 0 for these lanes; ``on_crossing`` ignores them).
-  ``next_time_s()`` gives the next sample time (strictly after the last processed
-  sample) while the lane is SAFE; sampling stops once ARMED (the switch is
-  latched).  Sensed sample = ``ax_true_g + bias_g + noise_sigma_g * z_k`` with
-  ``z_k`` the k-th draw of ``np.random.default_rng([seed, lane]).standard_normal``
-  (deterministic: the k-th sample of a lane always gets the same ``z_k``, however
-  the calls are split).  A *run* is a sequence of consecutive samples with
-  ``sensed >= L``; the first sample of a run counts at its own time.  ARMED at the
-  first sample ``t_k`` with ``t_k - t_run_start >= dwell_s`` (1e-12 s tolerance).
-  Hence ``dwell_s == 0`` arms on the first qualifying sample, and any
-  ``dwell_s > 0`` rejects a one-sample spike (a spike of m samples is rejected when
-  ``dwell_s > (m-1)/rate``).  ``dwell_start``/``dwell_reset`` events are logged for
-  runs only when ``dwell_s > 0``.
-    - ``on_time`` should be called exactly at the sample time with the true
-      acceleration at that time.  If it is called late, the supplied acceleration
-      is used for the LATEST due sample; the earlier due samples are counted as
-      missed (``samples_missed``), still consume their noise draws, and break a
-      run in progress (``dwell_reset`` with detail "missed ...").
-* Deadlines (timer clock, computed once at arming; settings are locked then):
-  ``tau_arm = t_arm * (1 + d)``; ``tau_sep = tick_ceil(tau_arm + t_sep_s)``;
-  ``tau_cd = tick_ceil(tau_sep + t_cd_s)``; true time = ``tau / (1 + d)``.
-  ``tick_ceil`` = first tick edge at or after the value; a value within 1e-12 s
-  (or 4 ulp) of an edge counts as ON the edge (robust to float noise).  With the
-  ideal model the fire times are bit-identical to ``ideal_fire_times``.  One function computes
-  them, ``fire_times_s`` (scalar arithmetic): ``TimerLogic.arm`` calls it per lane, and the flight
-  kernel compiles the same function to arm a lane at a located crossing itself
-  (``TimerBank.arming_plan`` says which lanes it may).
-* Dwell and sampling are in true time (the switch and the accelerometer are not
-  driven by the timer clock).
+* ``t`` = true time [s], power-on at ``t = 0``; every time the logic reports (``t_arm_s``,
+  ``t_sep_fire_s``, ``t_cd_fire_s``, event stamps, ``next_time_s()``) is true time.
+* ``tau`` = the timer's clock: ``tau = t * (1 + clock_drift_ppm * 1e-6)``; tick edges at
+  ``k * clock_tick_s`` of ``tau`` (k integer, counted from power-on).
+
+Deadlines (computed once, at the arming; the settings are locked then)
+----------------------------------------------------------------------
+``tau_arm = t_arm * (1 + d)``; ``tau_sep = tick_ceil(tau_arm + t_sep_s)``;
+``tau_cd = tick_ceil(tau_sep + t_cd_s)``; true time = ``tau / (1 + d)``. ``tick_ceil`` = the first
+tick edge at or after the value; a value within 1e-12 s (or 4 ulp) of an edge counts as ON the
+edge. With the ideal clock the fire times are bit-identical to :func:`ideal_fire_times`. Once a
+lane is armed no input changes its deadlines: :meth:`TimerLogic.committed_commands_s` gives
+them.
+
+The functions the flight kernel compiles
+----------------------------------------
+:func:`tick_ceil_s` and :func:`fire_times_s` are plain scalar arithmetic (floats, ``math``,
+numpy's scalar floor and ceil) so that ``nrv_sim.kernel.timing`` compiles these very functions:
+``TimerLogic.arm`` computes every deadline with :func:`fire_times_s`, and a simulator that arms a
+lane at a located switch closure in compiled code (``nrv_sim.onboard.TimerBank.arming_plan``,
+with :meth:`TimerLogic.deadline_constants`) gets the same numbers. The kernel's cache
+fingerprint covers this file.
 
 Calling protocol
 ----------------
-* ``on_time(lanes, t, ax_true_g)`` must be called at (or after) ``next_time_s()``.
-  Everything due at ``<= t + 1e-12`` is processed, in time order, each event
-  stamped with ITS OWN time (not the call time): e.g. a late call with both
-  deadlines due fires separation then chute, stamped with their deadlines.  A
-  deadline exactly equal to ``t`` fires (ties fire).  ``t_sep_s == 0`` fires the
-  separation in the same call as the arming.
-* ``on_crossing(lanes, t, direction)``: the simulator located a crossing of the
-  watch level exactly at ``t``.  Time events due at ``<= t`` are processed first
-  (so separation/chute events can also come out of ``on_crossing``), then the
-  crossing, then anything the crossing made due (arming with ``t_sep_s == 0``).
-  Crossings that do not match the watch direction are ignored.
-* ``lanes`` = integer index array (unique within a call) or scalar, or a boolean
-  mask of length n; ``t_s``, ``direction``, ``ax_true_g`` are scalars or arrays
-  matching ``lanes`` (each lane may be at its own time).  Calling ``on_time`` for
-  lanes with nothing due is a cheap no-op.
-* Per lane, call times must not go backwards (``ValueError``).
-* Both ``on_*`` return ALL events of the call, sorted by time; the fired commands
-  are the events of kind ``"separation"`` / ``"chute"``.
-* ``load``: refused when invalid (reason = ``"field=value: reason"``), when the lane
-  is not SAFE (``"locked: ARMED at t=... s"``) and also while the g-switch is
-  dwelling (``"busy: dwelling since t=... s"``) because the dwell was started
-  against the old level.
+* ``on_switch_closed(lanes, t)``: the switch closed at ``t``. Deadlines due at ``<= t`` fire
+  first, then SAFE lanes arm at ``t``, then anything the arming made due (``t_sep_s == 0`` fires
+  the separation in the same call).
+* ``on_time(lanes, t)`` must be called at (or after) ``next_time_s()``: everything due at
+  ``<= t + 1e-12`` fires, separation before chute, each event stamped with ITS OWN deadline (not
+  the call time); a deadline equal to ``t`` fires (ties fire). Calling it for lanes with nothing
+  due is a cheap no-op.
+* ``lanes`` = integer index array (unique within a call) or scalar, or a boolean mask of length n;
+  ``t_s`` a scalar or an array matching ``lanes`` (each lane may be at its own time). Per lane,
+  call times must not go backwards (``ValueError``).
+* Both return ALL events of the call (:class:`TimerEvent`), sorted by time; the fired commands
+  are the events of kind ``"separation"`` / ``"chute"`` (``COMMAND_KINDS``).
+* The event-list protocol (:meth:`TimerLogic.arm`, :meth:`TimerLogic.fire_due`,
+  :meth:`TimerLogic.refresh`) lets a wiring of switch and timer run both on one event list per
+  call; :func:`check_lanes` validates a bank's lanes, with the wiring's own hardware
+  (:class:`LaneHardware`) beside the clock.
 """
 
 from __future__ import annotations
@@ -109,24 +77,26 @@ import enum
 import math
 import numbers
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
 __all__ = [
     "TimerState",
     "TimerSettings",
-    "HardwareModel",
+    "ClockModel",
     "SettingsLimits",
     "SettingsError",
     "TimerEvent",
     "TimerLogic",
     "CLOCK_FIELDS",
-    "SWITCH_FIELDS",
+    "CLOCK_LIMITS",
+    "LaneHardware",
+    "CLOCK_LANES",
     "check_lanes",
-    "check_level",
     "validate_settings",
-    "validate_hardware",
+    "validate_clock",
+    "validate_once",
     "ideal_fire_times",
     "tick_ceil",
     "tick_ceil_s",
@@ -140,18 +110,8 @@ __all__ = [
 TIME_TOL_S = 1e-12
 #: maximum |clock drift| [ppm] (exclusive)
 MAX_DRIFT_PPM = 1e5
-#: physical ranges of the hardware model (inclusive): a timer resolves at least 0.1 s, a
-#: g-switch latches within 1 s, a sampled accelerometer runs at 10 Hz .. 20 kHz (0 = analog),
-#: noise, bias and threshold tolerance are within 20 g of a ~35 g switch. Outside them a run
-#: would never arm or would take minutes (a 1 MHz accelerometer), so they are refused.
-HARDWARE_LIMITS = {
-    "clock_tick_s": (0.0, 0.1),
-    "dwell_s": (0.0, 1.0),
-    "sample_rate_hz": (10.0, 20000.0),
-    "noise_sigma_g": (0.0, 20.0),
-    "bias_g": (-20.0, 20.0),
-    "threshold_offset_g": (-20.0, 20.0),
-}
+#: physical range of the clock (inclusive): a timer resolves at least 0.1 s
+CLOCK_LIMITS = {"clock_tick_s": (0.0, 0.1)}
 
 EVENT_KINDS = (
     "settings_accepted",
@@ -196,24 +156,16 @@ class TimerSettings:
 
 
 @dataclass(frozen=True)
-class HardwareModel:
-    """Non-ideal hardware; all zero = the paper's ideal model. Two parts: the timer's clock
-    (``CLOCK_FIELDS``: the flight software's hardware, :class:`TimerLogic`) and the g-switch with
-    its accelerometer (``SWITCH_FIELDS``: :class:`nrv_timers.gswitch.GSwitch`, simulation side)."""
+class ClockModel:
+    """The timer's clock, the flight software's own hardware (the module doc, "The clock"):
+    its tick (resolution, 0 = exact) and drift; all zero = the paper's ideal timer."""
 
     clock_tick_s: float = 0.0
     clock_drift_ppm: float = 0.0
-    threshold_offset_g: float = 0.0
-    dwell_s: float = 0.0
-    sample_rate_hz: float = 0.0
-    noise_sigma_g: float = 0.0
-    bias_g: float = 0.0
-    seed: int = 0
 
 
-#: the hardware model's fields of the timer's clock (the timer node's) and of the g-switch
+#: the clock's fields (the timer node's parameters)
 CLOCK_FIELDS = ("clock_tick_s", "clock_drift_ppm")
-SWITCH_FIELDS = ("threshold_offset_g", "dwell_s", "sample_rate_hz", "noise_sigma_g", "bias_g", "seed")
 
 
 @dataclass(frozen=True)
@@ -293,7 +245,7 @@ def validate_settings(s: TimerSettings, limits: SettingsLimits = SettingsLimits(
                 return
     if not isinstance(s, TimerSettings):
         raise SettingsError("settings", type(s).__name__, "not a TimerSettings")
-    _once(_check_limits, limits)
+    validate_once(_check_limits, limits)
     for f in ("threshold_g", "t_sep_s", "t_cd_s"):
         v = _check_real(f, getattr(s, f))
         if f == "t_sep_s" and v < 0.0:
@@ -309,48 +261,39 @@ def validate_settings(s: TimerSettings, limits: SettingsLimits = SettingsLimits(
         raise SettingsError("design_id", s.design_id, "not a str")
 
 
-def validate_hardware(hw: HardwareModel) -> None:
-    """Raise ``SettingsError`` naming the offending field, else return None."""
-    if not isinstance(hw, HardwareModel):
-        raise SettingsError("hardware", type(hw).__name__, "not a HardwareModel")
-    for f in ("clock_tick_s", "dwell_s", "sample_rate_hz", "noise_sigma_g"):
-        v = _check_real(f, getattr(hw, f))
-        if v < 0.0:
-            raise SettingsError(f, getattr(hw, f), "must be >= 0")
-    d = _check_real("clock_drift_ppm", hw.clock_drift_ppm)
+def check_real(field: str, value) -> float:
+    """``value`` as a float, or ``SettingsError`` naming ``field``: not a number, not finite."""
+    return _check_real(field, value)
+
+
+def validate_clock(clock: ClockModel) -> None:
+    """Raise ``SettingsError`` naming the offending field of the clock, else return None."""
+    if not isinstance(clock, ClockModel):
+        raise SettingsError("clock", type(clock).__name__, "not a ClockModel")
+    if _check_real("clock_tick_s", clock.clock_tick_s) < 0.0:
+        raise SettingsError("clock_tick_s", clock.clock_tick_s, "must be >= 0")
+    d = _check_real("clock_drift_ppm", clock.clock_drift_ppm)
     if not abs(d) < MAX_DRIFT_PPM:
-        raise SettingsError("clock_drift_ppm", hw.clock_drift_ppm, f"|drift| must be < {MAX_DRIFT_PPM:g} ppm")
-    _check_real("threshold_offset_g", hw.threshold_offset_g)
-    _check_real("bias_g", hw.bias_g)
-    for f, (lo, hi) in HARDWARE_LIMITS.items():
-        v = float(getattr(hw, f))
-        if f == "sample_rate_hz" and v == 0.0:
+        raise SettingsError("clock_drift_ppm", clock.clock_drift_ppm, f"|drift| must be < {MAX_DRIFT_PPM:g} ppm")
+    check_ranges(clock, CLOCK_LIMITS)
+
+
+def check_ranges(obj, limits: dict, zero_ok=()) -> None:
+    """Each field of ``limits`` within its inclusive physical range (``zero_ok``: fields for which
+    0 also passes: "off"), else ``SettingsError`` naming it."""
+    for f, (lo, hi) in limits.items():
+        v = float(getattr(obj, f))
+        if f in zero_ok and v == 0.0:
             continue
         if not (lo <= v <= hi):
-            extra = " or 0 (analog)" if f == "sample_rate_hz" else ""
-            raise SettingsError(f, getattr(hw, f), f"out of the physical range [{lo:g}, {hi:g}]{extra}")
-    if float(hw.noise_sigma_g) > 0.0 and float(hw.sample_rate_hz) == 0.0:
-        raise SettingsError("noise_sigma_g", hw.noise_sigma_g, "noise needs a sampled accelerometer (sample_rate_hz > 0)")
-    if isinstance(hw.seed, (bool, np.bool_)) or not isinstance(hw.seed, numbers.Integral):
-        raise SettingsError("seed", hw.seed, "not an integer")
-    if int(hw.seed) < 0:
-        raise SettingsError("seed", hw.seed, "must be >= 0")
-
-
-def check_level(threshold_g: float, hw: HardwareModel) -> None:
-    """The switch closes at threshold_g + threshold_offset_g (sensed): refused unless > 0."""
-    if not float(threshold_g) + float(hw.threshold_offset_g) > 0.0:
-        raise SettingsError(
-            "threshold_offset_g",
-            hw.threshold_offset_g,
-            f"closing level threshold_g + offset = {float(threshold_g) + float(hw.threshold_offset_g):g} g must be > 0",
-        )
+            extra = " or 0 (analog)" if f in zero_ok else ""
+            raise SettingsError(f, getattr(obj, f), f"out of the physical range [{lo:g}, {hi:g}]{extra}")
 
 
 _PLAIN_REAL = (float, int)
 
 
-def _plain_reals(objs, field: str):
+def plain_reals(objs, field: str):
     """(values as a float array, mask of objects whose value is a plain int or float): the values
     a vectorised check may judge; any other type is left to the one-object validator."""
     vals = [getattr(o, field) for o in objs]
@@ -359,38 +302,34 @@ def _plain_reals(objs, field: str):
     return arr, plain
 
 
-def _suspects(settings: list, hardware: list, limits: SettingsLimits) -> tuple[np.ndarray, np.ndarray]:
-    """Masks of the settings and hardware objects that might fail ``validate_settings`` /
-    ``validate_hardware`` (vectorised; conservative: every object that fails is flagged, some
-    that pass may be). The flagged ones go through the one-object validators, which decide and
-    word the error, so a batch is refused exactly as one object at a time would be."""
+def _settings_suspects(settings: list, limits: SettingsLimits) -> np.ndarray:
+    """Mask of the settings objects that might fail ``validate_settings`` (vectorised;
+    conservative: every object that fails is flagged, some that pass may be). The flagged ones go
+    through the one-object validator, which decides and words the error, so a batch is refused
+    exactly as one object at a time would be."""
     bad_s = np.fromiter((type(o) is not TimerSettings or type(o.design_id) is not str for o in settings),
                         bool, len(settings))
     with np.errstate(invalid="ignore"):
         for f in ("threshold_g", "t_sep_s", "t_cd_s"):
-            v, plain = _plain_reals(settings, f)
+            v, plain = plain_reals(settings, f)
             lo, hi = (float(x) for x in getattr(limits, f))
             ok = plain & np.isfinite(v) & (v >= lo) & (v <= hi) & ((v > 0.0) if f != "t_sep_s" else (v >= 0.0))
             bad_s |= ~ok
-        bad_h = np.fromiter((type(o) is not HardwareModel or type(o.seed) is not int or o.seed < 0 for o in hardware),
-                            bool, len(hardware))
-        vals = {}
-        for f in ("clock_tick_s", "clock_drift_ppm", "threshold_offset_g", "dwell_s", "sample_rate_hz",
-                  "noise_sigma_g", "bias_g"):
-            v, plain = _plain_reals(hardware, f)
-            bad_h |= ~(plain & np.isfinite(v))
-            vals[f] = v
-        for f in ("clock_tick_s", "dwell_s", "sample_rate_hz", "noise_sigma_g"):
-            bad_h |= ~(vals[f] >= 0.0)
-        bad_h |= ~(np.abs(vals["clock_drift_ppm"]) < MAX_DRIFT_PPM)
-        for f, (lo, hi) in HARDWARE_LIMITS.items():
-            v = vals[f]
-            inside = (v >= lo) & (v <= hi)
-            if f == "sample_rate_hz":
-                inside |= v == 0.0
-            bad_h |= ~inside
-        bad_h |= (vals["noise_sigma_g"] > 0.0) & (vals["sample_rate_hz"] == 0.0)
-    return bad_s, bad_h
+    return bad_s
+
+
+def clock_suspects(clocks: list) -> np.ndarray:
+    """Mask of the clocks that might fail :func:`validate_clock` (vectorised, conservative as
+    :func:`_settings_suspects`)."""
+    bad = np.fromiter((type(o) is not ClockModel for o in clocks), bool, len(clocks))
+    with np.errstate(invalid="ignore"):
+        tick, plain_t = plain_reals(clocks, "clock_tick_s")
+        drift, plain_d = plain_reals(clocks, "clock_drift_ppm")
+        bad |= ~(plain_t & np.isfinite(tick) & plain_d & np.isfinite(drift))
+        bad |= ~(tick >= 0.0) | ~(np.abs(drift) < MAX_DRIFT_PPM)
+        lo, hi = CLOCK_LIMITS["clock_tick_s"]
+        bad |= ~((tick >= lo) & (tick <= hi))
+    return bad
 
 
 # ----------------------------------------------------------------------------- pure helpers
@@ -490,17 +429,18 @@ def per_lane(n: int, obj, cls, name: str) -> list:
 #: ids stay theirs); bounded, cleared when full
 _PASSED: dict = {}
 #: the frozen types whose objects a pass is remembered for (a field cannot change afterwards)
-_FROZEN = (TimerSettings, HardwareModel, SettingsLimits)
+_FROZEN = (TimerSettings, ClockModel, SettingsLimits)
 
 
-def _once(check, *objs) -> None:
+def validate_once(check, *objs, frozen: tuple = ()) -> None:
     """``check(*objs)``, skipped for the very objects that passed it before (a bank of lanes built
     again and again from the same hardware model and limits validates them once per process).
     Only passes are remembered, so a refusal is always worded by the validator itself; only for
-    objects of the frozen types themselves (a subclass could change its fields)."""
+    objects of the frozen types themselves (this module's, and the caller's ``frozen``: a subclass
+    could change its fields)."""
     key = None
     for o in objs:
-        if type(o) not in _FROZEN:
+        if type(o) not in _FROZEN and type(o) not in frozen:
             break
     else:
         key = (check, *map(id, objs))
@@ -513,16 +453,38 @@ def _once(check, *objs) -> None:
         _PASSED[key] = objs
 
 
-def check_lanes(n, settings, hw, limits: SettingsLimits) -> tuple[int, list, list]:
+class LaneHardware(NamedTuple):
+    """The hardware a bank takes per lane beside its settings, as :func:`check_lanes` validates it:
+    its type, the argument's name, the one-object validator, the vectorised suspects (a mask of
+    the objects that might fail it, conservative) and, optionally, the check of an object against
+    the lane's settings with its vectorised form (``pair_ok(settings, objects)``: True where the
+    pair surely passes). The timer logic's is :data:`CLOCK_LANES`; a wiring of the timer with
+    more hardware gives its own (``nrv_sim.onboard``)."""
+
+    cls: type
+    name: str
+    validate: Callable
+    suspects: Callable
+    check_pair: Callable | None = None
+    pair_ok: Callable | None = None
+
+
+#: the timer logic's per-lane hardware: its clock
+CLOCK_LANES = LaneHardware(ClockModel, "clock", validate_clock, clock_suspects)
+
+
+def check_lanes(n, settings, hw, limits: SettingsLimits, kind: LaneHardware = CLOCK_LANES) -> tuple[int, list, list]:
     """Validate the lanes of a bank before anything is built: ``(n, settings per lane, hardware per
-    lane)``, or ``SettingsError`` naming the first failing lane's first error (as checking lane by
-    lane would), ``ValueError`` / ``TypeError`` for a bad ``n`` or a wrong number of objects."""
+    lane)`` (the hardware of ``kind``, :class:`LaneHardware`: by default the clock), or
+    ``SettingsError`` naming the first failing lane's first error (as checking lane by lane would:
+    its settings, its hardware, the pair), ``ValueError`` / ``TypeError`` for a bad ``n`` or a
+    wrong number of objects."""
     if type(n) is not int and (isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral)) or int(n) < 1:
         raise ValueError(f"n={n!r}: need an integer >= 1")
     n = int(n)
-    _once(_check_limits, limits)
+    validate_once(_check_limits, limits)
     s_list = per_lane(n, settings, TimerSettings, "settings")
-    h_list = per_lane(n, hw, HardwareModel, "hw")
+    h_list = per_lane(n, hw, kind.cls, kind.name)
     # each distinct object once, vectorised; the lanes that may fail (in lane order) go through the
     # one-object checks (a few lanes: each lane through them directly, cheaper than the set-up)
     if n <= 16:
@@ -530,22 +492,24 @@ def check_lanes(n, settings, hw, limits: SettingsLimits) -> tuple[int, list, lis
     else:
         us = {id(o): o for o in s_list}
         uh = {id(o): o for o in h_list}
-        bad_s, bad_h = _suspects(list(us.values()), list(uh.values()), limits)
+        bad_s, bad_h = _settings_suspects(list(us.values()), limits), kind.suspects(list(uh.values()))
         pos_s = {k: j for j, k in enumerate(us)}
         pos_h = {k: j for j, k in enumerate(uh)}
         js = np.fromiter((pos_s[id(o)] for o in s_list), np.intp, n)
         jh = np.fromiter((pos_h[id(o)] for o in h_list), np.intp, n)
         suspect = bad_s[js] | bad_h[jh]
         ok = np.nonzero(~suspect)[0]
-        if ok.size:        # the closing level of the lanes whose objects passed
-            lvl = np.array([float(s_list[i].threshold_g) + float(h_list[i].threshold_offset_g) for i in ok.tolist()])
-            suspect[ok[~(lvl > 0.0)]] = True
+        if ok.size and kind.pair_ok is not None:      # the pairs of the lanes whose objects passed
+            okl = ok.tolist()
+            suspect[ok[~kind.pair_ok([s_list[i] for i in okl], [h_list[i] for i in okl])]] = True
+    frozen = (kind.cls,)
     for i in (range(n) if suspect is None else np.nonzero(suspect)[0].tolist()):
         s, h = s_list[i], h_list[i]
         try:
-            _once(validate_settings, s, limits)
-            _once(validate_hardware, h)
-            check_level(s.threshold_g, h)
+            validate_once(validate_settings, s, limits)
+            validate_once(kind.validate, h, frozen=frozen)
+            if kind.check_pair is not None:
+                kind.check_pair(s.threshold_g, h)
         except SettingsError as e:
             raise (SettingsError(e.field, e.value, f"{e.reason} (lane {i})") if n > 1 else e) from None
     return n, s_list, h_list
@@ -622,21 +586,22 @@ _FRESH_TIME_LIST = [math.nan] * 5 + [math.inf] * 3 + [-math.inf]
 _FRESH_TIMES = np.array(_FRESH_TIME_LIST)[:, None]
 
 
-#: a fresh lane's column of a (frozen) hardware model: id -> (column (15, 1) read-only, the model)
+#: a fresh lane's column of a (frozen) clock: id -> (column (15, 1) read-only, the clock)
 _CLOCK_COLUMNS: dict = {}
 
 
-def _clock_column(hw: HardwareModel) -> np.ndarray:
-    """The column :meth:`TimerLogic.build` gives a fresh lane of ``hw`` with the settings' rows (2-4)
-    nan: the clock factor ``1 + drift * 1e-6``, the tick, the drift, the fresh times (read-only:
-    copy it; remembered per model object, which the memory keeps, so its id stays its own)."""
+def _clock_column(hw: ClockModel) -> np.ndarray:
+    """The column :meth:`TimerLogic.build` gives a fresh lane of the clock ``hw`` with the
+    settings' rows (2-4) nan: the clock factor ``1 + drift * 1e-6``, the tick, the drift, the fresh
+    times (read-only: copy it; remembered per clock object, which the memory keeps, so its id
+    stays its own)."""
     hit = _CLOCK_COLUMNS.get(id(hw))
     if hit is None:
         d = float(hw.clock_drift_ppm)
         col = np.array([1.0 + d * 1e-6, float(hw.clock_tick_s), math.nan, math.nan, math.nan, d]
                        + _FRESH_TIME_LIST).reshape(15, 1)
         col.setflags(write=False)
-        if type(hw) is not HardwareModel:       # only the frozen type itself is remembered
+        if type(hw) is not ClockModel:          # only the frozen type itself is remembered
             return col
         if len(_CLOCK_COLUMNS) >= 4096:
             _CLOCK_COLUMNS.clear()
@@ -647,38 +612,38 @@ def _clock_column(hw: HardwareModel) -> np.ndarray:
 class TimerLogic:
     """The onboard timers of n lanes, numpy-vectorised: the flight software alone.
 
-    A lane is SAFE until its g-switch closes (:meth:`on_switch_closed`, the switch's discrete
-    output: the switch and its accelerometer are hardware, :mod:`nrv_timers.gswitch`); then the
-    separation and chute deadlines run on the timer's own clock (``clock_tick_s``,
-    ``clock_drift_ppm`` of the hardware model; the switch's fields of the model are not used
-    here) and fire in :meth:`on_time`. Deadlines, ties and the calling rules: the module doc.
+    A lane is SAFE until it is told its g-switch closed (:meth:`on_switch_closed`, the switch's
+    discrete output; the switch and its accelerometer are simulated hardware, ``nrv_sim.gswitch``);
+    then the separation and chute deadlines run on the timer's own clock (:class:`ClockModel`, one
+    per lane) and fire in :meth:`on_time`. Deadlines, ties and the calling rules: the module doc.
 
     The event-list protocol (:meth:`arm`, :meth:`fire_due`, :meth:`refresh`) lets a wiring of
-    switch and timer (:class:`nrv_timers.onboard.TimerBank`) run both on one event list per call.
+    switch and timer (``nrv_sim.onboard.TimerBank``) run both on one event list per call.
     """
 
     def __init__(
         self,
         n: int,
         settings: TimerSettings | Sequence[TimerSettings],
-        hw: HardwareModel | Sequence[HardwareModel] = HardwareModel(),
+        clock: ClockModel | Sequence[ClockModel] = ClockModel(),
         limits: SettingsLimits = SettingsLimits(),
     ):
-        n, s_list, h_list = check_lanes(n, settings, hw, limits)
-        self.build(s_list, h_list, limits)
+        n, s_list, c_list = check_lanes(n, settings, clock, limits)
+        self.build(s_list, c_list, limits)
 
     @classmethod
-    def checked(cls, s_list: list, h_list: list, limits: SettingsLimits) -> "TimerLogic":
-        """A bank of lanes :func:`check_lanes` has validated (no second validation)."""
+    def checked(cls, s_list: list, c_list: list, limits: SettingsLimits) -> "TimerLogic":
+        """A bank of lanes :func:`check_lanes` has validated (settings and clocks per lane; no
+        second validation)."""
         obj = cls.__new__(cls)
-        obj.build(s_list, h_list, limits)
+        obj.build(s_list, c_list, limits)
         return obj
 
     def build(self, s_list: list, h_list: list, limits: SettingsLimits) -> None:
         n = self.n = len(s_list)
         self.limits = limits
         self._settings: list[TimerSettings] = list(s_list)
-        self._hw: list[HardwareModel] = list(h_list)
+        self._hw: list[ClockModel] = list(h_list)
         # the per-lane floats, rows of one allocation: the constants of the deadlines (fire_times_s:
         # clock factor, tick, t_sep, t_cd), the threshold, the drift, and the times (nan until set,
         # inf = none due)
@@ -737,7 +702,7 @@ class TimerLogic:
     def settings(self, lane: int) -> TimerSettings:
         return self._settings[lane_index(self.n, lane)]
 
-    def hardware(self, lane: int) -> HardwareModel:
+    def clock(self, lane: int) -> ClockModel:
         return self._hw[lane_index(self.n, lane)]
 
     @property
@@ -782,7 +747,6 @@ class TimerLogic:
             return f"locked: {TimerState(st).name} (armed at t={fmt12(self._t_arm[i])} s)"
         try:
             validate_settings(settings, self.limits)
-            check_level(settings.threshold_g, self._hw[i])
         except SettingsError as e:
             return str(e)
         return None

@@ -1,7 +1,7 @@
 """The simulator / flight-software boundary (issue 9, item 5) without DDS: the simulator node's
 RemoteTimer (the g-switch on the simulation side, the timer logic behind exchanges) driven by a
 stand-in for the timer node that runs TimerLogic as the node does, against the offline chain
-(nrv_timers.onboard.TimerBank) on the same flights. Random hardware models, continuous and
+(nrv_sim.onboard.TimerBank) on the same flights. Random hardware models, continuous and
 sampled switches: the events must be equal bit for bit, with an exchange only at the start, the
 switch's closure and the timer's deadlines."""
 from __future__ import annotations
@@ -15,8 +15,9 @@ import pytest
 from nrv_sim.batch import Flight
 from nrv_sim.config import load_mission
 from nrv_sim.history import BoundSelect
-from nrv_timers.core import HardwareModel, TimerLogic, TimerSettings, TimerState
-from nrv_timers.onboard import TimerBank
+from nrv_sim.hardware import HardwareModel
+from nrv_sim.onboard import TimerBank
+from nrv_timers.core import TimerLogic, TimerSettings, TimerState
 
 pytest.importorskip("rclpy")
 from nrv_sim.ros.sim_node import RemoteTimer  # noqa: E402
@@ -29,7 +30,7 @@ class TimerNodeStandIn:
     TimerLogic exactly as nrv_timers/ros/timer_node.py's on_state and publish_status do."""
 
     def __init__(self, hw: HardwareModel):
-        self.logic = TimerLogic(1, SETTINGS, HardwareModel(clock_tick_s=hw.clock_tick_s, clock_drift_ppm=hw.clock_drift_ppm))
+        self.logic = TimerLogic(1, SETTINGS, hw.clock)
         self.commands: dict[int, object] = {}
         self.seq = 0
         self.inputs: list[tuple] = []
@@ -101,7 +102,7 @@ def test_the_split_chain_flies_as_the_offline_chain(hw):
 
 
 def test_the_timer_logic_alone_ignores_everything_but_the_switch_and_time():
-    logic = TimerLogic(1, SETTINGS, HardwareModel(clock_tick_s=0.001))
+    logic = TimerLogic(1, SETTINGS, HardwareModel(clock_tick_s=0.001).clock)
     assert logic.on_time(0, 1.0) == [] and int(logic.state[0]) == TimerState.SAFE
     ev = logic.on_switch_closed(0, 2.0)
     assert [e.kind for e in ev] == ["armed"] and float(logic.t_arm_s[0]) == 2.0

@@ -20,7 +20,7 @@ from nrv_sim.flight import make_timer
 from nrv_sim.history import BoundSelect, PhaseFraction, PiecewiseFraction, RideThreshold, Sin2Poly, Tabulated
 from nrv_sim.kernel_rules import encode
 from nrv_sim.reference import reference_deployment
-from nrv_timers.core import HardwareModel
+from nrv_sim.hardware import HardwareModel
 
 CASES = (("max", "min"), ("min", "max"), ("nominal", "nominal"), ("min", "min"), ("max", "max"))
 

@@ -17,6 +17,7 @@ cannot hide an edge of the graph. Then:
 from __future__ import annotations
 
 import ast
+import dataclasses
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -253,3 +254,48 @@ def test_the_copies_of_the_paper_design_point_agree():
     assert (ts.threshold_g, ts.t_sep_s, ts.t_cd_s) == (d["threshold_g"], d["t_sep_s"], d["t_cd_s"])
     from nrv_design.core import PAPER
     assert PAPER.as_dict() == {k: float(v) for k, v in d.items()}
+
+
+# ------------------------------------------------- the simulator / flight-software boundary
+
+#: what the flight-software package holds: the timer logic (with its settings and clock) and its node
+FLIGHT_SOFTWARE_MODULES = {"nrv_timers", "nrv_timers.core", "nrv_timers.ros", "nrv_timers.ros.timer_node"}
+
+
+def test_the_flight_software_package_holds_the_timer_logic_and_its_node_only():
+    """The g-switch, the accelerometer and the offline wiring of switch and timer are simulation
+    (nrv_sim.gswitch, nrv_sim.accelerometer, nrv_sim.onboard, their models nrv_sim.hardware)."""
+    assert {m for m in MODULES if m.split(".")[0] == "nrv_timers"} == FLIGHT_SOFTWARE_MODULES
+    for m in ("nrv_sim.gswitch", "nrv_sim.accelerometer", "nrv_sim.onboard", "nrv_sim.hardware"):
+        assert m in MODULES and floor_of(m) == CORE
+
+
+def _identifiers(path: Path) -> set[str]:
+    """Every name the code of a module uses or defines (names, attributes, arguments, keywords),
+    its strings and comments aside."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Name):
+            out.add(node.id)
+        elif isinstance(node, ast.Attribute):
+            out.add(node.attr)
+        elif isinstance(node, ast.arg):
+            out.add(node.arg)
+        elif isinstance(node, ast.keyword) and node.arg:
+            out.add(node.arg)
+        elif isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            out.add(node.name)
+    return out
+
+
+@pytest.mark.parametrize("mod", sorted(FLIGHT_SOFTWARE_MODULES))
+def test_the_flight_software_knows_no_switch_or_accelerometer_field(mod):
+    """The timer logic's hardware is its clock (ClockModel): no module of nrv_timers names a field
+    of the switch model in its code (the timer node refuses those names as parameters: strings)."""
+    from nrv_sim.hardware import SWITCH_FIELDS, HardwareModel, SwitchModel
+    from nrv_timers.core import CLOCK_FIELDS, ClockModel
+    assert tuple(f.name for f in dataclasses.fields(ClockModel)) == CLOCK_FIELDS
+    assert tuple(f.name for f in dataclasses.fields(SwitchModel)) == SWITCH_FIELDS
+    assert tuple(f.name for f in dataclasses.fields(HardwareModel)) == CLOCK_FIELDS + SWITCH_FIELDS
+    used = _identifiers(MODULES[mod]) & set(SWITCH_FIELDS)
+    assert not used, f"{mod} names the switch's fields {sorted(used)}"

@@ -20,8 +20,9 @@ from nrv_sim.flight import make_timer
 from nrv_sim.history import BoundSelect
 from nrv_sim.kernel_rules import _BOUND_PAIRS, _Blocks, _encode_one, encode
 from nrv_sim.staging import Stages, fmin
-from nrv_timers.core import HardwareModel, TimerSettings
-from nrv_timers.onboard import TimerBank
+from nrv_sim.hardware import HardwareModel
+from nrv_sim.onboard import TimerBank
+from nrv_timers.core import TimerSettings
 
 SPECIAL = (math.nan, math.inf, -math.inf, 0.0, -0.0, 1.0, -1.0, 1e300, 5e-324, 2.5)
 HARDWARE = (HardwareModel(), HardwareModel(clock_drift_ppm=120.0, clock_tick_s=1e-3), HardwareModel(dwell_s=0.01),
@@ -140,7 +141,7 @@ from nrv_sim.batch import Flight
 from nrv_sim.config import load_mission
 from nrv_sim.flight import make_timer
 from nrv_sim.history import BoundSelect
-from nrv_timers.core import HardwareModel
+from nrv_sim.hardware import HardwareModel
 m = load_mission()
 for n in (1, 3):
     for hw, kw in ((None, {}), (HardwareModel(dwell_s=0.01), {"record": True}), (HardwareModel(sample_rate_hz=500.0), {}),

@@ -25,7 +25,7 @@ def test_each_lane_is_the_single_flight_with_its_inputs():
                           rtol=1e-9)
     from nrv_sim.batch import Flight
     from nrv_sim.flight import make_timer
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     for i in (0, 5, 11):
         hw = HardwareModel(clock_drift_ppm=float(x["clock_drift_ppm"][i]), threshold_offset_g=float(x["threshold_offset_g"][i]))
         one = Flight(m, 1, timer=make_timer(m, 1, threshold_g=35.0, t_sep_s=2.5, t_cd_s=8.14, hardware=hw),

@@ -245,7 +245,7 @@ def test_start_at_300_kft_reaches_paper_velocity_at_100_kft(mission):
 
 # ------------------------------------------------------------------ timer hardware in the loop
 def test_timer_hardware_realism_in_the_loop(mission):
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     ideal = fly(mission, stop="chute", record=False).flight
     tick = fly(mission, stop="chute", record=False, hardware=HardwareModel(clock_tick_s=1e-3)).flight
     for name in ("separation", "chute_deploy"):

@@ -68,7 +68,7 @@ def nrv_fly(*args, tag=None, extra_env=None, timeout=FLY_TIMEOUT):
 def offline(ca_before, ca_after, **kw):
     from nrv_sim.config import load_mission
     from nrv_sim.flight import fly
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     return fly(load_mission(), ca_before=ca_before, ca_after=ca_after, record=False,
                hardware=HardwareModel(clock_tick_s=TICK), **kw).summary
 
@@ -282,7 +282,7 @@ def test_closed_loop_flies_the_whole_hardware_model_as_offline(case):
     vacuous)."""
     from nrv_sim.config import load_mission
     from nrv_sim.flight import fly
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     opts, fields = HARDWARE_CASES[case]
     hw = HardwareModel(clock_tick_s=TICK, **fields)
     r, s, tag = nrv_fly("--stop", "chute", *opts)
@@ -677,7 +677,7 @@ def test_ros2_launch_flies_the_hardware_model(tmp_path):
     simulator too (recorded in the summary)."""
     from nrv_sim.config import load_mission
     from nrv_sim.flight import fly
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     tag = uuid.uuid4().hex
     summ = tmp_path / "summary.json"
     code, out = ros2_run(f"ros2 launch nrv_sim nrv_flight.launch.py record:=false stop:=chute summary_out:={summ} "

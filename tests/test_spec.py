@@ -15,7 +15,8 @@ from nrv_sim.flight import fly, fly_spec
 from nrv_sim.history import BoundSelect
 from nrv_sim.options import add_flight_options, flight_spec
 from nrv_sim.spec import SCHEMA, FlightSpec
-from nrv_timers.core import HardwareModel, SettingsError, TimerSettings
+from nrv_sim.hardware import HardwareModel
+from nrv_timers.core import SettingsError, TimerSettings
 
 
 def _args(*argv):

@@ -8,10 +8,12 @@ import time
 import numpy as np
 import pytest
 
+from nrv_sim.accelerometer import quiet_sample, sensed_g
+from nrv_sim.hardware import HardwareModel, validate_hardware
+from nrv_sim.onboard import TimerBank
 from nrv_timers.core import (
     COMMAND_KINDS,
     EVENT_KINDS,
-    HardwareModel,
     SettingsError,
     SettingsLimits,
     TimerEvent,
@@ -21,11 +23,8 @@ from nrv_timers.core import (
     tick_ceil,
     tick_ceil_s,
     fire_times_s,
-    validate_hardware,
     validate_settings,
 )
-from nrv_timers.onboard import TimerBank
-from nrv_timers.sensing import quiet_sample, sensed_g
 
 SAFE, ARMED, SEPARATED, CHUTE = (int(s) for s in TimerState)
 PAPER = TimerSettings()  # 35 g, 2.5 s, 8.14 s
@@ -1097,7 +1096,7 @@ def test_a_bank_remembers_only_passes_of_the_very_objects():
 def test_a_fresh_switch_caches_what_refresh_gives():
     """The switch's next time and watch direction as built equal what refresh() computes for every
     lane (continuous, dwelling kind, sampled, noisy)."""
-    from nrv_timers.gswitch import GSwitch
+    from nrv_sim.gswitch import GSwitch
     hws = [HardwareModel(), HardwareModel(dwell_s=0.01), HardwareModel(sample_rate_hz=500.0),
            HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=0.3, dwell_s=0.002, seed=3)]
     sw = GSwitch(len(hws), 35.0, hws)
@@ -1138,8 +1137,8 @@ def test_a_switch_from_the_fresh_columns_equals_the_general_build(n):
     """A bank of lanes sharing one hardware model is built from the columns the general build gave
     a lane of that model (``gswitch._FRESH``): every array of the switch equal to the general
     build's, for each kind of model and threshold; a noisy model is built the general way."""
-    from nrv_timers import gswitch
-    from nrv_timers.gswitch import GSwitch
+    from nrv_sim import gswitch
+    from nrv_sim.gswitch import GSwitch
     names = ("_offset", "_dwell", "_rate", "_sigma", "_bias", "_dwell_start", "_dwell_end", "_threshold_g",
              "_close_level", "_level", "_next", "_seed", "_k_last", "_missed", "_noise_slot", "_sampled", "_cont",
              "_has_dwell", "_closed", "_dir", "_noise_base", "_noise_buf")
@@ -1147,7 +1146,7 @@ def test_a_switch_from_the_fresh_columns_equals_the_general_build(n):
            HardwareModel(sample_rate_hz=500.0, seed=7), HardwareModel(clock_tick_s=0.01, clock_drift_ppm=80.0),
            HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=0.3, seed=3)]
     th = np.array([35.0, 12.5, 40.0][:n])
-    for hw in hws:
+    for hw in (h.switch for h in hws):
         gswitch._FRESH.pop(id(hw), None)
         made = [GSwitch(n, th, hw) for _ in range(2)]        # the first fills the memory, the second uses it
         ref = GSwitch.__new__(GSwitch)
@@ -1204,7 +1203,7 @@ def _plan_draw(b, lane):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_quiet_sample_is_the_switchs_own_rule(seed):
-    """nrv_timers.sensing.quiet_sample (the rule the flight kernel compiles) says a sample is quiet
+    """nrv_sim.accelerometer.quiet_sample (the rule the flight kernel compiles) says a sample is quiet
     exactly when the switch, given it, changes nothing but its count of samples and makes no event:
     random hardware (bias, offset, noise, dwell), accelerations around the closing level."""
     rng = np.random.default_rng(seed)

@@ -155,7 +155,7 @@ def predict_corners(mission, settings: TimerSettings, gamma0_deg, tick_s: float)
     from nrv_sim.criteria import criteria_check
     from nrv_sim.flight import make_timer
     from nrv_sim.history import BoundSelect
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     n = len(CORNERS)
     timer = make_timer(mission, n, threshold_g=settings.threshold_g, t_sep_s=settings.t_sep_s,
                        t_cd_s=settings.t_cd_s, hardware=HardwareModel(clock_tick_s=tick_s))

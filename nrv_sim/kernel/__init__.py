@@ -31,7 +31,7 @@ output, ``ivp.py`` for the events), each compiled with ``@njit(cache=True)``:
 ``staging``     the jettison, and the timer's committed commands executed in the kernel
 ``timing``      the timer's deadlines (``nrv_timers.core.fire_times_s`` compiled): the arming
                 of a lane at a located crossing, the arming protocol as data
-``sampling``    the accelerometer's quiet samples (``nrv_timers.sensing.quiet_sample``
+``sampling``    the accelerometer's quiet samples (``nrv_sim.accelerometer.quiet_sample``
                 compiled): the sensor model as data
 ``lane``        the per-lane loop and the entry points ``advance``, ``advance_serial``, ``aux_at``
 ==============  ===========================================================================
@@ -90,7 +90,7 @@ def dispatchers() -> list:
 def sources_fingerprint() -> str:
     """sha256 of the units' sources, of nrv_sim/units.py (constants compiled into the code), of
     the timer logic's deadlines (nrv_timers/core.py, compiled in by :mod:`timing`) and of the
-    accelerometer's sample rule (nrv_timers/sensing.py, compiled in by :mod:`sampling`)."""
+    accelerometer's sample rule (nrv_sim/accelerometer.py, compiled in by :mod:`sampling`)."""
     h = hashlib.sha256()
     for p in ([Path(m.__file__) for m in UNITS] + [Path(__file__).resolve().parent.parent / "units.py"]
               + [Path(f) for f in timing.SOURCES + sampling.SOURCES]):

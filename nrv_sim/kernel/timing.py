@@ -27,7 +27,7 @@ _INLINE = dict(JIT, cache=False, inline="always")
 
 
 def inline_from(fn, **callees):
-    """``fn`` (a plain scalar function of the timer package) compiled to be inlined into the kernel:
+    """``fn`` (a plain scalar function: the timer logic's, the accelerometer's) compiled to be inlined into the kernel:
     the same code object, its calls of the functions named in ``callees`` bound to their compiled
     versions (also used by :mod:`.sampling`)."""
     if callees:

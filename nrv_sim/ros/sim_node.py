@@ -2,7 +2,7 @@
 
 Flies :class:`nrv_sim.batch.Flight` (n = 1) with the onboard timer logic running in ANOTHER
 process (the timer node), and is the only ``/clock`` publisher. The g-switch and its
-accelerometer are simulation hardware and run here (:class:`nrv_timers.gswitch.GSwitch`, the
+accelerometer are simulation hardware and run here (:class:`nrv_sim.gswitch.GSwitch`, the
 switch fields of the flight's hardware options). Both are reached through :class:`RemoteTimer`,
 which implements the duck-typed timer interface ``Flight`` uses (``next_time_s``,
 ``watch_level_g``, ``on_crossing``, ``on_time``, ``sync_level``): the switch locally, the timer
@@ -153,18 +153,18 @@ def apply_parameters(node, args):
 # ----------------------------------------------------------------------------- the timer adapter
 class RemoteTimer:
     """The onboard chain behind ``nrv_sim.batch.Flight``'s timer interface (n = 1), wired across
-    processes: the g-switch and its accelerometer (hardware: :class:`nrv_timers.gswitch.GSwitch`,
-    the switch fields of the flight's hardware model) run here, on the simulation side; the timer
+    processes: the g-switch and its accelerometer (hardware: :class:`nrv_sim.gswitch.GSwitch`,
+    the switch of the flight's hardware model) run here, on the simulation side; the timer
     logic runs in the timer node and is reached over DDS by exchanges. The switch's samples, dwell
     starts and resets stay here; an exchange is made only where the timer's outputs can change:
     the switch's closure, the timer's announced wakeup (its deadlines), a lockstep frame, the start."""
 
     def __init__(self, sim, status, lockstep_dt_s: float = 0.0, hardware=None):
-        from nrv_timers.core import HardwareModel
-        from nrv_timers.gswitch import GSwitch
+        from nrv_sim.gswitch import GSwitch
+        from nrv_sim.hardware import SwitchModel
         self.sim = sim
         # the switch closes at the flight software's threshold setting (+ its own offset)
-        self.switch = GSwitch(1, float(status.settings.threshold_g), hardware if hardware is not None else HardwareModel())
+        self.switch = GSwitch(1, float(status.settings.threshold_g), hardware.switch if hardware is not None else SwitchModel())
         self.timer_next = float(status.next_wakeup_s)
         self.state = int(status.state)
         self.applied_cmds: set[int] = set()

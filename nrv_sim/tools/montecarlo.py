@@ -42,7 +42,8 @@ from nrv_sim.flight import code_version, make_timer
 from nrv_sim.history import Sin2Poly
 from nrv_sim.outputs import Outputs
 from nrv_sim.tools.campaign import cli as campaign_cli
-from nrv_timers.core import HardwareModel, SettingsError, TimerSettings, validate_settings
+from nrv_sim.hardware import HardwareModel
+from nrv_timers.core import SettingsError, TimerSettings, validate_settings
 
 DEFAULTS = {"density_sigma": 0.03, "mass_sigma": 0.01, "v0_sigma_fps": 30.0, "gamma0_sigma_deg": 0.1,
             "clock_sigma_ppm": 100.0, "threshold_sigma_g": 0.5}

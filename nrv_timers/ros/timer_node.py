@@ -4,7 +4,7 @@ A thin wrapper of :class:`nrv_timers.core.TimerLogic` (n = 1), the flight softwa
 run on its own hardware. Its only inputs are, from each ``/nrv/vehicle_state``: the g-switch's
 output ``gswitch_closed`` (latched closed) and the sim time ``t_s`` (never altitude, velocity or
 the acceleration: the g-switch and its accelerometer are hardware, simulated on the simulation
-side by the simulator node, :mod:`nrv_timers.gswitch`). A state with ``gswitch_closed`` while the
+side by the simulator node, ``nrv_sim.gswitch``). A state with ``gswitch_closed`` while the
 timer is SAFE arms it at that state's time (the simulator publishes the exact closing instant as
 an exchange).
 
@@ -16,10 +16,10 @@ and carries the settings in effect, whose ``threshold_g`` the simulator's g-swit
 ``/nrv/load_timer_settings``: invalid settings and any change after arming are refused with the
 reason; every decision is logged.
 
-The timer's hardware is its clock: ``clock_tick_s`` (default 1 ms) and ``clock_drift_ppm``, one
-ROS parameter (and option) each. The switch's fields of the hardware model (threshold offset,
-dwell, sampling, noise, bias, seed) are the simulator node's options; given to this node they are
-refused with that reason.
+The timer's hardware is its clock (``nrv_timers.core.ClockModel``): ``clock_tick_s`` (default
+1 ms) and ``clock_drift_ppm``, one ROS parameter (and option) each. The g-switch's hardware
+(threshold offset, dwell, sampling, noise, bias, seed) is the simulator's and is not modelled
+here; given to this node by those names it is refused with that reason.
 
 Run identity: the node's run id (``run_id`` parameter / ``--run-id``, else ``NRV_RUN_ID``, which
 ``nrv fly`` sets; else adopted from the first simulator state that carries one) is in the
@@ -41,14 +41,17 @@ import sys
 from rclpy.node import Node
 
 from nrv_ros import common as rc
-from nrv_timers.core import COMMAND_KINDS, SWITCH_FIELDS, HardwareModel, SettingsError, TimerLogic, TimerSettings, TimerState
+from nrv_timers.core import COMMAND_KINDS, ClockModel, SettingsError, TimerLogic, TimerSettings, TimerState
 
 NODE_NAME = "timers"
 #: the timer clock's fields beyond the tick, each a ROS parameter and an option of this node
-#: (the names of nrv_timers.core.HardwareModel; 0 = the ideal timer)
+#: (the names of nrv_timers.core.ClockModel; 0 = the ideal timer)
 HARDWARE_PARAMS = {
     "clock_drift_ppm": (float, "timer clock drift, ppm (positive = fast clock, fires early; default 0)"),
 }
+#: the names under which the simulator takes the g-switch's hardware (nrv_sim.hardware.SwitchModel,
+#: not modelled here): refused by name, with the reason, as parameters and options of this node
+SIMULATOR_HARDWARE = ("threshold_offset_g", "dwell_s", "sample_rate_hz", "noise_sigma_g", "bias_g", "seed")
 DRAIN_MAX = 100        # states taken per executor callback (the heartbeat timer still runs in between)
 PROGRESS_EVERY = 200   # states between unsolicited status messages (flow control of the simulator)
 
@@ -61,10 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
         + ", ".join(HARDWARE_PARAMS) + " "
         "(power-on settings; the design node loads the flight's settings through /nrv/load_timer_settings).")
     ap.add_argument("--clock-tick-s", type=float, default=None, help="timer resolution, s (default 0.001)")
-    hw = ap.add_argument_group("the timer's clock (nrv_timers.core.HardwareModel; default ideal)")
+    hw = ap.add_argument_group("the timer's clock (nrv_timers.core.ClockModel; default ideal)")
     for f, (typ, text) in HARDWARE_PARAMS.items():
         hw.add_argument("--" + f.replace("_", "-"), type=typ, default=None, help=text)
-    for f in SWITCH_FIELDS:   # the g-switch's: refused with the reason (not argparse's "unrecognized")
+    for f in SIMULATOR_HARDWARE:   # the g-switch's: refused with the reason (not argparse's "unrecognized")
         hw.add_argument("--" + f.replace("_", "-"), dest="switch_" + f, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--threshold-g", type=float, default=None, help=f"power-on g-switch threshold, g (default {d.threshold_g:g})")
     ap.add_argument("--t-sep-s", type=float, default=None, help=f"power-on separation delay, s (default {d.t_sep_s:g})")
@@ -80,7 +83,7 @@ def _f(x) -> float:
 
 class TimerNode(Node):
     """The timer node: parameters declared up front (the command-line options give their
-    defaults), TimerBank built from them, publishers/subscription/service created here; the
+    defaults), TimerLogic built from them, publishers/subscription/service created here; the
     state handling (:meth:`on_state`) and the settings service (:meth:`on_load`) are plain
     methods that tests can drive without a process."""
 
@@ -100,7 +103,7 @@ class TimerNode(Node):
             "run_id": (str, pick(getattr(args, "run_id", None), rc.env_run_id())),
             **{f: (typ, typ(pick(getattr(args, f, None), 0))) for f, (typ, _) in HARDWARE_PARAMS.items()},
         })
-        for f in SWITCH_FIELDS:
+        for f in SIMULATOR_HARDWARE:
             given = getattr(args, "switch_" + f, None)
             if given is None and f in getattr(self, "_parameter_overrides", {}):
                 given = self._parameter_overrides[f].value
@@ -109,7 +112,7 @@ class TimerNode(Node):
                                         f"(nrv_sim sim / nrv fly option {f.replace('_', '-')}), not by the timer")
         self.guard = rc.RunGuard(self, p["run_id"].strip(), adopt=True)
         self.VehicleState, self.TimerSettingsMsg = VehicleState, TimerSettingsMsg
-        self.hw = HardwareModel(clock_tick_s=p["clock_tick_s"], **{f: p[f] for f in HARDWARE_PARAMS})
+        self.hw = ClockModel(clock_tick_s=p["clock_tick_s"], **{f: p[f] for f in HARDWARE_PARAMS})
         s0 = TimerSettings(p["threshold_g"], p["t_sep_s"], p["t_cd_s"], "power-on")
         self.bank = TimerLogic(1, s0, self.hw)  # raises SettingsError on bad parameters
         self.settings_msg = self._to_msg(s0, "")

@@ -99,7 +99,7 @@ def fly_u(mission, settings: dict, model: dict, U: np.ndarray, to_touchdown: boo
 
 
 def _fly_u(mission, settings, model, U, to_touchdown, rtol):
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     from nrv_sim.batch import Flight
     from nrv_sim.flight import make_timer
     n = len(U)

@@ -1,11 +1,12 @@
 """The g-switch as hardware, vectorised over lanes: an axial accelerometer (bias, noise, sampling)
 and the switch itself (its closing level, its dwell). Simulation-side hardware in the Basilisk
 sense (``src/simulation/sensors/imuSensor``): it sees the TRUE axial specific force the simulator
-computes and gives the flight software one discrete, the latched closure (:mod:`nrv_timers.core`
-``TimerLogic.on_switch_closed``). Imports nothing of the NRV beyond the hardware model's types.
+computes and gives the flight software one discrete, the latched closure (``nrv_timers.core``
+``TimerLogic.on_switch_closed``). Its model is :class:`nrv_sim.hardware.SwitchModel`; one
+sample's arithmetic is :mod:`nrv_sim.accelerometer` (which the flight kernel compiles).
 
-Model (``HardwareModel`` fields; all zero = the paper's ideal switch)
----------------------------------------------------------------------
+Model (``SwitchModel`` fields; all zero = the paper's ideal switch)
+-------------------------------------------------------------------
 * closing level (sensed) ``L = threshold_g + threshold_offset_g`` (``threshold_g`` the level the
   flight software's settings give the switch, :meth:`GSwitch.set_threshold`); sensed acceleration
   = ``ax_true + bias_g (+ noise)``. In terms of the TRUE axial acceleration the watch level is
@@ -42,21 +43,23 @@ from typing import Sequence
 
 import numpy as np
 
-from .core import TIME_TOL_S, HardwareModel, check_level, fmt12, per_lane, read_only, validate_hardware
+from nrv_timers.core import TIME_TOL_S, fmt12, per_lane, read_only
+
+from .hardware import HardwareModel, SwitchModel, check_level, validate_switch
 
 _NONE = (np.zeros(0, np.intp), np.zeros(0), [])
 _NAN_INF = np.array([[np.nan], [np.inf]])              # a fresh switch's dwell start and end
 _MINUS1_0_MINUS1 = np.array([[-1], [0], [-1]])         # ... last sample, missed samples, noise slot
 
 
-#: a fresh switch's columns per (frozen) hardware model: id -> (the model, floats (11, 1), integers
+#: a fresh switch's columns per (frozen) switch model: id -> (the model, floats (11, 1), integers
 #: (4, 1), flags (4, 1), watch direction, noise block size), as :meth:`GSwitch._build` gives a lane
 #: of it, or (the model, None) for a noisy one; the model is kept, so its id stays its own;
 #: cleared when full
 _FRESH: dict = {}
 
 
-def _fresh_columns(hw: HardwareModel):
+def _fresh_columns(hw: SwitchModel):
     """The columns of a fresh one-lane switch of ``hw`` built the general way, remembered in
     :data:`_FRESH`; (hw, None) for a noisy model (its lanes draw their own noise streams)."""
     if len(_FRESH) >= 4096:
@@ -112,26 +115,32 @@ def _one_lane_floats(fresh, threshold_g: float) -> np.ndarray:
 class GSwitch:
     """n g-switches with their accelerometers (one per lane); see the module doc."""
 
-    def __init__(self, n: int, threshold_g, hw: HardwareModel | Sequence[HardwareModel] = HardwareModel()):
+    def __init__(self, n: int, threshold_g, hw: SwitchModel | Sequence[SwitchModel] = SwitchModel()):
+        """``hw``: the switch model of every lane or one per lane (a :class:`HardwareModel` gives
+        its switch)."""
         n = int(n)
-        h_list = per_lane(n, hw, HardwareModel, "hw")
+        if isinstance(hw, HardwareModel):
+            hw = hw.switch
+        elif type(hw) is list or type(hw) is tuple:
+            hw = [h.switch if isinstance(h, HardwareModel) else h for h in hw]
+        h_list = per_lane(n, hw, SwitchModel, "hw")
         th = np.broadcast_to(np.asarray(threshold_g, float), (n,))
         for h in {id(h): h for h in h_list}.values():
-            validate_hardware(h)
+            validate_switch(h)
         for i in range(n):
             check_level(th[i], h_list[i])
         self.build(th, h_list)
 
     @classmethod
     def checked(cls, threshold_g: np.ndarray, h_list: list) -> "GSwitch":
-        """Switches of lanes already validated (``nrv_timers.core.check_lanes``)."""
+        """Switches of lanes already validated (switch models per lane, ``nrv_sim.onboard.check_lanes``)."""
         obj = cls.__new__(cls)
         obj.build(threshold_g, h_list)
         return obj
 
     def build(self, threshold_g: np.ndarray, h_list: list) -> None:
         h0 = h_list[0]
-        if type(h0) is HardwareModel and (len(h_list) == 1 or len(set(map(id, h_list))) == 1):
+        if type(h0) is SwitchModel and (len(h_list) == 1 or len(set(map(id, h_list))) == 1):
             fresh = _FRESH.get(id(h0)) or _fresh_columns(h0)
             if fresh[1] is not None:
                 self._build_from(fresh, threshold_g, h_list)
@@ -231,7 +240,7 @@ class GSwitch:
     closed = property(lambda self: read_only(self._closed), doc="latched closed (the switch's discrete output)")
     close_level_g = property(lambda self: read_only(self._close_level), doc="closing level, sensed [g]")
 
-    def hardware(self, lane: int) -> HardwareModel:
+    def model(self, lane: int) -> SwitchModel:
         return self._hw[lane]
 
     def dwelling(self) -> np.ndarray:
@@ -250,7 +259,7 @@ class GSwitch:
 
     def sampling_plan(self):
         """The sampled accelerometer as data, for a simulator that takes the quiet samples itself
-        (:func:`nrv_timers.sensing.quiet_sample`: an open switch, no run in progress, the sensed
+        (:func:`nrv_sim.accelerometer.quiet_sample`: an open switch, no run in progress, the sensed
         value below the closing level; nothing changes but the count of samples taken):
         ``(sint, sflt, noise)``, fresh arrays but the last:
 

@@ -1,6 +1,6 @@
-"""The onboard chain as the flight hardware wires it: the g-switch (:mod:`nrv_timers.gswitch`,
-hardware: accelerometer + switch) closes, and the timers (:mod:`nrv_timers.core`, the flight
-software) arm and fire. :class:`TimerBank` is that wiring for n lanes in one process, with the
+"""The onboard chain as the flight hardware wires it, simulated in one process: the g-switch
+(:mod:`nrv_sim.gswitch`, simulated hardware: accelerometer + switch) closes, and the timers
+(``nrv_timers.core.TimerLogic``, the flight software) arm and fire. :class:`TimerBank` is that wiring for n lanes in one process, with the
 interface the offline simulator (:class:`nrv_sim.batch.Flight`) flies against: the switch's watch
 level for crossing location, the next time either part needs the simulator, crossings and due
 times in, all events out in time order. The closed loop wires the same two parts across processes
@@ -31,7 +31,7 @@ Calling protocol
   located crossing and report the crossing afterwards with ``on_crossing``.
 * ``sampling_plan()`` / ``took_samples(lanes, k_last)``: the sampled accelerometer as data, for a
   simulator that takes the quiet samples itself (an open switch in no qualifying run, the sensed
-  value below the closing level: :func:`nrv_timers.sensing.quiet_sample`, which changes nothing but
+  value below the closing level: :func:`nrv_sim.accelerometer.quiet_sample`, which changes nothing but
   the count of samples). It stops at every sample of such a lane, hands any other sample to
   ``on_time`` at its time as before, and reports the samples it took with ``took_samples`` before
   its next call (:class:`nrv_sim.batch.Flight` does, in its kernel).
@@ -51,9 +51,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .core import (
+from nrv_timers.core import (
     COMMAND_KINDS,
-    HardwareModel,
+    SettingsError,
     SettingsLimits,
     TimerEvent,
     TimerLogic,
@@ -69,6 +69,7 @@ from .core import (
     TIME_TOL_S,
 )
 from .gswitch import GSwitch
+from .hardware import HARDWARE_LANES, HardwareModel, check_level
 
 
 def _per_idx(v, shape) -> np.ndarray:
@@ -89,11 +90,13 @@ class TimerBank:
         hw: HardwareModel | Sequence[HardwareModel] = HardwareModel(),
         limits: SettingsLimits = SettingsLimits(),
     ):
-        n, s_list, h_list = check_lanes(n, settings, hw, limits)
+        n, s_list, h_list = check_lanes(n, settings, hw, limits, HARDWARE_LANES)
         self.n = n
         self.limits = limits
-        self.timer = TimerLogic.checked(s_list, h_list, limits)
-        self.switch = GSwitch.checked(self.timer.threshold_g, h_list)
+        self._hw = h_list
+        # the flight software gets the clocks, the simulated switch the switch models
+        self.timer = TimerLogic.checked(s_list, [h.clock for h in h_list], limits)
+        self.switch = GSwitch.checked(self.timer.threshold_g, [h.switch for h in h_list])
         self.events: list[TimerEvent] = list(self.timer.events)
         self._t_last = np.array([-np.inf]) if n == 1 else np.full(n, -np.inf)
         # both parts are fresh, their caches current (what _update_next gives every lane)
@@ -124,7 +127,7 @@ class TimerBank:
         return self.timer.settings(lane)
 
     def hardware(self, lane: int) -> HardwareModel:
-        return self.timer.hardware(lane)
+        return self._hw[lane_index(self.n, lane)]
 
     @property
     def design_id(self) -> list[str]:
@@ -173,7 +176,7 @@ class TimerBank:
 
     def sampling_plan(self):
         """The sensor model as data, for a simulator that takes the quiet accelerometer samples
-        itself (:meth:`GSwitch.sampling_plan`; the rule is :func:`nrv_timers.sensing.quiet_sample`,
+        itself (:meth:`GSwitch.sampling_plan`; the rule is :func:`nrv_sim.accelerometer.quiet_sample`,
         the very function the flight kernel compiles): ``(sint, sflt, noise, next_s)`` with
         ``next_s`` per lane the next time the bank needs the simulator apart from the samples the
         simulator may take (inf: none). The simulator stops at every sample of a lane it may
@@ -204,6 +207,11 @@ class TimerBank:
             reason = f"busy: g-switch dwelling since t={fmt12(self.switch.dwell_start_s(i))} s"
         else:
             reason = self.timer.refuse_load(i, settings)
+            if reason is None:
+                try:
+                    check_level(settings.threshold_g, self._hw[i])
+                except SettingsError as e:
+                    reason = str(e)
         if reason is not None:
             self.events.append(TimerEvent(i, t, "settings_refused", reason))
             return False, reason

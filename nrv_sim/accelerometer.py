@@ -1,14 +1,15 @@
 """One accelerometer sample of the g-switch, in plain scalar arithmetic: what the sampled switch
-(:mod:`nrv_timers.gswitch`) senses, and whether a sample leaves an open switch as it was.
+(:mod:`nrv_sim.gswitch`) senses, and whether a sample leaves an open switch as it was.
 
 The flight kernel compiles these very functions (``nrv_sim.kernel.sampling``): a simulator that
 integrates the flight in compiled code takes the *quiet* samples of an open switch itself (the
 sensed acceleration below the closing level, no qualifying run in progress: nothing changes but
 the count of samples taken) and hands every other sample to the switch, which decides it
 (``GSwitch.sampling_plan``, ``GSwitch.took_samples``). The rules are the switch's (module doc of
-:mod:`nrv_timers.gswitch`): sensed = ``ax_true + bias_g + noise_sigma_g * z_k``; a run starts at a
+:mod:`nrv_sim.gswitch`): sensed = ``ax_true + bias_g + noise_sigma_g * z_k``; a run starts at a
 sample with ``sensed >= L``; a run ends at a sample below ``L``; the switch closes on a qualifying
-sample. Tested against the switch's own vectorised samples.
+sample. Tested against the switch's own vectorised samples. Imports nothing of ours (the kernel's
+cache fingerprint covers this file).
 """
 from __future__ import annotations
 
