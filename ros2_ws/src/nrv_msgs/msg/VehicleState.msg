@@ -17,13 +17,13 @@ float64 downrange_m            # horizontal distance from start [m]
 float64 mach                   # Mach number [-]
 float64 reynolds_per_m         # unit Reynolds number [1/m]
 float64 q_pa                   # dynamic pressure [Pa]
-float64 ax_g                   # sensed axial acceleration (what the accelerometer reads) [g]
+float64 ax_g                   # true axial specific force, drag / (mass g0) [g]: an ideal accelerometer's reading (the g-switch model's sensor errors are not in it)
 float64 ca                     # axial-force coefficient in use [-]
 float64 ca_min                 # lower bound of the aero table at this Mach/Re [-]
 float64 ca_max                 # upper bound of the aero table at this Mach/Re [-]
 float64 ca_nom                 # nominal of the aero table at this Mach/Re [-]
 uint8 phase                    # one of PHASE_*
-bool gswitch_closed            # g-switch comparator output: true when the true ax >= watch level
+bool gswitch_closed            # the g-switch's output: true from its closure on (latched; after its dwell, on its samples if sampled)
 
 # Co-simulation (docs/ros_interfaces.md)
 uint64 seq                     # state sequence number (1, 2, ...; strictly increasing within a run)
