@@ -434,7 +434,7 @@ _FROZEN = (TimerSettings, ClockModel, SettingsLimits)
 
 def validate_once(check, *objs, frozen: tuple = ()) -> None:
     """``check(*objs)``, skipped for the very objects that passed it before (a bank of lanes built
-    again and again from the same hardware model and limits validates them once per process).
+    again and again from the same clock or hardware model and limits validates them once per process).
     Only passes are remembered, so a refusal is always worded by the validator itself; only for
     objects of the frozen types themselves (this module's, and the caller's ``frozen``: a subclass
     could change its fields)."""
@@ -652,7 +652,7 @@ class TimerLogic:
         same_h = n == 1 or len(set(map(id, h_list))) == 1
         if same_s and same_h:
             # every lane alike: one column of numbers (the same values as the rows written below):
-            # the hardware model's (remembered per model), then the settings'
+            # the clock's (remembered per clock object), then the settings'
             col = _clock_column(h0).copy()
             col[2, 0], col[3, 0], col[4, 0] = float(s0.t_sep_s), float(s0.t_cd_s), float(s0.threshold_g)
             blk = col if n == 1 else np.repeat(col, n, axis=1)

@@ -1,4 +1,6 @@
-"""Exhaustive tests of the onboard timer logic (nrv_timers.core)."""
+"""Exhaustive tests of the onboard timer logic (nrv_timers.core) and of the simulation's g-switch,
+accelerometer and offline wiring around it (nrv_sim.gswitch, nrv_sim.accelerometer, nrv_sim.onboard,
+their models nrv_sim.hardware)."""
 
 from __future__ import annotations
 
@@ -320,6 +322,39 @@ def test_validate_hardware_accepts():
             seed=12345,
         )
     )
+
+
+def test_the_hardware_model_is_a_clock_and_a_switch():
+    """The flight software's hardware is its clock (ClockModel, validated by validate_clock); the
+    switch model is the simulation's. HardwareModel, the flat record of both, gives the same parts
+    every time (the banks' per-object memories key on them) and is rebuilt from them."""
+    from nrv_sim.gswitch import GSwitch
+    from nrv_sim.hardware import SWITCH_FIELDS, SwitchModel, validate_switch
+    from nrv_timers.core import CLOCK_FIELDS, ClockModel, TimerLogic, validate_clock
+    hw = HardwareModel(clock_tick_s=1e-3, clock_drift_ppm=-40.0, threshold_offset_g=0.5, dwell_s=0.01,
+                       sample_rate_hz=500.0, noise_sigma_g=0.2, bias_g=-0.1, seed=3)
+    assert hw.clock == ClockModel(1e-3, -40.0) and hw.clock is hw.clock
+    assert hw.switch == SwitchModel(0.5, 0.01, 500.0, 0.2, -0.1, 3) and hw.switch is hw.switch
+    assert HardwareModel.of(hw.clock, hw.switch) == hw
+    assert tuple(vars(hw)) == CLOCK_FIELDS + SWITCH_FIELDS          # the parts are no state of the record
+    validate_clock(hw.clock)
+    validate_switch(hw.switch)
+    for field, value, reason in BAD_HW:
+        where = "clock" if field.startswith("clock_") else "switch"
+        with pytest.raises(SettingsError) as ei:
+            (validate_clock(ClockModel(**{field: value})) if where == "clock" else
+             validate_switch(SwitchModel(**{field: value})))
+        assert ei.value.field == field and reason in ei.value.reason
+    with pytest.raises(SettingsError, match="not a ClockModel"):
+        validate_clock(hw)
+    with pytest.raises(TypeError, match="ClockModel"):
+        TimerLogic(1, PAPER, hw)                 # the flight software takes its clock only
+    logic = TimerLogic(2, PAPER, [hw.clock, ClockModel()])
+    assert logic.clock(0) is hw.clock and list(logic.clock_tick_s) == [1e-3, 0.0]
+    a, b = GSwitch(1, 35.0, hw), GSwitch(1, 35.0, hw.switch)
+    assert a.model(0) is b.model(0) is hw.switch and float(a.close_level_g[0]) == 35.5
+    bank = TimerBank(1, PAPER, hw)
+    assert bank.hardware(0) is hw and bank.timer.clock(0) is hw.clock and bank.switch.model(0) is hw.switch
 
 
 def test_settings_error_format_and_pickle():
