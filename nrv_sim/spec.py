@@ -16,11 +16,12 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field, replace
 
-from nrv_timers.core import HardwareModel, SettingsError, TimerSettings, validate_hardware, validate_settings
+from nrv_timers.core import SettingsError, TimerSettings, validate_settings
 
 from . import units as u
 from .config import DEFAULT_MISSION, Mission, check_entry_angle, load_mission
 from .errors import InputError, short_repr
+from .hardware import HardwareModel, validate_hardware
 from .history import BoundSelect, History, history_from_spec
 
 SCHEMA = "nrv-flight-spec/1"
