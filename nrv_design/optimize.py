@@ -28,6 +28,18 @@ from .core import PAPER, Design, Progress, Stats, Timer
 from .outer import add_uncertainty_options
 
 MULTISTARTS = ((-25.0, 4.8, 6.5), (-29.5, 2.4, 9.0))
+OUTER_T_SEP_MAX_S = 10.0          # the outer problem's bound on t_sep (outer.OuterOptions.t_sep_bounds_s)
+
+
+def outer_grid(args, uncertainty):
+    """The global search's grid from ``--outer-grid`` (None: no grid); by default on, and off with
+    uncertainty corners (2 lanes per corner and design)."""
+    from .outer import GridOptions
+    if args.outer_grid is None:
+        return None if uncertainty else GridOptions()
+    if all(k == 0 for k in args.outer_grid):
+        return None
+    return GridOptions(n_gamma0=args.outer_grid[0], n_t_sep=args.outer_grid[1], n_t_cd=args.outer_grid[2])
 
 
 def build_parser():
@@ -80,6 +92,14 @@ def build_parser():
                    help="also start the outer SLSQP at gamma0 = -25 deg (t_sep 4.8, t_cd 6.5 s) and -29.5 deg "
                         "(2.4, 9.0 s), in lockstep (one batch per round); the best feasible answer wins. "
                         "Default for --objective minimax/margin")
+    g.add_argument("--outer-start", type=float, nargs=3, action="append", default=None,
+                   metavar=("GAMMA0_DEG", "T_SEP_S", "T_CD_S"),
+                   help="one more start of the outer search (repeatable); it only adds a start: the answer is "
+                        "the best basin the search finds, whatever the start (docs/design.md, 'Basins')")
+    g.add_argument("--outer-grid", type=int, nargs=3, default=None, metavar=("N_GAMMA0", "N_T_SEP", "N_T_CD"),
+                   help="grid of the global outer search (default 11 12 24, about 12,000 lanes; 0 0 0: no grid, "
+                        "only the starts). Off by default with uncertainty corners (each design then costs "
+                        "2 lanes per corner)")
     g.add_argument("--nested", action="store_true",
                    help="also run the full nested min-max (inner worst case re-solved at every outer "
                         "evaluation; ~1-2 min) and store it in the design file (verification.nested)")
@@ -147,6 +167,21 @@ def _check(args):
     for st in args.ocp_starts:
         if st not in ("paper", "bangbang", "riding", "sin2", "bangbang_solved", "sin2_solved") and not (st.startswith("random:") and st[7:].isdigit()):
             bad("--ocp-starts", st, "expected paper, bangbang, riding, sin2 or random:N")
+    lo_g, hi_g = args.gamma0_range_deg
+    lo_c, hi_c = args.t_cd_range_s
+    for z in args.outer_start or ():
+        if not all(math.isfinite(v) for v in z):
+            bad("--outer-start", list(z), "must be finite numbers GAMMA0_DEG T_SEP_S T_CD_S")
+        if not (lo_g <= z[0] <= hi_g):
+            bad("--outer-start", list(z), f"GAMMA0_DEG must be in --gamma0-range-deg [{lo_g:g}, {hi_g:g}]")
+        if not (0.0 <= z[1] <= OUTER_T_SEP_MAX_S):
+            bad("--outer-start", list(z), f"T_SEP_S must be in [0, {OUTER_T_SEP_MAX_S:g}] s")
+        if not (lo_c <= z[2] <= hi_c):
+            bad("--outer-start", list(z), f"T_CD_S must be in --t-cd-range-s [{lo_c:g}, {hi_c:g}] s")
+    if args.outer_grid is not None:
+        n = args.outer_grid
+        if not (all(k == 0 for k in n) or (2 <= n[0] <= 101 and 2 <= n[1] <= 101 and 3 <= n[2] <= 401)):
+            bad("--outer-grid", list(n), "need 0 0 0 (no grid) or N_GAMMA0, N_T_SEP in [2, 101] and N_T_CD in [3, 401]")
     if args.certified_maxiter < 1:
         bad("--certified-maxiter", args.certified_maxiter, "must be >= 1")
     lo, hi = args.window_psf
@@ -258,7 +293,7 @@ def _run_paper(args, m, progress):
 
     from nrv_sim import designfile
     from .inner import InnerOptions, solve_inner
-    from .outer import OuterOptions, solve_outer
+    from .outer import OuterOptions, search_outer
 
     start = Design(args.gamma0_deg, args.t_sep_s, args.t_cd_s, args.threshold_g)
     iopt = InnerOptions(degree=args.degree, starts=args.starts, seed=args.seed, maxiter=args.inner_maxiter,
@@ -277,8 +312,10 @@ def _run_paper(args, m, progress):
             progress("inner problems at the starting design")
             inner0 = solve_inner(m, start, iopt, progress)
     with Timer("outer"):
-        progress("outer design (structure fixed: C_A max/min and min/max)")
-        outer = solve_outer(m, start, oopt, progress)
+        progress("outer design (structure fixed: C_A max/min and min/max): global search")
+        outer = search_outer(m, start, oopt, outer_grid(args, oopt.uncertainty),
+                             outer_starts=[tuple(z) for z in (args.outer_start or ())], paper_point=PAPER,
+                             progress=progress)
     with Timer("inner_at_optimum"):
         progress("inner problems re-solved at the optimum")
         inner1 = solve_inner(m, outer.design, iopt, progress)
@@ -322,6 +359,8 @@ def _run_paper(args, m, progress):
             "pontryagin": {k: _cs_dict(v) for k, v in cs.items()},
             "inner_at_start": ({s: _ext_dict(inner0.best[s]) for s in ("max", "min")} if inner0 else None),
             "outer_success": outer.success, "outer_message": outer.message,
+            "basins": outer.extra["basins"],
+            "outer_search": {k: v for k, v in outer.extra["search"].items() if k != "profile"},
         },
         "provenance": _provenance(m, args),
     }
@@ -370,7 +409,7 @@ def _run_paper(args, m, progress):
             maps = {"sensitivity": {k: v["path"] for k, v in sm.items()}, "structure": rows}
     from .inner import history_from_b as _hb
     sin2 = {s_: [(_hb(inner1.best[s_].b, args.degree), {}, {})] for s_ in ("max", "min")}
-    return {"doc": doc, "design": d, "candidates": {"sin2": sin2}, "outer": outer, "bb": bb, "nested": nested, "maps": maps, "inner0": inner0,
+    return {"doc": doc, "design": d, "candidates": {"sin2": sin2}, "outer": outer, "basins": outer.extra["basins"], "bb": bb, "nested": nested, "maps": maps, "inner0": inner0,
             "inner1": inner1, "cs": cs, "same": same}
 
 
@@ -433,6 +472,7 @@ def json_summary(r) -> dict:
         "worst_case_sources": {s: w["source"] for s, w in doc["worst_case"].items()},
         "certification": doc["certification"],
         "methods": {doc["method"]: (_paper_summary(r) if doc["method"] == "paper" else r.get("method_summary"))},
+        "basins": r.get("basins"),
         "design_file": r["path"],
         "trajectories": Stats.trajectories, "batches": Stats.batches,
         "phase_s": dict(Stats.phases), "wall_s": r["wall_s"],
@@ -465,6 +505,8 @@ def _paper_summary(r) -> dict:
                                                    "after_separation": v["pontryagin"]["agreement_after_separation"]}}
                        for k, v in ex["bang_bang"].items()} if "bang_bang" in ex else None),
         "outer_starts": o.starts or None,
+        "basins": o.extra.get("basins"),
+        "outer_search": o.extra.get("search"),
         "nested": r.get("nested"),
     }
 
@@ -585,7 +627,10 @@ def _paper_report(r) -> str:
                      f"{qb[s_]:.1f}); before sep {'/'.join(e['codes_before'])} switches "
                      f"{', '.join(f'{x:.4f}' for x in e['switch_before_s'])} s; arming {e['t_arm_s']:.4f} s; "
                      f"Pontryagin {100 * e['pontryagin']['agreement']:.2f} %")
-    if len(o.starts) > 1:
+    if o.extra.get("basins"):
+        L.append("")
+        L.append(basin_report(o.extra["basins"], o.extra.get("search")))
+    elif len(o.starts) > 1:
         L.append("")
         L.append("== Outer multi-start (lockstep) ==")
         for st in o.starts:
@@ -611,6 +656,29 @@ def _paper_report(r) -> str:
         L.append("")
         L.append("== Extremal structure over t_cd ==")
         L.append(structure_table(r["maps"]["structure"]))
+    return "\n".join(L)
+
+
+def basin_report(basins, search=None, title="outer problem on the boundary structure") -> str:
+    """The basin table: every local optimum the search found, best first."""
+    L = [f"== Basins of the {title} (every local optimum found, best first) =="]
+    if search is not None:
+        gr = search.get("grid")
+        L.append("  " + (f"grid {gr['n_gamma0']} gamma0 x {gr['n_t_sep']} t_sep x {gr['n_t_cd']} t_cd (+{gr['zoom_rounds']} "
+                         f"t_cd zooms): {gr['designs']} designs, {gr['feasible_columns']} of {gr['columns']} (gamma0, t_sep) "
+                         f"columns feasible, {gr['grid_minima']} grid minima; " if gr else "no grid; ")
+                 + f"polished {len({tuple(x['start']) for x in search['starts']})} starts; merged within "
+                   f"{search['merge_tol'][0]:g} deg / {search['merge_tol'][1]:g} s"
+                 + (f"; grid {search['grid_s']:.2f} s, polish {search['polish_s']:.2f} s" if "grid_s" in search else ""))
+    L.append(f"  {'#':>2s} {'gamma0':>8s} {'t_sep':>7s} {'t_cd':>7s} {'q_min':>7s} {'q_max':>7s} {'G [psf^2]':>11s} "
+             f"{'grid pts':>8s}  starts / active constraints")
+    for k, b in enumerate(basins, 1):
+        d = b["design"]
+        tags = ", ".join(b["starts"]) or "-"
+        L.append(f"  {k:2d} {d['gamma0_deg']:8.3f} {d['t_sep_s']:7.3f} {d['t_cd_s']:7.3f} {b['q_min_psf']:7.1f} "
+                 f"{b['q_max_psf']:7.1f} {b['G']:11.5g} {b.get('grid_points', 0):8d}  {tags}"
+                 + ("  <- CHOSEN" if b["chosen"] else "") + ("" if b["feasible"] else "  (INFEASIBLE)"))
+        L.append(f"  {'':2s} active: " + (", ".join(b["active_constraints"]) or "none (interior)"))
     return "\n".join(L)
 
 
