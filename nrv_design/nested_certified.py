@@ -59,10 +59,23 @@ class CertifiedDesignResult:
     trace: list
     wall_s: float
     runs: list = field(default_factory=list)      # per SLSQP run: start, iterations, message, best objective
+    feasible: bool = True             # a feasible iterate was found (else the answer is the last iterate)
 
 
-def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> CertifiedDesignResult:
+class _Joined(Exception):
+    """A certified SLSQP run reached (a feasible iterate within the merge tolerance of) the optimum
+    of an earlier seed: it is in that basin, and goes no further."""
+
+    def __init__(self, index):
+        super().__init__(index)
+        self.index = index
+
+
+def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None, join=(), join_tol=None) -> CertifiedDesignResult:
     """SLSQP over z with the inner optimum re-solved (warm) at every new z.
+
+    ``join``: optima (z) of earlier seeds; the run stops at its first feasible iterate within
+    ``join_tol`` (deg, s, s) of one of them (``runs[-1]["joined"]`` = its index): the same basin.
 
     ``inner_fn(design, warm) -> {"max": InnerPoint, "min": InnerPoint[, "hmin": InnerPoint]}``
     (hmin: the lowest deployment over the admissible histories, its altitude constrained); ``opt`` an
@@ -89,7 +102,19 @@ def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> 
             if progress:
                 progress(f"certified outer: gamma0 {z[0]:.3f} t_sep {z[1]:.3f} t_cd {z[2]:.3f} -> "
                          f"q {qn:.1f}..{qx:.1f} psf")
+            j = joins(trace[-1])
+            if j is not None and armed["on"]:
+                raise _Joined(j)
         return cache[k]
+
+    def joins(t):
+        """index of the earlier seed's optimum this (feasible) trace point is in the basin of, or None"""
+        if len(join) and _feasible(t, cache, h_min_m, hm_m):
+            for j, zj in enumerate(join):
+                if np.all(np.abs(np.asarray(t["z"], float) - np.asarray(zj, float)) <= np.asarray(join_tol)):
+                    return j
+        return None
+    armed = {"on": False}
 
     def q_and_grad(z):
         p = ev(z)
@@ -138,12 +163,24 @@ def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> 
     # constraint, one run creeps along it by ~0.015 deg per iteration), until a run improves the
     # best feasible objective by less than RESTART_TOL (relative) or MAX_RUNS runs
     runs, nit, r = [], 0, None
+    j0 = joins(trace[0])
+    if j0 is not None:        # the start itself is in an earlier seed's basin
+        runs.append({"start": [float(x) for x in z0], "iterations": 0, "joined": j0,
+                     "message": f"started in the basin of earlier seed {j0}", "best_objective": key(trace[0])})
+    armed["on"] = True
     with Timer("certified_outer"):
-        for k in range(MAX_RUNS):
+        for k in range(0 if j0 is not None else MAX_RUNS):
             b0 = best_feasible()
             zk = z0 if b0 is None else np.array(b0["z"])
-            r = minimize(fun, zk, jac=jac, method="SLSQP", bounds=bounds, constraints=cons,
-                         options={"maxiter": opt.maxiter, "ftol": 1e-9})
+            try:
+                r = minimize(fun, zk, jac=jac, method="SLSQP", bounds=bounds, constraints=cons,
+                             options={"maxiter": opt.maxiter, "ftol": 1e-9})
+            except _Joined as e:
+                b1 = best_feasible()
+                runs.append({"start": [float(x) for x in zk], "iterations": None, "joined": e.index,
+                             "message": f"reached the basin of earlier seed {e.index}", "best_objective": key(b1)})
+                r = None
+                break
             nit += int(r.nit)
             b1 = best_feasible()
             runs.append({"start": [float(x) for x in zk], "iterations": int(r.nit), "message": str(r.message),
@@ -152,7 +189,8 @@ def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> 
                 break
             if r.success and b1 is not None and np.allclose(b1["z"], r.x, atol=1e-6):
                 break           # converged on a feasible point: a restart would stand still
-    z = np.clip(r.x, [b[0] for b in bounds], [b[1] for b in bounds])
+    z = np.array(trace[-1]["z"]) if r is None else np.clip(r.x, [b[0] for b in bounds], [b[1] for b in bounds])
+    armed["on"] = False
     # the answer is the best FEASIBLE point seen (SLSQP's last iterate may not be)
     best = best_feasible()
     if best is not None:
@@ -172,8 +210,8 @@ def solve_outer_certified(m, start: Design, inner_fn, *, opt, progress=None) -> 
         if z[1] - pts[s].delay_s < 1e-3:
             active.append(f"t_sep = arming-to-peak-q delay of the q_{s} worst case")
     return CertifiedDesignResult(d, pts, objective_value(opt, qx, qn), (qx - qd) ** 2 + (qn - qd) ** 2, active,
-                                 bool(r.success), str(r.message), nit, len(cache), trace,
-                                 time.perf_counter() - t0, runs)
+                                 bool(r is not None and r.success), runs[-1]["message"], nit, len(cache), trace,
+                                 time.perf_counter() - t0, runs, feasible=best is not None)
 
 
 def _feasible(t, cache, h_min_m, hmin_margin_m=0.0):
@@ -284,8 +322,23 @@ def solve_certified_design(m, args, progress):
                        h_min_ft=args.h_min_ft, threshold_g=args.threshold_g, maxiter=args.certified_maxiter,
                        hmin_margin_ft=args.hmin_margin_ft)
     start = Design(args.gamma0_deg, args.t_sep_s, args.t_cd_s, args.threshold_g)
-    progress("certified design: optimal-control inner problems at every outer iterate")
-    r = solve_outer_certified(m, start, ocp_inner(m, corners, args.ocp_starts), opt=opt, progress=progress)
+    seeds, boundary = certified_seeds(m, args, start, unc, progress)
+    progress(f"certified design: optimal-control inner problems at every outer iterate, from {len(seeds)} seed(s)")
+    inner_fn = ocp_inner(m, corners, args.ocp_starts)
+    results, known, known_of = [], [], []
+    for k, (labels, z) in enumerate(seeds):
+        progress(f"certified design: seed {k + 1}/{len(seeds)} ({', '.join(labels)}): gamma0 {z[0]:.3f} deg, "
+                 f"t_sep {z[1]:.3f} s, t_cd {z[2]:.3f} s")
+        r_k = solve_outer_certified(m, Design(*map(float, z), args.threshold_g), inner_fn, opt=opt,
+                                    progress=progress, join=known, join_tol=CERT_MERGE_TOL)
+        results.append(r_k)
+        j = r_k.runs[-1].get("joined") if r_k.runs else None
+        if j is None and r_k.feasible:        # a run that went to its own end: later seeds may join it
+            known.append(np.array([r_k.design.gamma0_deg, r_k.design.t_sep_s, r_k.design.t_cd_s]))
+            known_of.append(k)
+        elif j is not None:
+            r_k.runs[-1]["joined_seed"] = seeds[known_of[j]][0]
+    basins, r = certified_basins(opt, seeds, results)
     d = r.design
     qx, qn = (u.pa_to_psf(r.points[s].q_pa) for s in ("max", "min"))
     ocp_res = {s: r.points[s].warm for s in r.points}
@@ -297,13 +350,131 @@ def solve_certified_design(m, args, progress):
                "slsqp": {"success": r.success, "message": r.message, "iterations": r.iterations,
                          "inner_solves": r.evaluations, "runs": r.runs},
                "ocp": {s: _ocp_summary(ocp_res[s]) for s in ocp_res},
+               "basins": basins,
+               "seeds": [{"labels": labels, "start": [float(x) for x in z],
+                          "end": [res.design.gamma0_deg, res.design.t_sep_s, res.design.t_cd_s],
+                          "value": res.value, "G": res.G, "feasible": res.feasible, "iterations": res.iterations,
+                          "inner_solves": res.evaluations, "wall_s": res.wall_s,
+                          "joined": (res.runs[-1].get("joined_seed") if res.runs else None)}
+                         for (labels, z), res in zip(seeds, results)],
+               "boundary_basins": boundary,
                "trace": r.trace}
     doc = {"schema": SCHEMA, "method": "certified", "flight_spec": flight_spec_of(m, d), "objective": args.objective, "G": r.G,
-           "active_constraints": r.active, "verification": {"certified_outer": summary},
+           "active_constraints": r.active,
+           "verification": {"certified_outer": {k: v for k, v in summary.items() if k != "boundary_basins"},
+                            "basins": basins, "boundary_basins": boundary},
            "provenance": _provenance(m, args)}
     cands = {"ocp": {s: [(r.points[s].history, r.points[s].adversary, {})] for s in r.points}}
     return {"doc": doc, "design": d, "candidates": cands, "ocp": ocp_res, "method_summary": summary,
-            "certified_outer": r}
+            "certified_outer": r, "basins": basins}
+
+
+def certified_seeds(m, args, start: Design, unc: dict, progress=None):
+    """The seeds of the certified SLSQP, in the order they run: with ``--certified-seeds basins``
+    (default) the paper's Table 3 point, the optimum of every basin of the outer problem on the
+    boundary structure (the paper method's global search, seconds), then the start and every
+    ``--outer-start``; with ``start`` the start and the ``--outer-start``s only. Exact duplicates
+    are one seed (their labels joined). A seed's run stops when it reaches the optimum of an
+    earlier one (same basin, :data:`CERT_MERGE_TOL`).
+    Returns ([(labels, z)], the boundary basins or None)."""
+    from .core import PAPER
+    from .outer import OuterOptions, grid_from_options, search_outer
+    seeds = []
+    boundary = None
+    if getattr(args, "certified_seeds", "basins") == "basins":
+        bopt = OuterOptions(objective=args.objective, q_d_psf=args.q_d_psf, window_psf=tuple(args.window_psf),
+                            gamma0_bounds_deg=tuple(args.gamma0_range_deg), t_cd_bounds_s=tuple(args.t_cd_range_s),
+                            h_min_ft=args.h_min_ft, threshold_g=args.threshold_g, rtol=args.rtol,
+                            maxiter=args.outer_maxiter, uncertainty={k: v for k, v in unc.items() if v})
+        with Timer("boundary_search"):
+            progress("certified design: seeds from the basins of the boundary-structure outer problem")
+            br = search_outer(m, start, bopt, grid_from_options(args.outer_grid, bopt.uncertainty), paper_point=PAPER, progress=progress)
+        boundary = br.extra["basins"]
+        seeds.append((["paper_table3"], np.array([PAPER.gamma0_deg, PAPER.t_sep_s, PAPER.t_cd_s])))
+        for k, b in enumerate(boundary, 1):
+            d = b["design"]
+            seeds.append(([f"boundary_basin_{k}"], np.array([d["gamma0_deg"], d["t_sep_s"], d["t_cd_s"]])))
+    seeds.append((["start"], np.array([start.gamma0_deg, start.t_sep_s, start.t_cd_s])))
+    seeds += [(["outer_start"], np.array(z, float)) for z in (getattr(args, "outer_start", None) or ())]
+    out = []
+    for labels, z in seeds:
+        for lab2, z2 in out:
+            if np.array_equal(z, z2):
+                lab2 += [x for x in labels if x not in lab2]
+                break
+        else:
+            out.append((list(labels), z))
+    return out, boundary
+
+
+#: certified optima closer than this (deg, s, s) are one basin. Wider than the boundary search's
+#: 0.01: at the certified optimum two constraints are active (lowest deployment, separation after
+#: the q_max worst case's peak q), G is flat along the curve they leave (1e-4 relative over
+#: 0.012 deg, measured), and the certified SLSQP, restarted until a run gains < 0.01 %, stops
+#: within ~0.015 deg of the same point from different seeds
+CERT_MERGE_TOL = (0.05, 0.05, 0.05)
+#: seeds whose ends stand for a basin: those every run has, whatever its start
+FIXED_SEEDS = ("boundary_basin", "paper_table3")
+
+
+def certified_basins(opt, seeds, results):
+    """Merge the certified optima of the seeds into basins (:data:`CERT_MERGE_TOL`, best first) and
+    choose the answer as ``outer.search_outer`` does (best feasible basin, ties by the smaller
+    design). A basin's design is the best end among its FIXED seeds (the paper's point and the
+    boundary basins, which every run has) that ran to their own end (not stopped on joining an
+    earlier seed's basin): a start or ``--outer-start`` that reaches the same basin does not move
+    the design inside it; one that reaches a new or better basin does."""
+    from .outer import TIE_REL
+    MERGE_TOL = CERT_MERGE_TOL
+    sgn = -1.0 if opt.objective == "margin" else 1.0
+
+    def z_of(r):
+        return np.array([r.design.gamma0_deg, r.design.t_sep_s, r.design.t_cd_s])
+    order = sorted(range(len(results)), key=lambda k: (not results[k].feasible, sgn * results[k].value,
+                                                       tuple(z_of(results[k]))))
+    groups = []
+    for k in order:
+        for g in groups:
+            r0 = results[g[0]]
+            if r0.feasible == results[k].feasible and np.all(np.abs(z_of(results[k]) - z_of(r0)) <= np.array(MERGE_TOL)):
+                g.append(k)
+                break
+        else:
+            groups.append([k])
+    def fixed(k):
+        return any(lab.startswith(FIXED_SEEDS) for lab in seeds[k][0])
+
+    def joined(k):
+        return bool(results[k].runs) and results[k].runs[-1].get("joined") is not None
+    for g in groups:   # representative first: the best fixed seed's own end (not one that joined)
+        g.sort(key=lambda k: (not fixed(k), joined(k), order.index(k)))
+    reps = [results[g[0]] for g in groups]
+    feas = [r for r in reps if r.feasible] or reps
+    vb = min(sgn * r.value for r in feas)
+    best = min((r for r in feas if sgn * r.value <= vb + TIE_REL * max(abs(vb), 1e-12)), key=lambda r: tuple(z_of(r)))
+    basins = []
+    for g in groups:
+        r = results[g[0]]
+        qx, qn = (u.pa_to_psf(r.points[s].q_pa) for s in ("max", "min"))
+        ends = np.array([z_of(results[k]) for k in g])
+        basins.append({"design": r.design.as_dict(), "objective": opt.objective, "value": r.value, "G": r.G,
+                       "q_max_psf": qx, "q_min_psf": qn,
+                       "h_deploy_q_max_ft": u.m_to_ft(r.points["max"].altitude_m),
+                       "h_deploy_q_min_ft": u.m_to_ft(r.points["min"].altitude_m),
+                       **({"h_deploy_min_ft": u.m_to_ft(r.points["hmin"].altitude_m)} if "hmin" in r.points else {}),
+                       "active_constraints": list(r.active), "feasible": bool(r.feasible),
+                       "starts": sorted({lab for k in g for lab in seeds[k][0]}),
+                       "polishes": len(g), "polished_spread": np.ptp(ends, axis=0).tolist(),
+                       "ends": [{"labels": seeds[k][0], "design": results[k].design.as_dict(), "G": results[k].G,
+                                 "value": results[k].value, "feasible": bool(results[k].feasible),
+                                 "joined": joined(k)} for k in g],
+                       "merge_tol": list(MERGE_TOL),
+                       "contains_start": any("start" in seeds[k][0] for k in g),
+                       "contains_paper_point": any("paper_table3" in seeds[k][0] for k in g),
+                       "inner_solves": int(sum(results[k].evaluations for k in g)),
+                       "wall_s": float(sum(results[k].wall_s for k in g)),
+                       "chosen": r is best})
+    return basins, best
 
 
 def _ocp_summary(o) -> dict:

@@ -25,21 +25,10 @@ from nrv_timers.core import SettingsError, TimerSettings
 from nrv_timers.options import add_timer_options, settings_from_args
 
 from .core import PAPER, Design, Progress, Stats, Timer
-from .outer import add_uncertainty_options
+from .outer import add_uncertainty_options, grid_from_options
 
 MULTISTARTS = ((-25.0, 4.8, 6.5), (-29.5, 2.4, 9.0))
 OUTER_T_SEP_MAX_S = 10.0          # the outer problem's bound on t_sep (outer.OuterOptions.t_sep_bounds_s)
-
-
-def outer_grid(args, uncertainty):
-    """The global search's grid from ``--outer-grid`` (None: no grid); by default on, and off with
-    uncertainty corners (2 lanes per corner and design)."""
-    from .outer import GridOptions
-    if args.outer_grid is None:
-        return None if uncertainty else GridOptions()
-    if all(k == 0 for k in args.outer_grid):
-        return None
-    return GridOptions(n_gamma0=args.outer_grid[0], n_t_sep=args.outer_grid[1], n_t_cd=args.outer_grid[2])
 
 
 def build_parser():
@@ -64,6 +53,11 @@ def build_parser():
                         "tried, docs/design.md; the independent search checks the answer either way)")
     g.add_argument("--certified-maxiter", type=int, default=15,
                    help="SLSQP iterations of --method certified (default 15)")
+    g.add_argument("--certified-seeds", choices=("basins", "start"), default="basins",
+                   help="seeds of --method certified: basins (default): the optimum of every basin of the "
+                        "boundary-structure outer problem (its global search, seconds), the paper's Table 3 point, "
+                        "the start and every --outer-start, one certified SLSQP (~0.5-1 min) each; start: the start "
+                        "and the --outer-starts only")
     g.add_argument("--bangbang-candidates", action="store_true",
                    help="add the bang-bang switch-time extremals (~5 s) to the certification's candidates")
     g = p.add_argument_group("mission and starting point")
@@ -313,7 +307,7 @@ def _run_paper(args, m, progress):
             inner0 = solve_inner(m, start, iopt, progress)
     with Timer("outer"):
         progress("outer design (structure fixed: C_A max/min and min/max): global search")
-        outer = search_outer(m, start, oopt, outer_grid(args, oopt.uncertainty),
+        outer = search_outer(m, start, oopt, grid_from_options(args.outer_grid, oopt.uncertainty),
                              outer_starts=[tuple(z) for z in (args.outer_start or ())], paper_point=PAPER,
                              progress=progress)
     with Timer("inner_at_optimum"):
@@ -532,6 +526,10 @@ def _certified_report(r) -> str:
     if s.get("h_deploy_min_ft") is not None:
         L.append(f"  lowest deployment over the admissible histories (optimal control): {s['h_deploy_min_ft']:.1f} ft")
     L.append("  active constraints: " + (", ".join(s["active_constraints"]) or "none"))
+    if s.get("boundary_basins"):
+        L.append(basin_report(s["boundary_basins"], title="boundary-structure outer problem (the seeds)"))
+    if s.get("basins"):
+        L.append(basin_report(s["basins"], title="certified outer problem, one certified SLSQP per seed"))
     sl = s["slsqp"]
     L.append(f"  SLSQP: {sl['message']} ({sl['iterations']} iterations in {len(sl.get('runs') or [1])} run(s), "
              f"each restarted from the best feasible iterate; {sl['inner_solves']} inner solves)")
@@ -675,10 +673,15 @@ def basin_report(basins, search=None, title="outer problem on the boundary struc
     for k, b in enumerate(basins, 1):
         d = b["design"]
         tags = ", ".join(b["starts"]) or "-"
+        gp = f"{b['grid_points']:8d}" if "grid_points" in b else f"{'-':>8s}"
         L.append(f"  {k:2d} {d['gamma0_deg']:8.3f} {d['t_sep_s']:7.3f} {d['t_cd_s']:7.3f} {b['q_min_psf']:7.1f} "
-                 f"{b['q_max_psf']:7.1f} {b['G']:11.5g} {b.get('grid_points', 0):8d}  {tags}"
+                 f"{b['q_max_psf']:7.1f} {b['G']:11.5g} {gp}  {tags}"
                  + ("  <- CHOSEN" if b["chosen"] else "") + ("" if b["feasible"] else "  (INFEASIBLE)"))
         L.append(f"  {'':2s} active: " + (", ".join(b["active_constraints"]) or "none (interior)"))
+        if b.get("polishes", 1) > 1:
+            sp = b["polished_spread"]
+            L.append(f"  {'':2s} {b['polishes']} polished ends merged, spread {sp[0]:.4f} deg / {sp[1]:.4f} s / {sp[2]:.4f} s"
+                     + (f" (merge tolerance {b['merge_tol'][0]:g})" if "merge_tol" in b else ""))
     return "\n".join(L)
 
 

@@ -455,8 +455,15 @@ class GridOptions:
         return self.n_gamma0 * self.n_t_sep * (self.n_t_cd + self.zoom_rounds * self.zoom_points)
 
 
-def _merge_key(z):
-    return tuple(float(x) for x in z)
+def grid_from_options(n=None, uncertainty=None):
+    """The search grid of the ``--outer-grid N_GAMMA0 N_T_SEP N_T_CD`` option (None: not given):
+    by default the default grid, and none with uncertainty corners (each design then costs 2 lanes
+    per corner); ``0 0 0``: no grid (the starts alone)."""
+    if n is None:
+        return None if uncertainty else GridOptions()
+    if all(k == 0 for k in n):
+        return None
+    return GridOptions(n_gamma0=int(n[0]), n_t_sep=int(n[1]), n_t_cd=int(n[2]))
 
 
 def _grid_profile(ev, opt: OuterOptions, g: GridOptions, progress=None):

@@ -139,3 +139,40 @@ def test_cli_bad_outer_start_refused(args, words, tmp_path):
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert args[0] in r.stderr and words in r.stderr
     assert not out.exists()
+
+
+def _fake(z, G, feasible=True):
+    """A CertifiedDesignResult standing for one certified SLSQP run that ended at z with G."""
+    from nrv_design.nested_certified import CertifiedDesignResult, InnerPoint
+    from nrv_sim import units as u
+    q = 2000.0 + np.sqrt(G / 2.0)
+    pts = {s: InnerPoint(s, u.psf_to_pa(q if s == "max" else 4000.0 - q), 1000.0, np.zeros(3), np.zeros(3), 2.0, None)
+           for s in ("max", "min")}
+    return CertifiedDesignResult(Design(*z), pts, G, G, ["x"], True, "", 1, 1, [], 1.0, feasible=feasible)
+
+
+def test_certified_basins_merge_and_choose():
+    """The certified seeds' ends: those within the certified merge tolerance are one basin whose
+    design is the best FIXED seed's end (boundary basins, paper's point), so an --outer-start
+    reaching the same basin with a marginally lower G does not move the design; an infeasible
+    end is never chosen; a start reaching a better basin beyond the tolerance is."""
+    from nrv_design.nested_certified import CERT_MERGE_TOL, certified_basins
+    opt = OuterOptions()
+    seeds = [(["boundary_basin_1"], None), (["boundary_basin_2"], None), (["paper_table3", "start"], None),
+             (["outer_start"], None), (["outer_start"], None)]
+    zA = (-25.8398, 3.3215, 7.8822)
+    res = [_fake(zA, 2.242000e6), _fake((-25.8389, 3.3215, 7.8825), 2.242032e6),
+           _fake((-25.8276, 3.3212, 7.8901), 2.241809e6), _fake((-25.8300, 3.3210, 7.8890), 2.241700e6),
+           _fake((-29.0, 2.5, 8.0), 1.0e6, feasible=False)]
+    basins, best = certified_basins(opt, seeds, res)
+    feas = [b for b in basins if b["feasible"]]
+    assert len(feas) == 1 and len(basins) == 2 and basins[0] is feas[0]
+    b = feas[0]
+    assert b["chosen"] and b["polishes"] == 4 and b["merge_tol"] == list(CERT_MERGE_TOL)
+    assert b["design"]["gamma0_deg"] == -25.8276 and best is res[2]        # the best FIXED end
+    assert {"boundary_basin_1", "boundary_basin_2", "paper_table3", "start", "outer_start"} <= set(b["starts"])
+    assert not basins[1]["chosen"] and not basins[1]["feasible"]
+    # a start that reaches a better basin beyond the tolerance wins
+    res[3] = _fake((-25.0, 3.0, 8.0), 2.1e6)
+    basins, best = certified_basins(opt, seeds, res)
+    assert best is res[3] and basins[0]["chosen"] and basins[0]["starts"] == ["outer_start"]
