@@ -200,6 +200,13 @@ def test_cli_default_certified_method_runs_to_its_design(tmp_path):
     assert d["gamma0_deg"] == pytest.approx(-25.828, abs=1e-3)
     assert d["t_sep_s"] == pytest.approx(3.321, abs=1e-3) and d["t_cd_s"] == pytest.approx(7.890, abs=1e-3)
     assert d["q_max_psf"] == pytest.approx(2422.0, abs=0.1) and d["q_min_psf"] == pytest.approx(563.1, abs=0.1)
+    # seeded from the paper's point and every boundary-structure basin (issue 32): all reach one
+    # certified basin, whose design is the answer
+    bs = d["basins"]
+    assert bs[0]["chosen"] and bs[0]["feasible"]
+    assert {"paper_table3", "start", "boundary_basin_1", "boundary_basin_2"} <= set(bs[0]["starts"])
+    assert bs[0]["design"]["gamma0_deg"] == d["gamma0_deg"] and bs[0]["contains_paper_point"]
+    assert len(d["methods"]["certified"]["boundary_basins"]) == 2
     doc = designfile.load_design(out, load_mission())
     assert designfile.design_point(doc)["t_sep_s"] == d["t_sep_s"]
     assert "timer" not in doc and "gamma0_deg" not in doc          # the flight once: in flight_spec
