@@ -664,7 +664,8 @@ def basin_report(basins, search=None, title="outer problem on the boundary struc
         gr = search.get("grid")
         L.append("  " + (f"grid {gr['n_gamma0']} gamma0 x {gr['n_t_sep']} t_sep x {gr['n_t_cd']} t_cd (+{gr['zoom_rounds']} "
                          f"t_cd zooms): {gr['designs']} designs, {gr['feasible_columns']} of {gr['columns']} (gamma0, t_sep) "
-                         f"columns feasible, {gr['grid_minima']} grid minima; " if gr else "no grid; ")
+                         f"columns feasible, {gr['grid_minima']} grid minima; " if gr else
+                         "no grid (off with uncertainty corners unless --outer-grid is given, or --outer-grid 0 0 0); ")
                  + f"polished {len({tuple(x['start']) for x in search['starts']})} starts; merged within "
                    f"{search['merge_tol'][0]:g} deg / {search['merge_tol'][1]:g} s"
                  + (f"; grid {search['grid_s']:.2f} s, polish {search['polish_s']:.2f} s" if "grid_s" in search else ""))
