@@ -14,6 +14,10 @@ constraints
     gamma0 in [-30, -25] deg, t_cd >= 0.5 s (t_cd > 0).
 Objectives: "G" (the paper's), "minimax" (min max |q - q_d|), "margin" (max the distance of
 [q_min, q_max] inside the 800-2400 psf window); the last two as epigraph problems.
+
+``search_outer`` is the global search of ``--method paper`` (issue 32): a batched grid, descent
+to the grid's minima, an SLSQP polish of each and of every start, the polished optima merged into
+basins, the best basin the answer (docs/design.md, "Basins of the outer problem").
 """
 from __future__ import annotations
 
