@@ -102,7 +102,7 @@ $(KERNEL_STAMP): $(WS_STAMP) $(wildcard nrv_sim/kernel/*.py) nrv_sim/kernel_rule
 # The optimal-control NLP as a compiled library (nrv_design/ocp_build.py: CasADi's generated C,
 # gcc -O1, ~1.5-3 min once; nrv_design/__pycache__/ocp): again when the model or the data change.
 # Without a C compiler it says so and the solves stay on CasADi's virtual machine.
-$(OCP_STAMP): $(WS_STAMP) nrv_design/ocp.py nrv_design/ocp_model.py nrv_design/ocp_build.py $(wildcard nrv_sim/data/*.yaml nrv_sim/data/*.csv)
+$(OCP_STAMP): $(WS_STAMP) nrv_design/ocp.py nrv_design/ocp_model.py nrv_design/ocp_library.py nrv_design/ocp_build.py $(wildcard nrv_sim/data/*.yaml nrv_sim/data/*.csv)
 	@$(IN_ENV) python -m nrv_design.ocp_build
 	@touch $@
 

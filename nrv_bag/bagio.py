@@ -73,6 +73,8 @@ __all__ = [
     "normalize_type_name",
     "qos_profile",
     "qos_profiles_yaml",
+    "playback_qos",
+    "damage_is_bag_error",
     "check",
     "salvage",
 ]
@@ -89,7 +91,7 @@ _INT64_MAX = 9223372036854775807
 
 
 @contextlib.contextmanager
-def _damage_is_bag_error(path):
+def damage_is_bag_error(path):
     """Reading a damaged MCAP (a flipped byte: bad CRC, bad compressed data, a record naming an
     unknown channel) raises many exception types; each is one BagError naming the file."""
     try:
@@ -301,6 +303,25 @@ def qos_profile(qos: Mapping[str, Any] | None = None) -> dict:
         else:
             out[key] = bool(q.get(key, False))
     return out
+
+
+def playback_qos(offers: list[dict]) -> dict:
+    """The one QoS a player publishes a topic with to reproduce its recorded offers
+    (``offered_qos_profiles``), as ``ros2 bag play`` adapts them: reliable if every offer was,
+    transient_local ("latched") if every offer was, keep_all if any offer was, else keep_last
+    with the largest recorded depth."""
+    if not offers:
+        return {"history": "keep_last", "depth": 10, "reliability": "reliable",
+                "durability": "volatile"}
+    keep_all = any(o.get("history") == "keep_all" for o in offers)
+    return {
+        "history": "keep_all" if keep_all else "keep_last",
+        "depth": max(int(o.get("depth") or 0) for o in offers) or 10,
+        "reliability": ("reliable" if all(o.get("reliability") == "reliable" for o in offers)
+                        else "best_effort"),
+        "durability": ("transient_local" if all(o.get("durability") == "transient_local"
+                                                for o in offers) else "volatile"),
+    }
 
 
 def _qos_list(qos: Any) -> list[dict]:
@@ -1239,7 +1260,7 @@ class BagReader:
             topics = [topics]
         topics = None if topics is None else list(topics)
         for path in self.files:
-            with open(path, "rb") as f, _damage_is_bag_error(path):
+            with open(path, "rb") as f, damage_is_bag_error(path):
                 reader = make_reader(f, validate_crcs=True)
                 for _schema, channel, msg in reader.iter_messages(
                         topics=topics, log_time_order=True,
@@ -1252,7 +1273,7 @@ class BagReader:
         if isinstance(topics, str):
             topics = [topics]
         for path in self.files:
-            with open(path, "rb") as f, _damage_is_bag_error(path):
+            with open(path, "rb") as f, damage_is_bag_error(path):
                 for _s, ch, msg in make_reader(f, validate_crcs=True).iter_messages(
                         topics=topics, log_time_order=True):
                     yield ch.topic, msg.log_time, msg.publish_time, msg.sequence, msg.data
@@ -1263,7 +1284,7 @@ class BagReader:
     def attachments(self) -> dict[str, tuple[str, bytes]]:
         out = {}
         for path in self.files:
-            with open(path, "rb") as f, _damage_is_bag_error(path):
+            with open(path, "rb") as f, damage_is_bag_error(path):
                 for a in make_reader(f, validate_crcs=True).iter_attachments():
                     out[a.name] = (a.media_type, a.data)
         return out
@@ -1272,7 +1293,7 @@ class BagReader:
     def metadata(self) -> dict[str, dict[str, str]]:
         out = {}
         for path in self.files:
-            with open(path, "rb") as f, _damage_is_bag_error(path):
+            with open(path, "rb") as f, damage_is_bag_error(path):
                 for m in make_reader(f, validate_crcs=True).iter_metadata():
                     out[m.name] = dict(m.metadata)
         return out

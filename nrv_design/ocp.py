@@ -59,6 +59,7 @@ from nrv_sim.errors import InputError
 from nrv_sim.outputs import write_text
 from nrv_sim.history import BoundSelect, History, PhaseFraction, PiecewiseFraction, Sin2Poly
 
+from . import ocp_library
 from .core import SENSES, Design, Q_REF_PA, fly
 from .ocp_model import Model
 
@@ -135,7 +136,7 @@ class OcpResult:
 
 
 # ----------------------------------------------------------------------------- the NLP
-class _Nlp:
+class OcpNlp:
     """The discretised OCP for one mission, table interpolation and grid (both senses: the sense
     is a parameter). Parameters p = (gamma0_rad, t_sep_s, t_cd_s, threshold_g, q weight, h weight):
     objective = q weight * q_deploy / Q_REF_PA + h weight * h_deploy / H_REF_M (:func:`_pvec`)."""
@@ -218,17 +219,16 @@ class _Nlp:
         self.nlp = {"x": w, "p": p, "f": f, "g": G}
         self.base = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": o.tol,
                      "ipopt.max_iter": o.max_iter, "ipopt.sb": "yes", "ipopt.acceptable_tol": 1e-7}
-        #: the NLP functions as compiled machine code (nrv_design.ocp_build), when built
+        #: the NLP functions as compiled machine code (nrv_design.ocp_library), when built
         self.library = None
         if compiled:
-            from . import ocp_build
-            if ocp_build.enabled():
-                lib = ocp_build.library_path(ocp_build.nlp_key(mission, opt.key(), interp))
+            if ocp_library.enabled():
+                lib = ocp_library.library_path(ocp_library.nlp_key(mission, opt.key(), interp))
                 if lib.is_file():
                     self.library = str(lib)
                 elif interp == "linear":
-                    ocp_build.note_once(f"the OCP NLP is not compiled ({lib.name} missing: `python -m nrv_design.ocp_build` "
-                                        "or `make setup` builds it); solving on CasADi's virtual machine, 3-4x slower")
+                    ocp_library.note_once(f"the OCP NLP is not compiled ({lib.name} missing: `python -m nrv_design.ocp_build` "
+                                          "or `make setup` builds it); solving on CasADi's virtual machine, 3-4x slower")
         self.solver = ca.nlpsol("ocp", "ipopt", self.library or self.nlp, self.base)
         self._warm = None
         self.f_dt = ca.Function("dts", [w, p], [ca.vertcat(*dts)])
@@ -284,10 +284,10 @@ class _Nlp:
 _CACHE: dict = {}
 
 
-def _nlp(mission, opt: OcpOptions, interp: str) -> _Nlp:
+def _nlp(mission, opt: OcpOptions, interp: str) -> OcpNlp:
     key = (mission.data_hash(), mission.initial, opt.key(), interp)
     if key not in _CACHE:
-        _CACHE[key] = _Nlp(mission, opt, interp)
+        _CACHE[key] = OcpNlp(mission, opt, interp)
     return _CACHE[key]
 
 
@@ -374,7 +374,7 @@ def _arming_time_cmax(m, d: Design):
     return float(fl.ev_t["armed"][0]), float(fl.ev_t["armed"][1])
 
 
-def _guess(nlp: _Nlp, m, d: Design, sense, start, adv0, p, t_arms):
+def _guess(nlp: OcpNlp, m, d: Design, sense, start, adv0, p, t_arms):
     """Initial guess w0 from a start: controls sampled on the OCP grid, states simulated."""
     name, h = start
     n1, N, o = nlp.n1, nlp.N, nlp.opt
@@ -456,7 +456,7 @@ class _Steps(History):
 DEFAULT_STARTS = ("paper", "bangbang", "riding", "sin2", "random:1")
 
 
-def _run(nlp: _Nlp, w0, p, lbw, ubw, lam_x=None, lam_g=None):
+def _run(nlp: OcpNlp, w0, p, lbw, ubw, lam_x=None, lam_g=None):
     args = dict(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=nlp.lbg, ubg=nlp.ubg)
     if lam_x is not None:
         args.update(lam_x0=lam_x, lam_g0=lam_g)
@@ -609,7 +609,7 @@ def _merge_arcs(t0s, t1s, tol=1e-9):
     return arcs
 
 
-def _extract(nlp: _Nlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
+def _extract(nlp: OcpNlp, m, d: Design, sense, corners, sol, kkt, p) -> OcpResult:
     w = np.array(sol["x"]).ravel()
     lam_g = np.array(sol["lam_g"]).ravel()
     lam_x = np.array(sol["lam_x"]).ravel()
@@ -736,7 +736,7 @@ def _agreement(nlp, X, Uv, lam, dts, tk, act_rows, rows, prm, zU, eps=1e-3):
     return out
 
 
-def _refly(m, d: Design, nlp: _Nlp, sol, sense, corners=None) -> dict:
+def _refly(m, d: Design, nlp: OcpNlp, sol, sense, corners=None) -> dict:
     """Fly the OCP's control (PiecewiseFraction on the OCP's node times) with the exact-event
     integrator at the OCP's adversary parameters; compare q and the event times."""
     from nrv_timers.core import HardwareModel
@@ -813,7 +813,8 @@ def read_step_csv(path) -> PiecewiseFraction:
 
 
 # ----------------------------------------------------------------------------- CLI
-def _summary(r: OcpResult) -> str:
+def summary_text(r: OcpResult) -> str:
+    """The solve in a few lines of text (what ``python -m nrv_design.tools.ocp_cli`` prints)."""
     if r.sense == "hmin":
         head = (f"h_min = {r.h_ft:.2f} ft at deployment (OCP, tabulated tables; q there {r.q_psf:.1f} psf); re-fly "
                 f"{r.refly.get('h_ft', float('nan')):.2f} ft (gap {r.refly.get('gap_ft', float('nan')):+.3f} ft)")

@@ -25,8 +25,8 @@ import numpy as np
 
 
 def _qos(q):
-    from nrv_sim.ros.recorder_node import _rclpy_qos
-    return _rclpy_qos(q)
+    from nrv_ros.common import rclpy_qos
+    return rclpy_qos(q)
 
 
 def _stamp(t_s: float):

@@ -236,7 +236,7 @@ def test_resume_after_ctrl_c_gives_the_uninterrupted_result(baseline, tmp_path):
 
 def test_subset_simulation_agrees_with_plain_monte_carlo_at_p_1e_3():
     from nrv_sim.tools.campaign.cli import eval_chunk
-    from nrv_sim.tools.montecarlo import wilson
+    from nrv_sim.tools.campaign.stats import wilson
     from nrv_sim.rare import subset_simulation
     m = load_mission()
     model = dsp.load_model()

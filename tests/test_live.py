@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from live_tools import finish_js_client, free_port, never_reading_client, node_missing, start_js_client
-from nrv_sim.tools.analyze import Flight
+from nrv_sim.tools.recorded import RecordedFlight
 from nrv_bag.bagio import BagReader
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -164,7 +164,7 @@ def test_fly_live_real_foxglove_client(tmp_path):
     else:
         assert lost <= 0.25 * n_states, f"{lost} of {n_states} states lost: gaps {js['firstGaps']}"
     last = js["last"]["/nrv/vehicle_state"]
-    fl = Flight(str(tmp_path / "bag"))
+    fl = RecordedFlight(str(tmp_path / "bag"))
     i = int(np.nonzero(fl.s["t_s"] == last["t_s"])[0][0])   # the last state the client got, in the bag
     assert last["altitude_m"] == fl.s["altitude_m"][i] and last["velocity_mps"] == fl.s["velocity_mps"][i]
     if lost == 0:
@@ -238,7 +238,7 @@ def test_replay_live_real_foxglove_client(tmp_path):
     _check_client_against_bag(js, BAG)
     for t in r.topics:
         assert js["counts"][t] == r.counts[t], (t, js["counts"][t], r.counts[t])
-    fl = Flight(str(BAG))
+    fl = RecordedFlight(str(BAG))
     last = js["last"]["/nrv/vehicle_state"]
     assert last["t_s"] == fl.s["t_s"][-1] and last["altitude_m"] == fl.s["altitude_m"][-1]
     assert int(js["firstTimeNs"]["/nrv/vehicle_state"]) >= r.start_ns

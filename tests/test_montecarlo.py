@@ -14,7 +14,8 @@ from nrv_sim import units as u
 from nrv_sim.config import load_mission
 from nrv_sim.flight import fly
 from nrv_sim.history import Sin2Poly
-from nrv_sim.tools.montecarlo import DEFAULTS, fly_dispersed, wilson
+from nrv_sim.tools.campaign.stats import wilson
+from nrv_sim.tools.montecarlo import DEFAULTS, fly_dispersed
 
 ROOT = Path(__file__).resolve().parent.parent
 

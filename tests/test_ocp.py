@@ -219,16 +219,16 @@ def test_search_does_not_undercut_the_lowest_deployment(m, r_hmin):
 
 
 def test_compiled_nlp_is_the_same_nlp(m, r_max, tmp_path):
-    """The NLP compiled to machine code (nrv_design.ocp_build, built by make) gives the same
+    """The NLP compiled to machine code (nrv_design.ocp_library, built by make) gives the same
     optimum, to the last bit, as CasADi's virtual machine on the same graph; without the library
     (an empty cache directory) a solve says so once on stderr and still solves."""
     import json
     import os
     import subprocess
     import sys
-    from nrv_design import ocp_build
+    from nrv_design import ocp_library
     nl = ocp._nlp(m, ocp.OcpOptions(), "linear")
-    if ocp_build.compiler() is not None:
+    if ocp_library.compiler() is not None:
         assert nl.library is not None, "make setup builds the OCP library where a C compiler exists"
     d = DECOMP
     code = ("import json, sys; from nrv_design import ocp; from nrv_design.core import Design; "

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from rosbags.highlevel import AnyReader
 
-from nrv_sim.tools.analyze import Flight
+from nrv_sim.tools.recorded import RecordedFlight
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "default_flight"
@@ -82,7 +82,7 @@ def test_replay_counts_timing_and_latched_qos(tmp_path, default_bag):
         assert r.returncode == 0, r.stderr
     finally:
         _stop(rec)
-    orig = Flight(str(default_bag))
+    orig = RecordedFlight(str(default_bag))
     n_expected = int(sum(1 for t in orig.s["t_s"] if t < orig.s["t_s"][0] + 30))
     with AnyReader([out]) as reader:
         counts = {}
@@ -93,7 +93,7 @@ def test_replay_counts_timing_and_latched_qos(tmp_path, default_bag):
     assert counts["/nrv/timer_settings"] == 1
     assert wall > 30 / 15 * 0.9  # paced on log_time, not as fast as possible
     # the replayed stream is the recorded one, byte for byte in content
-    again = Flight(str(out)) if False else None  # (no vehicle attachment needed below)
+    again = RecordedFlight(str(out)) if False else None  # (no vehicle attachment needed below)
     from nrv_bag.bagio import BagReader
     a = [d for _t, _l, d in BagReader(default_bag).messages("/nrv/vehicle_state")][:n_expected]
     b = [d for _t, _l, d in BagReader(out).messages("/nrv/vehicle_state")]
@@ -112,7 +112,7 @@ def test_replay_bad_input_one_line(tmp_path):
 
 
 def test_hil_replay_into_fresh_timer_reproduces_event_times(tmp_path, default_bag):
-    orig = Flight(str(default_bag))
+    orig = RecordedFlight(str(default_bag))
     want = orig.timer_times()
     ev = orig.events()
     assert all(math.isfinite(v) for v in want.values()), want

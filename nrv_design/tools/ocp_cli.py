@@ -9,7 +9,7 @@ from nrv_sim.errors import InputError
 from nrv_design import ocp as _ocp
 from nrv_design.core import Design
 from nrv_design.outer import add_uncertainty_options, uncertainty_from_options
-from nrv_design.ocp import _summary, solve_inner_ocp, write_step_csv
+from nrv_design.ocp import solve_inner_ocp, summary_text, write_step_csv
 
 
 def main(argv=None) -> int:
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
             print(json.dumps({"schema": "nrv-ocp-result/1", **{s: r.as_dict() for s, r in out.items()}}, indent=1))
         else:
             for r in out.values():
-                print(_summary(r))
+                print(summary_text(r))
         return 0
 
     return run_cli(run, ap.parse_args(argv), prog="nrv_design.tools.ocp_cli")

@@ -149,13 +149,13 @@ class ReplayLive:
     text stored in the bag, fed the recorded bytes at their playback instants."""
 
     def __init__(self, args, reader, topics: list[str]):
+        from nrv_bag.bagio import playback_qos   # lazy: keeps mcap off nrv fly's start-up
         from nrv_sim.ros.live_server import LiveServer, latched_depth
         host, port = check_endpoint(args.live_host, args.live_port)
         self.server = LiveServer(host, port, name=f"nrv live (replay {Path(str(reader.path)).name})", start=False)
-        from nrv_sim.ros.replay import replay_qos
         for t in topics:
             info = reader.topic_info[t]
-            q = replay_qos(reader.qos[t])
+            q = playback_qos(reader.qos[t])
             self.server.add_topic(t, info.type, info.definition or None,
                                   metadata={"topic_type_hash": info.type_hash} if info.type_hash else None,
                                   latched_depth=latched_depth(q))

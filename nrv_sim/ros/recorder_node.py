@@ -91,15 +91,14 @@ def mission_files(mission_path: str | os.PathLike | None) -> tuple[dict, dict]:
     return att, meta
 
 
-def _import_type(type_name: str):
+def message_class(type_name: str):
+    """The Python message class of a ROS type name (``pkg/msg/Name`` or ``pkg/Name``); a
+    one-line BagError when its package is not built or sourced (also what ``nrv replay`` uses)."""
     pkg, ns, name = normalize_type_name(type_name).split("/")
     try:
         return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
     except (ImportError, AttributeError):
         raise BagError(type_name, "unknown message type (package not built/sourced?)") from None
-
-
-_rclpy_qos = rc.rclpy_qos     # (the name replay and the test fakes import)
 
 
 def _offer_dict(qos) -> dict:
@@ -153,13 +152,13 @@ class Recorder(Node):
         self.hb = rc.Heartbeat(self, "recorder", info=lambda: "ready" + (f" run={self.run_name}" if self.run_name else ""))
 
     def _subscribe(self, name: str, typ: str, qos: dict, stamped: bool, offered=None) -> None:
-        cls = _import_type(typ)
+        cls = message_class(typ)
         self.writer.add_topic(name, typ, offered if offered else qos)
         if self.tee is not None:
             self.tee.add_topic(name, typ, latched_depth(qos))
         self._stamped[name] = stamped
         cb = self._make_callback(name, stamped)
-        self._subs[name] = self.node.create_subscription(cls, name, cb, _rclpy_qos(qos), raw=True)
+        self._subs[name] = self.node.create_subscription(cls, name, cb, rc.rclpy_qos(qos), raw=True)
 
     def _expect_from_summary(self, data: bytes) -> None:
         """The flight summary (the simulator's last message) says how many states and clock

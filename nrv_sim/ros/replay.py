@@ -28,24 +28,8 @@ import sys
 import threading
 import time
 
-from nrv_bag.bagio import BagError, BagReader
+from nrv_bag.bagio import BagError, BagReader, playback_qos
 from nrv_sim.errors import USER_ERRORS, InputError
-
-
-def replay_qos(offers: list[dict]) -> dict:
-    """One QoS dict for a publisher that reproduces the recorded offers."""
-    if not offers:
-        return {"history": "keep_last", "depth": 10, "reliability": "reliable",
-                "durability": "volatile"}
-    keep_all = any(o.get("history") == "keep_all" for o in offers)
-    return {
-        "history": "keep_all" if keep_all else "keep_last",
-        "depth": max(int(o.get("depth") or 0) for o in offers) or 10,
-        "reliability": ("reliable" if all(o.get("reliability") == "reliable" for o in offers)
-                        else "best_effort"),
-        "durability": ("transient_local" if all(o.get("durability") == "transient_local"
-                                                for o in offers) else "volatile"),
-    }
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -78,9 +62,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def _import_type(type_name: str, bag):
-    from nrv_sim.ros.recorder_node import _import_type as imp
+    from nrv_sim.ros.recorder_node import message_class   # lazy: keeps rclpy off nrv's start-up
     try:
-        return imp(type_name)
+        return message_class(type_name)
     except BagError:
         raise BagError(bag, f"unknown message type {type_name} (build and source its package)") from None
 
@@ -142,7 +126,6 @@ def cmd_replay(args) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from nrv_ros.topics import KEEP_ALL_RELIABLE
-    from nrv_sim.ros.recorder_node import _rclpy_qos
     from nrv_ros import common as rc
     rc.rclpy_init(signal_handler_options=SignalHandlerOptions.NO)   # DDS on loopback (docs/ros.md)
     stop = threading.Event()
@@ -166,12 +149,12 @@ def cmd_replay(args) -> int:
     node = rclpy.create_node("nrv_replay")
     sent = {t: 0 for t in topics}
     try:
-        pubs = {t: node.create_publisher(classes[t], t, _rclpy_qos(replay_qos(reader.qos[t])))
+        pubs = {t: node.create_publisher(classes[t], t, rc.rclpy_qos(playback_qos(reader.qos[t])))
                 for t in topics}
         clock_pub = None
         if args.clock is not None:
             from rosgraph_msgs.msg import Clock
-            clock_pub = node.create_publisher(Clock, "/clock", _rclpy_qos(KEEP_ALL_RELIABLE))
+            clock_pub = node.create_publisher(Clock, "/clock", rc.rclpy_qos(KEEP_ALL_RELIABLE))
         if args.wait_subscribers:
             t0 = time.monotonic()
             while (not stop.is_set() and time.monotonic() - t0 < 30.0

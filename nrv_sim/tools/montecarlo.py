@@ -52,17 +52,6 @@ SIGMA_MAX = {"density_sigma": 0.25, "mass_sigma": 0.1, "v0_sigma_fps": 2000.0, "
              "clock_sigma_ppm": 1e4, "threshold_sigma_g": 5.0}
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion k/n."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
-
-
 def draw(n: int, seed: int, sig: dict, gamma0_deg: float, v0_mps: float) -> dict:
     """The dispersed inputs of n lanes (SI), in a fixed draw order."""
     rng = np.random.default_rng(seed)

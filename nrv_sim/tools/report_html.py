@@ -18,6 +18,7 @@ import numpy as np
 
 from nrv_sim import units as u
 from nrv_sim.outputs import write_text
+from nrv_sim.tools.recorded import criteria
 
 #: the paper's values (nrv_sim/paper.py: its four C_A cases at its design point)
 def _paper():
@@ -194,7 +195,6 @@ def _paper_table(flights) -> str:
 
 def write_html(md_lines: list[str], out: Path, flights) -> Path:
     """Write ``out/report.html`` (self-contained) from the report's Markdown lines and flights."""
-    from nrv_sim.tools.analyze import criteria
     out = Path(out)
     plot_timeline(flights, out / "timeline.png")
     verdicts = []

@@ -13,6 +13,8 @@ import numpy as np
 
 from nrv_sim import units as u
 
+from .stats import wilson
+
 
 def certified_q_psf(mission, settings: dict) -> tuple[float, float]:
     """(q_min, q_max) at deployment of the design's boundary-structure extremals, psf."""
@@ -28,7 +30,6 @@ def certified_q_psf(mission, settings: dict) -> tuple[float, float]:
 
 
 def convergence_figure(mission, settings, doc, conv, st, path):
-    from nrv_sim.tools.montecarlo import wilson
     from nrv_sim.tools.plots import plt, save
     c = mission.criteria
     fig, axs = plt.subplots(1, 2, figsize=(12, 4.6))

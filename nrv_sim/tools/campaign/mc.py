@@ -28,7 +28,7 @@ import numpy as np
 from nrv_sim import units as u
 from nrv_sim.errors import InputError
 from . import dispersions as dsp
-from .stats import CampaignStats
+from .stats import CampaignStats, wilson
 
 BLOCK = 1000
 SCHEMA = "nrv-campaign/1"
@@ -279,7 +279,6 @@ def run_campaign(spec: Spec, runner, progress=None) -> tuple[CampaignStats, dict
 
 def report_dict(spec: Spec, st: CampaignStats) -> dict:
     """The statistics in the in-memory Monte Carlo's --json shape."""
-    from nrv_sim.tools.montecarlo import wilson
     out = {k: st.h[k].summary() for k in st.h}
     out["failure_probability"] = {k: {"count": c, "p": c / st.n if st.n else 0.0, "ci95": list(wilson(c, st.n))}
                                   for k, c in st.fail.items()}

@@ -20,6 +20,17 @@ BINS = {"q_deploy_psf": (0.0, 20000.0, 0.5), "h_deploy_ft": (-20000.0, 200000.0,
 PERCENTILES = (0.135, 1, 50, 99, 99.865)
 
 
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion k/n."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, mid - half), min(1.0, mid + half))
+
+
 def msum(partials: list, values) -> list:
     """Add ``values`` to the Shewchuk partials (exact; the recipe behind math.fsum)."""
     for x in values:
