@@ -140,7 +140,7 @@ def default_boxes(m, problems, rtol=1e-8):
     return problems
 
 
-def _fly_candidates(m, problems, S, rtol, record=False, max_step_s=None):
+def fly_candidates(m, problems, S, rtol, record=False, max_step_s=None):
     d = [p.design for p in problems]
     return fly(m, bb_history(problems, S), gamma0_deg=np.array([x.gamma0_deg for x in d]),
                t_sep_s=np.array([x.t_sep_s for x in d]), t_cd_s=np.array([x.t_cd_s for x in d]),
@@ -170,7 +170,7 @@ def solve_bangbang(m, problems, grid=7, rounds=9, shrink=0.45, rtol=1e-8, progre
             rows += [p] * len(C)
             owner += [i] * len(C)
         S = np.vstack(cand)
-        fl = _fly_candidates(m, rows, S, rtol)
+        fl = fly_candidates(m, rows, S, rtol)
         lanes += len(rows)
         q = fl.ev_state["chute_deploy"]["q_pa"]
         owner = np.array(owner)
@@ -189,7 +189,7 @@ def solve_bangbang(m, problems, grid=7, rounds=9, shrink=0.45, rtol=1e-8, progre
             progress(f"bang-bang switch times, round {r + 1}/{rounds}: {len(rows)} lanes")
     # final flight of the optima (one batch) for the event times
     S = np.vstack(best_s)
-    fl = _fly_candidates(m, problems, S, rtol)
+    fl = fly_candidates(m, problems, S, rtol)
     out = []
     for i, p in enumerate(problems):
         ta = float(fl.ev_t["armed"][i])
@@ -210,7 +210,7 @@ def limit_sequence(m, res: BBResult, k_max=7, rtol=1e-9):
     eps = [10.0 ** -k for k in range(1, k_max + 1)] + [0.0, -1e-3]
     S = np.repeat(res.switches_s[None], len(eps), axis=0)
     S[:, 0] = ta - np.array(eps)
-    fl = _fly_candidates(m, [p] * len(eps), S, rtol)
+    fl = fly_candidates(m, [p] * len(eps), S, rtol)
     return ta, [(e, float(u.pa_to_psf(q)), float(t)) for e, q, t in
                 zip(eps, fl.ev_state["chute_deploy"]["q_pa"], fl.ev_t["armed"])]
 
@@ -221,7 +221,7 @@ def verify_bangbang(m, results, max_step_s=0.01, rtol=1e-9):
     problems = [r.problem for r in results]
     S = np.vstack([r.switches_s for r in results])
     hist = bb_history(problems, S)
-    fl = _fly_candidates(m, problems, S, rtol, record=True, max_step_s=max_step_s)
+    fl = fly_candidates(m, problems, S, rtol, record=True, max_step_s=max_step_s)
     return [costates(m, fl, k, hist, r.problem.sense) for k, r in enumerate(results)], fl
 
 

@@ -102,7 +102,7 @@ class NestedEvaluator(Evaluator):
 
     # -- inner solvers
     def _bangbang(self, designs):
-        from .bangbang import BBProblem, _fly_candidates, arming_times, solve_bangbang
+        from .bangbang import BBProblem, fly_candidates, arming_times, solve_bangbang
         s = self.inner
         ta_max, _ = arming_times(self.m, designs, s.rtol)
         probs, cold = [], False
@@ -123,7 +123,7 @@ class NestedEvaluator(Evaluator):
         # separation after peak q for the worst-case histories too: fly them with a late separation
         late = [BBProblem(Design(p.design.gamma0_deg, 6.0, 0.01, p.design.threshold_g), p.sense,
                           p.codes_before, p.codes_after) for p in probs]
-        fl = _fly_candidates(self.m, late, np.vstack([r.switches_s for r in res]), s.rtol)
+        fl = fly_candidates(self.m, late, np.vstack([r.switches_s for r in res]), s.rtol)
         delay = (fl.ev_t["peak_q"] - fl.ev_t["armed"]).reshape(-1, 2)
         q = np.array([r.q_psf for r in res]).reshape(-1, 2)
         h = np.array([u.m_to_ft(r.altitude_m) for r in res]).reshape(-1, 2)

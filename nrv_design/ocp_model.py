@@ -31,8 +31,8 @@ def _atmosphere_sx(h_m):
     """(rho, a, mu) of the 1962 standard at geometric altitude h_m (SX), layers below 47 km' (plus
     the 47-52 km' isothermal layer, extended upward)."""
     H = atm.R0_M * h_m / (atm.R0_M + h_m)
-    hb, lb, tb, pb = atm._H_BASE_M, atm._H_GRAD_K_M, atm._H_BASE_T_K, atm._H_BASE_P_PA
-    gm_r = atm._GM_R
+    hb, lb, tb, pb = atm.H_BASE_M, atm.H_GRAD_K_M, atm.H_BASE_T_K, atm.H_BASE_P_PA
+    gm_r = atm.G0_OVER_R_K_PER_M
     T = None
     P = None
     for i in range(4, -1, -1):                 # layers 0..4: 0, 11, 20, 32, 47 km'

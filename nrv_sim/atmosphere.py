@@ -158,15 +158,15 @@ Z_MAX_M = 700_000.0
 Z_UPPER_M = 90_000.0      # T_M linear in H below, linear in Z above
 
 # Geopotential layers: base H (m'), gradient dT_M/dH (K/m').
-_H_BASE_M = np.array([0.0, 11e3, 20e3, 32e3, 47e3, 52e3, 61e3, 79e3])
-_H_GRAD_K_M = np.array([-6.5e-3, 0.0, 1.0e-3, 2.8e-3, 0.0, -2.0e-3, -4.0e-3, 0.0])
+H_BASE_M = np.array([0.0, 11e3, 20e3, 32e3, 47e3, 52e3, 61e3, 79e3])
+H_GRAD_K_M = np.array([-6.5e-3, 0.0, 1.0e-3, 2.8e-3, 0.0, -2.0e-3, -4.0e-3, 0.0])
 # Geometric layers: base Z (m), gradient dT_M/dZ (K/m). The last one ends at 700 km.
 _Z_BASE_M = np.array([90e3, 100e3, 110e3, 120e3, 150e3, 160e3, 170e3, 190e3,
                       230e3, 300e3, 400e3, 500e3, 600e3])
 _Z_GRAD_K_M = np.array([3.0, 5.0, 10.0, 20.0, 15.0, 10.0, 7.0, 5.0,
                         4.0, 3.3, 2.6, 1.7, 1.1]) * 1e-3
 
-_GM_R = G0_MPS2 / R_AIR_J_KGK          # g0 / R, K/m'
+G0_OVER_R_K_PER_M = G0_MPS2 / R_AIR_J_KGK          # g0 / R, K/m'
 
 
 class AtmosphereState(NamedTuple):
@@ -187,8 +187,8 @@ def _geopotential_layers(h_m, hb, lb, tb, pb):
     iso = lb == 0.0
     lb_safe = np.where(iso, 1.0, lb)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        p_grad = pb * (tb / t) ** (_GM_R / lb_safe)
-        p_iso = pb * np.exp(-_GM_R * (h_m - hb) / tb)
+        p_grad = pb * (tb / t) ** (G0_OVER_R_K_PER_M / lb_safe)
+        p_iso = pb * np.exp(-G0_OVER_R_K_PER_M * (h_m - hb) / tb)
     return t, np.where(iso, p_iso, p_grad)
 
 
@@ -202,24 +202,24 @@ def _geometric_layers(z_m, zb, lb, tb, pb):
     rb = R0_M + zb
     d = tb - lb * rb
     integral = (lb / d**2) * (np.log1p(lb * u / tb) - np.log1p(u / rb)) + u / (d * rb * (rb + u))
-    return tb + lb * u, pb * np.exp(-_GM_R * R0_M**2 * integral)
+    return tb + lb * u, pb * np.exp(-G0_OVER_R_K_PER_M * R0_M**2 * integral)
 
 
 def _chain_bases():
     """Base T_M and p of every layer, chained exactly from (T0, p0)."""
-    n = len(_H_BASE_M)
+    n = len(H_BASE_M)
     tbh = np.empty(n)
     pbh = np.empty(n)
     tbh[0], pbh[0] = T0_K, P0_PA
     for i in range(1, n):
-        t, p = _geopotential_layers(_H_BASE_M[i], _H_BASE_M[i - 1], _H_GRAD_K_M[i - 1],
+        t, p = _geopotential_layers(H_BASE_M[i], H_BASE_M[i - 1], H_GRAD_K_M[i - 1],
                                     tbh[i - 1], pbh[i - 1])
         tbh[i], pbh[i] = t, p
     h90 = R0_M * Z_UPPER_M / (R0_M + Z_UPPER_M)
     m = len(_Z_BASE_M)
     tbz = np.empty(m)
     pbz = np.empty(m)
-    tbz[0], pbz[0] = _geopotential_layers(h90, _H_BASE_M[-1], _H_GRAD_K_M[-1], tbh[-1], pbh[-1])
+    tbz[0], pbz[0] = _geopotential_layers(h90, H_BASE_M[-1], H_GRAD_K_M[-1], tbh[-1], pbh[-1])
     for i in range(1, m):
         t, p = _geometric_layers(_Z_BASE_M[i], _Z_BASE_M[i - 1], _Z_GRAD_K_M[i - 1],
                                  tbz[i - 1], pbz[i - 1])
@@ -227,13 +227,15 @@ def _chain_bases():
     return tbh, pbh, tbz, pbz
 
 
-_H_BASE_T_K, _H_BASE_P_PA, _Z_BASE_T_K, _Z_BASE_P_PA = _chain_bases()
+#: temperature (K) and pressure (Pa) at the base of every layer (also read by the design's symbolic
+#: atmosphere, nrv_design/ocp_model.py)
+H_BASE_T_K, H_BASE_P_PA, _Z_BASE_T_K, _Z_BASE_P_PA = _chain_bases()
 
 
 def _lower(h_m):
     """Regime below Z = 90 km, by geopotential altitude (last layer extended upward)."""
-    i = np.clip(np.searchsorted(_H_BASE_M, h_m, side="right") - 1, 0, len(_H_BASE_M) - 1)
-    return _geopotential_layers(h_m, _H_BASE_M[i], _H_GRAD_K_M[i], _H_BASE_T_K[i], _H_BASE_P_PA[i])
+    i = np.clip(np.searchsorted(H_BASE_M, h_m, side="right") - 1, 0, len(H_BASE_M) - 1)
+    return _geopotential_layers(h_m, H_BASE_M[i], H_GRAD_K_M[i], H_BASE_T_K[i], H_BASE_P_PA[i])
 
 
 def _upper(z_m):
@@ -400,7 +402,7 @@ class Atmosphere:
                           "gamma": GAMMA,
                           "T0": T0_K, "p0": P0_PA, "beta_s": SUTHERLAND_BETA,
                           "S": SUTHERLAND_S_K},
-            "layers_H": [_H_BASE_M.tolist(), _H_GRAD_K_M.tolist()],
+            "layers_H": [H_BASE_M.tolist(), H_GRAD_K_M.tolist()],
             "layers_Z": [_Z_BASE_M.tolist(), _Z_GRAD_K_M.tolist()],
             "density_scale": (scale if kind == "constant"
                               else [scale[0].tolist(), scale[1].tolist()]),

@@ -136,8 +136,16 @@ class EventState(Mapping):
 
 #: the entry points whose first call was checked for a compilation (:func:`_note_compilation`)
 _COMPILE_NOTED: set = set()
+
+
 #: whether this process has said it compiled the kernel (once, whichever entry point it was)
 _COMPILE_SAID = False
+
+
+def no_compile_note(steps) -> None:
+    """Say nothing of a compilation at the first calls of these kernel entry points
+    (``python -m nrv_sim.kernel_warm``: compiling is what it does, and it says so itself)."""
+    _COMPILE_NOTED.update(steps)
 
 
 def _note_compilation(step, seconds):
@@ -178,7 +186,7 @@ def gc_paused():
             gc.enable()
 
 
-def _per_lane(v, n: int) -> np.ndarray:
+def per_lane(v, n: int) -> np.ndarray:
     """``v`` (a number or an array broadcastable to n lanes) as a fresh writable float array of n
     lanes."""
     if type(v) is float or type(v) is int:
@@ -315,12 +323,12 @@ class Flight:
         self._ev_t_block = f[_B_EV:_B_STATE]
         self._ev_state_block = f[_B_STATE:].reshape(len(EVENT_NAMES), len(STATE_FIELDS), n)
         # the start state (a default: the mission's number, written into its row as it is)
-        self.y[0] = ini.altitude_m if altitude0_m is None else _per_lane(altitude0_m, n)
-        self.y[1] = ini.velocity_mps if velocity0_mps is None else _per_lane(velocity0_mps, n)
-        self.y[2] = ini.flight_path_angle_rad if gamma0_rad is None else _per_lane(gamma0_rad, n)
+        self.y[0] = ini.altitude_m if altitude0_m is None else per_lane(altitude0_m, n)
+        self.y[1] = ini.velocity_mps if velocity0_mps is None else per_lane(velocity0_mps, n)
+        self.y[2] = ini.flight_path_angle_rad if gamma0_rad is None else per_lane(gamma0_rad, n)
         self.y[3] = ini.downrange_m
         if density_scale is not None:
-            self.dscale[:] = density_scale if type(density_scale) is float else _per_lane(density_scale, n)
+            self.dscale[:] = density_scale if type(density_scale) is float else per_lane(density_scale, n)
         self._iblk = ib = np.zeros((13, n), np.int64)
         (self.out_k, self._direc, self._reason, self._ev_flag, self._arm_mode, self._lane_steps, self._lane_rhs,
          self._out_n, self._rec_n) = ib[:9]
@@ -422,7 +430,7 @@ class Flight:
         Done by the constructor unless ``start_sync=False`` (a caller that must be ready first)."""
         if self.timer is not None and hasattr(self.timer, "sync_level"):
             idx = np.arange(self.n)
-            ax = self._aux_at(idx)["ax_g"] if ax_g is None else ax_g
+            ax = self.aux_now(idx)["ax_g"] if ax_g is None else ax_g
             self._handle_timer_events(self.timer.sync_level(idx, self.t.copy(), ax))
 
     # ----------------------------------------------------------------- the compiled kernel
@@ -534,7 +542,7 @@ class Flight:
         else:
             # fresh writable C arrays (a read-only one, or the F-ordered columns ``y[:, idx]`` of the
             # state, would be another compiled signature)
-            te = _per_lane(t, m)
+            te = per_lane(t, m)
             yy = np.array(y, dtype=float, order="C").reshape(4, m)
         dy = np.empty((4, m))
         out = np.empty((m, K.N_AUX))
@@ -785,7 +793,10 @@ class Flight:
         """(t, y) of the lanes ``idx`` (integer indices) now: new C-contiguous arrays (m,), (4, m)."""
         return self.t.take(idx), self.y.take(idx, axis=1)
 
-    def _aux_at(self, idx, need_qdot=False):
+    def aux_now(self, idx, need_qdot=False):
+        """The auxiliary quantities (Mach, Reynolds number, q, A_x, C_A and its bounds, ...) of the
+        lanes ``idx`` at their current state, as a dict of arrays (what the simulator node
+        publishes beside the state)."""
         return self._aux_dict(self._kernel_aux_block(*self._lanes_now(idx), idx, need_qdot, True)[1], need_qdot)
 
     GRAZE_BAND_G = 1.0     # look inside a step when both ends are this close below/above the g-switch level
@@ -813,6 +824,17 @@ class Flight:
                                  aux["ca_nom"][k], aux["ca_max"][k], int(self.phase[i])))
 
     # ----------------------------------------------------------------- event handling
+    def add_event(self, name: str, detail: str = "", lanes=None) -> None:
+        """Record the event ``name``, one the flight does not raise itself (the simulator node's
+        ``fault``), at the lanes ``lanes`` (default: all) at their current time and state, like
+        the flight's own events (the event log; ``ev_t`` / ``ev_state``, whose entry for ``name``
+        is made at its first occurrence)."""
+        idx = np.arange(self.n) if lanes is None else np.asarray(lanes, dtype=np.int64)
+        if name not in _EVENT_ROW and name not in self.ev_t:
+            self.ev_t[name] = np.full(self.n, np.nan)
+            self.ev_state[name] = {f: np.full(self.n, np.nan) for f in STATE_FIELDS}
+        self._event(idx, name, self.t[idx].copy(), detail)
+
     def _event(self, idx, name, t, detail=""):
         if len(idx) == 0:
             return
@@ -822,7 +844,7 @@ class Flight:
         st[:4] = yn
         st[4:11] = out[:, _AUX_STATE].T                 # the aux quantities of the state
         st[11] = self.phase[idx]
-        self._log_event(name, idx, _per_lane(t, len(idx)), detail, st, np.isnan(self._first_t(name)[idx]))
+        self._log_event(name, idx, per_lane(t, len(idx)), detail, st, np.isnan(self._first_t(name)[idx]))
         if self.record:
             self._record(idx, self._aux_dict(out))
 
@@ -874,7 +896,7 @@ class Flight:
             due = nt <= t + TIME_TOL_S
             if due.any():
                 j = idx[due]
-                ax = self._aux_at(j)["ax_g"]
+                ax = self.aux_now(j)["ax_g"]
                 self._handle_timer_events(self.timer.on_time(j, self.t[j].copy(), ax))
         for name in CANOPY_EVENTS:
             j = self.stages.due(name, idx, t, TIME_TOL_S)
@@ -887,7 +909,7 @@ class Flight:
             j = idx[due]
             self.n_outputs += j.size
             if self.on_output is not None:
-                self.on_output(j, self.t[j].copy(), self._output_aux(j, self.y[:, j], self._aux_at(j)))
+                self.on_output(j, self.t[j].copy(), self._output_aux(j, self.y[:, j], self.aux_now(j)))
             self.out_k[j] = np.floor(self.t[j] / self.output_dt + 1e-9).astype(np.int64) + 1
             self.t_out[j] = self.out_k[j] * self.output_dt
         due = self.t_max <= t + TIME_TOL_S
@@ -909,7 +931,7 @@ class Flight:
         d = direc[j].astype(float)
         if not d.any():
             return
-        axr = self._aux_at(j)["ax_g"]
+        axr = self.aux_now(j)["ax_g"]
         cr = self._crossed(axl - level[j], axr - level[j], d)
         if cr.any():
             self._handle_timer_events(self.timer.on_crossing(j[cr], self.t[j[cr]].copy(), d[cr]))

@@ -21,7 +21,7 @@ from nrv_timers.core import HardwareModel, TimerSettings
 from nrv_timers.onboard import TimerBank
 
 from . import units as u
-from .batch import PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE, PHASE_NAMES, STATE_FIELDS, Flight, _per_lane
+from .batch import PH_DROGUE, PH_FULL, PH_MAIN, PH_NOSE, PHASE_NAMES, STATE_FIELDS, Flight, per_lane
 from .config import Mission
 from .criteria import criteria_check
 from .history import History
@@ -58,7 +58,7 @@ def _lane_values(v, n: int) -> list:
             return [float(v)]
         if type(v) is np.ndarray and v.shape == (1,) and v.dtype.kind in "fiu":
             return [float(v[0])]
-    return _per_lane(v, n).tolist()
+    return per_lane(v, n).tolist()
 
 
 def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None, design_id=""):

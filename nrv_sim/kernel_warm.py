@@ -23,7 +23,7 @@ def warm() -> dict:
     t0 = time.perf_counter()
     # compiling is what this does: no "compiled in this process" note per entry point (the one line
     # below says what happened)
-    B._COMPILE_NOTED.update(K.DISPATCHERS)
+    B.no_compile_note(K.DISPATCHERS)
     m = load_mission()
     class _PythonOnly(BoundSelect):
         """a rule without an encoding as data: the serial entry point (the Python-rule path)"""

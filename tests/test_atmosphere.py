@@ -182,7 +182,7 @@ def test_same_hydrostatics_as_ambiance_within_layers(hb, ht):
 def test_hydrostatic_equation_by_quadrature():
     """ln p(Z) - ln p(0) = -int g0 (r0/(r0+z))^2 / (R T(z)) dz, T(z) from the model itself,
     integrated numerically across all layers up to 150 km (checks the closed forms)."""
-    breaks = sorted({0.0, *[z_of_h(h) for h in atm._H_BASE_M], *atm._Z_BASE_M[:5]})
+    breaks = sorted({0.0, *[z_of_h(h) for h in atm.H_BASE_M], *atm._Z_BASE_M[:5]})
     g0, r = atm.G0_MPS2, atm.R_AIR_J_KGK
 
     def f(z):
@@ -197,7 +197,7 @@ def test_hydrostatic_equation_by_quadrature():
 
 
 # ---------------------------------------------------------------- continuity
-BOUNDARIES = ([z_of_h(h) for h in atm._H_BASE_M[1:]] + list(atm._Z_BASE_M)
+BOUNDARIES = ([z_of_h(h) for h in atm.H_BASE_M[1:]] + list(atm._Z_BASE_M)
               + [z_of_h(51e3)])
 
 

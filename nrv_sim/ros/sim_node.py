@@ -620,7 +620,7 @@ class SimNode(Node):
         m.gswitch_closed = bool(comparator)
         if y is None and fl is not None:
             y = fl.y[:, 0]
-            aux = {k: _sc(v) for k, v in fl._aux_at(np.array([0])).items()}
+            aux = {k: _sc(v) for k, v in fl.aux_now(np.array([0])).items()}
             phase = int(fl.phase[0])
         if y is not None:
             m.altitude_m, m.velocity_mps, m.flight_path_angle_rad, m.downrange_m = (float(v) for v in y)
@@ -773,12 +773,7 @@ class SimNode(Node):
             self.pending_fault_events.append((t, f"{node}: {reason}"))
 
     def _log_fault(self, t, reason):
-        fl = self.fl
-        from nrv_sim.batch import STATE_FIELDS
-        if "fault" not in fl.ev_t:
-            fl.ev_t["fault"] = np.full(fl.n, np.nan)
-            fl.ev_state["fault"] = {f: np.full(fl.n, np.nan) for f in STATE_FIELDS}
-        fl._event(np.array([0]), "fault", np.array([float(fl.t[0])]), reason)
+        self.fl.add_event("fault", reason, lanes=[0])
 
     # ---- the run
     def run(self) -> dict:
