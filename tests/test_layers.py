@@ -12,7 +12,11 @@ cannot hide an edge of the graph. Then:
 - floor 2 (the tools) may import anything below, but not rclpy directly;
 - the packages form a DAG with exactly the allowed edges, and package.xml declares every ROS
   package and every NRV package a package's modules import (and no NRV package cycle);
-- no module sets the matplotlib backend at import time (only command entry points do).
+- no module sets the matplotlib backend at import time (only command entry points do);
+- the modules form a DAG (no import cycle, function-local imports counted: a lazy import does not
+  break a cycle, it hides it);
+- no module uses another module's private names: ``from m import _x``, ``m._x`` of an imported
+  project module, or ``obj._x`` where ``_x`` is a private member of a class of another module.
 """
 from __future__ import annotations
 
@@ -253,3 +257,188 @@ def test_the_copies_of_the_paper_design_point_agree():
     assert (ts.threshold_g, ts.t_sep_s, ts.t_cd_s) == (d["threshold_g"], d["t_sep_s"], d["t_cd_s"])
     from nrv_design.core import PAPER
     assert PAPER.as_dict() == {k: float(v) for k, v in d.items()}
+
+
+# ----------------------------------------------------------------------------- module cycles
+def _deepest_module(name: str | None) -> str | None:
+    """The project module a dotted name lands in (``a.b.C`` -> ``a.b``), None if not ours."""
+    while name:
+        if name in MODULES:
+            return name
+        name = name.rpartition(".")[0]
+    return None
+
+
+def _resolve_from(mod: str, node: ast.ImportFrom) -> str | None:
+    is_pkg = MODULES[mod].name == "__init__.py"
+    base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+    if node.level:
+        b = base[:len(base) - (node.level - 1)]
+        return ".".join(b + ([node.module] if node.module else []))
+    return node.module
+
+
+def module_edges(mod: str, tree: ast.AST) -> dict[str, int]:
+    """Project module -> first line, for every import anywhere in ``mod`` (function-local ones
+    too). ``from pkg import sub`` is an edge to ``pkg.sub`` only; an edge goes to the module
+    named, not to its parent packages."""
+    out: dict[str, int] = {}
+
+    def add(target, line):
+        t = _deepest_module(target)
+        if t is not None and t != mod:
+            out.setdefault(t, line)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                add(a.name, node.lineno)
+        elif isinstance(node, ast.ImportFrom):
+            target = _resolve_from(mod, node)
+            if not target or target.split(".")[0] not in PACKAGES:
+                continue
+            subs = [f"{target}.{a.name}" for a in node.names if f"{target}.{a.name}" in MODULES]
+            for sm in subs:
+                add(sm, node.lineno)
+            if len(subs) < len(node.names):
+                add(target, node.lineno)
+    return out
+
+
+TREES = {m: ast.parse(p.read_text(), str(p)) for m, p in MODULES.items()}
+MODULE_GRAPH = {m: module_edges(m, t) for m, t in TREES.items()}
+
+
+def module_cycles(g: dict[str, dict[str, int]]) -> list[list[str]]:
+    """Every strongly connected component of more than one module (Tarjan), each as one cycle
+    through it (``[a, b, ..., a]``)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    comps: list[list[str]] = []
+
+    def strong(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(g.get(v, ())):
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                comps.append(sorted(comp))
+    for v in sorted(g):
+        if v not in index:
+            strong(v)
+    cycles = []
+    for comp in comps:              # one cycle through the component, from its first module
+        inside = set(comp)
+        start, path, seen = comp[0], [comp[0]], {comp[0]}
+        while True:
+            nxt = sorted(w for w in g[path[-1]] if w in inside)
+            back = [w for w in nxt if w == start]
+            if back and len(path) > 1:
+                cycles.append(path + [start])
+                break
+            fresh = [w for w in nxt if w not in seen]
+            if not fresh:           # a dead end inside the component: the component as found
+                cycles.append(comp + [comp[0]])
+                break
+            path.append(fresh[0])
+            seen.add(fresh[0])
+    return cycles
+
+
+def test_no_module_cycle():
+    """The modules form a DAG, function-local imports counted: what two modules share lives in a
+    module below both (docs/ARCHITECTURE.md, "One form per concept")."""
+    cycles = module_cycles(MODULE_GRAPH)
+    msg = []
+    for c in cycles:
+        msg.append(" -> ".join(c) + "   (" + ", ".join(
+            f"{MODULES[a].relative_to(ROOT)}:{MODULE_GRAPH[a][b]}" for a, b in zip(c, c[1:])) + ")")
+    assert not cycles, "import cycles among the project's modules:\n" + "\n".join(msg)
+
+
+# ----------------------------------------------------------------------------- private names
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def _class_private_members(tree: ast.AST) -> set[str]:
+    """The private names a module's classes define: methods, class attributes, ``self._x = ``."""
+    out = set()
+    for cls in (n for n in ast.walk(tree) if isinstance(n, ast.ClassDef)):
+        for n in ast.walk(cls):
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and _private(n.name):
+                out.add(n.name)
+            elif isinstance(n, ast.Attribute) and isinstance(n.ctx, ast.Store) and _private(n.attr):
+                out.add(n.attr)
+            elif isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store) and _private(n.id):
+                out.add(n.id)
+    return out
+
+
+CLASS_PRIVATE = {m: _class_private_members(t) for m, t in TREES.items()}
+
+
+def private_uses(mod: str, tree: ast.AST) -> list[str]:
+    """``file:line: what`` for every private name of another project module that ``mod`` uses."""
+    where = MODULES[mod].relative_to(ROOT)
+    bad = []
+    bound: dict[str, str] = {}          # local name -> the project module it is
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            target = _resolve_from(mod, node)
+            if not target or target.split(".")[0] not in PACKAGES:
+                continue
+            for a in node.names:
+                if f"{target}.{a.name}" in MODULES:
+                    bound[a.asname or a.name] = f"{target}.{a.name}"
+                elif _private(a.name) and _deepest_module(target) != mod:
+                    bad.append(f"{where}:{node.lineno}: from {target} import {a.name}")
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] in PACKAGES:
+                    if a.asname:
+                        bound[a.asname] = a.name
+                    else:
+                        bound.setdefault(a.name.split(".")[0], a.name.split(".")[0])
+    others = set().union(*(CLASS_PRIVATE[m] for m in MODULES if m != mod)) - CLASS_PRIVATE[mod]
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Attribute) and _private(node.attr)):
+            continue
+        chain, v = [], node.value
+        while isinstance(v, ast.Attribute):
+            chain.append(v.attr)
+            v = v.value
+        if isinstance(v, ast.Name) and v.id in bound:
+            full = ".".join([bound[v.id], *reversed(chain)])
+            if full in MODULES:
+                if full != mod:
+                    bad.append(f"{where}:{node.lineno}: {ast.unparse(node)} (a private name of {full})")
+                continue
+        if isinstance(v, ast.Name) and v.id in ("self", "cls") and not chain:
+            continue
+        if node.attr in others:
+            owners = sorted(m for m in MODULES if node.attr in CLASS_PRIVATE[m])
+            bad.append(f"{where}:{node.lineno}: {ast.unparse(node)} (a private member of a class of "
+                       f"{', '.join(owners)})")
+    return bad
+
+
+def test_no_private_name_across_modules():
+    """A name with a leading underscore stays in its module: what another module needs is public
+    (named for what it is) or lives where it is used."""
+    bad = [b for m, t in TREES.items() for b in private_uses(m, t)]
+    assert not bad, "private names used across modules:\n" + "\n".join(bad)
