@@ -10,7 +10,7 @@ import argparse
 
 
 def cmd_salvage(args) -> int:
-    from nrv_bag.bagio import salvage
+    from nrv_bag.bagio import salvage  # lazy: keeps mcap off start-up
     rep = salvage(args.bag, args.out)
     print(rep)
     for p in rep.problems:
@@ -19,7 +19,7 @@ def cmd_salvage(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from nrv_bag.bagio import check
+    from nrv_bag.bagio import check  # lazy: keeps mcap off start-up
     rep = check(args.bag)
     print(rep)
     return 0 if rep.valid else 1
@@ -43,8 +43,8 @@ def add_check_parser(sub) -> argparse.ArgumentParser:
 
 
 def add_subcommands(sub) -> None:
-    from nrv_sim.ros import replay
-    from nrv_sim.tools import analyze
+    from nrv_sim.ros import replay  # lazy: keeps mcap off start-up
+    from nrv_sim.tools import analyze  # lazy: keeps mcap off start-up
     replay.add_parser(sub)
     analyze.add_parser(sub)
     add_salvage_parser(sub)

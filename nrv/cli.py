@@ -37,6 +37,11 @@ import time
 from pathlib import Path
 
 from nrv_sim.errors import InputError, run_cli
+from nrv_ros.common import HEARTBEAT_TIMEOUT_S, PARENT_ENV, project_env, workspace_built
+from nrv_sim.ros.live_fly import LiveLauncher, add_live_options
+from nrv_sim.fly_checks import validate_fly_args
+from nrv import analysis_cli
+from nrv_ros.args import ArgumentParser
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -47,7 +52,6 @@ class Proc:
     SIGKILL (``NRV_PARENT_PID``: the node asks for a parent-death signal, ros_common.die_with_parent)."""
 
     def __init__(self, name, argv, env, log_path):
-        from nrv_ros.common import PARENT_ENV
         self.name, self.argv, self.log_path = name, argv, Path(log_path)
         self.log = open(self.log_path, "wb")
         env = dict(env)
@@ -187,8 +191,7 @@ class _Signalled(Exception):
 
 # ----------------------------------------------------------------------------- nrv fly
 def add_fly_parser(sub):
-    from nrv_ros.common import HEARTBEAT_TIMEOUT_S
-    from nrv_sim.options import add_flight_options
+    from nrv_sim.options import add_flight_options  # lazy: keeps numpy off start-up
     fp = sub.add_parser("fly", help="closed-loop flight over ROS 2 (design, timer, simulator and recorder nodes)",
                         description="Fly the NRV closed loop over ROS 2: starts the design, timer and simulator nodes "
                                     "(and the recorder) as separate processes, waits for touchdown, stops them and prints "
@@ -219,7 +222,6 @@ def add_fly_parser(sub):
     fp.add_argument("--timeout-s", type=float, default=600.0, help="give up after this wall time (default 600)")
     fp.add_argument("--json", action="store_true", help="print the flight summary JSON (schema nrv-flight-summary/1 + bag + ros)")
     fp.add_argument("--verbose", action="store_true", help="print the nodes' logs at the end")
-    from nrv_sim.ros.live_fly import add_live_options
     add_live_options(fp)
     fp.set_defaults(func=cmd_fly)
     return fp
@@ -235,17 +237,14 @@ def _flag_args(args, names):
 
 
 def cmd_fly(args) -> int:
-    from nrv_sim.fly_checks import validate_fly_args
-    from nrv_ros.common import project_env, workspace_built
     validate_fly_args(args)   # every option and file, paths made absolute, before any process (exit 2)
     if args.optimize:
-        from nrv_design.optimize import design_file_for
+        from nrv_design.optimize import design_file_for  # lazy: keeps numba (the flight kernel) off start-up
         print("nrv fly: running the optimiser (python -m nrv_design.optimize) ...", file=sys.stderr, flush=True)
         args.design = design_file_for(args.mission, REPO / "out" / "design.json", method=args.optimize_method)
         print(f"nrv fly: design {args.design}", file=sys.stderr, flush=True)
     if not workspace_built():
         raise InputError(None, "ros2_ws/install", None, "the ROS 2 workspace is not built: run `make setup`")
-    from nrv_sim.ros.live_fly import LiveLauncher
     args.live_launcher = LiveLauncher.from_args(args)   # --live-host/--live-port checked (in use: exit 2) before any process
     run = args.run_name or "nrv_" + _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix=f"nrv-fly-{run}-"))
@@ -262,8 +261,8 @@ def cmd_fly(args) -> int:
     # the whole hardware model: the tick is nrv fly's --clock-tick-s, the rest the flight options;
     # the timer's clock goes to the timer node, the g-switch and its accelerometer are simulation
     # hardware and fly in the simulator node (which records the whole model in the summary)
-    from nrv_sim.options import hardware_from_args, hardware_option_args
-    from nrv_timers.core import CLOCK_FIELDS
+    from nrv_sim.options import hardware_from_args, hardware_option_args  # lazy: keeps numpy off start-up
+    from nrv_timers.core import CLOCK_FIELDS  # lazy: keeps numpy off start-up
     hw = hardware_from_args(args)
     specs = [("timers", [py, "-m", "nrv_timers.ros.timer_node", "--clock-tick-s", str(args.clock_tick_s),
                          *hardware_option_args(hw, style="fields", fields=CLOCK_FIELDS)])]
@@ -321,7 +320,7 @@ def _supervise(args, specs, env, log_dir, summary_path, started_path, record, ba
     start only the simulator's death ends it (exit 4, no summary): the others' deaths are
     faults that the simulator records in the flight (heartbeats, within 2 s) and the flight
     goes on. Every detection is written to LOG_DIR/nrv_fly.json (unix times)."""
-    from nrv_sim.tools.cli import format_report
+    from nrv_sim.tools.cli import format_report  # lazy: keeps numba (the flight kernel) off start-up
     procs: list[Proc] = []
     old = {}
     record_log = {"run": run, "pid": os.getpid(), "started_unix": time.time(), "detections": []}
@@ -491,7 +490,6 @@ def _supervise(args, specs, env, log_dir, summary_path, started_path, record, ba
 
 # ----------------------------------------------------------------------------- main
 def add_bag_parsers(sub):
-    from nrv import analysis_cli
     analysis_cli.add_subcommands(sub)      # replay, analyze, salvage, check
 
 
@@ -500,7 +498,6 @@ SUBCOMMANDS = [add_fly_parser, add_bag_parsers]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from nrv_ros.args import ArgumentParser
     ap = ArgumentParser(prog="nrv", description="NRV closed-loop flight system (ROS 2).")
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
     for add in SUBCOMMANDS:

@@ -16,6 +16,8 @@ from nrv_design.outer import add_uncertainty_options, uncertainty_from_options
 from nrv_design.search import *  # noqa: F401,F403 - the core's names, as before the split
 from nrv_design.search import DEFAULT_SIZE, FAMILIES, SAMPLE_CHUNK, export_tables, format_report, search_worst_case
 from nrv_sim.tools.campaign.runner import add_runner_options, check_runner_options, runner_from_options
+from nrv_sim.designfile import load_design
+from nrv_sim.config import DEFAULT_MISSION, load_mission
 
 #: the default runner: the default --size is one chunk, which no cluster can share out, and an
 #: embedded cluster's start (1-2 s, 7-15 s on a loaded machine) is as long as the whole search
@@ -53,7 +55,6 @@ def build_parser():
 
 
 def _design_from_args(args, mission):
-    from nrv_sim.designfile import load_design
     if args.design:
         doc = load_design(args.design, mission)
         d = Design(doc["gamma0_deg"], doc["timer"]["t_sep_s"], doc["timer"]["t_cd_s"], doc["timer"]["threshold_g"])
@@ -77,7 +78,6 @@ def _design_from_args(args, mission):
 
 
 def cmd(args) -> int:
-    from nrv_sim.config import DEFAULT_MISSION, load_mission
     if args.size < len(FAMILIES) or args.size > 10 ** 6:
         raise InputError("command line", "--size", args.size, f"must be in [{len(FAMILIES)}, 1000000]")
     if args.refine_iters < 0 or args.refine_top < 1:

@@ -12,14 +12,15 @@ import time
 
 import numpy as np
 
+from .config import load_mission
+from .history import BoundSelect
+
 
 def warm() -> dict:
-    from . import batch as B
-    from . import kernel as K
-    from .batch import Flight
-    from .config import load_mission
-    from .flight import make_timer
-    from .history import BoundSelect
+    from . import batch as B  # lazy: keeps numba (the flight kernel) off start-up
+    from . import kernel as K  # lazy: keeps numba (the flight kernel) off start-up
+    from .batch import Flight  # lazy: keeps numba (the flight kernel) off start-up
+    from .flight import make_timer  # lazy: keeps numba (the flight kernel) off start-up
     t0 = time.perf_counter()
     # compiling is what this does: no "compiled in this process" note per entry point (the one line
     # below says what happened)

@@ -16,7 +16,10 @@ cannot hide an edge of the graph. Then:
 - the modules form a DAG (no import cycle, function-local imports counted: a lazy import does not
   break a cycle, it hides it);
 - no module uses another module's private names: ``from m import _x``, ``m._x`` of an imported
-  project module, or ``obj._x`` where ``_x`` is a private member of a class of another module.
+  project module, or ``obj._x`` where ``_x`` is a private member of a class of another module;
+- a function-local import of a project or third-party module keeps a heavy import off a
+  command's start-up and says so (``# lazy: keeps casadi off start-up``); one the module loads
+  at start-up anyway is at the top.
 """
 from __future__ import annotations
 
@@ -442,3 +445,101 @@ def test_no_private_name_across_modules():
     (named for what it is) or lives where it is used."""
     bad = [b for m, t in TREES.items() for b in private_uses(m, t)]
     assert not bad, "private names used across modules:\n" + "\n".join(bad)
+
+
+# ----------------------------------------------------------------------------- function-local imports
+STDLIB = set(sys.stdlib_module_names)
+
+#: modules the lazy-import rule skips. The kernel's own: numba's submodules imported where used
+#: (numba is loaded by then), and a kernel unit's source is the compiled cache's fingerprint.
+LAZY_RULE_EXEMPT = {"nrv_sim.kernel", "nrv_sim.kernel.layout"}
+#: modules whose function-local imports are not reviewed yet (issue 31, part 5; this list only
+#: shrinks): files another change is rewriting now (the simulation / flight-software split, the
+#: option parsing: designfile, sim_node, optimize), and the cores, ROS nodes and design modules
+#: not done in this round. The tools and commands (nrv/, */tools/, certify, kernel_warm) are done.
+LAZY_RULE_NOT_YET = {
+    "nrv_bag.bagio", "nrv_ros.common",
+    "nrv_sim.aero", "nrv_sim.aero_buildup", "nrv_sim.config", "nrv_sim.designfile", "nrv_sim.fly_checks",
+    "nrv_sim.launch.nrv_flight.launch", "nrv_sim.ros.live_fly", "nrv_sim.ros.live_node",
+    "nrv_sim.ros.live_server", "nrv_sim.ros.recorder_node", "nrv_sim.ros.replay", "nrv_sim.ros.sim_node",
+    "nrv_timers.ros.timer_node",
+    "nrv_design.bangbang", "nrv_design.certified", "nrv_design.core", "nrv_design.history_ext",
+    "nrv_design.nested", "nrv_design.nested_certified", "nrv_design.ocp", "nrv_design.optimize",
+    "nrv_design.outer", "nrv_design.pontryagin", "nrv_design.search", "nrv_design.worstcase",
+    "nrv_design.ros.design_node",
+}
+
+
+def _top_level_imports(mod: str, tree: ast.Module) -> list[ast.stmt]:
+    """The import statements a module runs when it is imported (not inside a def or class)."""
+    out = []
+    for node in tree.body:
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out += [n for n in ast.walk(node) if isinstance(n, (ast.Import, ast.ImportFrom))]
+    return out
+
+
+def _imported_names(mod: str, node) -> list[str]:
+    """The dotted module names an import statement loads (``from m import x``: ``m``, and
+    ``m.x`` when that is one of our modules)."""
+    if isinstance(node, ast.Import):
+        return [a.name for a in node.names]
+    target = _resolve_from(mod, node) or ""
+    subs = [f"{target}.{a.name}" for a in node.names if f"{target}.{a.name}" in MODULES]
+    return subs + ([target] if len(subs) < len(node.names) else [])
+
+
+def _startup_closure() -> dict[str, set[str]]:
+    """Per project module: every dotted module name its import loads (its top-level imports and
+    theirs, transitively; third-party names as written)."""
+    direct = {m: {n for node in _top_level_imports(m, t) for n in _imported_names(m, node)}
+              for m, t in TREES.items()}
+    closure: dict[str, set[str]] = {}
+
+    def visit(m, stack=()):
+        if m in closure:
+            return closure[m]
+        out = set()
+        for n in direct.get(m, ()):
+            out.add(n)
+            own = _deepest_module(n)
+            if own is not None and own != m and own not in stack:
+                out |= visit(own, stack + (m,))
+        closure[m] = out
+        return out
+    for m in TREES:
+        visit(m)
+    return closure
+
+
+def test_function_local_imports_say_why():
+    """A function-local import of a project or third-party module keeps a heavy import (rclpy, a
+    message package, casadi, matplotlib, the numba kernel, dask, scipy, pyarrow, ...) off a
+    command's start-up, and says so on its line (``# lazy: keeps casadi off start-up``, or a
+    comment line just above); one the module loads at start-up anyway belongs at the top."""
+    closure = _startup_closure()
+    bad = []
+    for mod, tree in TREES.items():
+        if mod in LAZY_RULE_EXEMPT | LAZY_RULE_NOT_YET:
+            continue
+        lines = MODULES[mod].read_text().split("\n")
+        top = {id(n) for n in _top_level_imports(mod, tree)}
+        for node in ast.walk(tree):
+            if not isinstance(node, (ast.Import, ast.ImportFrom)) or id(node) in top:
+                continue
+            names = [n for n in _imported_names(mod, node) if n and n.split(".")[0] not in STDLIB | {"__future__"}]
+            if not names:
+                continue
+            where = f"{MODULES[mod].relative_to(ROOT)}:{node.lineno}"
+            loaded = [n for n in names if n in closure[mod] or n == mod]
+            if loaded:
+                bad.append(f"{where}: {', '.join(loaded)} is loaded when {mod} is: import it at the top")
+                continue
+            above = lines[node.lineno - 2].strip() if node.lineno > 1 else ""
+            if "# lazy:" not in lines[node.lineno - 1] and not above.startswith("# lazy:"):
+                bad.append(f"{where}: a function-local import of {names[0]} without '# lazy: keeps ... off start-up'")
+    assert not bad, "function-local imports:\n" + "\n".join(bad)
+
+
+def test_the_lazy_rule_lists_name_modules():
+    assert (LAZY_RULE_EXEMPT | LAZY_RULE_NOT_YET) <= set(MODULES), (LAZY_RULE_EXEMPT | LAZY_RULE_NOT_YET) - set(MODULES)

@@ -8,7 +8,7 @@ import numpy as np
 
 
 def grid_task(job):
-    from nrv_design.tools.maps import grid_q
+    from nrv_design.tools.maps import grid_q  # lazy: keeps matplotlib off start-up
     mission, designs, rtol = job
     return grid_q(mission, designs, rtol=rtol)
 

@@ -4,19 +4,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from nrv_sim.errors import InputError
+from nrv_sim.errors import InputError, run_cli
 
 from nrv_design import ocp as _ocp
 from nrv_design.core import Design
 from nrv_design.outer import add_uncertainty_options, uncertainty_from_options
 from nrv_design.ocp import solve_inner_ocp, summary_text, write_step_csv
+from nrv_sim.config import DEFAULT_MISSION, load_mission
+from nrv_ros.args import ArgumentParser
 
 
 def main(argv=None) -> int:
     import json
-    from nrv_sim.config import DEFAULT_MISSION, load_mission
-    from nrv_sim.errors import run_cli
-    from nrv_ros.args import ArgumentParser
 
     ap = ArgumentParser(prog="python -m nrv_design.tools.ocp_cli", description=_ocp.__doc__.splitlines()[0])
     ap.add_argument("--mission", default=str(DEFAULT_MISSION))

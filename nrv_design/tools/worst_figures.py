@@ -17,6 +17,9 @@ import numpy as np
 from nrv_ros.args import ArgumentParser
 from nrv_sim import units as u
 from nrv_sim.errors import InputError, run_cli
+from nrv_design.history_ext import stack
+from nrv_sim.config import DEFAULT_MISSION, load_mission
+from nrv_sim.designfile import load_design
 
 LABELS = {"max": "q_max worst case", "min": "q_min worst case", "hmin": "lowest deployment"}
 COLORS = {"max": "tab:red", "min": "tab:blue", "hmin": "tab:green"}
@@ -25,9 +28,8 @@ RIDE_TOL_G = 0.01
 
 def fly_worst_cases(mission, doc) -> dict:
     """sense -> (trajectory dict, events {armed, separation, chute_deploy}, worst-case record)."""
-    from nrv_design.core import Design, fly
-    from nrv_design.history_ext import stack
-    from nrv_design.worstcase import fly_args, parse_worst_case
+    from nrv_design.core import Design, fly  # lazy: keeps numba (the flight kernel) off start-up
+    from nrv_design.worstcase import fly_args, parse_worst_case  # lazy: keeps numba (the flight kernel) off start-up
     wcs = doc.get("worst_case")
     if not isinstance(wcs, dict):
         raise InputError(None, "worst_case", None, "the design file carries no worst-case histories")
@@ -61,7 +63,7 @@ def riding_arcs(tr, t_arm, threshold_g, tol_g=RIDE_TOL_G):
 
 
 def draw(mission, doc, path):
-    from nrv_sim.tools.plots import plt, save, use_file_backend
+    from nrv_sim.tools.plots import plt, save, use_file_backend  # lazy: keeps matplotlib off start-up
     use_file_backend()
     flown = fly_worst_cases(mission, doc)
     thr = float(doc["timer"]["threshold_g"])
@@ -117,8 +119,6 @@ def main(argv=None) -> int:
     ap.add_argument("--mission", default=None)
 
     def run(a):
-        from nrv_sim.config import DEFAULT_MISSION, load_mission
-        from nrv_sim.designfile import load_design
         m = load_mission(a.mission or DEFAULT_MISSION)
         doc = load_design(a.design, m)
         flown = draw(m, doc, a.out)

@@ -27,6 +27,8 @@ from nrv_bag.bagio import BagError
 from nrv_sim.errors import USER_ERRORS, InputError
 from nrv_sim.tools.recorded import RecordedFlight, criteria
 from nrv_sim.tools.report_html import write_html
+from nrv_sim.outputs import Outputs, check_output_dir, check_target
+from nrv_ros.args import ArgumentParser
 
 PHASES = ("full_vehicle", "nose", "drogue", "main", "landed")
 EVENT_ORDER = ("arm", "armed", "separation", "chute_deploy", "drogue_line_stretch", "drogue_full_open",
@@ -43,7 +45,7 @@ def _events_lines(ax, fl: RecordedFlight, style="--", label=True):
 
 
 def plot_timeseries(flights: list[RecordedFlight], path: Path, t_max: float | None = None) -> None:
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: keeps matplotlib off start-up
     panels = (("altitude", lambda f: u.m_to_ft(f.s["altitude_m"]) / 1000, "h [kft]"),
               ("velocity", lambda f: u.mps_to_fps(f.s["velocity_mps"]), "V [ft/s]"),
               ("gamma", lambda f: np.degrees(f.s["flight_path_angle_rad"]), "gamma [deg]"),
@@ -71,7 +73,7 @@ def plot_timeseries(flights: list[RecordedFlight], path: Path, t_max: float | No
 
 def plot_ca_check(flights: list[RecordedFlight], path: Path) -> None:
     """The paper's Fig. 1 flight check: telemetry C_A vs nominal and bounds on the abscissa."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: keeps matplotlib off start-up
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     for j, fl in enumerate(flights):
         x, ca, s = fl.abscissa(), fl.ca_reconstructed(), fl.s
@@ -104,7 +106,7 @@ def plot_ca_check(flights: list[RecordedFlight], path: Path) -> None:
 
 
 def plot_deployment(flights: list[RecordedFlight], path: Path) -> None:
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: keeps matplotlib off start-up
     fl0 = flights[0]
     c = fl0.criteria
     fig, ax = plt.subplots(figsize=(7, 5))
@@ -251,8 +253,7 @@ HTML_FILES = ("timeline.png", "report.html")      # written by nrv_sim.tools.rep
 def analyze(bags: list[str], out: Path) -> Path:
     """Write the report into ``out`` (checked first; the files are written to temporaries and
     committed together; a failing run leaves nothing, and removes ``out`` if it created it)."""
-    from nrv_sim.outputs import Outputs, check_output_dir, check_target
-    from nrv_sim.tools.plots import use_file_backend
+    from nrv_sim.tools.plots import use_file_backend  # lazy: keeps matplotlib off start-up
     t0 = time.perf_counter()
     out = check_output_dir(out, "--out")
     made = not out.exists()
@@ -304,7 +305,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def cmd_analyze(args) -> int:
-    from nrv_sim.tools.plots import use_file_backend
+    from nrv_sim.tools.plots import use_file_backend  # lazy: keeps matplotlib off start-up
     use_file_backend()          # PNG files only (a command entry point: nrv analyze)
     bags = [args.bag] + ([args.bag2] if args.bag2 else [])
     out = Path(args.out) if args.out else Path(str(Path(args.bag)).rstrip("/") + "_report")
@@ -326,7 +327,6 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from nrv_ros.args import ArgumentParser
     ap = ArgumentParser(prog="nrv analyze", description=__doc__.split("\n\n")[0])
     add_arguments(ap)
     args = ap.parse_args(argv)

@@ -21,6 +21,7 @@ from nrv_sim import units as u
 from nrv_sim.aero_buildup import build_tables, write_tables
 from nrv_sim.config import DATA_DIR, load_mission, load_vehicle
 from nrv_sim.paper import PAPER_CASES, PAPER_DEPLOY_ALTITUDE_FT, fly_paper_cases, paper_initial
+from nrv_sim.outputs import write_text
 
 #: (section, key): plausible range
 BOUNDS = {
@@ -88,6 +89,5 @@ def calibrate(doc: dict, vehicle, initial, path=None, verbose=True) -> dict:
                     pre, _, rest = line.partition(":")
                     comment = rest[rest.index("#"):] if "#" in rest else ""
                     lines[i] = f"{pre}: {float(v):.4f}" + (" " * max(1, 26 - len(pre) - 8) + comment if comment else "")
-        from nrv_sim.outputs import write_text
         write_text(path, "\n".join(lines) + "\n")
     return out

@@ -107,6 +107,7 @@ def cmd_fly(args) -> int:
             except OSError as e:
                 raise InputError(None, "--csv", args.csv, f"cannot write ({e.strerror})") from None
         if plot_tmp:
+            # lazy: keeps matplotlib off start-up
             from nrv_sim.tools.plots import plot_flight, use_file_backend  # matplotlib only when plotting
             use_file_backend()
             plot_flight(res, plot_tmp)

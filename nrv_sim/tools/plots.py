@@ -8,6 +8,7 @@ import numpy as np
 
 from nrv_sim import units as u
 from nrv_sim.errors import InputError
+from nrv_sim.outputs import write_with
 
 def use_file_backend() -> None:
     """The non-interactive Agg backend (PNG files): called by the commands that write plots
@@ -59,7 +60,6 @@ def draw_flight(axs, tr, events, label=None, color=None, t_end=None, bounds=True
 
 def save(fig, path):
     """Write the figure as PNG atomically (nrv_sim.outputs: only over a regular file)."""
-    from nrv_sim.outputs import write_with
     try:
         write_with(path, lambda t: fig.savefig(t, dpi=110, format="png"))
     finally:

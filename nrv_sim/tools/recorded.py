@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from mcap.reader import make_reader
 
 from nrv_sim import units as u
 from nrv_bag.bagio import BagError, BagReader, damage_is_bag_error
@@ -50,8 +51,7 @@ class RecordedFlight:
     def _decode(self) -> None:
         # mcap reads the chunks; rosbags deserialises from the schema text embedded in the
         # bag (both independent of this project's code and of rclpy).
-        from mcap.reader import make_reader
-        from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+        from rosbags.typesys import Stores, get_typestore, get_types_from_msg  # lazy: keeps rosbags off start-up
         want = [STATE, "/nrv/flight_event", "/nrv/flight_summary", "/nrv/timer_status",
                 "/nrv/timer_command", "/nrv/timer_settings"]
         cols = {f: [] for f in STATE_FIELDS}

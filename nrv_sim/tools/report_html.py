@@ -22,6 +22,7 @@ from nrv_sim.tools.recorded import criteria
 
 #: the paper's values (nrv_sim/paper.py: its four C_A cases at its design point)
 def _paper():
+    # lazy: keeps numba (the flight kernel) off start-up
     from nrv_sim.paper import PAPER_CASES, PAPER_DEPLOY_ALTITUDE_FT, PAPER_DESIGN
     qs = [c[2] for c in PAPER_CASES]
     return {"q_min_psf": min(qs), "q_max_psf": max(qs), "deploy_altitude_ft": PAPER_DEPLOY_ALTITUDE_FT,
@@ -121,7 +122,7 @@ def plot_timeline(flights, path: Path) -> None:
     """Event timeline of the entry (to 15 s after deployment; every event in the table below):
     altitude and dynamic pressure against sim time with the flight events marked and named, and
     the paper's design delays (t_sep after arming, t_cd after separation) shaded."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: keeps matplotlib off start-up
     paper = _paper()
     fig, axes = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     t_end = 0.0

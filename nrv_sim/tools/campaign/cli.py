@@ -17,7 +17,12 @@ import numpy as np
 from nrv_sim.errors import InputError
 from . import dispersions as dsp
 from . import mc
-from .runner import add_runner_options, check_runner_options
+from .runner import add_runner_options, check_runner_options, runner_from_options
+from nrv_sim.rare import subset_simulation
+from .stats import CampaignStats
+from nrv_sim import units as u
+from nrv_sim.outputs import check_output_dir
+from .figure import convergence_figure
 
 DEFAULT_CHUNK = 20_000
 #: a default chunk size splits N into at least this many chunks (so the workers share a small N);
@@ -73,12 +78,11 @@ def check(args, defaults: dict):
             raise InputError(None, "--" + changed[0].replace("_", "-"), getattr(args, changed[0]),
                              "give the sigmas in the --dispersions file or as options, not both")
     if args.parquet is not None:
-        from nrv_sim.outputs import check_output_dir
         check_output_dir(args.parquet, "--parquet")
 
 
 def _progress(args, total):
-    from tqdm import tqdm
+    from tqdm import tqdm  # lazy: keeps tqdm off start-up
     return tqdm(total=total, unit="flight", unit_scale=True, file=sys.stderr, dynamic_ncols=True,
                 disable=False if args.progress else None, desc="flights", smoothing=0.1)
 
@@ -90,10 +94,8 @@ def model_of(args, sig: dict, sigma_max: dict) -> dict:
 
 
 def run(args, mission, settings: dict, sig: dict, sigma_max: dict, plot_tmp=None) -> dict:
-    from .runner import runner_from_options
     model = model_of(args, sig, sigma_max)
     if args.dispersions is not None:      # the CLI's sigma rules, for the file's sigmas
-        from nrv_sim import units as u
         ms = model["sigmas"]
         v0_fps = u.mps_to_fps(mission.initial.velocity_mps)
         if ms["v0_sigma_fps"] > v0_fps / 6:
@@ -139,7 +141,6 @@ def run(args, mission, settings: dict, sig: dict, sigma_max: dict, plot_tmp=None
            "dispersions": {"file": str(args.dispersions or dsp.DEFAULT_FILE), "model": model["ca"]["model"],
                            "correlation": model["correlation"]}}
     if plot_tmp is not None:
-        from .figure import convergence_figure
         convergence_figure(mission, settings, doc, conv, st, plot_tmp)
     return doc
 
@@ -159,8 +160,6 @@ def report_lines(doc: dict) -> str:
 
 def _subset(args, spec, r):
     """Subset simulation per criterion; level 0 (plain Monte Carlo of N flights) shared."""
-    from nrv_sim.rare import subset_simulation
-    from .stats import CampaignStats
     d = dsp.dim(spec.model)
     crit = [k for k in mc.criteria_names(spec.to_touchdown) if k != "no_deployment"]
     flown = [0]
@@ -180,7 +179,6 @@ def _subset(args, spec, r):
     U0 = np.random.default_rng(s0).standard_normal((spec.n, d))
     y0 = evaluate_all(U0)
     st = CampaignStats(mc.criteria_names(spec.to_touchdown), mc.quantity_names(spec.to_touchdown))
-    from nrv_sim import units as u
     vals = {"q_deploy_psf": u.pa_to_psf(y0["q_deploy_pa"]), "h_deploy_ft": u.m_to_ft(y0["h_deploy_m"])}
     if spec.to_touchdown:
         vals["touchdown_fps"] = u.mps_to_fps(y0["v_touchdown_mps"])

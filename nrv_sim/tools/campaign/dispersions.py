@@ -12,12 +12,15 @@ import math
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from nrv_sim import units as u_
 from nrv_sim.errors import InputError
 
 FORMAT = "nrv-dispersions/1"
 from nrv_sim.config import DATA_DIR
+from nrv_sim.inputs import read_input
+from nrv_sim.history import PiecewiseFraction, Sin2Poly
 
 DEFAULT_FILE = DATA_DIR / "dispersions_nrv.yaml"
 #: the normal dispersions, in the order of the columns of u
@@ -84,8 +87,6 @@ def check_model(doc: dict, file=None, sigma_max: dict | None = None) -> dict:
 
 def load_model(path=None, sigma_max: dict | None = None) -> dict:
     """Read and check a dispersion file (default: nrv_sim/data/dispersions_nrv.yaml)."""
-    import yaml
-    from nrv_sim.inputs import read_input
     p = Path(path) if path is not None else DEFAULT_FILE
     raw = read_input(p, MAX_BYTES, "dispersion file")
     try:
@@ -118,7 +119,7 @@ def dim(model: dict) -> int:
 
 def inputs_from_u(model: dict, U: np.ndarray, gamma0_deg: float, v0_mps: float, threshold_g: float) -> dict:
     """The dispersed inputs (SI; arrays of len(U)) of the flights with standard normals U (n, dim)."""
-    from scipy.special import ndtr
+    from scipy.special import ndtr  # lazy: keeps scipy off start-up
     U = np.asarray(U, float)
     n = U.shape[0]
     s = model["sigmas"]
@@ -153,7 +154,6 @@ def inputs_from_u(model: dict, U: np.ndarray, gamma0_deg: float, v0_mps: float, 
 
 def history_of(model: dict, x: dict):
     """The C_A history (nrv_sim.history rule) of the flights with inputs x."""
-    from nrv_sim.history import PiecewiseFraction, Sin2Poly
     if model["ca"]["model"] == "correlated_in_time":
         return PiecewiseFraction(ca_edges_s(model), x["f_segments"])
     # constant p per segment with sin^2 p = f (as the in-memory Monte Carlo)

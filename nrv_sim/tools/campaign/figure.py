@@ -14,13 +14,13 @@ import numpy as np
 from nrv_sim import units as u
 
 from .stats import wilson
+from nrv_sim.history import BoundSelect
 
 
 def certified_q_psf(mission, settings: dict) -> tuple[float, float]:
     """(q_min, q_max) at deployment of the design's boundary-structure extremals, psf."""
-    from nrv_sim.batch import Flight
-    from nrv_sim.flight import make_timer
-    from nrv_sim.history import BoundSelect
+    from nrv_sim.batch import Flight  # lazy: keeps numba (the flight kernel) off start-up
+    from nrv_sim.flight import make_timer  # lazy: keeps numba (the flight kernel) off start-up
     timer = make_timer(mission, 2, threshold_g=settings["threshold_g"], t_sep_s=settings["t_sep_s"],
                        t_cd_s=settings["t_cd_s"])
     fl = Flight(mission, 2, timer=timer, history=BoundSelect(["max", "min"], ["min", "max"]),
@@ -30,7 +30,7 @@ def certified_q_psf(mission, settings: dict) -> tuple[float, float]:
 
 
 def convergence_figure(mission, settings, doc, conv, st, path):
-    from nrv_sim.tools.plots import plt, save
+    from nrv_sim.tools.plots import plt, save  # lazy: keeps matplotlib off start-up
     c = mission.criteria
     fig, axs = plt.subplots(1, 2, figsize=(12, 4.6))
     ax = axs[0]

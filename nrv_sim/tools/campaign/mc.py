@@ -28,7 +28,9 @@ import numpy as np
 from nrv_sim import units as u
 from nrv_sim.errors import InputError
 from . import dispersions as dsp
-from .stats import CampaignStats, wilson
+from .stats import CampaignStats, Hist, wilson
+from nrv_timers.core import HardwareModel
+from nrv_sim.outputs import check_output_dir, write_text, write_with
 
 BLOCK = 1000
 SCHEMA = "nrv-campaign/1"
@@ -93,15 +95,14 @@ def draw_u(spec: Spec, a: int, b: int) -> np.ndarray:
 
 def fly_u(mission, settings: dict, model: dict, U: np.ndarray, to_touchdown: bool = False, rtol: float = 1e-8) -> dict:
     """Fly the flights with standard normals U as one batch; the per-flight table (SI + flags)."""
-    from nrv_sim.batch import gc_paused
+    from nrv_sim.batch import gc_paused  # lazy: keeps numba (the flight kernel) off start-up
     with gc_paused():
         return _fly_u(mission, settings, model, U, to_touchdown, rtol)
 
 
 def _fly_u(mission, settings, model, U, to_touchdown, rtol):
-    from nrv_timers.core import HardwareModel
-    from nrv_sim.batch import Flight
-    from nrv_sim.flight import make_timer
+    from nrv_sim.batch import Flight  # lazy: keeps numba (the flight kernel) off start-up
+    from nrv_sim.flight import make_timer  # lazy: keeps numba (the flight kernel) off start-up
     n = len(U)
     x = dsp.inputs_from_u(model, U, settings["gamma0_deg"], mission.initial.velocity_mps, settings["threshold_g"])
     hw = [HardwareModel(clock_drift_ppm=float(d), threshold_offset_g=float(o))
@@ -170,9 +171,8 @@ def chunk_path(spec: Spec, i: int) -> Path:
 
 
 def _write_parquet(path: Path, t: dict, a: int):
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-    from nrv_sim.outputs import write_with
+    import pyarrow as pa  # lazy: keeps pyarrow off start-up
+    import pyarrow.parquet as pq  # lazy: keeps pyarrow off start-up
     cols = {"flight": np.arange(a, a + len(t["q_deploy_pa"]), dtype=np.int64), **t}
     table = pa.table({k: pa.array(np.asarray(v)) for k, v in cols.items()})
     write_with(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"), None)
@@ -180,7 +180,7 @@ def _write_parquet(path: Path, t: dict, a: int):
 
 def _read_parquet(path: Path, a: int, b: int) -> dict | None:
     """The table of a chunk file, or None when it is unreadable or not this chunk's."""
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # lazy: keeps pyarrow off start-up
     try:
         tb = pq.read_table(path)
     except Exception:  # noqa: BLE001 - a torn or foreign file: fly the chunk again
@@ -218,7 +218,6 @@ def _stats_to_dict(st: CampaignStats) -> dict:
 
 
 def _stats_from_dict(d: dict, criteria, quantities) -> CampaignStats:
-    from .stats import Hist
     st = CampaignStats(criteria, quantities)
     st.n = int(d["n"])
     st.fail = {k: int(d["fail"][k]) for k in criteria}
@@ -234,7 +233,6 @@ def check_dir(spec: Spec) -> None:
 
 def prepare_dir(spec: Spec, write: bool = True) -> int:
     """Create/check the Parquet directory and its _campaign.json; the number of chunk files there."""
-    from nrv_sim.outputs import check_output_dir, write_text
     d = check_output_dir(spec.parquet_dir, "--parquet")
     man = d / "_campaign.json"
     have = [p for p in d.iterdir() if CHUNK_RE.match(p.name)] if d.is_dir() else []

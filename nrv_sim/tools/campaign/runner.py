@@ -73,8 +73,8 @@ class DaskRunner:
     """A dask.distributed client: embedded LocalCluster (loopback, no dashboard) or an existing one."""
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None, timeout_s: float = 60.0):
-        import dask
-        from distributed import Client, LocalCluster
+        import dask  # lazy: keeps dask off start-up
+        from distributed import Client, LocalCluster  # lazy: keeps dask off start-up
         self.cluster = None
         # a loaded machine makes the event loop tick late: no warnings for that; a chunk may be retried
         # MALLOC_TRIM_THRESHOLD_ (Dask sets 65536 in its workers) also switches off glibc's dynamic mmap
@@ -117,7 +117,7 @@ class DaskRunner:
 
     def map(self, fn: Callable, items: Iterable, window: int | None = None, key_prefix: str = "nrv-chunk") -> Iterator:
         import secrets
-        from distributed import as_completed
+        from distributed import as_completed  # lazy: keeps dask off start-up
         items = list(items)
         key_prefix = f"{key_prefix}-{secrets.token_hex(4)}"
         window = window or max(2, 2 * self._nworkers())
