@@ -231,7 +231,7 @@ def _type_hash(full: str, prefixes: tuple[str, ...]) -> str:
     # Fallback: compute RIHS01 from the .msg text with rosbags' implementation of REP 2011
     # (the same code rosbags uses to verify hashes when it reads a bag).
     try:
-        from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+        from rosbags.typesys import Stores, get_typestore, get_types_from_msg  # lazy: keeps rosbags off start-up
 
         store = get_typestore(Stores.EMPTY)
         store.register(get_types_from_msg(_full_text(full, prefixes), full))

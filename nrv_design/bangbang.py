@@ -30,6 +30,7 @@ from nrv_sim.history import BoundSelect, MAX, MIN
 
 from .core import Design, Stats, fly
 from .history_ext import BangBang
+from .pontryagin import costates
 
 #: sense -> (codes before separation, codes after separation)
 STRUCTURES = {"max": ((MIN, MAX, MIN), (MIN,)), "min": ((MAX, MIN, MAX), (MAX,))}
@@ -217,7 +218,6 @@ def limit_sequence(m, res: BBResult, k_max=7, rtol=1e-9):
 
 def verify_bangbang(m, results, max_step_s=0.01, rtol=1e-9):
     """Pontryagin check (costates, switching function) of each result (one recorded batch)."""
-    from .pontryagin import costates
     problems = [r.problem for r in results]
     S = np.vstack([r.switches_s for r in results])
     hist = bb_history(problems, S)

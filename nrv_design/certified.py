@@ -27,6 +27,8 @@ from nrv_sim.history import BoundSelect
 
 from . import worstcase
 from .core import SENSES, Design
+from .bangbang import BBProblem, solve_bangbang
+from .search import DEFAULT_SIZE, build, search_worst_case
 
 FAIL_PCT = 0.1
 FAIL_FT = 5.0
@@ -119,7 +121,6 @@ def boundary_candidates(adversaries=({},)):
 
 
 def bangbang_candidates(m, design: Design, progress=None):
-    from .bangbang import BBProblem, solve_bangbang
     res = solve_bangbang(m, [BBProblem(design, "max"), BBProblem(design, "min")], progress=progress)
     return {r.problem.sense: [(r.history(), {}, {"switches_s": [float(x) for x in r.switches_s]})] for r in res}
 
@@ -138,11 +139,10 @@ def corner_adversary(c: dict) -> dict:
 def certification_candidates(m, design: Design, have: dict, args, progress=None) -> dict:
     """The optimal-control optimum at the design (unless the method already solved it there) and
     the independent search, seeded with every history the other methods found."""
-    from .search import build, search_worst_case
-    from .nested_certified import ocp_adversary
-    from .ocp import solve_both
+    from .nested_certified import ocp_adversary  # lazy: keeps scipy off start-up
+    from .ocp import solve_both  # lazy: keeps casadi off start-up
     out = {}
-    from nrv_design.outer import uncertainty_from_options
+    from nrv_design.outer import uncertainty_from_options  # lazy: keeps scipy off start-up
     unc = uncertainty_from_options(args)
     corners = {k: v for k, v in unc.items() if v} or None
     if "ocp" not in have:
@@ -156,7 +156,7 @@ def certification_candidates(m, design: Design, have: dict, args, progress=None)
     if "hmin" not in have.get("ocp", {}) and "hmin" not in out.get("ocp", {}):
         # the lowest deployment altitude, as its own optimal-control problem (cold, from the
         # method's OCP starts)
-        from .ocp import solve_inner_ocp
+        from .ocp import solve_inner_ocp  # lazy: keeps casadi off start-up
         if progress:
             progress("certification: optimal-control problem of the lowest deployment altitude")
         t0 = time.perf_counter()
@@ -165,7 +165,6 @@ def certification_candidates(m, design: Design, have: dict, args, progress=None)
         out["_ocp_hmin_result"] = rh
         out["_ocp_hmin_s"] = time.perf_counter() - t0
     seeds = [h for per in list(have.values()) + [out.get("ocp", {})] for lst in per.values() for h, _, _ in lst]
-    from .search import DEFAULT_SIZE
     kw = {"size": DEFAULT_SIZE if args.search_size is None else args.search_size}
     if progress:
         progress(f"certification: independent worst-case search (size {kw['size']}, seed {args.search_seed}, "

@@ -9,7 +9,7 @@ import numpy as np
 
 from nrv_sim import units as u
 from nrv_sim.batch import Flight
-from nrv_sim.flight import make_timer
+from nrv_sim.flight import code_version, make_timer
 from nrv_sim.paper import PAPER_DESIGN
 
 Q_REF_PA = u.psf_to_pa(1000.0)       # objective scale of the inner problems
@@ -132,7 +132,6 @@ def classify_fraction(tr, t_end=None):
 def provenance(m, args) -> dict:
     """What a design file records of how it was made: data hashes, code version, options."""
     import datetime as _dt
-    from nrv_sim.flight import code_version
     return {"hashes": m.hashes(), "data_hash": m.data_hash(), "code_version": code_version(),
             "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(args).items()},

@@ -124,7 +124,7 @@ class BangBang(History):
 
     def kernel_encode(self, n, enc):
         """Per lane [kb, sb, cb, ka, sa, ca] (nrv_sim.kernel_rules K_BANG)."""
-        from nrv_sim.kernel_rules import K_BANG
+        from nrv_sim.kernel_rules import K_BANG  # lazy: keeps numba (the flight kernel) off start-up
         if self.n not in (1, n):
             raise ValueError(f"BangBang: {self.n} lanes for {n}")
         offs = np.empty(n, np.int64)

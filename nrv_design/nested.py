@@ -32,6 +32,8 @@ from nrv_sim import units as u
 
 from .core import Design, Stats, fly
 from .outer import Evaluator, OuterOptions, solve_outer
+from .bangbang import BBProblem, arming_times, fly_candidates, solve_bangbang
+from .inner import InnerOptions, solve_inner_many
 
 #: finite-difference steps of the nested outer problem (deg, s, s): larger than the
 #: decomposition's (the inner optimum is found to ~1e-3 s, not to machine precision)
@@ -102,7 +104,6 @@ class NestedEvaluator(Evaluator):
 
     # -- inner solvers
     def _bangbang(self, designs):
-        from .bangbang import BBProblem, fly_candidates, arming_times, solve_bangbang
         s = self.inner
         ta_max, _ = arming_times(self.m, designs, s.rtol)
         probs, cold = [], False
@@ -133,7 +134,6 @@ class NestedEvaluator(Evaluator):
                 "rows": [[r.describe() for r in res[2 * k:2 * k + 2]] for k in range(len(designs))]}
 
     def _sin2(self, designs):
-        from .inner import InnerOptions, solve_inner_many
         s = self.inner
         res = solve_inner_many(self.m, designs, InnerOptions(degree=s.degree, starts=s.starts, maxiter=s.maxiter,
                                                              rtol=s.rtol))

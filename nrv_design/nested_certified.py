@@ -23,8 +23,12 @@ from scipy.optimize import minimize
 
 from nrv_sim import units as u
 
-from .core import Design, Timer
-from .outer import objective_value
+from .core import Design, Timer, fly, provenance as _provenance
+from .outer import OuterOptions, objective_value
+from .history_ext import stack
+from .worstcase import fly_args
+from nrv_sim.designfile import SCHEMA
+from nrv_design.outer import uncertainty_from_options
 
 SCALE_PSF = 1000.0
 MAX_RUNS = 8            # SLSQP runs (restarts from the best feasible iterate)
@@ -192,9 +196,6 @@ def fixed_history_points(m, design: Design, items, rtol=1e-9, late_sep_s=6.0):
     q*), and the arming-to-peak-q delay (history flown with a late separation).
 
     ``items``: list of (sense, history, adversary). One batch for everything."""
-    from .history_ext import stack
-    from .core import fly
-    from .worstcase import fly_args
     z = np.array([design.gamma0_deg, design.t_sep_s, design.t_cd_s])
     pts = [z] + [z + s * e for s, e in zip(STEP, np.eye(3))] + [z - s * e for s, e in zip(STEP, np.eye(3))]
     hs, advs, zs = [], [], []
@@ -242,7 +243,7 @@ def ocp_inner(m, corners=None, starts=("riding",), altitude=True):
     iterate): q_max, q_min and (``altitude``) the lowest deployment altitude "hmin"; q* (h*) and
     its envelope sensitivity from the OCP; h, its derivative (q senses) and the peak-q delay from
     the exact-event re-flight of the optimal control (``fixed_history_points``)."""
-    from .ocp import solve_inner_ocp
+    from .ocp import solve_inner_ocp  # lazy: keeps casadi off start-up
     senses = ("max", "min", "hmin") if altitude else ("max", "min")
 
     def inner(d, warm):
@@ -273,10 +274,6 @@ def ocp_inner(m, corners=None, starts=("riding",), altitude=True):
 def solve_certified_design(m, args, progress):
     """``optimize --method certified``: SLSQP on the certified inner optimum (optimal control) from
     the paper's design point (or --gamma0-deg/--t-sep-s/--t-cd-s); result dict for optimize.run."""
-    from .core import provenance as _provenance
-    from .outer import OuterOptions
-    from nrv_sim.designfile import SCHEMA
-    from nrv_design.outer import uncertainty_from_options
     unc = uncertainty_from_options(args)
     corners = {k: v for k, v in unc.items() if v} or None
     opt = OuterOptions(objective=args.objective, q_d_psf=args.q_d_psf, window_psf=tuple(args.window_psf),

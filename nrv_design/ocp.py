@@ -62,6 +62,10 @@ from nrv_sim.history import BoundSelect, History, PhaseFraction, PiecewiseFracti
 from . import ocp_library
 from .core import SENSES, Design, Q_REF_PA, fly
 from .ocp_model import Model
+from .ocp_starts import fly_riding
+from nrv_timers.core import HardwareModel
+from .bangbang import BBProblem, solve_bangbang
+from .inner import solve_inner
 
 ADV_KEYS = ("density", "mass", "v0", "gamma0", "clock_ppm", "threshold_g")
 H_REF_M = 1000.0                    # objective scale of the altitude sense
@@ -325,7 +329,6 @@ _RIDING_FRACTIONS = {"max": (1.0, 0.0, 0.0), "min": (0.0, 1.0, 1.0), "hmin": (0.
 
 
 def _riding(m, d: Design, sense):
-    from .ocp_starts import fly_riding
     f_arm, f_late, f_sep = _RIDING_FRACTIONS[sense]
     return fly_riding(m, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
                       hold_s=1.8, f_after_arm=f_arm, f_late=f_late, f_after_sep=f_sep, record=True, max_step_s=0.05,
@@ -350,10 +353,8 @@ def _start_histories(m, d: Design, sense, names, seed=0):
         elif nm == "bangbang":
             out.append((nm, "bangbang"))
         elif nm == "bangbang_solved":        # nrv_design.bangbang's optimised switch times (~2-5 s)
-            from .bangbang import BBProblem, solve_bangbang
             out.append((nm, solve_bangbang(m, [BBProblem(d, sense)])[0].history()))
         elif nm == "sin2_solved":            # nrv_design.inner's sin^2 optimum (Eq. 2-5, ~3 s)
-            from .inner import solve_inner
             a = np.asarray(solve_inner(m, d).best[sense].a, float).ravel()
             out.append((nm, Sin2Poly([a[:a.size // 2]], [a[a.size // 2:]])))
         elif nm == "riding":
@@ -739,7 +740,6 @@ def _agreement(nlp, X, Uv, lam, dts, tk, act_rows, rows, prm, zU, eps=1e-3):
 def _refly(m, d: Design, nlp: OcpNlp, sol, sense, corners=None) -> dict:
     """Fly the OCP's control (PiecewiseFraction on the OCP's node times) with the exact-event
     integrator at the OCP's adversary parameters; compare q and the event times."""
-    from nrv_timers.core import HardwareModel
     w = np.array(sol["x"]).ravel()
     p = _pvec(d, sense)
     dts = np.array(nlp.f_dt(w, p)).ravel()

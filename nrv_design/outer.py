@@ -26,6 +26,7 @@ from nrv_sim import units as u
 from nrv_sim.history import BoundSelect
 
 from .core import Q_D_PSF, Design, fly
+from nrv_timers.core import HardwareModel
 
 STEP = np.array([0.01, 0.005, 0.005])          # central-difference steps (deg, s, s)
 SCALE = 1000.0                                  # psf
@@ -123,7 +124,6 @@ class Evaluator:
 
         With uncertainty corners, q_max is the max over corners of the max-structure lanes,
         q_min the min over corners of the min-structure lanes (worst case combined)."""
-        from nrv_timers.core import HardwareModel
         Z = np.atleast_2d(Z)
         k, C = Z.shape[0], len(self.corners)
         (b1, a1), (b2, a2) = self.opt.structure

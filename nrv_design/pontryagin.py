@@ -30,6 +30,7 @@ import numpy as np
 from nrv_sim import units as u
 
 from .core import Q_REF_PA, Design, fly
+from .history_ext import Stacked, stack
 
 G0 = u.G0_MPS2
 STEPS = np.array([2.0, 0.2, 1e-6])       # central-difference steps in h [m], V [m/s], gamma [rad]
@@ -216,7 +217,6 @@ def costates(m, fl, lane, history, sense: str, dscale=1.0) -> Costates:
 
 
 def _per_lane(history):
-    from .history_ext import Stacked
     if isinstance(history, Stacked):
         return True
     for attr in ("before", "cb", "frac"):
@@ -228,7 +228,6 @@ def _per_lane(history):
 
 def verify(m, design: Design, histories: list, senses: list, rtol=1e-9, max_step_s=0.01) -> list:
     """Fly each (history, sense) recorded on a fine grid (one batch) and compute its costates."""
-    from .history_ext import stack
     hist = stack(histories)
     n = len(histories)
     fl = fly(m, hist, gamma0_deg=design.gamma0_deg, t_sep_s=design.t_sep_s, t_cd_s=design.t_cd_s,

@@ -57,6 +57,8 @@ from nrv_sim.history import (BoundSelect, LaneBlocks, PhaseFraction, PiecewiseFr
 
 from .core import SENSES, Design, Stats
 from .history_ext import BangBang
+from nrv_timers.core import HardwareModel
+from nrv_sim.history import load_tabulated
 
 SCHEMA = "nrv-certify/1"
 FAMILIES = ("pwc", "bang", "smooth", "ride")
@@ -227,7 +229,6 @@ def fly_candidates(pb: Problem, cands, rtol=None, peak_q=False) -> None:
 
 def _fly_batch(pb: Problem, cands, rtol=None, peak_q=False) -> None:
     """fly_candidates without the process-wide counters (``Stats``)."""
-    from nrv_timers.core import HardwareModel
     # one block per history shape (stable order; the results go back to the candidate objects)
     cands = sorted(cands, key=lambda c: str(_shape_key(c)))
     n = len(cands)
@@ -659,7 +660,7 @@ def search_worst_case(mission, design: Design, *, sense="both", size=DEFAULT_SIZ
     ``nrv_sim.tools.campaign.runner`` with chunks of ``chunk`` lanes (default SAMPLE_CHUNK), the
     same result on every runner. The reference, corner-sweep, refinement and verification
     batches (a few hundred lanes) fly here."""
-    from .outer import corners as corner_list
+    from .outer import corners as corner_list  # lazy: keeps scipy off start-up
     if sense not in ("both", "all") + SENSES:
         raise ValueError(f"sense={sense!r}")
     senses = {"both": ("max", "min"), "all": SENSES}.get(sense, (sense,))
@@ -798,7 +799,6 @@ def step_table(pb: Problem, c: Candidate, dt_s=TABLE_DT_S):
     (a constant stretch keeps only its ends)."""
     m, d = pb.mission, pb.design
     cor = pb.corner(c.corner)
-    from nrv_timers.core import HardwareModel
     hw = HardwareModel(clock_drift_ppm=cor.get("clock_ppm", 0.0), threshold_offset_g=cor.get("threshold_g", 0.0))
     timer = make_timer(m, 1, threshold_g=d.threshold_g, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, hardware=hw)
     samples = []
@@ -885,7 +885,6 @@ def cli_args(design: Design, corner: dict):
 def export_tables(res: CertifyResult, outdir, progress=None):
     """Write worst_q_max.csv / worst_q_min.csv into outdir, re-fly each table (in process, as the
     CLI does) and store the re-flown q and the gap in the result."""
-    from nrv_sim.history import load_tabulated
     outdir = Path(outdir)
     if not outdir.is_dir():
         raise InputError(outdir, None, None, "output directory does not exist")

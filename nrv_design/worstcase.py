@@ -28,7 +28,9 @@ from nrv_sim.errors import InputError
 from nrv_sim.history import BoundSelect, History, PhaseFraction, PiecewiseFraction, Sin2Poly
 
 from .core import Design, fly
-from .history_ext import BangBang
+from .history_ext import BangBang, stack
+from nrv_timers.core import HardwareModel
+from nrv_sim.flight import criteria_check
 
 SENSES = ("max", "min")
 #: the tolerance within which a re-flown worst case must reproduce the recorded q [psf]
@@ -197,7 +199,6 @@ def check_adversary(adv, where="design file", name="adversary") -> dict:
 
 def fly_args(mission, design: Design, adversaries) -> dict:
     """Per-lane keyword arguments of nrv_design.core.fly for designs flown with adversary parameters."""
-    from nrv_timers.core import HardwareModel
     advs = list(adversaries)
     V0 = mission.initial.velocity_mps
     g = lambda k, d: np.array([a.get(k, d) for a in advs], float)  # noqa: E731
@@ -216,7 +217,6 @@ def refly(mission, design: Design, histories, adversaries=None, rtol=REFLY_RTOL)
 
     Returns per lane {q_pa, q_psf, altitude_m, events_s {armed, separation, chute_deploy}}
     (q_pa NaN when the chute never deployed)."""
-    from .history_ext import stack
     hs = list(histories)
     advs = list(adversaries) if adversaries is not None else [{}] * len(hs)
     fl = fly(mission, stack(hs), rtol=rtol, stop="chute", **fly_args(mission, design, advs))
@@ -253,7 +253,6 @@ def predicted_block(mission, wc_max: WorstCase, wc_min: WorstCase, q_d_psf: floa
     """The design file's ``predicted``: the worst case the histories give and whether it meets the
     criteria. ``wc_hmin``: the lowest-deployment history (certified designs): the altitude
     criterion is judged on the lowest of the three (``h_deploy_min_*``)."""
-    from nrv_sim.flight import criteria_check
     c = mission.criteria
     # q on each q-extremal history; the altitude on the lowest of all the histories (it bounds the others)
     h_low = min(w.altitude_m for w in (wc_max, wc_min, wc_hmin) if w is not None)

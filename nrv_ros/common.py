@@ -61,6 +61,7 @@ QOS_DEPTH = {t: q["depth"] for t, (_typ, q, _st) in TOPICS.items() if q["history
 
 def rclpy_qos(q: dict):
     """The rclpy QoSProfile of a QoS dict (keep_all/keep_last, depth, reliability, durability)."""
+    # lazy: keeps rclpy off start-up
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     keep_all = q.get("history") == "keep_all"
     return QoSProfile(
@@ -97,7 +98,7 @@ def qos_heartbeat():
 # --- time ---------------------------------------------------------------------------------------
 def stamp_of(t_s: float):
     """builtin_interfaces/Time for a sim time in seconds (exact to the nanosecond)."""
-    from builtin_interfaces.msg import Time
+    from builtin_interfaces.msg import Time  # lazy: keeps rclpy off start-up
     ns = int(round(float(t_s) * 1e9)) if math.isfinite(t_s) else 0
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
@@ -111,7 +112,7 @@ def split_ros_args(argv=None):
     """
     argv = list(sys.argv if argv is None else argv)
     try:
-        from rclpy.utilities import remove_ros_args
+        from rclpy.utilities import remove_ros_args  # lazy: keeps rclpy off start-up
         user = remove_ros_args(args=argv)
     except Exception:  # noqa: BLE001 - rclpy missing: argparse will still handle --help
         user = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
@@ -180,7 +181,7 @@ def rclpy_init(**kw):
     """``rclpy.init(**kw)`` with the project's DDS defaults (:func:`default_ros_env`) and the
     discovery range of :func:`rmw_range_for`; the process environment is given back unchanged
     after the init (rcl reads the range once, there), so children still see LOCALHOST."""
-    import rclpy
+    import rclpy  # lazy: keeps rclpy off start-up
     default_ros_env()
     before = os.environ.get(RANGE_ENV)
     os.environ[RANGE_ENV] = rmw_range_for(os.environ)
@@ -259,6 +260,7 @@ def ensure_overlay(module: str | None = None) -> None:
     """
     module = module or invoked_module()
     try:
+        # lazy: keeps rclpy off start-up
         import nrv_msgs.msg  # noqa: F401
         return
     except ImportError:
@@ -357,8 +359,8 @@ class Heartbeat:
 
     def __init__(self, node, name: str, info=None, guard: RunGuard | None = None):
         import time
-        from rclpy.clock import Clock, ClockType
-        from std_msgs.msg import Header
+        from rclpy.clock import Clock, ClockType  # lazy: keeps rclpy off start-up
+        from std_msgs.msg import Header  # lazy: keeps rclpy off start-up
         self._Header = Header
         self.node = node
         self.name = name
@@ -522,7 +524,7 @@ def declare_parameters(node, spec: dict) -> dict:
     ``type`` here (:func:`coerce_param`). Later ``ros2 param set`` calls are checked the same
     way (a value that cannot be coerced is refused with the reason). Returns {name: value}.
     """
-    from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+    from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult  # lazy: keeps rclpy off start-up
     out = {}
     for name, (typ, default) in spec.items():
         p = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
@@ -684,7 +686,7 @@ def spin(executor, node, done=None) -> None:
     """Execute callbacks until a stop is requested (:data:`STOP`), the context is shut down, or
     ``done`` (an rclpy Future) completes. A guard condition of ``node`` wakes the executor for the
     stop and for ``done``, so either ends the spin at once."""
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException  # lazy: keeps rclpy off start-up
     gc = node.create_guard_condition(lambda: None)
     wake = gc.trigger
     STOP.wakers.append(wake)
@@ -735,7 +737,7 @@ def init_node_process(argv, parser, module: str, stop_handlers: bool = True):
         install_stop_handlers()
     else:
         interruptible()
-    from rclpy.signals import SignalHandlerOptions
+    from rclpy.signals import SignalHandlerOptions  # lazy: keeps rclpy off start-up
     rclpy_init(args=full, signal_handler_options=SignalHandlerOptions.NO)
     return args
 
@@ -744,7 +746,7 @@ def teardown(node, executor=None, destroy_dds: bool = True) -> None:
     """Say goodbye (heartbeat), stop the executor, destroy the node and shut rclpy down (safe to
     call more than once); the process ends from here (:func:`ignore_late_signals`, the shutdown
     deadline). ``destroy_dds=False``: no DDS entity is destroyed (for :func:`exit_now`)."""
-    import rclpy
+    import rclpy  # lazy: keeps rclpy off start-up
     hb = getattr(node, "hb", None)
     if isinstance(hb, Heartbeat):
         hb.goodbye()

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .inputs import read_input
 
 ABSCISSAE = ("m_over_sqrt_re_per_ft", "mach")
 COLUMNS = ("ca_min", "ca_nom", "ca_max")
@@ -95,7 +96,6 @@ MAX_TABLE_BYTES = 16 * 1024 * 1024
 
 def load_table(path, expect_abscissa: str | None = None) -> AeroTable:
     """Read and validate an aero table; raises InputError naming file/field/value."""
-    from .inputs import read_input
     path = Path(path)
     raw = read_input(path, MAX_TABLE_BYTES, "aero table")
     try:

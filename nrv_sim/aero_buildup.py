@@ -49,7 +49,8 @@ from scipy.integrate import solve_ivp
 from . import units as u
 from .aero import AeroTable
 from .atmosphere import Atmosphere, us1962
-from .config import DATA_DIR, Stage
+from .config import DATA_DIR, Stage, read_yaml
+from .outputs import Outputs
 
 GAMMA = 1.4
 PARAMS_FILE = DATA_DIR / "aero_buildup.yaml"
@@ -233,13 +234,11 @@ def _sha(obj) -> str:
 
 
 def load_params(path=PARAMS_FILE) -> dict:
-    from .config import read_yaml
     doc, _ = read_yaml(path)      # InputError (one line) for a missing, unreadable or non-YAML file
     return doc
 
 
 def write_tables(full: AeroTable, nose: AeroTable, out_dir=DATA_DIR):
-    from .outputs import Outputs
     out_dir = Path(out_dir)
     with Outputs() as out:      # both tables or neither
         for tab, name in ((full, "aero_full_vehicle.csv"), (nose, "aero_nose.csv")):

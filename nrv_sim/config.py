@@ -18,6 +18,8 @@ import yaml
 from . import units as u
 from .aero import AeroTable, load_table
 from .errors import InputError
+from .inputs import read_input
+from nrv_timers.core import SettingsLimits  # the timer's own limits: one rule
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 DEFAULT_MISSION = DATA_DIR / "mission_nrv.yaml"
@@ -63,7 +65,6 @@ def _depth(doc, limit=MAX_YAML_DEPTH) -> int:
 
 # --------------------------------------------------------------------------- helpers
 def read_yaml(path) -> tuple[dict, bytes]:
-    from .inputs import read_input
     path = Path(path)
     raw = read_input(path, MAX_CONFIG_BYTES, "configuration file")
     return parse_yaml(raw, path), raw
@@ -402,7 +403,6 @@ def load_mission(path=DEFAULT_MISSION, *, aero_full=None, aero_nose=None, chute=
     )
     ini.finish()
     tm = sec.sub("timer")
-    from nrv_timers.core import SettingsLimits      # the timer's own limits: one rule
     lim = SettingsLimits()
     timer = TimerDefaults(tm.number("threshold_g", lo=lim.threshold_g[0], hi=lim.threshold_g[1]),
                           tm.number("t_sep_s", lo=lim.t_sep_s[0], hi=lim.t_sep_s[1]),

@@ -17,6 +17,7 @@ import re
 from pathlib import Path
 
 from .errors import InputError
+from .outputs import check_output_dir
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -68,7 +69,7 @@ def check_heartbeat_timeout(v, what="--heartbeat-timeout-s") -> float:
 
 def check_clock_tick(v, what="--clock-tick-s") -> float:
     """The timer node's resolution by the hardware model's range (nrv_timers.core.HARDWARE_LIMITS)."""
-    from nrv_timers.core import HARDWARE_LIMITS
+    from nrv_timers.core import HARDWARE_LIMITS  # lazy: keeps numpy off start-up
     lo, hi = HARDWARE_LIMITS["clock_tick_s"]
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise InputError(None, what, v, "not a finite number")
@@ -90,8 +91,8 @@ def resolve_paths(args, cwd=None) -> None:
 def check_design(path, mission, gamma0_deg=None) -> dict:
     """The design file by the design loader's rules, against the mission's data, and its entry
     angle by the one rule (nrv_sim.config.check_entry_angle)."""
-    from nrv_sim.designfile import load_design
-    from .config import check_entry_angle
+    from nrv_sim.designfile import load_design  # lazy: keeps numpy off start-up
+    from .config import check_entry_angle  # lazy: keeps numpy off start-up
     p = Path(path)
     if p.is_dir():
         raise InputError(path, None, None, "is a directory, not a design file")
@@ -109,8 +110,8 @@ def check_closed_loop_hardware(args, hardware) -> None:
     here rather than silently dropped); the whole model (tick included) must be one the timer node
     accepts."""
     import dataclasses
-    from nrv_timers.core import SettingsError, validate_hardware
-    from nrv_sim.options import HARDWARE_OPTIONS
+    from nrv_timers.core import SettingsError, validate_hardware  # lazy: keeps numpy off start-up
+    from nrv_sim.options import HARDWARE_OPTIONS  # lazy: keeps numpy off start-up
     if args.timer_tick_s:
         raise InputError(None, "--timer-tick-s", args.timer_tick_s,
                          "nrv fly sets the timer node's tick with --clock-tick-s (default 0.001 s)")
@@ -124,8 +125,7 @@ def check_closed_loop_hardware(args, hardware) -> None:
 
 def validate_fly_args(args) -> None:
     """Everything ``nrv fly`` takes, before any process starts. Raises InputError."""
-    from nrv_sim.options import flight_spec
-    from .outputs import check_output_dir
+    from nrv_sim.options import flight_spec  # lazy: keeps numpy off start-up
     resolve_paths(args)
     spec = flight_spec(args)
     mission = spec.mission

@@ -453,21 +453,10 @@ STDLIB = set(sys.stdlib_module_names)
 #: modules the lazy-import rule skips. The kernel's own: numba's submodules imported where used
 #: (numba is loaded by then), and a kernel unit's source is the compiled cache's fingerprint.
 LAZY_RULE_EXEMPT = {"nrv_sim.kernel", "nrv_sim.kernel.layout"}
-#: modules whose function-local imports are not reviewed yet (issue 31, part 5; this list only
-#: shrinks): files another change is rewriting now (the simulation / flight-software split, the
-#: option parsing: designfile, sim_node, optimize), and the cores, ROS nodes and design modules
-#: not done in this round. The tools and commands (nrv/, */tools/, certify, kernel_warm) are done.
-LAZY_RULE_NOT_YET = {
-    "nrv_bag.bagio", "nrv_ros.common",
-    "nrv_sim.aero", "nrv_sim.aero_buildup", "nrv_sim.config", "nrv_sim.designfile", "nrv_sim.fly_checks",
-    "nrv_sim.launch.nrv_flight.launch", "nrv_sim.ros.live_fly", "nrv_sim.ros.live_node",
-    "nrv_sim.ros.live_server", "nrv_sim.ros.recorder_node", "nrv_sim.ros.replay", "nrv_sim.ros.sim_node",
-    "nrv_timers.ros.timer_node",
-    "nrv_design.bangbang", "nrv_design.certified", "nrv_design.core", "nrv_design.history_ext",
-    "nrv_design.nested", "nrv_design.nested_certified", "nrv_design.ocp", "nrv_design.optimize",
-    "nrv_design.outer", "nrv_design.pontryagin", "nrv_design.search", "nrv_design.worstcase",
-    "nrv_design.ros.design_node",
-}
+#: modules whose function-local imports are not reviewed yet (this list only shrinks): three
+#: files another change is rewriting now (the simulation / flight-software split, the option
+#: parsing), to be done when it lands
+LAZY_RULE_NOT_YET = {"nrv_sim.designfile", "nrv_sim.ros.sim_node", "nrv_design.optimize"}
 
 
 def _top_level_imports(mod: str, tree: ast.Module) -> list[ast.stmt]:

@@ -38,10 +38,20 @@ import time
 from pathlib import Path
 
 from rclpy.node import Node
+import numpy as np
+import rclpy.logging
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.clock import Clock, ClockType
+from rclpy.task import Future
 
 from nrv_ros import common as rc
 from nrv_sim.errors import InputError
-from nrv_timers.core import TimerSettings
+from nrv_timers.core import HardwareModel, SettingsError, TimerSettings, validate_settings
+from nrv_sim.designfile import load_design
+from nrv_sim import units as u
+from nrv_sim.criteria import criteria_check
+from nrv_sim.history import BoundSelect
+from nrv_sim.config import DEFAULT_MISSION, load_mission
 
 NODE_NAME = "design"
 CORNERS = (("min", "max"), ("max", "min"), ("min", "min"), ("max", "max"), ("nominal", "nominal"))
@@ -118,7 +128,7 @@ def predicted_pass(mission, pred: dict):
 def verify_worst_case(mission, doc: dict, path: str) -> dict:
     """Re-fly the design file's worst-case histories (nrv_design.worstcase.verify_design): a file
     whose predicted q range or pass/fail is not what its own histories give is refused."""
-    from nrv_design.worstcase import verify_design
+    from nrv_design.worstcase import verify_design  # lazy: keeps numba (the flight kernel) off start-up
     try:
         return verify_design(mission, doc, path)
     except InputError as e:
@@ -129,7 +139,6 @@ def load_design_settings(path: str, mission) -> "Pushed":
     p = Path(path)
     if not p.is_file():
         raise InputError(path, None, None, "no such design file")
-    from nrv_sim.designfile import load_design
     try:
         doc = load_design(path, mission)     # schema nrv-design/1; refuses other data (hash)
     except InputError as e:
@@ -149,13 +158,8 @@ def load_design_settings(path: str, mission) -> "Pushed":
 
 def predict_corners(mission, settings: TimerSettings, gamma0_deg, tick_s: float) -> dict:
     """Offline batch over the C_A bound corners; the worst lane decides."""
-    import numpy as np
-    from nrv_sim import units as u
-    from nrv_sim.batch import Flight
-    from nrv_sim.criteria import criteria_check
-    from nrv_sim.flight import make_timer
-    from nrv_sim.history import BoundSelect
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.batch import Flight  # lazy: keeps numba (the flight kernel) off start-up
+    from nrv_sim.flight import make_timer  # lazy: keeps numba (the flight kernel) off start-up
     n = len(CORNERS)
     timer = make_timer(mission, n, threshold_g=settings.threshold_g, t_sep_s=settings.t_sep_s,
                        t_cd_s=settings.t_cd_s, hardware=HardwareModel(clock_tick_s=tick_s))
@@ -189,7 +193,6 @@ def run_optimizer(mission_path, out, method="certified") -> str:
 
 def resolve(args):
     """(the settings to push as a :class:`Pushed`, check report or None). Raises InputError / DesignRefused."""
-    from nrv_sim.config import DEFAULT_MISSION, load_mission
     for name in ("threshold_g", "t_sep_s", "t_cd_s", "gamma0_deg"):
         v = getattr(args, name)
         if v is not None and not math.isfinite(v):
@@ -220,7 +223,6 @@ def resolve(args):
                       "source": "design file" + (f", worst-case histories re-flown: q_max {v['max']['reflown_psf']:.1f} psf, "
                                                  f"q_min {v['min']['reflown_psf']:.1f} psf" if "max" in v else "")}
         elif args.design or args.optimize or args.check_corners:
-            from nrv_timers.core import SettingsError, validate_settings
             try:
                 validate_settings(s.settings)
                 report = predict_corners(mission, s.settings, args.gamma0_deg, args.clock_tick_s)
@@ -244,10 +246,8 @@ class DesignNode(Node):
 
     def __init__(self, settings: "Pushed", service_timeout_s: float = 60.0, exit_after_push: bool = False,
                  run_id: str | None = None, **node_kw):
-        from rclpy.clock import Clock, ClockType
-        from rclpy.task import Future
-        from nrv_msgs.msg import TimerSettings as TimerSettingsMsg
-        from nrv_msgs.srv import LoadTimerSettings
+        from nrv_msgs.msg import TimerSettings as TimerSettingsMsg  # lazy: keeps rclpy off start-up
+        from nrv_msgs.srv import LoadTimerSettings  # lazy: keeps rclpy off start-up
         super().__init__(NODE_NAME, **node_kw)
         self.s = settings
         self.service_timeout_s = float(service_timeout_s)
@@ -339,8 +339,6 @@ def main(argv=None) -> int:
     # the check (a batch of flights) or the optimiser (minutes) before the spin: SIGINT/SIGTERM
     # interrupt it at once (KeyboardInterrupt); the stop handlers from the node on
     args = rc.init_node_process(argv, build_parser(), "nrv_design.ros.design_node", stop_handlers=False)
-    import rclpy.logging
-    from rclpy.executors import SingleThreadedExecutor
     node, ex = None, SingleThreadedExecutor()
     code = 0
     try:

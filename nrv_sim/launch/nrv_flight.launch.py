@@ -23,6 +23,7 @@ from launch_ros.actions import Node
 
 from nrv_sim.options import HARDWARE_OPTIONS
 from nrv_timers.core import CLOCK_FIELDS
+from nrv_sim.ros.live_tee import PRIVATE_DIR_PREFIX  # removed with the socket by the live node
 
 #: the hardware model beyond the tick -> the simulator's option: it flies the g-switch and its
 #: accelerometer and records the whole model in the summary (as nrv fly does); the timer node
@@ -109,7 +110,6 @@ def _setup(context):
     tee = None
     if live and record:
         import tempfile
-        from nrv_sim.ros.live_tee import PRIVATE_DIR_PREFIX   # removed with the socket by the live node
         tee = os.path.join(tempfile.mkdtemp(prefix=PRIVATE_DIR_PREFIX), 'tee.sock')
     if record:
         recorder = Node(package='nrv_sim', executable='recorder', name='recorder', output='screen',

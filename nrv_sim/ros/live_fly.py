@@ -24,7 +24,10 @@ import sys
 import time
 from pathlib import Path
 
-from nrv_sim.ros.live_server import DEFAULT_HOST, DEFAULT_PORT, check_endpoint, is_loopback, read_status
+from nrv_sim.ros.live_server import (DEFAULT_HOST, DEFAULT_PORT, LiveServer, check_endpoint, is_loopback,
+                                     latched_depth, read_status)
+from nrv_sim.errors import InputError
+from nrv_sim.ros.live_tee import socket_path
 
 READY_TIMEOUT_S = 20.0
 
@@ -55,7 +58,6 @@ class LiveLauncher:
     def from_args(cls, args) -> "LiveLauncher | None":
         if not getattr(args, "live", False):
             return None
-        from nrv_sim.errors import InputError
         host, port = check_endpoint(args.live_host, args.live_port)
         if not args.live_wait_client >= 0:
             raise InputError(None, "--live-wait-client", args.live_wait_client, "must be >= 0")
@@ -66,7 +68,6 @@ class LiveLauncher:
 
     def argv(self, py: str, log_dir: Path, tee: bool = False) -> list[str]:
         """The live node's command line; ``tee``: fed by the recorder (``tee_path``)."""
-        from nrv_sim.ros.live_tee import socket_path
         self.status_path = Path(log_dir) / "live_status.json"
         self.tee_path = socket_path(log_dir) if tee else None
         return [py, "-m", "nrv_sim.ros.live_node", "--host", self.host, "--port", str(self.port),
@@ -150,7 +151,6 @@ class ReplayLive:
 
     def __init__(self, args, reader, topics: list[str]):
         from nrv_bag.bagio import playback_qos   # lazy: keeps mcap off nrv fly's start-up
-        from nrv_sim.ros.live_server import LiveServer, latched_depth
         host, port = check_endpoint(args.live_host, args.live_port)
         self.server = LiveServer(host, port, name=f"nrv live (replay {Path(str(reader.path)).name})", start=False)
         for t in topics:
@@ -173,7 +173,7 @@ class ReplayLive:
             self.server.broadcast_time(log_ns)
 
     def publish_clock(self, clock_msg, ns: int) -> None:
-        from rclpy.serialization import serialize_message
+        from rclpy.serialization import serialize_message  # lazy: keeps rclpy off start-up
         self.publish("/clock", serialize_message(clock_msg), ns)
 
     def new_loop(self) -> None:

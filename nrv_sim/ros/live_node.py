@@ -39,12 +39,19 @@ import sys
 import time
 
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+from rclpy.clock import Clock, ClockType
+from rclpy.parameter import Parameter
 
 from nrv_ros import common as rc
 from nrv_ros.topics import HEARTBEAT_PREFIX, HEARTBEAT_TYPE, PROJECT_PREFIX, TOPICS, stamp_ns
 from nrv_sim.errors import InputError
 from nrv_sim.ros.live_server import (DEFAULT_BACKLOG, DEFAULT_HOST, DEFAULT_PORT, LiveServer, check_host, check_port,
                                  is_loopback, latched_depth)
+from nrv_sim.ros.live_tee import TeeReceiver
 
 NODE_NAME = "nrv_live"
 STREAM_DEPTH = 10000   # reader queue of the best-effort streams (~5 s of the 1 kHz state + clock stream)
@@ -60,7 +67,6 @@ def live_qos(qos: dict):
     """The live node's subscription QoS for a contract QoS dict: keep_all streams become best
     effort with a deep queue (never back-pressure the publisher); latched topics stay reliable +
     transient_local with their depth; the rest as offered."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     if qos.get("history") == "keep_all" or qos.get("reliability") == "best_effort":
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
                           reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
@@ -129,8 +135,6 @@ class LiveNode(Node):
     """Feeds one LiveServer with the raw messages of every project topic (over DDS)."""
 
     def __init__(self, server: LiveServer, discover: bool = True, feed: "Feed | None" = None):
-        from rclpy.clock import Clock, ClockType
-        from rclpy.parameter import Parameter
         super().__init__(NODE_NAME, parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self.server = server
         self.feed = feed if feed is not None else Feed(server)
@@ -245,8 +249,6 @@ def main(argv=None) -> int:
         finally:
             rc.ignore_late_signals()      # it may end by itself as nrv fly stops everything
     args = rc.init_node_process(argv, build_parser(), "nrv_sim.ros.live_node")
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     try:
         server = LiveServer(args.host, int(args.port), name="nrv live (flight)", backlog=args.backlog,
                             status_file=args.status_file, start=False)
@@ -275,7 +277,6 @@ def _serve_tee(args) -> int:
     """--from-recorder: no ROS graph; the recorder's tee feeds the server (nrv_sim.ros.live_tee)."""
     import signal
     import threading
-    from nrv_sim.ros.live_tee import TeeReceiver
     rc.die_with_parent()
     rc.ensure_overlay("nrv_sim.ros.live_node")    # the .msg definitions of nrv_msgs (the schemas)
     stop = threading.Event()
@@ -344,8 +345,6 @@ def _serve_dds_after_tee(args, server: LiveServer, feed: Feed, t0: float, stop) 
     """The recorder died: the same server and counts, fed over DDS from now on (the streams best
     effort, the latched topics transient_local: the settings, status and events published so far
     arrive again). Until SIGINT/SIGTERM."""
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
     node = ex = None
     try:
         rc.rclpy_init(args=None, signal_handler_options=SignalHandlerOptions.NO)   # our handlers stay

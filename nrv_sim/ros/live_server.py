@@ -127,7 +127,7 @@ class LiveServer:
     def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, name: str = "nrv live",
                  backlog: int = DEFAULT_BACKLOG, status_file: str | os.PathLike | None = None,
                  start: bool = True):
-        import foxglove
+        import foxglove  # lazy: keeps foxglove off start-up
         self.host = check_host(host)
         self._port, self._name, self._backlog = check_port(port), name, int(backlog)
         self.server = None
@@ -154,8 +154,8 @@ class LiveServer:
         answer "Unknown channel ID" to a client that connected while channels were being added
         (the advertisement reached the client before the channel did), so the fixed channels
         exist before the first client can connect."""
-        from foxglove import start_server
-        from foxglove.websocket import Capability
+        from foxglove import start_server  # lazy: keeps foxglove off start-up
+        from foxglove.websocket import Capability  # lazy: keeps foxglove off start-up
         port = self._port
         try:
             self.server = start_server(
@@ -185,8 +185,8 @@ class LiveServer:
         ``latched_depth`` > 0 (transient_local topics): the last that many messages are kept
         and logged again when a client subscribes, so a client that connects mid-flight still
         gets the settings, status, events (clients already subscribed see them once more)."""
-        import foxglove
-        from nrv_bag.bagio import msg_definition_text, normalize_type_name
+        import foxglove  # lazy: keeps foxglove off start-up
+        from nrv_bag.bagio import msg_definition_text, normalize_type_name  # lazy: keeps mcap off start-up
         if topic in self._channels:
             return
         full = normalize_type_name(type_name)

@@ -49,6 +49,13 @@ import time
 from pathlib import Path
 
 from rclpy.node import Node
+import yaml
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+import rclpy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.parameter import Parameter
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.clock import Clock, ClockType
 
 from nrv_ros import common as rc
 from nrv_ros.common import T_STATE as STATE_TOPIC, T_SUMMARY as SUMMARY_TOPIC  # noqa: E402
@@ -57,6 +64,7 @@ from nrv_ros.topics import (HEARTBEAT_PREFIX, PROJECT_PREFIX, TOPICS,
 from nrv_bag.bagio import BagError, BagWriter, normalize_type_name
 from nrv_sim.errors import USER_ERRORS, InputError
 from nrv_sim.ros.live_server import latched_depth
+from nrv_sim.ros.live_tee import TeeSender
 
 RECORDER_VERSION = "1.0"
 #: how long the recorder keeps trying to reach the live process of --live-tee
@@ -71,10 +79,9 @@ def media_type(path: Path) -> str:
 
 def mission_files(mission_path: str | os.PathLike | None) -> tuple[dict, dict]:
     """({attachment name: (media, bytes)}, {key: value} for nrv_run) of a mission file set."""
-    from nrv_sim.config import DEFAULT_MISSION, load_mission
+    from nrv_sim.config import DEFAULT_MISSION, load_mission  # lazy: keeps numpy off start-up
     mission = load_mission(mission_path or DEFAULT_MISSION)
     mp = Path(mission.path)
-    import yaml
     doc = yaml.safe_load(mp.read_text(encoding="utf-8"))
     files = {"mission": mp}
     for k, rel in (doc.get("files") or {}).items():
@@ -103,7 +110,6 @@ def message_class(type_name: str):
 
 def _offer_dict(qos) -> dict:
     """A publisher's offered rclpy QoSProfile as a bagio QoS dict."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
     return {
         "history": "keep_all" if qos.history == HistoryPolicy.KEEP_ALL else "keep_last",
         "depth": int(qos.depth),
@@ -122,7 +128,6 @@ class Recorder(Node):
 
     def __init__(self, writer: BagWriter, topics: list[str] | None, discover: bool, run_name: str = "",
                  tee=None):
-        from rclpy.parameter import Parameter
         super().__init__("nrv_recorder", parameter_overrides=[
             Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self.node = self
@@ -145,7 +150,6 @@ class Recorder(Node):
                 self._subscribe(name, typ, qos, stamped)
         self.discover = discover
         if discover:
-            from rclpy.clock import Clock, ClockType
             self.node.create_timer(0.5, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
             self._discover()
         self.run_name = run_name
@@ -164,9 +168,9 @@ class Recorder(Node):
         """The flight summary (the simulator's last message) says how many states and clock
         samples were published: the recorder is complete once it has them all."""
         import json
-        from rclpy.serialization import deserialize_message
+        from rclpy.serialization import deserialize_message  # lazy: keeps rclpy off start-up
         try:
-            from nrv_msgs.msg import FlightSummary
+            from nrv_msgs.msg import FlightSummary  # lazy: keeps rclpy off start-up
             ros = json.loads(deserialize_message(data, FlightSummary).json).get("ros") or {}
             n = int(ros["states_published"])
         except Exception:  # noqa: BLE001 - a summary without the count: nothing to wait for
@@ -276,13 +280,11 @@ def _make_executor():
     # seen to spin without ever running the raw callbacks here (and starving the main
     # thread); opt in with NRV_RECORDER_EXECUTOR=events.
     if os.environ.get("NRV_RECORDER_EXECUTOR", "single") != "events":
-        from rclpy.executors import SingleThreadedExecutor
         return SingleThreadedExecutor()
     try:
-        from rclpy.experimental import EventsExecutor
+        from rclpy.experimental import EventsExecutor  # lazy: keeps rclpy off start-up
         return EventsExecutor()
     except Exception:  # noqa: BLE001 - fall back to the standard executor
-        from rclpy.executors import SingleThreadedExecutor
         return SingleThreadedExecutor()
 
 
@@ -328,7 +330,7 @@ def _attachments(args) -> tuple[dict, dict]:
 
 
 def run(args) -> int:
-    from nrv_sim.flight import code_version
+    from nrv_sim.flight import code_version  # lazy: keeps numba (the flight kernel) off start-up
     bag = Path(args.bag) if args.bag else Path("bags") / _dt.datetime.now(
         _dt.timezone.utc).strftime("nrv_%Y%m%dT%H%M%SZ")
     if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):
@@ -343,8 +345,6 @@ def run(args) -> int:
                  "log_time": "sim time: header.stamp (Clock: its value); unstamped: sim clock at receipt"})
     custom = {"run_name": run_name, "code_version": meta["code_version"], "data_hash": meta["data_hash"]}
 
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
     stop = threading.Event()
     signals = []
     rec = None
@@ -367,7 +367,6 @@ def run(args) -> int:
                        fsync=args.fsync)
     tee = None
     if args.live_tee:
-        from nrv_sim.ros.live_tee import TeeSender
         tee = TeeSender(args.live_tee, stream_topics=(STATE_TOPIC, rc.T_CLOCK), on_dead=lambda why: print(
             f"recorder: the live view's socket closed ({why}): recording goes on without it",
             file=sys.stderr, flush=True))

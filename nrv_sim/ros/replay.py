@@ -28,8 +28,12 @@ import sys
 import threading
 import time
 
-from nrv_bag.bagio import BagError, BagReader, playback_qos
+from nrv_bag.bagio import BagError, BagReader, check, playback_qos, type_hash
 from nrv_sim.errors import USER_ERRORS, InputError
+from nrv_sim.ros.live_fly import ReplayLive, add_replay_live_options
+from nrv_ros.topics import KEEP_ALL_RELIABLE
+from nrv_ros import common as rc
+from nrv_ros.args import ArgumentParser
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -48,7 +52,6 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--wait-subscribers", action="store_true",
                     help="wait (max 30 s) until every publisher (except /clock) has a subscriber before playing")
     ap.add_argument("--quiet", "-q", action="store_true")
-    from nrv_sim.ros.live_fly import add_replay_live_options
     add_replay_live_options(ap)     # --live, --live-port, --live-host
 
 
@@ -87,7 +90,6 @@ def _check(args) -> None:
 def cmd_replay(args) -> int:
     _check(args)
     reader = BagReader(args.bag)
-    from nrv_bag.bagio import check
     if args.start_offset * 1e9 > reader.duration_ns:
         raise InputError(None, "--start-offset", args.start_offset,
                          f"beyond the end of the bag (it lasts {reader.duration_ns / 1e9:g} s)")
@@ -95,7 +97,6 @@ def cmd_replay(args) -> int:
     if damage:      # refuse before any node starts (nrv check shows the same lines)
         raise BagError(args.bag, "damaged bag: " + "; ".join(damage)[:300] + " (`nrv salvage` recovers the rest)")
     if any(t.startswith("nrv_msgs/") for t in reader.types.values()):
-        from nrv_ros import common as rc
         rc.default_ros_env()
         rc.ensure_overlay()      # the project's message types: re-exec with the workspace environment
     topics = list(reader.topics)
@@ -110,7 +111,6 @@ def cmd_replay(args) -> int:
     if not topics and args.clock is None:
         raise BagError(args.bag, "nothing to replay (no topics)")
     classes = {t: _import_type(reader.types[t], args.bag) for t in topics}
-    from nrv_bag.bagio import type_hash
     for t in topics:     # recorded with an older definition (e.g. TimerSettings before run_id): say so
         rec, here = reader.type_hashes.get(t, ""), type_hash(reader.types[t])
         if rec and here and rec != here:
@@ -119,14 +119,11 @@ def cmd_replay(args) -> int:
                   "built with the current definition cannot decode", file=sys.stderr, flush=True)
     live = None
     if getattr(args, "live", False):
-        from nrv_sim.ros.live_fly import ReplayLive
         live = ReplayLive(args, reader, topics)   # bad/in-use port: one line, exit 2
 
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
+    import rclpy  # lazy: keeps rclpy off start-up
+    from rclpy.signals import SignalHandlerOptions  # lazy: keeps rclpy off start-up
 
-    from nrv_ros.topics import KEEP_ALL_RELIABLE
-    from nrv_ros import common as rc
     rc.rclpy_init(signal_handler_options=SignalHandlerOptions.NO)   # DDS on loopback (docs/ros.md)
     stop = threading.Event()
     paused = threading.Event()
@@ -153,7 +150,7 @@ def cmd_replay(args) -> int:
                 for t in topics}
         clock_pub = None
         if args.clock is not None:
-            from rosgraph_msgs.msg import Clock
+            from rosgraph_msgs.msg import Clock  # lazy: keeps rclpy off start-up
             clock_pub = node.create_publisher(Clock, "/clock", rc.rclpy_qos(KEEP_ALL_RELIABLE))
         if args.wait_subscribers:
             t0 = time.monotonic()
@@ -182,7 +179,7 @@ def cmd_replay(args) -> int:
             _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, sent, live)
             if not args.loop:
                 break
-        from rclpy.duration import Duration
+        from rclpy.duration import Duration  # lazy: keeps rclpy off start-up
         for p in pubs.values():
             p.wait_for_all_acked(Duration(seconds=10))
     finally:
@@ -200,7 +197,7 @@ def cmd_replay(args) -> int:
 def _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, sent, live=None) -> None:
     rate = args.rate
     clock_dt = None if clock_pub is None else 1.0 / args.clock
-    from rosgraph_msgs.msg import Clock
+    from rosgraph_msgs.msg import Clock  # lazy: keeps rclpy off start-up
     wall0 = time.monotonic()
     pause_total = 0.0
     next_clock = wall0
@@ -246,7 +243,6 @@ def _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, 
 
 
 def main(argv=None) -> int:
-    from nrv_ros.args import ArgumentParser
     ap = ArgumentParser(prog="nrv replay", description=__doc__.split("\n\n")[0])
     add_arguments(ap)
     args = ap.parse_args(argv)

@@ -39,6 +39,7 @@ import os
 import sys
 
 from rclpy.node import Node
+from rclpy.executors import SingleThreadedExecutor
 
 from nrv_ros import common as rc
 from nrv_timers.core import COMMAND_KINDS, SWITCH_FIELDS, HardwareModel, SettingsError, TimerLogic, TimerSettings, TimerState
@@ -85,9 +86,9 @@ class TimerNode(Node):
     methods that tests can drive without a process."""
 
     def __init__(self, args=None, **node_kw):
-        from nrv_msgs.msg import TimerCommand, TimerStatus, VehicleState
-        from nrv_msgs.msg import TimerSettings as TimerSettingsMsg
-        from nrv_msgs.srv import LoadTimerSettings
+        from nrv_msgs.msg import TimerCommand, TimerStatus, VehicleState  # lazy: keeps rclpy off start-up
+        from nrv_msgs.msg import TimerSettings as TimerSettingsMsg  # lazy: keeps rclpy off start-up
+        from nrv_msgs.srv import LoadTimerSettings  # lazy: keeps rclpy off start-up
         super().__init__(NODE_NAME, **node_kw)
         args = args if args is not None else build_parser().parse_args([])
         d = TimerSettings()
@@ -258,7 +259,6 @@ class TimerNode(Node):
 def main(argv=None) -> int:
     """Init, spin until SIGINT/SIGTERM (or the launcher's death), shut down."""
     args = rc.init_node_process(argv, build_parser(), "nrv_timers.ros.timer_node")
-    from rclpy.executors import SingleThreadedExecutor
     # SingleThreadedExecutor: rclpy 7.1's experimental EventsExecutor does not fire timers in spin()
     # (no heartbeat), measured here.
     node, ex = None, SingleThreadedExecutor()
