@@ -30,6 +30,7 @@ from nrv_sim import units as u
 from nrv_sim.history import BoundSelect
 
 from .core import Q_D_PSF, Design, fly
+from nrv_sim.hardware import HardwareModel
 
 STEP = np.array([0.01, 0.005, 0.005])          # central-difference steps (deg, s, s)
 SCALE = 1000.0                                  # psf
@@ -129,7 +130,6 @@ class Evaluator:
         q_min the min over corners of the min-structure lanes (worst case combined).
         ``peak_lanes=False`` leaves out the two peak-q lanes per row (delay NaN): the delay
         depends on gamma0 alone, so a grid over the timers needs it once per gamma0."""
-        from nrv_sim.hardware import HardwareModel
         Z = np.atleast_2d(Z)
         k, C = Z.shape[0], len(self.corners)
         (b1, a1), (b2, a2) = self.opt.structure

@@ -3,9 +3,14 @@
 :class:`~nrv_sim.errors.InputError` naming the file, before anything is parsed."""
 from __future__ import annotations
 
+import json
 import os
+import re
 import stat
 from pathlib import Path
+
+import numpy as np
+import yaml
 
 from .errors import InputError
 
@@ -62,8 +67,6 @@ class _DocumentCap(Exception):
 
 
 def _capped_loader():
-    import yaml
-
     class CappedLoader(yaml.SafeLoader):
         """SafeLoader that counts the depth and the expanded size of the nodes it composes."""
 
@@ -95,7 +98,6 @@ def _capped_loader():
 def parse_yaml_document(raw: bytes, path, kind: str = "YAML document"):
     """The YAML document in ``raw`` (a file's bytes; ``path`` names it in errors), parsed with the
     caps above: one-line InputError for bad UTF-8, bad YAML or a cap passed."""
-    import yaml
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -116,9 +118,6 @@ def parse_yaml_document(raw: bytes, path, kind: str = "YAML document"):
 
 def _json_depth(text: str) -> int:
     """The deepest nesting of [ and { in a JSON text (strings left out), in numpy: linear, no recursion."""
-    import re
-
-    import numpy as np
     bare = re.sub(r'"(?:[^"\\]|\\.)*"', "", text).encode("utf-8", "replace")
     a = np.frombuffer(bare, np.uint8)
     step = np.isin(a, (0x5B, 0x7B)).astype(np.int32) - np.isin(a, (0x5D, 0x7D)).astype(np.int32)
@@ -127,7 +126,6 @@ def _json_depth(text: str) -> int:
 
 def parse_json_document(raw, path, kind: str = "JSON document"):
     """The JSON document in ``raw`` (bytes or str), parsed with the depth cap: one-line InputError."""
-    import json
     text = raw.decode("utf-8", errors="strict") if isinstance(raw, (bytes, bytearray)) else raw
     if _json_depth(text) > MAX_DOC_DEPTH:      # before parsing: a deep document never reaches the parser
         raise InputError(path, None, None, f"{kind} nested too deeply (more than {MAX_DOC_DEPTH} levels)")

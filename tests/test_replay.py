@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from rosbags.highlevel import AnyReader
 
-from nrv_sim.tools.analyze import Flight
+from nrv_sim.tools.recorded import RecordedFlight
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "default_flight"
@@ -82,7 +82,7 @@ def test_replay_counts_timing_and_latched_qos(tmp_path, default_bag):
         assert r.returncode == 0, r.stderr
     finally:
         _stop(rec)
-    orig = Flight(str(default_bag))
+    orig = RecordedFlight(str(default_bag))
     n_expected = int(sum(1 for t in orig.s["t_s"] if t < orig.s["t_s"][0] + 30))
     with AnyReader([out]) as reader:
         counts = {}
@@ -121,7 +121,7 @@ def test_replay_bad_input_one_line(tmp_path):
 
 
 def test_hil_replay_into_fresh_timer_reproduces_event_times(tmp_path, default_bag):
-    orig = Flight(str(default_bag))
+    orig = RecordedFlight(str(default_bag))
     want = orig.timer_times()
     ev = orig.events()
     assert all(math.isfinite(v) for v in want.values()), want
