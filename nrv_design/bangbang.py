@@ -116,7 +116,7 @@ def boundary_flights(m, designs, rtol=1e-8):
 
 def arming_times(m, designs, rtol=1e-8):
     """t_arm with C_A_max and with C_A_min before separation, for each design (one batch)."""
-    t = boundary_flights(m, designs, rtol).ev_t["armed"].reshape(len(designs), 2)
+    t = boundary_flights(m, designs, rtol).t_s("armed").reshape(len(designs), 2)
     return t[:, 0], t[:, 1]
 
 
@@ -173,7 +173,7 @@ def solve_bangbang(m, problems, grid=7, rounds=9, shrink=0.45, rtol=1e-8, progre
         S = np.vstack(cand)
         fl = fly_candidates(m, rows, S, rtol)
         lanes += len(rows)
-        q = fl.ev_state["chute_deploy"]["q_pa"]
+        q = fl.state("chute_deploy")["q_pa"]
         owner = np.array(owner)
         for i, p in enumerate(problems):
             sel = np.nonzero(owner == i)[0]
@@ -193,11 +193,11 @@ def solve_bangbang(m, problems, grid=7, rounds=9, shrink=0.45, rtol=1e-8, progre
     fl = fly_candidates(m, problems, S, rtol)
     out = []
     for i, p in enumerate(problems):
-        ta = float(fl.ev_t["armed"][i])
+        ta = float(fl.t_s("armed")[i])
         jump = bool(np.any(np.abs(S[i][:p.kb] - ta) < 1e-9))
-        out.append(BBResult(p, S[i], float(fl.ev_state["chute_deploy"]["q_pa"][i]),
-                            float(fl.ev_state["chute_deploy"]["altitude_m"][i] - m.criteria.ground_altitude_m),
-                            ta, float(fl.ev_t["separation"][i]), float(fl.ev_t["chute_deploy"][i]), jump,
+        out.append(BBResult(p, S[i], float(fl.state("chute_deploy")["q_pa"][i]),
+                            float(fl.state("chute_deploy")["altitude_m"][i] - m.criteria.ground_altitude_m),
+                            ta, float(fl.t_s("separation")[i]), float(fl.t_s("chute_deploy")[i]), jump,
                             rounds, lanes, traces[i]))
     return out
 
@@ -213,7 +213,7 @@ def limit_sequence(m, res: BBResult, k_max=7, rtol=1e-9):
     S[:, 0] = ta - np.array(eps)
     fl = fly_candidates(m, [p] * len(eps), S, rtol)
     return ta, [(e, float(u.pa_to_psf(q)), float(t)) for e, q, t in
-                zip(eps, fl.ev_state["chute_deploy"]["q_pa"], fl.ev_t["armed"])]
+                zip(eps, fl.state("chute_deploy")["q_pa"], fl.t_s("armed"))]
 
 
 def verify_bangbang(m, results, max_step_s=0.01, rtol=1e-9):
@@ -228,7 +228,7 @@ def verify_bangbang(m, results, max_step_s=0.01, rtol=1e-9):
 def boundary_q(m, designs, rtol=1e-8):
     """q at deployment of the paper's boundary structure (max/min and min/max) per design, psf."""
     fl = boundary_flights(m, designs, rtol)
-    q = u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"]).reshape(len(designs), 2)
+    q = u.pa_to_psf(fl.state("chute_deploy")["q_pa"]).reshape(len(designs), 2)
     return q[:, 0], q[:, 1]
 
 

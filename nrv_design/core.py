@@ -8,9 +8,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from nrv_sim import units as u
-from nrv_sim.batch import Flight
 from nrv_sim.designfile import design_point
-from nrv_sim.flight import code_version, make_timer
+from nrv_sim.flight import FlightResults, code_version, fly_lanes
 from nrv_sim.paper import PAPER_DESIGN
 
 Q_REF_PA = u.psf_to_pa(1000.0)       # objective scale of the inner problems
@@ -79,21 +78,15 @@ class Progress:
 
 def fly(m, history, *, gamma0_deg, t_sep_s, t_cd_s, threshold_g, n=None, rtol=1e-7, record=False,
         stop="chute", hardware=None, density_scale=1.0, mass_scale=1.0, velocity0_mps=None,
-        max_step_s=None) -> Flight:
-    """Fly n lanes (per-lane design arrays or scalars) as one batch to chute deployment."""
-    arrs = [np.atleast_1d(np.asarray(a, float)) for a in (gamma0_deg, t_sep_s, t_cd_s, threshold_g,
-                                                          density_scale, mass_scale)]
-    if n is None:
-        n = max(a.size for a in arrs)
-    g0, ts, tc, th, ds, ms = (np.broadcast_to(a, (n,)).copy() for a in arrs)
-    timer = make_timer(m, n, threshold_g=th, t_sep_s=ts, t_cd_s=tc, hardware=hardware)
-    v0 = None if velocity0_mps is None else np.broadcast_to(np.asarray(velocity0_mps, float), (n,)).copy()
-    fl = Flight(m, n, timer=timer, history=history, gamma0_rad=u.deg_to_rad(g0), velocity0_mps=v0,
-                density_scale=ds, mass_scale=ms, stop=stop, rtol=rtol, record=record, max_step_s=max_step_s)
-    fl.run()
-    Stats.trajectories += n
+        max_step_s=None) -> FlightResults:
+    """Fly n lanes (per-lane design arrays or scalars) as one batch to chute deployment
+    (:func:`nrv_sim.flight.fly_lanes`), counted in :class:`Stats`."""
+    r = fly_lanes(m, n, history=history, gamma0_deg=gamma0_deg, t_sep_s=t_sep_s, t_cd_s=t_cd_s,
+                  threshold_g=threshold_g, hardware=hardware, density_scale=density_scale, mass_scale=mass_scale,
+                  velocity0_mps=velocity0_mps, stop=stop, rtol=rtol, record=record, max_step_s=max_step_s)
+    Stats.trajectories += r.n
     Stats.batches += 1
-    return fl
+    return r
 
 
 class Timer:

@@ -130,7 +130,7 @@ def _stencil(m, design, X, signs, opt: InnerOptions):
     g0, ts, tc, th = _design_lanes(design, K, 2 * P + 1)
     fl = fly(m, history_from_b(L, opt.degree), gamma0_deg=g0, t_sep_s=ts,
              t_cd_s=tc, threshold_g=th, rtol=opt.rtol, n=L.shape[0])
-    q = fl.ev_state["chute_deploy"]["q_pa"].reshape(K, 2 * P + 1) / Q_REF_PA
+    q = fl.state("chute_deploy")["q_pa"].reshape(K, 2 * P + 1) / Q_REF_PA
     Jall = -signs[:, None] * q
     J = Jall[:, 0]
     G = (Jall[:, 1:P + 1] - Jall[:, P + 1:]) / (2 * h)
@@ -212,12 +212,12 @@ def solve_inner(m, design: Design, opt: InnerOptions | None = None, progress=Non
     ext = []
     for k in range(K):
         tr = fl.trajectory(k)
-        st = fl.ev_state["chute_deploy"]
+        st = fl.state("chute_deploy")
         ext.append(Extremal("max" if signs[k] > 0 else "min", X[k].copy(), to_paper(X[k], opt.degree),
                             float(st["q_pa"][k]), float(st["altitude_m"][k]), int(its[k]),
                             float(np.abs(G[k]).max()), classify_fraction(tr),
-                            float(fl.ev_t["armed"][k]), float(fl.ev_t["separation"][k]),
-                            float(fl.ev_t["chute_deploy"][k]), k))
+                            float(fl.t_s("armed")[k]), float(fl.t_s("separation")[k]),
+                            float(fl.t_s("chute_deploy")[k]), k))
     best = {}
     for sense in ("max", "min"):
         cand = [e for e in ext if e.sense == sense and np.isfinite(e.q_pa)]
@@ -245,7 +245,7 @@ def solve_inner_many(m, designs, opt: InnerOptions | None = None):
     g0, ts, tc, th = rows.lanes(1)
     fl = fly(m, history_from_b(X, opt.degree), gamma0_deg=g0, t_sep_s=ts, t_cd_s=tc, threshold_g=th,
              rtol=opt.rtol, record=True, n=X.shape[0])
-    st = fl.ev_state["chute_deploy"]
+    st = fl.state("chute_deploy")
     out = []
     for i in range(n):
         best = {}
@@ -258,8 +258,8 @@ def solve_inner_many(m, designs, opt: InnerOptions | None = None):
                 best[sense] = Extremal(sense, X[k].copy(), to_paper(X[k], opt.degree), q,
                                        float(st["altitude_m"][k] - m.criteria.ground_altitude_m), int(its[k]),
                                        float(np.abs(G[k]).max()), classify_fraction(fl.trajectory(k)),
-                                       float(fl.ev_t["armed"][k]), float(fl.ev_t["separation"][k]),
-                                       float(fl.ev_t["chute_deploy"][k]), k)
+                                       float(fl.t_s("armed")[k]), float(fl.t_s("separation")[k]),
+                                       float(fl.t_s("chute_deploy")[k]), k)
         out.append(best)
     return out
 
@@ -269,7 +269,7 @@ def between_check(m, design: Design, best: dict, rtol=1e-8) -> dict:
     codes = [("min", "min"), ("max", "max"), ("max", "min"), ("min", "max")]
     fl = fly(m, BoundSelect([c[0] for c in codes], [c[1] for c in codes]), gamma0_deg=design.gamma0_deg,
              t_sep_s=design.t_sep_s, t_cd_s=design.t_cd_s, threshold_g=design.threshold_g, rtol=rtol, n=4)
-    q = fl.ev_state["chute_deploy"]["q_pa"]
+    q = fl.state("chute_deploy")["q_pa"]
     qmax, qmin = best["max"].q_pa, best["min"].q_pa
     tol = 1e-4 * qmax
     return {

@@ -125,7 +125,7 @@ class NestedEvaluator(Evaluator):
         late = [BBProblem(Design(p.design.gamma0_deg, 6.0, 0.01, p.design.threshold_g), p.sense,
                           p.codes_before, p.codes_after) for p in probs]
         fl = fly_candidates(self.m, late, np.vstack([r.switches_s for r in res]), s.rtol)
-        delay = (fl.ev_t["peak_q"] - fl.ev_t["armed"]).reshape(-1, 2)
+        delay = (fl.t_s("peak_q") - fl.t_s("armed")).reshape(-1, 2)
         q = np.array([r.q_psf for r in res]).reshape(-1, 2)
         h = np.array([u.m_to_ft(r.altitude_m) for r in res]).reshape(-1, 2)
         self.last = res[:2]

@@ -246,9 +246,9 @@ def fixed_history_points(m, design: Design, items, rtol=1e-9, late_sep_s=6.0):
     kw["gamma0_deg"] = zz[:, 0] + (kw["gamma0_deg"] - design.gamma0_deg)
     kw["t_sep_s"], kw["t_cd_s"] = zz[:, 1], zz[:, 2]
     fl = fly(m, stack(hs), rtol=rtol, stop="chute", **kw)
-    q = fl.ev_state["chute_deploy"]["q_pa"]
-    h = fl.ev_state["chute_deploy"]["altitude_m"]
-    delay = fl.ev_t["peak_q"] - fl.ev_t["armed"]
+    q = fl.state("chute_deploy")["q_pa"]
+    h = fl.state("chute_deploy")["altitude_m"]
+    delay = fl.t_s("peak_q") - fl.t_s("armed")
     out = []
     ground = m.criteria.ground_altitude_m
     for k, (sense, hist, adv) in enumerate(items):

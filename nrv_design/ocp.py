@@ -372,7 +372,7 @@ def _start_histories(m, d: Design, sense, names, seed=0):
 def _arming_time_cmax(m, d: Design):
     fl = fly(m, BoundSelect(["max", "min"], "nominal"), gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s,
              t_cd_s=d.t_cd_s, threshold_g=d.threshold_g, rtol=1e-8, n=2)
-    return float(fl.ev_t["armed"][0]), float(fl.ev_t["armed"][1])
+    return float(fl.t_s("armed")[0]), float(fl.t_s("armed")[1])
 
 
 def _guess(nlp: OcpNlp, m, d: Design, sense, start, adv0, p, t_arms):
@@ -408,7 +408,7 @@ def _guess(nlp: OcpNlp, m, d: Design, sense, start, adv0, p, t_arms):
         fl = fly(m, hist, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
                  rtol=1e-8, record=True, max_step_s=0.05)
     tr = fl.trajectory(0)
-    t_arm = float(fl.ev_t["armed"][0])
+    t_arm = float(fl.t_s("armed")[0])
     if not math.isfinite(t_arm):
         t_arm = t_arm_max
     span = np.maximum(tr["ca_max"] - tr["ca_min"], 1e-12)
@@ -751,18 +751,18 @@ def _refly(m, d: Design, nlp: OcpNlp, sol, sense, corners=None) -> dict:
     fl = fly(m, hist, gamma0_deg=d.gamma0_deg + math.degrees(adv[3]), t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s,
              threshold_g=d.threshold_g, rtol=1e-9, hardware=hw, density_scale=float(adv[0]),
              mass_scale=float(adv[1]), velocity0_mps=m.initial.velocity_mps + float(adv[2]), n=1)
-    q = u.pa_to_psf(float(fl.ev_state["chute_deploy"]["q_pa"][0]))
+    q = u.pa_to_psf(float(fl.state("chute_deploy")["q_pa"][0]))
     h_ocp = float(w[nlp.nx - 3] * X_SCALE[0])          # altitude at the last node
     q_ocp = (u.pa_to_psf(float(nlp.f_q(h_ocp, float(w[nlp.nx - 2] * X_SCALE[1]), float(adv[0]))))
              if sense == "hmin" else _qpsf(sol, sense))
     n1, o = nlp.n1, nlp.opt
     t_arm_ocp = float(tk[n1 + 1])
-    t_arm = float(fl.ev_t["armed"][0])
+    t_arm = float(fl.t_s("armed")[0])
     return {"q_psf": q, "q_pa": u.psf_to_pa(q), "gap_psf": q - q_ocp, "t_arm_s": t_arm, "dt_arm_s": t_arm - t_arm_ocp,
-            "t_sep_s": float(fl.ev_t["separation"][0]), "t_deploy_s": float(fl.ev_t["chute_deploy"][0]),
-            "h_deploy_m": float(fl.ev_state["chute_deploy"]["altitude_m"][0]),
-            "h_ft": u.m_to_ft(float(fl.ev_state["chute_deploy"]["altitude_m"][0])),
-            "gap_ft": u.m_to_ft(float(fl.ev_state["chute_deploy"]["altitude_m"][0]) - h_ocp),
+            "t_sep_s": float(fl.t_s("separation")[0]), "t_deploy_s": float(fl.t_s("chute_deploy")[0]),
+            "h_deploy_m": float(fl.state("chute_deploy")["altitude_m"][0]),
+            "h_ft": u.m_to_ft(float(fl.state("chute_deploy")["altitude_m"][0])),
+            "gap_ft": u.m_to_ft(float(fl.state("chute_deploy")["altitude_m"][0]) - h_ocp),
             "max_ax_full_vehicle_g": float(fl.max_ax[0][0])}
 
 

@@ -154,9 +154,9 @@ class Evaluator:
                  density_scale=np.array(ds), mass_scale=np.array(ms), velocity0_mps=np.array(v0), hardware=hw)
         self.n_eval += 1
         per = 2 * C + (2 if peak_lanes else 0)
-        q = u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"]).reshape(k, per)
-        h = u.m_to_ft(fl.ev_state["chute_deploy"]["altitude_m"] - self.m.criteria.ground_altitude_m).reshape(k, per)
-        delay = (fl.ev_t["peak_q"] - fl.ev_t["armed"]).reshape(k, per)
+        q = u.pa_to_psf(fl.state("chute_deploy")["q_pa"]).reshape(k, per)
+        h = u.m_to_ft(fl.state("chute_deploy")["altitude_m"] - self.m.criteria.ground_altitude_m).reshape(k, per)
+        delay = (fl.t_s("peak_q") - fl.t_s("armed")).reshape(k, per)
         qx, qn = q[:, 0:2 * C:2], q[:, 1:2 * C:2]
         hx, hn = h[:, 0:2 * C:2], h[:, 1:2 * C:2]
         dl = np.nanmax(delay[:, 2 * C:], axis=1) if peak_lanes else np.full(k, np.nan)

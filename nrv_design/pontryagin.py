@@ -115,14 +115,15 @@ def _trapezoid_backward(A, t, lam_end):
 
 
 def costates(m, fl, lane, history, sense: str, dscale=1.0) -> Costates:
-    """Costates and switching function along lane ``lane`` of a recorded Flight ``fl``."""
+    """Costates and switching function along lane ``lane`` of recorded lanes ``fl``
+    (:class:`nrv_sim.flight.FlightResults`)."""
     s = -1.0 if sense == "max" else 1.0
-    atm = fl.atm
+    atm = fl.flight.atm
     tr = fl.trajectory(lane)
     keep = tr["phase"] <= 1
     t, ph = tr["t_s"][keep], tr["phase"][keep].astype(int)
     X = np.vstack([tr["altitude_m"][keep], tr["velocity_mps"][keep], tr["flight_path_angle_rad"][keep]])
-    t_arm, t_sep, t_f = (float(fl.ev_t[k][lane]) for k in ("armed", "separation", "chute_deploy"))
+    t_arm, t_sep, t_f = (float(fl.t_s(k)[lane]) for k in ("armed", "separation", "chute_deploy"))
 
     def fr(tt, sep):
         tt = np.atleast_1d(tt)

@@ -47,11 +47,10 @@ from pathlib import Path
 import numpy as np
 
 from nrv_sim import units as u
-from nrv_sim.batch import Flight
 from nrv_sim.designfile import jsonable
 from nrv_sim.errors import InputError, run_cli
 from nrv_sim.outputs import write_text
-from nrv_sim.flight import code_version, make_timer
+from nrv_sim.flight import code_version, fly_lanes
 from nrv_sim.history import (BoundSelect, LaneBlocks, PhaseFraction, PiecewiseFraction, RIDE_MARGIN_G, Sin2Poly,
                              History)
 
@@ -243,15 +242,15 @@ def _fly_batch(pb: Problem, cands, rtol=None, peak_q=False) -> None:
               for c in C]
     else:
         hw = None
-    timer = make_timer(m, n, threshold_g=d.threshold_g, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, hardware=hw)
-    fl = Flight(m, n, timer=timer, history=build(cands), gamma0_rad=u.deg_to_rad(g0), velocity0_mps=v0,
-                density_scale=ds, mass_scale=ms, stop="chute", rtol=pb.rtol if rtol is None else rtol, peak_q=peak_q)
-    fl.run()
-    q = fl.ev_state["chute_deploy"]["q_pa"]
-    h = fl.ev_state["chute_deploy"]["altitude_m"] - m.criteria.ground_altitude_m
+    r = fly_lanes(m, n, history=build(cands), gamma0_deg=g0, velocity0_mps=v0, density_scale=ds, mass_scale=ms,
+                  threshold_g=d.threshold_g, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, hardware=hw, stop="chute",
+                  rtol=pb.rtol if rtol is None else rtol, peak_q=peak_q)
+    dep = r.state("chute_deploy")
+    q, h = dep["q_pa"], dep["altitude_m"] - m.criteria.ground_altitude_m
+    t_arm, t_sep, t_cd = r.t_s("armed"), r.t_s("separation"), r.t_s("chute_deploy")
     for i, c in enumerate(cands):
         c.q_pa, c.h_m = float(q[i]), float(h[i])
-        c.t_arm_s, c.t_sep_s, c.t_cd_s = (float(fl.ev_t[k][i]) for k in ("armed", "separation", "chute_deploy"))
+        c.t_arm_s, c.t_sep_s, c.t_cd_s = float(t_arm[i]), float(t_sep[i]), float(t_cd[i])
 
 
 # ----------------------------------------------------------------------------- sampling
@@ -800,7 +799,6 @@ def step_table(pb: Problem, c: Candidate, dt_s=TABLE_DT_S):
     m, d = pb.mission, pb.design
     cor = pb.corner(c.corner)
     hw = HardwareModel(clock_drift_ppm=cor.get("clock_ppm", 0.0), threshold_offset_g=cor.get("threshold_g", 0.0))
-    timer = make_timer(m, 1, threshold_g=d.threshold_g, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, hardware=hw)
     samples = []
 
     def on_out(lanes, t, aux):
@@ -809,17 +807,17 @@ def step_table(pb: Problem, c: Candidate, dt_s=TABLE_DT_S):
         samples.extend(zip(np.asarray(t).tolist(), f.tolist()))
 
     h = build([c])
-    fl = Flight(m, 1, timer=timer, history=h, gamma0_rad=u.deg_to_rad(d.gamma0_deg + cor.get("gamma0", 0.0)),
-                velocity0_mps=m.initial.velocity_mps + cor.get("v0", 0.0), density_scale=1.0 + cor.get("density", 0.0),
-                mass_scale=1.0 + cor.get("mass", 0.0), stop="chute", rtol=m.integration.rtol, record=True,
-                output_dt_s=dt_s, on_output=on_out, output_interpolate=True)
-    fl.run()
+    fl = fly_lanes(m, 1, history=h, gamma0_deg=d.gamma0_deg + cor.get("gamma0", 0.0),
+                   velocity0_mps=m.initial.velocity_mps + cor.get("v0", 0.0), density_scale=1.0 + cor.get("density", 0.0),
+                   mass_scale=1.0 + cor.get("mass", 0.0), threshold_g=d.threshold_g, t_sep_s=d.t_sep_s,
+                   t_cd_s=d.t_cd_s, hardware=hw, stop="chute", rtol=m.integration.rtol, record=True,
+                   output_dt_s=dt_s, on_output=on_out, output_interpolate=True)
     Stats.trajectories += 1
     Stats.batches += 1
     tr = fl.trajectory(0)
     span = np.maximum(tr["ca_max"] - tr["ca_min"], 1e-300)
     samples.extend(zip(tr["t_s"].tolist(), np.clip((tr["ca"] - tr["ca_min"]) / span, 0, 1).tolist()))
-    t_arm, t_sep, t_cd = (float(fl.ev_t[k][0]) for k in ("armed", "separation", "chute_deploy"))
+    t_arm, t_sep, t_cd = fl.times(0, "armed", "separation", "chute_deploy").values()
     # the jump at the arming instant is written ARM_LAG_S after it: a table flight arms on the same
     # crossing within ~1e-10 s, and a jump down placed before its crossing would postpone the arming
     # (ties in favour of the arming; the lag costs < 0.01 psf)
@@ -856,7 +854,7 @@ def step_table(pb: Problem, c: Candidate, dt_s=TABLE_DT_S):
         if np.ptp([y for _, y in seg]) < 1e-12:
             seg = [seg[0], seg[-1]]
         rows += [(float(x), float(min(1.0, max(0.0, y)))) for x, y in seg]
-    return rows, {"t_arm_s": t_arm, "t_sep_s": t_sep, "t_cd_s": t_cd, "q_pa": float(fl.ev_state["chute_deploy"]["q_pa"][0])}
+    return rows, {"t_arm_s": t_arm, "t_sep_s": t_sep, "t_cd_s": t_cd, "q_pa": float(fl.state("chute_deploy")["q_pa"][0])}
 
 
 def write_step_table(path, rows, header_comment=""):

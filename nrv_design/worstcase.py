@@ -110,9 +110,9 @@ def refly(mission, design: Design, histories, adversaries=None, rtol=REFLY_RTOL)
     fl = fly(mission, stack(hs), rtol=rtol, stop="chute", **fly_args(mission, design, advs))
     out = []
     for i in range(len(hs)):
-        q = float(fl.ev_state["chute_deploy"]["q_pa"][i])
-        out.append({"q_pa": q, "q_psf": u.pa_to_psf(q), "altitude_m": float(fl.ev_state["chute_deploy"]["altitude_m"][i]),
-                    "events_s": {k: float(fl.ev_t[k][i]) for k in ("armed", "separation", "chute_deploy")}})
+        q = float(fl.state("chute_deploy")["q_pa"][i])
+        out.append({"q_pa": q, "q_psf": u.pa_to_psf(q), "altitude_m": float(fl.state("chute_deploy")["altitude_m"][i]),
+                    "events_s": {k: float(fl.t_s(k)[i]) for k in ("armed", "separation", "chute_deploy")}})
     return out
 
 

@@ -78,6 +78,76 @@ def make_timer(mission: Mission, n=1, *, threshold_g=None, t_sep_s=None, t_cd_s=
     return TimerBank(n, settings, hardware if hardware is not None else _IDEAL)
 
 
+class FlightResults:
+    """What a batch of lanes flown together returns (:func:`fly_lanes`): the first occurrence of
+    every event on every lane with the state then, as read-only arrays over the lanes (SI; NaN
+    where a lane never had the event), the peak A_x, and the recorded trajectory of a lane when
+    the lanes were flown with ``record=True``. The one way results of many lanes are read;
+    :attr:`flight` is the flown :class:`~nrv_sim.batch.Flight` for the kernel's own tools."""
+
+    def __init__(self, flight: Flight):
+        self.flight = flight
+        self.n = flight.n
+
+    def t_s(self, event: str) -> np.ndarray:
+        """The time of ``event``'s first occurrence per lane [s since the start] (NaN: never)."""
+        v = self.flight.ev_t[event].view()
+        v.flags.writeable = False
+        return v
+
+    def state(self, event: str) -> dict:
+        """The state at ``event``'s first occurrence: {field: per-lane array} (batch.STATE_FIELDS)."""
+        out = {}
+        for f, a in self.flight.ev_state[event].items():
+            out[f] = a.view()
+            out[f].flags.writeable = False
+        return out
+
+    def happened(self, event: str) -> np.ndarray:
+        """Per lane: did ``event`` happen."""
+        return np.isfinite(self.flight.ev_t[event])
+
+    def times(self, lane: int, *events: str) -> dict:
+        """{event: its first time on ``lane``} as Python floats (NaN: never)."""
+        return {e: float(self.flight.ev_t[e][lane]) for e in events}
+
+    def trajectory(self, lane: int = 0) -> dict:
+        """The recorded trajectory of ``lane`` (flown with record=True) as a dict of arrays."""
+        return self.flight.trajectory(lane)
+
+    def events_of(self, lane: int = 0) -> list[dict]:
+        """The chronological event table of ``lane`` (name, t_s, detail and the state)."""
+        return self.flight.events_of(lane)
+
+    @property
+    def max_ax(self) -> dict:
+        """The peak A_x per phase (PH_FULL .. PH_MAIN), per lane [g]."""
+        return self.flight.max_ax
+
+
+def fly_lanes(mission: Mission, n: int | None = None, *, history: History | None = None, gamma0_deg=None,
+              velocity0_mps=None, threshold_g=None, t_sep_s=None, t_cd_s=None, hardware=None,
+              density_scale=1.0, mass_scale=1.0, stop="chute", rtol=None, record=False,
+              **flight_kw) -> FlightResults:
+    """Fly ``n`` lanes as one batch: the one place a timer bank and a Flight of many lanes are
+    built. Every per-lane value is a scalar (all lanes) or an array of n; None = the mission's
+    (entry state, timer settings); ``hardware``: one model or one per lane (ideal when None).
+    ``n`` defaults to the longest per-lane array. Other Flight keywords (max_step_s, output_dt_s,
+    peak_q, atmosphere, ...) pass through."""
+    vals = [v for v in (gamma0_deg, velocity0_mps, threshold_g, t_sep_s, t_cd_s, density_scale, mass_scale)
+            if v is not None]
+    if n is None:
+        n = max([np.size(v) for v in vals] + [len(hardware) if isinstance(hardware, (list, tuple)) else 1])
+    lanes = lambda v: None if v is None else np.broadcast_to(np.asarray(v, float), (n,)).copy()  # noqa: E731
+    timer = make_timer(mission, n, threshold_g=threshold_g, t_sep_s=t_sep_s, t_cd_s=t_cd_s, hardware=hardware)
+    g0 = lanes(gamma0_deg)
+    fl = Flight(mission, n, timer=timer, history=history, gamma0_rad=None if g0 is None else u.deg_to_rad(g0),
+                velocity0_mps=lanes(velocity0_mps), density_scale=lanes(density_scale), mass_scale=lanes(mass_scale),
+                stop=stop, rtol=rtol, record=record, **flight_kw)
+    fl.run()
+    return FlightResults(fl)
+
+
 def _clean(v):
     if isinstance(v, float) and not math.isfinite(v):
         return None

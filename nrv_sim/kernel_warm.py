@@ -19,8 +19,7 @@ from .history import BoundSelect
 def warm() -> dict:
     from . import batch as B  # lazy: keeps numba (the flight kernel) off start-up
     from . import kernel as K  # lazy: keeps numba (the flight kernel) off start-up
-    from .batch import Flight  # lazy: keeps numba (the flight kernel) off start-up
-    from .flight import make_timer  # lazy: keeps numba (the flight kernel) off start-up
+    from .flight import fly_lanes  # lazy: keeps numba (the flight kernel) off start-up
     t0 = time.perf_counter()
     # compiling is what this does: no "compiled in this process" note per entry point (the one line
     # below says what happened)
@@ -30,8 +29,8 @@ def warm() -> dict:
         """a rule without an encoding as data: the serial entry point (the Python-rule path)"""
 
     for n, rule in ((1, BoundSelect), (16, BoundSelect), (1, _PythonOnly)):
-        Flight(m, n, timer=make_timer(m, n), history=rule("nominal", "nominal"), stop="chute",
-               output_dt_s=0.5, output_interpolate=True, record=True).run()
+        fly_lanes(m, n, history=rule("nominal", "nominal"), stop="chute", output_dt_s=0.5, output_interpolate=True,
+                  record=True)
     K.staging.jettison(np.zeros(1, np.int64), np.zeros(1, np.int8), np.ones(1), np.ones(1), np.ones(1), 1.0)
     K.staging.commit(np.zeros(1, np.int64), np.ones(1), np.ones(1), np.zeros(1, np.int8), np.zeros(K.N_CONST),
                      np.ones(1), np.ones(1))

@@ -10,9 +10,8 @@ nothing of ours).
 from __future__ import annotations
 
 from nrv_sim import units as u
-from nrv_sim.batch import Flight
 from nrv_sim.config import Initial
-from nrv_sim.flight import make_timer
+from nrv_sim.flight import fly_lanes
 from nrv_sim.history import BoundSelect
 
 #: the paper's design point (Table 3): entry angle, g-switch level, separation delay after
@@ -45,10 +44,8 @@ def paper_initial():
 def fly_paper_cases(mission, rtol=1e-9):
     """q (Pa) and altitude (m) at chute deployment for the four paper cases, one batch."""
     n = len(PAPER_CASES)
-    timer = make_timer(mission, n, threshold_g=PAPER_DESIGN["threshold_g"], t_sep_s=PAPER_DESIGN["t_sep_s"],
-                       t_cd_s=PAPER_DESIGN["t_cd_s"])
-    hist = BoundSelect([c[0] for c in PAPER_CASES], [c[1] for c in PAPER_CASES])
-    fl = Flight(mission, n, timer=timer, history=hist, gamma0_rad=u.deg_to_rad(PAPER_DESIGN["gamma0_deg"]),
-                stop="chute", rtol=rtol).run()
-    st = fl.ev_state["chute_deploy"]
-    return st["q_pa"].copy(), st["altitude_m"].copy(), fl
+    r = fly_lanes(mission, n, history=BoundSelect([c[0] for c in PAPER_CASES], [c[1] for c in PAPER_CASES]),
+                  gamma0_deg=PAPER_DESIGN["gamma0_deg"], threshold_g=PAPER_DESIGN["threshold_g"],
+                  t_sep_s=PAPER_DESIGN["t_sep_s"], t_cd_s=PAPER_DESIGN["t_cd_s"], stop="chute", rtol=rtol)
+    st = r.state("chute_deploy")
+    return st["q_pa"].copy(), st["altitude_m"].copy(), r

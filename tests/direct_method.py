@@ -62,7 +62,7 @@ def evaluate(m, design: Design, edges, F, senses, rtol=1e-8, max_step_s=0.02, gr
     hist = PiecewiseFraction(edges, F)
     fl = fly(m, hist, gamma0_deg=design.gamma0_deg, t_sep_s=design.t_sep_s, t_cd_s=design.t_cd_s,
              threshold_g=design.threshold_g, rtol=rtol, n=n, record=grad, max_step_s=max_step_s if grad else None)
-    q = fl.ev_state["chute_deploy"]["q_pa"] / Q_REF_PA
+    q = fl.state("chute_deploy")["q_pa"] / Q_REF_PA
     sg = np.array([-1.0 if s == "max" else 1.0 for s in senses])
     J = sg * q
     if not grad:
@@ -104,8 +104,8 @@ def solve_direct(m, design: Design, sense: str, n_intervals=120, t_end_s=None, f
     J, _, fl = evaluate(m, design, edges, x[None], [sense], rtol=rtol, grad=False)
     to_psf = lambda j: float(u.pa_to_psf(abs(j) * Q_REF_PA))  # noqa: E731
     return DirectResult(sense, edges, x, to_psf(J[0]), to_psf(J0), int(sol.nit), len(cache), str(sol.message),
-                        time.perf_counter() - t0, float(fl.ev_t["armed"][0]), float(fl.ev_t["separation"][0]),
-                        float(fl.ev_t["chute_deploy"][0]), [to_psf(j) for j in trace])
+                        time.perf_counter() - t0, float(fl.t_s("armed")[0]), float(fl.t_s("separation")[0]),
+                        float(fl.t_s("chute_deploy")[0]), [to_psf(j) for j in trace])
 
 
 def solve_direct_batch(m, designs, senses, n_intervals=120, maxiter=60, rtol=1e-8, max_step_s=0.02, f0=None,
@@ -199,7 +199,7 @@ def _evaluate_many(m, designs, edges_list, X, senses, rtol, max_step_s, grad=Tru
              t_sep_s=np.array([d.t_sep_s for d in designs]), t_cd_s=np.array([d.t_cd_s for d in designs]),
              threshold_g=np.array([d.threshold_g for d in designs]), rtol=rtol, n=n, record=grad,
              max_step_s=max_step_s if grad else None)
-    q = fl.ev_state["chute_deploy"]["q_pa"] / Q_REF_PA
+    q = fl.state("chute_deploy")["q_pa"] / Q_REF_PA
     out = []
     for k, s in enumerate(senses):
         J = (-1.0 if s == "max" else 1.0) * q[k]
@@ -207,7 +207,7 @@ def _evaluate_many(m, designs, edges_list, X, senses, rtol, max_step_s, grad=Tru
         if grad:
             cs = costates(m, fl, k, hist, s)
             G = adjoint_gradient_pwf(cs, edges_list[k])
-        ev = {e: float(fl.ev_t[e][k]) for e in ("armed", "separation", "chute_deploy")}
+        ev = {e: float(fl.t_s(e)[k]) for e in ("armed", "separation", "chute_deploy")}
         out.append((float(J), G, ev))
     return out
 

@@ -29,7 +29,7 @@ def mission():
 
 
 def _q(fl, i=0):
-    return float(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"][i]))
+    return float(u.pa_to_psf(fl.state("chute_deploy")["q_pa"][i]))
 
 
 def test_riding_history_beats_paper_structure_and_bang_bang(mission):
@@ -42,19 +42,19 @@ def test_riding_history_beats_paper_structure_and_bang_bang(mission):
     assert q_ride == pytest.approx(641.4, abs=0.5)          # measured 641.12 psf (margin 1e-3 g)
     paper = _q(fly(mission, BoundSelect("min", "max"), **DECOMP))
     # bang-bang: C_max until just before the C_max flight would arm (the infimum is this limit)
-    t_arm_max = fly(mission, BoundSelect("max", "max"), **DECOMP).ev_t["armed"][0]
+    t_arm_max = fly(mission, BoundSelect("max", "max"), **DECOMP).t_s("armed")[0]
     bb = _q(fly(mission, BangBang(["max", "min", "max"], [t_arm_max - 1e-4, 9.5126], ["max"], []), **DECOMP))
     assert bb == pytest.approx(659.0, abs=0.3)
     assert q_ride < bb - 15 and q_ride < paper - 80
     # the rule rides BELOW the level by its margin and arms only when even C_A_min reaches 35 g
     tr = fl.trajectory(0)
-    t_arm = fl.ev_t["armed"][0]
+    t_arm = fl.t_s("armed")[0]
     pre = tr["t_s"] < t_arm
     assert tr["ax_g"][pre].max() <= 35.0 - RIDE_MARGIN_G + 1e-9
     f = (tr["ca"] - tr["ca_min"]) / (tr["ca_max"] - tr["ca_min"])
     riding = pre & (f > 1e-6) & (f < 1 - 1e-6)
     assert riding.sum() >= 3 and np.allclose(tr["ax_g"][riding], 35.0 - RIDE_MARGIN_G, atol=1e-8)
-    at = fl.ev_state["armed"]
+    at = fl.state("armed")
     assert at["ca"][0] == pytest.approx(at["ca_min"][0], rel=1e-9)      # armed on C_A_min: latest possible
 
 
@@ -70,9 +70,9 @@ def test_phase_relative_schedule_matches_absolute(mission):
     fl = fly(mission, hs, n=4, **DECOMP)
     assert _q(fl, 0) == pytest.approx(_q(fl, 1), abs=1e-9)
     alone = fly(mission, BoundSelect("max", "min"), **DECOMP)
-    assert fl.ev_state["chute_deploy"]["q_pa"][3] == alone.ev_state["chute_deploy"]["q_pa"][0]
+    assert fl.state("chute_deploy")["q_pa"][3] == alone.state("chute_deploy")["q_pa"][0]
     # relative schedule == the absolute one placed at the flown arming / separation instants
-    t_sep = fl.ev_t["separation"][2]
+    t_sep = fl.t_s("separation")[2]
     ab = PhaseFraction(((), [1.0]), ([0.5], [0.0, 1.0]), ([t_sep + 2.0], [0.0, 1.0]), sep_ref="start")
     fa = fly(mission, ab, **DECOMP)
     assert _q(fa) == pytest.approx(_q(fl, 2), abs=1e-6)

@@ -62,7 +62,7 @@ def test_adjoint_gradient_matches_finite_differences(m):
     B = np.vstack([b] + [b + h * e for e in np.eye(6)] + [b - h * e for e in np.eye(6)])
     fl = fly(m, history_from_b(B, 2), gamma0_deg=PAPER.gamma0_deg, t_sep_s=PAPER.t_sep_s, t_cd_s=PAPER.t_cd_s,
              threshold_g=PAPER.threshold_g, n=13, rtol=1e-10)
-    q = -fl.ev_state["chute_deploy"]["q_pa"] / Q_REF_PA
+    q = -fl.state("chute_deploy")["q_pa"] / Q_REF_PA
     gf = (q[1:7] - q[7:]) / (2 * h)
     assert abs(cs[0].J - q[0]) < 1e-5
     np.testing.assert_allclose(ga, gf, rtol=0.02, atol=2e-3)

@@ -31,8 +31,8 @@ def test_switch_times_are_breakpoints_and_jump_arms(m):
     h = BangBang([["min", "max"], ["min", "max"]], [[6.3], [6.3]], [["min"], ["min"]], np.zeros((2, 0)))
     assert h.next_breakpoint(np.array([0.0, 6.3]), np.array([0, 1])).tolist() == [6.3, np.inf]
     fl = fly(m, h, n=2, gamma0_deg=D.gamma0_deg, t_sep_s=D.t_sep_s, t_cd_s=D.t_cd_s, threshold_g=35.0, rtol=1e-8)
-    assert fl.ev_t["armed"] == pytest.approx([6.3, 6.3], abs=1e-12)
-    assert np.isfinite(fl.ev_t["chute_deploy"]).all()
+    assert fl.t_s("armed") == pytest.approx([6.3, 6.3], abs=1e-12)
+    assert np.isfinite(fl.t_s("chute_deploy")).all()
 
 
 def test_bangbang_beats_boundary_with_high_pontryagin_agreement(m, bb):
@@ -66,7 +66,7 @@ def test_adjoint_gradient_pwf_matches_fd(m):
     rng = np.random.default_rng(0)
     f = np.clip(0.5 + 0.2 * rng.standard_normal(100), 0.05, 0.95)
     J, G, fl = evaluate(m, D, edges, f[None], ["max"], max_step_s=0.02)
-    ka = int(np.searchsorted(edges, fl.ev_t["armed"][0], side="right") - 1)
+    ka = int(np.searchsorted(edges, fl.t_s("armed")[0], side="right") - 1)
     which = np.array([5, 20, ka - 1, ka + 1, 50, 70, 85])
     gf = fd_gradient(m, D, edges, f, "max", h=1e-3, which=which)
     np.testing.assert_allclose(G[0][which], gf, rtol=0.02, atol=2e-4)

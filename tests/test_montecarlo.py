@@ -34,8 +34,8 @@ def test_each_lane_is_the_single_flight_with_its_inputs():
                      gamma0_rad=u.deg_to_rad(float(x["gamma0_deg"][i])), velocity0_mps=float(x["velocity0_mps"][i]),
                      density_scale=float(x["density_scale"][i]), mass_scale=float(x["mass_scale"][i]),
                      stop="chute", rtol=1e-9).run()
-        assert one.ev_state["chute_deploy"]["q_pa"][0] == pytest.approx(fl.ev_state["chute_deploy"]["q_pa"][i], rel=1e-12)
-        assert one.ev_t["armed"][0] == pytest.approx(fl.ev_t["armed"][i], abs=1e-12)
+        assert one.ev_state["chute_deploy"]["q_pa"][0] == pytest.approx(fl.state("chute_deploy")["q_pa"][i], rel=1e-12)
+        assert one.ev_t["armed"][0] == pytest.approx(fl.t_s("armed")[i], abs=1e-12)
     # and the offline CLI path (English units round trip) agrees to the integrator tolerance
     r = fly(m, history=Sin2Poly([[math.asin(math.sqrt(x["f_before"][0]))]], [[math.asin(math.sqrt(x["f_after"][0]))]]),
             gamma0_deg=float(x["gamma0_deg"][0]), velocity0_fps=u.mps_to_fps(float(x["velocity0_mps"][0])),
@@ -43,15 +43,15 @@ def test_each_lane_is_the_single_flight_with_its_inputs():
             hardware=HardwareModel(clock_drift_ppm=float(x["clock_drift_ppm"][0]),
                                    threshold_offset_g=float(x["threshold_offset_g"][0])),
             stop="chute", record=False, rtol=1e-9)
-    assert r.flight.ev_state["chute_deploy"]["q_pa"][0] == pytest.approx(fl.ev_state["chute_deploy"]["q_pa"][0], rel=1e-5)
+    assert r.deployment.q_pa == pytest.approx(fl.state("chute_deploy")["q_pa"][0], rel=1e-5)
 
 
 def test_seeded_and_within_the_worst_case():
     m = load_mission()
     kw = dict(threshold_g=35.0, t_sep_s=2.5, t_cd_s=8.14, gamma0_deg=-27.55)
     zero = {k: 0.0 for k in DEFAULTS}
-    a = fly_dispersed(m, 200, 3, zero, **kw)[1].ev_state["chute_deploy"]["q_pa"]
-    b = fly_dispersed(m, 200, 3, zero, **kw)[1].ev_state["chute_deploy"]["q_pa"]
+    a = fly_dispersed(m, 200, 3, zero, **kw)[1].state("chute_deploy")["q_pa"]
+    b = fly_dispersed(m, 200, 3, zero, **kw)[1].state("chute_deploy")["q_pa"]
     assert np.array_equal(a, b)
     # with only the C_A band dispersed, every q lies inside the paper-structure extremes
     # (constant fractions per segment are admissible histories of the inner problem)

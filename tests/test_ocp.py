@@ -70,10 +70,10 @@ def test_riding_beats_paper_and_bangbang_but_not_the_ocp(m, r_min):
     hold = np.linspace(1.5, 2.1, 7)
     fl = fly_riding(m, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
                     hold_s=hold)
-    q_ride = float(np.min(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"])))
+    q_ride = float(np.min(u.pa_to_psf(fl.state("chute_deploy")["q_pa"])))
     paper = fly(m, BoundSelect("min", "max"), gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s,
                 threshold_g=d.threshold_g, rtol=1e-9)
-    q_paper = float(u.pa_to_psf(paper.ev_state["chute_deploy"]["q_pa"][0]))
+    q_paper = float(u.pa_to_psf(paper.state("chute_deploy")["q_pa"][0]))
     bb = solve_bangbang(m, [BBProblem(d, "min")])[0]
     assert q_ride < q_paper
     assert q_ride < bb.q_psf
@@ -139,7 +139,7 @@ def test_step_csv_roundtrip(tmp_path, m, r_min):
     fl = fly(m, h, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
              rtol=1e-9)
     # same history (merged equal steps change only the integrator's step sequence)
-    assert float(u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"][0])) == pytest.approx(r_min.refly["q_psf"], abs=0.01)
+    assert float(u.pa_to_psf(fl.state("chute_deploy")["q_pa"][0])) == pytest.approx(r_min.refly["q_psf"], abs=0.01)
 
 
 def test_bad_input_is_one_line_error(m, capsys):
@@ -204,7 +204,7 @@ def test_lowest_deployment_ocp(m, r_hmin, r_min, r_max):
     assert abs(r.refly["dt_arm_s"]) < 1e-3 and r.refly["t_arm_s"] > r.t_arm_s - 1e-3, r.refly
     fl = fly(m, BoundSelect(["min", "min", "max", "max"], ["min", "max", "min", "max"]), n=4, rtol=1e-9,
              **{k: getattr(DECOMP, k) for k in ("gamma0_deg", "t_sep_s", "t_cd_s", "threshold_g")})
-    h_bounds = u.m_to_ft(fl.ev_state["chute_deploy"]["altitude_m"])
+    h_bounds = u.m_to_ft(fl.state("chute_deploy")["altitude_m"])
     assert r.refly["h_ft"] < h_bounds.min() - 100.0, (r.refly["h_ft"], h_bounds)
     assert r.refly["h_ft"] < u.m_to_ft(min(r_min.refly["h_deploy_m"], r_max.refly["h_deploy_m"]))
     arc = sum(b - a for a, b in r.constrained_arc_s)

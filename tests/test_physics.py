@@ -87,10 +87,10 @@ def test_paper_cases_reproduced(mission):
     for i in (2, 3):     # the two extremal cases deploy at about 6000 ft
         assert abs(u.m_to_ft(h[i]) - PAPER_DEPLOY_ALTITUDE_FT) <= 1000.0
     # the paper's t_sep = 2.5 s sits on the "separation after peak q" bound: arming -> peak q ~ 2.5 s
-    dt = fl.ev_t["peak_q"] - fl.ev_t["armed"]
+    dt = fl.t_s("peak_q") - fl.t_s("armed")
     assert np.all((dt > 1.8) & (dt < 2.5))
     # separation comes after peak q in every case
-    assert np.all(fl.ev_t["separation"] > fl.ev_t["peak_q"])
+    assert np.all(fl.t_s("separation") > fl.t_s("peak_q"))
 
 
 def test_paper_structure_between(mission):

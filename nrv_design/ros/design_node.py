@@ -38,7 +38,6 @@ import time
 from pathlib import Path
 
 from rclpy.node import Node
-import numpy as np
 import rclpy.logging
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.clock import Clock, ClockType
@@ -50,7 +49,6 @@ from nrv_timers.core import SettingsError, TimerSettings, validate_settings
 from nrv_timers.options import add_timer_options, settings_from_args
 from nrv_sim.designfile import design_point, load_design
 from nrv_sim.hardware import HardwareModel
-from nrv_sim import units as u
 from nrv_sim.criteria import criteria_check
 from nrv_sim.history import BoundSelect
 from nrv_sim.config import DEFAULT_MISSION, load_mission
@@ -157,20 +155,16 @@ def load_design_settings(path: str, mission) -> "Pushed":
 
 def predict_corners(mission, settings: TimerSettings, gamma0_deg, tick_s: float) -> dict:
     """Offline batch over the C_A bound corners; the worst lane decides."""
-    from nrv_sim.batch import Flight  # lazy: keeps numba (the flight kernel) off start-up
-    from nrv_sim.flight import make_timer  # lazy: keeps numba (the flight kernel) off start-up
+    from nrv_sim.flight import fly_lanes  # lazy: keeps numba (the flight kernel) off start-up
     n = len(CORNERS)
-    timer = make_timer(mission, n, threshold_g=settings.threshold_g, t_sep_s=settings.t_sep_s,
-                       t_cd_s=settings.t_cd_s, hardware=HardwareModel(clock_tick_s=tick_s))
-    hist = BoundSelect([c[0] for c in CORNERS], [c[1] for c in CORNERS])
-    g0 = None if gamma0_deg is None else u.deg_to_rad(gamma0_deg)
-    fl = Flight(mission, n, timer=timer, history=hist, gamma0_rad=g0).run()
+    r = fly_lanes(mission, n, history=BoundSelect([c[0] for c in CORNERS], [c[1] for c in CORNERS]),
+                  gamma0_deg=gamma0_deg, threshold_g=settings.threshold_g, t_sep_s=settings.t_sep_s,
+                  t_cd_s=settings.t_cd_s, hardware=HardwareModel(clock_tick_s=tick_s), stop="touchdown")
+    dep, td = r.state("chute_deploy"), r.state("touchdown")
     cases = []
     for i, (b, a) in enumerate(CORNERS):
-        dep = np.isfinite(fl.ev_t["chute_deploy"][i])
-        td = np.isfinite(fl.ev_t["touchdown"][i])
-        c = criteria_check(mission, fl.ev_state["chute_deploy"]["q_pa"][i], fl.ev_state["chute_deploy"]["altitude_m"][i],
-                           fl.ev_state["touchdown"]["velocity_mps"][i], bool(dep), bool(td))
+        c = criteria_check(mission, dep["q_pa"][i], dep["altitude_m"][i], td["velocity_mps"][i],
+                           bool(r.happened("chute_deploy")[i]), bool(r.happened("touchdown")[i]))
         cases.append({"ca_before": b, "ca_after": a, "all_pass": c["all_pass"],
                       "q_psf": c["q_at_deployment"]["value_psf"], "h_ft": c["deployment_altitude"]["value_ft"],
                       "touchdown_fps": c["touchdown_speed"]["value_fps"]})

@@ -32,8 +32,8 @@ def grid_q(m, designs, rtol=1e-7):
              gamma0_deg=rep([d.gamma0_deg for d in designs]), t_sep_s=rep([d.t_sep_s for d in designs]),
              t_cd_s=rep([d.t_cd_s for d in designs]), threshold_g=rep([d.threshold_g for d in designs]),
              rtol=rtol, n=n * len(codes))
-    q = u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"]).reshape(n, len(codes))
-    h = u.m_to_ft(fl.ev_state["chute_deploy"]["altitude_m"] - m.criteria.ground_altitude_m).reshape(n, len(codes))
+    q = u.pa_to_psf(fl.state("chute_deploy")["q_pa"]).reshape(n, len(codes))
+    h = u.m_to_ft(fl.state("chute_deploy")["altitude_m"] - m.criteria.ground_altitude_m).reshape(n, len(codes))
     return q, h
 
 

@@ -41,7 +41,7 @@ def fly_worst_cases(mission, doc) -> dict:
              max_step_s=0.02, **fly_args(mission, d, [parsed[s][1] for s in senses]))
     out = {}
     for i, s in enumerate(senses):
-        ev = {k: float(fl.ev_t[k][i]) for k in ("armed", "separation", "chute_deploy")}
+        ev = {k: float(fl.t_s(k)[i]) for k in ("armed", "separation", "chute_deploy")}
         out[s] = (fl.trajectory(i), ev, wcs[s])
     return out
 

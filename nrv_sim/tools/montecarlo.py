@@ -33,12 +33,11 @@ import sys
 import numpy as np
 
 from nrv_sim import units as u
-from nrv_sim.batch import Flight
 from nrv_sim.config import DEFAULT_MISSION, check_entry_angle, load_mission
 from nrv_sim.designfile import design_point, load_design
 from nrv_sim.errors import InputError, run_cli
 from nrv_ros.args import ArgumentParser
-from nrv_sim.flight import code_version, make_timer
+from nrv_sim.flight import code_version, fly_lanes
 from nrv_sim.history import Sin2Poly
 from nrv_sim.outputs import Outputs
 from nrv_sim.tools.campaign import cli as campaign_cli
@@ -72,20 +71,18 @@ def draw(n: int, seed: int, sig: dict, gamma0_deg: float, v0_mps: float) -> dict
 
 def fly_dispersed(mission, n: int, seed: int, sig: dict, *, threshold_g, t_sep_s, t_cd_s, gamma0_deg,
                   to_touchdown=False, rtol=1e-8):
-    """Fly the n dispersed lanes as one batch; returns (inputs, Flight)."""
+    """Fly the n dispersed lanes as one batch; returns (inputs, FlightResults)."""
     x = draw(n, seed, sig, gamma0_deg, mission.initial.velocity_mps)
     # a g-switch closes above 0 g in every lane (the sigma is at most a sixth of the threshold)
     x["threshold_offset_g"] = np.maximum(x["threshold_offset_g"], -0.9 * float(threshold_g))
     hw = [HardwareModel(clock_drift_ppm=float(d), threshold_offset_g=float(o))
           for d, o in zip(x["clock_drift_ppm"], x["threshold_offset_g"])]
-    timer = make_timer(mission, n, threshold_g=threshold_g, t_sep_s=t_sep_s, t_cd_s=t_cd_s, hardware=hw)
     # C_A = Cmin + (Cmax - Cmin) sin^2 p with a constant p per segment: sin^2 p = f
     hist = Sin2Poly(np.arcsin(np.sqrt(x["f_before"]))[:, None], np.arcsin(np.sqrt(x["f_after"]))[:, None])
-    fl = Flight(mission, n, timer=timer, history=hist, gamma0_rad=u.deg_to_rad(x["gamma0_deg"]),
-                velocity0_mps=x["velocity0_mps"], density_scale=x["density_scale"], mass_scale=x["mass_scale"],
-                stop="touchdown" if to_touchdown else "chute", rtol=rtol)
-    fl.run()
-    return x, fl
+    return x, fly_lanes(mission, n, history=hist, gamma0_deg=x["gamma0_deg"], velocity0_mps=x["velocity0_mps"],
+                        density_scale=x["density_scale"], mass_scale=x["mass_scale"], threshold_g=threshold_g,
+                        t_sep_s=t_sep_s, t_cd_s=t_cd_s, hardware=hw, stop="touchdown" if to_touchdown else "chute",
+                        rtol=rtol)
 
 
 def build_parser():

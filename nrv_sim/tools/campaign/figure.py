@@ -19,13 +19,11 @@ from nrv_sim.history import BoundSelect
 
 def certified_q_psf(mission, settings: dict) -> tuple[float, float]:
     """(q_min, q_max) at deployment of the design's boundary-structure extremals, psf."""
-    from nrv_sim.batch import Flight  # lazy: keeps numba (the flight kernel) off start-up
-    from nrv_sim.flight import make_timer  # lazy: keeps numba (the flight kernel) off start-up
-    timer = make_timer(mission, 2, threshold_g=settings["threshold_g"], t_sep_s=settings["t_sep_s"],
-                       t_cd_s=settings["t_cd_s"])
-    fl = Flight(mission, 2, timer=timer, history=BoundSelect(["max", "min"], ["min", "max"]),
-                gamma0_rad=u.deg_to_rad(settings["gamma0_deg"]), stop="chute", rtol=1e-9).run()
-    q = u.pa_to_psf(fl.ev_state["chute_deploy"]["q_pa"])
+    from nrv_sim.flight import fly_lanes  # lazy: keeps numba (the flight kernel) off start-up
+    r = fly_lanes(mission, 2, history=BoundSelect(["max", "min"], ["min", "max"]), gamma0_deg=settings["gamma0_deg"],
+                  threshold_g=settings["threshold_g"], t_sep_s=settings["t_sep_s"], t_cd_s=settings["t_cd_s"],
+                  stop="chute", rtol=1e-9)
+    q = u.pa_to_psf(r.state("chute_deploy")["q_pa"])
     return float(q[1]), float(q[0])
 
 

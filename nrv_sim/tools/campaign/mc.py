@@ -101,28 +101,25 @@ def fly_u(mission, settings: dict, model: dict, U: np.ndarray, to_touchdown: boo
 
 
 def _fly_u(mission, settings, model, U, to_touchdown, rtol):
-    from nrv_sim.batch import Flight  # lazy: keeps numba (the flight kernel) off start-up
-    from nrv_sim.flight import make_timer  # lazy: keeps numba (the flight kernel) off start-up
+    from nrv_sim.flight import fly_lanes  # lazy: keeps numba (the flight kernel) off start-up
     n = len(U)
     x = dsp.inputs_from_u(model, U, settings["gamma0_deg"], mission.initial.velocity_mps, settings["threshold_g"])
     hw = [HardwareModel(clock_drift_ppm=float(d), threshold_offset_g=float(o))
           for d, o in zip(x["clock_drift_ppm"], x["threshold_offset_g"])]
-    timer = make_timer(mission, n, threshold_g=settings["threshold_g"], t_sep_s=settings["t_sep_s"],
-                       t_cd_s=settings["t_cd_s"], hardware=hw)
-    fl = Flight(mission, n, timer=timer, history=dsp.history_of(model, x), gamma0_rad=u.deg_to_rad(x["gamma0_deg"]),
-                velocity0_mps=x["velocity0_mps"], density_scale=x["density_scale"], mass_scale=x["mass_scale"],
-                stop="touchdown" if to_touchdown else "chute", rtol=rtol)
-    fl.run()
+    r = fly_lanes(mission, n, history=dsp.history_of(model, x), gamma0_deg=x["gamma0_deg"],
+                  velocity0_mps=x["velocity0_mps"], density_scale=x["density_scale"], mass_scale=x["mass_scale"],
+                  threshold_g=settings["threshold_g"], t_sep_s=settings["t_sep_s"], t_cd_s=settings["t_cd_s"],
+                  hardware=hw, stop="touchdown" if to_touchdown else "chute", rtol=rtol)
     c = mission.criteria
-    dep = np.isfinite(fl.ev_t["chute_deploy"])
+    dep = r.happened("chute_deploy")
     t = {k: np.asarray(v, float) for k, v in x.items() if k != "f_segments"}
     t["deployed"] = dep
-    t["q_deploy_pa"] = np.where(dep, fl.ev_state["chute_deploy"]["q_pa"], np.nan)
-    t["h_deploy_m"] = np.where(dep, fl.ev_state["chute_deploy"]["altitude_m"] - c.ground_altitude_m, np.nan)
+    t["q_deploy_pa"] = np.where(dep, r.state("chute_deploy")["q_pa"], np.nan)
+    t["h_deploy_m"] = np.where(dep, r.state("chute_deploy")["altitude_m"] - c.ground_altitude_m, np.nan)
     if to_touchdown:
-        td = np.isfinite(fl.ev_t["touchdown"])
+        td = r.happened("touchdown")
         t["landed"] = td
-        t["v_touchdown_mps"] = np.where(td, fl.ev_state["touchdown"]["velocity_mps"], np.nan)
+        t["v_touchdown_mps"] = np.where(td, r.state("touchdown")["velocity_mps"], np.nan)
     return t
 
 
