@@ -94,9 +94,9 @@ def main():
         fl = fly(m, hist, gamma0_deg=d.gamma0_deg, t_sep_s=d.t_sep_s, t_cd_s=d.t_cd_s, threshold_g=d.threshold_g,
                  n=n, rtol=1e-7)
         tb = time.perf_counter() - t
-        qb = fl.ev_state["chute_deploy"]["q_pa"]
+        qb = fl.state("chute_deploy")["q_pa"]
         t = time.perf_counter()
-        qs = np.array([solve_ivp_one(m, fl.atm, hist, k, d) for k in range(n)])
+        qs = np.array([solve_ivp_one(m, fl.flight.atm, hist, k, d) for k in range(n)])
         ts = time.perf_counter() - t
         print(f"{name}: batched {tb:.2f} s, solve_ivp one at a time {ts:.2f} s (x{ts / tb:.1f}); "
               f"max |dq| {u.pa_to_psf(np.max(np.abs(qs - qb))):.2f} psf")
