@@ -100,16 +100,16 @@ def test_a_live_process_that_never_reads_neither_blocks_nor_grows_the_recorder(t
     assert tx.connect()
     conn, _ = ls.accept()       # accepted, never read
     data = bytes(600)
-    worst, n_latched = 0.0, 0
+    n_latched = 0
     for i in range(100_000):
-        w = time.perf_counter()
         tx.message(STREAM, data, i)
         if i % 1000 == 0:
             tx.message(LATCHED, b"event", i)
             n_latched += 1
         tx.flush()
-        worst = max(worst, time.perf_counter() - w)
-    assert worst < 0.1, f"a call took {worst:.3f} s"
+    # never blocks: the sender's socket is non-blocking, so a reader that never reads costs drops,
+    # not waits (how long a call takes is bench/bench_live.py's figure, not a test's)
+    assert tx.sock is not None and not tx.sock.getblocking()
     assert tx.dropped > 50_000 and tx.dead is None
     rec = HEADER.size + len(b"event")
     assert len(tx._buf) <= (1 << 20) + HEADER.size + len(data) + n_latched * rec

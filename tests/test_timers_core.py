@@ -930,22 +930,18 @@ def test_vectorised_lanes_match_n1_banks():
     assert n_armed >= len(cases) // 2  # the comparison was not vacuous
 
 
-def test_performance_10000_lanes():
+def test_10000_lanes_in_one_call_each():
+    """A bank of 10,000 lanes armed, separated and commanded in three vectorised calls (its speed
+    is bench/bench_timers.py's figure, not a test's)."""
     n = 10000
     rng = np.random.default_rng(0)
     b = TimerBank(n, PAPER, HardwareModel(clock_tick_s=1e-3, dwell_s=0.01))
-    t0 = time.perf_counter()
-    for _ in range(2000):
-        b.next_time_s()
-        b.watch_level_g()
-    assert time.perf_counter() - t0 < 1.0  # ~ microseconds per call, independent of n
+    assert b.next_time_s().shape == (n,) and b.watch_level_g()[0].shape == (n,)
     lanes = np.arange(n)
     t_c = rng.uniform(0.0, 10.0, n)
-    t0 = time.perf_counter()
     b.on_crossing(lanes, t_c, +1)
     b.on_time(lanes, b.next_time_s(), 40.0)
     ev = b.on_time(lanes, 1e3, 0.0)
-    assert time.perf_counter() - t0 < 3.0
     assert len(ev) == 2 * n and (b.state == CHUTE).all()
     np.testing.assert_allclose(b.t_arm_s, t_c + 0.01, atol=1e-12)
 
