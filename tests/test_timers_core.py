@@ -5,7 +5,6 @@ their models nrv_sim.hardware)."""
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
