@@ -178,8 +178,8 @@ def design_doc(data_hash=None, t_cd_s=8.0):
     d = Design(-27.55, 2.5, t_cd_s, 35.0)
     wmax = worstcase.record(m, d, "max", BoundSelect("max", "min"), source="boundary")
     wmin = worstcase.record(m, d, "min", BoundSelect("min", "max"), source="boundary")
-    return {"schema": "nrv-design/1", "timer": {"threshold_g": 35.0, "t_sep_s": d.t_sep_s, "t_cd_s": d.t_cd_s},
-            "gamma0_deg": d.gamma0_deg, "G": 1.0,
+    from nrv_sim.designfile import SCHEMA, flight_spec_of
+    return {"schema": SCHEMA, "flight_spec": flight_spec_of(m, d), "G": 1.0,
             "predicted": worstcase.predicted_block(m, wmax, wmin, 2000.0, "boundary structure"),
             "worst_case": {"max": wmax.to_dict(), "min": wmin.to_dict()},
             "provenance": {"data_hash": data_hash or m.data_hash(), "hashes": {}}}
