@@ -680,19 +680,48 @@ def cancel_stack_dump() -> None:
         faulthandler.cancel_dump_traceback_later()
 
 
+#: the timeout of each ``spin_once`` of an EventsExecutor (see :func:`make_executor`)
+EVENTS_SPIN_S = 0.1
+
+
+def make_executor(events: bool = True):
+    """The executor of a node that takes many messages (the timer, the recorder, the live node):
+    rclpy's ``EventsExecutor`` (public, ``rclpy.experimental``), which hands each message to its
+    callback from C++ (measured here: ~15 us of CPU a message, where the SingleThreadedExecutor
+    rebuilds its wait set for every message, ~130-200 us). It supports subscriptions (raw too, and
+    ones created while it spins), timers, services, clients and futures, but no guard conditions
+    (:func:`spin` wakes it with its ``wake()``). Spin it with ``spin_once(timeout_sec=...)`` only
+    (:data:`EVENTS_SPIN_S`): measured with rclpy 7.1.6, its ``spin()`` and a ``spin_once()`` without
+    a timeout never fire a timer (no heartbeat), and the latter never returns.
+    ``NRV_EXECUTOR=single`` (or ``events=False``): the SingleThreadedExecutor."""
+    if events and os.environ.get("NRV_EXECUTOR", "events") != "single":
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        except Exception:  # noqa: BLE001 - an rclpy without it: the standard executor
+            pass
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
 def spin(executor, node, done=None) -> None:
     """Execute callbacks until a stop is requested (:data:`STOP`), the context is shut down, or
-    ``done`` (an rclpy Future) completes. A guard condition of ``node`` wakes the executor for the
-    stop and for ``done``, so either ends the spin at once."""
+    ``done`` (an rclpy Future) completes. A guard condition of ``node`` (an EventsExecutor, which
+    has none: its ``wake()``) wakes the executor for the stop and for ``done``, so either ends the
+    spin at once."""
     from rclpy.executors import ExternalShutdownException
-    gc = node.create_guard_condition(lambda: None)
-    wake = gc.trigger
+    timeout = None
+    if hasattr(executor, "wake"):         # the EventsExecutor (make_executor)
+        wake, timeout = executor.wake, EVENTS_SPIN_S
+    else:
+        gc = node.create_guard_condition(lambda: None)
+        wake = gc.trigger
     STOP.wakers.append(wake)
     if done is not None:
         done.add_done_callback(lambda _f: wake())
     try:
         while STOP.signum is None and executor.context.ok() and (done is None or not done.done()):
-            executor.spin_once()
+            executor.spin_once(timeout_sec=timeout)
     except ExternalShutdownException:      # the context was shut down from elsewhere: the end too
         pass
     finally:

@@ -48,7 +48,6 @@ from nrv_sim.ros.live_server import (DEFAULT_BACKLOG, DEFAULT_HOST, DEFAULT_PORT
 
 NODE_NAME = "nrv_live"
 STREAM_DEPTH = 10000   # reader queue of the best-effort streams (~5 s of the 1 kHz state + clock stream)
-DRAIN_MAX = 200        # messages taken per executor callback
 TIME_PERIOD_S = 0.05   # server-time broadcasts at most 20 per wall second
 STOP_TIMEOUT_S = 2.0   # longest wait for the WebSocket server to stop at the end
 #: with a client connected: the grace time before the server stops, so that the messages handed
@@ -160,23 +159,7 @@ class LiveNode(Node):
             last[0] = t
             feed_one(topic, data, t)
 
-        def cb(data: bytes) -> None:
-            """This message, then the ones already queued on the subscription (the executor's
-            per-callback cost would cap this node near a few thousand messages/s)."""
-            one(data)
-            sub = self._subs.get(topic)
-            if sub is not None:
-                h = sub.handle
-                for _ in range(DRAIN_MAX):
-                    try:
-                        with h:
-                            got = h.take_message(sub.msg_type, True)
-                    except Exception:  # noqa: BLE001 - internal API differs: the executor delivers the rest
-                        break
-                    if got is None:
-                        break
-                    one(got[0] if isinstance(got, tuple) else got)
-        return cb
+        return one      # the executor's callback of each message (rc.make_executor: the EventsExecutor)
 
     def _discover(self) -> None:
         try:
@@ -246,7 +229,6 @@ def main(argv=None) -> int:
             rc.ignore_late_signals()      # it may end by itself as nrv fly stops everything
     args = rc.init_node_process(argv, build_parser(), "nrv_sim.ros.live_node")
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     try:
         server = LiveServer(args.host, int(args.port), name="nrv live (flight)", backlog=args.backlog,
                             status_file=args.status_file, start=False)
@@ -259,7 +241,7 @@ def main(argv=None) -> int:
     ex = None
     t0 = time.monotonic()
     try:
-        ex = SingleThreadedExecutor()
+        ex = rc.make_executor()     # the EventsExecutor: ~15 us a message (the other: ~150 us)
         ex.add_node(node)
         server.mark_ready()
         where = "" if is_loopback(args.host) else " (NOT loopback: reachable from the network)"
@@ -344,13 +326,12 @@ def _serve_dds_after_tee(args, server: LiveServer, feed: Feed, t0: float, stop) 
     """The recorder died: the same server and counts, fed over DDS from now on (the streams best
     effort, the latched topics transient_local: the settings, status and events published so far
     arrive again). Until SIGINT/SIGTERM."""
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
     node = ex = None
     try:
         rc.rclpy_init(args=None, signal_handler_options=SignalHandlerOptions.NO)   # our handlers stay
         node = LiveNode(server, discover=not args.no_discover, feed=feed)
-        ex = SingleThreadedExecutor()
+        ex = rc.make_executor()
         ex.add_node(node)
         while not stop.is_set():
             ex.spin_once(timeout_sec=0.1)

@@ -181,8 +181,6 @@ class Recorder(Node):
         counts = self.writer.counts
         return all(counts.get(t, 0) >= n for t, n in self.expected.items())
 
-    DRAIN_MAX = 200   # messages taken per executor callback (see cb)
-
     def _make_callback(self, topic: str, stamped: bool):
         write = self.writer.write
         clock = self.node.get_clock()
@@ -213,29 +211,13 @@ class Recorder(Node):
             return True
 
         def cb(data: bytes) -> None:
-            """Write this message, then take the ones already queued on the same subscription
-            directly (same order; avoids the executor's per-callback cost, which caps rclpy
-            near a few thousand messages/s)."""
+            """Write this message (the executor's callback of each one: the EventsExecutor of
+            :func:`_make_executor` keeps up with the whole stream through rclpy's public API)."""
             if self.stopping and self.writer.closed:
                 return
-            if not one(data):
-                return
-            try:
-                sub = self._subs.get(topic)
-                if sub is None:
-                    return
-                h = sub.handle
-                for _ in range(self.DRAIN_MAX):
-                    try:
-                        with h:
-                            got = h.take_message(sub.msg_type, True)
-                    except Exception:  # noqa: BLE001 - internal API differs: the executor delivers the rest
-                        return
-                    if got is None or not one(got[0] if isinstance(got, tuple) else got):
-                        return
-            finally:
-                if tee is not None:
-                    tee.maybe_flush()   # to the live process in batches (<= 20 ms), non-blocking
+            one(data)
+            if tee is not None:
+                tee.maybe_flush()   # to the live process in batches (<= 20 ms), non-blocking
         return cb
 
     def _discover(self) -> None:
@@ -273,18 +255,13 @@ class Recorder(Node):
 
 
 def _make_executor():
-    # SingleThreadedExecutor by default: rclpy 7.1.6's experimental EventsExecutor was
-    # seen to spin without ever running the raw callbacks here (and starving the main
-    # thread); opt in with NRV_RECORDER_EXECUTOR=events.
-    if os.environ.get("NRV_RECORDER_EXECUTOR", "single") != "events":
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
-    try:
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    except Exception:  # noqa: BLE001 - fall back to the standard executor
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
+    # rclpy's EventsExecutor (nrv_ros.common.make_executor): every message through its callback
+    # at ~15 us of CPU (the SingleThreadedExecutor rebuilds its wait set per message, ~150 us: it
+    # could not keep up with the 100 Hz flight as fast as it flies). Its spin() runs the raw
+    # callbacks and releases the GIL while it waits in spin_once(timeout) (measured with rclpy 7.1.6:
+    # the main thread's flush loop keeps running; its spin() fires no timer, hence the loop in run).
+    # NRV_EXECUTOR=single: the SingleThreadedExecutor.
+    return rc.make_executor()
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -347,6 +324,7 @@ def run(args) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     stop = threading.Event()
+    spin_end = threading.Event()      # the spin thread's end (after the drain below)
     signals = []
     rec = None
 
@@ -382,7 +360,8 @@ def run(args) -> int:
 
         def spin():
             try:
-                executor.spin()
+                while not spin_end.is_set():   # spin_once with a timeout: see rc.make_executor
+                    executor.spin_once(timeout_sec=rc.EVENTS_SPIN_S)
             except Exception as err:  # noqa: BLE001 - reported below
                 if not stop.is_set():
                     spin_error.append(err)
@@ -434,6 +413,8 @@ def run(args) -> int:
         # executor meeting the destroyed context, "'NoneType' object has no attribute 'handle'"),
         # not a recording error
         stop.set()
+        spin_end.set()
+        th.join(timeout=2.0)
         try:
             executor.shutdown(timeout_sec=1.0)
         except Exception:  # noqa: BLE001

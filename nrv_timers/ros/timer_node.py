@@ -50,7 +50,6 @@ NODE_NAME = "timers"
 HARDWARE_PARAMS = {
     "clock_drift_ppm": (float, "timer clock drift, ppm (positive = fast clock, fires early; default 0)"),
 }
-DRAIN_MAX = 100        # states taken per executor callback (the heartbeat timer still runs in between)
 PROGRESS_EVERY = 200   # states between unsolicited status messages (flow control of the simulator)
 
 
@@ -121,7 +120,7 @@ class TimerNode(Node):
         self.pub_status = self.create_publisher(TimerStatus, rc.T_STATUS, rc.qos(rc.T_STATUS))
         self.pub_cmd = self.create_publisher(TimerCommand, rc.T_COMMAND, rc.qos(rc.T_COMMAND))
         self.next_wakeup = float(self.bank.next_time_s()[0])
-        self.sub_state = self.create_subscription(VehicleState, rc.T_STATE, self.on_state_batch, rc.qos(rc.T_STATE))
+        self.sub_state = self.create_subscription(VehicleState, rc.T_STATE, self.on_state, rc.qos(rc.T_STATE))
         self.srv = self.create_service(LoadTimerSettings, rc.S_LOAD, self.on_load)
         self.hb = rc.Heartbeat(self, NODE_NAME, info=lambda: f"seq={self.last_seq}", guard=self.guard)
         self.get_logger().info(
@@ -161,25 +160,9 @@ class TimerNode(Node):
         m.settings_version = self.settings_version
         self.pub_status.publish(m)
 
-    def on_state_batch(self, msg):
-        """Executor callback: process the state, then drain the states already queued.
-
-        Taking the queued messages directly (same order, same processing) avoids the
-        executor's per-callback overhead, which limits rclpy to a few thousand messages/s.
-        """
-        self.on_state(msg)
-        h = self.sub_state.handle
-        for _ in range(DRAIN_MAX):
-            try:
-                with h:
-                    got = h.take_message(self.VehicleState, False)
-            except Exception:  # noqa: BLE001 - internal API changed: the executor delivers the rest
-                return
-            if got is None:
-                return
-            self.on_state(got[0] if isinstance(got, tuple) else got)
-
     def on_state(self, msg):
+        """Executor callback of every vehicle state (the EventsExecutor hands each one over from
+        C++: the node keeps up with the simulator's stream through rclpy's public API)."""
         if self.guard.foreign(msg.header.frame_id, f"vehicle state (seq {msg.seq}, t={float(msg.t_s):g} s)"):
             return
         if msg.seq <= self.last_seq:
@@ -257,10 +240,10 @@ class TimerNode(Node):
 def main(argv=None) -> int:
     """Init, spin until SIGINT/SIGTERM (or the launcher's death), shut down."""
     args = rc.init_node_process(argv, build_parser(), "nrv_timers.ros.timer_node")
-    from rclpy.executors import SingleThreadedExecutor
-    # SingleThreadedExecutor: rclpy 7.1's experimental EventsExecutor does not fire timers in spin()
-    # (no heartbeat), measured here.
-    node, ex = None, SingleThreadedExecutor()
+    # the EventsExecutor (rc.make_executor): every state through its callback at ~15 us of CPU
+    # (the SingleThreadedExecutor: ~150 us a state, more than the simulator's own cost per state);
+    # its heartbeat timer fires under rc.spin's spin_once (measured). NRV_EXECUTOR=single: the other.
+    node, ex = None, rc.make_executor()
     try:
         try:
             node = TimerNode(args)
