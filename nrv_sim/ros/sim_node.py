@@ -32,6 +32,7 @@ Protocol: docs/ros_interfaces.md; usage: docs/ros.md.
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import json
 import math
@@ -287,12 +288,107 @@ class RemoteTimer:
                               affects_flight=not done)
 
 
+# ----------------------------------------------------------------------------- the flight as a coroutine
+class FlightStepper:
+    """``Flight.run`` as a generator of exchange points, driven by the node's executor.
+
+    :meth:`resume` (executor thread) runs the flight in a thread of its own until the flight calls
+    :meth:`pause` (an exchange, a batch of states, its end), and waits for that meanwhile: the two
+    threads never run at the same time, so the flight reads the node's state (the timer's status and
+    commands) and the executor reads the flight's (its log, its state at an exchange) without locks,
+    and every DDS call is made by the executor thread. The flight hands over what it computed (the
+    states to publish, the exchange to make); the reply (the timer's status, or a TimerFault) comes
+    back as :meth:`pause`'s value. A plain generator would need ``Flight.run`` to yield from inside
+    its loop; this keeps ``nrv_sim.batch`` as it is. The first stretch (:meth:`start`: the flight's
+    set-up, which may compile the kernel) runs beside the executor, which keeps spinning until the
+    first pause calls ``on_pause`` (a guard condition's trigger)."""
+
+    def __init__(self, body, on_pause):
+        self._body, self._on_pause = body, on_pause
+        self._cv = threading.Condition()
+        self._flight_turn = False
+        self._detached = False
+        self._value = None
+        self.value = None           # what the flight handed over at its last pause
+        self.paused = False         # parked in pause(): resume() may be called
+        self.done = False           # the body returned (result) or raised (error)
+        self.result = None
+        self.error: BaseException | None = None
+        self.cancelled = False
+        self._thread = threading.Thread(target=self._main, name="sim-flight", daemon=True)
+
+    def start(self):
+        """Run the body's first stretch beside the executor (``on_pause`` says when it paused)."""
+        self._detached = self._flight_turn = True
+        self._thread.start()
+
+    def resume(self, value=None):
+        """Executor thread: hand ``value`` to the paused flight (an exception instance is raised
+        there) and wait until it pauses again; returns what it paused with (None at its end)."""
+        with self._cv:
+            if not self.paused:
+                raise RuntimeError("the flight is not paused")
+            self.paused = False
+            self._value = value
+            self._flight_turn = True
+            self._cv.notify_all()
+            while self._flight_turn:
+                self._cv.wait()
+            return self._value
+
+    def pause(self, what):
+        """Flight thread: hand ``what`` to the executor, wait to be resumed, return the value."""
+        with self._cv:
+            if self.cancelled:
+                raise Interrupted()
+            self._value = self.value = what
+            self.paused, self._flight_turn = True, False
+            self._cv.notify_all()
+            if self._detached:
+                self._detached = False
+                self._on_pause()
+            while not self._flight_turn and not self.cancelled:
+                self._cv.wait()
+            if self.cancelled:
+                raise Interrupted()
+            value = self._value
+        if isinstance(value, BaseException):
+            raise value
+        return value
+
+    def _main(self):
+        try:
+            self.result = self._body()
+        except BaseException as e:  # noqa: BLE001 - handed to the executor, which reports it
+            self.error = e
+        with self._cv:
+            self.done, self.paused = True, False
+            self._value = None
+            self._flight_turn = False
+            self._cv.notify_all()
+            if self._detached:
+                self._detached = False
+                self._on_pause()
+
+    def cancel(self, timeout_s: float = 5.0):
+        """The node stops: a paused flight raises Interrupted and ends (a running set-up at its
+        first pause)."""
+        with self._cv:
+            self.cancelled = True
+            self._cv.notify_all()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
+
+
 # ----------------------------------------------------------------------------- the node
 class SimNode(Node):
-    """The simulator node: declares its parameters, publishers and subscriptions up front; the
-    flight runs in a worker thread (:meth:`start`) while ``main`` spins the executor, which
-    delivers the timer's status/commands and every heartbeat (the worker waits on a condition
-    those callbacks notify). :attr:`done` completes with the exit status.
+    """The simulator node: declares its parameters, publishers and subscriptions up front. Its
+    executor owns the closed loop (:meth:`start`, then ``main`` spins): a guard condition and a
+    10 ms steady timer call :meth:`_drive`, which waits for the peers, then advances the flight
+    (:class:`FlightStepper`) from one pause to the next, publishes what it handed over (states,
+    exchanges, events) and takes the timer's replies through the subscription callbacks. Every DDS
+    call is made on the executor's thread, through rclpy's public API. :attr:`done` completes with
+    the exit status.
 
     Fault model (docs/ros.md, "Faults"): a peer whose heartbeat is silent for
     ``heartbeat_timeout_s`` is a fault event (in the summary's ``faults`` and events, and on
@@ -300,6 +396,9 @@ class SimNode(Node):
     """
 
     PEERS = (TIMER_NODE, "design", "recorder")
+    BATCH = 100        # states the flight hands over at a time (a pause every ~2-5 ms of its compute)
+    SLICE_S = 0.02     # the longest stretch of the executor's work between two turns of the other callbacks
+    POLL_S = 0.01      # the steady timer that retries what waits (peers, acks, flow control, pacing, retries)
 
     def __init__(self, args=None, **node_kw):
         from rclpy.task import Future
@@ -317,7 +416,6 @@ class SimNode(Node):
         self.status = None
         self.commands: dict[int, object] = {}
         self.settings = None
-        self._cv = threading.Condition()
         self.sub_status = self.create_subscription(TimerStatus, rc.T_STATUS, self._on_status, rc.qos(rc.T_STATUS))
         self.sub_command = self.create_subscription(TimerCommand, rc.T_COMMAND, self._on_command, rc.qos(rc.T_COMMAND))
         self.create_subscription(TimerSettings, rc.T_SETTINGS, self._on_settings, rc.qos(rc.T_SETTINGS))
@@ -354,7 +452,25 @@ class SimNode(Node):
         self.stop_event = threading.Event()
         self.done = Future()
         self.exit_code = None
-        self.worker = None
+        # the closed loop, owned by the executor (_drive)
+        self.mode = "idle"            # ready (waiting for the peers), flying, summary, delivering, linger, done
+        self.stepper: FlightStepper | None = None
+        self.outbox: collections.deque = collections.deque()   # states handed over by the flight, in order
+        self.awaiting = None          # (seq, t) of the exchange state whose ack is awaited
+        self._ack_t0 = 0.0
+        self._stage = 0               # of the outbox's first state: 1 = its /clock sample is published
+        self._flow_since = None       # wall time since the flow control holds the stream
+        self._fail_since: dict = {}   # publisher -> wall time of its first failed publish in a row
+        self._ready_t0 = self._ready_log = 0.0
+        self._deliver_t0 = self._linger_until = 0.0
+        self._tail_queued = False
+        self._go = self.create_guard_condition(self._drive)
+        from rclpy.clock import Clock as WallClock, ClockType
+        self.create_timer(self.POLL_S, self._drive, clock=WallClock(clock_type=ClockType.STEADY_TIME))
+
+    # ---- callbacks (executor thread)
+    STALL_DUMP_S = 1.5      # own beat (every 0.5 s) this late: every thread's stack goes to stderr (the log)
+
 
     # ---- callbacks (executor thread)
     STALL_DUMP_S = 1.5      # own beat (every 0.5 s) this late: every thread's stack goes to stderr (the log)
@@ -384,8 +500,8 @@ class SimNode(Node):
         return super().destroy_node()
 
     def _notify(self):
-        with self._cv:
-            self._cv.notify_all()
+        """News for the loop (a status, a command, a heartbeat): run :meth:`_drive` soon."""
+        self._go.trigger()
 
     def _progress(self, seq: int):
         if seq > self.progress_seq:
@@ -422,54 +538,66 @@ class SimNode(Node):
         self.settings = m
         self._notify()
 
-    # ---- the worker
+    # ---- the loop (executor thread)
     def start(self):
-        """Fly in a worker thread; :attr:`done` gets the exit status."""
-        self.worker = threading.Thread(target=self._work, name="sim-flight", daemon=True)
-        self.worker.start()
+        """Start the closed loop: from here the executor's :meth:`_drive` waits for the peers,
+        flies, publishes the summary and lingers; :attr:`done` gets the exit status."""
+        self._ready_t0 = self._ready_log = time.monotonic()
+        self.mode = "ready"
+        self._notify()
 
-    def _work(self):
+    def _drive(self):
+        """One turn of the closed loop (the guard condition's and the poll timer's callback)."""
+        if self.mode in ("idle", "done"):
+            return
         import rclpy
-        code = 0
         try:
-            code = self.fly()
+            if self.stopping():
+                raise Interrupted()
+            if self.mode == "ready":
+                st = self.check_ready()
+                if st is not None:
+                    self._begin_flight(st)
+            elif self.mode == "flying":
+                self._drive_flight()
+            elif self.mode == "summary":
+                self._drive_summary()
+            elif self.mode == "delivering":
+                self._drive_delivery()
+            elif self.mode == "linger" and time.monotonic() >= self._linger_until:
+                self._end(0)
         except (InputError, rc.ParameterError) as e:
             print(f"error: {e}", file=sys.stderr)
-            code = 2
+            self._end(2)
         except StartRefused as e:
             print(f"error: refused: {e}", file=sys.stderr)
-            code = 3
+            self._end(3)
         except TimerFault as e:
             print(f"error: {e}", file=sys.stderr)
-            code = 1
+            self._end(1)
         except Interrupted:
             print("sim: interrupted", file=sys.stderr)
-            code = 0
-        except Exception as e:  # noqa: BLE001
-            if not rclpy.ok() or self.stop_event.is_set():
+            self._end(0)
+        except Exception:  # noqa: BLE001
+            if not rclpy.ok(context=self.context) or self.stop_event.is_set():
                 print("sim: interrupted", file=sys.stderr)
-                code = 0
+                self._end(0)
             else:
                 import traceback
                 traceback.print_exc()
-                code = 1
-        finally:
-            self.exit_code = code
-            if not self.done.done():
-                self.done.set_result(code)
+                self._end(1)
+
+    def _end(self, code: int):
+        self.mode = "done"
+        self.exit_code = code
+        if self.stepper is not None and not self.stepper.done:
+            self.stepper.cancel(timeout_s=0.0)
+        if not self.done.done():
+            self.done.set_result(code)
 
     def stopping(self) -> bool:
         import rclpy
         return self.stop_event.is_set() or not rclpy.ok(context=self.context)
-
-    def wait_for(self, timeout_s: float):
-        """Wait until a callback brings news or ``timeout_s`` passed (worker thread)."""
-        if self.stopping():
-            raise Interrupted()
-        with self._cv:
-            self._cv.wait(timeout=max(0.0, timeout_s))
-        if self.stopping():
-            raise Interrupted()
 
     # ---- peers
     def check_peers(self, t: float, timer: bool = True):
@@ -517,113 +645,206 @@ class SimNode(Node):
             why.append(f"{n_timer} publishers of {rc.T_STATUS} (another timer)")
         return "; ".join(why)
 
-    def take_direct(self):
-        """Take what DDS already delivered on the command and status subscriptions right here
-        (worker thread) instead of waiting for the executor thread to run their callbacks: an
-        exchange's reply then costs no thread hand-over. The same callbacks run; a message is
-        taken once, by whichever thread comes first (the executor skips an empty take)."""
-        for sub, cb in ((self.sub_command, self._on_command), (self.sub_status, self._on_status)):
-            for _ in range(64):
-                try:
-                    with sub.handle:
-                        got = sub.handle.take_message(sub.msg_type, False)
-                except Exception:  # noqa: BLE001 - destroyed / internal API differs: the executor delivers
-                    return
-                if got is None:
-                    break
-                cb(got[0] if isinstance(got, tuple) else got)
 
-    def wait_ack(self, seq: int):
-        t0 = time.monotonic()
-        while True:
-            self.take_direct()
-            st = self.status
-            if st is not None and st.last_input_seq >= seq and len(self.commands) >= st.n_commands:
-                return st
-            now = time.monotonic()
-            if self.hb.silent(TIMER_NODE, self.opts.heartbeat_timeout_s):
-                raise TimerFault(f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s "
-                                 f"(waiting for the ack of state #{seq})")
-            if now - max(t0, self.progress_wall) > self.opts.exchange_timeout_s:
-                raise TimerFault(f"timer node stopped answering: state #{seq} not acknowledged and no progress "
-                                 f"for {self.opts.exchange_timeout_s:g} s (timer at state #{self.progress_seq})")
-            self.wait_for(0.0005)
-
-    def wait_ready(self):
-        """Until the timer (and the design's settings, unless disabled), the recorder (when asked
-        for: the readiness handshake) and the subscribers are there."""
+    def check_ready(self):
+        """The timer's status once the timer (and the design's settings, unless disabled), the
+        recorder (when asked for: the readiness handshake) and the subscribers are there; None
+        while waiting (called again by the poll timer and at every news)."""
         o = self.opts
-        t0 = time.monotonic()
-        last_log = t0
+        st, want = self.status, self.settings
+        why = []
+        if st is None:
+            why.append("timer status")
+        elif self.hb.age_s(TIMER_NODE) > o.heartbeat_timeout_s:
+            why.append("timer heartbeat")
+        if self.hb.silent(TIMER_NODE, o.heartbeat_timeout_s) or TIMER_NODE in self.hb.left:
+            raise TimerFault(f"the timer node died before the start (no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s)")
+        if o.wait_for_design:
+            if want is None:
+                why.append("design settings on " + rc.T_SETTINGS)
+                if self.hb.silent("design", o.heartbeat_timeout_s):
+                    raise TimerFault(f"the design node died before pushing its settings (no heartbeat for "
+                                     f"{self.hb.age_s('design'):.2f} s)")
+            elif st is not None and not (st.settings_version >= 1 and
+                                         (st.settings.threshold_g, st.settings.t_sep_s, st.settings.t_cd_s, st.settings.design_id)
+                                         == (want.threshold_g, want.t_sep_s, want.t_cd_s, want.design_id)):
+                why.append("timer to load the design's settings")
+        if o.wait_for_recorder:
+            if "ready" not in self.hb.last_info.get("recorder", "").split():
+                why.append("the recorder's ready heartbeat")
+                if self.hb.silent("recorder", o.heartbeat_timeout_s) or "recorder" in self.hb.left:
+                    raise TimerFault("the recorder died before the start")
+            elif self.pub_clock.get_subscription_count() < 1:
+                why.append(f"the recorder's subscription of {rc.T_CLOCK}")
         n_subs = max(o.wait_for_subscribers, 2 if o.wait_for_recorder else 1)
-        while True:
-            st, want = self.status, self.settings
-            why = []
-            if st is None:
-                why.append("timer status")
-            elif self.hb.age_s(TIMER_NODE) > o.heartbeat_timeout_s:
-                why.append("timer heartbeat")
-            if self.hb.silent(TIMER_NODE, o.heartbeat_timeout_s) or TIMER_NODE in self.hb.left:
-                raise TimerFault(f"the timer node died before the start (no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s)")
-            if o.wait_for_design:
-                if want is None:
-                    why.append("design settings on " + rc.T_SETTINGS)
-                    if self.hb.silent("design", o.heartbeat_timeout_s):
-                        raise TimerFault(f"the design node died before pushing its settings (no heartbeat for "
-                                         f"{self.hb.age_s('design'):.2f} s)")
-                elif st is not None and not (st.settings_version >= 1 and
-                                             (st.settings.threshold_g, st.settings.t_sep_s, st.settings.t_cd_s, st.settings.design_id)
-                                             == (want.threshold_g, want.t_sep_s, want.t_cd_s, want.design_id)):
-                    why.append("timer to load the design's settings")
-            if o.wait_for_recorder:
-                if "ready" not in self.hb.last_info.get("recorder", "").split():
-                    why.append("the recorder's ready heartbeat")
-                    if self.hb.silent("recorder", o.heartbeat_timeout_s) or "recorder" in self.hb.left:
-                        raise TimerFault("the recorder died before the start")
-                elif self.pub_clock.get_subscription_count() < 1:
-                    why.append(f"the recorder's subscription of {rc.T_CLOCK}")
-            if self.pub_state.get_subscription_count() < n_subs:
-                why.append(f"{n_subs} subscriber(s) of {rc.T_STATE}")
+        if self.pub_state.get_subscription_count() < n_subs:
+            why.append(f"{n_subs} subscriber(s) of {rc.T_STATE}")
+        now = time.monotonic()
+        if now - self.last_graph_check >= 0.05 or not why:     # the graph at most every 50 ms
+            self.last_graph_check = now
             others = self.other_runs()
             if others:
                 raise StartRefused(f"another run is active on ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}: "
                                    f"{others}; use another ROS_DOMAIN_ID")
-            if not why:
-                return st
-            now = time.monotonic()
-            if now - t0 > o.start_timeout_s:
-                raise TimerFault("not ready after %.0f s: waiting for %s" % (now - t0, ", ".join(why)))
-            if now - last_log > 5.0:
-                self.get_logger().info("waiting for " + ", ".join(why))
-                last_log = now
-            self.wait_for(0.05)
+        if not why:
+            return st
+        if now - self._ready_t0 > o.start_timeout_s:
+            raise TimerFault("not ready after %.0f s: waiting for %s" % (now - self._ready_t0, ", ".join(why)))
+        if now - self._ready_log > 5.0:
+            self.get_logger().info("waiting for " + ", ".join(why))
+            self._ready_log = now
+        return None
 
-    # ---- publishing
-    def publish_state(self, t: float, exchange: bool, comparator: bool, y=None, aux=None, phase=None) -> int:
-        """/clock then /nrv/vehicle_state at sim time t. y (4,), aux {name: float}: the state to
-        publish (default: Flight's current state)."""
-        fl = self.fl
-        if self.stopping():
-            raise Interrupted()
-        if self.opts.rate_factor > 0:
-            self.pace(t)
-        self.seq += 1
-        self.last_state_t = float(t)
+    # ---- the flight
+    def _begin_flight(self, st):
+        """Everything is ready: check the flight's options, build the timer adapter, and start the
+        flight (its set-up beside the executor, then paused at every exchange point)."""
+        from nrv_sim.options import HARDWARE_OPTIONS, flight_spec
+        from nrv_timers.core import SettingsError
+        o = self.opts
+        # the flight options, validated once (the timer's part comes from the timer); every field flown
+        spec = dataclasses.replace(flight_spec(o), stop=o.stop)
+        mission = spec.mission
+        self.mission, self.spec, self.st0 = mission, spec, st
+        for k in ("threshold_g", "t_sep_s", "t_cd_s"):
+            if getattr(o, k, None) is not None:
+                self.get_logger().warning(f"--{k.replace('_', '-')} ignored: the timer settings come from the timer/design nodes")
+        if spec.hardware.clock_tick_s:
+            self.get_logger().warning("--timer-tick-s ignored: the timer node's tick (its clock_tick_s) is used")
+        hist = spec.history
+        if self.pub_state.get_subscription_count() and st.settings.design_hash and st.settings.design_hash != mission.data_hash():
+            self.get_logger().warning("the timer's settings were designed with other data (design hash "
+                                      f"{st.settings.design_hash[:12]} != data hash {mission.data_hash()[:12]})")
+        self.get_logger().info(
+            f"start: timer settings threshold {st.settings.threshold_g:g} g, t_sep {st.settings.t_sep_s:g} s, "
+            f"t_cd {st.settings.t_cd_s:g} s (design {st.settings.design_id!r}), tick {st.clock_tick_s:g} s; "
+            f"C_A {hist.describe()}; pacing {'as fast as possible' if o.rate_factor == 0 else f'{o.rate_factor:g} x real time'}; "
+            f"{'lockstep %g s' % o.lockstep_dt_s if o.lockstep_dt_s > 0 else 'event-driven exchanges'}"
+            f"{'; recorder ready' if o.wait_for_recorder else ''}")
+        self.started_wall = time.monotonic()
+        if o.started_out:
+            write_json_atomic(o.started_out, {"started": True, "pid": os.getpid(),
+                                              "settings": {"threshold_g": st.settings.threshold_g, "t_sep_s": st.settings.t_sep_s,
+                                                           "t_cd_s": st.settings.t_cd_s, "design_id": st.settings.design_id}})
+        try:      # the switch closes at the timer's threshold + its offset: refused unless > 0
+            self.timer = RemoteTimer(self, st, o.lockstep_dt_s, spec.hardware)
+        except SettingsError as e:
+            raise InputError(None, HARDWARE_OPTIONS.get(e.field, e.field), e.value,
+                             f"{e.reason} (the timer's threshold is {st.settings.threshold_g:g} g)") from None
+        self._phase_clock()
+        self.flight_wall0 = time.monotonic()
+        self.mode = "flying"
+        self.stepper = FlightStepper(self._flight_body, self._go.trigger)
+        self.stepper.start()
+
+    def _flight_body(self):
+        """The flight (its own thread, see FlightStepper): touches no DDS. Pauses once built (the
+        executor takes the Flight), after the t = 0 exchange, at every exchange (RemoteTimer:
+        :meth:`publish_state`, :meth:`wait_ack`) and every BATCH states (:meth:`emit_state`)."""
+        from nrv_sim.flight import spec_flight
+        o = self.opts
+        fl = spec_flight(self.spec, self.timer, output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output,
+                         output_interpolate=o.state_mode != "exact", start_sync=False)
+        self.stepper.pause(("built", fl))
+        fl.sync_timer()          # the t = 0 exchange, published with the full initial state
+        self.stepper.pause(("synced",))
+        fl.run()
+
+    def _resume(self, value=None):
+        """Run the flight to its next pause and take what it handed over."""
+        self._take(self.stepper.resume(value))
+
+    def _take(self, what):
+        """What the flight handed over at a pause (see _flight_body); its error at its end."""
+        if self.stepper.done:
+            if self.stepper.error is not None:
+                raise self.stepper.error
+            return
+        kind = what[0]
+        if kind == "built":
+            self.fl = what[1]
+        elif kind == "synced":
+            for t, reason in self.pending_fault_events:
+                self._log_fault(t, reason)
+            self.pending_fault_events = []
+        elif kind == "exchange":
+            self.awaiting = (what[1], what[2])
+
+    def _drive_flight(self):
+        sp = self.stepper
+        if not (sp.paused or sp.done):
+            return       # the set-up runs beside the executor until its first pause (which triggers _go)
+        if self.fl is None:
+            self._take(sp.value)       # that first pause: the Flight built (or the set-up's error)
+        t_end = time.monotonic() + self.SLICE_S
+        while True:
+            if self.outbox:
+                if not self._pump(t_end):
+                    break
+                continue
+            if self.awaiting is not None:
+                reply = self._ack()
+                if reply is None:
+                    break
+                self.awaiting = None
+                self._resume(reply)
+                continue
+            if sp.done:
+                if sp.error is not None:
+                    raise sp.error
+                self._end_of_flight()
+                return
+            self._resume()
+            if time.monotonic() > t_end:
+                self._notify()
+                return
+        # waiting (an ack, the flow control, pacing, a publish retry): the other peers meanwhile
+        t_now = self.last_state_t if self.last_state_t is not None else 0.0
+        self.check_peers_due(t_now, timer=self.awaiting is None and self._flow_since is None)
+
+    def _ack(self):
+        """The timer's status once it acknowledged the awaited exchange state and every command it
+        counts arrived; a TimerFault (the fault recorded) when the timer died or stopped answering;
+        None while waiting."""
+        seq, t = self.awaiting
+        st = self.status
+        if st is not None and st.last_input_seq >= seq and len(self.commands) >= st.n_commands:
+            return st
+        now = time.monotonic()
+        if self.hb.silent(TIMER_NODE, self.opts.heartbeat_timeout_s):
+            reason = (f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s "
+                      f"(waiting for the ack of state #{seq})")
+        elif now - max(self._ack_t0, self.progress_wall) > self.opts.exchange_timeout_s:
+            reason = (f"timer node stopped answering: state #{seq} not acknowledged and no progress "
+                      f"for {self.opts.exchange_timeout_s:g} s (timer at state #{self.progress_seq})")
+        else:
+            return None
+        self.timer.fault(t, reason)
+        return TimerFault(reason)
+
+    def _pump(self, t_end: float) -> bool:
+        """Publish the outbox's first state (/clock, then the VehicleState, then the flight events
+        logged before it); False when it has to wait (pacing, flow control, a failed publish) or
+        the slice is used up (then _go is triggered)."""
+        seq, t, exchange, closed, y, aux, phase, n_log = self.outbox[0]
+        if self.opts.rate_factor > 0 and time.monotonic() < self.flight_wall0 + t / self.opts.rate_factor:
+            return False
+        if not exchange and not self.flow_control(seq):
+            return False
         stamp = rc.stamp_of(t)
-        self.clock_msg.clock = stamp
-        self.publish_reliably(self.pub_clock, self.clock_msg)
+        if self._stage == 0:
+            self.clock_msg.clock = stamp
+            if not self.publish_reliably(self.pub_clock, self.clock_msg):
+                return False
+            self._stage = 1
         m = self.state_msg
         m.header.stamp = stamp
-        m.t_s = float(t)
-        m.seq = self.seq
-        m.exchange = bool(exchange)
-        m.gswitch_closed = bool(comparator)
-        if y is None and fl is not None:
-            y = fl.y[:, 0]
-            aux = {k: _sc(v) for k, v in fl._aux_at(np.array([0])).items()}
-            phase = int(fl.phase[0])
+        m.t_s = t
+        m.seq = seq
+        m.exchange = exchange
+        m.gswitch_closed = closed
         if y is not None:
-            m.altitude_m, m.velocity_mps, m.flight_path_angle_rad, m.downrange_m = (float(v) for v in y)
+            m.altitude_m, m.velocity_mps, m.flight_path_angle_rad, m.downrange_m = y
             m.mach = aux["mach"]
             m.reynolds_per_m = aux["reynolds_per_m"]
             m.q_pa = aux["q_pa"]
@@ -633,80 +854,118 @@ class SimNode(Node):
             m.ca_max = aux["ca_max"]
             m.ca_nom = aux["ca_nom"]
             m.phase = int(phase)
-        if not exchange:
-            self.flow_control()
-        self.publish_reliably(self.pub_state, m)
+        if not self.publish_reliably(self.pub_state, m):
+            return False
+        self._stage = 0
+        self.outbox.popleft()
         self.states += 1
+        if exchange:
+            self._ack_t0 = time.monotonic()
+        self.publish_new_events(n_log)
+        self._phase_clock(phase)
+        self.check_peers_due(t)
+        if time.monotonic() > t_end:
+            self._notify()
+            return False
+        return True
+
+    # ---- what the flight calls (flight thread, while the executor waits for it)
+    def publish_state(self, t: float, exchange: bool, comparator: bool, y=None, aux=None, phase=None) -> int:
+        """Hand /clock + /nrv/vehicle_state at sim time t to the executor (published in order by
+        :meth:`_pump`); returns its seq. y (4,), aux {name: float}: the state to publish (default:
+        Flight's current state)."""
+        fl = self.fl
+        if self.stopping():
+            raise Interrupted()
+        self.seq += 1
+        self.last_state_t = float(t)
+        if y is None and fl is not None:
+            y = fl.y[:, 0]
+            aux = {k: _sc(v) for k, v in fl._aux_at(np.array([0])).items()}
+            phase = int(fl.phase[0])
+        if y is not None:
+            y = tuple(float(v) for v in y)
+        self.outbox.append((self.seq, float(t), bool(exchange), bool(comparator), y, aux, phase,
+                            len(fl.log) if fl is not None else 0))
         return self.seq
 
-    def flow_control(self):
-        """Never run more than WINDOW states ahead of the timer (its status reports progress):
-        a reliable keep-all stream to a slower subscriber would otherwise fill the DDS history."""
+    def wait_ack(self, seq: int):
+        """The exchange's reply: the flight pauses until the executor has published the exchange
+        state (seq) and the timer acknowledged it; raises TimerFault when it did not (the fault is
+        recorded by then)."""
+        return self.stepper.pause(("exchange", seq, self.last_state_t))
+
+    def emit_state(self, t: float, y, aux: dict, phase: int):
+        """A regular (exchange = false) state; every BATCH of them the flight pauses, so the
+        executor publishes them and takes its other callbacks."""
+        self.publish_state(t, exchange=False, comparator=self.timer.closed, y=y, aux=aux, phase=phase)
+        if len(self.outbox) >= self.BATCH:
+            self.stepper.pause(("batch",))
+
+    def on_output(self, lanes, t, aux):
+        """A regular state from Flight's output instants (interpolated with the integrator's
+        continuous extension, or, state_mode 'exact', steps truncated on the grid)."""
+        aux = {k: _sc(v) for k, v in aux.items()}
+        y = (aux["altitude_m"], aux["velocity_mps"], aux["flight_path_angle_rad"], aux["downrange_m"])
+        self.emit_state(_sc(t), y, aux, int(aux["phase"]))
+
+    # ---- flow control, publishing (executor thread)
+    def flow_control(self, seq: int) -> bool:
+        """Never run more than WINDOW states ahead of the timer (its status reports progress every
+        200 states): a reliable keep-all stream to a slower subscriber would otherwise fill the DDS
+        history. False while the stream is held (until the timer is within WINDOW / 2, or faulted)."""
         st = self.status
         if st is None or self.timer is None or self.timer.faulted:
-            return
-        if self.seq - st.last_input_seq <= WINDOW:
-            return
-        t0 = time.monotonic()
-        while self.status.last_input_seq < self.seq - WINDOW // 2:
-            self.wait_for(0.01)
-            now = time.monotonic()
-            t_now = float(self.fl.t[0]) if self.fl is not None else 0.0
-            self.check_peers_due(t_now, timer=False)     # the other peers while the timer catches up
-            if self.hb.silent(TIMER_NODE, self.opts.heartbeat_timeout_s):
-                self.timer.fault(t_now, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
-                break
-            if now - max(t0, self.progress_wall) > self.opts.exchange_timeout_s:
-                self.timer.fault(t_now, f"timer node stopped answering: no progress for {self.opts.exchange_timeout_s:g} s "
-                                        f"(at state #{self.progress_seq} of #{self.seq})")
-                break
-        self.flow_wait_s += time.monotonic() - t0
+            self._flow_since = None
+            return True
+        now = time.monotonic()
+        if self._flow_since is None:
+            if seq - st.last_input_seq <= WINDOW:
+                return True
+            self._flow_since = now
+        if st.last_input_seq >= seq - WINDOW // 2:
+            self.flow_wait_s += now - self._flow_since
+            self._flow_since = None
+            return True
+        t_now = self.last_state_t if self.last_state_t is not None else 0.0
+        if self.hb.silent(TIMER_NODE, self.opts.heartbeat_timeout_s):
+            self.timer.fault(t_now, f"timer node silent: no heartbeat for {self.hb.age_s(TIMER_NODE):.2f} s")
+        elif now - max(self._flow_since, self.progress_wall) > self.opts.exchange_timeout_s:
+            self.timer.fault(t_now, f"timer node stopped answering: no progress for {self.opts.exchange_timeout_s:g} s "
+                                    f"(at state #{self.progress_seq} of #{seq})")
+        else:
+            return False
+        self.flow_wait_s += now - self._flow_since
+        self._flow_since = None
+        return True
 
     PUBLISH_RETRY_S = 30.0   # >> the DDS profile's 2 s lease: a dead reader is dropped well before, even on a loaded machine
 
-    def publish_reliably(self, pub, m):
-        """Publish; a failure (a reliable writer's history held by a subscriber that just died)
-        is retried for PUBLISH_RETRY_S, then the sample is dropped and counted: a publish
-        failure never ends the flight."""
-        from rclpy._rclpy_pybind11 import RCLError
-        t0 = time.monotonic()
-        while True:
-            t1 = time.monotonic()
-            try:
-                pub.publish(m)
-                self.publish_max_s = max(self.publish_max_s, time.monotonic() - t1)   # one call, retries apart
-                return
-            except RCLError as e:
-                if self.stopping():
-                    raise Interrupted() from None
-                # a writer whose history a dead subscriber holds fails until the DDS lease drops
-                # that reader (~2 s): the peers' silence is judged meanwhile, as between states
-                # (else the recorder's death is detected only once the lease has expired)
-                self.check_peers_due(self.last_state_t if self.last_state_t is not None else 0.0,
-                                     timer=self.timer is not None)
-                if time.monotonic() - t0 > self.PUBLISH_RETRY_S:
-                    self.publish_dropped += 1
-                    if self.publish_dropped == 1:
-                        self.get_logger().error(f"{pub.topic_name}: publish failed for {self.PUBLISH_RETRY_S:g} s ({e}); "
-                                                "dropping samples that cannot be published")
-                    return
+    def publish_reliably(self, pub, m) -> bool:
+        """Publish (executor thread). A failure (a reliable writer's history held by a subscriber
+        that just died) returns False: the caller tries again at a later turn of the loop, while
+        the peers' silence is judged as between states (so the recorder's death is detected before
+        the lease drops it); after PUBLISH_RETRY_S the sample is dropped and counted (True): a
+        publish failure never ends the flight."""
+        t1 = time.monotonic()
+        try:
+            pub.publish(m)      # raises RuntimeError (rclpy's RCLError) when the DDS write fails
+        except RuntimeError as e:
+            if self.stopping():
+                raise Interrupted() from None
+            t0 = self._fail_since.setdefault(pub, t1)
+            if t1 - t0 <= self.PUBLISH_RETRY_S:
                 self.publish_retries += 1
-                self.wait_for(0.01)
-
-    def pace(self, t: float):
-        target = self.flight_wall0 + t / self.opts.rate_factor
-        while True:
-            rem = target - time.monotonic()
-            if rem <= 0:
-                return
-            self.wait_for(min(rem, 0.05))
-
-    def emit_state(self, t: float, y, aux: dict, phase: int):
-        """A regular (exchange = false) state, plus the housekeeping done at the state rate."""
-        self.publish_state(t, exchange=False, comparator=self.timer.closed, y=y, aux=aux, phase=phase)
-        self.publish_new_events()
-        self._phase_clock()
-        self.check_peers_due(t)
+                return False
+            del self._fail_since[pub]
+            self.publish_dropped += 1
+            if self.publish_dropped == 1:
+                self.get_logger().error(f"{pub.topic_name}: publish failed for {self.PUBLISH_RETRY_S:g} s ({e}); "
+                                        "dropping samples that cannot be published")
+            return True
+        self.publish_max_s = max(self.publish_max_s, time.monotonic() - t1)   # one call, retries apart
+        self._fail_since.pop(pub, None)
+        return True
 
     def check_peers_due(self, t: float, timer: bool = True):
         """:meth:`check_peers` at most every 50 ms of wall time."""
@@ -715,15 +974,11 @@ class SimNode(Node):
             self.last_check = now
             self.check_peers(t, timer)
 
-    def on_output(self, lanes, t, aux):
-        """A regular state from Flight's output instants (interpolated with the integrator's
-        continuous extension, or, state_mode 'exact', steps truncated on the grid)."""
-        y = np.array([_sc(aux[k]) for k in ("altitude_m", "velocity_mps", "flight_path_angle_rad", "downrange_m")])
-        self.emit_state(_sc(t), y, {k: _sc(v) for k, v in aux.items()}, int(_sc(aux["phase"])))
-
-    def _phase_clock(self):
+    def _phase_clock(self, phase=None):
         from nrv_sim.batch import PHASE_NAMES
-        name = PHASE_NAMES[int(self.fl.phase[0])] if self.fl is not None else "startup"
+        if phase is None and self.fl is not None:
+            phase = int(self.fl.phase[0])
+        name = PHASE_NAMES[phase] if phase is not None else "startup"
         if name == "landed":
             name = "summary"
         if name != self.phase_cur:
@@ -731,22 +986,27 @@ class SimNode(Node):
             self.phase_wall[self.phase_cur] = self.phase_wall.get(self.phase_cur, 0.0) + now - self.phase_t0
             self.phase_cur, self.phase_t0 = name, now
 
-    def publish_new_events(self):
+    def publish_new_events(self, upto=None) -> bool:
+        """The flight's log entries not yet published (up to ``upto``); False when a publish has to
+        be tried again (the entry stays first in line)."""
         fl = self.fl
         if fl is None:
-            return
-        while self.n_logged < len(fl.log):
+            return True
+        n = len(fl.log) if upto is None else min(upto, len(fl.log))
+        while self.n_logged < n:
             lane, t, name, detail, st = fl.log[self.n_logged]
             t = _sc(t)
-            self.n_logged += 1
             e = self.FlightEvent()
             e.header.stamp = rc.stamp_of(t)
             e.header.frame_id = self.guard.tag()
             e.name, e.t_s, e.detail = name, float(t), str(detail)
             e.altitude_m, e.velocity_mps, e.q_pa, e.mach = (_sc(st[k]) for k in ("altitude_m", "velocity_mps", "q_pa", "mach"))
-            self.publish_reliably(self.pub_event, e)
+            if not self.publish_reliably(self.pub_event, e):
+                return False
+            self.n_logged += 1
             if name != "fault":
                 self.get_logger().info(f"t={t:.6f} s: {name} h={_sc(st['altitude_m']):.1f} m q={_sc(st['q_pa']):.1f} Pa")
+        return True
 
     def record_fault(self, t: float, reason: str, node: str = TIMER_NODE, effect: str = "", affects_flight: bool = True):
         """A fault: logged, in the summary's ``faults`` and as a ``fault`` flight event."""
@@ -781,62 +1041,43 @@ class SimNode(Node):
         fl._event(np.array([0]), "fault", np.array([float(fl.t[0])]), reason)
 
     # ---- the run
-    def run(self) -> dict:
-        """Wait for the peers, fly to the end, return the flight summary (worker thread)."""
-        from nrv_sim.options import flight_spec
-        from nrv_sim.flight import flight_settings, spec_flight, summarize
-        from nrv_timers.core import TimerSettings
-        o = self.opts
-        # the flight options, validated once (the timer's part comes from the timer); every field flown
-        spec = dataclasses.replace(flight_spec(o), stop=o.stop)
-        mission = spec.mission
-        self.mission = mission
-        for k in ("threshold_g", "t_sep_s", "t_cd_s"):
-            if getattr(o, k, None) is not None:
-                self.get_logger().warning(f"--{k.replace('_', '-')} ignored: the timer settings come from the timer/design nodes")
-        if spec.hardware.clock_tick_s:
-            self.get_logger().warning("--timer-tick-s ignored: the timer node's tick (its clock_tick_s) is used")
-        hist = spec.history
-        st = self.wait_ready()
-        if self.pub_state.get_subscription_count() and st.settings.design_hash and st.settings.design_hash != mission.data_hash():
-            self.get_logger().warning("the timer's settings were designed with other data (design hash "
-                                      f"{st.settings.design_hash[:12]} != data hash {mission.data_hash()[:12]})")
-        self.get_logger().info(
-            f"start: timer settings threshold {st.settings.threshold_g:g} g, t_sep {st.settings.t_sep_s:g} s, "
-            f"t_cd {st.settings.t_cd_s:g} s (design {st.settings.design_id!r}), tick {st.clock_tick_s:g} s; "
-            f"C_A {hist.describe()}; pacing {'as fast as possible' if o.rate_factor == 0 else f'{o.rate_factor:g} x real time'}; "
-            f"{'lockstep %g s' % o.lockstep_dt_s if o.lockstep_dt_s > 0 else 'event-driven exchanges'}"
-            f"{'; recorder ready' if o.wait_for_recorder else ''}")
-        self.started_wall = time.monotonic()
-        if o.started_out:
-            write_json_atomic(o.started_out, {"started": True, "pid": os.getpid(),
-                                              "settings": {"threshold_g": st.settings.threshold_g, "t_sep_s": st.settings.t_sep_s,
-                                                           "t_cd_s": st.settings.t_cd_s, "design_id": st.settings.design_id}})
-        from nrv_sim.options import HARDWARE_OPTIONS
-        from nrv_timers.core import SettingsError
-        try:      # the switch closes at the timer's threshold + its offset: refused unless > 0
-            self.timer = RemoteTimer(self, st, o.lockstep_dt_s, spec.hardware)
-        except SettingsError as e:
-            raise InputError(None, HARDWARE_OPTIONS.get(e.field, e.field), e.value,
-                             f"{e.reason} (the timer's threshold is {st.settings.threshold_g:g} g)") from None
-        self._phase_clock()
-        self.flight_wall0 = time.monotonic()
-        exact = o.state_mode == "exact"
-        fl = spec_flight(spec, self.timer, output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output,
-                         output_interpolate=not exact, start_sync=False)
-        self.fl = fl
-        fl.sync_timer()          # the t = 0 exchange, published with the full initial state
-        for t, reason in self.pending_fault_events:
-            self._log_fault(t, reason)
-        self.publish_new_events()
-        fl.run()
-        if self.last_state_t is None or float(fl.t[0]) > self.last_state_t:
-            # the stream ends with the flight's end state (touchdown, phase landed), which is
-            # rarely on the state-rate grid: a post-flight reader finds the landing in the bag
-            self.publish_state(float(fl.t[0]), exchange=False, comparator=self.timer.closed)
+
+    # ---- the end (executor thread)
+    def _end_of_flight(self):
+        """The flight ended: the stream ends with the flight's end state, then the summary."""
+        fl = self.fl
+        if not self._tail_queued:
+            self._tail_queued = True
+            if self.last_state_t is None or float(fl.t[0]) > self.last_state_t:
+                # the stream ends with the flight's end state (touchdown, phase landed), which is
+                # rarely on the state-rate grid: a post-flight reader finds the landing in the bag
+                self.publish_state(float(fl.t[0]), exchange=False, comparator=self.timer.closed)
+                self._notify()
+                return
         self.check_peers(float(fl.t[0]))
-        self.publish_new_events()
+        if not self.publish_new_events():
+            return                      # tried again at the next turn
         self._phase_clock()
+        summary = self.flight_summary()
+        self.summary = summary
+        if self.opts.summary_out:
+            write_json_atomic(self.opts.summary_out, summary)     # saved first: a signal now cannot lose it
+        ros = summary["ros"]
+        td = summary.get("touchdown")
+        dep = summary.get("deployment")
+        self.get_logger().info(
+            f"end: {'touchdown at t=%.3f s, %.1f ft/s' % (td['t_s'], td['speed_fps']) if td else 'no touchdown'}; "
+            f"q at deployment {'%.1f psf' % dep['q_psf'] if dep else 'n/a (no chute)'}; criteria "
+            f"{'PASS' if summary['criteria']['all_pass'] else 'FAIL'}; fault {summary['fault']}; "
+            f"{ros['exchanges']} exchanges, {ros['states_published']} states, flight {ros['flight_wall_s']:.2f} s wall")
+        self.mode = "summary"
+        self._drive_summary()
+
+    def flight_summary(self) -> dict:
+        """The flight summary (schema nrv-flight-summary/1 + its ``ros`` block)."""
+        from nrv_sim.flight import flight_settings, summarize
+        from nrv_timers.core import TimerSettings
+        fl, spec, st = self.fl, self.spec, self.st0
         # the summary
         s0 = st.settings if self.status is None else self.status.settings
         # the flight flown: the timer's settings and tick (from its status), the rest as this node
@@ -847,6 +1088,7 @@ class SimNode(Node):
         now = time.monotonic()
         self.phase_wall[self.phase_cur] += now - self.phase_t0
         self.phase_cur, self.phase_t0 = "summary", now
+        o = self.opts
         tm = self.timer
         ros = {"exchanges": tm.exchanges, "states_published": self.states,
                "exchange_wait_wall_s": round(tm.wait_wall_s, 4), "exchange_wait_max_wall_s": round(tm.max_wait_wall_s, 4),
@@ -863,50 +1105,41 @@ class SimNode(Node):
                "timer": {"clock_tick_s": st.clock_tick_s, "design_id": s0.design_id, "design_hash": s0.design_hash},
                "ros_domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0") or 0), "run_id": self.guard.run_id,
                "refused_other_runs": dict(self.guard.refused)}
-        return summarize(fl, mission, 0, settings, hist.describe(),
+        return summarize(fl, self.mission, 0, settings, spec.history.describe(),
                          extra={"fault": bool(self.faults), "faults": self.faults, "ros": ros}, spec=flown)
 
-    def wait_delivered(self, timeout_s: float = 60.0):
-        """Before exiting: every reliable sample acknowledged by every subscriber (the
-        recorder may lag behind the stream; samples still queued would die with us)."""
-        from rclpy.duration import Duration
-        t0 = time.monotonic()
-        for pub in (self.pub_clock, self.pub_state, self.pub_event, self.pub_summary):
-            while not pub.wait_for_all_acked(Duration(seconds=0.5)):
-                if self.stopping():
-                    return
-                if time.monotonic() - t0 > timeout_s:
-                    self.get_logger().warning(f"{pub.topic_name}: not every sample was acknowledged within {timeout_s:g} s")
-                    break
+    def _drive_summary(self):
+        """Publish the latched summary (retried as a state would be), then wait for delivery."""
+        if not self.publish_summary(self.summary):
+            return
+        self.mode = "delivering"
+        self._deliver_t0 = time.monotonic()
+        self._drive_delivery()
 
-    def publish_summary(self, summary: dict):
+    DELIVERY_TIMEOUT_S = 60.0
+
+    def _drive_delivery(self):
+        """Before exiting: every reliable sample acknowledged by every subscriber (the recorder may
+        lag behind the stream; samples still queued would die with us), checked without blocking at
+        every turn; then linger (the latched summary stays served) and end."""
+        from rclpy.duration import Duration
+        now_zero = Duration(seconds=0)
+        if not all(pub.wait_for_all_acked(now_zero)
+                   for pub in (self.pub_clock, self.pub_state, self.pub_event, self.pub_summary)):
+            if time.monotonic() - self._deliver_t0 <= self.DELIVERY_TIMEOUT_S:
+                return
+            self.get_logger().warning(f"not every sample was acknowledged within {self.DELIVERY_TIMEOUT_S:g} s")
+        self.mode = "linger"
+        self._linger_until = time.monotonic() + self.opts.linger_s
+
+    def publish_summary(self, summary: dict) -> bool:
         m = self.FlightSummary()
         m.header.stamp = rc.stamp_of(float(self.fl.t[0]) if self.fl is not None else 0.0)
         m.header.frame_id = self.guard.tag()
         m.json = json.dumps(summary)
         m.touchdown = summary.get("touchdown") is not None
         m.fault = bool(summary.get("fault"))
-        self.publish_reliably(self.pub_summary, m)
-
-    def fly(self) -> int:
-        """The whole job of the node (worker thread): fly, save and publish the summary, wait until
-        the subscribers have every sample, linger. Returns the exit status (0: a summary)."""
-        summary = self.run()
-        self.summary = summary
-        if self.opts.summary_out:
-            write_json_atomic(self.opts.summary_out, summary)     # saved first: a signal now cannot lose it
-        self.publish_summary(summary)
-        ros = summary["ros"]
-        td = summary.get("touchdown")
-        dep = summary.get("deployment")
-        self.get_logger().info(
-            f"end: {'touchdown at t=%.3f s, %.1f ft/s' % (td['t_s'], td['speed_fps']) if td else 'no touchdown'}; "
-            f"q at deployment {'%.1f psf' % dep['q_psf'] if dep else 'n/a (no chute)'}; criteria "
-            f"{'PASS' if summary['criteria']['all_pass'] else 'FAIL'}; fault {summary['fault']}; "
-            f"{ros['exchanges']} exchanges, {ros['states_published']} states, flight {ros['flight_wall_s']:.2f} s wall")
-        self.wait_delivered()
-        self.stop_event.wait(self.opts.linger_s)
-        return 0
+        return self.publish_reliably(self.pub_summary, m)
 
 
 def own_run_id(given) -> str:
@@ -922,9 +1155,11 @@ def write_json_atomic(path, obj):
 
 
 def main(argv=None) -> int:
-    """Init, spin (the flight runs in the node's worker thread), shut down."""
+    """Init, spin (the executor owns the closed loop, SimNode.start), shut down."""
     args = rc.init_node_process(argv, build_parser(), "nrv_sim.ros.sim_node")
     from rclpy.executors import SingleThreadedExecutor
+    # the SingleThreadedExecutor: the loop runs on a guard condition (the EventsExecutor has none);
+    # the node takes few messages (status, commands, heartbeats), it publishes the stream
     node, ex = None, SingleThreadedExecutor()
     try:
         try:
@@ -935,10 +1170,12 @@ def main(argv=None) -> int:
         ex.add_node(node)
         node.start()
         rc.spin(ex, node, node.done)    # until the flight is done, or SIGINT/SIGTERM (rc.STOP)
-        node.stop_stall_watchdog()      # no beats while the worker finishes: not a stall
+        node.stop_stall_watchdog()      # no beats from here on: not a stall
         node.stop_event.set()
-        node._notify()
-        node.worker.join(timeout=30.0)
+        if node.exit_code is None:
+            print("sim: interrupted", file=sys.stderr)
+        if node.stepper is not None:
+            node.stepper.cancel()       # a paused flight ends (Interrupted) before the node goes
         return node.exit_code if node.exit_code is not None else 0
     finally:
         rc.teardown(node, ex)
