@@ -11,10 +11,10 @@
   appears (heartbeats), with QoS adapted to the publishers' offers.
 - log_time: the *sim time the sample is about*. For stamped messages (every project
   message whose first field is a std_msgs/Header, and /clock itself) that is the stamp,
-  read straight from the CDR bytes; for the rest (timer settings, heartbeats) the node's
-  sim clock at receipt (use_sim_time). Rationale: under sim time, "receipt time" is the
-  last /clock sample the recorder happened to have processed, which depends on thread
-  scheduling; the stamp is exact and deterministic, so replay reproduces the original
+  read straight from the CDR bytes; for the rest (timer settings, heartbeats) the sim clock
+  at receipt: the last /clock sample recorded (use_sim_time's clock when /clock is not
+  recorded). Rationale: under sim time, "receipt time" is the last /clock sample the
+  recorder happened to have processed, which depends on thread scheduling; the stamp is exact and deterministic, so replay reproduces the original
   sim-time sequence. publish_time = the stamp as well.
 - Written with :class:`nrv_bag.bagio.BagWriter` (zstd chunks; the chunk in progress is
   closed every ``--flush-interval`` s, so a SIGKILL loses at most that much: run
@@ -124,8 +124,13 @@ class Recorder(Node):
     def __init__(self, writer: BagWriter, topics: list[str] | None, discover: bool, run_name: str = "",
                  tee=None):
         from rclpy.parameter import Parameter
+        # the sim clock of an unstamped message: the last /clock sample this recorder wrote (what
+        # use_sim_time's clock would say, without the extra /clock reader and its callback per
+        # sample); use_sim_time only when /clock is not recorded (--topics without it)
+        self.clock_recorded = not topics or rc.T_CLOCK in topics
         super().__init__("nrv_recorder", parameter_overrides=[
-            Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+            Parameter("use_sim_time", Parameter.Type.BOOL, not self.clock_recorded)])
+        self.sim_now_ns = 0
         self.node = self
         self.writer = writer
         self._subs = {}
@@ -184,6 +189,7 @@ class Recorder(Node):
     def _make_callback(self, topic: str, stamped: bool):
         write = self.writer.write
         clock = self.node.get_clock()
+        is_clock = topic == rc.T_CLOCK
         stream = topic in (STATE_TOPIC, rc.T_CLOCK)
         tee = self.tee
         tee_message = tee.message if tee is not None else None
@@ -193,7 +199,9 @@ class Recorder(Node):
                 self._expect_from_summary(data)
             t = stamp_ns(data) if stamped else None
             if t is None:
-                t = clock.now().nanoseconds or self.last_log_ns
+                t = (self.sim_now_ns if self.clock_recorded else clock.now().nanoseconds) or self.last_log_ns
+            elif is_clock:
+                self.sim_now_ns = t
             try:
                 write(topic, data, t, t)
             except ValueError:  # writer closed under us (shutdown race)

@@ -464,6 +464,7 @@ class SimNode(Node):
         self._ready_t0 = self._ready_log = 0.0
         self._deliver_t0 = self._linger_until = 0.0
         self._tail_queued = False
+        self._warm = None
         self._go = self.create_guard_condition(self._drive)
         from rclpy.clock import Clock as WallClock, ClockType
         self.create_timer(self.POLL_S, self._drive, clock=WallClock(clock_type=ClockType.STEADY_TIME))
@@ -541,9 +542,12 @@ class SimNode(Node):
     # ---- the loop (executor thread)
     def start(self):
         """Start the closed loop: from here the executor's :meth:`_drive` waits for the peers,
-        flies, publishes the summary and lingers; :attr:`done` gets the exit status."""
+        flies, publishes the summary and lingers; :attr:`done` gets the exit status. Meanwhile a
+        thread loads the flight kernel (:func:`warm_kernel`)."""
         self._ready_t0 = self._ready_log = time.monotonic()
         self.mode = "ready"
+        self._warm = threading.Thread(target=warm_kernel, name="sim-warm", daemon=True)
+        self._warm.start()
         self._notify()
 
     def _drive(self):
@@ -743,6 +747,8 @@ class SimNode(Node):
         :meth:`publish_state`, :meth:`wait_ack`) and every BATCH states (:meth:`emit_state`)."""
         from nrv_sim.flight import spec_flight
         o = self.opts
+        if self._warm is not None:
+            self._warm.join()
         fl = spec_flight(self.spec, self.timer, output_dt_s=1.0 / o.state_rate_hz, on_output=self.on_output,
                          output_interpolate=o.state_mode != "exact", start_sync=False)
         self.stepper.pause(("built", fl))
@@ -905,9 +911,9 @@ class SimNode(Node):
     def on_output(self, lanes, t, aux):
         """A regular state from Flight's output instants (interpolated with the integrator's
         continuous extension, or, state_mode 'exact', steps truncated on the grid)."""
-        aux = {k: _sc(v) for k, v in aux.items()}
+        aux = {k: float(v.item(0)) for k, v in aux.items()}     # one lane: arrays of one element
         y = (aux["altitude_m"], aux["velocity_mps"], aux["flight_path_angle_rad"], aux["downrange_m"])
-        self.emit_state(_sc(t), y, aux, int(aux["phase"]))
+        self.emit_state(float(t.item(0)), y, aux, int(aux["phase"]))
 
     # ---- flow control, publishing (executor thread)
     def flow_control(self, seq: int) -> bool:
@@ -1140,6 +1146,24 @@ class SimNode(Node):
         m.touchdown = summary.get("touchdown") is not None
         m.fault = bool(summary.get("fault"))
         return self.publish_reliably(self.pub_summary, m)
+
+
+def warm_kernel():
+    """Import the flight modules and load the flight kernel's machine code (numba's cache) by
+    flying the default mission's first 50 ms offline: the simulator does this beside its executor
+    while it waits for its peers, which takes 2-4 s of the flight's set-up off the flight (measured
+    on the 2-core machine: importing the kernel 2.6 s, the first Flight 1.9 s). Touches nothing of
+    the node and no DDS; a failure is left to the flight itself to report."""
+    try:
+        from nrv_sim.batch import Flight
+        from nrv_sim.config import load_mission
+        from nrv_sim.flight import make_timer, spec_flight  # noqa: F401 - imported for the flight
+        from nrv_sim.history import BoundSelect
+        m = load_mission()
+        Flight(m, 1, timer=make_timer(m, 1), history=BoundSelect("nominal", "nominal"), stop="chute",
+               output_dt_s=0.01, output_interpolate=True).run(t_until=0.05)
+    except Exception:  # noqa: BLE001 - the flight meets it again and says so
+        pass
 
 
 def own_run_id(given) -> str:
