@@ -344,8 +344,17 @@ def _supervise(args, specs, env, log_dir, summary_path, started_path, record, ba
             procs.append(Proc(name, argv, env, log_dir / f"{name}.log"))
         (log_dir / "procs.json").write_text(json.dumps({p.name: p.p.pid for p in procs}))
         by = {p.name: p for p in procs}
+        done_early = False
         while True:
             started = started_path.exists()
+            if started and not done_early and summary_path.exists():
+                # the flight is over (the simulator saved its summary): the timer and the design node
+                # are stopped now, beside the simulator's delivery and linger and the recorder's end,
+                # instead of after them (their stops took ~0.7 s one after the other)
+                done_early = True
+                for p in procs:
+                    if p.name in ("timers", "design") and p.poll() is None:
+                        p.signal_group(signal.SIGINT)
             for p in procs:
                 if p.exit_seen_unix is None and p.poll() is not None:
                     p.exit_seen_unix = time.time()
