@@ -13,11 +13,15 @@ over DDS:
   lockstep frame) and locates crossings of the switch's watch level exactly;
 * an *exchange* (only where the timer's outputs can change: the switch's closure, the timer's
   wakeup, a lockstep frame, the start) = publish a VehicleState with ``exchange = true`` at
-  exactly that sim time (``gswitch_closed`` = the switch's latched output), spin until the
-  TimerStatus acknowledges its ``seq`` and every TimerCommand it counts has arrived, and hand
+  exactly that sim time (``gswitch_closed`` = the switch's latched output), pause the flight until
+  the TimerStatus acknowledges its ``seq`` and every TimerCommand it counts has arrived, and hand
   the commands (``t_fire_s <= t``) back to ``Flight`` as events, which applies them;
 * regular states at ``state_rate_hz`` (sim time) carry ``exchange = false``: /clock first, then
   the VehicleState.
+
+The node's executor drives it all (:class:`FlightStepper`, :meth:`SimNode._drive`): the flight
+runs as a coroutine of the executor and touches no DDS; every publish and every reply goes
+through the executor's thread and rclpy's public API (docs/ros.md, "The closed loop").
 
 So the result does not depend on DDS latency or CPU load: the timer sees exactly the inputs
 the offline TimerBank would see, at the same sim times. Faults: if the timer's heartbeat stops
@@ -501,8 +505,12 @@ class SimNode(Node):
         return super().destroy_node()
 
     def _notify(self):
-        """News for the loop (a status, a command, a heartbeat): run :meth:`_drive` soon."""
-        self._go.trigger()
+        """News for the loop (a status, a command, a heartbeat): run :meth:`_drive` soon, or now
+        when the loop waits for an exchange's ack (one executor turn less per exchange)."""
+        if self.mode == "flying" and self.awaiting is not None and not self.outbox:
+            self._drive()
+        else:
+            self._go.trigger()
 
     def _progress(self, seq: int):
         if seq > self.progress_seq:
@@ -1199,7 +1207,7 @@ def main(argv=None) -> int:
         if node.exit_code is None:
             print("sim: interrupted", file=sys.stderr)
         if node.stepper is not None:
-            node.stepper.cancel()       # a paused flight ends (Interrupted) before the node goes
+            node.stepper.cancel(2.0)    # a paused flight ends (Interrupted) before the node goes
         return node.exit_code if node.exit_code is not None else 0
     finally:
         rc.teardown(node, ex)
