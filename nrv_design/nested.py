@@ -32,6 +32,8 @@ from nrv_sim import units as u
 
 from .core import Design, Stats, fly
 from .outer import Evaluator, OuterOptions, solve_outer
+from .bangbang import BBProblem, arming_times, fly_candidates, solve_bangbang
+from .inner import InnerOptions, solve_inner_many
 
 #: finite-difference steps of the nested outer problem (deg, s, s): larger than the
 #: decomposition's (the inner optimum is found to ~1e-3 s, not to machine precision)
@@ -102,7 +104,6 @@ class NestedEvaluator(Evaluator):
 
     # -- inner solvers
     def _bangbang(self, designs):
-        from .bangbang import BBProblem, _fly_candidates, arming_times, solve_bangbang
         s = self.inner
         ta_max, _ = arming_times(self.m, designs, s.rtol)
         probs, cold = [], False
@@ -123,7 +124,7 @@ class NestedEvaluator(Evaluator):
         # separation after peak q for the worst-case histories too: fly them with a late separation
         late = [BBProblem(Design(p.design.gamma0_deg, 6.0, 0.01, p.design.threshold_g), p.sense,
                           p.codes_before, p.codes_after) for p in probs]
-        fl = _fly_candidates(self.m, late, np.vstack([r.switches_s for r in res]), s.rtol)
+        fl = fly_candidates(self.m, late, np.vstack([r.switches_s for r in res]), s.rtol)
         delay = (fl.ev_t["peak_q"] - fl.ev_t["armed"]).reshape(-1, 2)
         q = np.array([r.q_psf for r in res]).reshape(-1, 2)
         h = np.array([u.m_to_ft(r.altitude_m) for r in res]).reshape(-1, 2)
@@ -133,7 +134,6 @@ class NestedEvaluator(Evaluator):
                 "rows": [[r.describe() for r in res[2 * k:2 * k + 2]] for k in range(len(designs))]}
 
     def _sin2(self, designs):
-        from .inner import InnerOptions, solve_inner_many
         s = self.inner
         res = solve_inner_many(self.m, designs, InnerOptions(degree=s.degree, starts=s.starts, maxiter=s.maxiter,
                                                              rtol=s.rtol))

@@ -17,6 +17,7 @@ import re
 from pathlib import Path
 
 from .errors import InputError
+from .outputs import check_output_dir
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -67,9 +68,9 @@ def check_heartbeat_timeout(v, what="--heartbeat-timeout-s") -> float:
 
 
 def check_clock_tick(v, what="--clock-tick-s") -> float:
-    """The timer node's resolution by the hardware model's range (nrv_timers.core.HARDWARE_LIMITS)."""
-    from nrv_timers.core import HARDWARE_LIMITS
-    lo, hi = HARDWARE_LIMITS["clock_tick_s"]
+    """The timer node's resolution by the clock's range (nrv_timers.core.CLOCK_LIMITS)."""
+    from nrv_timers.core import CLOCK_LIMITS  # lazy: keeps numpy off start-up
+    lo, hi = CLOCK_LIMITS["clock_tick_s"]
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise InputError(None, what, v, "not a finite number")
     if not (lo <= v <= hi):
@@ -90,7 +91,7 @@ def resolve_paths(args, cwd=None) -> None:
 def check_design(path, mission, gamma0_deg=None) -> dict:
     """The design file by the design loader's rules (its entry angle among them), against the
     mission's data."""
-    from nrv_sim.designfile import load_design
+    from nrv_sim.designfile import load_design  # lazy: keeps numpy off start-up
     p = Path(path)
     if p.is_dir():
         raise InputError(path, None, None, "is a directory, not a design file")
@@ -105,8 +106,9 @@ def check_closed_loop_hardware(args, hardware) -> None:
     here rather than silently dropped); the whole model (tick included) must be one the timer node
     accepts."""
     import dataclasses
-    from nrv_timers.core import SettingsError, validate_hardware
-    from nrv_sim.options import HARDWARE_OPTIONS
+    from nrv_sim.hardware import validate_hardware  # lazy: keeps numpy off start-up
+    from nrv_timers.core import SettingsError  # lazy: keeps numpy off start-up
+    from nrv_sim.options import HARDWARE_OPTIONS  # lazy: keeps numpy off start-up
     if args.timer_tick_s:
         raise InputError(None, "--timer-tick-s", args.timer_tick_s,
                          "nrv fly sets the timer node's tick with --clock-tick-s (default 0.001 s)")
@@ -120,8 +122,7 @@ def check_closed_loop_hardware(args, hardware) -> None:
 
 def validate_fly_args(args) -> None:
     """Everything ``nrv fly`` takes, before any process starts. Raises InputError."""
-    from nrv_sim.options import flight_spec
-    from .outputs import check_output_dir
+    from nrv_sim.options import flight_spec  # lazy: keeps numpy off start-up
     resolve_paths(args)
     spec = flight_spec(args)
     mission = spec.mission

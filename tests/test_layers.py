@@ -12,11 +12,19 @@ cannot hide an edge of the graph. Then:
 - floor 2 (the tools) may import anything below, but not rclpy directly;
 - the packages form a DAG with exactly the allowed edges, and package.xml declares every ROS
   package and every NRV package a package's modules import (and no NRV package cycle);
-- no module sets the matplotlib backend at import time (only command entry points do).
+- no module sets the matplotlib backend at import time (only command entry points do);
+- the modules form a DAG (no import cycle, function-local imports counted: a lazy import does not
+  break a cycle, it hides it);
+- no module uses another module's private names: ``from m import _x``, ``m._x`` of an imported
+  project module, or ``obj._x`` where ``_x`` is a private member of a class of another module;
+- a function-local import of a project or third-party module keeps a heavy import off a
+  command's start-up and says so (``# lazy: keeps casadi off start-up``); one the module loads
+  at start-up anyway is at the top.
 """
 from __future__ import annotations
 
 import ast
+import dataclasses
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -253,3 +261,323 @@ def test_the_copies_of_the_paper_design_point_agree():
     assert (ts.threshold_g, ts.t_sep_s, ts.t_cd_s) == (d["threshold_g"], d["t_sep_s"], d["t_cd_s"])
     from nrv_design.core import PAPER
     assert PAPER.as_dict() == {k: float(v) for k, v in d.items()}
+
+
+# ------------------------------------------------- the simulator / flight-software boundary
+
+#: the flight software: the timer logic and its settings (core), the settings' command-line options
+#: every command shares (options), the timer node
+FLIGHT_SOFTWARE_MODULES = {"nrv_timers", "nrv_timers.core", "nrv_timers.options", "nrv_timers.ros",
+                           "nrv_timers.ros.timer_node"}
+
+
+def test_the_flight_software_package_holds_the_timer_logic_and_its_node_only():
+    """The timer logic, its settings (and their options) and its node; the g-switch, the
+    accelerometer and the offline wiring of switch and timer are simulation
+    (nrv_sim.gswitch, nrv_sim.accelerometer, nrv_sim.onboard, their models nrv_sim.hardware)."""
+    assert {m for m in MODULES if m.split(".")[0] == "nrv_timers"} == FLIGHT_SOFTWARE_MODULES
+    for m in ("nrv_sim.gswitch", "nrv_sim.accelerometer", "nrv_sim.onboard", "nrv_sim.hardware"):
+        assert m in MODULES and floor_of(m) == CORE
+
+
+def _identifiers(path: Path) -> set[str]:
+    """Every name the code of a module uses or defines (names, attributes, arguments, keywords),
+    its strings and comments aside."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Name):
+            out.add(node.id)
+        elif isinstance(node, ast.Attribute):
+            out.add(node.attr)
+        elif isinstance(node, ast.arg):
+            out.add(node.arg)
+        elif isinstance(node, ast.keyword) and node.arg:
+            out.add(node.arg)
+        elif isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            out.add(node.name)
+    return out
+
+
+@pytest.mark.parametrize("mod", sorted(FLIGHT_SOFTWARE_MODULES))
+def test_the_flight_software_knows_no_switch_or_accelerometer_field(mod):
+    """The timer logic's hardware is its clock (ClockModel): no module of nrv_timers names a field
+    of the switch model in its code (the timer node refuses those names as parameters: strings)."""
+    from nrv_sim.hardware import SWITCH_FIELDS, HardwareModel, SwitchModel
+    from nrv_timers.core import CLOCK_FIELDS, ClockModel
+    assert tuple(f.name for f in dataclasses.fields(ClockModel)) == CLOCK_FIELDS
+    assert tuple(f.name for f in dataclasses.fields(SwitchModel)) == SWITCH_FIELDS
+    assert tuple(f.name for f in dataclasses.fields(HardwareModel)) == CLOCK_FIELDS + SWITCH_FIELDS
+    used = _identifiers(MODULES[mod]) & set(SWITCH_FIELDS)
+    assert not used, f"{mod} names the switch's fields {sorted(used)}"
+
+
+# ----------------------------------------------------------------------------- module cycles
+def _deepest_module(name: str | None) -> str | None:
+    """The project module a dotted name lands in (``a.b.C`` -> ``a.b``), None if not ours."""
+    while name:
+        if name in MODULES:
+            return name
+        name = name.rpartition(".")[0]
+    return None
+
+
+def _resolve_from(mod: str, node: ast.ImportFrom) -> str | None:
+    is_pkg = MODULES[mod].name == "__init__.py"
+    base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+    if node.level:
+        b = base[:len(base) - (node.level - 1)]
+        return ".".join(b + ([node.module] if node.module else []))
+    return node.module
+
+
+def module_edges(mod: str, tree: ast.AST) -> dict[str, int]:
+    """Project module -> first line, for every import anywhere in ``mod`` (function-local ones
+    too). ``from pkg import sub`` is an edge to ``pkg.sub`` only; an edge goes to the module
+    named, not to its parent packages."""
+    out: dict[str, int] = {}
+
+    def add(target, line):
+        t = _deepest_module(target)
+        if t is not None and t != mod:
+            out.setdefault(t, line)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                add(a.name, node.lineno)
+        elif isinstance(node, ast.ImportFrom):
+            target = _resolve_from(mod, node)
+            if not target or target.split(".")[0] not in PACKAGES:
+                continue
+            subs = [f"{target}.{a.name}" for a in node.names if f"{target}.{a.name}" in MODULES]
+            for sm in subs:
+                add(sm, node.lineno)
+            if len(subs) < len(node.names):
+                add(target, node.lineno)
+    return out
+
+
+TREES = {m: ast.parse(p.read_text(), str(p)) for m, p in MODULES.items()}
+MODULE_GRAPH = {m: module_edges(m, t) for m, t in TREES.items()}
+
+
+def module_cycles(g: dict[str, dict[str, int]]) -> list[list[str]]:
+    """Every strongly connected component of more than one module (Tarjan), each as one cycle
+    through it (``[a, b, ..., a]``)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    comps: list[list[str]] = []
+
+    def strong(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(g.get(v, ())):
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                comps.append(sorted(comp))
+    for v in sorted(g):
+        if v not in index:
+            strong(v)
+    cycles = []
+    for comp in comps:              # one cycle through the component, from its first module
+        inside = set(comp)
+        start, path, seen = comp[0], [comp[0]], {comp[0]}
+        while True:
+            nxt = sorted(w for w in g[path[-1]] if w in inside)
+            back = [w for w in nxt if w == start]
+            if back and len(path) > 1:
+                cycles.append(path + [start])
+                break
+            fresh = [w for w in nxt if w not in seen]
+            if not fresh:           # a dead end inside the component: the component as found
+                cycles.append(comp + [comp[0]])
+                break
+            path.append(fresh[0])
+            seen.add(fresh[0])
+    return cycles
+
+
+def test_no_module_cycle():
+    """The modules form a DAG, function-local imports counted: what two modules share lives in a
+    module below both (docs/ARCHITECTURE.md, "One form per concept")."""
+    cycles = module_cycles(MODULE_GRAPH)
+    msg = []
+    for c in cycles:
+        msg.append(" -> ".join(c) + "   (" + ", ".join(
+            f"{MODULES[a].relative_to(ROOT)}:{MODULE_GRAPH[a][b]}" for a, b in zip(c, c[1:])) + ")")
+    assert not cycles, "import cycles among the project's modules:\n" + "\n".join(msg)
+
+
+# ----------------------------------------------------------------------------- private names
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def _class_private_members(tree: ast.AST) -> set[str]:
+    """The private names a module's classes define: methods, class attributes, ``self._x = ``."""
+    out = set()
+    for cls in (n for n in ast.walk(tree) if isinstance(n, ast.ClassDef)):
+        for n in ast.walk(cls):
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and _private(n.name):
+                out.add(n.name)
+            elif isinstance(n, ast.Attribute) and isinstance(n.ctx, ast.Store) and _private(n.attr):
+                out.add(n.attr)
+            elif isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store) and _private(n.id):
+                out.add(n.id)
+    return out
+
+
+CLASS_PRIVATE = {m: _class_private_members(t) for m, t in TREES.items()}
+
+
+def private_uses(mod: str, tree: ast.AST) -> list[str]:
+    """``file:line: what`` for every private name of another project module that ``mod`` uses."""
+    where = MODULES[mod].relative_to(ROOT)
+    bad = []
+    bound: dict[str, str] = {}          # local name -> the project module it is
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            target = _resolve_from(mod, node)
+            if not target or target.split(".")[0] not in PACKAGES:
+                continue
+            for a in node.names:
+                if f"{target}.{a.name}" in MODULES:
+                    bound[a.asname or a.name] = f"{target}.{a.name}"
+                elif _private(a.name) and _deepest_module(target) != mod:
+                    bad.append(f"{where}:{node.lineno}: from {target} import {a.name}")
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] in PACKAGES:
+                    if a.asname:
+                        bound[a.asname] = a.name
+                    else:
+                        bound.setdefault(a.name.split(".")[0], a.name.split(".")[0])
+    others = set().union(*(CLASS_PRIVATE[m] for m in MODULES if m != mod)) - CLASS_PRIVATE[mod]
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Attribute) and _private(node.attr)):
+            continue
+        chain, v = [], node.value
+        while isinstance(v, ast.Attribute):
+            chain.append(v.attr)
+            v = v.value
+        if isinstance(v, ast.Name) and v.id in bound:
+            full = ".".join([bound[v.id], *reversed(chain)])
+            if full in MODULES:
+                if full != mod:
+                    bad.append(f"{where}:{node.lineno}: {ast.unparse(node)} (a private name of {full})")
+                continue
+        if isinstance(v, ast.Name) and v.id in ("self", "cls") and not chain:
+            continue
+        if node.attr in others:
+            owners = sorted(m for m in MODULES if node.attr in CLASS_PRIVATE[m])
+            bad.append(f"{where}:{node.lineno}: {ast.unparse(node)} (a private member of a class of "
+                       f"{', '.join(owners)})")
+    return bad
+
+
+def test_no_private_name_across_modules():
+    """A name with a leading underscore stays in its module: what another module needs is public
+    (named for what it is) or lives where it is used."""
+    bad = [b for m, t in TREES.items() for b in private_uses(m, t)]
+    assert not bad, "private names used across modules:\n" + "\n".join(bad)
+
+
+# ----------------------------------------------------------------------------- function-local imports
+STDLIB = set(sys.stdlib_module_names)
+
+#: modules the lazy-import rule skips. The kernel's own: numba's submodules imported where used
+#: (numba is loaded by then), and a kernel unit's source is the compiled cache's fingerprint.
+LAZY_RULE_EXEMPT = {"nrv_sim.kernel", "nrv_sim.kernel.layout"}
+#: modules whose function-local imports are not reviewed yet (this list only shrinks): three
+#: files another change is rewriting now (the simulation / flight-software split, the option
+#: parsing), to be done when it lands
+LAZY_RULE_NOT_YET = {"nrv_sim.designfile", "nrv_sim.ros.sim_node", "nrv_design.optimize"}
+
+
+def _top_level_imports(mod: str, tree: ast.Module) -> list[ast.stmt]:
+    """The import statements a module runs when it is imported (not inside a def or class)."""
+    out = []
+    for node in tree.body:
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out += [n for n in ast.walk(node) if isinstance(n, (ast.Import, ast.ImportFrom))]
+    return out
+
+
+def _imported_names(mod: str, node) -> list[str]:
+    """The dotted module names an import statement loads (``from m import x``: ``m``, and
+    ``m.x`` when that is one of our modules)."""
+    if isinstance(node, ast.Import):
+        return [a.name for a in node.names]
+    target = _resolve_from(mod, node) or ""
+    subs = [f"{target}.{a.name}" for a in node.names if f"{target}.{a.name}" in MODULES]
+    return subs + ([target] if len(subs) < len(node.names) else [])
+
+
+def _startup_closure() -> dict[str, set[str]]:
+    """Per project module: every dotted module name its import loads (its top-level imports and
+    theirs, transitively; third-party names as written)."""
+    direct = {m: {n for node in _top_level_imports(m, t) for n in _imported_names(m, node)}
+              for m, t in TREES.items()}
+    closure: dict[str, set[str]] = {}
+
+    def visit(m, stack=()):
+        if m in closure:
+            return closure[m]
+        out = set()
+        for n in direct.get(m, ()):
+            out.add(n)
+            own = _deepest_module(n)
+            if own is not None and own != m and own not in stack:
+                out |= visit(own, stack + (m,))
+        closure[m] = out
+        return out
+    for m in TREES:
+        visit(m)
+    return closure
+
+
+def test_function_local_imports_say_why():
+    """A function-local import of a project or third-party module keeps a heavy import (rclpy, a
+    message package, casadi, matplotlib, the numba kernel, dask, scipy, pyarrow, ...) off a
+    command's start-up, and says so on its line (``# lazy: keeps casadi off start-up``, or a
+    comment line just above); one the module loads at start-up anyway belongs at the top."""
+    closure = _startup_closure()
+    bad = []
+    for mod, tree in TREES.items():
+        if mod in LAZY_RULE_EXEMPT | LAZY_RULE_NOT_YET:
+            continue
+        lines = MODULES[mod].read_text().split("\n")
+        top = {id(n) for n in _top_level_imports(mod, tree)}
+        for node in ast.walk(tree):
+            if not isinstance(node, (ast.Import, ast.ImportFrom)) or id(node) in top:
+                continue
+            names = [n for n in _imported_names(mod, node) if n and n.split(".")[0] not in STDLIB | {"__future__"}]
+            if not names:
+                continue
+            where = f"{MODULES[mod].relative_to(ROOT)}:{node.lineno}"
+            loaded = [n for n in names if n in closure[mod] or n == mod]
+            if loaded:
+                bad.append(f"{where}: {', '.join(loaded)} is loaded when {mod} is: import it at the top")
+                continue
+            above = lines[node.lineno - 2].strip() if node.lineno > 1 else ""
+            if "# lazy:" not in lines[node.lineno - 1] and not above.startswith("# lazy:"):
+                bad.append(f"{where}: a function-local import of {names[0]} without '# lazy: keeps ... off start-up'")
+    assert not bad, "function-local imports:\n" + "\n".join(bad)
+
+
+def test_the_lazy_rule_lists_name_modules():
+    assert (LAZY_RULE_EXEMPT | LAZY_RULE_NOT_YET) <= set(MODULES), (LAZY_RULE_EXEMPT | LAZY_RULE_NOT_YET) - set(MODULES)

@@ -14,7 +14,8 @@ from nrv_sim import units as u
 from nrv_sim.config import load_mission
 from nrv_sim.flight import fly
 from nrv_sim.history import Sin2Poly
-from nrv_sim.tools.montecarlo import DEFAULTS, fly_dispersed, wilson
+from nrv_sim.tools.campaign.stats import wilson
+from nrv_sim.tools.montecarlo import DEFAULTS, fly_dispersed
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -25,7 +26,7 @@ def test_each_lane_is_the_single_flight_with_its_inputs():
                           rtol=1e-9)
     from nrv_sim.batch import Flight
     from nrv_sim.flight import make_timer
-    from nrv_timers.core import HardwareModel
+    from nrv_sim.hardware import HardwareModel
     for i in (0, 5, 11):
         hw = HardwareModel(clock_drift_ppm=float(x["clock_drift_ppm"][i]), threshold_offset_g=float(x["threshold_offset_g"][i]))
         one = Flight(m, 1, timer=make_timer(m, 1, threshold_g=35.0, t_sep_s=2.5, t_cd_s=8.14, hardware=hw),

@@ -1,4 +1,6 @@
-"""Exhaustive tests of the onboard timer logic (nrv_timers.core)."""
+"""Exhaustive tests of the onboard timer logic (nrv_timers.core) and of the simulation's g-switch,
+accelerometer and offline wiring around it (nrv_sim.gswitch, nrv_sim.accelerometer, nrv_sim.onboard,
+their models nrv_sim.hardware)."""
 
 from __future__ import annotations
 
@@ -8,10 +10,12 @@ import time
 import numpy as np
 import pytest
 
+from nrv_sim.accelerometer import quiet_sample, sensed_g
+from nrv_sim.hardware import HardwareModel, validate_hardware
+from nrv_sim.onboard import TimerBank
 from nrv_timers.core import (
     COMMAND_KINDS,
     EVENT_KINDS,
-    HardwareModel,
     SettingsError,
     SettingsLimits,
     TimerEvent,
@@ -21,11 +25,8 @@ from nrv_timers.core import (
     tick_ceil,
     tick_ceil_s,
     fire_times_s,
-    validate_hardware,
     validate_settings,
 )
-from nrv_timers.onboard import TimerBank
-from nrv_timers.sensing import quiet_sample, sensed_g
 
 SAFE, ARMED, SEPARATED, CHUTE = (int(s) for s in TimerState)
 PAPER = TimerSettings()  # 35 g, 2.5 s, 8.14 s
@@ -321,6 +322,39 @@ def test_validate_hardware_accepts():
             seed=12345,
         )
     )
+
+
+def test_the_hardware_model_is_a_clock_and_a_switch():
+    """The flight software's hardware is its clock (ClockModel, validated by validate_clock); the
+    switch model is the simulation's. HardwareModel, the flat record of both, gives the same parts
+    every time (the banks' per-object memories key on them) and is rebuilt from them."""
+    from nrv_sim.gswitch import GSwitch
+    from nrv_sim.hardware import SWITCH_FIELDS, SwitchModel, validate_switch
+    from nrv_timers.core import CLOCK_FIELDS, ClockModel, TimerLogic, validate_clock
+    hw = HardwareModel(clock_tick_s=1e-3, clock_drift_ppm=-40.0, threshold_offset_g=0.5, dwell_s=0.01,
+                       sample_rate_hz=500.0, noise_sigma_g=0.2, bias_g=-0.1, seed=3)
+    assert hw.clock == ClockModel(1e-3, -40.0) and hw.clock is hw.clock
+    assert hw.switch == SwitchModel(0.5, 0.01, 500.0, 0.2, -0.1, 3) and hw.switch is hw.switch
+    assert HardwareModel.of(hw.clock, hw.switch) == hw
+    assert tuple(vars(hw)) == CLOCK_FIELDS + SWITCH_FIELDS          # the parts are no state of the record
+    validate_clock(hw.clock)
+    validate_switch(hw.switch)
+    for field, value, reason in BAD_HW:
+        where = "clock" if field.startswith("clock_") else "switch"
+        with pytest.raises(SettingsError) as ei:
+            (validate_clock(ClockModel(**{field: value})) if where == "clock" else
+             validate_switch(SwitchModel(**{field: value})))
+        assert ei.value.field == field and reason in ei.value.reason
+    with pytest.raises(SettingsError, match="not a ClockModel"):
+        validate_clock(hw)
+    with pytest.raises(TypeError, match="ClockModel"):
+        TimerLogic(1, PAPER, hw)                 # the flight software takes its clock only
+    logic = TimerLogic(2, PAPER, [hw.clock, ClockModel()])
+    assert logic.clock(0) is hw.clock and list(logic.clock_tick_s) == [1e-3, 0.0]
+    a, b = GSwitch(1, 35.0, hw), GSwitch(1, 35.0, hw.switch)
+    assert a.model(0) is b.model(0) is hw.switch and float(a.close_level_g[0]) == 35.5
+    bank = TimerBank(1, PAPER, hw)
+    assert bank.hardware(0) is hw and bank.timer.clock(0) is hw.clock and bank.switch.model(0) is hw.switch
 
 
 def test_settings_error_format_and_pickle():
@@ -1097,7 +1131,7 @@ def test_a_bank_remembers_only_passes_of_the_very_objects():
 def test_a_fresh_switch_caches_what_refresh_gives():
     """The switch's next time and watch direction as built equal what refresh() computes for every
     lane (continuous, dwelling kind, sampled, noisy)."""
-    from nrv_timers.gswitch import GSwitch
+    from nrv_sim.gswitch import GSwitch
     hws = [HardwareModel(), HardwareModel(dwell_s=0.01), HardwareModel(sample_rate_hz=500.0),
            HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=0.3, dwell_s=0.002, seed=3)]
     sw = GSwitch(len(hws), 35.0, hws)
@@ -1138,8 +1172,8 @@ def test_a_switch_from_the_fresh_columns_equals_the_general_build(n):
     """A bank of lanes sharing one hardware model is built from the columns the general build gave
     a lane of that model (``gswitch._FRESH``): every array of the switch equal to the general
     build's, for each kind of model and threshold; a noisy model is built the general way."""
-    from nrv_timers import gswitch
-    from nrv_timers.gswitch import GSwitch
+    from nrv_sim import gswitch
+    from nrv_sim.gswitch import GSwitch
     names = ("_offset", "_dwell", "_rate", "_sigma", "_bias", "_dwell_start", "_dwell_end", "_threshold_g",
              "_close_level", "_level", "_next", "_seed", "_k_last", "_missed", "_noise_slot", "_sampled", "_cont",
              "_has_dwell", "_closed", "_dir", "_noise_base", "_noise_buf")
@@ -1147,7 +1181,7 @@ def test_a_switch_from_the_fresh_columns_equals_the_general_build(n):
            HardwareModel(sample_rate_hz=500.0, seed=7), HardwareModel(clock_tick_s=0.01, clock_drift_ppm=80.0),
            HardwareModel(sample_rate_hz=1000.0, noise_sigma_g=0.3, seed=3)]
     th = np.array([35.0, 12.5, 40.0][:n])
-    for hw in hws:
+    for hw in (h.switch for h in hws):
         gswitch._FRESH.pop(id(hw), None)
         made = [GSwitch(n, th, hw) for _ in range(2)]        # the first fills the memory, the second uses it
         ref = GSwitch.__new__(GSwitch)
@@ -1204,7 +1238,7 @@ def _plan_draw(b, lane):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_quiet_sample_is_the_switchs_own_rule(seed):
-    """nrv_timers.sensing.quiet_sample (the rule the flight kernel compiles) says a sample is quiet
+    """nrv_sim.accelerometer.quiet_sample (the rule the flight kernel compiles) says a sample is quiet
     exactly when the switch, given it, changes nothing but its count of samples and makes no event:
     random hardware (bias, offset, noise, dwell), accelerations around the closing level."""
     rng = np.random.default_rng(seed)

@@ -49,6 +49,11 @@ import time
 from pathlib import Path
 
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+import rclpy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.parameter import Parameter
+from rclpy.clock import Clock, ClockType
 
 from nrv_ros import common as rc
 from nrv_ros.common import T_STATE as STATE_TOPIC, T_SUMMARY as SUMMARY_TOPIC  # noqa: E402
@@ -57,6 +62,7 @@ from nrv_ros.topics import (HEARTBEAT_PREFIX, PROJECT_PREFIX, TOPICS,
 from nrv_bag.bagio import BagError, BagWriter, normalize_type_name
 from nrv_sim.errors import USER_ERRORS, InputError
 from nrv_sim.ros.live_server import latched_depth
+from nrv_sim.ros.live_tee import TeeSender
 
 RECORDER_VERSION = "1.0"
 #: how long the recorder keeps trying to reach the live process of --live-tee
@@ -71,11 +77,10 @@ def media_type(path: Path) -> str:
 
 def mission_files(mission_path: str | os.PathLike | None) -> tuple[dict, dict]:
     """({attachment name: (media, bytes)}, {key: value} for nrv_run) of a mission file set."""
-    from nrv_sim.config import DEFAULT_MISSION, load_mission
+    from nrv_sim.config import DEFAULT_MISSION, load_mission, parse_yaml  # lazy: keeps numpy off start-up
     mission = load_mission(mission_path or DEFAULT_MISSION)
     mp = Path(mission.path)
-    import yaml
-    doc = yaml.safe_load(mp.read_text(encoding="utf-8"))
+    doc = parse_yaml(mp.read_bytes(), mp)
     files = {"mission": mp}
     for k, rel in (doc.get("files") or {}).items():
         p = Path(rel)
@@ -91,7 +96,9 @@ def mission_files(mission_path: str | os.PathLike | None) -> tuple[dict, dict]:
     return att, meta
 
 
-def _import_type(type_name: str):
+def message_class(type_name: str):
+    """The Python message class of a ROS type name (``pkg/msg/Name`` or ``pkg/Name``); a
+    one-line BagError when its package is not built or sourced (also what ``nrv replay`` uses)."""
     pkg, ns, name = normalize_type_name(type_name).split("/")
     try:
         return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
@@ -99,12 +106,8 @@ def _import_type(type_name: str):
         raise BagError(type_name, "unknown message type (package not built/sourced?)") from None
 
 
-_rclpy_qos = rc.rclpy_qos     # (the name replay and the test fakes import)
-
-
 def _offer_dict(qos) -> dict:
     """A publisher's offered rclpy QoSProfile as a bagio QoS dict."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
     return {
         "history": "keep_all" if qos.history == HistoryPolicy.KEEP_ALL else "keep_last",
         "depth": int(qos.depth),
@@ -123,7 +126,6 @@ class Recorder(Node):
 
     def __init__(self, writer: BagWriter, topics: list[str] | None, discover: bool, run_name: str = "",
                  tee=None):
-        from rclpy.parameter import Parameter
         # the sim clock of an unstamped message: the last /clock sample this recorder wrote (what
         # use_sim_time's clock would say, without the extra /clock reader and its callback per
         # sample); use_sim_time only when /clock is not recorded (--topics without it)
@@ -151,28 +153,27 @@ class Recorder(Node):
                 self._subscribe(name, typ, qos, stamped)
         self.discover = discover
         if discover:
-            from rclpy.clock import Clock, ClockType
             self.node.create_timer(0.5, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
             self._discover()
         self.run_name = run_name
         self.hb = rc.Heartbeat(self, "recorder", info=lambda: "ready" + (f" run={self.run_name}" if self.run_name else ""))
 
     def _subscribe(self, name: str, typ: str, qos: dict, stamped: bool, offered=None) -> None:
-        cls = _import_type(typ)
+        cls = message_class(typ)
         self.writer.add_topic(name, typ, offered if offered else qos)
         if self.tee is not None:
             self.tee.add_topic(name, typ, latched_depth(qos))
         self._stamped[name] = stamped
         cb = self._make_callback(name, stamped)
-        self._subs[name] = self.node.create_subscription(cls, name, cb, _rclpy_qos(qos), raw=True)
+        self._subs[name] = self.node.create_subscription(cls, name, cb, rc.rclpy_qos(qos), raw=True)
 
     def _expect_from_summary(self, data: bytes) -> None:
         """The flight summary (the simulator's last message) says how many states and clock
         samples were published: the recorder is complete once it has them all."""
         import json
-        from rclpy.serialization import deserialize_message
+        from rclpy.serialization import deserialize_message  # lazy: keeps rclpy off start-up
         try:
-            from nrv_msgs.msg import FlightSummary
+            from nrv_msgs.msg import FlightSummary  # lazy: keeps rclpy off start-up
             ros = json.loads(deserialize_message(data, FlightSummary).json).get("ros") or {}
             n = int(ros["states_published"])
         except Exception:  # noqa: BLE001 - a summary without the count: nothing to wait for
@@ -314,7 +315,7 @@ def _attachments(args) -> tuple[dict, dict]:
 
 
 def run(args) -> int:
-    from nrv_sim.flight import code_version
+    from nrv_sim.flight import code_version  # lazy: keeps numba (the flight kernel) off start-up
     bag = Path(args.bag) if args.bag else Path("bags") / _dt.datetime.now(
         _dt.timezone.utc).strftime("nrv_%Y%m%dT%H%M%SZ")
     if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):
@@ -329,8 +330,6 @@ def run(args) -> int:
                  "log_time": "sim time: header.stamp (Clock: its value); unstamped: sim clock at receipt"})
     custom = {"run_name": run_name, "code_version": meta["code_version"], "data_hash": meta["data_hash"]}
 
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
     stop = threading.Event()
     spin_end = threading.Event()      # the spin thread's end (after the drain below)
     signals = []
@@ -354,7 +353,6 @@ def run(args) -> int:
                        fsync=args.fsync)
     tee = None
     if args.live_tee:
-        from nrv_sim.ros.live_tee import TeeSender
         tee = TeeSender(args.live_tee, stream_topics=(STATE_TOPIC, rc.T_CLOCK), on_dead=lambda why: print(
             f"recorder: the live view's socket closed ({why}): recording goes on without it",
             file=sys.stderr, flush=True))

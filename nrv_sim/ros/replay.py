@@ -28,24 +28,12 @@ import sys
 import threading
 import time
 
-from nrv_bag.bagio import BagError, BagReader
+from nrv_bag.bagio import BagError, BagReader, check, playback_qos, type_hash
 from nrv_sim.errors import USER_ERRORS, InputError
-
-
-def replay_qos(offers: list[dict]) -> dict:
-    """One QoS dict for a publisher that reproduces the recorded offers."""
-    if not offers:
-        return {"history": "keep_last", "depth": 10, "reliability": "reliable",
-                "durability": "volatile"}
-    keep_all = any(o.get("history") == "keep_all" for o in offers)
-    return {
-        "history": "keep_all" if keep_all else "keep_last",
-        "depth": max(int(o.get("depth") or 0) for o in offers) or 10,
-        "reliability": ("reliable" if all(o.get("reliability") == "reliable" for o in offers)
-                        else "best_effort"),
-        "durability": ("transient_local" if all(o.get("durability") == "transient_local"
-                                                for o in offers) else "volatile"),
-    }
+from nrv_sim.ros.live_fly import ReplayLive, add_replay_live_options
+from nrv_ros.topics import KEEP_ALL_RELIABLE
+from nrv_ros import common as rc
+from nrv_ros.args import ArgumentParser
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -64,7 +52,6 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--wait-subscribers", action="store_true",
                     help="wait (max 30 s) until every publisher (except /clock) has a subscriber before playing")
     ap.add_argument("--quiet", "-q", action="store_true")
-    from nrv_sim.ros.live_fly import add_replay_live_options
     add_replay_live_options(ap)     # --live, --live-port, --live-host
 
 
@@ -78,9 +65,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def _import_type(type_name: str, bag):
-    from nrv_sim.ros.recorder_node import _import_type as imp
+    from nrv_sim.ros.recorder_node import message_class   # lazy: keeps rclpy off nrv's start-up
     try:
-        return imp(type_name)
+        return message_class(type_name)
     except BagError:
         raise BagError(bag, f"unknown message type {type_name} (build and source its package)") from None
 
@@ -103,7 +90,6 @@ def _check(args) -> None:
 def cmd_replay(args) -> int:
     _check(args)
     reader = BagReader(args.bag)
-    from nrv_bag.bagio import check
     if args.start_offset * 1e9 > reader.duration_ns:
         raise InputError(None, "--start-offset", args.start_offset,
                          f"beyond the end of the bag (it lasts {reader.duration_ns / 1e9:g} s)")
@@ -111,7 +97,6 @@ def cmd_replay(args) -> int:
     if damage:      # refuse before any node starts (nrv check shows the same lines)
         raise BagError(args.bag, "damaged bag: " + "; ".join(damage)[:300] + " (`nrv salvage` recovers the rest)")
     if any(t.startswith("nrv_msgs/") for t in reader.types.values()):
-        from nrv_ros import common as rc
         rc.default_ros_env()
         rc.ensure_overlay()      # the project's message types: re-exec with the workspace environment
     topics = list(reader.topics)
@@ -126,7 +111,6 @@ def cmd_replay(args) -> int:
     if not topics and args.clock is None:
         raise BagError(args.bag, "nothing to replay (no topics)")
     classes = {t: _import_type(reader.types[t], args.bag) for t in topics}
-    from nrv_bag.bagio import type_hash
     for t in topics:     # recorded with an older definition (e.g. TimerSettings before run_id): say so
         rec, here = reader.type_hashes.get(t, ""), type_hash(reader.types[t])
         if rec and here and rec != here:
@@ -135,15 +119,11 @@ def cmd_replay(args) -> int:
                   "built with the current definition cannot decode", file=sys.stderr, flush=True)
     live = None
     if getattr(args, "live", False):
-        from nrv_sim.ros.live_fly import ReplayLive
         live = ReplayLive(args, reader, topics)   # bad/in-use port: one line, exit 2
 
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
+    import rclpy  # lazy: keeps rclpy off start-up
+    from rclpy.signals import SignalHandlerOptions  # lazy: keeps rclpy off start-up
 
-    from nrv_ros.topics import KEEP_ALL_RELIABLE
-    from nrv_sim.ros.recorder_node import _rclpy_qos
-    from nrv_ros import common as rc
     rc.rclpy_init(signal_handler_options=SignalHandlerOptions.NO)   # DDS on loopback (docs/ros.md)
     stop = threading.Event()
     paused = threading.Event()
@@ -166,12 +146,12 @@ def cmd_replay(args) -> int:
     node = rclpy.create_node("nrv_replay")
     sent = {t: 0 for t in topics}
     try:
-        pubs = {t: node.create_publisher(classes[t], t, _rclpy_qos(replay_qos(reader.qos[t])))
+        pubs = {t: node.create_publisher(classes[t], t, rc.rclpy_qos(playback_qos(reader.qos[t])))
                 for t in topics}
         clock_pub = None
         if args.clock is not None:
-            from rosgraph_msgs.msg import Clock
-            clock_pub = node.create_publisher(Clock, "/clock", _rclpy_qos(KEEP_ALL_RELIABLE))
+            from rosgraph_msgs.msg import Clock  # lazy: keeps rclpy off start-up
+            clock_pub = node.create_publisher(Clock, "/clock", rc.rclpy_qos(KEEP_ALL_RELIABLE))
         if args.wait_subscribers:
             t0 = time.monotonic()
             while (not stop.is_set() and time.monotonic() - t0 < 30.0
@@ -199,7 +179,7 @@ def cmd_replay(args) -> int:
             _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, sent, live)
             if not args.loop:
                 break
-        from rclpy.duration import Duration
+        from rclpy.duration import Duration  # lazy: keeps rclpy off start-up
         for p in pubs.values():
             p.wait_for_all_acked(Duration(seconds=10))
     finally:
@@ -217,7 +197,7 @@ def cmd_replay(args) -> int:
 def _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, sent, live=None) -> None:
     rate = args.rate
     clock_dt = None if clock_pub is None else 1.0 / args.clock
-    from rosgraph_msgs.msg import Clock
+    from rosgraph_msgs.msg import Clock  # lazy: keeps rclpy off start-up
     wall0 = time.monotonic()
     pause_total = 0.0
     next_clock = wall0
@@ -263,7 +243,6 @@ def _play_once(reader, topics, pubs, clock_pub, begin, end, args, stop, paused, 
 
 
 def main(argv=None) -> int:
-    from nrv_ros.args import ArgumentParser
     ap = ArgumentParser(prog="nrv replay", description=__doc__.split("\n\n")[0])
     add_arguments(ap)
     args = ap.parse_args(argv)

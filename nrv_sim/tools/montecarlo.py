@@ -42,7 +42,8 @@ from nrv_sim.flight import code_version, make_timer
 from nrv_sim.history import Sin2Poly
 from nrv_sim.outputs import Outputs
 from nrv_sim.tools.campaign import cli as campaign_cli
-from nrv_timers.core import HardwareModel, SettingsError, TimerSettings, validate_settings
+from nrv_sim.hardware import HardwareModel
+from nrv_timers.core import SettingsError, TimerSettings, validate_settings
 from nrv_timers.options import TIMER_OPTIONS, add_timer_options
 
 DEFAULTS = {"density_sigma": 0.03, "mass_sigma": 0.01, "v0_sigma_fps": 30.0, "gamma0_sigma_deg": 0.1,
@@ -51,17 +52,6 @@ DEFAULTS = {"density_sigma": 0.03, "mass_sigma": 0.01, "v0_sigma_fps": 30.0, "ga
 #: sigma is further limited to a sixth of the entry speed (no lane starts at a negative speed).
 SIGMA_MAX = {"density_sigma": 0.25, "mass_sigma": 0.1, "v0_sigma_fps": 2000.0, "gamma0_sigma_deg": 5.0,
              "clock_sigma_ppm": 1e4, "threshold_sigma_g": 5.0}
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion k/n."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
 
 
 def draw(n: int, seed: int, sig: dict, gamma0_deg: float, v0_mps: float) -> dict:
