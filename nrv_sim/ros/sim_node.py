@@ -810,7 +810,7 @@ class SimNode(Node):
                 return
             self._resume()
             if time.monotonic() > t_end:
-                self._notify()
+                self._go.trigger()        # the rest at the next turn
                 return
         # waiting (an ack, the flow control, pacing, a publish retry): the other peers meanwhile
         t_now = self.last_state_t if self.last_state_t is not None else 0.0
@@ -879,7 +879,7 @@ class SimNode(Node):
         self._phase_clock(phase)
         self.check_peers_due(t)
         if time.monotonic() > t_end:
-            self._notify()
+            self._go.trigger()            # the rest at the next turn
             return False
         return True
 
@@ -1061,7 +1061,7 @@ class SimNode(Node):
                 # the stream ends with the flight's end state (touchdown, phase landed), which is
                 # rarely on the state-rate grid: a post-flight reader finds the landing in the bag
                 self.publish_state(float(fl.t[0]), exchange=False, comparator=self.timer.closed)
-                self._notify()
+                self._go.trigger()
                 return
         self.check_peers(float(fl.t[0]))
         if not self.publish_new_events():
