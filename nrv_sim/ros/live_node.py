@@ -41,7 +41,6 @@ import time
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
@@ -55,7 +54,6 @@ from nrv_sim.ros.live_tee import TeeReceiver
 
 NODE_NAME = "nrv_live"
 STREAM_DEPTH = 10000   # reader queue of the best-effort streams (~5 s of the 1 kHz state + clock stream)
-DRAIN_MAX = 200        # messages taken per executor callback
 TIME_PERIOD_S = 0.05   # server-time broadcasts at most 20 per wall second
 STOP_TIMEOUT_S = 2.0   # longest wait for the WebSocket server to stop at the end
 #: with a client connected: the grace time before the server stops, so that the messages handed
@@ -164,23 +162,7 @@ class LiveNode(Node):
             last[0] = t
             feed_one(topic, data, t)
 
-        def cb(data: bytes) -> None:
-            """This message, then the ones already queued on the subscription (the executor's
-            per-callback cost would cap this node near a few thousand messages/s)."""
-            one(data)
-            sub = self._subs.get(topic)
-            if sub is not None:
-                h = sub.handle
-                for _ in range(DRAIN_MAX):
-                    try:
-                        with h:
-                            got = h.take_message(sub.msg_type, True)
-                    except Exception:  # noqa: BLE001 - internal API differs: the executor delivers the rest
-                        break
-                    if got is None:
-                        break
-                    one(got[0] if isinstance(got, tuple) else got)
-        return cb
+        return one      # the executor's callback of each message (rc.make_executor: the EventsExecutor)
 
     def _discover(self) -> None:
         try:
@@ -261,7 +243,7 @@ def main(argv=None) -> int:
     ex = None
     t0 = time.monotonic()
     try:
-        ex = SingleThreadedExecutor()
+        ex = rc.make_executor()     # the EventsExecutor: ~15 us a message (the other: ~150 us)
         ex.add_node(node)
         server.mark_ready()
         where = "" if is_loopback(args.host) else " (NOT loopback: reachable from the network)"
@@ -349,7 +331,7 @@ def _serve_dds_after_tee(args, server: LiveServer, feed: Feed, t0: float, stop) 
     try:
         rc.rclpy_init(args=None, signal_handler_options=SignalHandlerOptions.NO)   # our handlers stay
         node = LiveNode(server, discover=not args.no_discover, feed=feed)
-        ex = SingleThreadedExecutor()
+        ex = rc.make_executor()
         ex.add_node(node)
         while not stop.is_set():
             ex.spin_once(timeout_sec=0.1)

@@ -11,10 +11,10 @@
   appears (heartbeats), with QoS adapted to the publishers' offers.
 - log_time: the *sim time the sample is about*. For stamped messages (every project
   message whose first field is a std_msgs/Header, and /clock itself) that is the stamp,
-  read straight from the CDR bytes; for the rest (timer settings, heartbeats) the node's
-  sim clock at receipt (use_sim_time). Rationale: under sim time, "receipt time" is the
-  last /clock sample the recorder happened to have processed, which depends on thread
-  scheduling; the stamp is exact and deterministic, so replay reproduces the original
+  read straight from the CDR bytes; for the rest (timer settings, heartbeats) the sim clock
+  at receipt: the last /clock sample recorded (use_sim_time's clock when /clock is not
+  recorded). Rationale: under sim time, "receipt time" is the last /clock sample the
+  recorder happened to have processed, which depends on thread scheduling; the stamp is exact and deterministic, so replay reproduces the original
   sim-time sequence. publish_time = the stamp as well.
 - Written with :class:`nrv_bag.bagio.BagWriter` (zstd chunks; the chunk in progress is
   closed every ``--flush-interval`` s, so a SIGKILL loses at most that much: run
@@ -53,7 +53,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 import rclpy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.parameter import Parameter
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.clock import Clock, ClockType
 
 from nrv_ros import common as rc
@@ -127,8 +126,13 @@ class Recorder(Node):
 
     def __init__(self, writer: BagWriter, topics: list[str] | None, discover: bool, run_name: str = "",
                  tee=None):
+        # the sim clock of an unstamped message: the last /clock sample this recorder wrote (what
+        # use_sim_time's clock would say, without the extra /clock reader and its callback per
+        # sample); use_sim_time only when /clock is not recorded (--topics without it)
+        self.clock_recorded = not topics or rc.T_CLOCK in topics
         super().__init__("nrv_recorder", parameter_overrides=[
-            Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+            Parameter("use_sim_time", Parameter.Type.BOOL, not self.clock_recorded)])
+        self.sim_now_ns = 0
         self.node = self
         self.writer = writer
         self._subs = {}
@@ -183,11 +187,10 @@ class Recorder(Node):
         counts = self.writer.counts
         return all(counts.get(t, 0) >= n for t, n in self.expected.items())
 
-    DRAIN_MAX = 200   # messages taken per executor callback (see cb)
-
     def _make_callback(self, topic: str, stamped: bool):
         write = self.writer.write
         clock = self.node.get_clock()
+        is_clock = topic == rc.T_CLOCK
         stream = topic in (STATE_TOPIC, rc.T_CLOCK)
         tee = self.tee
         tee_message = tee.message if tee is not None else None
@@ -197,7 +200,9 @@ class Recorder(Node):
                 self._expect_from_summary(data)
             t = stamp_ns(data) if stamped else None
             if t is None:
-                t = clock.now().nanoseconds or self.last_log_ns
+                t = (self.sim_now_ns if self.clock_recorded else clock.now().nanoseconds) or self.last_log_ns
+            elif is_clock:
+                self.sim_now_ns = t
             try:
                 write(topic, data, t, t)
             except ValueError:  # writer closed under us (shutdown race)
@@ -215,29 +220,13 @@ class Recorder(Node):
             return True
 
         def cb(data: bytes) -> None:
-            """Write this message, then take the ones already queued on the same subscription
-            directly (same order; avoids the executor's per-callback cost, which caps rclpy
-            near a few thousand messages/s)."""
+            """Write this message (the executor's callback of each one: the EventsExecutor of
+            :func:`_make_executor` keeps up with the whole stream through rclpy's public API)."""
             if self.stopping and self.writer.closed:
                 return
-            if not one(data):
-                return
-            try:
-                sub = self._subs.get(topic)
-                if sub is None:
-                    return
-                h = sub.handle
-                for _ in range(self.DRAIN_MAX):
-                    try:
-                        with h:
-                            got = h.take_message(sub.msg_type, True)
-                    except Exception:  # noqa: BLE001 - internal API differs: the executor delivers the rest
-                        return
-                    if got is None or not one(got[0] if isinstance(got, tuple) else got):
-                        return
-            finally:
-                if tee is not None:
-                    tee.maybe_flush()   # to the live process in batches (<= 20 ms), non-blocking
+            one(data)
+            if tee is not None:
+                tee.maybe_flush()   # to the live process in batches (<= 20 ms), non-blocking
         return cb
 
     def _discover(self) -> None:
@@ -275,16 +264,13 @@ class Recorder(Node):
 
 
 def _make_executor():
-    # SingleThreadedExecutor by default: rclpy 7.1.6's experimental EventsExecutor was
-    # seen to spin without ever running the raw callbacks here (and starving the main
-    # thread); opt in with NRV_RECORDER_EXECUTOR=events.
-    if os.environ.get("NRV_RECORDER_EXECUTOR", "single") != "events":
-        return SingleThreadedExecutor()
-    try:
-        from rclpy.experimental import EventsExecutor  # lazy: keeps rclpy off start-up
-        return EventsExecutor()
-    except Exception:  # noqa: BLE001 - fall back to the standard executor
-        return SingleThreadedExecutor()
+    # rclpy's EventsExecutor (nrv_ros.common.make_executor): every message through its callback
+    # at ~15 us of CPU (the SingleThreadedExecutor rebuilds its wait set per message, ~150 us: it
+    # could not keep up with the 100 Hz flight as fast as it flies). Its spin() runs the raw
+    # callbacks and releases the GIL while it waits in spin_once(timeout) (measured with rclpy 7.1.6:
+    # the main thread's flush loop keeps running; its spin() fires no timer, hence the loop in run).
+    # NRV_EXECUTOR=single: the SingleThreadedExecutor.
+    return rc.make_executor()
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -345,6 +331,7 @@ def run(args) -> int:
     custom = {"run_name": run_name, "code_version": meta["code_version"], "data_hash": meta["data_hash"]}
 
     stop = threading.Event()
+    spin_end = threading.Event()      # the spin thread's end (after the drain below)
     signals = []
     rec = None
 
@@ -379,7 +366,8 @@ def run(args) -> int:
 
         def spin():
             try:
-                executor.spin()
+                while not spin_end.is_set():   # spin_once with a timeout: see rc.make_executor
+                    executor.spin_once(timeout_sec=rc.EVENTS_SPIN_S)
             except Exception as err:  # noqa: BLE001 - reported below
                 if not stop.is_set():
                     spin_error.append(err)
@@ -431,6 +419,8 @@ def run(args) -> int:
         # executor meeting the destroyed context, "'NoneType' object has no attribute 'handle'"),
         # not a recording error
         stop.set()
+        spin_end.set()
+        th.join(timeout=2.0)
         try:
             executor.shutdown(timeout_sec=1.0)
         except Exception:  # noqa: BLE001
