@@ -112,6 +112,20 @@ def _one_lane_floats(fresh, threshold_g: float) -> np.ndarray:
     return hit[0]
 
 
+
+def sensed_values(a, bias, sigma, noise):
+    """The sensed accelerations of samples [g], vectorised: the true ``a`` plus the ``bias``, plus
+    ``sigma * z`` where ``sigma > 0`` (``noise(mask)`` gives the standard normal draws of the noisy
+    samples; none is drawn for a quiet accelerometer). What the switch samples
+    (:meth:`GSwitch._samples`); :func:`nrv_sim.accelerometer.sensed_g` is its scalar form, which
+    the kernel compiles."""
+    sensed = a + bias
+    noisy = sigma > 0.0
+    if noisy.any():
+        sensed = sensed.copy()
+        sensed[noisy] += sigma[noisy] * noise(noisy)
+    return sensed
+
 class GSwitch:
     """n g-switches with their accelerometers (one per lane); see the module doc."""
 
@@ -491,11 +505,7 @@ class GSwitch:
                         ev.append((tm, i, "dwell_reset", f"missed {ns} sample(s) (late on_time call)"))
                 self._dwell_start[jr] = np.nan
 
-        sensed = a + self._bias[ii]
-        noisy = self._sigma[ii] > 0.0
-        if noisy.any():
-            sensed = sensed.copy()
-            sensed[noisy] += self._sigma[ii[noisy]] * self._noise(ii[noisy], k_new[noisy])
+        sensed = sensed_values(a, self._bias[ii], self._sigma[ii], lambda m: self._noise(ii[m], k_new[m]))
         cond = sensed >= self._close_level[ii]
         run = ~np.isnan(self._dwell_start[ii])
         has_dw = self._has_dwell[ii]

@@ -1265,14 +1265,18 @@ def test_quiet_sample_is_the_switchs_own_rule(seed):
 
 
 def test_sensed_g_is_the_switchs_sensed_value():
-    """The scalar sensed value equals the switch's vectorised one bit for bit (noisy and not)."""
+    """The scalar sensed value (the kernel's) equals the switch's own vectorised one, the code its
+    samples run (nrv_sim.gswitch.sensed_values), bit for bit, noisy and not; and a sampled switch
+    closes on the first sample whose sensed value reaches its level."""
+    from nrv_sim.gswitch import sensed_values
     rng = np.random.default_rng(4)
     ax, bias, sig, z = rng.normal(35, 3, 2000), rng.uniform(-2, 2, 2000), rng.uniform(0, 2, 2000), rng.normal(0, 1, 2000)
     sig[::3] = 0.0
-    vec = ax + bias
-    noisy = sig > 0.0
-    vec[noisy] += sig[noisy] * z[noisy]
+    drawn = []
+    vec = sensed_values(ax, bias, sig, lambda m: (drawn.append(int(m.sum())), z[m])[1])
+    assert drawn == [int((sig > 0).sum())]                  # only the noisy samples draw
     assert [sensed_g(*v) for v in zip(ax, bias, sig, z)] == vec.tolist()
+    assert sensed_values(ax, bias, np.zeros_like(sig), lambda m: 1 / 0).tolist() == (ax + bias).tolist()
 
 
 @pytest.mark.parametrize("hw", [HardwareModel(sample_rate_hz=1000.0),
