@@ -41,7 +41,7 @@ WS_INPUTS := $(wildcard \
 # Run a command in the project environment (venv + sourced workspace overlay).
 IN_ENV := . scripts/env.sh &&
 
-.PHONY: help setup run test bench design clean distclean check-deps
+.PHONY: help setup run test bench design docs-figures clean distclean check-deps
 
 help:  ## list the targets
 	@echo "NRV make targets (each one sets up what is missing first):"
@@ -49,6 +49,8 @@ help:  ## list the targets
 	@echo "  make test     run the whole test suite (pytest); non-zero exit on any failure"
 	@echo "  make bench    run every bench/*.py"
 	@echo "  make design   run the timer-settings optimiser (python -m nrv_design.optimize)"
+	@echo "  make docs-figures  regenerate the numbers the docs quote (docs/generated/numbers.json) and"
+	@echo "               rewrite their generated blocks in README.md and docs/*.md (~2 min; not part of make test)"
 	@echo "  make setup    only set up: venv .venv from requirements.txt + colcon build of ros2_ws"
 	@echo "               (+ the real ros2/launch tools from NRV_ROS2_TOOLS or ../shared/ros2-tools when present)"
 	@echo "  make clean    remove ros2_ws build/install/log, caches, egg-info (keeps .venv)"
@@ -126,6 +128,12 @@ bench: $(WS_STAMP) $(KERNEL_STAMP) $(OCP_STAMP)
 
 design: $(WS_STAMP) $(KERNEL_STAMP) $(OCP_STAMP)
 	@$(IN_ENV) python -m nrv_design.optimize $(ARGS)
+
+# The deterministic numbers README.md and docs/*.md quote (paper cases, 300 kft row, Table 2/3,
+# basins, certified design): nrv_design/tools/docnumbers.py writes docs/generated/numbers.json and
+# the docs' <!-- numbers:NAME --> blocks; tests/test_docs_numbers.py holds the docs to the file.
+docs-figures: $(WS_STAMP) $(KERNEL_STAMP) $(OCP_STAMP)
+	@$(IN_ENV) python -m nrv_design.tools.docnumbers $(ARGS)
 
 # --- cleaning -------------------------------------------------------------------------------
 clean:

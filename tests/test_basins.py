@@ -20,6 +20,10 @@ TOL = np.array([0.01, 0.01, 0.01])          # deg, s, s: the issue's reproducibi
 #: three starts: the paper's Table 3 point, one that SLSQP alone takes to the gamma0 = -30 deg
 #: corner, one near the -25 deg bound
 STARTS = ((-27.55, 2.5, 8.14), (-29.5, 2.4, 9.0), (-25.5, 4.0, 7.0))
+#: the best basin of ``--method paper`` (its answer) with the shipped tables (value, abs tolerance),
+#: as README.md and docs/design.md quote it; tests/test_docs_numbers.py holds
+#: docs/generated/numbers.json to it
+BASIN_1 = {"gamma0_deg": (-25.0, 1e-6), "t_sep_s": (5.020, 0.01), "t_cd_s": (6.384, 0.01)}
 
 
 @pytest.fixture(scope="module")
@@ -74,9 +78,8 @@ def test_paper_point_basin_and_the_landscape(searches):
     assert len(holders) == 1 and holders[0]["contains_start"]
     best = bs[0]
     assert holders[0] is best
-    assert best["design"]["gamma0_deg"] == pytest.approx(-25.0, abs=1e-6)
-    assert best["design"]["t_sep_s"] == pytest.approx(5.020, abs=0.01)
-    assert best["design"]["t_cd_s"] == pytest.approx(6.384, abs=0.01)
+    for k, (value, tol) in BASIN_1.items():
+        assert best["design"][k] == pytest.approx(value, abs=tol), k
     assert "deployment altitude (q_min extremal) >= 1500 ft" in best["active_constraints"]
     corner = [b for b in bs if abs(b["design"]["gamma0_deg"] + 30.0) < 1e-6]
     assert len(corner) == 1 and "t_sep >= arming-to-peak-q" in corner[0]["active_constraints"]

@@ -21,6 +21,10 @@ from nrv_sim import designfile
 from nrv_design.pontryagin import adjoint_gradient_sin2, verify
 
 ROOT = Path(__file__).resolve().parent.parent
+#: the default certified design and its certified worst case (value, abs tolerance), as README.md
+#: and docs/design.md quote them; tests/test_docs_numbers.py holds docs/generated/numbers.json to these
+CERTIFIED = {"gamma0_deg": (-25.828, 1e-3), "t_sep_s": (3.321, 1e-3), "t_cd_s": (7.890, 1e-3),
+             "q_max_psf": (2422.0, 0.1), "q_min_psf": (563.1, 0.1)}
 
 
 @pytest.fixture(scope="module")
@@ -197,9 +201,8 @@ def test_cli_default_certified_method_runs_to_its_design(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     d = json.loads(r.stdout)
     assert d["method"] == "certified" and d["certified"] is True
-    assert d["gamma0_deg"] == pytest.approx(-25.828, abs=1e-3)
-    assert d["t_sep_s"] == pytest.approx(3.321, abs=1e-3) and d["t_cd_s"] == pytest.approx(7.890, abs=1e-3)
-    assert d["q_max_psf"] == pytest.approx(2422.0, abs=0.1) and d["q_min_psf"] == pytest.approx(563.1, abs=0.1)
+    for k, (value, tol) in CERTIFIED.items():
+        assert d[k] == pytest.approx(value, abs=tol), k
     # seeded from the paper's point and every boundary-structure basin (issue 32): all reach one
     # certified basin, whose design is the answer
     bs = d["basins"]
