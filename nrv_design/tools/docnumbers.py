@@ -143,6 +143,30 @@ def paper_method(out_dir: Path) -> dict:
             "held_by": "tests/test_basins.py (BASIN_1, BASIN_2)"}
 
 
+def paper_bangbang(out_dir: Path) -> dict:
+    """``python -m nrv_design.optimize --method paper --no-certify --bangbang --json`` and its design
+    file: the boundary structure's numbers, the between check, the bang-bang and sin^2 extremals."""
+    out = out_dir / "design_paper_bangbang.json"
+    d = _optimize("--method", "paper", "--no-certify", "--bangbang", "--out", str(out))
+    f = json.loads(out.read_text())
+    pm, bc = d["methods"]["paper"], f["verification"]["between_check"]
+    sin2 = {s: {"q_psf": round(f["extremals"][s]["q_psf"], 3), "before": f["extremals"][s]["before"],
+                "after": f["extremals"][s]["after"], "iterations": f["extremals"][s]["iterations"]}
+            for s in ("max", "min")}
+    r = lambda x: None if x is None else round(x, 3)  # noqa: E731
+    return {"value": {"design": _design(d), "q_max_psf": round(pm["q_max_psf"], 3), "q_min_psf": round(pm["q_min_psf"], 3),
+                      "h_deploy_q_max_ft": round(pm["h_deploy_q_max_ft"], 2), "h_deploy_q_min_ft": round(pm["h_deploy_q_min_ft"], 2),
+                      "G": round(pm["G"], 1), "peak_q_delay_s": round(d["basins"][0]["peak_q_delay_s"], 4),
+                      "between_all_min_psf": r(bc["q_all_min_psf"]), "between_all_max_psf": r(bc["q_all_max_psf"]),
+                      "bang_bang_q_max_psf": round(pm["bang_bang"]["max"]["q_psf"], 3),
+                      "bang_bang_q_min_psf": round(pm["bang_bang"]["min"]["q_psf"], 3), "sin2": sin2},
+            "unit": "deg, s, s, psf, ft, psf^2",
+            "how": "python -m nrv_design.optimize --method paper --no-certify --bangbang --json --out FILE: "
+                   "methods.paper (boundary structure, bang_bang), the design file's verification.between_check "
+                   "and extremals (sin^2)",
+            "tolerance": {"design": 0.01, "q_psf": 0.5, "G_rel": 1e-3}}
+
+
 def certified_method(out_dir: Path) -> dict:
     """``python -m nrv_design.optimize --json`` (the default, certified): design, certified worst case."""
     d = _optimize("--out", str(out_dir / "design_certified.json"))
@@ -179,6 +203,7 @@ def compute(expensive: bool = True) -> dict:
     if expensive:
         with tempfile.TemporaryDirectory() as tmp:
             e["paper_method"] = paper_method(Path(tmp))
+            e["paper_bangbang"] = paper_bangbang(Path(tmp))
             e["certified_method"] = certified_method(Path(tmp))
     return {"schema": SCHEMA, "generated_by": "make docs-figures (python -m nrv_design.tools.docnumbers)",
             "entries": e}
@@ -360,6 +385,35 @@ def render_design_certified(e):
     ]) + "\n"
 
 
+def render_design_table23(e):
+    p = e["paper_bangbang"]["value"]
+    t, z = PAPER_TABLE3, p["design"]
+    mn = ("no deployment (the all-min flight lands before its chute)" if p["between_all_min_psf"] is None
+          else f"{p['between_all_min_psf']:.0f}")
+    mx = "no deployment" if p["between_all_max_psf"] is None else f"{p['between_all_max_psf']:.0f}"
+    s2 = p["sin2"]
+    return "\n".join([
+        "| | paper | ours (boundary structure, decomposition, global search) |",
+        "|---|---|---|",
+        f"| gamma0 [deg] | {t['gamma0_deg']} (interior) | {z['gamma0_deg']:.3f}"
+        + (" (on its upper bound) |" if z["gamma0_deg"] >= -25.0 - 1e-9 else " |"),
+        f"| t_sep after A_x = 35 g [s] | {t['t_sep_s']} (on its bound) | {z['t_sep_s']:.3f} (bound = arming-to-peak-q delay "
+        f"{p['peak_q_delay_s']:.3f} s" + (": NOT active) |" if z["t_sep_s"] - p["peak_q_delay_s"] > 1e-3 else ": active) |"),
+        f"| t_cd after separation [s] | {t['t_cd_s']} | {z['t_cd_s']:.3f} |",
+        f"| q_max / q_min [psf] | {t['q_max_psf']:.0f} / {t['q_min_psf']:.0f} | {p['q_max_psf']:.1f} / {p['q_min_psf']:.1f} |",
+        f"| h deploy q_max / q_min [ft] | ~6000 / ~6000 | {p['h_deploy_q_max_ft']:.0f} / "
+        + (f"**{p['h_deploy_q_min_ft']:.0f}** (active) |" if abs(p["h_deploy_q_min_ft"] - 1500.0) < 0.5
+           else f"{p['h_deploy_q_min_ft']:.0f} |"),
+        f"| G [psf^2] | 1.82e6 | {_g6(p['G'], 4)} |",
+        f"| between-check all-min / all-max [psf] | 1920 / 1060 | {mn} / {mx} |",
+        f"| TRUE worst case (bang-bang) at this design | | q {p['bang_bang_q_min_psf']:.1f} / {p['bang_bang_q_max_psf']:.1f} psf "
+        f"({_pct(p['bang_bang_q_min_psf'], p['q_min_psf'])} / {_pct(p['bang_bang_q_max_psf'], p['q_max_psf'])} vs the boundary structure) |",
+        f"| sin^2 (Eq. 2-5) at the optimum | a0 = 1.57 / a3 = 1.57, rest 0 | max {s2['max']['q_psf']:.1f} "
+        f"({s2['max']['before']}/{s2['max']['after']}), min {s2['min']['q_psf']:.1f} ({s2['min']['before']}/{s2['min']['after']}): "
+        f"{s2['max']['iterations']} BFGS iterations |",
+    ]) + "\n"
+
+
 #: block name -> (document, renderer)
 RENDER = {
     "readme_v300": ("README.md", render_readme_v300),
@@ -368,6 +422,7 @@ RENDER = {
     "readme_table2": ("README.md", render_readme_table2),
     "readme_table3": ("README.md", render_readme_table3),
     "readme_table3_reading": ("README.md", render_readme_table3_reading),
+    "design_table23": ("docs/design.md", render_design_table23),
     "design_basins": ("docs/design.md", render_design_basins),
     "design_certified": ("docs/design.md", render_design_certified),
 }
