@@ -18,6 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from nrv_sim import designfile, units as u  # noqa: E402
 from nrv_sim.config import load_mission  # noqa: E402
 from nrv_design import optimize  # noqa: E402
+from results import record  # noqa: E402  (bench/results.py: bench/results.json)
 from nrv_design.core import PAPER, Design, Stats, fly  # noqa: E402
 from nrv_design.inner import history_from_b  # noqa: E402
 from nrv_design.pontryagin import dynamics  # noqa: E402
@@ -71,6 +72,8 @@ def main():
                  optimize.Progress(enabled=False))
     wall = time.perf_counter() - t
     print(f"default run: {wall:.2f} s wall, {Stats.trajectories} trajectories in {Stats.batches} batches")
+    figures = {"default_run_wall_s": round(wall, 2), "trajectories": Stats.trajectories, "batches": Stats.batches,
+               "phases_s": {k: round(v, 2) for k, v in Stats.phases.items()}}
     for k, v in Stats.phases.items():
         print(f"  {k:18s} {v:6.2f} s")
     import json
@@ -98,9 +101,13 @@ def main():
         t = time.perf_counter()
         qs = np.array([solve_ivp_one(m, fl.flight.atm, hist, k, d) for k in range(n)])
         ts = time.perf_counter() - t
+        dq = float(u.pa_to_psf(np.max(np.abs(qs - qb))))
         print(f"{name}: batched {tb:.2f} s, solve_ivp one at a time {ts:.2f} s (x{ts / tb:.1f}); "
-              f"max |dq| {u.pa_to_psf(np.max(np.abs(qs - qb))):.2f} psf")
-    print(f"bench wall {time.perf_counter() - t_all:.1f} s")
+              f"max |dq| {dq:.2f} psf")
+        figures[name] = {"batched_s": round(tb, 3), "solve_ivp_s": round(ts, 3), "max_dq_psf": round(dq, 3)}
+    figures["bench_wall_s"] = round(time.perf_counter() - t_all, 1)
+    print(f"bench wall {figures['bench_wall_s']:.1f} s")
+    record("bench_design", figures)
 
 
 if __name__ == "__main__":

@@ -104,3 +104,16 @@ def test_paper_method_answer_is_the_basin_test_basins_asserts(numbers):
     assert p["basins"][0]["chosen"] and p["basins"][0]["design"] == p["design"]
     for k, (value, tol) in BASIN_1.items():
         assert p["design"][k] == pytest.approx(value, abs=tol), k
+
+
+# ------------------------------------------------------------------ benchmark figures: a results file
+def test_bench_results_carry_machine_and_date():
+    """Per-run benchmark figures are not quoted in the docs; the benches write them with the
+    machine and the date into bench/results.json (bench/results.py), which the docs point to."""
+    import json
+    path = ROOT / "bench" / "results.json"
+    assert path.exists(), "bench/results.json missing: run python bench/bench_design.py"
+    for name, e in json.loads(path.read_text()).items():
+        assert {"figures", "machine", "date_utc"} <= set(e), name
+        assert e["machine"].get("platform") and e["machine"].get("cpus"), name
+    assert "bench/results.json" in (ROOT / "docs" / "design.md").read_text()
