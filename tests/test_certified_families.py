@@ -7,9 +7,13 @@ q_min or lowest deployment altitude beyond the certification's own failure margi
 (nrv_design.certified FAIL_PCT, FAIL_FT). The full-size independent search is
 bench/bench_certify.py.
 
-The design and its certified values are the default run's (`python -m nrv_design.optimize`), as
-tests/test_design.py::test_cli_default_certified_method_runs_to_its_design holds them."""
+The design and its certified q are the default run's (`python -m nrv_design.optimize`), stated
+once in tests/test_design.py (CERTIFIED, which its end-to-end run holds); the lowest deployment is
+the certified one docs/generated/numbers.json records (make docs-figures)."""
 from __future__ import annotations
+
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,8 +25,12 @@ from nrv_sim.config import load_mission
 from nrv_sim.flight import fly_lanes
 from nrv_sim.history import PhaseFraction, PiecewiseFraction, RideThreshold, Sin2Poly
 
-DESIGN = dict(gamma0_deg=-25.828, t_sep_s=3.321, t_cd_s=7.890, threshold_g=35.0)
-CERTIFIED = {"q_max_psf": 2422.0, "q_min_psf": 563.1, "h_deploy_min_ft": 1505.4}
+from test_design import CERTIFIED as _DEFAULT_RUN
+
+DESIGN = dict(**{k: _DEFAULT_RUN[k][0] for k in ("gamma0_deg", "t_sep_s", "t_cd_s")}, threshold_g=35.0)
+CERTIFIED = {k: _DEFAULT_RUN[k][0] for k in ("q_max_psf", "q_min_psf")}
+CERTIFIED["h_deploy_min_ft"] = json.loads((Path(__file__).resolve().parent.parent / "docs" / "generated" / "numbers.json")
+                                          .read_text())["entries"]["certified_method"]["value"]["h_deploy_min_ft"]
 SEED = 20261225          # not a seed the certification's search uses (its default is 0)
 
 
