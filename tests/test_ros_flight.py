@@ -228,9 +228,10 @@ def test_nrv_fly_optimize_flies_the_optimisers_design(tmp_path):
     # the file the optimiser wrote, pushed with --force (the optimiser is not run twice)
     r, s, tag = nrv_fly("--design", str(ROOT / "out" / "design.json"), "--force", "--stop", "chute")
     assert r.returncode == 0, r.stderr[-3000:]
-    design = json.loads((ROOT / "out" / "design.json").read_text())
-    assert s["settings"]["t_sep_s"] == pytest.approx(design["timer"]["t_sep_s"], abs=1e-12)
-    assert s["settings"]["t_cd_s"] == pytest.approx(design["timer"]["t_cd_s"], abs=1e-12)
+    from nrv_sim.designfile import design_point
+    design = design_point(json.loads((ROOT / "out" / "design.json").read_text()))
+    assert s["settings"]["t_sep_s"] == pytest.approx(design["t_sep_s"], abs=1e-12)
+    assert s["settings"]["t_cd_s"] == pytest.approx(design["t_cd_s"], abs=1e-12)
     assert s["settings"]["gamma0_deg"] == pytest.approx(design["gamma0_deg"], abs=1e-9)
     assert s["ros"]["timer"]["design_hash"]
     assert not procs_with_tag(tag)
