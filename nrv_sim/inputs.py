@@ -126,7 +126,10 @@ def _json_depth(text: str) -> int:
 
 def parse_json_document(raw, path, kind: str = "JSON document"):
     """The JSON document in ``raw`` (bytes or str), parsed with the depth cap: one-line InputError."""
-    text = raw.decode("utf-8", errors="strict") if isinstance(raw, (bytes, bytearray)) else raw
+    try:
+        text = raw.decode("utf-8") if isinstance(raw, (bytes, bytearray)) else raw
+    except UnicodeDecodeError as e:
+        raise InputError(path, None, None, f"cannot read {kind} ({e})") from None
     if _json_depth(text) > MAX_DOC_DEPTH:      # before parsing: a deep document never reaches the parser
         raise InputError(path, None, None, f"{kind} nested too deeply (more than {MAX_DOC_DEPTH} levels)")
     try:
@@ -142,9 +145,4 @@ def load_yaml_document(path, max_bytes: int, kind: str = "file"):
 
 def load_json_document(path, max_bytes: int, kind: str = "file"):
     """A JSON file read with :func:`read_input`'s limits and parsed with the depth cap."""
-    raw = read_input(path, max_bytes, kind)
-    try:
-        raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise InputError(path, None, None, f"cannot read {kind} ({e})") from None
-    return parse_json_document(raw, path, kind)
+    return parse_json_document(read_input(path, max_bytes, kind), path, kind)

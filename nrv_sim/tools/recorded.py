@@ -162,7 +162,7 @@ class RecordedFlight:
             self.design_name = dname
             try:
                 self.design = parse_json_document(ddata, f"{self.bag}: {dname}", "design attachment")
-            except (InputError, UnicodeDecodeError) as e:
+            except InputError as e:
                 self.notes.append(f"design attachment {dname} unreadable ({e})")
         self.q_pred = _find_q_window(self.design) if isinstance(self.design, dict) else None
 
